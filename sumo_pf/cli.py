@@ -35,7 +35,8 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    parser = _Parser(prog="sumo-pf", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="sumo-pf", description="Learn individual human drivers from real "
+                     "trajectory data with a particle filter and replay them in SUMO.")
     parser.add_argument("--version", action="version", version=f"sumo-pf {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)

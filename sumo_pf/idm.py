@@ -10,6 +10,20 @@ Parameter names follow the paper: ``v_des`` (desired speed, m/s), ``tau`` (time 
 s), ``d_min`` (minimum gap, m), ``a_max`` (maximum acceleration, m/s^2), ``b_pref``
 (comfortable deceleration, m/s^2), ``delta`` (exponent, 4). In SUMO they are
 desiredMaxSpeed/maxSpeed, tau, minGap, accel, decel and delta.
+
+Agreement with SUMO 1.28's carFollowModel="IDM" (tests/test_idm_sumo.py: <= 1e-9 per step,
+measured ~1e-13, at dt 0.1 and 0.04, behind a real replayed leader, free road, hard stop)
+holds under these conditions: ballistic update; speedFactor="1" speedDev="0";
+actionStepLength = step length; ``stepping`` >= dt / 1.5 (one internal iteration);
+desiredMaxSpeed = v_des and lane speed / maxSpeed above it; emergencyDecel =
+``EMERGENCY_DECEL``; ``--lanechange.overtake-right true``; the gap is bumper to bumper
+(SUMO's getLeader gap + minGap) and the leader speed is the one at the start of the step.
+Not modelled: (1) SUMO takes the minimum of the car-following speed and its free-road speed
+(gap 1e6); the free-road term is lower only for gaps beyond ~1e6 d_min / (v tau), so it is
+ignored with a leader. (2) Above v_des, SUMO's free-road speed brakes against the end of
+the road (MSCFModel_IDM::freeSpeed, gap = distance to the end of the route); we use the
+1e6 gap there, so a driver faster than v_des on a FREE road can differ by
+``a_max (s / road_left)^2`` per step. With a leader or at v <= v_des it is exact.
 """
 from __future__ import annotations
 
@@ -66,31 +80,55 @@ def idm_accel(v: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, p: IDMParams) 
     ``gap`` is the bumper-to-bumper gap (m) to the leader and ``v_lead`` its speed at the
     start of the step. Pass ``gap = np.inf`` (or NaN) where there is no leader: the
     free-road term is then used with SUMO's own convention (gap 1e6, leader speed = v_des,
-    no minimum gap), so results agree with SUMO to round-off.
+    no minimum gap), so results agree with SUMO to round-off. The arithmetic follows
+    SUMO's operation order, so agreement is to the last bits, not just to 1e-9.
     """
     v = np.asarray(v, dtype=float)
     gap = np.asarray(gap, dtype=float)
-    v_lead = np.asarray(v_lead, dtype=float)
+    two_sqrt_ab = 2.0 * np.sqrt(p.a_max * p.b_pref)
+    v_des = np.maximum(NUMERICAL_EPS, p.v_des)
+    free_road = (v / v_des) ** p.delta
     free = ~np.isfinite(gap)
-    two_sqrt_ab = 2.0 * np.sqrt(np.asarray(p.a_max, dtype=float) * np.asarray(p.b_pref, dtype=float))
-    v_des = np.maximum(NUMERICAL_EPS, np.asarray(p.v_des, dtype=float))
-    v_pred = np.where(free, v_des, v_lead)
-    dyn = np.maximum(0.0, v * p.tau + v * (v - v_pred) / two_sqrt_ab)
-    s_star = np.where(free, dyn, dyn + p.d_min)
-    g = np.where(free, FREE_ROAD_GAP, np.maximum(NUMERICAL_EPS, np.where(free, 1.0, gap)))
-    return p.a_max * (1.0 - (v / v_des) ** p.delta - (s_star / g) ** 2)
+    if free.any():
+        v_pred = np.where(free, v_des, v_lead)
+        dyn = np.maximum(0.0, v * p.tau + v * (v - v_pred) / two_sqrt_ab)
+        s_star = np.where(free, dyn, dyn + p.d_min)
+        g = np.where(free, FREE_ROAD_GAP, np.maximum(NUMERICAL_EPS, np.where(free, 1.0, gap)))
+    else:  # the hot path of the filter and the fits: no masks
+        s_star = np.maximum(0.0, v * p.tau + v * (v - v_lead) / two_sqrt_ab) + p.d_min
+        g = np.maximum(NUMERICAL_EPS, gap)
+    return p.a_max * (1.0 - free_road - (s_star * s_star) / (g * g))
 
 
 def clamp_accel(a: np.ndarray, v: np.ndarray, dt: float, p: IDMParams | None = None,
                 emergency_decel: float = EMERGENCY_DECEL) -> np.ndarray:
-    """The acceleration SUMO would realise: at least ``-emergency_decel``, at most
-    ``a_max``, never driving the speed below 0 or (with ``p``) above ``v_des``."""
-    a = np.maximum(np.asarray(a, dtype=float), -emergency_decel)
+    """The acceleration SUMO realises for a planned IDM acceleration ``a`` (one step).
+
+    Mirrors MSCFModel_IDM + MSCFModel::finalizeSpeed under the ballistic update, so the
+    numpy twin and SUMO agree to round-off (tests/test_idm_sumo.py). With
+    ``v_pos = max(0, v + a dt)`` (IDM's ``_v`` never plans a negative speed):
+
+    * ``v_pos <= v_des``: ``v' = max(v_pos, v - emergency_decel dt)`` - never brakes
+      harder than the emergency deceleration, never below 0 (a stop inside the step);
+    * ``v_pos > v_des`` (only when the driver is faster than ``v_des``, e.g. a fitted
+      ``v_des`` below the observed start speed): SUMO caps the speed at ``v_des`` but
+      brakes at most by IDM's ``minNextSpeed`` deceleration ``max(b_pref, min(emergency,
+      1.5))`` per step: ``v' = max(v_des, min(v - b' dt, v_pos))``.
+
+    Without ``p`` only the physical clamps apply (``a >= -emergency_decel``, ``v' >= 0``).
+    """
+    a = np.asarray(a, dtype=float)
     v = np.asarray(v, dtype=float)
-    if p is not None:
-        a = np.minimum(a, p.a_max)
-        a = np.minimum(a, (np.maximum(np.asarray(p.v_des, dtype=float), v) - v) / dt)
-    return np.maximum(a, -v / dt)
+    if p is None:
+        return np.maximum(np.maximum(a, -emergency_decel), -v / dt)
+    v_pos = np.maximum(0.0, v + np.minimum(a, p.a_max) * dt)
+    v_next = np.maximum(v_pos, v - emergency_decel * dt)
+    over = v_pos > p.v_des
+    if over.any():  # rare: only a driver faster than its desired speed
+        b_min_next = np.maximum(p.b_pref, min(emergency_decel, 1.5))
+        capped = np.maximum(p.v_des, np.minimum(v - b_min_next * dt, v_pos))
+        v_next = np.where(over, capped, v_next)
+    return (v_next - v) / dt
 
 
 def step(x: np.ndarray, v: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

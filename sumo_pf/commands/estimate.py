@@ -1,0 +1,94 @@
+"""``sumo-pf estimate``: per-driver IDM parameters from a converted scenario.
+
+Reads the scenario with :meth:`sumo_pf.scenario.Scenario.load`, filters the drivers of
+``--window`` (seconds relative to the scenario start, ``A:B``) and writes the drivers table
+(and optionally the final particles and the convergence history) atomically.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..atomic import atomic_file
+from ..errors import InputError
+from ..pf import estimate as pf_estimate
+from ..pf.model import ALL_PARAMS
+
+
+def parse_window(text: str) -> tuple[float, float]:
+    """``A:B`` (seconds) -> (A, B); an InputError names the argument otherwise."""
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise InputError(f"--window must be START:END in seconds (e.g. 0:3), got {text!r}") from None
+    return a, b
+
+
+def parse_ids(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    try:
+        return [int(x) for x in text.replace(" ", "").split(",") if x]
+    except ValueError:
+        raise InputError(f"--vehicles must be comma-separated integer ids, got {text!r}") from None
+
+
+def parse_params(text: str | None) -> list[str] | None:
+    if not text:
+        return None
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [n for n in names if n not in ALL_PARAMS]
+    if bad:
+        raise InputError(f"--params: unknown parameter(s) {', '.join(bad)}; known: {', '.join(ALL_PARAMS)}")
+    return names
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", required=True, type=Path, help="scenario directory (sumo-pf convert)")
+    p.add_argument("--window", default=None, help="START:END in seconds from the scenario start (default: all)")
+    p.add_argument("--vehicles", default=None, help="comma-separated vehicle ids (default: all in the window)")
+    p.add_argument("--mode", choices=pf_estimate.MODES, default="default",
+                   help="default: measurement-noise-aware filter; paper: the seed paper's filter")
+    p.add_argument("--params", default=None,
+                   help=f"default mode: parameters to estimate, from {','.join(ALL_PARAMS)} (default: all)")
+    p.add_argument("--particles", type=int, default=500, help="particles per driver (default 500)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--meas-std", default=None,
+                   help="default mode: position noise std in m, or 'auto' (per driver from the data)")
+    p.add_argument("--out", required=True, type=Path, help="drivers table (CSV)")
+    p.add_argument("--particles-out", type=Path, default=None, help="final particles (parquet)")
+    p.add_argument("--history-out", type=Path, default=None, help="convergence history (CSV)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..scenario import Scenario  # the scenario module owns the on-disk layout
+
+    window = parse_window(args.window) if args.window else None
+    options = {}
+    if args.meas_std is not None:
+        if args.mode != "default":
+            raise InputError("--meas-std applies to --mode default only")
+        if args.meas_std != "auto":
+            try:
+                options["meas_std"] = float(args.meas_std)
+            except ValueError:
+                raise InputError(f"--meas-std must be a number or 'auto', got {args.meas_std!r}") from None
+            if not options["meas_std"] > 0:
+                raise InputError("--meas-std must be positive")
+    scenario = Scenario.load(args.scenario)
+    est = pf_estimate.estimate(scenario.tracks, window=window, vehicles=parse_ids(args.vehicles),
+                               mode=args.mode, params=parse_params(args.params),
+                               n_particles=args.particles, seed=args.seed,
+                               keep_particles=args.particles_out is not None,
+                               keep_history=args.history_out is not None, **options)
+    # write everything to temporaries first: either all outputs appear or none changes
+    if args.particles_out is not None:
+        with atomic_file(args.particles_out) as tmp:
+            est.particles.to_parquet(tmp, index=False)
+    if args.history_out is not None:
+        with atomic_file(args.history_out) as tmp:
+            est.history.to_csv(tmp, index=False, float_format=pf_estimate.FLOAT_FORMAT, lineterminator="\n")
+    est.write_csv(args.out)
+    n_ok = int(est.drivers["estimable"].sum())
+    print(f"estimated {len(est.drivers)} driver(s) ({n_ok} estimable) -> {args.out}")
+    return 0

@@ -1,0 +1,130 @@
+"""The particle filter algorithm, independent of the model it runs.
+
+All vehicles of a window are filtered together: particles are arrays (V, N, P), weights
+(V, N) in log space, and one step is a handful of numpy operations over all of them.
+Per step t -> t+1: the model re-weights (and advances its latent state), the weights are
+renormalised per vehicle, vehicles whose ESS fell below ``ess_threshold * N`` (or all that
+had data, with ``resample_every_step``) are resampled with the chosen scheme, and the
+model rejuvenates the resampled particles: either with its own kernel (``move="model"``:
+the paper's dithering, Liu-West shrinkage) or, for static parameters done right, with a
+Metropolis-Hastings move that leaves the CURRENT posterior invariant (``move="mh"``: the
+resample-move / IBIS algorithm of Chopin 2002). The MH move re-runs the model over the data
+seen so far for each proposal, which costs O(t) but keeps 500 particles honest in 6
+dimensions where Liu-West collapses onto a few survivors (measured: 90% intervals covered
+the truth for only ~75% of synthetic drivers with Liu-West alone).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import resampling
+from .model import Model, State
+from .observations import Observations
+from .weights import Weights
+
+
+@dataclass
+class FilterResult:
+    """Final particles and weights, plus the per-vehicle bookkeeping the drivers table needs."""
+
+    state: State
+    weights: Weights
+    log_evidence: np.ndarray  # (V,) sum of log predictive likelihoods (-inf if degenerate)
+    n_steps: np.ndarray  # (V,) valid steps used
+    n_resampled: np.ndarray  # (V,) how often each vehicle was resampled
+    #: per step (T-1, V, P) weighted mean and variance of the parameters (keep_history)
+    hist_mean: np.ndarray | None = None
+    hist_var: np.ndarray | None = None
+
+
+def weighted_moments(theta: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(V, P) weighted mean and variance of particles (V, N, P) with weights (V, N)."""
+    mean = np.einsum("vn,vnp->vp", W, theta)
+    d = theta - mean[:, None, :]
+    var = np.einsum("vn,vnp->vp", W, d * d)
+    return mean, var
+
+
+def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, rows: np.ndarray,
+            t: int, rng: np.random.Generator, n_moves: int = 1, scale: float = 1.0) -> np.ndarray:
+    """Random-walk MH in the model's unbounded space ``z`` for the equally weighted
+    particles of ``rows``, targeting prior x likelihood of steps 0..t. The proposal
+    covariance is the particles' own, times (2.38^2 / P) * scale^2 (Roberts-Rosenthal).
+    Updates ``state`` and ``cum_ll`` in place; returns the acceptance rate per row."""
+    sub = obs.subset(rows)
+    P = state.theta.shape[2]
+    acc_rate = np.zeros(rows.size)
+    for _ in range(n_moves):
+        theta = state.theta[rows]
+        z = model.to_z(theta)
+        d = z - z.mean(axis=1, keepdims=True)
+        cov = np.einsum("rnp,rnq->rpq", d, d) / z.shape[1] + 1e-9 * np.eye(P)
+        L = np.linalg.cholesky(cov)
+        step = (2.38 / np.sqrt(P)) * scale
+        z_prop = z + step * np.einsum("rpq,rnq->rnp", L, rng.standard_normal(z.shape))
+        prop = model.init_state(model.from_z(z_prop), sub)
+        ll = np.zeros(z.shape[:2])
+        for s in range(t + 1):
+            ll += model.loglik(prop, sub, s, rng)
+        log_a = ll - cum_ll[rows] + model.log_prior_z(z_prop) - model.log_prior_z(z)
+        ok = np.log(rng.random(log_a.shape)) < np.nan_to_num(log_a, nan=-np.inf)
+        acc_rate += ok.mean(axis=1) / n_moves
+        state.theta[rows] = np.where(ok[:, :, None], prop.theta, theta)
+        for k, arr in state.extra.items():
+            arr[rows] = np.where(ok, prop.extra[k], arr[rows])
+        cum_ll[rows] = np.where(ok, ll, cum_ll[rows])
+    return acc_rate
+
+
+def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Generator,
+        scheme: str = "systematic", ess_threshold: float = 0.5,
+        resample_every_step: bool = False, keep_history: bool = False,
+        move: str = "model", n_moves: int = 1) -> FilterResult:
+    """Filter every vehicle of ``obs`` through all its valid steps.
+
+    ``move``: ``"model"`` (the model's own rejuvenation kernel) or ``"mh"`` (see
+    :func:`mh_move`; the model must provide ``init_state``, ``to_z``, ``from_z``,
+    ``log_prior_z`` and a deterministic ``loglik``)."""
+    if move not in ("model", "mh"):
+        raise ValueError(f"move must be 'model' or 'mh', not {move!r}")
+    if n_particles < 2:
+        raise ValueError("need at least 2 particles")
+    resample = resampling.get(scheme)
+    V, T = obs.n_vehicles, obs.n_frames
+    state = model.initial(obs, n_particles, rng)
+    w = Weights(V, n_particles)
+    valid = obs.step_valid
+    log_ev = np.zeros(V)
+    n_res = np.zeros(V, dtype=np.int64)
+    P = state.theta.shape[2]
+    hm = np.full((max(T - 1, 0), V, P), np.nan) if keep_history else None
+    hv = np.full((max(T - 1, 0), V, P), np.nan) if keep_history else None
+    cum_ll = np.zeros((V, n_particles))
+    for t in range(T - 1):
+        ll = model.loglik(state, obs, t, rng)
+        cum_ll += ll
+        inc = w.add(ll)
+        log_ev += np.where(valid[:, t], inc, 0.0)
+        if resample_every_step:
+            need = valid[:, t]
+        else:
+            need = valid[:, t] & (w.ess < ess_threshold * n_particles)
+        rows = np.flatnonzero(need)
+        if rows.size:
+            anc_logw = w.logw[rows]
+            idx = resample(w.W[rows], n_particles, rng)
+            state.take(rows, idx)
+            cum_ll[rows] = np.take_along_axis(cum_ll[rows], idx, axis=1)
+            w.reset(rows)
+            n_res[rows] += 1
+            if move == "mh":
+                mh_move(model, state, cum_ll, obs, rows, t, rng, n_moves=n_moves)
+            else:
+                model.rejuvenate(state, rows, np.take_along_axis(anc_logw, idx, axis=1), rng)
+        if keep_history:
+            m, var = weighted_moments(state.theta, w.W)
+            hm[t], hv[t] = m, var
+    return FilterResult(state=state, weights=w, log_evidence=log_ev, n_steps=valid.sum(axis=1),
+                        n_resampled=n_res, hist_mean=hm, hist_var=hv)

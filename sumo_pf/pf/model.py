@@ -1,0 +1,406 @@
+"""Stochastic IDM as a state-space model for the particle filter (the model, not the algorithm).
+
+A model tells :func:`sumo_pf.pf.filter.run` three things and nothing else: the initial law
+of the particles (:meth:`initial`), how one step of data re-weights them
+(:meth:`loglik`, which also advances any latent state carried by a particle) and how
+resampled particles are moved to keep diversity (:meth:`rejuvenate`). The driver's
+acceleration is ``a = a_IDM(theta; v, gap, v_lead) + sigma * eps`` with ``eps ~ N(0, 1)`` and
+the ballistic kinematics of :func:`sumo_pf.idm.step`.
+
+* :class:`PaperModel` is the seed paper's filter: theta = (v_des, sigma), every particle
+  is propagated one step from the OBSERVED scene with a SAMPLED acceleration, and weighted
+  by N(x_obs(t+1); x_particle(t+1), sigma dt^2) (evaluated in log space).
+* :class:`KalmanIDMModel` (mode ``default``) treats the observed positions as noisy
+  (std ``r`` per vehicle) measurements of a latent (x, v). Given theta, the latent state is
+  tracked by an extended Kalman filter, so the acceleration noise is MARGINALISED, not
+  sampled (Rao-Blackwellisation): the weight of a particle is the EKF predictive density of
+  the next observed position, Gaussian with variance
+  ``P_xx(pred) + r^2`` where ``P_xx(pred)`` contains ``(sigma dt^2/2)^2`` plus the propagated
+  state uncertainty. Parameters live in a logit-bounded space, so Liu-West kernel shrinkage
+  keeps them inside their physical bounds.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from .. import idm
+from .observations import Observations
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+#: every parameter the default mode can estimate, with its prior bounds (uniform prior on
+#: [lo, hi]) and the value used when it is NOT estimated. Bounds are physical: a desired
+#: speed of 5-45 m/s, a time headway of 0.3-3 s, etc.
+PARAM_BOUNDS: dict[str, tuple[float, float]] = {
+    "v_des": (5.0, 45.0),
+    "tau": (0.3, 3.0),
+    "d_min": (0.5, 6.0),
+    "a_max": (0.3, 4.0),
+    "b_pref": (0.5, 5.0),
+    "sigma": (0.05, 3.0),
+}
+FIXED_DEFAULTS: dict[str, float] = {**{k: float(v) for k, v in idm.PRESETS["default"].to_dict().items()
+                                       if k != "delta"}, "sigma": 0.5}
+ALL_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "a_max", "b_pref", "sigma")
+
+#: the seed paper's fixed IDM constants (its code; see shared notes paper-vs-code.md)
+PAPER_FIXED: dict[str, float] = {"tau": 0.2, "d_min": 0.5, "a_max": 3.0, "b_pref": 2.0}
+
+
+@dataclass
+class State:
+    """Particles: ``theta`` (V, N, P) plus model-private per-particle arrays (V, N)."""
+
+    theta: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    #: per-vehicle constants (V, 1) of this run (e.g. measurement variance): not resampled
+    const: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def take(self, rows: np.ndarray, idx: np.ndarray) -> None:
+        """Replace the particles of vehicles ``rows`` by their particles ``idx`` (R, N)."""
+        self.theta[rows] = np.take_along_axis(self.theta[rows], idx[:, :, None], axis=1)
+        for k, arr in self.extra.items():
+            arr[rows] = np.take_along_axis(arr[rows], idx, axis=1)
+
+
+class Model(Protocol):
+    """What the filter needs from a model (see the module doc)."""
+
+    param_names: tuple[str, ...]
+
+    def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State: ...
+
+    def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray: ...
+
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
+                   rng: np.random.Generator) -> None: ...
+
+    def prior_std(self, obs: Observations) -> np.ndarray: ...
+
+    def fixed(self) -> dict[str, float]: ...
+
+
+# --------------------------------------------------------------------------- IDM kernel
+def idm_accel_grad(v: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, free: np.ndarray,
+                   v_des: Any, tau: Any, d_min: Any, a_max: Any, b_pref: Any,
+                   grad: bool = False) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """IDM acceleration with delta = 4, identical to :func:`sumo_pf.idm.idm_accel` (tested
+    to round-off) but written for the filter's hot loop: in-place ops, x*x instead of
+    np.power. ``free`` (broadcasts against ``v``) marks rows with no leader, which use
+    SUMO's free-road convention (gap 1e6, leader speed v_des, no d_min). With ``grad``
+    also returns da/dv and da/dgap (for the EKF)."""
+    v_des = np.maximum(idm.NUMERICAL_EPS, v_des)
+    inv_2sab = 0.5 / np.sqrt(np.multiply(a_max, b_pref))
+    v_pred = np.where(free, v_des, v_lead)
+    dv = v - v_pred
+    dyn = dv * inv_2sab
+    dyn += tau
+    dyn *= v  # v*tau + v*dv/(2 sqrt(ab))
+    pos = dyn > 0.0
+    np.maximum(dyn, 0.0, out=dyn)
+    s_star = dyn + np.where(free, 0.0, d_min)
+    g = np.where(free, idm.FREE_ROAD_GAP, gap)
+    np.maximum(g, idm.NUMERICAL_EPS, out=g)
+    ratio = s_star / g
+    rv = v / v_des
+    rv2 = rv * rv
+    acc = rv2 * rv2
+    acc += ratio * ratio
+    np.subtract(1.0, acc, out=acc)
+    acc *= a_max
+    if not grad:
+        return acc, None, None
+    # d/dv: -4 v^3 / v0^4 - 2 (s*/g) (ds*/dv) / g, ds*/dv = tau + (2v - v_pred)/(2 sqrt(ab))
+    ds = (v + dv) * inv_2sab
+    ds += tau
+    ds *= pos
+    two_r_over_g = 2.0 * ratio / g
+    dadv = rv2 * rv * (-4.0) / v_des
+    dadv -= two_r_over_g * ds
+    dadv *= a_max
+    dadg = two_r_over_g * ratio  # 2 s*^2 / g^3
+    dadg *= a_max
+    dadg *= ~np.broadcast_to(free, dadg.shape)
+    return acc, dadv, dadg
+
+
+def _col(x: np.ndarray) -> np.ndarray:
+    return x[:, None]
+
+
+# --------------------------------------------------------------------------- paper model
+@dataclass
+class PaperModel:
+    """The seed paper's filter (see the module doc). ``free_road="linear"`` reproduces the
+    reference code's no-leader law a = v_des - v (clamped to [-9, 3]); ``"idm"`` uses the
+    IDM free-road term. Dithering moves the top ``dither_frac`` of the resampled particles
+    by ANCESTOR weight (the code applied it to a random 20%: a bug)."""
+
+    v_grid_half: float = 2.0
+    v_grid_step: float = 0.5
+    sigma_grid: tuple[float, float, float] = (1.0, 5.0, 0.1)
+    free_road: str = "idm"
+    dither_frac: float = 0.2
+    dither_v: tuple[float, ...] = (-0.5, 0.0, 0.5)
+    dither_sigma: tuple[float, ...] = (-0.1, 0.0, 0.1)
+    sigma_floor: float = 0.1
+    param_names: tuple[str, ...] = ("v_des", "sigma")
+
+    def __post_init__(self) -> None:
+        if self.free_road not in ("idm", "linear"):
+            raise ValueError(f"free_road must be 'idm' or 'linear', not {self.free_road!r}")
+
+    def _grids(self) -> tuple[np.ndarray, np.ndarray]:
+        k = int(round(self.v_grid_half / self.v_grid_step))
+        lo, hi, step = self.sigma_grid
+        return (np.arange(-k, k + 1) * self.v_grid_step,
+                lo + step * np.arange(int(round((hi - lo) / step)) + 1))
+
+    def fixed(self) -> dict[str, float]:
+        return dict(PAPER_FIXED)
+
+    def prior_std(self, obs: Observations) -> np.ndarray:
+        vg, sg = self._grids()
+        return np.array([vg.std(), sg.std()])
+
+    def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State:
+        vg, sg = self._grids()
+        v0 = first_value(obs.v, obs.present)
+        theta = np.empty((obs.n_vehicles, n, 2))
+        theta[..., 0] = np.nan_to_num(v0)[:, None] + rng.choice(vg, size=(obs.n_vehicles, n))
+        theta[..., 1] = rng.choice(sg, size=(obs.n_vehicles, n))
+        return State(theta=theta)
+
+    def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
+        dt = obs.dt
+        v_des, sigma = state.theta[..., 0], state.theta[..., 1]
+        s, v = _col(obs.s[:, t]), _col(obs.v[:, t])
+        gap = obs.gap[:, t]
+        free = _col(~np.isfinite(gap))
+        with np.errstate(invalid="ignore"):
+            a, _, _ = idm_accel_grad(v, _col(gap), _col(obs.lead_v[:, t]), free, v_des,
+                                     PAPER_FIXED["tau"], PAPER_FIXED["d_min"],
+                                     PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"])
+            if self.free_road == "linear":
+                a = np.where(free, v_des - v, a)
+            a += sigma * rng.standard_normal(a.shape)
+            np.clip(a, -idm.EMERGENCY_DECEL, PAPER_FIXED["a_max"], out=a)
+            np.maximum(a, -v / dt, out=a)  # never drive backwards within the step
+            x_next = s + v * dt + 0.5 * dt * dt * a
+            sd = sigma * (dt * dt)
+            z = (_col(obs.s[:, t + 1]) - x_next) / sd
+            ll = -0.5 * z * z - np.log(sd) - 0.5 * LOG_2PI
+        return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
+
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
+                   rng: np.random.Generator) -> None:
+        """Dither the top ``dither_frac`` particles (by the weight they had before
+        resampling) of each vehicle in ``rows`` by offsets from the two offset sets."""
+        if rows.size == 0:
+            return
+        n = state.theta.shape[1]
+        k = int(np.ceil(self.dither_frac * n))
+        top = top_k_indices(ancestor_logw, k)  # (R, k)
+        th = state.theta[rows]
+        sel = np.take_along_axis(th, top[:, :, None], axis=1)
+        sel[..., 0] += rng.choice(np.asarray(self.dither_v), size=top.shape)
+        sel[..., 1] += rng.choice(np.asarray(self.dither_sigma), size=top.shape)
+        np.maximum(sel[..., 1], self.sigma_floor, out=sel[..., 1])
+        np.put_along_axis(th, top[:, :, None], sel, axis=1)
+        state.theta[rows] = th
+
+
+def top_k_indices(logw: np.ndarray, k: int) -> np.ndarray:
+    """Per row, the indices of the k largest values (ties broken by index: deterministic)."""
+    order = np.argsort(-logw, axis=1, kind="stable")
+    return order[:, :k]
+
+
+def first_value(x: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """(V,) value of ``x`` at each row's first present frame (NaN if never present)."""
+    j = np.argmax(present, axis=1)
+    out = x[np.arange(x.shape[0]), j].astype(float)
+    out[~present.any(axis=1)] = np.nan
+    return out
+
+
+# --------------------------------------------------------------------------- default model
+def measurement_std(s: np.ndarray, present: np.ndarray, floor: float = 0.03) -> np.ndarray:
+    """Per-vehicle position noise std from the data: the third difference of white noise
+    of std r has std r sqrt(20), while a smooth trajectory's third difference (jerk dt^3)
+    is ~1e-3 m at 10 Hz; a robust (MAD) std of it over the valid frames, floored at
+    ``floor`` so an over-smoothed trajectory does not make the filter over-confident."""
+    d3 = s[:, 3:] - 3 * s[:, 2:-1] + 3 * s[:, 1:-2] - s[:, :-3]
+    ok = present[:, 3:] & present[:, 2:-1] & present[:, 1:-2] & present[:, :-3]
+    d3 = np.where(ok, d3, np.nan)
+    out = np.full(s.shape[0], floor)
+    have = ok.sum(axis=1) >= 5
+    if have.any():
+        with np.errstate(all="ignore"):
+            med = np.nanmedian(d3[have], axis=1)
+            mad = np.nanmedian(np.abs(d3[have] - med[:, None]), axis=1)
+        out[have] = np.maximum(floor, 1.4826 * mad / np.sqrt(20.0))
+    return out
+
+
+def _logit(p: np.ndarray) -> np.ndarray:
+    return np.log(p) - np.log1p(-p)
+
+
+def _expit(z: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * z))
+
+
+@dataclass
+class KalmanIDMModel:
+    """Mode ``default``: Rao-Blackwellised stochastic IDM with measurement noise.
+
+    ``params`` are estimated (uniform priors on :data:`PARAM_BOUNDS`); the others are fixed
+    at ``fixed_values`` (default :data:`FIXED_DEFAULTS`). ``meas_std`` is the position noise
+    std in m, a number or ``"auto"`` (per vehicle, :func:`measurement_std`). ``shrink``
+    is Liu-West's discount delta (a = (3 delta - 1) / (2 delta)).
+    """
+
+    params: tuple[str, ...] = ALL_PARAMS
+    meas_std: float | str = "auto"
+    meas_floor: float = 0.03
+    shrink: float = 0.98
+    fixed_values: dict[str, float] = field(default_factory=lambda: dict(FIXED_DEFAULTS))
+    bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(PARAM_BOUNDS))
+
+    def __post_init__(self) -> None:
+        bad = [p for p in self.params if p not in ALL_PARAMS]
+        if bad or not self.params or len(set(self.params)) != len(self.params):
+            raise ValueError(f"params must be distinct names from {', '.join(ALL_PARAMS)}; got "
+                             f"{', '.join(self.params) or 'none'}")
+        # canonical order, so the column order never depends on how the user spelled it
+        self.params = tuple(p for p in ALL_PARAMS if p in self.params)
+        self._lo = np.array([self.bounds[p][0] for p in self.params])
+        self._hi = np.array([self.bounds[p][1] for p in self.params])
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return self.params
+
+    def fixed(self) -> dict[str, float]:
+        return {k: v for k, v in self.fixed_values.items() if k not in self.params}
+
+    def prior_std(self, obs: Observations) -> np.ndarray:
+        return (self._hi - self._lo) / np.sqrt(12.0)
+
+    def _value(self, theta: np.ndarray, name: str) -> Any:
+        if name in self.params:
+            return theta[..., self.params.index(name)]
+        return self.fixed_values[name]
+
+    # -- the law -----------------------------------------------------------------------
+    def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State:
+        u = rng.random((obs.n_vehicles, n, len(self.params)))
+        return self.init_state(self._lo + u * (self._hi - self._lo), obs)
+
+    def init_state(self, theta: np.ndarray, obs: Observations) -> State:
+        """Particles ``theta`` (V, N, P) at the start of the data (latent state unset)."""
+        V, n = theta.shape[:2]
+        r = (np.full(V, float(self.meas_std)) if self.meas_std != "auto"
+             else measurement_std(obs.s, obs.present, self.meas_floor))
+        # the recorded speed is derived from noisy positions: start it loose
+        rv0 = np.maximum(0.5, np.sqrt(2.0) * r / obs.dt)
+        z = np.zeros((V, n))
+        return State(theta=theta, extra={"mx": z.copy(), "mv": z.copy(), "pxx": z.copy(),
+                                         "pxv": z.copy(), "pvv": z.copy()},
+                     const={"r2": _col(r * r), "pvv0": _col(rv0 * rv0), "r": _col(r)})
+
+    def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
+        dt = obs.dt
+        h2 = 0.5 * dt * dt
+        e = state.extra
+        mx, mv, pxx, pxv, pvv = e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"]
+        present = obs.present[:, t]
+        prev_ok = obs.step_valid[:, t - 1] if t > 0 else np.zeros_like(present)
+        fresh = present & ~prev_ok
+        if fresh.any():  # (re)start the latent state at the observation
+            mx[fresh] = obs.s[fresh, t][:, None]
+            mv[fresh] = obs.v[fresh, t][:, None]
+            pxx[fresh] = state.const["r2"][fresh]
+            pxv[fresh] = 0.0
+            pvv[fresh] = state.const["pvv0"][fresh]
+        th = state.theta
+        gap_obs = obs.gap[:, t]
+        free = _col(~np.isfinite(gap_obs))
+        lead_back = _col(obs.lead_s[:, t] - obs.lead_length[:, t])
+        sigma = self._value(th, "sigma")
+        with np.errstate(invalid="ignore", over="ignore"):
+            gap = lead_back - mx
+            a, dadv, dadg = idm_accel_grad(mv, gap, _col(obs.lead_v[:, t]), free,
+                                           self._value(th, "v_des"), self._value(th, "tau"),
+                                           self._value(th, "d_min"), self._value(th, "a_max"),
+                                           self._value(th, "b_pref"), grad=True)
+            # SUMO's clamps on the mean: no harder than emergency braking, no reversing
+            floor = np.maximum(-idm.EMERGENCY_DECEL, -mv / dt)
+            clamped = a < floor
+            np.maximum(a, floor, out=a)
+            dadv[clamped] = 0.0
+            dadg[clamped] = 0.0
+            # Jacobian of (x, v) -> (x + v dt + a h2, v + a dt); d a/d x = -d a/d gap
+            f11 = 1.0 - h2 * dadg
+            f12 = dt + h2 * dadv
+            f21 = -dt * dadg
+            f22 = 1.0 + dt * dadv
+            mx += mv * dt
+            mx += a * h2
+            mv += a * dt
+            np.maximum(mv, 0.0, out=mv)
+            q = sigma * sigma
+            nxx = f11 * f11 * pxx + 2.0 * f11 * f12 * pxv + f12 * f12 * pvv + q * (h2 * h2)
+            nxv = f11 * f21 * pxx + (f11 * f22 + f12 * f21) * pxv + f12 * f22 * pvv + q * (h2 * dt)
+            nvv = f21 * f21 * pxx + 2.0 * f21 * f22 * pxv + f22 * f22 * pvv + q * (dt * dt)
+            # observe the next position: y = x + N(0, r^2)
+            S = nxx + state.const["r2"]
+            innov = _col(obs.s[:, t + 1]) - mx
+            ll = innov * innov / S
+            ll += np.log(S)
+            ll += LOG_2PI
+            ll *= -0.5
+            kx = nxx / S
+            kv = nxv / S
+            mx += kx * innov
+            mv += kv * innov
+            r_over_s = state.const["r2"] / S
+            pxx[...] = nxx * r_over_s
+            pxv[...] = nxv * r_over_s
+            pvv[...] = nvv - kv * nxv
+        return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
+
+    # -- the move -----------------------------------------------------------------------
+    def log_prior_z(self, z: np.ndarray) -> np.ndarray:
+        """Log density of the uniform prior in logit space (Jacobian of the transform),
+        summed over parameters: log s(z) + log(1 - s(z)) per parameter."""
+        return -(np.logaddexp(0.0, -z) + np.logaddexp(0.0, z)).sum(axis=-1)
+
+    def to_z(self, theta: np.ndarray) -> np.ndarray:
+        p = (theta - self._lo) / (self._hi - self._lo)
+        return _logit(np.clip(p, 1e-12, 1 - 1e-12))
+
+    def from_z(self, z: np.ndarray) -> np.ndarray:
+        return self._lo + _expit(z) * (self._hi - self._lo)
+
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
+                   rng: np.random.Generator) -> None:
+        """Liu-West kernel shrinkage in logit space for the (just resampled, equally
+        weighted) particles of ``rows``: z' = a z + (1 - a) mean + sqrt(1 - a^2) L eps,
+        which keeps the set's mean and covariance and never leaves the bounds."""
+        if rows.size == 0:
+            return
+        a = (3.0 * self.shrink - 1.0) / (2.0 * self.shrink)
+        z = self.to_z(state.theta[rows])  # (R, N, P)
+        zbar = z.mean(axis=1, keepdims=True)
+        dz = z - zbar
+        cov = np.einsum("rnp,rnq->rpq", dz, dz) / z.shape[1]
+        cov += 1e-9 * np.eye(z.shape[2])
+        L = np.linalg.cholesky(cov)
+        eps = rng.standard_normal(z.shape)
+        z_new = a * z + (1.0 - a) * zbar + np.sqrt(1.0 - a * a) * np.einsum("rpq,rnq->rnp", L, eps)
+        state.theta[rows] = self.from_z(z_new)

@@ -1,0 +1,81 @@
+"""sumo_pf.carfollowing on real I-80 pairs: simulation, errors, halves, the table."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sumo_pf import carfollowing as cf
+from sumo_pf import idm
+from sumo_pf.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def pairs(shared_data: Path) -> list[cf.Pair]:
+    root = shared_data / "cf_pairs" / "i80_teryzh"
+    return cf.load_pairs(cf.pair_files(root)[:4])
+
+
+def test_pairs_are_metric_and_gap_is_the_recorded_spacing(shared_data, pairs):
+    root = shared_data / "cf_pairs" / "i80_teryzh"
+    raw = pd.read_csv(cf.pair_files(root)[0])
+    p = pairs[0]
+    assert p.dt == pytest.approx(0.1) and p.n == len(raw)
+    assert np.allclose(p.gap, raw["spacing"].to_numpy() * cf.FEET, atol=1e-9)
+    assert 0 < p.v_f.mean() < 40  # m/s, not ft/s
+
+
+def test_vectorised_simulation_equals_one_by_one(pairs):
+    p = pairs[0]
+    params = idm.IDMParams(v_des=np.array([20.0, 30.0, 35.0]), tau=np.array([0.8, 1.2, 1.6]),
+                           d_min=2.0, a_max=np.array([0.8, 1.5, 2.5]), b_pref=2.0)
+    s, v, a = cf.simulate_pair(p, params)
+    assert s.shape == v.shape == a.shape == (3, p.n)
+    for k in range(3):
+        one = idm.IDMParams(**{n: (np.asarray(x).reshape(-1)[k] if np.size(x) > 1 else x)
+                               for n, x in params.to_dict().items()})
+        s1, v1, _ = cf.simulate_pair(p, one)
+        assert np.array_equal(s1[0], s[k]) and np.array_equal(v1[0], v[k])
+    # kinematics: the positions are the ballistic integral of the realised accelerations
+    assert np.allclose(np.diff(s[1]), v[1, :-1] * p.dt + 0.5 * a[1, :-1] * p.dt ** 2)
+
+
+def test_noise_is_reproducible_and_needs_an_rng(pairs):
+    p = pairs[1]
+    a1 = cf.simulate_pair(p, idm.PRESETS["default"], noise=0.5, rng=np.random.default_rng(3))
+    a2 = cf.simulate_pair(p, idm.PRESETS["default"], noise=0.5, rng=np.random.default_rng(3))
+    a0 = cf.simulate_pair(p, idm.PRESETS["default"])
+    assert np.array_equal(a1[0], a2[0]) and not np.array_equal(a1[0], a0[0])
+    with pytest.raises(ValueError):
+        cf.simulate_pair(p, idm.PRESETS["default"], noise=0.5)
+
+
+def test_spacing_error_and_halves(pairs):
+    p = pairs[2]
+    first, second = cf.split_halves(p)
+    assert first.n + second.n == p.n and second.s_f[0] == p.s_f[first.n]
+    rmse, rel = cf.spacing_error(p.gap + 2.0, p.gap)
+    assert rmse == pytest.approx(2.0) and rel == pytest.approx(2.0 / p.gap.mean())
+
+
+def test_calibration_table_ranks_estimators(pairs):
+    est = {"default": lambda h: idm.PRESETS["default"], "nlfit": lambda h: idm.PRESETS["nlfit"]}
+    long = cf.calibration_table(pairs, est, per_driver=True)
+    assert len(long) == 2 * len(pairs) and (long["rmse_m"] > 0).all()
+    table = cf.calibration_table(pairs, est)
+    assert list(table["estimator"]) == ["default", "nlfit"]
+    assert table["rmse_median_m"].to_numpy() == pytest.approx(
+        long.groupby("estimator", sort=False)["rmse_m"].median().to_numpy())
+
+
+def test_bad_pair_file_is_an_input_error(tmp_path):
+    f = tmp_path / "bad.csv"
+    f.write_text("t,x_follower,v_follower,x_leader,v_leader,leader_length\n"
+                 "0.0,1,2,30,2,14\n0.1,1.2,2,30.2,2,14\n0.2,1.4,x,30.4,2,14\n0.3,1.6,2,30.6,2,14\n")
+    with pytest.raises(InputError) as e:
+        cf.read_i80_pair_csv(f)
+    assert e.value.row == 4 and e.value.column == "v_follower"
+    with pytest.raises(InputError):
+        cf.load_pairs(tmp_path / "absent")

@@ -1,0 +1,97 @@
+"""sumo_pf.vtypes / ``sumo-pf export-vtypes``: drivers table -> SUMO IDM vTypes.
+
+Round trip: a driver fitted on a real I-80 pair, exported, loaded into SUMO with ``-a``
+and driven behind the recorded leader reproduces ``carfollowing.simulate_follower``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from lxml import etree
+
+from sumo_pf import carfollowing as cf
+from sumo_pf import cli, fit, idm
+from sumo_pf.commands.fit import driver_rows
+from sumo_pf.errors import InputError
+from sumo_pf.vtypes import export_vtypes, read_drivers
+
+from .test_idm_sumo import run_sumo
+
+
+def _table(rows: list[dict]) -> pd.DataFrame:
+    return pd.DataFrame(rows)
+
+
+def _row(vid, estimable=True, n_obs=100, **p):
+    base = {"vehicle_id": vid, "n_obs": n_obs, "ess": 50.0, "log_evidence": -12.5,
+            "estimable": estimable}
+    for k, v in p.items():
+        base.update({f"{k}_mean": v, f"{k}_std": 0.1, f"{k}_q05": v * 0.9, f"{k}_q95": v * 1.1})
+    return base
+
+
+@pytest.mark.parametrize("dt", [0.1])
+def test_roundtrip_exported_type_in_sumo_matches_numpy(tmp_path, shared_data, dt):
+    pair = cf.load_pairs(cf.pair_files(shared_data / "cf_pairs" / "i80_teryzh")[4:5])[0]
+    first, _ = cf.split_halves(pair)
+    res = fit.fit_driver(first, n_starts=1)
+    drivers = tmp_path / "drivers.csv"
+    driver_rows([first], [res]).to_csv(drivers, index=False, float_format="%.17g")
+    add = tmp_path / "drivers.add.xml"
+    info = export_vtypes(drivers, add, step_length=dt, length=4.5)
+    assert info.type_ids == ("driver_0",)
+    p = res.params
+    L = float(pair.leader_length[0])
+    sumo = run_sumo(tmp_path, dt, add, "driver_0", pair.s_f[0], pair.v_f[0], pair.n,
+                    (pair.s_l, pair.v_l), L, v_cap=p.v_des)
+    s, v, _ = cf.simulate_pair(pair, p)
+    assert np.abs(s[0] - sumo["fs"]).max() < 1e-6
+    assert np.abs(v[0] - sumo["fv"]).max() < 1e-6
+
+
+def test_document_content_skips_and_defaults(tmp_path):
+    csv = tmp_path / "d.csv"
+    _table([_row(7, v_des=25.0, tau=1.1, b_pref=2.1, sigma=0.4, d_min=2.5),
+            _row(8, estimable=False, v_des=20.0),
+            _row(9, n_obs=300, v_des=28.0, tau=0.9, d_min=1.5, b_pref=1.9, sigma=0.2)]).to_csv(
+        csv, index=False)
+    info = export_vtypes(csv, tmp_path / "o.add.xml", weights="n_obs")
+    assert info.type_ids == ("driver_7", "driver_9") and info.skipped == (("8", "not estimable"),)
+    root = etree.parse(str(tmp_path / "o.add.xml")).getroot()
+    v9 = root.find("vType[@id='driver_9']")
+    assert v9.get("carFollowModel") == "IDM" and float(v9.get("tau")) == 0.9
+    assert float(v9.get("accel")) == idm.IDMParams().a_max  # missing a_max -> default
+    assert float(root.find("vType[@id='driver_7']/param[@key='sigma_idm']").get("value")) == 0.4
+    probs = [float(m.get("probability")) for m in root.find("vTypeDistribution")]
+    assert probs == pytest.approx([0.25, 0.75])
+    assert "d.csv" in root[0].text  # the comment names the source
+
+
+@pytest.mark.parametrize("change,column", [
+    ({"tau_mean": float("nan")}, "tau_mean"),
+    ({"b_pref_mean": -1.0}, "b_pref_mean"),
+    ({"estimable": "maybe"}, "estimable"),
+])
+def test_bad_values_name_row_and_column(tmp_path, change, column):
+    rows = [_row(1, v_des=25.0, tau=1.0, b_pref=2.0), _row(2, v_des=25.0, tau=1.0, b_pref=2.0)]
+    rows[1].update(change)
+    csv = tmp_path / "d.csv"
+    _table(rows).to_csv(csv, index=False)
+    out = tmp_path / "o.add.xml"
+    with pytest.raises(InputError) as e:
+        export_vtypes(csv, out)
+    assert e.value.row == 3 and e.value.column == column and not out.exists()
+
+
+def test_missing_columns_and_cli_exit_code(tmp_path, capsys):
+    csv = tmp_path / "d.csv"
+    pd.DataFrame({"vehicle_id": [1], "n_obs": [3]}).to_csv(csv, index=False)
+    with pytest.raises(InputError, match="estimable"):
+        read_drivers(csv)
+    out = tmp_path / "o.add.xml"
+    assert cli.main(["export-vtypes", str(csv), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "d.csv" in err and not out.exists()

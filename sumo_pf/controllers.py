@@ -190,8 +190,10 @@ class ParticleFilterIDM(IDMController):
     name = "idm-pf"
 
     def __init__(self, mode: str = "default", sample: bool = False, n_particles: int = 500,
-                 params: Sequence[str] | None = None, **kw: Any) -> None:
+                 params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
+                 **kw: Any) -> None:
         super().__init__(**kw)
+        self.pf_options = dict(pf_options or {})
         self.mode = mode
         self.sample = bool(sample)
         self.n_particles = int(n_particles)
@@ -206,7 +208,7 @@ class ParticleFilterIDM(IDMController):
 
         f0, f1 = history_tracks.frames
         seed = int(rng.integers(2**31))
-        kw: dict[str, Any] = {}
+        kw: dict[str, Any] = dict(self.pf_options)
         if self.estimated:
             kw["params"] = self.estimated
         est = estimate(history_tracks, window=(f0, f1), window_unit="frame",
@@ -291,7 +293,8 @@ MODELS: dict[str, Callable[..., Any]] = {
     "const-speed": lambda **kw: ConstSpeed(**kw),
     "const-accel": lambda **kw: ConstAccel(**kw),
     "replay": lambda **kw: ReplayModel(**kw),
-    "blackbox": lambda **kw: _dotted("sumo_pf.blackbox:BlackBoxPolicy", {}),
+    "blackbox": lambda **kw: _dotted("sumo_pf.blackbox:BlackBoxPolicy",
+                                     {k: v for k, v in kw.items() if k == "model"}),
 }
 
 

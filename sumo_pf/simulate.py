@@ -154,8 +154,8 @@ def run(scenario: Any, model: str | Any, t0: float | None = None, horizon: float
         raise InputError(f"--others must be replay or idm, not {others!r}")
     tracks: Tracks = scenario.tracks
     dt = float(tracks.dt)
-    sel = choose(tracks, history, horizon, targets, seed, t0=t0, target_ids=target_ids)
     ctrl = make(model, sample=sample, **(model_options or {})) if isinstance(model, str) else model
+    sel = choose(tracks, history, horizon, targets, seed, t0=t0, target_ids=target_ids)
     t_start = _time.perf_counter()
 
     # the model sees the history window only; the evaluation window starts after t0
@@ -292,11 +292,9 @@ def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed:
     err_v = S["v"] - rec["v"]
     length = rec["length"][0]
     width = rec["width"][0]
-    off = np.stack([metrics.offroad(geom, S["x"][k] - 0.5 * length, S["y"][k], width, tol=offroad_tol)
-                    for k in range(1, H + 1)])
+    off = _offroad_steps(geom, S["x"][1:], S["y"][1:], length, width, offroad_tol)
     hard = S["a"][1:] <= hard_brake
-    rec_off = np.stack([metrics.offroad(geom, rec["s"][k] - 0.5 * length, rec["d"][k], width, tol=offroad_tol)
-                        for k in range(1, H + 1)])
+    rec_off = _offroad_steps(geom, rec["s"][1:], rec["d"][1:], length, width, offroad_tol)
     rec_a = np.diff(rec["v"], axis=0) / dt
     eb = metrics.emergency_braking(log_text)
     eb_t = [t for v, t in eb if v in tset]
@@ -336,10 +334,29 @@ def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed:
         "recorded": {"offroad": int(rec_off.sum()), "hard_brakes": int((rec_a <= hard_brake).sum())},
     }
     traj = _trajectories(sel, S, L, rec, err_pos, err_v, dt, accel_cmd if drive else None)
-    fcd = (tmpdir / "fcd.xml").read_bytes() if (tmpdir / "fcd.xml").exists() else None
+    fcd = _strip_generated((tmpdir / "fcd.xml").read_bytes()) if (tmpdir / "fcd.xml").exists() else None
     tmp.cleanup()
     header = _log_header(scenario, sel, ctrl, others)
     return RunResult(metrics=m, trajectories=traj, selection=sel, log=header + log_text, fcd=fcd)
+
+
+def _offroad_steps(geom: metrics.RoadGeometry, x: np.ndarray, y: np.ndarray, length: np.ndarray,
+                   width: np.ndarray, tol: float) -> np.ndarray:
+    """(steps, targets) off-road flags in one vectorised call (x = front bumper)."""
+    shape = x.shape
+    lb = np.broadcast_to(length, shape).ravel()
+    wb = np.broadcast_to(width, shape).ravel()
+    return metrics.offroad(geom, x.ravel() - 0.5 * lb, y.ravel(), wb, tol=tol).reshape(shape)
+
+
+def _strip_generated(xml: bytes) -> bytes:
+    """Drop SUMO's leading "generated on <date>" comment (it also names temporary paths),
+    so the same run gives the same bytes."""
+    start = xml.find(b"<!-- generated on")
+    if start < 0:
+        return xml
+    end = xml.find(b"-->", start)
+    return xml[:start] + xml[end + 3:].lstrip(b"\n")
 
 
 def _preset(name: str) -> IDMParams:

@@ -11,7 +11,8 @@ downstream knows a file format. Conventions (SI units throughout):
   that :mod:`sumo_pf.network` builds (one straight edge along +x whose line is ``y = 0``);
 * ``lane`` is SUMO's lane index: 0 is the RIGHTMOST lane. ``source_lane`` keeps the data's
   own label (NGSIM lane 1 is the leftmost);
-* ``leader_id`` is the vehicle ahead in the same lane at that frame, ``-1`` for none.
+* ``leader_id`` is the vehicle ahead in the same lane at that frame, ``-1`` for none;
+* ``vclass`` is SUMO's vClass name (``passenger``, ``truck``, ``bus``, ``motorcycle``).
 """
 from __future__ import annotations
 

@@ -27,10 +27,16 @@ def _ids(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"vehicle ids must be integers: {text!r}")
 
 
+#: the real NGSIM sample shipped in the repository (tests/fixtures/ngsim, converted).
+BUNDLED_SAMPLE = Path(__file__).resolve().parents[2] / "scenarios" / "i80-sample"
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from ..controllers import MODELS
 
-    p.add_argument("--scenario", required=True, type=Path, help="scenario folder (sumo-pf convert)")
+    p.add_argument("--scenario", type=Path, default=None,
+                   help="scenario folder (sumo-pf convert); default: the bundled real sample "
+                        "scenarios/i80-sample")
     p.add_argument("--model", default="idm-pf",
                    help=f"driver model: {', '.join(MODELS)}, or package.module:Class")
     p.add_argument("--targets", type=_targets, default=20,
@@ -92,6 +98,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{args.out} exists; pass --force to replace it")
     if args.particles < 1:
         raise InputError("--particles must be positive")
+    if args.scenario is None:
+        args.scenario = BUNDLED_SAMPLE
+        if not BUNDLED_SAMPLE.exists():
+            raise InputError("no --scenario given and the bundled sample scenarios/i80-sample "
+                             "is not there (it ships with a source checkout)")
     scenario = Scenario.load(args.scenario)
     options = {"n_particles": args.particles}
     if args.population is not None:

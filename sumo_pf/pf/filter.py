@@ -39,6 +39,21 @@ class FilterResult:
     hist_var: np.ndarray | None = None
 
 
+def _concat(parts: list[FilterResult]) -> FilterResult:
+    w = Weights(0, parts[0].weights.shape[1])
+    w.logw = np.concatenate([p.weights.logw for p in parts])
+    st = State(theta=np.concatenate([p.state.theta for p in parts]),
+               extra={k: np.concatenate([p.state.extra[k] for p in parts]) for k in parts[0].state.extra},
+               const={k: np.concatenate([p.state.const[k] for p in parts]) for k in parts[0].state.const})
+    hist = parts[0].hist_mean is not None
+    return FilterResult(state=st, weights=w,
+                        log_evidence=np.concatenate([p.log_evidence for p in parts]),
+                        n_steps=np.concatenate([p.n_steps for p in parts]),
+                        n_resampled=np.concatenate([p.n_resampled for p in parts]),
+                        hist_mean=np.concatenate([p.hist_mean for p in parts], axis=1) if hist else None,
+                        hist_var=np.concatenate([p.hist_var for p in parts], axis=1) if hist else None)
+
+
 def weighted_moments(theta: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(V, P) weighted mean and variance of particles (V, N, P) with weights (V, N)."""
     mean = np.einsum("vn,vnp->vp", W, theta)
@@ -81,7 +96,7 @@ def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, r
 def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Generator,
         scheme: str = "systematic", ess_threshold: float = 0.5,
         resample_every_step: bool = False, keep_history: bool = False,
-        move: str = "model", n_moves: int = 1) -> FilterResult:
+        move: str = "model", n_moves: int = 1, block: int = 64) -> FilterResult:
     """Filter every vehicle of ``obs`` through all its valid steps.
 
     ``move``: ``"model"`` (the model's own rejuvenation kernel) or ``"mh"`` (see
@@ -89,6 +104,13 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
     ``log_prior_z`` and a deterministic ``loglik``)."""
     if move not in ("model", "mh"):
         raise ValueError(f"move must be 'model' or 'mh', not {move!r}")
+    if obs.n_vehicles > block:
+        # vehicles are independent: filter them in blocks whose arrays stay in cache
+        # (measured ~2-3x faster at 2,000 x 500 than one huge array per operation)
+        parts = [run(model, obs.subset(np.arange(i, min(i + block, obs.n_vehicles))), n_particles,
+                     rng, scheme, ess_threshold, resample_every_step, keep_history, move, n_moves, block)
+                 for i in range(0, obs.n_vehicles, block)]
+        return _concat(parts)
     if n_particles < 2:
         raise ValueError("need at least 2 particles")
     resample = resampling.get(scheme)

@@ -27,6 +27,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .. import idm
+from . import kernels
 from .observations import Observations
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -61,6 +62,13 @@ class State:
 
     def take(self, rows: np.ndarray, idx: np.ndarray) -> None:
         """Replace the particles of vehicles ``rows`` by their particles ``idx`` (R, N)."""
+        if kernels.ENABLED:
+            r = np.ascontiguousarray(rows, dtype=np.int64)
+            i = np.ascontiguousarray(idx, dtype=np.int64)
+            kernels.take_rows(self.theta, r, i)
+            for arr in self.extra.values():
+                kernels.take_rows(arr[:, :, None], r, i)
+            return
         self.theta[rows] = np.take_along_axis(self.theta[rows], idx[:, :, None], axis=1)
         for k, arr in self.extra.items():
             arr[rows] = np.take_along_axis(arr[rows], idx, axis=1)
@@ -175,6 +183,18 @@ class PaperModel:
         return State(theta=theta)
 
     def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
+        eps = rng.standard_normal(state.theta.shape[:2])
+        if kernels.ENABLED:
+            out = np.empty(eps.shape)
+            kernels.paper_step(state.theta, obs.s[:, t], obs.v[:, t], obs.gap[:, t], obs.lead_v[:, t],
+                               obs.s[:, t + 1], obs.step_valid[:, t], eps, obs.dt, PAPER_FIXED["tau"],
+                               PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
+                               self.free_road == "linear", out)
+            return out
+        return self._loglik_numpy(state, obs, t, eps)
+
+    def _loglik_numpy(self, state: State, obs: Observations, t: int, eps: np.ndarray) -> np.ndarray:
+        """The reference implementation of :meth:`loglik` (``eps``: the sampled N(0, 1))."""
         dt = obs.dt
         v_des, sigma = state.theta[..., 0], state.theta[..., 1]
         s, v = _col(obs.s[:, t]), _col(obs.v[:, t])
@@ -186,7 +206,7 @@ class PaperModel:
                                      PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"])
             if self.free_road == "linear":
                 a = np.where(free, v_des - v, a)
-            a += sigma * rng.standard_normal(a.shape)
+            a += sigma * eps
             np.clip(a, -idm.EMERGENCY_DECEL, PAPER_FIXED["a_max"], out=a)
             np.maximum(a, -v / dt, out=a)  # never drive backwards within the step
             x_next = s + v * dt + 0.5 * dt * dt * a
@@ -203,11 +223,18 @@ class PaperModel:
             return
         n = state.theta.shape[1]
         k = int(np.ceil(self.dither_frac * n))
+        dv = rng.choice(np.asarray(self.dither_v), size=(rows.size, k))
+        ds = rng.choice(np.asarray(self.dither_sigma), size=(rows.size, k))
+        if kernels.ENABLED:
+            kernels.paper_dither(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                                 np.ascontiguousarray(ancestor_logw, dtype=float), k, dv, ds,
+                                 float(self.sigma_floor))
+            return
         top = top_k_indices(ancestor_logw, k)  # (R, k)
         th = state.theta[rows]
         sel = np.take_along_axis(th, top[:, :, None], axis=1)
-        sel[..., 0] += rng.choice(np.asarray(self.dither_v), size=top.shape)
-        sel[..., 1] += rng.choice(np.asarray(self.dither_sigma), size=top.shape)
+        sel[..., 0] += dv
+        sel[..., 1] += ds
         np.maximum(sel[..., 1], self.sigma_floor, out=sel[..., 1])
         np.put_along_axis(th, top[:, :, None], sel, axis=1)
         state.theta[rows] = th

@@ -11,6 +11,8 @@ from typing import Callable
 
 import numpy as np
 
+from . import kernels
+
 Scheme = Callable[[np.ndarray, int, np.random.Generator], np.ndarray]
 
 
@@ -20,6 +22,10 @@ def _inverse_cdf(W: np.ndarray, u: np.ndarray) -> np.ndarray:
     Rows are offset by their row number so ONE searchsorted serves all vehicles.
     """
     V, N = W.shape
+    if kernels.ENABLED:
+        out = np.empty(u.shape, dtype=np.int64)
+        kernels.inverse_cdf(np.ascontiguousarray(W, dtype=float), np.ascontiguousarray(u, dtype=float), out)
+        return out
     c = np.cumsum(W, axis=1)
     c /= c[:, -1:]
     off = np.arange(V, dtype=float)[:, None]

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
+
 
 def logsumexp_rows(x: np.ndarray) -> np.ndarray:
     """log(sum(exp(x), axis=-1)) computed stably; -inf for an all -inf row."""
@@ -35,6 +37,10 @@ class Weights:
         A row whose particles ALL get -inf/NaN keeps its old weights and contributes
         -inf to the evidence (the caller reports it); it never turns into NaN weights.
         """
+        if kernels.ENABLED:
+            inc = np.empty(self.logw.shape[0])
+            kernels.weights_add(self.logw, np.ascontiguousarray(loglik, dtype=float), inc)
+            return inc
         ll = np.where(np.isnan(loglik), -np.inf, loglik)
         new = self.logw + ll
         inc = logsumexp_rows(new)
@@ -51,7 +57,20 @@ class Weights:
     @property
     def ess(self) -> np.ndarray:
         """Effective sample size per vehicle, 1/sum(W^2), in [1, N]."""
+        if kernels.ENABLED:
+            out = np.empty(self.logw.shape[0])
+            kernels.ess(self.logw, out)
+            return out
         return 1.0 / np.sum(np.exp(2.0 * (self.logw - logsumexp_rows(self.logw)[:, None])), axis=1)
+
+    def W_rows(self, rows: np.ndarray) -> np.ndarray:
+        """``W[rows]`` without normalising the other rows (the resampling step's need)."""
+        if kernels.ENABLED:
+            out = np.empty((rows.size, self.logw.shape[1]))
+            kernels.normalised(self.logw, np.ascontiguousarray(rows, dtype=np.int64), out)
+            return out
+        w = np.exp(self.logw[rows])
+        return w / w.sum(axis=1, keepdims=True)
 
     def reset(self, rows: np.ndarray) -> None:
         """Uniform weights for ``rows`` (after they were resampled)."""

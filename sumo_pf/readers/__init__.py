@@ -70,9 +70,12 @@ def read(path: str | Path, format: str = "auto", **options: Any) -> Tracks:
 
     ``options`` are passed to the reader: e.g. ``location`` (NGSIM CSV export),
     ``smooth`` (``None``, ``"savgol"``, ``"ema"``), ``time_range`` ((t0, t1) in s),
-    ``direction`` (highD).
+    ``direction`` (highD: 1 or 2), ``recording`` (highD folder: which NN).
     """
     path = Path(path)
+    if path.is_dir() and format in ("auto", "highd") and any(path.glob("*_tracks.csv")):
+        # a highD folder: the reader picks the recording (option ``recording=``)
+        return _module("highd").read(path, fmt="highd", **options)
     _check_file(path)
     fmt = detect(path) if format == "auto" else format
     if fmt not in FORMATS:

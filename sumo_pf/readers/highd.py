@@ -86,6 +86,8 @@ def _markings(rec: pd.DataFrame, raw: pd.DataFrame, key: str, file: Path) -> np.
 def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | str | None = None,
          time_range: tuple[float, float] | None = None, **_: Any) -> Tracks:
     """Read one driving direction (1 = toward -x, 2 = toward +x; default 2) of a recording."""
+    if isinstance(direction, str) and direction.strip() in ("1", "2"):
+        direction = int(direction.strip())
     if direction not in (1, 2):
         raise InputError(f"direction must be 1 or 2, not {direction!r}", column="direction")
     files = recording_files(path, recording)

@@ -70,7 +70,7 @@ _LOCATION_ALIASES = {"us101": "us-101", "us-101": "us-101", "101": "us-101",
                      "lankershim": "lankershim", "peachtree": "peachtree"}
 #: NGSIM's Direction codes in the export
 DIRECTIONS = {1: "eastbound", 2: "northbound", 3: "westbound", 4: "southbound"}
-VCLASS = {1: "motorcycle", 2: "car", 3: "truck"}
+VCLASS = {1: "motorcycle", 2: "passenger", 3: "truck"}
 
 IMPUTED_LENGTH = 4.6  # m, cap of the imputed Coifman-Li vehicle length
 IMPUTED_WIDTH = 1.8  # m
@@ -287,19 +287,35 @@ def _raw_colname(c: Any) -> str:
     return f"{int(c) + 1} ({RAW_COLUMNS[int(c)]})"
 
 
-def _time_keep(time_range: tuple[float, float] | None, frame_col: str,
-               clock: str) -> Callable[[pd.DataFrame], pd.DataFrame]:
-    """Chunk filter on Frame_ID (only sound when Frame_ID is the clock: decided by
-    :func:`_read_with_clock`, which re-reads unfiltered when it is not)."""
-    if time_range is None or clock != "frame":
-        return lambda c: c
-    f0 = math.floor(float(time_range[0]) * 10 + 1e-9)
-    f1 = math.ceil(float(time_range[1]) * 10 - 1e-9)
+class _FrameFilter:
+    """Chunk filter for ``time_range`` on Frame_ID, so a 150 MB file never sits in memory.
 
-    def keep(c: pd.DataFrame) -> pd.DataFrame:
-        f = c[frame_col].to_numpy()
-        return c[(f >= f0 - 1) & (f <= f1 + 1)]  # one frame of slack; exact cut later
-    return keep
+    Filtering on Frame_ID is sound only when Frame_ID is the clock. With ``clock="auto"``
+    the first non-empty chunk decides (is Global_Time - 100 ms x Frame_ID one constant?);
+    if not, nothing is filtered while reading and the range is cut once the clock is known.
+    ``applied`` tells the caller whether rows were dropped on the Frame_ID assumption.
+    """
+
+    def __init__(self, time_range: tuple[float, float] | None, cols: tuple[Any, Any, Any],
+                 clock: str) -> None:
+        self.cols = cols  # (Vehicle_ID, Frame_ID, Global_Time) column keys; no Global_Time: None
+        self.applied = time_range is not None and clock in ("auto", "frame")
+        self.decided = clock == "frame" or cols[2] is None
+        if time_range is not None:
+            self.f0 = math.floor(float(time_range[0]) * 10 + 1e-9) - 1  # one frame of slack;
+            self.f1 = math.ceil(float(time_range[1]) * 10 - 1e-9) + 1   # the exact cut is later
+
+    def __call__(self, c: pd.DataFrame) -> pd.DataFrame:
+        if not self.applied or c.empty:
+            return c
+        vid, frame, gt = self.cols
+        if not self.decided:
+            self.decided = True
+            if _clock_kind(c[vid].to_numpy(), c[frame].to_numpy(), c[gt].to_numpy()) != "frame":
+                self.applied = False
+                return c
+        f = c[frame].to_numpy()
+        return c[(f >= self.f0) & (f <= self.f1)]
 
 
 def _raw_sep(path: Path) -> str:
@@ -311,22 +327,22 @@ def _raw_sep(path: Path) -> str:
     return "," if "," in lines[0] else " "
 
 
-def _read_raw(path: Path, options: dict[str, Any], clock: str) -> pd.DataFrame:
+def _read_raw(path: Path, options: dict[str, Any], clock: str) -> tuple[pd.DataFrame, bool]:
     sep = _raw_sep(path)
     first = _first_lines(_head(path), 1)[0]
     if _field_count(first, sep) != 18:
         raise InputError(f"line has {_field_count(first, sep)} fields, expected the 18 of "
                          "raw NGSIM (no header)", file=path, row=_first_data_line(path))
     cols = list(range(18))
+    time_filter = _FrameFilter(options.get("time_range"), (0, 1, 3), clock)
     df = _read_chunks(path, sep=sep, header=False, n_fields=18, numeric=cols,
-                      text_cols=[], colname=_raw_colname,
-                      keep=_time_keep(options.get("time_range"), 1, clock),
+                      text_cols=[], colname=_raw_colname, keep=time_filter,
                       chunksize=int(options.get("chunksize") or CHUNK_ROWS))
     if df.empty:
-        return df
+        return df, time_filter.applied
     _require_integers(path, df, [0, 1, 10, 13, 14], _raw_colname)
     names = {i: RAW_COLUMNS[i] for i in cols}
-    return df.rename(columns=names)
+    return df.rename(columns=names), time_filter.applied
 
 
 def _head(path: Path) -> str:
@@ -358,7 +374,8 @@ def _csv_header(path: Path, expected: Iterable[str]) -> tuple[list[str], dict[st
     return cols, spelling
 
 
-def _read_csv_export(path: Path, options: dict[str, Any], clock: str) -> tuple[pd.DataFrame, list[str]]:
+def _read_csv_export(path: Path, options: dict[str, Any], clock: str
+                     ) -> tuple[pd.DataFrame, list[str], bool]:
     need = ("Vehicle_ID", "Frame_ID", "Global_Time", "Local_X", "Local_Y", "Global_X",
             "Global_Y", "v_length", "v_Width", "v_Class", "v_Vel", "v_Acc", "Lane_ID",
             "Direction", "Preceding", "Location")
@@ -369,7 +386,8 @@ def _read_csv_export(path: Path, options: dict[str, Any], clock: str) -> tuple[p
     want = _canonical_location(options.get("location"))
     seen: set[str] = set()
     loc_col = sp["Location"]
-    time_keep = _time_keep(options.get("time_range"), sp["Frame_ID"], clock)
+    time_keep = _FrameFilter(options.get("time_range"),
+                             (sp["Vehicle_ID"], sp["Frame_ID"], sp["Global_Time"]), clock)
 
     def keep(c: pd.DataFrame) -> pd.DataFrame:
         loc = c[loc_col].map(_canonical_location)
@@ -393,12 +411,12 @@ def _read_csv_export(path: Path, options: dict[str, Any], clock: str) -> tuple[p
         raise InputError(f"the file holds several locations ({available}); choose one with "
                          "location=", file=path, column=loc_col)
     if df.empty:
-        return df, []
+        return df, [], time_keep.applied
     _require_integers(path, df, [sp[c] for c in ("Vehicle_ID", "Frame_ID", "v_Class",
                                                  "Lane_ID", "Preceding", "Direction")], str)
     df = df.rename(columns={v: k for k, v in sp.items()}).rename(columns={"v_length": "v_Length"})
     df, notes = _select_direction(path, df, options.get("direction"))
-    return df, notes
+    return df, notes, time_keep.applied
 
 
 def _direction_code(value: Any) -> int | None:
@@ -437,7 +455,8 @@ def _read_coifman_li(path: Path, options: dict[str, Any]) -> pd.DataFrame:
     numeric = [sp[c] for c in CL_COLUMNS]
     df = _read_chunks(path, sep=",", header=True, n_fields=len(cols),
                       numeric=numeric, text_cols=[], colname=str,
-                      keep=_time_keep(options.get("time_range"), sp["Frame_ID"], "frame"),
+                      keep=_FrameFilter(options.get("time_range"),
+                                        (sp["Vehicle_ID"], sp["Frame_ID"], None), "frame"),
                       chunksize=int(options.get("chunksize") or CHUNK_ROWS))
     if df.empty:
         return df
@@ -451,19 +470,24 @@ def _offsets(df: pd.DataFrame) -> np.ndarray:
     return df["Global_Time"].to_numpy() - NGSIM_DT_MS * df["Frame_ID"].to_numpy()
 
 
-def _clock_kind(df: pd.DataFrame) -> str:
+def _clock_kind(vid: np.ndarray, frame: np.ndarray, gt: np.ndarray) -> str:
     """``frame``: Global_Time - 100 ms x Frame_ID is one constant, Frame_ID is the clock.
     ``periods``: a few constants, each shared by many vehicles: several recording periods
     in one file (the export's Peachtree rows), Frame_ID is the clock within each.
     ``global_time``: anything else (e.g. Frame_ID renumbered per vehicle)."""
-    off = _offsets(df)
+    off = gt - NGSIM_DT_MS * frame
     vals, inverse, counts = np.unique(off, return_inverse=True, return_counts=True)
     if counts.max() >= 0.999 * len(off):
         return "frame"
-    per_group = pd.Series(df["Vehicle_ID"].to_numpy()).groupby(inverse).nunique()
+    per_group = pd.Series(vid).groupby(inverse).nunique()
     if len(vals) <= 10 and per_group.min() >= 2:
         return "periods"
     return "global_time"
+
+
+def _clock_of(raw: pd.DataFrame) -> str:
+    return _clock_kind(raw["Vehicle_ID"].to_numpy(), raw["Frame_ID"].to_numpy(),
+                       raw["Global_Time"].to_numpy())
 
 
 def _period_frames(df: pd.DataFrame) -> tuple[np.ndarray, int, int]:
@@ -711,7 +735,7 @@ def _normalise(path: Path, fmt: str, raw: pd.DataFrame, options: dict[str, Any],
         df["length"] = raw["v_Length"].to_numpy() * FT
         df["width"] = raw["v_Width"].to_numpy() * FT
         cls = raw["v_Class"].to_numpy().astype(np.int64)
-        df["vclass"] = pd.Series(cls).map(VCLASS).fillna("car").to_numpy()
+        df["vclass"] = pd.Series(cls).map(VCLASS).fillna("passenger").to_numpy()
         odd = int((~np.isin(cls, list(VCLASS))).sum())
         if odd:
             notes.append(f"{odd} row(s) with an unknown v_Class were taken as cars")
@@ -719,7 +743,7 @@ def _normalise(path: Path, fmt: str, raw: pd.DataFrame, options: dict[str, Any],
         df["d"] = 0.0
         df["length"] = IMPUTED_LENGTH
         df["width"] = IMPUTED_WIDTH
-        df["vclass"] = "car"
+        df["vclass"] = "passenger"
     # ---- the clock
     dt = NGSIM_DT_MS / 1000.0
     if clock == "frame":
@@ -735,6 +759,9 @@ def _normalise(path: Path, fmt: str, raw: pd.DataFrame, options: dict[str, Any],
         dt = step / 1000.0
         notes.append(f"Frame_ID is not a shared clock in this file (Global_Time - 100 ms x "
                      f"Frame_ID varies); Global_Time was used, dt = {dt:g} s")
+    # ---- validation of the values as read, before anything is derived from them
+    validate(df.assign(vehicle_id=df["_src"], source_id=df["_src"], time=df["frame"] * dt),
+             path, rows=df["_row"].to_numpy(), source_columns=_source_names(fmt))
     src_sorted = df.sort_values(["_src", "frame"], kind="stable")
     steps = np.diff(src_sorted["frame"].to_numpy())[
         (np.diff(src_sorted["_src"].to_numpy()) == 0)]
@@ -747,15 +774,12 @@ def _normalise(path: Path, fmt: str, raw: pd.DataFrame, options: dict[str, Any],
         notes.append(f"each vehicle was sampled every {k} frames with its own phase; positions, "
                      f"speeds and accelerations were linearly interpolated onto one shared "
                      f"{dt:g} s grid (discrete columns from the nearer sample)")
-    # ---- validation of the values as read (before any derived change)
-    cols = _source_names(fmt)
-    df, split_notes = _split_reused_ids(df, max(1, int(round(float(options.get("max_gap_s") or 1.0) / dt))))
+    max_gap = max(1, int(round(float(options.get("max_gap_s") or 1.0) / dt)))
+    df, split_notes = _split_reused_ids(df, max_gap)
     notes += split_notes
     df["time"] = df["frame"] * dt
     df["source_id"] = df["_src"]
-    df["lane"] = 0
     df["leader_id"] = NO_LEADER
-    validate(df, path, rows=df["_row"].to_numpy(), source_columns=cols)
     tr = options.get("time_range")
     if tr is not None:
         t = df["time"].to_numpy()
@@ -851,16 +875,17 @@ def read(path: Path, fmt: str = "ngsim", **options: Any) -> Tracks:
     if fmt not in ("ngsim", "ngsim-csv"):
         raise InputError(f"the NGSIM reader does not read format {fmt!r}", file=path)
     forced = opts.get("clock", "auto")
-    clock = "frame" if forced in ("auto", "frame") else "global_time"
-    if fmt == "ngsim":
-        raw = _read_raw(path, opts, clock)
-    else:
-        raw, notes = _read_csv_export(path, opts, clock)
+
+    def load(clock: str) -> tuple[pd.DataFrame, list[str], bool]:
+        if fmt == "ngsim":
+            return _with_notes(_read_raw(path, opts, clock))
+        return _read_csv_export(path, opts, clock)
+
+    raw, notes, filtered = load(forced)
+    clock = forced if forced != "auto" else (_clock_of(raw) if not raw.empty else "frame")
+    if filtered and clock != "frame":  # rows were cut on Frame_ID, which is not the clock
+        raw, notes, _ = load(clock)
     _nonempty(raw, path)
-    if forced == "auto" and _clock_kind(raw) != "frame":
-        clock = _clock_kind(raw)
-        if opts.get("time_range") is not None:  # the Frame_ID filter was not sound: re-read
-            raw = _read_raw(path, opts, clock) if fmt == "ngsim" else _read_csv_export(path, opts, clock)[0]
     if fmt == "ngsim-csv":
         stated = str(raw["Location"].iloc[0])
         if "Direction" in raw and raw["Direction"].nunique() == 1:
@@ -869,6 +894,10 @@ def read(path: Path, fmt: str = "ngsim", **options: Any) -> Tracks:
     given = _canonical_location(opts.get("location"))
     location, how = _detect_location(raw, given, None)
     return _normalise(path, fmt, raw, opts, location, how, clock, notes)
+
+
+def _with_notes(result: tuple[pd.DataFrame, bool]) -> tuple[pd.DataFrame, list[str], bool]:
+    return result[0], [], result[1]
 
 
 def _nonempty(raw: pd.DataFrame, path: Path) -> None:

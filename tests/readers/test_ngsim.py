@@ -84,8 +84,7 @@ def _assert_lane_mapping(tracks, freeway: bool = True) -> None:
 
 
 # ------------------------------------------------------------------ Coifman & Li
-@pytest.mark.parametrize("name", ["cl"])
-def test_coifman_li_units_lanes_leaders(where, name):
+def test_coifman_li_units_lanes_leaders(where):
     path = where / (CL_REAL if where.name == "data" else CL_FIX)
     assert detect(path) == "ngsim-coifman-li"
     tracks = read(path)
@@ -153,7 +152,7 @@ def test_raw_units_on_own_clock(where):
         assert r["width"] == pytest.approx(float(f[9]) * 0.3048)
         assert r["v"] == pytest.approx(float(f[11]) * 0.3048)
         assert r["a"] == pytest.approx(float(f[12]) * 0.3048)
-        assert r["vclass"] == {"1": "motorcycle", "2": "car", "3": "truck"}[f[10]]
+        assert r["vclass"] == {"1": "motorcycle", "2": "passenger", "3": "truck"}[f[10]]
         assert r["source_lane"] == int(f[13])
 
 
@@ -286,7 +285,7 @@ def test_dot_location_selection(fixtures, tmp_path):
         read(p, location="lankershim", direction=2)
     t = read(p, location="Peachtree", direction=2)
     assert t.meta.location == "peachtree"
-    assert len(t.df) == len(read(fixtures / DOT_FIX, direction=2).df) - 0 or True
+    assert len(t.df) < len(read(fixtures / DOT_FIX, direction=2).df)  # us-101 rows left out
     with pytest.raises(InputError, match="us-101"):
         read(fixtures / DOT_FIX, location="us-101")
 
@@ -438,3 +437,28 @@ def test_bad_header_and_blank_lines(fixtures, tmp_path):
     r.write_text("Vehicle_ID,Frame_ID,Local_Y\n1,2,3\n")
     with pytest.raises(InputError, match="lacks column"):
         read(r, format="ngsim-coifman-li")
+
+
+def test_time_range_on_global_time_clock(fixtures):
+    """Frame_ID is not the clock here: the reader must not filter on it while reading."""
+    path = fixtures / RAW_FIX
+    full = read(path).df
+    part = read(path, time_range=(2.0, 4.0), chunksize=50).df  # first chunk decides the clock
+    assert part["time"].min() >= 2.0 and part["time"].max() <= 4.0
+    sub = full[(full["time"] >= 2.0) & (full["time"] <= 4.0)]
+    sub = sub[sub.groupby("vehicle_id")["frame"].transform("size") >= 2]
+    cols = ["vehicle_id", "frame", "s", "d", "v", "lane"]
+    pd.testing.assert_frame_equal(part[cols].reset_index(drop=True),
+                                  sub[cols].reset_index(drop=True))
+
+
+def test_location_option_overrides_coordinates_and_bad_options(fixtures):
+    t = read(fixtures / RAW_FIX, location="US-101")
+    assert t.meta.location == "us-101"
+    kinds = {l.source_lane: l.kind for l in t.road.lanes}
+    assert kinds[6] == "aux" and kinds[7] == "ramp" and kinds[5] == "main"
+    assert any("location= option" in n for n in t.meta.notes)
+    with pytest.raises(InputError, match="unknown option"):
+        read(fixtures / RAW_FIX, colour="red")
+    with pytest.raises(InputError, match="time_range"):
+        read(fixtures / RAW_FIX, time_range=(5.0, 1.0))

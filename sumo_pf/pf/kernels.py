@@ -1,0 +1,386 @@
+"""Fused numba kernels for the filter's hot loop, with the numpy code as the fallback.
+
+Why: one step of the default model is ~60 numpy passes over (V, N) arrays, each a trip
+through memory; fused per particle it is one pass in registers (measured ~10x). Every
+kernel here reproduces the numpy code of :mod:`sumo_pf.pf.model`, :mod:`.weights` and
+:mod:`.resampling` operation by operation (same order of floating-point operations where
+it matters; tests check agreement to 1e-12 on the same inputs). Kernels never draw random
+numbers: the caller draws them from its numpy Generator and passes the arrays in, so the
+same seed gives the same numbers whichever path runs.
+
+``ENABLED`` says whether the numba path is used: numba importable and the environment
+variable ``SUMO_PF_NUMBA`` not ``0``. :func:`use_numba` switches it (tests, benchmarks).
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from typing import Iterator
+
+import numpy as np
+
+try:  # numba is optional: without it every caller takes its numpy path
+    from numba import njit
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):  # type: ignore[no-redef]
+        def wrap(f):
+            return f
+        return wrap(args[0]) if args and callable(args[0]) else wrap
+
+ENABLED: bool = HAVE_NUMBA and os.environ.get("SUMO_PF_NUMBA", "1") != "0"
+
+EPS = 0.001  # idm.NUMERICAL_EPS
+FREE_GAP = 1e6  # idm.FREE_ROAD_GAP
+EMERGENCY = 9.0  # idm.EMERGENCY_DECEL
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def path() -> str:
+    """Which implementation runs now: ``"numba"`` or ``"numpy"``."""
+    return "numba" if ENABLED else "numpy"
+
+
+@contextlib.contextmanager
+def use_numba(flag: bool) -> Iterator[None]:
+    """Temporarily force the numba (if available) or the numpy path."""
+    global ENABLED
+    old = ENABLED
+    ENABLED = bool(flag) and HAVE_NUMBA
+    try:
+        yield
+    finally:
+        ENABLED = old
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _max(a: float, b: float) -> float:
+    """np.maximum for scalars: NaN wins."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _min(a: float, b: float) -> float:
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a <= b else b
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _pget(theta, i, j, col, fixed, k):  # type: ignore[no-untyped-def]
+    c = col[k]
+    return theta[i, j, c] if c >= 0 else fixed[k]
+
+
+# --------------------------------------------------------------------------- models
+@njit(cache=True, fastmath=False)
+def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, lead_v,
+                s_next, valid, dt, out):  # type: ignore[no-untyped-def]
+    """One EKF step of KalmanIDMModel.loglik for all particles; updates the latent state
+    in place and writes the log-likelihoods to ``out``. ``col[k]`` is the theta column of
+    parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
+    V, N = mx.shape
+    h2 = 0.5 * dt * dt
+    for i in range(V):
+        fr = free[i]
+        lb = lead_back[i]
+        vl = lead_v[i]
+        rr = r2[i]
+        sn = s_next[i]
+        ok = valid[i]
+        for j in range(N):
+            v_des = _max(EPS, _pget(theta, i, j, col, fixed, 0))
+            tau = _pget(theta, i, j, col, fixed, 1)
+            d_min = _pget(theta, i, j, col, fixed, 2)
+            a_max = _pget(theta, i, j, col, fixed, 3)
+            b_pref = _pget(theta, i, j, col, fixed, 4)
+            sigma = _pget(theta, i, j, col, fixed, 5)
+            x = mx[i, j]
+            v = mv[i, j]
+            inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
+            v_pred = v_des if fr else vl
+            dv = v - v_pred
+            dyn = dv * inv_2sab
+            dyn += tau
+            dyn *= v
+            pos = 1.0 if dyn > 0.0 else 0.0
+            dyn = _max(dyn, 0.0)
+            s_star = dyn + (0.0 if fr else d_min)
+            g = FREE_GAP if fr else lb - x
+            g = _max(g, EPS)
+            ratio = s_star / g
+            rv = v / v_des
+            rv2 = rv * rv
+            acc = rv2 * rv2
+            acc += ratio * ratio
+            acc = 1.0 - acc
+            acc *= a_max
+            ds = (v + dv) * inv_2sab
+            ds += tau
+            ds *= pos
+            two_r_over_g = 2.0 * ratio / g
+            dadv = rv2 * rv * (-4.0) / v_des
+            dadv -= two_r_over_g * ds
+            dadv *= a_max
+            dadg = two_r_over_g * ratio
+            dadg *= a_max
+            dadg *= 0.0 if fr else 1.0
+            floor = _max(-EMERGENCY, -v / dt)
+            if acc < floor:
+                dadv = 0.0
+                dadg = 0.0
+            acc = _max(acc, floor)
+            f11 = 1.0 - h2 * dadg
+            f12 = dt + h2 * dadv
+            f21 = -dt * dadg
+            f22 = 1.0 + dt * dadv
+            x += v * dt
+            x += acc * h2
+            v += acc * dt
+            v = _max(v, 0.0)
+            q = sigma * sigma
+            a11 = pxx[i, j]
+            a12 = pxv[i, j]
+            a22 = pvv[i, j]
+            nxx = f11 * f11 * a11 + 2.0 * f11 * f12 * a12 + f12 * f12 * a22 + q * (h2 * h2)
+            nxv = f11 * f21 * a11 + (f11 * f22 + f12 * f21) * a12 + f12 * f22 * a22 + q * (h2 * dt)
+            nvv = f21 * f21 * a11 + 2.0 * f21 * f22 * a12 + f22 * f22 * a22 + q * (dt * dt)
+            S = nxx + rr
+            innov = sn - x
+            ll = innov * innov / S
+            ll += math.log(S)
+            ll += LOG_2PI
+            ll *= -0.5
+            kx = nxx / S
+            kv = nxv / S
+            mx[i, j] = x + kx * innov
+            mv[i, j] = v + kv * innov
+            r_over_s = rr / S
+            pxx[i, j] = nxx * r_over_s
+            pxv[i, j] = nxv * r_over_s
+            pvv[i, j] = nvv - kv * nxv
+            out[i, j] = ll if ok else 0.0
+
+
+@njit(cache=True, fastmath=False)
+def paper_step(theta, s, v, gap, lead_v, s_next, valid, eps, dt, tau, d_min, a_max, b_pref,
+               linear, out):  # type: ignore[no-untyped-def]
+    """PaperModel.loglik for all particles (theta = v_des, sigma; ``eps`` the sampled
+    standard normals of the acceleration noise)."""
+    V, N = eps.shape
+    inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
+    half_dt2 = 0.5 * dt * dt
+    dt2 = dt * dt
+    for i in range(V):
+        fr = not math.isfinite(gap[i])
+        vi = v[i]
+        base = s[i] + vi * dt
+        g = _max(FREE_GAP if fr else gap[i], EPS)
+        vl = lead_v[i]
+        sn = s_next[i]
+        ok = valid[i]
+        back = -vi / dt
+        for j in range(N):
+            vd_raw = theta[i, j, 0]
+            sigma = theta[i, j, 1]
+            v_des = _max(EPS, vd_raw)
+            v_pred = v_des if fr else vl
+            dyn = (vi - v_pred) * inv_2sab
+            dyn += tau
+            dyn *= vi
+            dyn = _max(dyn, 0.0)
+            s_star = dyn + (0.0 if fr else d_min)
+            ratio = s_star / g
+            rv = vi / v_des
+            rv2 = rv * rv
+            acc = rv2 * rv2
+            acc += ratio * ratio
+            acc = (1.0 - acc) * a_max
+            if linear and fr:
+                acc = vd_raw - vi
+            acc += sigma * eps[i, j]
+            acc = _min(_max(acc, -EMERGENCY), a_max)
+            acc = _max(acc, back)
+            x_next = base + half_dt2 * acc
+            sd = sigma * dt2
+            z = (sn - x_next) / sd
+            ll = -0.5 * z * z - math.log(sd) - 0.5 * LOG_2PI
+            out[i, j] = ll if ok else 0.0
+
+
+# --------------------------------------------------------------------------- weights
+@njit(cache=True, fastmath=False)
+def weights_add(logw, loglik, inc):  # type: ignore[no-untyped-def]
+    """Weights.add: multiply by exp(loglik), renormalise rows, write the log increments."""
+    V, N = logw.shape
+    new = np.empty(N)
+    for i in range(V):
+        m = -np.inf
+        for j in range(N):
+            ll = loglik[i, j]
+            if ll != ll:
+                ll = -np.inf
+            x = logw[i, j] + ll
+            new[j] = x
+            if x > m or x != x:
+                m = x
+        ms = m if math.isfinite(m) else 0.0
+        tot = 0.0
+        for j in range(N):
+            tot += math.exp(new[j] - ms)
+        out = math.log(tot) + ms if tot > 0.0 else -np.inf
+        inc[i] = out
+        if math.isfinite(out):
+            for j in range(N):
+                logw[i, j] = new[j] - out
+
+
+@njit(cache=True, fastmath=False)
+def ess(logw, out):  # type: ignore[no-untyped-def]
+    """Weights.ess per row."""
+    V, N = logw.shape
+    for i in range(V):
+        m = -np.inf
+        for j in range(N):
+            if logw[i, j] > m:
+                m = logw[i, j]
+        ms = m if math.isfinite(m) else 0.0
+        tot = 0.0
+        for j in range(N):
+            tot += math.exp(logw[i, j] - ms)
+        lse = math.log(tot) + ms
+        s2 = 0.0
+        for j in range(N):
+            s2 += math.exp(2.0 * (logw[i, j] - lse))
+        out[i] = 1.0 / s2
+
+
+@njit(cache=True, fastmath=False)
+def normalised(logw, rows, out):  # type: ignore[no-untyped-def]
+    """Weights.W for ``rows`` only: exp(logw) / row sum."""
+    N = logw.shape[1]
+    for r in range(rows.size):
+        i = rows[r]
+        tot = 0.0
+        for j in range(N):
+            e = math.exp(logw[i, j])
+            out[r, j] = e
+            tot += e
+        for j in range(N):
+            out[r, j] /= tot
+
+
+# --------------------------------------------------------------------------- resampling
+@njit(cache=True, fastmath=False)
+def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
+    """resampling._inverse_cdf with the same row-offset arithmetic (so the same indices),
+    but a binary search within each row instead of one over all rows."""
+    V, N = W.shape
+    M = u.shape[1]
+    c = np.empty(N)
+    for i in range(V):
+        acc = 0.0
+        for j in range(N):
+            acc += W[i, j]
+            c[j] = acc
+        last = c[N - 1]
+        off = float(i)
+        for j in range(N):
+            c[j] = c[j] / last + off
+        for k in range(M):
+            q = u[i, k] + off
+            lo, hi = 0, N
+            while lo < hi:  # first index with c > q (side="right")
+                mid = (lo + hi) >> 1
+                if c[mid] <= q:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            out[i, k] = min(lo, N - 1)
+
+
+@njit(cache=True, fastmath=False)
+def take_rows(arr, rows, idx):  # type: ignore[no-untyped-def]
+    """arr[rows] = take_along_axis(arr[rows], idx, axis=1) for (V, N) or (V, N, P) arrays
+    (given as (V, N, P); P = 1 for 2-d)."""
+    N = arr.shape[1]
+    P = arr.shape[2]
+    tmp = np.empty((idx.shape[1], P))
+    for r in range(rows.size):
+        i = rows[r]
+        for k in range(idx.shape[1]):
+            for p in range(P):
+                tmp[k, p] = arr[i, idx[r, k], p]
+        for k in range(idx.shape[1]):
+            for p in range(P):
+                arr[i, k, p] = tmp[k, p]
+
+
+# --------------------------------------------------------------------------- moves
+@njit(cache=True, fastmath=False)
+def paper_dither(theta, rows, anc_logw, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
+    """PaperModel.rejuvenate: the top ``k`` particles of each row by ancestor weight (stable
+    ties) get the offsets ``dv``/``dsig`` (R, k), sigma floored."""
+    for r in range(rows.size):
+        i = rows[r]
+        order = np.argsort(-anc_logw[r], kind="mergesort")
+        for m in range(k):
+            j = order[m]
+            theta[i, j, 0] = theta[i, j, 0] + dv[r, m]
+            theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
+
+
+@njit(cache=True, fastmath=False)
+def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
+    """KalmanIDMModel.rejuvenate (Liu-West in logit space) for ``rows``; ``eps`` (R, N, P)."""
+    N = theta.shape[1]
+    P = theta.shape[2]
+    z = np.empty((N, P))
+    zbar = np.empty(P)
+    cov = np.empty((P, P))
+    L = np.zeros((P, P))
+    b = math.sqrt(1.0 - a * a)
+    for r in range(rows.size):
+        i = rows[r]
+        for p in range(P):
+            zbar[p] = 0.0
+        for j in range(N):
+            for p in range(P):
+                q = (theta[i, j, p] - lo[p]) / (hi[p] - lo[p])
+                q = _min(_max(q, 1e-12), 1.0 - 1e-12)
+                zz = math.log(q) - math.log1p(-q)
+                z[j, p] = zz
+                zbar[p] += zz
+        for p in range(P):
+            zbar[p] /= N
+        for p in range(P):
+            for s in range(P):
+                acc = 0.0
+                for j in range(N):
+                    acc += (z[j, p] - zbar[p]) * (z[j, s] - zbar[s])
+                cov[p, s] = acc / N + (1e-9 if p == s else 0.0)
+        for p in range(P):  # Cholesky, lower
+            for s in range(p + 1):
+                acc = cov[p, s]
+                for m in range(s):
+                    acc -= L[p, m] * L[s, m]
+                if p == s:
+                    L[p, p] = math.sqrt(acc) if acc > 0.0 else np.nan
+                else:
+                    L[p, s] = acc / L[s, s]
+        for j in range(N):
+            for p in range(P):
+                le = 0.0
+                for s in range(p + 1):
+                    le += L[p, s] * eps[r, j, s]
+                zn = a * z[j, p] + (1.0 - a) * zbar[p] + b * le
+                theta[i, j, p] = lo[p] + 0.5 * (1.0 + math.tanh(0.5 * zn)) * (hi[p] - lo[p])

@@ -1,0 +1,26 @@
+"""Log-space weights never underflow and never turn into NaN."""
+from __future__ import annotations
+
+import numpy as np
+
+from sumo_pf.pf.weights import Weights
+
+
+def test_extreme_likelihoods_give_finite_ess() -> None:
+    w = Weights(2, 4)
+    # log-likelihoods of ~1e-4000 (exp() would be 0): the paper's weights underflowed here
+    w.add(np.array([[-9000.0, -9001.0, -9002.0, -9500.0], [-1e6, -1e6, -1e6, -1e6]]))
+    assert np.isfinite(w.ess).all()
+    assert np.allclose(w.W.sum(axis=1), 1.0)
+    e = np.exp([0.0, -1.0, -2.0])
+    expect = e.sum() ** 2 / (e ** 2).sum()
+    assert abs(w.ess[0] - expect) < 1e-6 and abs(w.ess[1] - 4.0) < 1e-9
+
+
+def test_all_impossible_row_keeps_weights() -> None:
+    w = Weights(2, 3)
+    w.add(np.array([[0.0, -1.0, -2.0], [0.0, 0.0, 0.0]]))
+    before = w.logw.copy()
+    inc = w.add(np.array([[-np.inf, np.nan, -np.inf], [0.0, 0.0, 0.0]]))
+    assert inc[0] == -np.inf and np.isfinite(inc[1])
+    assert np.array_equal(w.logw[0], before[0]) and np.isfinite(w.logw).all()

@@ -103,7 +103,7 @@ class BenchResult:
 def unit_seed(seed: int, dataset: str, index: int) -> int:
     """A per-unit seed that depends on the declared seed, the dataset and the index only."""
     h = hashlib.sha256(f"{seed}:{dataset}:{index}".encode()).digest()
-    return int.from_bytes(h[:4], "little")
+    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF  # SUMO takes a signed 32-bit seed
 
 
 # --------------------------------------------------------------------------- convert
@@ -238,6 +238,15 @@ def run_unit(unit: Unit) -> dict[str, Any]:
                 for d in info["drivers"]:
                     estimates.append({"dataset": unit.dataset, "scenario": unit.index,
                                       "model": model, **d})
+            elif others == "replay" and isinstance(info, dict) and info.get("not_estimable") is not None:
+                # the particle-filter models report each driver's chosen (posterior mean)
+                # parameters under "params"; fall-back drivers are no estimate, left out
+                skip = {str(v) for v in info["not_estimable"]}
+                for vid, p in (info.get("params") or {}).items():
+                    if vid not in skip:
+                        estimates.append({"dataset": unit.dataset, "scenario": unit.index,
+                                          "model": model, "vehicle_id": int(vid),
+                                          **{f"{k}_mean": v for k, v in p.items()}})
             if others == "replay" and isinstance(info, dict) and info.get("convergence"):
                 estimates.append({"dataset": unit.dataset, "scenario": unit.index, "model": model,
                                   "convergence": info["convergence"]})
@@ -350,8 +359,8 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
     t = time.perf_counter()
     results = execute(units, workers=workers, dask=dask, progress=progress)
     timings["simulate_wall"] = time.perf_counter() - t
-    timings["estimate_cpu"] = sum(r["timing"]["estimate"] for r in results)
-    timings["simulate_cpu"] = sum(r["timing"]["simulate"] for r in results)
+    timings["estimate_in_workers"] = sum(r["timing"]["estimate"] for r in results)
+    timings["simulate_in_workers"] = sum(r["timing"]["simulate"] for r in results)
     res = BenchResult(units=units, rows=[row for r in results for row in r["rows"]],
                       curves=[c for r in results for c in r["curves"]],
                       estimates=[e for r in results for e in r["estimates"]],

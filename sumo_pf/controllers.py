@@ -177,6 +177,19 @@ def _fallback_params() -> tuple[IDMParams, str]:
         return PRESETS["default"], "default"
 
 
+#: What ``idm-pf`` estimates for prediction, and what it fixes. A 3 s history almost never
+#: identifies a_max and b_pref (the filter reports them as not identified), so they are fixed
+#: at Treiber and Kesting's textbook values (1.0 and 1.5 m/s^2); v_des gets a prior relative
+#: to the driver's observed speed (-2..+8 m/s) because most drivers never drive freely in
+#: 3 s. Chosen on the I-80 development data, never on the US-101 evaluation scenes.
+RUN_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "sigma")
+RUN_PF_OPTIONS: dict[str, Any] = {
+    "v_des_prior": (-2.0, 8.0),
+    "fixed_values": {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_max": 1.0, "b_pref": 1.5,
+                     "sigma": 0.5},
+}
+
+
 class ParticleFilterIDM(IDMController):
     """``idm-pf`` / ``idm-pf-paper``: each target's IDM parameters from the particle filter
     run on the history window only. Posterior mean by default; ``sample=True`` draws one
@@ -193,7 +206,10 @@ class ParticleFilterIDM(IDMController):
                  params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
                  **kw: Any) -> None:
         super().__init__(**kw)
-        self.pf_options = dict(pf_options or {})
+        if mode == "default" and params is None and pf_options is None:
+            params, pf_options = RUN_PARAMS, RUN_PF_OPTIONS
+        self.pf_options = {k: (dict(v) if isinstance(v, dict) else v)
+                           for k, v in (pf_options or {}).items()}
         self.mode = mode
         self.sample = bool(sample)
         self.n_particles = int(n_particles)
@@ -212,7 +228,7 @@ class ParticleFilterIDM(IDMController):
         if self.estimated:
             kw["params"] = self.estimated
         est = estimate(history_tracks, window=(f0, f1), window_unit="frame",
-                       vehicles=[int(v) for v in self.ids],
+                       vehicles=[int(v) for v in self.ids], keep_history=True,
                        mode=self.mode, n_particles=self.n_particles, seed=seed, **kw)
         self.estimates = est
         drivers = est.drivers.set_index("vehicle_id")
@@ -243,7 +259,18 @@ class ParticleFilterIDM(IDMController):
                      "not_estimable": fell_back, "fallback": fb_name,
                      "not_identified": not_identified,
                      "params": {str(v): {k: float(x) for k, x in p.to_dict().items()}
-                                for v, p in zip(self.ids.tolist(), chosen)}}
+                                for v, p in zip(self.ids.tolist(), chosen)},
+                     "convergence": _convergence(est.history)}
+
+
+def _convergence(history: Any) -> dict[str, list[float]]:
+    """Per filter iteration, the RMS distance of the particle set from its final mean,
+    averaged over drivers (the paper's Fig. 3), one list per estimated parameter."""
+    if history is None or len(history) == 0:
+        return {}
+    g = history.groupby("step", sort=True)
+    return {c[:-4]: [float(x) for x in g[c].mean().to_numpy()]
+            for c in history.columns if c.endswith("_rms")}
 
 
 class KeywordPolicy(Base):

@@ -1,7 +1,8 @@
 """Tracks window -> one row of IDM parameter estimates per driver (the drivers table).
 
 Modes: ``paper`` (the seed paper's filter: theta = v_des, sigma) and ``default``
-(Rao-Blackwellised stochastic IDM with measurement noise and MH resample-move; see
+(Rao-Blackwellised stochastic IDM with measurement noise, Liu-West moves by default or the
+MH resample-move with ``move="mh"``; see
 :mod:`sumo_pf.pf.model` and :mod:`sumo_pf.pf.filter`).
 
 Identification, per driver and parameter P (column ``P_identified``):
@@ -100,11 +101,14 @@ def make_model(mode: str, params: Sequence[str] | None = None, **options: Any) -
     if mode == "paper":
         if params is not None and set(params) != {"v_des", "sigma"}:
             raise InputError("paper mode estimates exactly v_des and sigma; drop --params")
-        return pf_model.PaperModel(**options)
+        try:
+            return pf_model.PaperModel(**options)
+        except (ValueError, TypeError) as exc:  # e.g. an option only the default mode has
+            raise InputError(f"paper mode: {exc}") from None
     if mode == "default":
         try:
             return pf_model.KalmanIDMModel(params=tuple(params or pf_model.ALL_PARAMS), **options)
-        except ValueError as exc:
+        except (ValueError, TypeError) as exc:  # bad value or unknown option name
             raise InputError(str(exc)) from None
     raise InputError(f"unknown mode {mode!r}; known: {', '.join(MODES)}")
 
@@ -140,7 +144,9 @@ def estimate(tracks: Tracks, window: tuple[float, float] | None = None, vehicles
 
     ``window`` is (start, end) in seconds relative to the first frame of ``tracks``
     (``window_unit="frame"``: absolute frames), inclusive; None = all the data.
-    ``options`` go to the model (e.g. ``meas_std=0.2``, ``free_road="linear"``).
+    ``options`` go to :func:`estimate_observations` (``move``, ``n_moves``) and the model
+    (e.g. ``meas_std=0.2``, ``v_des_prior=(-2.0, 8.0)``, ``bounds={...}``,
+    ``free_road="linear"``).
     """
     if window is None:
         fa, fb = tracks.frames
@@ -153,10 +159,15 @@ def estimate(tracks: Tracks, window: tuple[float, float] | None = None, vehicles
 
 def estimate_observations(obs: Observations, mode: str = "default", params: Sequence[str] | None = None,
                           n_particles: int = 500, seed: int = 0, keep_particles: bool = False,
-                          keep_history: bool = False, n_moves: int | None = None,
-                          **options: Any) -> DriverEstimates:
+                          keep_history: bool = False, move: str = "model",
+                          n_moves: int | None = None, **options: Any) -> DriverEstimates:
     """:func:`estimate` on prepared observations (e.g. car-following pairs via
-    :func:`sumo_pf.pf.observations.from_arrays`)."""
+    :func:`sumo_pf.pf.observations.from_arrays`). Default mode: ``move="model"`` is the
+    Liu-West shrinkage (cheap, online), ``move="mh"`` the Metropolis resample-move with
+    ``n_moves`` (default :data:`DEFAULT_MOVES`) moves per resampling (~10x slower, better
+    calibrated intervals)."""
+    if move not in ("model", "mh"):
+        raise InputError(f"move must be 'model' or 'mh', not {move!r}")
     if n_particles < 2:
         raise InputError(f"--particles must be at least 2, got {n_particles}")
     mdl = make_model(mode, params, **options)
@@ -166,12 +177,12 @@ def estimate_observations(obs: Observations, mode: str = "default", params: Sequ
                             resample_every_step=True, keep_history=keep_history, move="model")
     else:
         res = pf_filter.run(mdl, obs, n_particles, rng, scheme="systematic", ess_threshold=0.5,
-                            keep_history=keep_history, move="mh",
+                            keep_history=keep_history, move=move,
                             n_moves=DEFAULT_MOVES if n_moves is None else n_moves)
     return _summarise(mdl, obs, res, mode, keep_particles, keep_history)
 
 
-#: MH moves after each resampling in default mode (see filter.mh_move)
+#: MH moves after each resampling with ``move="mh"`` (see filter.mh_move)
 DEFAULT_MOVES = 3
 
 

@@ -9,9 +9,12 @@ model rejuvenates the resampled particles: either with its own kernel (``move="m
 the paper's dithering, Liu-West shrinkage) or, for static parameters done right, with a
 Metropolis-Hastings move that leaves the CURRENT posterior invariant (``move="mh"``: the
 resample-move / IBIS algorithm of Chopin 2002). The MH move re-runs the model over the data
-seen so far for each proposal, which costs O(t) but keeps 500 particles honest in 6
-dimensions where Liu-West collapses onto a few survivors (measured: 90% intervals covered
-the truth for only ~75% of synthetic drivers with Liu-West alone).
+seen so far for each proposal, which costs O(t) (~10x slower per step) but keeps 500
+particles honest in 6 dimensions where Liu-West collapses onto fewer survivors. The default
+is Liu-West (cheap, online); see tests/pf/test_estimate.py for what that costs in coverage.
+
+The hot loop runs in fused numba kernels (:mod:`.kernels`) when numba is installed, else
+in numpy; the random numbers come from ``rng`` either way, drawn in the same order.
 """
 from __future__ import annotations
 
@@ -41,7 +44,7 @@ class FilterResult:
 
 def _concat(parts: list[FilterResult]) -> FilterResult:
     w = Weights(0, parts[0].weights.shape[1])
-    w.logw = np.concatenate([p.weights.logw for p in parts])
+    w.set_logw(np.concatenate([p.weights.logw for p in parts]))
     st = State(theta=np.concatenate([p.state.theta for p in parts]),
                extra={k: np.concatenate([p.state.extra[k] for p in parts]) for k in parts[0].state.extra},
                const={k: np.concatenate([p.state.const[k] for p in parts]) for k in parts[0].state.const})
@@ -123,10 +126,12 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
     P = state.theta.shape[2]
     hm = np.full((max(T - 1, 0), V, P), np.nan) if keep_history else None
     hv = np.full((max(T - 1, 0), V, P), np.nan) if keep_history else None
-    cum_ll = np.zeros((V, n_particles))
+    mh = move == "mh"
+    cum_ll = np.zeros((V, n_particles)) if mh else None  # only the MH move needs it
     for t in range(T - 1):
         ll = model.loglik(state, obs, t, rng)
-        cum_ll += ll
+        if mh:
+            cum_ll += ll
         inc = w.add(ll)
         log_ev += np.where(valid[:, t], inc, 0.0)
         if resample_every_step:
@@ -136,15 +141,16 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
         rows = np.flatnonzero(need)
         if rows.size:
             anc_logw = w.logw[rows]
-            idx = resample(w.W[rows], n_particles, rng)
+            idx = resample(w.W_rows(rows), n_particles, rng)
             state.take(rows, idx)
-            cum_ll[rows] = np.take_along_axis(cum_ll[rows], idx, axis=1)
             w.reset(rows)
             n_res[rows] += 1
-            if move == "mh":
+            if mh:
+                cum_ll[rows] = np.take_along_axis(cum_ll[rows], idx, axis=1)
                 mh_move(model, state, cum_ll, obs, rows, t, rng, n_moves=n_moves)
             else:
-                model.rejuvenate(state, rows, np.take_along_axis(anc_logw, idx, axis=1), rng)
+                model.rejuvenate(state, rows, np.take_along_axis(anc_logw, idx, axis=1), rng,
+                                 ancestry=(idx, anc_logw))
         if keep_history:
             m, var = weighted_moments(state.theta, w.W)
             hm[t], hv[t] = m, var

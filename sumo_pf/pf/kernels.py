@@ -75,14 +75,8 @@ def _min(a: float, b: float) -> float:
     return a if a <= b else b
 
 
-@njit(cache=True, fastmath=False, inline="always")
-def _pget(theta, i, j, col, fixed, k):  # type: ignore[no-untyped-def]
-    c = col[k]
-    return theta[i, j, c] if c >= 0 else fixed[k]
-
-
 # --------------------------------------------------------------------------- models
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, lead_v,
                 s_next, valid, dt, out):  # type: ignore[no-untyped-def]
     """One EKF step of KalmanIDMModel.loglik for all particles; updates the latent state
@@ -90,6 +84,10 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
     parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
     V, N = mx.shape
     h2 = 0.5 * dt * dt
+    inv_dt = 1.0 / dt
+    # hoisted: which theta column holds each parameter (-1 = the fixed value)
+    c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
+    f0, f1, f2, f3, f4, f5 = fixed[0], fixed[1], fixed[2], fixed[3], fixed[4], fixed[5]
     for i in range(V):
         fr = free[i]
         lb = lead_back[i]
@@ -98,12 +96,12 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
         sn = s_next[i]
         ok = valid[i]
         for j in range(N):
-            v_des = _max(EPS, _pget(theta, i, j, col, fixed, 0))
-            tau = _pget(theta, i, j, col, fixed, 1)
-            d_min = _pget(theta, i, j, col, fixed, 2)
-            a_max = _pget(theta, i, j, col, fixed, 3)
-            b_pref = _pget(theta, i, j, col, fixed, 4)
-            sigma = _pget(theta, i, j, col, fixed, 5)
+            v_des = _max(EPS, (theta[i, j, c0] if c0 >= 0 else f0))
+            tau = (theta[i, j, c1] if c1 >= 0 else f1)
+            d_min = (theta[i, j, c2] if c2 >= 0 else f2)
+            a_max = (theta[i, j, c3] if c3 >= 0 else f3)
+            b_pref = (theta[i, j, c4] if c4 >= 0 else f4)
+            sigma = (theta[i, j, c5] if c5 >= 0 else f5)
             x = mx[i, j]
             v = mv[i, j]
             inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
@@ -117,8 +115,10 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
             s_star = dyn + (0.0 if fr else d_min)
             g = FREE_GAP if fr else lb - x
             g = _max(g, EPS)
-            ratio = s_star / g
-            rv = v / v_des
+            inv_g = 1.0 / g
+            inv_vd = 1.0 / v_des
+            ratio = s_star * inv_g
+            rv = v * inv_vd
             rv2 = rv * rv
             acc = rv2 * rv2
             acc += ratio * ratio
@@ -127,14 +127,14 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
             ds = (v + dv) * inv_2sab
             ds += tau
             ds *= pos
-            two_r_over_g = 2.0 * ratio / g
-            dadv = rv2 * rv * (-4.0) / v_des
+            two_r_over_g = 2.0 * ratio * inv_g
+            dadv = rv2 * rv * (-4.0) * inv_vd
             dadv -= two_r_over_g * ds
             dadv *= a_max
             dadg = two_r_over_g * ratio
             dadg *= a_max
             dadg *= 0.0 if fr else 1.0
-            floor = _max(-EMERGENCY, -v / dt)
+            floor = _max(-EMERGENCY, -v * inv_dt)
             if acc < floor:
                 dadv = 0.0
                 dadg = 0.0
@@ -155,23 +155,24 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
             nxv = f11 * f21 * a11 + (f11 * f22 + f12 * f21) * a12 + f12 * f22 * a22 + q * (h2 * dt)
             nvv = f21 * f21 * a11 + 2.0 * f21 * f22 * a12 + f22 * f22 * a22 + q * (dt * dt)
             S = nxx + rr
+            inv_S = 1.0 / S
             innov = sn - x
-            ll = innov * innov / S
+            ll = innov * innov * inv_S
             ll += math.log(S)
             ll += LOG_2PI
             ll *= -0.5
-            kx = nxx / S
-            kv = nxv / S
+            kx = nxx * inv_S
+            kv = nxv * inv_S
             mx[i, j] = x + kx * innov
             mv[i, j] = v + kv * innov
-            r_over_s = rr / S
+            r_over_s = rr * inv_S
             pxx[i, j] = nxx * r_over_s
             pxv[i, j] = nxv * r_over_s
             pvv[i, j] = nvv - kv * nxv
             out[i, j] = ll if ok else 0.0
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def paper_step(theta, s, v, gap, lead_v, s_next, valid, eps, dt, tau, d_min, a_max, b_pref,
                linear, out):  # type: ignore[no-untyped-def]
     """PaperModel.loglik for all particles (theta = v_des, sigma; ``eps`` the sampled
@@ -218,9 +219,11 @@ def paper_step(theta, s, v, gap, lead_v, s_next, valid, eps, dt, tau, d_min, a_m
 
 
 # --------------------------------------------------------------------------- weights
-@njit(cache=True, fastmath=False)
-def weights_add(logw, loglik, inc):  # type: ignore[no-untyped-def]
-    """Weights.add: multiply by exp(loglik), renormalise rows, write the log increments."""
+@njit(cache=True, fastmath=False, error_model="numpy")
+def weights_add(logw, loglik, inc, W, ess):  # type: ignore[no-untyped-def]
+    """Weights.add: multiply by exp(loglik), renormalise rows, write the log increments;
+    also the normalised weights ``W`` and ``ess`` of the result from the same
+    exponentials (one exp per particle instead of three)."""
     V, N = logw.shape
     new = np.empty(N)
     for i in range(V):
@@ -236,57 +239,47 @@ def weights_add(logw, loglik, inc):  # type: ignore[no-untyped-def]
         ms = m if math.isfinite(m) else 0.0
         tot = 0.0
         for j in range(N):
-            tot += math.exp(new[j] - ms)
+            e = math.exp(new[j] - ms)
+            W[i, j] = e
+            tot += e
         out = math.log(tot) + ms if tot > 0.0 else -np.inf
         inc[i] = out
         if math.isfinite(out):
+            inv = 1.0 / tot
+            s2 = 0.0
             for j in range(N):
                 logw[i, j] = new[j] - out
-
-
-@njit(cache=True, fastmath=False)
-def ess(logw, out):  # type: ignore[no-untyped-def]
-    """Weights.ess per row."""
-    V, N = logw.shape
-    for i in range(V):
-        m = -np.inf
-        for j in range(N):
-            if logw[i, j] > m:
-                m = logw[i, j]
-        ms = m if math.isfinite(m) else 0.0
-        tot = 0.0
-        for j in range(N):
-            tot += math.exp(logw[i, j] - ms)
-        lse = math.log(tot) + ms
-        s2 = 0.0
-        for j in range(N):
-            s2 += math.exp(2.0 * (logw[i, j] - lse))
-        out[i] = 1.0 / s2
-
-
-@njit(cache=True, fastmath=False)
-def normalised(logw, rows, out):  # type: ignore[no-untyped-def]
-    """Weights.W for ``rows`` only: exp(logw) / row sum."""
-    N = logw.shape[1]
-    for r in range(rows.size):
-        i = rows[r]
-        tot = 0.0
-        for j in range(N):
-            e = math.exp(logw[i, j])
-            out[r, j] = e
-            tot += e
-        for j in range(N):
-            out[r, j] /= tot
+                w = W[i, j] * inv
+                W[i, j] = w
+                s2 += w * w
+            ess[i] = 1.0 / s2
+        else:  # weights kept: W and ESS of the old ones (rare)
+            m = -np.inf
+            for j in range(N):
+                if logw[i, j] > m:
+                    m = logw[i, j]
+            tot = 0.0
+            for j in range(N):
+                e = math.exp(logw[i, j] - m)
+                W[i, j] = e
+                tot += e
+            s2 = 0.0
+            for j in range(N):
+                w = W[i, j] / tot
+                W[i, j] = w
+                s2 += w * w
+            ess[i] = 1.0 / s2
 
 
 # --------------------------------------------------------------------------- resampling
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
     """resampling._inverse_cdf with the same row-offset arithmetic (so the same indices),
     but a binary search within each row instead of one over all rows."""
     V, N = W.shape
     M = u.shape[1]
     c = np.empty(N)
+    start = np.empty(N, dtype=np.int64)
     for i in range(V):
         acc = 0.0
         for j in range(N):
@@ -296,19 +289,27 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
         off = float(i)
         for j in range(N):
             c[j] = c[j] / last + off
+        # bucket start indices, so each query walks a few entries instead of a
+        # branchy binary search; the walk makes the result exact whatever the guess
+        j = 0
+        for b in range(N):
+            thr = off + b / N
+            while j < N and c[j] <= thr:
+                j += 1
+            start[b] = j
         for k in range(M):
             q = u[i, k] + off
-            lo, hi = 0, N
-            while lo < hi:  # first index with c > q (side="right")
-                mid = (lo + hi) >> 1
-                if c[mid] <= q:
-                    lo = mid + 1
-                else:
-                    hi = mid
+            b = int((q - off) * N)
+            b = 0 if b < 0 else (N - 1 if b > N - 1 else b)
+            lo = start[b]
+            while lo > 0 and c[lo - 1] > q:
+                lo -= 1
+            while lo < N and c[lo] <= q:  # first index with c > q (side="right")
+                lo += 1
             out[i, k] = min(lo, N - 1)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def take_rows(arr, rows, idx):  # type: ignore[no-untyped-def]
     """arr[rows] = take_along_axis(arr[rows], idx, axis=1) for (V, N) or (V, N, P) arrays
     (given as (V, N, P); P = 1 for 2-d)."""
@@ -326,20 +327,113 @@ def take_rows(arr, rows, idx):  # type: ignore[no-untyped-def]
 
 
 # --------------------------------------------------------------------------- moves
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _top_k_by_selection(neg, k, cand, top):  # type: ignore[no-untyped-def]
+    """``top`` = the first k of a stable argsort of ``neg``: the k-th smallest by selection,
+    the k winners in index order (ties by index), then a stable sort of only those k."""
+    N = neg.size
+    thr = np.partition(neg.copy(), k - 1)[k - 1]
+    n_less = 0
+    for j in range(N):
+        if neg[j] < thr:
+            n_less += 1
+    n_eq = k - n_less
+    m = 0
+    for j in range(N):
+        x = neg[j]
+        if x < thr:
+            cand[m] = j
+            m += 1
+        elif x == thr and n_eq > 0:
+            cand[m] = j
+            m += 1
+            n_eq -= 1
+    order = np.argsort(neg[cand], kind="mergesort")
+    for m in range(k):
+        top[m] = cand[order[m]]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def paper_dither(theta, rows, anc_logw, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
     """PaperModel.rejuvenate: the top ``k`` particles of each row by ancestor weight (stable
     ties) get the offsets ``dv``/``dsig`` (R, k), sigma floored."""
+    cand = np.empty(k, dtype=np.int64)
+    top = np.empty(k, dtype=np.int64)
     for r in range(rows.size):
         i = rows[r]
-        order = np.argsort(-anc_logw[r], kind="mergesort")
+        _top_k_by_selection(-anc_logw[r], k, cand, top)
         for m in range(k):
-            j = order[m]
+            j = top[m]
             theta[i, j, 0] = theta[i, j, 0] + dv[r, m]
             theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
+def paper_dither_ancestry(theta, rows, idx, parent_logw, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
+    """:func:`paper_dither` when the resampling is known: particle m's ancestor weight is
+    ``parent_logw[r, idx[r, m]]``, so the stable ranking only needs the (few) distinct
+    ancestors sorted, then one counting pass over the N positions; O(N + A log A)
+    instead of O(N log N), and the same top-k in the same order."""
+    N = idx.shape[1]
+    counts = np.zeros(N, dtype=np.int64)
+    grp = np.empty(N, dtype=np.int64)
+    start = np.zeros(N + 1, dtype=np.int64)
+    anc = np.empty(N, dtype=np.int64)
+    top = np.empty(k, dtype=np.int64)
+    cand = np.empty(k, dtype=np.int64)
+    for r in range(rows.size):
+        i = rows[r]
+        counts[:] = 0
+        for m in range(N):
+            counts[idx[r, m]] += 1
+        A = 0
+        for a in range(N):
+            if counts[a] > 0:
+                anc[A] = a
+                A += 1
+        if 4 * A > N:  # many distinct ancestors: selection on the N values is cheaper
+            neg = np.empty(N)
+            for m in range(N):
+                neg[m] = -parent_logw[r, idx[r, m]]
+            _top_k_by_selection(neg, k, cand, top)
+            for m in range(k):
+                j = top[m]
+                theta[i, j, 0] = theta[i, j, 0] + dv[r, m]
+                theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
+            continue
+        vals = np.empty(A)
+        for t in range(A):
+            vals[t] = -parent_logw[r, anc[t]]
+        order = np.argsort(vals)
+        g = -1
+        prev = 0.0
+        for t in range(A):
+            x = vals[order[t]]
+            if t == 0 or x != prev:
+                g += 1
+                start[g] = 0
+                prev = x
+            a = anc[order[t]]
+            grp[a] = g
+            start[g] += counts[a]
+        acc = 0
+        for h in range(g + 1):  # group sizes -> first output slot of each group
+            c = start[h]
+            start[h] = acc
+            acc += c
+        for m in range(N):
+            h = grp[idx[r, m]]
+            p = start[h]
+            start[h] = p + 1
+            if p < k:
+                top[p] = m
+        for m in range(k):
+            j = top[m]
+            theta[i, j, 0] = theta[i, j, 0] + dv[r, m]
+            theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
     """KalmanIDMModel.rejuvenate (Liu-West in logit space) for ``rows``; ``eps`` (R, N, P)."""
     N = theta.shape[1]
@@ -357,7 +451,7 @@ def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
             for p in range(P):
                 q = (theta[i, j, p] - lo[p]) / (hi[p] - lo[p])
                 q = _min(_max(q, 1e-12), 1.0 - 1e-12)
-                zz = math.log(q) - math.log1p(-q)
+                zz = math.log(q / (1.0 - q))  # logit with one log (numpy: log(q) - log1p(-q))
                 z[j, p] = zz
                 zbar[p] += zz
         for p in range(P):

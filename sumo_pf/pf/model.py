@@ -84,7 +84,8 @@ class Model(Protocol):
     def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray: ...
 
     def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
-                   rng: np.random.Generator) -> None: ...
+                   rng: np.random.Generator,
+                   ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None: ...
 
     def prior_std(self, obs: Observations) -> np.ndarray: ...
 
@@ -216,15 +217,24 @@ class PaperModel:
         return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
 
     def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
-                   rng: np.random.Generator) -> None:
+                   rng: np.random.Generator,
+                   ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Dither the top ``dither_frac`` particles (by the weight they had before
-        resampling) of each vehicle in ``rows`` by offsets from the two offset sets."""
+        resampling) of each vehicle in ``rows`` by offsets from the two offset sets.
+        ``ancestry`` = (resampled indices, weights before resampling), when known, lets
+        the numba path rank without a full sort (same result)."""
         if rows.size == 0:
             return
         n = state.theta.shape[1]
         k = int(np.ceil(self.dither_frac * n))
         dv = rng.choice(np.asarray(self.dither_v), size=(rows.size, k))
         ds = rng.choice(np.asarray(self.dither_sigma), size=(rows.size, k))
+        if kernels.ENABLED and ancestry is not None:
+            kernels.paper_dither_ancestry(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                                          np.ascontiguousarray(ancestry[0], dtype=np.int64),
+                                          np.ascontiguousarray(ancestry[1], dtype=float), k, dv, ds,
+                                          float(self.sigma_floor))
+            return
         if kernels.ENABLED:
             kernels.paper_dither(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
                                  np.ascontiguousarray(ancestor_logw, dtype=float), k, dv, ds,
@@ -252,6 +262,19 @@ def first_value(x: np.ndarray, present: np.ndarray) -> np.ndarray:
     out = x[np.arange(x.shape[0]), j].astype(float)
     out[~present.any(axis=1)] = np.nan
     return out
+
+
+def initial_speed(obs: Observations, seconds: float = 1.0) -> np.ndarray:
+    """(V,) mean observed speed over each vehicle's first ``seconds`` in the window (from
+    its first present frame; NaN if never present)."""
+    j0 = np.argmax(obs.present, axis=1)
+    k = np.arange(obs.n_frames)[None, :] - j0[:, None]
+    m = int(max(1, round(seconds / obs.dt)))
+    sel = (k >= 0) & (k < m) & obs.present
+    n = sel.sum(axis=1)
+    tot = np.where(sel, obs.v, 0.0).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, tot / np.maximum(n, 1), np.nan)
 
 
 # --------------------------------------------------------------------------- default model
@@ -297,6 +320,9 @@ class KalmanIDMModel:
     shrink: float = 0.98
     fixed_values: dict[str, float] = field(default_factory=lambda: dict(FIXED_DEFAULTS))
     bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(PARAM_BOUNDS))
+    #: informative desired-speed prior (lo, hi): v_des ~ U[v_ref + lo, v_ref + hi] clipped
+    #: to the bounds, v_ref = the vehicle's mean observed speed over its first second
+    v_des_prior: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         bad = [p for p in self.params if p not in ALL_PARAMS]
@@ -305,8 +331,24 @@ class KalmanIDMModel:
                              f"{', '.join(self.params) or 'none'}")
         # canonical order, so the column order never depends on how the user spelled it
         self.params = tuple(p for p in ALL_PARAMS if p in self.params)
+        # a partial override (e.g. only v_des) keeps the other defaults
+        self.bounds = {**PARAM_BOUNDS, **{k: (float(v[0]), float(v[1])) for k, v in self.bounds.items()}}
+        bad_b = [k for k, (lo, hi) in self.bounds.items() if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi)]
+        if bad_b or set(self.bounds) - set(ALL_PARAMS):
+            raise ValueError(f"bounds must map names from {', '.join(ALL_PARAMS)} to (lo, hi) with "
+                             f"lo < hi; got {self.bounds!r}")
         self._lo = np.array([self.bounds[p][0] for p in self.params])
         self._hi = np.array([self.bounds[p][1] for p in self.params])
+        # for the fused kernel: theta column of each of ALL_PARAMS (-1 = fixed value)
+        self._cols = np.array([self.params.index(p) if p in self.params else -1 for p in ALL_PARAMS],
+                              dtype=np.int64)
+        self._fixed_arr = np.array([float(self.fixed_values.get(p, np.nan)) if p not in self.params
+                                    else np.nan for p in ALL_PARAMS])
+        if self.v_des_prior is not None:
+            lo, hi = (float(x) for x in self.v_des_prior)
+            if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
+                raise ValueError(f"v_des_prior must be (lo, hi) with lo < hi, got {self.v_des_prior!r}")
+            self.v_des_prior = (lo, hi)
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -316,7 +358,14 @@ class KalmanIDMModel:
         return {k: v for k, v in self.fixed_values.items() if k not in self.params}
 
     def prior_std(self, obs: Observations) -> np.ndarray:
-        return (self._hi - self._lo) / np.sqrt(12.0)
+        """(P,) prior std per parameter: what "identified" is measured against (for an
+        informative v_des prior, its width before clipping, so the prior alone never
+        counts as identification)."""
+        out = (self._hi - self._lo) / np.sqrt(12.0)
+        if self.v_des_prior is not None and "v_des" in self.params:
+            lo, hi = self.v_des_prior
+            out[self.params.index("v_des")] = min(out[self.params.index("v_des")], (hi - lo) / np.sqrt(12.0))
+        return out
 
     def _value(self, theta: np.ndarray, name: str) -> Any:
         if name in self.params:
@@ -326,7 +375,15 @@ class KalmanIDMModel:
     # -- the law -----------------------------------------------------------------------
     def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State:
         u = rng.random((obs.n_vehicles, n, len(self.params)))
-        return self.init_state(self._lo + u * (self._hi - self._lo), obs)
+        lo = np.broadcast_to(self._lo, (obs.n_vehicles, len(self.params))).copy()
+        hi = np.broadcast_to(self._hi, (obs.n_vehicles, len(self.params))).copy()
+        if self.v_des_prior is not None and "v_des" in self.params:
+            k = self.params.index("v_des")
+            v_ref = initial_speed(obs, 1.0)
+            have = np.isfinite(v_ref)  # never present: the uninformative prior
+            lo[have, k] = np.clip(v_ref[have] + self.v_des_prior[0], self._lo[k], self._hi[k])
+            hi[have, k] = np.clip(v_ref[have] + self.v_des_prior[1], self._lo[k], self._hi[k])
+        return self.init_state(lo[:, None, :] + u * (hi - lo)[:, None, :], obs)
 
     def init_state(self, theta: np.ndarray, obs: Observations) -> State:
         """Particles ``theta`` (V, N, P) at the start of the data (latent state unset)."""
@@ -354,6 +411,21 @@ class KalmanIDMModel:
             pxx[fresh] = state.const["r2"][fresh]
             pxv[fresh] = 0.0
             pvv[fresh] = state.const["pvv0"][fresh]
+        if kernels.ENABLED:
+            out = np.empty(mx.shape)
+            kernels.kalman_step(state.theta, self._cols, self._fixed_arr, mx, mv, pxx, pxv, pvv,
+                                state.const["r2"][:, 0], ~np.isfinite(obs.gap[:, t]),
+                                obs.lead_s[:, t] - obs.lead_length[:, t], obs.lead_v[:, t],
+                                obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
+            return out
+        return self._loglik_numpy(state, obs, t)
+
+    def _loglik_numpy(self, state: State, obs: Observations, t: int) -> np.ndarray:
+        """The reference implementation of :meth:`loglik` after the latent (re)start."""
+        dt = obs.dt
+        h2 = 0.5 * dt * dt
+        e = state.extra
+        mx, mv, pxx, pxv, pvv = e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"]
         th = state.theta
         gap_obs = obs.gap[:, t]
         free = _col(~np.isfinite(gap_obs))
@@ -415,13 +487,19 @@ class KalmanIDMModel:
         return self._lo + _expit(z) * (self._hi - self._lo)
 
     def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
-                   rng: np.random.Generator) -> None:
+                   rng: np.random.Generator,
+                   ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Liu-West kernel shrinkage in logit space for the (just resampled, equally
         weighted) particles of ``rows``: z' = a z + (1 - a) mean + sqrt(1 - a^2) L eps,
         which keeps the set's mean and covariance and never leaves the bounds."""
         if rows.size == 0:
             return
         a = (3.0 * self.shrink - 1.0) / (2.0 * self.shrink)
+        if kernels.ENABLED:
+            eps = rng.standard_normal((rows.size,) + state.theta.shape[1:])
+            kernels.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64), self._lo,
+                             self._hi, a, eps)
+            return
         z = self.to_z(state.theta[rows])  # (R, N, P)
         zbar = z.mean(axis=1, keepdims=True)
         dz = z - zbar

@@ -21,10 +21,21 @@ def logsumexp_rows(x: np.ndarray) -> np.ndarray:
 
 
 class Weights:
-    """Log weights (V, N), normalised so that logsumexp over each row is 0."""
+    """Log weights (V, N), normalised so that logsumexp over each row is 0.
+
+    On the numba path :meth:`add` also leaves the normalised weights and the ESS of the
+    result in caches (from the same exponentials), which :attr:`W`, :attr:`ess` and
+    :meth:`W_rows` return until the next change; assign ``logw`` only through
+    :meth:`set_logw` so the caches stay right."""
 
     def __init__(self, n_vehicles: int, n_particles: int) -> None:
         self.logw = np.full((n_vehicles, n_particles), -np.log(n_particles))
+        self._W: np.ndarray | None = None
+        self._ess: np.ndarray | None = None
+
+    def set_logw(self, logw: np.ndarray) -> None:
+        self.logw = np.ascontiguousarray(logw, dtype=float)
+        self._W = self._ess = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -38,9 +49,14 @@ class Weights:
         -inf to the evidence (the caller reports it); it never turns into NaN weights.
         """
         if kernels.ENABLED:
-            inc = np.empty(self.logw.shape[0])
-            kernels.weights_add(self.logw, np.ascontiguousarray(loglik, dtype=float), inc)
+            V, N = self.logw.shape
+            inc = np.empty(V)
+            if self._W is None or self._ess is None:
+                self._W, self._ess = np.empty((V, N)), np.empty(V)
+            kernels.weights_add(self.logw, np.ascontiguousarray(loglik, dtype=float), inc,
+                                self._W, self._ess)
             return inc
+        self._W = self._ess = None
         ll = np.where(np.isnan(loglik), -np.inf, loglik)
         new = self.logw + ll
         inc = logsumexp_rows(new)
@@ -51,27 +67,29 @@ class Weights:
     @property
     def W(self) -> np.ndarray:
         """Normalised weights (V, N) (rows sum to 1)."""
+        if self._W is not None:
+            return self._W.copy()
         w = np.exp(self.logw)
+        return w / w.sum(axis=1, keepdims=True)
+
+    def W_rows(self, rows: np.ndarray) -> np.ndarray:
+        """``W[rows]`` without normalising the other rows (the resampling step's need)."""
+        if self._W is not None:
+            return self._W[rows]
+        w = np.exp(self.logw[rows])
         return w / w.sum(axis=1, keepdims=True)
 
     @property
     def ess(self) -> np.ndarray:
         """Effective sample size per vehicle, 1/sum(W^2), in [1, N]."""
-        if kernels.ENABLED:
-            out = np.empty(self.logw.shape[0])
-            kernels.ess(self.logw, out)
-            return out
+        if self._ess is not None:
+            return self._ess.copy()
         return 1.0 / np.sum(np.exp(2.0 * (self.logw - logsumexp_rows(self.logw)[:, None])), axis=1)
-
-    def W_rows(self, rows: np.ndarray) -> np.ndarray:
-        """``W[rows]`` without normalising the other rows (the resampling step's need)."""
-        if kernels.ENABLED:
-            out = np.empty((rows.size, self.logw.shape[1]))
-            kernels.normalised(self.logw, np.ascontiguousarray(rows, dtype=np.int64), out)
-            return out
-        w = np.exp(self.logw[rows])
-        return w / w.sum(axis=1, keepdims=True)
 
     def reset(self, rows: np.ndarray) -> None:
         """Uniform weights for ``rows`` (after they were resampled)."""
-        self.logw[rows] = -np.log(self.logw.shape[1])
+        N = self.logw.shape[1]
+        self.logw[rows] = -np.log(N)
+        if self._W is not None and self._ess is not None:
+            self._W[rows] = 1.0 / N
+            self._ess[rows] = float(N)

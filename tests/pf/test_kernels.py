@@ -1,0 +1,173 @@
+"""The numba kernels compute what the numpy code computes (1e-12), from the same random
+numbers; the informative v_des prior and partial bounds overrides."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sumo_pf.errors import InputError
+from sumo_pf.pf import estimate as est
+from sumo_pf.pf import filter as pf_filter
+from sumo_pf.pf import kernels, resampling
+from sumo_pf.pf.model import KalmanIDMModel, PaperModel, State, initial_speed
+from sumo_pf.pf.observations import from_arrays
+from sumo_pf.pf.weights import Weights
+
+needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
+DT = 0.1
+
+
+def _obs(V: int = 12, T: int = 40, seed: int = 0):
+    """Followers behind a wavy leader; vehicle 1 drives free; vehicle 2 misses frames."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) * DT
+    lv = 15.0 + 3.0 * np.sin(0.4 * t + rng.uniform(0, 6, (V, 1)))
+    ls = 50.0 + np.cumsum(lv, axis=1) * DT
+    v = np.roll(lv, 10, axis=1)
+    s = ls - 25.0 + 0.2 * rng.standard_normal((V, T))
+    ls[1] = np.nan
+    s[2, 15:18] = np.nan
+    return from_arrays(s, np.where(np.isfinite(s), v, np.nan), DT, lead_s=ls, lead_v=lv, lead_length=5.0)
+
+
+def _both(fn):
+    with kernels.use_numba(False):
+        a = fn()
+    with kernels.use_numba(True):
+        b = fn()
+    return a, b
+
+
+def _close(a, b, tol: float = 1e-12) -> None:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape
+    assert np.array_equal(np.isfinite(a), np.isfinite(b))
+    f = np.isfinite(a)
+    assert np.allclose(a[f], b[f], rtol=tol, atol=tol), np.abs(a[f] - b[f]).max()
+
+
+@needs_numba
+@pytest.mark.parametrize("params", [None, ("v_des", "tau", "sigma")])
+def test_kalman_step_agrees(params) -> None:
+    obs = _obs()
+    mdl = KalmanIDMModel(**({} if params is None else {"params": params}))
+    st0 = mdl.initial(obs, 64, np.random.default_rng(1))
+
+    def run():
+        st = State(theta=st0.theta.copy(), extra={k: v.copy() for k, v in st0.extra.items()},
+                   const=st0.const)
+        lls = [mdl.loglik(st, obs, t, np.random.default_rng(t)) for t in range(obs.n_frames - 1)]
+        return np.stack(lls), st.extra
+
+    (la, ea), (lb, eb) = _both(run)
+    _close(la, lb, 1e-10)  # 39 chained EKF steps: round-off accumulates a little
+    assert (la[14:18, 2] == 0).all() and (la[:14, 2] != 0).all()  # invalid steps weigh nothing
+    for k in ea:
+        _close(ea[k], eb[k], 1e-10)
+
+
+@needs_numba
+@pytest.mark.parametrize("free_road", ["idm", "linear"])
+def test_paper_step_and_dither_agree(free_road: str) -> None:
+    obs = _obs()
+    mdl = PaperModel(free_road=free_road)
+    st0 = mdl.initial(obs, 80, np.random.default_rng(2))
+    la, lb = _both(lambda: mdl.loglik(State(theta=st0.theta.copy()), obs, 5, np.random.default_rng(3)))
+    _close(la, lb)
+    logw = np.round(np.random.default_rng(4).normal(size=(5, 80)), 1)  # many ties
+    rows = np.array([0, 3, 4, 7, 11])
+
+    def dither():
+        st = State(theta=st0.theta.copy())
+        mdl.rejuvenate(st, rows, logw, np.random.default_rng(5))
+        return st.theta
+
+    ta, tb = _both(dither)
+    assert np.array_equal(ta, tb)
+    # the ancestry fast path (ranking from the resampling) moves the same particles the same
+    # way, with many distinct ancestors (selection branch) and with few (counting branch)
+    for scale in (0.3, 5.0):
+        parent = np.round(np.random.default_rng(6).normal(scale=scale, size=(5, 80)), 1)
+        parent[:, :10] = parent[:, 10:20]  # equal weights of DIFFERENT ancestors
+        idx = resampling.multinomial(np.exp(parent) / np.exp(parent).sum(axis=1, keepdims=True), 80,
+                                     np.random.default_rng(7))
+        anc = np.take_along_axis(parent, idx, axis=1)
+
+        def dither_anc(fast: bool):
+            st = State(theta=st0.theta.copy())
+            mdl.rejuvenate(st, rows, anc, np.random.default_rng(5),
+                           ancestry=(idx, parent) if fast else None)
+            return st.theta
+
+        ref, _ = _both(lambda: dither_anc(False))
+        with kernels.use_numba(True):
+            assert np.array_equal(dither_anc(True), ref), scale
+
+
+@needs_numba
+def test_weights_resampling_take_and_liu_west_agree() -> None:
+    rng = np.random.default_rng(6)
+    ll = rng.normal(scale=30.0, size=(7, 50))
+    ll[3] = -np.inf  # an impossible row keeps its weights
+    ll[4, ::3] = np.nan
+
+    def weights():
+        w = Weights(7, 50)
+        w.add(rng0 := np.random.default_rng(0).normal(size=(7, 50)))
+        inc = w.add(ll)
+        return inc, w.logw.copy(), w.W, w.ess, w.W_rows(np.array([1, 3])), rng0
+
+    a, b = _both(weights)
+    for x, y in zip(a[:5], b[:5]):
+        _close(x, y)
+    W = a[2]
+    for name in resampling.SCHEMES:
+        ia, ib = _both(lambda: resampling.get(name)(W, 50, np.random.default_rng(8)))
+        assert np.array_equal(ia, ib), name
+    mdl = KalmanIDMModel()
+    th0 = mdl.initial(_obs(V=7), 50, np.random.default_rng(9)).theta
+    # milder weights here: a set resampled onto 1-2 survivors has a near-singular
+    # covariance whose Cholesky factor amplifies round-off beyond 1e-12
+    W2 = np.exp(rng.normal(size=(2, 50)))
+    idx = resampling.systematic(W2 / W2.sum(axis=1, keepdims=True), 50, np.random.default_rng(1))
+
+    def take_and_move():
+        st = State(theta=th0.copy(), extra={"m": th0[..., 0].copy()})
+        st.take(np.array([1, 5]), idx)
+        mdl.rejuvenate(st, np.array([1, 5]), np.zeros((2, 50)), np.random.default_rng(10))
+        return st.theta, st.extra["m"]
+
+    (ta, ma), (tb, mb) = _both(take_and_move)
+    _close(ta, tb)
+    assert np.array_equal(ma, mb)
+
+
+@needs_numba
+def test_whole_default_run_agrees() -> None:
+    obs = _obs(V=10, T=30)
+    ra, rb = _both(lambda: pf_filter.run(KalmanIDMModel(), obs, 100, np.random.default_rng(11), block=4))
+    assert np.array_equal(ra.n_resampled, rb.n_resampled)
+    _close(ra.log_evidence, rb.log_evidence, 1e-9)
+    _close(ra.state.theta, rb.state.theta, 1e-9)
+
+
+def test_v_des_prior_is_centred_on_the_first_second() -> None:
+    obs = _obs(V=6)
+    v_ref = initial_speed(obs, 1.0)
+    assert np.allclose(v_ref, np.nanmean(obs.v[:, :10], axis=1))
+    mdl = KalmanIDMModel(v_des_prior=(-2.0, 8.0), bounds={"v_des": (5.0, 20.0)})
+    th = mdl.initial(obs, 400, np.random.default_rng(0)).theta[..., mdl.params.index("v_des")]
+    lo = np.clip(v_ref - 2.0, 5.0, 20.0)
+    hi = np.clip(v_ref + 8.0, 5.0, 20.0)
+    assert (th >= lo[:, None]).all() and (th <= hi[:, None]).all()
+    assert (hi < v_ref + 8.0).any()  # the bound override clipped some vehicle
+    assert mdl.bounds["tau"] == (0.3, 3.0)  # partial override keeps the other bounds
+    assert mdl.prior_std(obs)[0] == pytest.approx(10.0 / np.sqrt(12.0))
+    # through estimate(..., **options); a bad prior is an InputError, not a traceback
+    out = est.estimate_observations(obs, n_particles=50, v_des_prior=(-2.0, 8.0))
+    ok = out.drivers["n_steps"] > 0
+    assert out.drivers.loc[ok, "v_des_q05"].ge(lo[ok.to_numpy()] - 1e-9).all()
+    with pytest.raises(InputError, match="v_des_prior"):
+        est.estimate_observations(obs, n_particles=50, v_des_prior=(3.0, 1.0))
+    with pytest.raises(InputError):
+        est.estimate_observations(obs, n_particles=50, no_such_option=1)

@@ -280,6 +280,7 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
     M = u.shape[1]
     c = np.empty(N)
     start = np.empty(N, dtype=np.int64)
+    inv_n = 1.0 / N  # bucket edges need not be exact: the walk below corrects any guess
     for i in range(V):
         acc = 0.0
         for j in range(N):
@@ -293,7 +294,7 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
         # branchy binary search; the walk makes the result exact whatever the guess
         j = 0
         for b in range(N):
-            thr = off + b / N
+            thr = off + b * inv_n
             while j < N and c[j] <= thr:
                 j += 1
             start[b] = j
@@ -439,6 +440,7 @@ def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
     N = theta.shape[1]
     P = theta.shape[2]
     z = np.empty((N, P))
+    dz = np.empty((N, P))
     zbar = np.empty(P)
     cov = np.empty((P, P))
     L = np.zeros((P, P))
@@ -456,11 +458,14 @@ def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
                 zbar[p] += zz
         for p in range(P):
             zbar[p] /= N
+        for j in range(N):  # centred once
+            for p in range(P):
+                dz[j, p] = z[j, p] - zbar[p]
         for p in range(P):
-            for s in range(P):
+            for s in range(p + 1):  # symmetric: the lower triangle is all Cholesky reads
                 acc = 0.0
                 for j in range(N):
-                    acc += (z[j, p] - zbar[p]) * (z[j, s] - zbar[s])
+                    acc += dz[j, p] * dz[j, s]
                 cov[p, s] = acc / N + (1e-9 if p == s else 0.0)
         for p in range(P):  # Cholesky, lower
             for s in range(p + 1):

@@ -138,15 +138,9 @@ def _cached(target: Path, src: Path) -> bool:
         sums = {s.get("sha256") for s in m.get("sources", [])}
     except (ValueError, AttributeError):
         return False
-    return _sha256(src) in sums
+    from .scenario import sha256_file
 
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return sha256_file(src) in sums
 
 
 # --------------------------------------------------------------------------- draw

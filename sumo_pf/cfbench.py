@@ -32,10 +32,14 @@ def pf_estimator(mode: str, seed: int, n_particles: int = PF_PARTICLES) -> Calla
     from .pf.estimate import estimate_observations
     from .pf.observations import from_arrays
 
+    from .pf import defaults
+
+    kw = {"params": defaults.PARAMS, **defaults.options()} if mode == "default" else {}
+
     def est(pair: Pair) -> IDMParams:
         obs = from_arrays(pair.s_f, pair.v_f, pair.dt, lead_s=pair.s_l, lead_v=pair.v_l,
                           lead_length=pair.leader_length)
-        res = estimate_observations(obs, mode=mode, n_particles=n_particles, seed=seed)
+        res = estimate_observations(obs, mode=mode, n_particles=n_particles, seed=seed, **kw)
         return res.params_for(int(res.vehicle_ids[0]))
 
     return est

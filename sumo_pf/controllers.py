@@ -177,19 +177,6 @@ def _fallback_params() -> tuple[IDMParams, str]:
         return PRESETS["default"], "default"
 
 
-#: What ``idm-pf`` estimates for prediction, and what it fixes. A 3 s history almost never
-#: identifies a_max and b_pref (the filter reports them as not identified), so they are fixed
-#: at Treiber and Kesting's textbook values (1.0 and 1.5 m/s^2); v_des gets a prior relative
-#: to the driver's observed speed (-2..+8 m/s) because most drivers never drive freely in
-#: 3 s. Chosen on the I-80 development data, never on the US-101 evaluation scenes.
-RUN_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "sigma")
-RUN_PF_OPTIONS: dict[str, Any] = {
-    "v_des_prior": (-2.0, 8.0),
-    "fixed_values": {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_max": 1.0, "b_pref": 1.5,
-                     "sigma": 0.5},
-}
-
-
 class ParticleFilterIDM(IDMController):
     """``idm-pf`` / ``idm-pf-paper``: each target's IDM parameters from the particle filter
     run on the history window only. Posterior mean by default; ``sample=True`` draws one
@@ -207,7 +194,9 @@ class ParticleFilterIDM(IDMController):
                  **kw: Any) -> None:
         super().__init__(**kw)
         if mode == "default" and params is None and pf_options is None:
-            params, pf_options = RUN_PARAMS, RUN_PF_OPTIONS
+            from .pf import defaults  # the default mode's recommended configuration
+
+            params, pf_options = defaults.PARAMS, defaults.options()
         self.pf_options = {k: (dict(v) if isinstance(v, dict) else v)
                            for k, v in (pf_options or {}).items()}
         self.mode = mode

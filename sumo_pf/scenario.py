@@ -33,7 +33,7 @@ _REQUIRED = ("format_version", "name", "dataset", "dt", "frames", "vehicles", "r
              "network", "files")
 
 
-def _sha256(path: Path) -> str:
+def sha256_file(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -193,7 +193,7 @@ def build_manifest(name: str, tracks: Tracks, inputs: Sequence[Path], fmt: str,
         "format_version": FORMAT_VERSION,
         "name": name,
         "sumo_pf_version": __version__,
-        "sources": [{"path": str(p), "name": p.name, "sha256": _sha256(p), "bytes": p.stat().st_size}
+        "sources": [{"path": str(p), "name": p.name, "sha256": sha256_file(p), "bytes": p.stat().st_size}
                     for p in inputs],
         "format": fmt,
         "dataset": tracks.meta.dataset,

@@ -382,6 +382,8 @@ def paper_dither_ancestry(theta, rows, idx, parent_logw, k, dv, dsig, floor):  #
     anc = np.empty(N, dtype=np.int64)
     top = np.empty(k, dtype=np.int64)
     cand = np.empty(k, dtype=np.int64)
+    neg = np.empty(N)  # per-row scratch, allocated once
+    vals_buf = np.empty(N)
     for r in range(rows.size):
         i = rows[r]
         counts[:] = 0
@@ -393,7 +395,6 @@ def paper_dither_ancestry(theta, rows, idx, parent_logw, k, dv, dsig, floor):  #
                 anc[A] = a
                 A += 1
         if 4 * A > N:  # many distinct ancestors: selection on the N values is cheaper
-            neg = np.empty(N)
             for m in range(N):
                 neg[m] = -parent_logw[r, idx[r, m]]
             _top_k_by_selection(neg, k, cand, top)
@@ -402,7 +403,7 @@ def paper_dither_ancestry(theta, rows, idx, parent_logw, k, dv, dsig, floor):  #
                 theta[i, j, 0] = theta[i, j, 0] + dv[r, m]
                 theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
             continue
-        vals = np.empty(A)
+        vals = vals_buf[:A]
         for t in range(A):
             vals[t] = -parent_logw[r, anc[t]]
         order = np.argsort(vals)
@@ -482,4 +483,6 @@ def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
                 for s in range(p + 1):
                     le += L[p, s] * eps[r, j, s]
                 zn = a * z[j, p] + (1.0 - a) * zbar[p] + b * le
-                theta[i, j, p] = lo[p] + 0.5 * (1.0 + math.tanh(0.5 * zn)) * (hi[p] - lo[p])
+                # expit as 1/(1 + e^-z): equal to numpy's 0.5 (1 + tanh(z/2)) up to round-off,
+                # and libm's exp is ~2x cheaper than its tanh (measured 8 vs 15 ns)
+                theta[i, j, p] = lo[p] + (1.0 / (1.0 + math.exp(-zn))) * (hi[p] - lo[p])

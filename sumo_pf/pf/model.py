@@ -220,7 +220,8 @@ class PaperModel:
                    rng: np.random.Generator,
                    ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Dither the top ``dither_frac`` particles (by the weight they had before
-        resampling) of each vehicle in ``rows`` by offsets from the two offset sets.
+        resampling, on the :func:`rank_key` grid, ties by index) of each vehicle in
+        ``rows`` by offsets from the two offset sets.
         ``ancestry`` = (resampled indices, weights before resampling), when known, lets
         the numba path rank without a full sort (same result)."""
         if rows.size == 0:
@@ -232,15 +233,15 @@ class PaperModel:
         if kernels.ENABLED and ancestry is not None:
             kernels.paper_dither_ancestry(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
                                           np.ascontiguousarray(ancestry[0], dtype=np.int64),
-                                          np.ascontiguousarray(ancestry[1], dtype=float), k, dv, ds,
+                                          rank_key(ancestry[1]), k, dv, ds,
                                           float(self.sigma_floor))
             return
         if kernels.ENABLED:
             kernels.paper_dither(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
-                                 np.ascontiguousarray(ancestor_logw, dtype=float), k, dv, ds,
+                                 rank_key(ancestor_logw), k, dv, ds,
                                  float(self.sigma_floor))
             return
-        top = top_k_indices(ancestor_logw, k)  # (R, k)
+        top = top_k_indices(rank_key(ancestor_logw), k)  # (R, k)
         th = state.theta[rows]
         sel = np.take_along_axis(th, top[:, :, None], axis=1)
         sel[..., 0] += dv
@@ -248,6 +249,20 @@ class PaperModel:
         np.maximum(sel[..., 1], self.sigma_floor, out=sel[..., 1])
         np.put_along_axis(th, top[:, :, None], sel, axis=1)
         state.theta[rows] = th
+
+
+#: log weights are ranked on a grid of this step: weights within ~1e-9 of each other count
+#: as tied (then ranked by index), so the 1-ulp differences between numpy's SIMD log/exp
+#: and libm's (numba) cannot reorder the top-k (they did: clamped accelerations give many
+#: exactly tied particles whose numpy log weights differ in the last bit by array position)
+RANK_QUANTUM = 1e-9
+
+
+def rank_key(logw: np.ndarray) -> np.ndarray:
+    """The ranking key of log weights: rint(logw / RANK_QUANTUM), exact and identical on
+    both paths for inputs equal up to a few ulp (unless one straddles a grid point: odds
+    ~1e-6 per tied group)."""
+    return np.rint(np.asarray(logw, dtype=float) * (1.0 / RANK_QUANTUM))
 
 
 def top_k_indices(logw: np.ndarray, k: int) -> np.ndarray:

@@ -171,3 +171,24 @@ def test_v_des_prior_is_centred_on_the_first_second() -> None:
         est.estimate_observations(obs, n_particles=50, v_des_prior=(3.0, 1.0))
     with pytest.raises(InputError):
         est.estimate_observations(obs, n_particles=50, no_such_option=1)
+
+
+@needs_numba
+def test_whole_paper_run_is_identical_on_both_paths(shared_data) -> None:
+    """Real I-80 leaders: clamped accelerations tie many particles exactly, and numpy's SIMD
+    log differs from libm's in the last bit by array position; the rank key's grid keeps the
+    dithering's top-k (and so every later step) the same on both paths."""
+    from pathlib import Path
+
+    from tests.pf import synthetic as syn
+
+    leaders = syn.load_leaders(Path(shared_data), 30, 120)
+    rng = np.random.default_rng(0)
+    x, _ = syn.simulate(leaders, syn.draw_truth(len(leaders), rng), DT, rng)
+    obs = syn.observe(leaders, x, 0.05, DT, rng)
+    for free_road in ("idm", "linear"):
+        ra, rb = _both(lambda: pf_filter.run(PaperModel(free_road=free_road), obs, 500,
+                                             np.random.default_rng(1), scheme="multinomial",
+                                             resample_every_step=True))
+        assert np.array_equal(ra.state.theta, rb.state.theta), free_road
+        _close(ra.log_evidence, rb.log_evidence, 1e-9)

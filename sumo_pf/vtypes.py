@@ -103,12 +103,13 @@ def _check_value(x, file, row, column, positive: bool = True) -> float:
 
 
 def driver_params(row: pd.Series, file: str | Path, line: int) -> dict[str, float]:
-    """The point estimate (``P_mean``, else the default) of every parameter of one row."""
+    """The point estimate of every parameter of one row: ``P_mean`` (estimated), else
+    ``P_fixed`` (the value the filter held it at), else the default."""
     out = {}
     for p in ESTIMATED:
-        col = f"{p}_mean"
+        col = next((c for c in (f"{p}_mean", f"{p}_fixed") if c in row.index), None)
         out[p] = (_check_value(row[col], file, line, col, positive=(p != "sigma"))
-                  if col in row.index else DEFAULTS[p])
+                  if col is not None else DEFAULTS[p])
     return out
 
 
@@ -138,13 +139,18 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,
             continue
         p = driver_params(row, file, line)
         n_obs = _check_value(row["n_obs"], file, line, "n_obs")
+        # the vehicle's own recorded size when the table has it (sumo-pf estimate writes it)
+        v_len = (_check_value(row["length"], file, line, "length")
+                 if "length" in row.index and pd.notna(row["length"]) else length)
+        v_wid = (_check_value(row["width"], file, line, "width")
+                 if "width" in row.index and pd.notna(row["width"]) else width)
         tid = f"{prefix}{vid}"
         attrs = {"id": tid, "carFollowModel": "IDM", "accel": _num(p["a_max"]),
                  "decel": _num(p["b_pref"]), "tau": _num(p["tau"]), "minGap": _num(p["d_min"]),
                  "delta": "4.0", "stepping": _num(step_length),
                  "desiredMaxSpeed": _num(p["v_des"]), "maxSpeed": _num(max(MAX_SPEED, p["v_des"])),
                  "speedFactor": "1", "speedDev": "0", "actionStepLength": _num(step_length),
-                 "length": _num(length), "width": _num(width),
+                 "length": _num(v_len), "width": _num(v_wid),
                  "emergencyDecel": _num(max(EMERGENCY_DECEL, p["b_pref"]))}
         vt = etree.SubElement(root, "vType", attrs)
         etree.SubElement(vt, "param", key="sigma_idm", value=_num(p["sigma"]))

@@ -15,12 +15,16 @@ from ..pf import estimate as pf_estimate
 from ..pf.model import ALL_PARAMS
 
 
-def parse_window(text: str) -> tuple[float, float]:
-    """``A:B`` (seconds) -> (A, B); an InputError names the argument otherwise."""
+def parse_window(text: str, allow_negative: bool = False) -> tuple[float, float]:
+    """``A:B`` -> (A, B); an InputError names the argument otherwise."""
+    flag = "--v-des-prior" if allow_negative else "--window"
     try:
         a, b = (float(x) for x in text.split(":"))
     except ValueError:
-        raise InputError(f"--window must be START:END in seconds (e.g. 0:3), got {text!r}") from None
+        raise InputError(f"{flag} must be A:B (e.g. {'-2:8' if allow_negative else '0:3'}), "
+                         f"got {text!r}") from None
+    if not b > a:
+        raise InputError(f"{flag} {text!r}: the end must be after the start")
     return a, b
 
 
@@ -36,11 +40,25 @@ def parse_ids(text: str | None) -> list[int] | None:
 def parse_params(text: str | None) -> list[str] | None:
     if not text:
         return None
+    if text.strip() == "all":
+        return list(ALL_PARAMS)
     names = [x.strip() for x in text.split(",") if x.strip()]
     bad = [n for n in names if n not in ALL_PARAMS]
     if bad:
         raise InputError(f"--params: unknown parameter(s) {', '.join(bad)}; known: {', '.join(ALL_PARAMS)}")
     return names
+
+
+def drivers_with_context(est: "pf_estimate.DriverEstimates", tracks) -> None:
+    """Add what a SUMO vType needs beside the estimates: the value each NOT estimated
+    parameter was held at (``P_fixed``) and the vehicle's recorded length and width."""
+    d = est.drivers
+    for p, v in est.fixed.items():
+        if p in ALL_PARAMS and f"{p}_fixed" not in d:
+            d[f"{p}_fixed"] = float(v)
+    size = tracks.df.groupby("vehicle_id")[["length", "width"]].median()
+    d["length"] = d["vehicle_id"].map(size["length"])
+    d["width"] = d["vehicle_id"].map(size["width"])
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,7 +68,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=pf_estimate.MODES, default="default",
                    help="default: measurement-noise-aware filter; paper: the seed paper's filter")
     p.add_argument("--params", default=None,
-                   help=f"default mode: parameters to estimate, from {','.join(ALL_PARAMS)} (default: all)")
+                   help=f"default mode: parameters to estimate, from {','.join(ALL_PARAMS)}, or "
+                        "'all' (flat priors on every one); default: v_des,tau,d_min,sigma with "
+                        "a_max and b_pref at textbook values and a v_des prior relative to the "
+                        "driver's speed (see sumo_pf/pf/defaults.py)")
+    p.add_argument("--v-des-prior", default=None, metavar="LO:HI",
+                   help="default mode: v_des prior uniform on [v_obs+LO, v_obs+HI] m/s "
+                        "(default -2:8 with the default --params; 'none' for flat 5-45 m/s)")
+    p.add_argument("--move", choices=("model", "mh"), default="model",
+                   help="default mode rejuvenation: model = Liu-West shrinkage (fast, online), "
+                        "mh = Metropolis resample-move (~10x slower, better calibrated intervals)")
     p.add_argument("--particles", type=int, default=500, help="particles per driver (default 500)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--meas-std", default=None,
@@ -75,12 +102,28 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"--meas-std must be a number or 'auto', got {args.meas_std!r}") from None
             if not options["meas_std"] > 0:
                 raise InputError("--meas-std must be positive")
+    params = parse_params(args.params)
+    if args.mode == "default":
+        from ..pf import defaults
+
+        if params is None:
+            params = list(defaults.PARAMS)
+            options = {**defaults.options(), **options}
+        if args.v_des_prior is not None:
+            if args.v_des_prior.strip().lower() == "none":
+                options.pop("v_des_prior", None)
+            else:
+                options["v_des_prior"] = parse_window(args.v_des_prior, allow_negative=True)
+        options["move"] = args.move
+    elif args.v_des_prior is not None or args.params is not None:
+        raise InputError("--params and --v-des-prior apply to --mode default only")
     scenario = Scenario.load(args.scenario)
     est = pf_estimate.estimate(scenario.tracks, window=window, vehicles=parse_ids(args.vehicles),
-                               mode=args.mode, params=parse_params(args.params),
+                               mode=args.mode, params=params,
                                n_particles=args.particles, seed=args.seed,
                                keep_particles=args.particles_out is not None,
                                keep_history=args.history_out is not None, **options)
+    drivers_with_context(est, scenario.tracks)
     # write everything to temporaries first: either all outputs appear or none changes
     if args.particles_out is not None:
         with atomic_file(args.particles_out) as tmp:

@@ -369,66 +369,88 @@ def paper_dither(theta, rows, anc_logw, k, dv, dsig, floor):  # type: ignore[no-
             theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
 
 
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _sift_down(hk, ha, start, n):  # type: ignore[no-untyped-def]
+    """Max-heap (keys ``hk``, payload ``ha``) sift-down of position ``start`` in ``[0, n)``."""
+    pos = start
+    key = hk[pos]
+    val = ha[pos]
+    while True:
+        c = 2 * pos + 1
+        if c >= n:
+            break
+        if c + 1 < n and hk[c + 1] > hk[c]:
+            c += 1
+        if hk[c] > key:
+            hk[pos] = hk[c]
+            ha[pos] = ha[c]
+            pos = c
+        else:
+            break
+    hk[pos] = key
+    ha[pos] = val
+
+
 @njit(cache=True, fastmath=False, error_model="numpy")
-def paper_dither_ancestry(theta, rows, idx, parent_logw, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
-    """:func:`paper_dither` when the resampling is known: particle m's ancestor weight is
-    ``parent_logw[r, idx[r, m]]``, so the stable ranking only needs the (few) distinct
-    ancestors sorted, then one counting pass over the N positions; O(N + A log A)
-    instead of O(N log N), and the same top-k in the same order."""
+def paper_dither_ancestry(theta, rows, idx, parent_key, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
+    """:func:`paper_dither` when the resampling is known: particle m's ranking key is
+    ``parent_key[r, idx[r, m]]``, so only the distinct ancestors need ranking, and only
+    the best few of them: a max-heap over the A ancestors pops key groups (all ancestors
+    of one key) until they cover k particles, then one pass over the N positions hands
+    out the slots (ties by position). O(N + A + G log A) for G popped ancestors instead of
+    a sort; the same top-k in the same order as a stable argsort of -key (tested)."""
     N = idx.shape[1]
     counts = np.zeros(N, dtype=np.int64)
-    grp = np.empty(N, dtype=np.int64)
-    start = np.zeros(N + 1, dtype=np.int64)
-    anc = np.empty(N, dtype=np.int64)
-    top = np.empty(k, dtype=np.int64)
-    cand = np.empty(k, dtype=np.int64)
-    neg = np.empty(N)  # per-row scratch, allocated once
-    vals_buf = np.empty(N)
+    grp = np.full(N, -1, dtype=np.int64)
+    start = np.zeros(N + 2, dtype=np.int64)
+    hk = np.empty(N)
+    ha = np.empty(N, dtype=np.int64)
+    top = np.empty(k + 1, dtype=np.int64)  # top[k]: the sink of the slot pass
     for r in range(rows.size):
         i = rows[r]
-        counts[:] = 0
         for m in range(N):
             counts[idx[r, m]] += 1
         A = 0
         for a in range(N):
             if counts[a] > 0:
-                anc[A] = a
+                hk[A] = parent_key[r, a]
+                ha[A] = a
                 A += 1
-        if 4 * A > N:  # many distinct ancestors: selection on the N values is cheaper
-            for m in range(N):
-                neg[m] = -parent_logw[r, idx[r, m]]
-            _top_k_by_selection(neg, k, cand, top)
-            for m in range(k):
-                j = top[m]
-                theta[i, j, 0] = theta[i, j, 0] + dv[r, m]
-                theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
-            continue
-        vals = vals_buf[:A]
-        for t in range(A):
-            vals[t] = -parent_logw[r, anc[t]]
-        order = np.argsort(vals)
+        for h in range(A // 2 - 1, -1, -1):  # heapify
+            _sift_down(hk, ha, h, A)
+        n = A
+        covered = 0
         g = -1
         prev = 0.0
-        for t in range(A):
-            x = vals[order[t]]
-            if t == 0 or x != prev:
+        while n > 0:
+            key = hk[0]
+            if g >= 0 and key != prev and covered >= k:
+                break  # the last group is complete
+            a = ha[0]
+            n -= 1  # pop the max
+            hk[0] = hk[n]
+            ha[0] = ha[n]
+            _sift_down(hk, ha, 0, n)
+            if g < 0 or key != prev:
                 g += 1
-                start[g] = 0
-                prev = x
-            a = anc[order[t]]
+                start[g] = covered
+                prev = key
             grp[a] = g
-            start[g] += counts[a]
-        acc = 0
-        for h in range(g + 1):  # group sizes -> first output slot of each group
-            c = start[h]
-            start[h] = acc
-            acc += c
+            covered += counts[a]
+        # slots in (group, position) order; branch-free (the branches mispredicted: 4 us
+        # a row): positions outside the top groups go to group g + 1, whose slots start
+        # at k, and every slot >= k lands in the sink top[k]
+        start[g + 1] = k
         for m in range(N):
             h = grp[idx[r, m]]
+            h = h if h >= 0 else g + 1
             p = start[h]
             start[h] = p + 1
-            if p < k:
-                top[p] = m
+            top[p if p < k else k] = m
+        for m in range(N):
+            a = idx[r, m]
+            counts[a] = 0
+            grp[a] = -1
         for m in range(k):
             j = top[m]
             theta[i, j, 0] = theta[i, j, 0] + dv[r, m]

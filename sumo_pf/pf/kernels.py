@@ -178,6 +178,7 @@ def paper_step(theta, s, v, gap, lead_v, s_next, valid, eps, dt, tau, d_min, a_m
     """PaperModel.loglik for all particles (theta = v_des, sigma; ``eps`` the sampled
     standard normals of the acceleration noise)."""
     V, N = eps.shape
+    sdv = np.empty(N)
     inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
     half_dt2 = 0.5 * dt * dt
     dt2 = dt * dt
@@ -214,7 +215,12 @@ def paper_step(theta, s, v, gap, lead_v, s_next, valid, eps, dt, tau, d_min, a_m
             x_next = base + half_dt2 * acc
             sd = sigma * dt2
             z = (sn - x_next) / sd
-            ll = -0.5 * z * z - math.log(sd) - 0.5 * LOG_2PI
+            out[i, j] = -0.5 * z * z
+            sdv[j] = sd
+        # the log in a loop of its own: the loop above has no call left, so LLVM can
+        # vectorise it (same operations in the same order as numpy's)
+        for j in range(N):
+            ll = out[i, j] - math.log(sdv[j]) - 0.5 * LOG_2PI
             out[i, j] = ll if ok else 0.0
 
 
@@ -280,7 +286,7 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
     M = u.shape[1]
     c = np.empty(N)
     start = np.empty(N, dtype=np.int64)
-    inv_n = 1.0 / N  # bucket edges need not be exact: the walk below corrects any guess
+    hist = np.empty(N + 1, dtype=np.int64)
     for i in range(V):
         acc = 0.0
         for j in range(N):
@@ -290,14 +296,20 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
         off = float(i)
         for j in range(N):
             c[j] = c[j] / last + off
-        # bucket start indices, so each query walks a few entries instead of a
-        # branchy binary search; the walk makes the result exact whatever the guess
-        j = 0
+        # bucket start indices (first j whose bucket is >= b), so each query walks a few
+        # entries instead of a branchy binary search; the walk makes the result exact
+        # whatever the guess, so the buckets come from a branch-free histogram (the
+        # exact "while c[j] <= edge" loop mispredicted once per bucket)
+        for b in range(N + 1):
+            hist[b] = 0
+        for j in range(N):
+            bj = int((c[j] - off) * N)
+            bj = 0 if bj < 0 else (N if bj > N else bj)
+            hist[bj] += 1
+        acc_n = 0
         for b in range(N):
-            thr = off + b * inv_n
-            while j < N and c[j] <= thr:
-                j += 1
-            start[b] = j
+            start[b] = acc_n
+            acc_n += hist[b]
         for k in range(M):
             q = u[i, k] + off
             b = int((q - off) * N)

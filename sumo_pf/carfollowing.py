@@ -20,7 +20,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from . import idm
+from . import cf_kernels, idm
 from .errors import InputError
 from .idm import IDMParams
 
@@ -211,15 +211,18 @@ def simulate_follower(leader_s: np.ndarray, leader_v: np.ndarray, leader_length:
     if noise is not None:
         k_sizes.append(np.size(noise))
     K = max(k_sizes)
-    ls_ = _as_2d(leader_s, K, T)
     lv = _as_2d(leader_v, K, T)
-    back = ls_ - _as_2d(leader_length, K, T)
+    # subtract before broadcasting: one leader for all K stays one row (stride 0)
+    back = _as_2d(leader_s - np.asarray(leader_length, dtype=float), K, T)
     if noise is not None and rng is None:
         raise ValueError("noise needs an rng (numpy Generator) for reproducible runs")
     sig = None if noise is None else np.broadcast_to(np.asarray(noise, dtype=float), (K,))
     s = np.empty((K, T))
     v = np.empty((K, T))
     a = np.empty((K, T))
+    if cf_kernels.ENABLED:
+        _follow_fused(back, lv, s0, v0, p, sig, rng, dt, emergency_decel, s, v, a)
+        return s, v, a
     x = np.broadcast_to(np.asarray(s0, dtype=float), (K,)).copy()
     u = np.broadcast_to(np.asarray(v0, dtype=float), (K,)).copy()
     for k in range(T):  # time is sequential; everything inside is vectorised over K
@@ -232,6 +235,33 @@ def simulate_follower(leader_s: np.ndarray, leader_v: np.ndarray, leader_length:
         a[:, k] = acc
         x, u = idm.step(x, u, acc, dt)
     return s, v, a
+
+
+def _leader_rows(back: np.ndarray, lv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct leader rows of broadcast (K, T) views: one row when every follower has
+    the same leader (stride 0), so the kernel never gets K copies of one leader."""
+    K = back.shape[0]
+    if back.strides[0] == 0 and lv.strides[0] == 0:
+        return back[:1], lv[:1], np.zeros(K, dtype=np.int64)
+    return back, lv, np.arange(K, dtype=np.int64)
+
+
+def _follow_fused(back: np.ndarray, lv: np.ndarray, s0, v0, p: IDMParams, sig, rng,
+                  dt: float, emergency_decel: float, s: np.ndarray, v: np.ndarray,
+                  a: np.ndarray) -> None:
+    """simulate_follower's loop in the numba kernel (same operations, same order; the
+    noise is drawn up front as (T, K), which is the same stream as T draws of K)."""
+    K, T = s.shape
+    lb, lvv, row = _leader_rows(back, lv)
+    theta = np.empty((K, 7))
+    for j, name in enumerate((*idm.PARAM_NAMES, "delta")):
+        theta[:, j] = np.broadcast_to(getattr(p, name), (K,))
+    theta[:, 6] = 0.0 if sig is None else sig
+    z = np.empty((0, 0)) if sig is None else rng.standard_normal((T, K))
+    cf_kernels.follow(np.ascontiguousarray(lb), np.ascontiguousarray(lvv), row,
+                      np.ascontiguousarray(np.broadcast_to(np.asarray(s0, dtype=float), (K,))),
+                      np.ascontiguousarray(np.broadcast_to(np.asarray(v0, dtype=float), (K,))),
+                      theta, float(dt), float(emergency_decel), z, s, v, a)
 
 
 def simulate_pair(pair: Pair, params: IDMParams, **kw) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -6,7 +6,8 @@ squared error of the simulated SPACING (bumper gap) with the recorded leader rep
 trust-region-reflective least squares is local and the IDM error surface has several
 minima, so it is started from the best few points of a fixed-seed random grid; every
 evaluation is one vectorised simulation (the Jacobian's 5 finite differences and the
-whole grid included), so a driver takes well under a second.
+whole grid included) through the fused kernel of ``cf_kernels`` (the numpy loop is the
+fallback), so a driver takes ~30 ms (1.2 s on the numpy path).
 
 ``fit_driver`` fits one pair, ``fit_population`` one parameter set for many drivers
 (minimising the total squared spacing error). Population files are JSON:
@@ -22,6 +23,7 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
+from . import cf_kernels, idm
 from .carfollowing import Pair, pair_from_tracks, simulate_follower, spacing_error
 from .errors import InputError
 from .idm import PARAM_NAMES, IDMParams
@@ -83,11 +85,25 @@ class _Problem:
         self.s0 = np.array([p.s_f[0] for p in pairs])
         self.v0 = np.array([p.v_f[0] for p in pairs])
         self.n = int(self.mask.sum())
+        self.back = self.ls - self.ll  # = tile(ls) - tile(ll) of the numpy path, per row
+        self._no_noise = np.empty((0, 0))
         self.mean_obs = float(self.obs[self.mask].mean())
 
     def gaps(self, X: np.ndarray) -> np.ndarray:
         """Simulated gaps (M, D, T) for M parameter vectors X (M, 5)."""
         M = X.shape[0]
+        if cf_kernels.ENABLED:  # the D leaders once, indexed, instead of M copies
+            K = M * self.D
+            theta = np.empty((K, 7))
+            theta[:, :5] = np.repeat(X, self.D, axis=0)
+            theta[:, 5] = self.delta
+            theta[:, 6] = 0.0
+            s = np.empty((K, self.T))
+            cf_kernels.follow(self.back, self.lv, self._rows(M), np.tile(self.s0, M),
+                              np.tile(self.v0, M), theta, float(self.dt),
+                              float(idm.EMERGENCY_DECEL), self._no_noise, s,
+                              np.empty_like(s), np.empty_like(s))
+            return (self.back[self._rows(M)] - s).reshape(M, self.D, self.T)
         rep = lambda a: np.repeat(X[:, a], self.D)  # noqa: E731 - (M*D,)
         p = IDMParams(v_des=rep(0), tau=rep(1), d_min=rep(2), a_max=rep(3), b_pref=rep(4),
                       delta=self.delta)
@@ -96,6 +112,9 @@ class _Problem:
                                     np.tile(self.s0, M), np.tile(self.v0, M), p, self.dt)
         gap = tile(self.ls) - tile(self.ll) - s
         return gap.reshape(M, self.D, self.T)
+
+    def _rows(self, M: int) -> np.ndarray:
+        return np.tile(np.arange(self.D, dtype=np.int64), M)
 
     def residuals(self, X: np.ndarray) -> np.ndarray:
         """(M, n) residuals sim - obs over the real (unpadded) points."""

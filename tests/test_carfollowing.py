@@ -79,3 +79,60 @@ def test_bad_pair_file_is_an_input_error(tmp_path):
     assert e.value.row == 4 and e.value.column == "v_follower"
     with pytest.raises(InputError):
         cf.load_pairs(tmp_path / "absent")
+
+
+def _both_paths(*args, **kw):
+    from sumo_pf import cf_kernels
+
+    out = {}
+    for flag in (False, True):
+        with cf_kernels.use_numba(flag):
+            rng = np.random.default_rng(11) if "noise" in kw else None
+            out[flag] = cf.simulate_follower(*args, **kw, **({"rng": rng} if rng else {}))
+    return out[False], out[True]
+
+
+def test_numba_kernel_equals_numpy_path_on_real_leaders(pairs):
+    """The fused kernel reproduces idm_accel + clamp_accel + step (1e-12) over a random
+    grid of parameter sets: congested and free-flowing drivers, v_des below the start
+    speed (SUMO's capped branch), noise drawn from the same rng stream."""
+    from sumo_pf import cf_kernels
+
+    if not cf_kernels.HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(1)
+    K = 64
+    P = idm.IDMParams(v_des=rng.uniform(1.0, 45.0, K), tau=rng.uniform(0.1, 4.0, K),
+                      d_min=rng.uniform(0.1, 10.0, K), a_max=rng.uniform(0.1, 6.0, K),
+                      b_pref=rng.uniform(0.1, 8.0, K))
+    for p in pairs:
+        assert (P.v_des < p.v_f[0]).any()  # the capped branch is exercised
+        for kw in ({}, {"noise": rng.uniform(0.0, 1.0, K)}):
+            ref, got = _both_paths(p.s_l, p.v_l, p.leader_length, p.s_f[0], p.v_f[0], P, p.dt, **kw)
+            for a, b in zip(ref, got):
+                assert a.shape == b.shape == (K, p.n)
+                np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+        # (K, T) leaders (one per follower) take the same path as one shared leader
+        ref, got = _both_paths(np.tile(p.s_l, (K, 1)), np.tile(p.v_l, (K, 1)), p.leader_length,
+                               p.s_f[0], p.v_f[0], P, p.dt)
+        np.testing.assert_allclose(got[0], ref[0], rtol=0, atol=1e-12)
+
+
+def test_numba_kernel_equals_numpy_on_free_road_and_hard_stop(pairs):
+    from sumo_pf import cf_kernels
+
+    if not cf_kernels.HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    T, dt = 300, 0.1
+    P = idm.IDMParams(v_des=np.array([10.0, 25.0, 33.0]), tau=1.2, d_min=2.0, a_max=1.5,
+                      b_pref=np.array([0.5, 2.0, 4.0]))
+    # free road (no leader = infinite gap), from above and below v_des
+    ref, got = _both_paths(np.full(T, np.inf), np.zeros(T), 0.0, 0.0, 20.0, P, dt)
+    for a, b in zip(ref, got):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+    assert got[1][0, -1] == pytest.approx(10.0, abs=1e-6)  # settled at v_des
+    # a standing obstacle 30 m ahead of a 20 m/s follower: the emergency clamp binds
+    ref, got = _both_paths(np.full(T, 30.0), np.zeros(T), 0.0, 0.0, 20.0, P, dt)
+    for a, b in zip(ref, got):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+    assert got[2].min() == pytest.approx(-idm.EMERGENCY_DECEL) and (got[1] >= 0).all()

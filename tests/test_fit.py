@@ -88,3 +88,31 @@ def test_bad_inputs(tmp_path, capsys):
         fit.load_population(bad)
     assert cli.main(["fit", "--pairs", str(tmp_path / "none"), "--out", str(tmp_path / "o.json")]) == 2
     assert "error" in capsys.readouterr().err and not (tmp_path / "o.json").exists()
+
+
+def test_numba_and_numpy_paths_fit_the_same_driver(files):
+    """The kernel changes speed, not results: both paths reach the same optimum (the
+    simulations agree to ~1e-14; numpy's vectorised pow is not libm's, so not to the bit),
+    and each path is deterministic to the last bit."""
+    from sumo_pf import cf_kernels
+
+    if not cf_kernels.HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    first = cf.split_halves(cf.load_pairs(files[4:5])[0])[0]
+    res = {}
+    for flag in (False, True):
+        with cf_kernels.use_numba(flag):
+            res[flag] = fit.fit_driver(first, seed=1, n_starts=2)
+    ref, got = res[False], res[True]
+    assert got.rmse == pytest.approx(ref.rmse, rel=1e-9)
+    for k in idm.PARAM_NAMES:
+        assert getattr(got.params, k) == pytest.approx(getattr(ref.params, k), rel=1e-5)
+    with cf_kernels.use_numba(True):
+        assert fit.fit_driver(first, seed=1, n_starts=2).params == got.params
+        # a population (D padded drivers) through the kernel equals the numpy path too
+        halves = [cf.split_halves(p)[0] for p in cf.load_pairs(files[:3])]
+        prob = fit._Problem(halves)
+        X = np.array([[25.0, 1.2, 2.5, 1.0, 1.5], [12.0, 0.6, 4.0, 2.5, 3.0]])
+        kern = prob.residuals(X)
+    with cf_kernels.use_numba(False):
+        np.testing.assert_allclose(kern, prob.residuals(X), rtol=0, atol=1e-11)

@@ -40,14 +40,18 @@ def workload(V: int, T: int, seed: int = 0):
 
 def bench(name: str, mdl, V: int, N: int, T: int, repeat: int, **kw) -> None:
     obs = workload(V, T)
-    pf_filter.run(mdl, workload(2, 3), N, np.random.default_rng(0), **kw)  # JIT warm-up
+    t0 = time.perf_counter()  # warm-up: numba compiles (or loads its cache) on first use;
+    # resample every step so the move kernels are compiled too
+    pf_filter.run(mdl, workload(2, 3), N, np.random.default_rng(0), **{**kw, "resample_every_step": True})
+    warm = time.perf_counter() - t0
     best = np.inf
     for r in range(repeat):
         t0 = time.perf_counter()
         pf_filter.run(mdl, obs, N, np.random.default_rng(r), **kw)
         best = min(best, time.perf_counter() - t0)
     ups = V * N * (T - 1) / best
-    print(f"[{kernels.path()}] {name:34s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  {ups / 1e6:6.1f} M particle-updates/s")
+    print(f"[{kernels.path()}] {name:34s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  {ups / 1e6:6.1f} M particle-updates/s"
+          f"  (warm-up {warm:.1f} s)")
 
 
 def main() -> None:

@@ -83,6 +83,7 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
     in place and writes the log-likelihoods to ``out``. ``col[k]`` is the theta column of
     parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
     V, N = mx.shape
+    sv = np.empty(N)
     h2 = 0.5 * dt * dt
     inv_dt = 1.0 / dt
     # hoisted: which theta column holds each parameter (-1 = the fixed value)
@@ -157,10 +158,8 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
             S = nxx + rr
             inv_S = 1.0 / S
             innov = sn - x
-            ll = innov * innov * inv_S
-            ll += math.log(S)
-            ll += LOG_2PI
-            ll *= -0.5
+            out[i, j] = innov * innov * inv_S
+            sv[j] = S
             kx = nxx * inv_S
             kv = nxv * inv_S
             mx[i, j] = x + kx * innov
@@ -169,6 +168,13 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
             pxx[i, j] = nxx * r_over_s
             pxv[i, j] = nxv * r_over_s
             pvv[i, j] = nvv - kv * nxv
+        # the log in a loop of its own, so the loop above has no call and can be
+        # vectorised (same operations in the same order)
+        for j in range(N):
+            ll = out[i, j]
+            ll += math.log(sv[j])
+            ll += LOG_2PI
+            ll *= -0.5
             out[i, j] = ll if ok else 0.0
 
 
@@ -178,7 +184,6 @@ def paper_step(theta, s, v, gap, lead_v, s_next, valid, eps, dt, tau, d_min, a_m
     """PaperModel.loglik for all particles (theta = v_des, sigma; ``eps`` the sampled
     standard normals of the acceleration noise)."""
     V, N = eps.shape
-    sdv = np.empty(N)
     inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
     half_dt2 = 0.5 * dt * dt
     dt2 = dt * dt
@@ -215,12 +220,7 @@ def paper_step(theta, s, v, gap, lead_v, s_next, valid, eps, dt, tau, d_min, a_m
             x_next = base + half_dt2 * acc
             sd = sigma * dt2
             z = (sn - x_next) / sd
-            out[i, j] = -0.5 * z * z
-            sdv[j] = sd
-        # the log in a loop of its own: the loop above has no call left, so LLVM can
-        # vectorise it (same operations in the same order as numpy's)
-        for j in range(N):
-            ll = out[i, j] - math.log(sdv[j]) - 0.5 * LOG_2PI
+            ll = -0.5 * z * z - math.log(sd) - 0.5 * LOG_2PI
             out[i, j] = ll if ok else 0.0
 
 
@@ -404,9 +404,10 @@ def _sift_down(hk, ha, start, n):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def paper_dither_ancestry(theta, rows, idx, parent_key, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
+def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
     """:func:`paper_dither` when the resampling is known: particle m's ranking key is
-    ``parent_key[r, idx[r, m]]``, so only the distinct ancestors need ranking, and only
+    ``rint(parent_logw[r, idx[r, m]] * inv_quantum)`` (model.rank_key, computed here for
+    the distinct ancestors only), so only the distinct ancestors need ranking, and only
     the best few of them: a max-heap over the A ancestors pops key groups (all ancestors
     of one key) until they cover k particles, then one pass over the N positions hands
     out the slots (ties by position). O(N + A + G log A) for G popped ancestors instead of
@@ -425,7 +426,7 @@ def paper_dither_ancestry(theta, rows, idx, parent_key, k, dv, dsig, floor):  # 
         A = 0
         for a in range(N):
             if counts[a] > 0:
-                hk[A] = parent_key[r, a]
+                hk[A] = np.rint(parent_logw[r, a] * inv_quantum)
                 ha[A] = a
                 A += 1
         for h in range(A // 2 - 1, -1, -1):  # heapify

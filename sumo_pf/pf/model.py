@@ -233,7 +233,8 @@ class PaperModel:
         if kernels.ENABLED and ancestry is not None:
             kernels.paper_dither_ancestry(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
                                           np.ascontiguousarray(ancestry[0], dtype=np.int64),
-                                          rank_key(ancestry[1]), k, dv, ds,
+                                          np.ascontiguousarray(ancestry[1], dtype=float),
+                                          1.0 / RANK_QUANTUM, k, dv, ds,
                                           float(self.sigma_floor))
             return
         if kernels.ENABLED:
@@ -262,7 +263,7 @@ def rank_key(logw: np.ndarray) -> np.ndarray:
     """The ranking key of log weights: rint(logw / RANK_QUANTUM), exact and identical on
     both paths for inputs equal up to a few ulp (unless one straddles a grid point: odds
     ~1e-6 per tied group)."""
-    return np.rint(np.asarray(logw, dtype=float) * (1.0 / RANK_QUANTUM))
+    return np.rint(np.asarray(logw, dtype=float) * (1.0 / RANK_QUANTUM))  # kernels too
 
 
 def top_k_indices(logw: np.ndarray, k: int) -> np.ndarray:

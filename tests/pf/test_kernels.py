@@ -192,3 +192,30 @@ def test_whole_paper_run_is_identical_on_both_paths(shared_data) -> None:
                                              resample_every_step=True))
         assert np.array_equal(ra.state.theta, rb.state.theta), free_road
         _close(ra.log_evidence, rb.log_evidence, 1e-9)
+
+
+@needs_numba
+def test_dither_ancestry_edge_keys() -> None:
+    """The heap ranking of the ancestry path equals a stable argsort of -key when every
+    ancestor ties, when some keys are -inf and when one ancestor holds all copies."""
+    mdl = PaperModel()
+    st0 = mdl.initial(_obs(V=3), 60, np.random.default_rng(2))
+    rng = np.random.default_rng(3)
+    parents = [np.zeros((3, 60)), np.where(rng.random((3, 60)) < 0.7, -np.inf, 0.0),
+               np.round(rng.normal(size=(3, 60)), 1)]
+    idxs = [rng.integers(0, 60, (3, 60)), rng.integers(0, 5, (3, 60)), np.full((3, 60), 7)]
+    rows = np.array([0, 1, 2])
+    for parent in parents:
+        for idx in idxs:
+            anc = np.take_along_axis(parent, idx, axis=1)
+
+            def dither(fast: bool):
+                st = State(theta=st0.theta.copy())
+                mdl.rejuvenate(st, rows, anc, np.random.default_rng(5),
+                               ancestry=(idx, parent) if fast else None)
+                return st.theta
+
+            with kernels.use_numba(False):
+                ref = dither(False)
+            with kernels.use_numba(True):
+                assert np.array_equal(dither(True), ref)

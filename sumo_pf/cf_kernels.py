@@ -1,0 +1,133 @@
+"""Fused numba kernel for the follower simulation behind a recorded leader.
+
+Why: ``carfollowing.simulate_follower`` loops over T time steps of ~30 small numpy ops on
+(K,) vectors; for a least-squares fit (K = 1..6, T ~ 300) that is pure interpreter
+overhead (~8 ms per evaluation, ~1 s per driver fit). Fused over (K parameter sets x T
+steps) it runs in registers in microseconds. The kernel repeats ``idm.idm_accel``,
+``idm.clamp_accel`` and ``idm.step`` operation by operation in numpy's evaluation order
+(no fastmath, no FMA contraction), so both paths agree to the last bit
+(tests/test_carfollowing.py checks <= 1e-12, measured 0) and a fit gives the same
+parameters whichever path runs.
+
+``ENABLED``: numba importable and ``SUMO_PF_NUMBA`` not ``0`` (the variable the filter's
+kernels read too). :func:`use_numba` switches it for tests and benchmarks.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from typing import Iterator
+
+import numpy as np
+
+from . import idm
+
+try:  # numba is optional: without it carfollowing takes its numpy path
+    from numba import njit
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):  # type: ignore[no-redef]
+        def wrap(f):
+            return f
+        return wrap(args[0]) if args and callable(args[0]) else wrap
+
+ENABLED: bool = HAVE_NUMBA and os.environ.get("SUMO_PF_NUMBA", "1") != "0"
+
+_EPS = idm.NUMERICAL_EPS
+_FREE_GAP = idm.FREE_ROAD_GAP
+
+
+def path() -> str:
+    """Which implementation runs now: ``"numba"`` or ``"numpy"``."""
+    return "numba" if ENABLED else "numpy"
+
+
+@contextlib.contextmanager
+def use_numba(flag: bool) -> Iterator[None]:
+    """Temporarily force the numba (if available) or the numpy path."""
+    global ENABLED
+    old = ENABLED
+    ENABLED = bool(flag) and HAVE_NUMBA
+    try:
+        yield
+    finally:
+        ENABLED = old
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _max(a: float, b: float) -> float:
+    """np.maximum for scalars: NaN wins."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _min(a: float, b: float) -> float:
+    """np.minimum for scalars: NaN wins."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a <= b else b
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def follow(back, lead_v, row, s0, v0, theta, dt, emergency, z, s_out, v_out, a_out):  # type: ignore[no-untyped-def]
+    """Simulate K followers for T steps into ``s_out``/``v_out``/``a_out`` (K, T).
+
+    ``back``/``lead_v`` (L, T): the leader's back bumper and speed; follower k drives
+    behind leader row ``row[k]``. ``theta`` (K, 7): v_des, tau, d_min, a_max, b_pref,
+    delta, noise sigma. ``z`` (T, K) standard normals (ignored where sigma is 0; pass a
+    (0, 0) array without noise).
+    """
+    K, T = s_out.shape
+    noisy = z.shape[0] > 0
+    b_floor = min(emergency, 1.5)
+    for k in range(K):
+        r = row[k]
+        v_des_raw = theta[k, 0]
+        tau = theta[k, 1]
+        d_min = theta[k, 2]
+        a_max = theta[k, 3]
+        b_pref = theta[k, 4]
+        delta = theta[k, 5]
+        sig = theta[k, 6]
+        two_sqrt_ab = 2.0 * math.sqrt(a_max * b_pref)
+        v_des = _max(_EPS, v_des_raw)
+        b_min_next = _max(b_pref, b_floor)
+        x = s0[k]
+        u = v0[k]
+        for t in range(T):
+            s_out[k, t] = x
+            v_out[k, t] = u
+            # idm.idm_accel
+            free_road = (u / v_des) ** delta
+            gap = back[r, t] - x
+            if math.isfinite(gap):
+                dyn = _max(0.0, u * tau + u * (u - lead_v[r, t]) / two_sqrt_ab)
+                s_star = dyn + d_min
+                g = _max(_EPS, gap)
+            else:  # free road: SUMO's convention (gap 1e6, leader speed = v_des, no d_min)
+                s_star = _max(0.0, u * tau + u * (u - v_des) / two_sqrt_ab)
+                g = _FREE_GAP
+            acc = a_max * (1.0 - free_road - (s_star * s_star) / (g * g))
+            if noisy:
+                acc = acc + sig * z[t, k]
+            # idm.clamp_accel
+            v_pos = _max(0.0, u + _min(acc, a_max) * dt)
+            if v_pos > v_des_raw:
+                v_next = _max(v_des_raw, _min(u - b_min_next * dt, v_pos))
+            else:
+                v_next = _max(v_pos, u - emergency * dt)
+            acc = (v_next - u) / dt
+            a_out[k, t] = acc
+            # idm.step
+            v_new = _max(0.0, u + acc * dt)
+            x = x + 0.5 * (u + v_new) * dt
+            u = v_new

@@ -29,7 +29,8 @@ MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit",
                            "const-speed", "const-accel", "blackbox")
 #: the per-scenario scalar metrics written to results.csv (one row each).
 SCALARS: tuple[str, ...] = ("rmse_position_5s", "rmse_speed_5s", "mean_error_position_5s",
-                            "mean_error_speed_5s", "collisions", "collision_vehicle_steps",
+                            "mean_error_speed_5s", "collisions", "collisions_target_collider",
+                            "collisions_target_victim", "collision_vehicle_steps",
                             "offroad", "hard_brakes", "emergency_braking", "n_targets")
 #: dt of each dataset family; highD is 25 Hz, the NGSIM-derived ones 10 Hz.
 OTHERS_LABEL = {"replay": "", "idm": "@all-sim"}
@@ -147,12 +148,15 @@ def _cached(target: Path, src: Path) -> bool:
 def draw_units(scenarios: dict[str, list[Path]], n_scenarios: int, n_targets: int,
                history: float, horizon: float, seed: int, models: Sequence[str],
                others: Sequence[str], sample: bool = False) -> tuple[list[Unit], list[str]]:
-    """Draw ``n_scenarios`` (scene, t0, targets) per dataset from ``seed`` alone.
+    """Draw up to ``n_scenarios`` distinct (scene, t0, targets) per dataset from ``seed``.
 
-    A dataset with several scene files uses each file once (in a seeded random order) while
-    there are files left, then draws files again; within a scene t0 is uniform among the
-    frames where at least ``n_targets`` vehicles are present over history + horizon, or -
-    where no frame has that many - among the frames with the most, taking them all (noted).
+    Scenes are visited in a seeded random order, round after round. Within a scene, t0 is
+    uniform among the frames where at least ``n_targets`` vehicles are present over the
+    whole history + horizon (``n_targets`` of them are drawn); where no frame has that many,
+    among the frames with at least one, taking all that are present (noted). A scene is
+    drawn again only at a t0 whose evaluation window does not overlap one already drawn
+    there, so no scenario is counted twice; when every scene is used up, fewer scenarios
+    than asked are drawn and a note says so.
     """
     from .scenario import Scenario
     from .targets import eligible_at, eligible_counts, steps
@@ -162,39 +166,49 @@ def draw_units(scenarios: dict[str, list[Path]], n_scenarios: int, n_targets: in
     for name, dirs in scenarios.items():
         rng = np.random.default_rng([int(seed), int.from_bytes(name.encode()[:8].ljust(8, b"\0"), "little")])
         loaded = [Scenario.load(d) for d in dirs]
-        feasible = []
+        state = []  # per scene: (first frame of counts, counts, h, H, need, allowed frames)
         for sc in loaded:
             h = steps(history, sc.dt, "--history")
             H = steps(horizon, sc.dt, "--horizon")
             base, counts = eligible_counts(sc.tracks, h, H)
-            feasible.append((base, counts, h, H))
-        usable = [i for i, (_, c, _, _) in enumerate(feasible) if c.size and c.max() >= 1]
-        if not usable:
+            most = int(counts.max()) if counts.size else 0
+            need = n_targets if most >= n_targets else 1
+            state.append([base, counts, h, H, need, counts >= need if most else counts > 0])
+        if not any(st[5].any() for st in state):
             raise InputError(f"dataset {name}: no scene has a vehicle present for {history:g} s "
                              f"+ {horizon:g} s", file=dirs[0] if dirs else None)
-        order: list[int] = []
-        while len(order) < n_scenarios:
-            order.extend(int(i) for i in rng.permutation(usable))
         short = 0
-        for k, i in enumerate(order[:n_scenarios]):
-            sc = loaded[i]
-            base, counts, h, H = feasible[i]
-            need = min(n_targets, int(counts.max()))
-            short += need < n_targets
-            frames = np.flatnonzero(counts >= need) + base
-            t0_frame = int(rng.choice(frames))
-            elig = eligible_at(sc.tracks, t0_frame, h, H)
-            chosen = tuple(sorted(int(v) for v in rng.choice(elig, size=need, replace=False)))
-            t0 = (t0_frame - sc.tracks.frames[0]) * sc.dt
-            units.append(Unit(dataset=name, index=k, scenario_dir=str(dirs[i]),
-                              t0=round(t0, 9), targets=chosen, eligible=len(elig),
-                              history=history, horizon=horizon,
-                              seed=unit_seed(seed, name, k), models=tuple(models),
-                              others=tuple(others), sample=sample))
+        k = 0
+        while k < n_scenarios and any(st[5].any() for st in state):
+            for i in rng.permutation(len(loaded)):
+                if k >= n_scenarios:
+                    break
+                base, counts, h, H, need, allowed = state[int(i)]
+                if not allowed.any():
+                    continue
+                sc = loaded[int(i)]
+                t0_frame = int(rng.choice(np.flatnonzero(allowed))) + base
+                # later draws in this scene keep their evaluation windows apart
+                lo, hi = t0_frame - H - base + 1, t0_frame + H - base
+                allowed[max(lo, 0):max(hi, 0)] = False
+                elig = eligible_at(sc.tracks, t0_frame, h, H)
+                take = min(n_targets, len(elig))
+                short += take < n_targets
+                chosen = tuple(sorted(int(v) for v in rng.choice(elig, size=take, replace=False)))
+                t0 = (t0_frame - sc.tracks.frames[0]) * sc.dt
+                units.append(Unit(dataset=name, index=k, scenario_dir=str(dirs[int(i)]),
+                                  t0=round(t0, 9), targets=chosen, eligible=len(elig),
+                                  history=history, horizon=horizon,
+                                  seed=unit_seed(seed, name, k), models=tuple(models),
+                                  others=tuple(others), sample=sample))
+                k += 1
+        if k < n_scenarios:
+            notes.append(f"{name}: only {k} distinct scenarios (non-overlapping {horizon:g} s "
+                         f"evaluation windows with a vehicle present for {history:g} s + "
+                         f"{horizon:g} s) exist in the data; {n_scenarios} were asked for")
         if short:
-            notes.append(f"{name}: {short} of {n_scenarios} scenarios have fewer than "
-                         f"{n_targets} vehicles present for {history:g} s + {horizon:g} s; "
-                         "all that were present were taken")
+            notes.append(f"{name}: {short} of {k} scenarios have fewer than {n_targets} vehicles "
+                         f"present for {history:g} s + {horizon:g} s; all that were present were taken")
     return units, notes
 
 
@@ -240,7 +254,8 @@ def run_unit(unit: Unit) -> dict[str, Any]:
                     if vid not in skip:
                         estimates.append({"dataset": unit.dataset, "scenario": unit.index,
                                           "model": model, "vehicle_id": int(vid),
-                                          **{f"{k}_mean": v for k, v in p.items()}})
+                                          **{f"{k}_mean": v for k, v in p.items()},
+                                          "sigma_mean": (info.get("sigma") or {}).get(vid)})
             if others == "replay" and isinstance(info, dict) and info.get("convergence"):
                 estimates.append({"dataset": unit.dataset, "scenario": unit.index, "model": model,
                                   "convergence": info["convergence"]})
@@ -259,6 +274,8 @@ def scalar_metrics(m: dict[str, Any]) -> dict[str, float]:
         "mean_error_position_5s": float(m["mean_error_position_m"][-1]),
         "mean_error_speed_5s": float(m.get("mean_error_speed_mps", [np.nan])[-1]),
         "collisions": float(m["collisions"]),
+        "collisions_target_collider": float(m.get("collisions_target_collider", 0)),
+        "collisions_target_victim": float(m.get("collisions_target_victim", 0)),
         "collision_vehicle_steps": float(m["collision_vehicle_steps"]),
         "offroad": float(m["offroad"]),
         "hard_brakes": float(m["hard_brakes"]),

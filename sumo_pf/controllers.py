@@ -249,6 +249,8 @@ class ParticleFilterIDM(IDMController):
                      "not_identified": not_identified,
                      "params": {str(v): {k: float(x) for k, x in p.to_dict().items()}
                                 for v, p in zip(self.ids.tolist(), chosen)},
+                     "sigma": {str(v): float(est.sigma_for(v)) for v in self.ids.tolist()
+                               if v not in fell_back},
                      "convergence": _convergence(est.history)}
 
 

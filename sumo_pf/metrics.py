@@ -24,6 +24,10 @@ import numpy as np
 from .tracks import Road
 
 HARD_BRAKE = -3.0  # m/s^2, the paper's threshold
+#: how far (m) a footprint may overhang the outer lane border before it counts as off-road:
+#: lane borders estimated from CommonRoad lanelets / NGSIM lateral positions are good to a
+#: few decimetres, and a bounding box over the edge line is not yet driving off the road.
+OFFROAD_TOL = 0.5
 
 #: the counters every run reports, in this order (metrics.json, plots, summary).
 COUNTERS: tuple[str, ...] = ("collisions", "collision_vehicle_steps", "offroad", "hard_brakes",
@@ -107,8 +111,14 @@ class CollisionCounter:
     other_events: int = 0
     target_vehicle_steps: int = 0
     other_vehicle_steps: int = 0
+    #: target events in which SUMO names a target the collider (it ran into something) vs
+    #: only the victim (something ran into it: with replayed others, a recorded follower
+    #: cannot react to a target that drives slower than the recording)
+    target_collider_events: int = 0
+    target_victim_events: int = 0
 
     def add_step(self, pairs: Iterable[tuple[str, str]]) -> None:
+        """``pairs`` are SUMO's (collider, victim) pairs of one step."""
         in_collision: set[str] = set()
         for a, b in pairs:
             key = frozenset((a, b))
@@ -117,6 +127,10 @@ class CollisionCounter:
                 self.pairs.add(key)
                 if key & self.targets:
                     self.target_events += 1
+                    if a in self.targets:
+                        self.target_collider_events += 1
+                    else:
+                        self.target_victim_events += 1
                 else:
                     self.other_events += 1
         n_t = len(in_collision & self.targets)

@@ -66,10 +66,13 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
             x = g[m].to_numpy()
             row[f"{m}_mean"] = float(np.mean(x))
             row[f"{m}_halfrange"] = float((x.max() - x.min()) / 2)
-        for m in EVENTS + ("emergency_braking",):
-            row[m] = int(g[m].sum())
+        for m in EVENTS + ("emergency_braking", "collisions_target_collider", "collisions_target_victim"):
+            if m in g:
+                row[m] = int(g[m].sum())
         out.append(row)
     t = pd.DataFrame(out)
+    t = t.iloc[sorted(range(len(t)), key=lambda i: (t["dataset"].iloc[i], _model_key(t["model"].iloc[i])))]
+    t = t.reset_index(drop=True)
     for ds, g in t.groupby("dataset"):
         for base_name in ("const-speed", "const-speed@all-sim"):
             ref = g[g["model"] == base_name]
@@ -83,6 +86,14 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
     return t
 
 
+def _model_key(label: str) -> tuple[int, int, str]:
+    """Table order: the benchmark's model order, each model's all-simulated row after it."""
+    from .bench import MODELS
+
+    base, _, cond = label.partition("@")
+    return (MODELS.index(base) if base in MODELS else len(MODELS), 1 if cond else 0, label)
+
+
 def _fmt(x: Any, nd: int = 2) -> str:
     if x is None or (isinstance(x, float) and not np.isfinite(x)):
         return "-"
@@ -94,8 +105,8 @@ def markdown_tables(t: pd.DataFrame) -> str:
     for ds, g in t.groupby("dataset", sort=True):
         lines += [f"### {ds}", "",
                   "| model | scen. | targets | pos. RMSE 5 s (m) mean +- std | pooled | x const-speed "
-                  "| speed RMSE 5 s (m/s) mean +- std | pooled | x const-speed | collisions (events / "
-                  "veh-steps) | off-road | hard brakes |",
+                  "| speed RMSE 5 s (m/s) mean +- std | pooled | x const-speed | collisions: events "
+                  "(target ran into / was hit) / veh-steps | off-road | hard brakes |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for _, r in g.iterrows():
             lines.append(
@@ -104,7 +115,9 @@ def markdown_tables(t: pd.DataFrame) -> str:
                 f"{r['rmse_position_5s_pooled']:.2f} | {_fmt(r.get('rmse_position_5s_vs_cs'))} | "
                 f"{r['rmse_speed_5s_mean']:.2f} +- {r['rmse_speed_5s_std']:.2f} | "
                 f"{r['rmse_speed_5s_pooled']:.2f} | {_fmt(r.get('rmse_speed_5s_vs_cs'))} | "
-                f"{r['collisions']} / {r['collision_vehicle_steps']} | {r['offroad']} | {r['hard_brakes']} |")
+                f"{r['collisions']} ({r.get('collisions_target_collider', '-')} / "
+                f"{r.get('collisions_target_victim', '-')}) / {r['collision_vehicle_steps']} | "
+                f"{r['offroad']} | {r['hard_brakes']} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -150,8 +163,7 @@ def fig_rmse(curves: list[dict[str, Any]], path: Path) -> None:
                 n = np.array([c["n_targets"] for c in cs], dtype=float)[:, None]
                 y = np.array([c[key] for c in cs], dtype=float)
                 pooled = np.sqrt(np.nansum(n * y * y, axis=0) / n.sum())
-                ax.plot(cs[0]["time_s"], pooled, label=model,
-                        ls="--" if model.endswith("@all-sim") else "-")
+                ax.plot(cs[0]["time_s"], pooled, label=model, **_style(model))
             ax.set_xlabel("time after t0 (s)")
             ax.set_ylabel(("position" if col == 0 else "speed") + " RMSE " + ("(m)" if col == 0 else "(m/s)"))
             ax.set_title(ds)
@@ -175,7 +187,7 @@ def fig_events(curves: list[dict[str, Any]], path: Path) -> None:
             total = sum(np.asarray(c["events"]["collision_vehicle_steps"], float)
                         + np.asarray(c["events"]["offroad"], float)
                         + np.asarray(c["events"]["hard_brakes"], float) for c in cs)
-            ax.plot(cs[0]["time_s"], total, label=model, ls="--" if model.endswith("@all-sim") else "-")
+            ax.plot(cs[0]["time_s"], total, label=model, **_style(model))
         ax.set_xlabel("time after t0 (s)")
         ax.set_ylabel("cumulative undesirable events")
         ax.set_title(ds)
@@ -226,7 +238,9 @@ def fig_parameters(estimates: list[dict[str, Any]], path: Path) -> bool:
     plt = _plt()
     pairs = [("v_des_mean", "sigma_mean"), ("v_des_mean", "tau_mean"), ("tau_mean", "d_min_mean"),
              ("a_max_mean", "b_pref_mean")]
-    pairs = [p for p in pairs if p[0] in est and p[1] in est]
+    # a pair is shown only where some model estimated both (a fixed value is no estimate)
+    pairs = [p for p in pairs if p[0] in est and p[1] in est
+             and any((g[list(p)].dropna().nunique() > 1).all() for _, g in est.groupby("model"))]
     fig, axes = plt.subplots(1, len(pairs), figsize=(4.2 * len(pairs), 3.8), squeeze=False)
     for ax, (x, y) in zip(axes[0], pairs):
         for (ds, model), g in est.groupby(["dataset", "model"]):
@@ -242,12 +256,21 @@ def fig_parameters(estimates: list[dict[str, Any]], path: Path) -> bool:
     return True
 
 
+def _style(label: str) -> dict[str, Any]:
+    """One colour per model (the benchmark's order), dashed for its all-simulated row."""
+    import matplotlib
+
+    key = _model_key(label)
+    return {"color": matplotlib.colormaps["tab10"](key[0] % 10),
+            "ls": "--" if key[1] else "-", "lw": 2.0 if label.startswith("idm-pf") else 1.2}
+
+
 def _models(curves: list[dict[str, Any]], ds: str) -> list[str]:
     seen: list[str] = []
     for c in curves:
         if c["dataset"] == ds and c["model"] not in seen:
             seen.append(c["model"])
-    return seen
+    return sorted(seen, key=_model_key)
 
 
 # --------------------------------------------------------------------------- the report
@@ -291,7 +314,7 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
     try:
         import libsumo
 
-        sumo_version = libsumo.getVersion()[1] if hasattr(libsumo, "getVersion") else "?"
+        sumo_version = str(libsumo.getVersion()[1]).replace("SUMO ", "")
     except Exception:  # pragma: no cover - reporting only
         sumo_version = "?"
     tm = res.timings
@@ -317,7 +340,12 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
         "condition. Rows without a suffix have the other vehicles replayed from the data; "
         "'@all-sim' rows simulate every other vehicle with SUMO's deterministic IDM (default "
         "preset). Collisions, off-road and hard brakes (a <= -3 m/s^2) are totals over all "
-        "scenarios, read from SUMO's state; collision events count a colliding pair once.",
+        "scenarios, read from SUMO's state; collision events count a colliding pair once, and "
+        "say whether SUMO named the target the collider (it ran into something) or only the "
+        "victim (a replayed vehicle, which cannot react, ran into it). Off-road counts "
+        "target vehicle-steps whose footprint overhangs the outer border of the lanes that "
+        "exist there by more than 0.5 m (lane borders from data are good to a few "
+        "decimetres).",
         "",
         markdown_tables(table),
         "## The paper's metric, beside its published numbers",
@@ -332,8 +360,7 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
                   "Spacing RMSE of the follower simulated behind the recorded leader over the "
                   "second half. The literature's range for IDM is 22-30 % validation error "
                   "(Kesting and Treiber 2008).", "",
-                  cf.to_markdown(index=False, floatfmt=".3f") if _has_tabulate() else "```\n" + cf.to_string(index=False) + "\n```",
-                  ""]
+                  _markdown_frame(cf), ""]
     if res.notes:
         parts += ["## Notes", ""] + [f"- {n}" for n in res.notes] + [""]
     for title, f in figs:
@@ -341,12 +368,12 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
     return "\n".join(parts)
 
 
-def _has_tabulate() -> bool:
-    try:
-        import tabulate  # noqa: F401
-    except ImportError:
-        return False
-    return True
+def _markdown_frame(df: pd.DataFrame) -> str:
+    """A DataFrame as a Markdown table (numbers to 3 decimals)."""
+    cell = lambda x: f"{x:.3f}" if isinstance(x, float) else str(x)  # noqa: E731
+    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
+    lines += ["| " + " | ".join(cell(x) for x in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines)
 
 
 def _cpus() -> int:

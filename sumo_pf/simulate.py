@@ -91,7 +91,12 @@ class _Reader:
         self.get_pos, self.get_speed, self.get_acc = v.getPosition, v.getSpeed, v.getAcceleration
         self.get_lane, self.get_leader = v.getLaneIndex, v.getLeader
         self.get_neigh = v.getNeighbors
+        self.get_ids = v.getIDList
+        self._v = v
         self.min_gap = [v.getMinGap(i) for i in ids]
+        self.width = [v.getWidth(i) for i in ids]
+        self._size: dict[str, tuple[float, float]] = {}  # id -> (length, width); never changes
+        self.relinked = 0  # leaders SUMO named that do not overlap the ego sideways
         self.neighbours = neighbours
         n = len(ids)
         self.x, self.y = np.empty(n), np.empty(n)
@@ -110,14 +115,46 @@ class _Reader:
             a[i] = ga(vid)
             lane[i] = gl(vid)
             res = gld(vid, LEADER_DIST)
-            if res is None or not res[0]:
+            if res is not None and res[0] and not self._overlaps(res[0], y[i], self.width[i]):
+                res = self._overlap_leader(vid, x[i], y[i], self.width[i])
+                self.relinked += 1
+            else:
+                res = None if res is None or not res[0] else (res[0], res[1] + mg[i])
+            if res is None:
                 gap[i] = NO_GAP
                 vl[i] = np.nan
                 leader[i] = -1
             else:
-                gap[i] = res[1] + mg[i]
+                gap[i] = res[1]
                 vl[i] = gs(res[0])
                 leader[i] = int(res[0])
+
+    def size(self, vid: str) -> tuple[float, float]:
+        got = self._size.get(vid)
+        if got is None:
+            got = self._size[vid] = (self._v.getLength(vid), self._v.getWidth(vid))
+        return got
+
+    def _overlaps(self, other: str, y: float, width: float) -> bool:
+        """Do the footprints overlap sideways? SUMO's getLeader is lane based: in the
+        sublane model a vehicle riding the lane line (a truck, say) is the 'leader' of the
+        car beside it in the next lane, with a negative gap, though they never touch."""
+        return abs(self.get_pos(other)[1] - y) < 0.5 * (width + self.size(other)[1])
+
+    def _overlap_leader(self, vid: str, x: float, y: float, width: float) -> tuple[str, float] | None:
+        """The nearest vehicle ahead whose footprint overlaps the ego's sideways, and the
+        bumper gap to it (rare path: only when SUMO's lane leader does not overlap)."""
+        best, best_front = None, np.inf
+        for other in self.get_ids():
+            if other == vid:
+                continue
+            ox, oy = self.get_pos(other)
+            length, w = self.size(other)
+            if x < ox < best_front and ox - x <= LEADER_DIST + length and abs(oy - y) < 0.5 * (width + w):
+                best, best_front = other, ox
+        if best is None:
+            return None
+        return best, best_front - self.size(best)[0] - x
 
     def neighbour_features(self) -> dict[str, np.ndarray]:
         """Gap and speed of the leader and follower on the left and right lanes
@@ -142,7 +179,7 @@ def run(scenario: Any, model: str | Any, t0: float | None = None, horizon: float
         history: float = 3.0, targets: int | str = 20, seed: int = 0, others: str = "replay",
         others_preset: str = "default", out: str | Path | None = None, sample: bool = False,
         progress: bool = True, target_ids: list[int] | None = None, force: bool = False,
-        hard_brake: float = metrics.HARD_BRAKE, offroad_tol: float = 0.0,
+        hard_brake: float = metrics.HARD_BRAKE, offroad_tol: float = metrics.OFFROAD_TOL,
         fcd_output: bool = True, model_options: dict[str, Any] | None = None) -> RunResult:
     """Predict the targets of ``scenario`` for ``horizon`` s after ``t0`` with ``model``.
 
@@ -312,6 +349,8 @@ def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed:
         "collisions": counter.events,
         "collisions_target": counter.target_events,
         "collisions_other": counter.other_events,
+        "collisions_target_collider": counter.target_collider_events,
+        "collisions_target_victim": counter.target_victim_events,
         "collision_vehicle_steps": counter.vehicle_steps,
         "collision_vehicle_steps_target": counter.target_vehicle_steps,
         "collision_vehicle_steps_other": counter.other_vehicle_steps,
@@ -332,6 +371,9 @@ def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed:
             "emergency_braking": np.cumsum(eb_steps).tolist(),
         },
         "recorded": {"offroad": int(rec_off.sum()), "hard_brakes": int((rec_a <= hard_brake).sum())},
+        # target-steps where SUMO's lane-based leader did not overlap the target sideways and
+        # the nearest overlapping vehicle ahead was used instead (see _Reader._overlaps)
+        "leaders_relinked": int(reader.relinked),
     }
     traj = _trajectories(sel, S, L, rec, err_pos, err_v, dt, accel_cmd if drive else None)
     fcd = _strip_generated((tmpdir / "fcd.xml").read_bytes()) if (tmpdir / "fcd.xml").exists() else None

@@ -61,6 +61,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="population fit for idm-fit (default: the committed I-80 fit)")
     p.add_argument("--hard-brake", type=float, default=-3.0,
                    help="hard-braking threshold (m/s^2, default -3)")
+    p.add_argument("--offroad-tol", type=float, default=0.5,
+                   help="how far (m) a footprint may overhang the outer lane border before it "
+                        "counts as off-road (default 0.5: lane borders from data are good to "
+                        "a few decimetres)")
     p.add_argument("--no-fcd", action="store_true", help="do not write SUMO's FCD output")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
@@ -111,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
                       targets=args.targets, seed=args.seed, others=args.others,
                       others_preset=args.others_preset, out=args.out, sample=args.sample,
                       progress=True, target_ids=args.target_ids, force=args.force,
-                      hard_brake=args.hard_brake, fcd_output=not args.no_fcd,
+                      hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
+                      fcd_output=not args.no_fcd,
                       model_options=options)
     if args.targets == "all":
         print(f"sumo-pf run: warning: --targets all took the {len(result.selection.targets)} "

@@ -156,6 +156,9 @@ class PaperModel:
     dither_v: tuple[float, ...] = (-0.5, 0.0, 0.5)
     dither_sigma: tuple[float, ...] = (-0.1, 0.0, 0.1)
     sigma_floor: float = 0.1
+    #: a desired speed is positive: the +-2 m/s grid around a slow vehicle's first speed and
+    #: the dithering would otherwise give v_des < 0 (the published code allowed it)
+    v_des_floor: float = 0.5
     param_names: tuple[str, ...] = ("v_des", "sigma")
 
     def __post_init__(self) -> None:
@@ -180,6 +183,7 @@ class PaperModel:
         v0 = first_value(obs.v, obs.present)
         theta = np.empty((obs.n_vehicles, n, 2))
         theta[..., 0] = np.nan_to_num(v0)[:, None] + rng.choice(vg, size=(obs.n_vehicles, n))
+        np.maximum(theta[..., 0], self.v_des_floor, out=theta[..., 0])
         theta[..., 1] = rng.choice(sg, size=(obs.n_vehicles, n))
         return State(theta=theta)
 
@@ -226,6 +230,11 @@ class PaperModel:
         the numba path rank without a full sort (same result)."""
         if rows.size == 0:
             return
+        self._dither(state, rows, ancestor_logw, rng, ancestry)
+        state.theta[rows, :, 0] = np.maximum(state.theta[rows, :, 0], self.v_des_floor)
+
+    def _dither(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
+                rng: np.random.Generator, ancestry: tuple[np.ndarray, np.ndarray] | None) -> None:
         n = state.theta.shape[1]
         k = int(np.ceil(self.dither_frac * n))
         dv = rng.choice(np.asarray(self.dither_v), size=(rows.size, k))

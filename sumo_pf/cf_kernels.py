@@ -16,25 +16,14 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 from typing import Iterator
 
 import numpy as np
 
 from . import idm
+from .jit import HAVE_NUMBA, WANTED, njit, nan_max as _max, nan_min as _min
 
-try:  # numba is optional: without it carfollowing takes its numpy path
-    from numba import njit
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    HAVE_NUMBA = False
-
-    def njit(*args, **kwargs):  # type: ignore[no-redef]
-        def wrap(f):
-            return f
-        return wrap(args[0]) if args and callable(args[0]) else wrap
-
-ENABLED: bool = HAVE_NUMBA and os.environ.get("SUMO_PF_NUMBA", "1") != "0"
+ENABLED: bool = WANTED
 
 _EPS = idm.NUMERICAL_EPS
 _FREE_GAP = idm.FREE_ROAD_GAP
@@ -55,26 +44,6 @@ def use_numba(flag: bool) -> Iterator[None]:
         yield
     finally:
         ENABLED = old
-
-
-@njit(cache=True, fastmath=False, inline="always")
-def _max(a: float, b: float) -> float:
-    """np.maximum for scalars: NaN wins."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a >= b else b
-
-
-@njit(cache=True, fastmath=False, inline="always")
-def _min(a: float, b: float) -> float:
-    """np.minimum for scalars: NaN wins."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a <= b else b
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

@@ -15,23 +15,13 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 from typing import Iterator
 
 import numpy as np
 
-try:  # numba is optional: without it every caller takes its numpy path
-    from numba import njit
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    HAVE_NUMBA = False
+from ..jit import HAVE_NUMBA, WANTED, njit, nan_max as _max, nan_min as _min
 
-    def njit(*args, **kwargs):  # type: ignore[no-redef]
-        def wrap(f):
-            return f
-        return wrap(args[0]) if args and callable(args[0]) else wrap
-
-ENABLED: bool = HAVE_NUMBA and os.environ.get("SUMO_PF_NUMBA", "1") != "0"
+ENABLED: bool = WANTED
 
 EPS = 0.001  # idm.NUMERICAL_EPS
 FREE_GAP = 1e6  # idm.FREE_ROAD_GAP
@@ -54,25 +44,6 @@ def use_numba(flag: bool) -> Iterator[None]:
         yield
     finally:
         ENABLED = old
-
-
-@njit(cache=True, fastmath=False, inline="always")
-def _max(a: float, b: float) -> float:
-    """np.maximum for scalars: NaN wins."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a >= b else b
-
-
-@njit(cache=True, fastmath=False, inline="always")
-def _min(a: float, b: float) -> float:
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a <= b else b
 
 
 # --------------------------------------------------------------------------- models

@@ -1,0 +1,42 @@
+"""What the numba kernels share: the optional import and NaN-propagating scalar min/max.
+
+numba is a dependency, but every kernel module keeps a pure-numpy path (used where numba
+is missing or ``SUMO_PF_NUMBA=0``), so ``njit`` degrades to the identity decorator here.
+"""
+from __future__ import annotations
+
+import os
+
+try:  # numba is optional: without it every caller takes its numpy path
+    from numba import njit
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):  # type: ignore[no-redef]
+        def wrap(f):
+            return f
+        return wrap(args[0]) if args and callable(args[0]) else wrap
+
+#: the default of each kernel module's ``ENABLED`` switch
+WANTED: bool = HAVE_NUMBA and os.environ.get("SUMO_PF_NUMBA", "1") != "0"
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def nan_max(a: float, b: float) -> float:
+    """np.maximum for scalars: NaN wins."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def nan_min(a: float, b: float) -> float:
+    """np.minimum for scalars: NaN wins."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a <= b else b

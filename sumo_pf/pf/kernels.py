@@ -443,7 +443,8 @@ def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, dv, dsi
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
-    """KalmanIDMModel.rejuvenate (Liu-West in logit space) for ``rows``; ``eps`` (R, N, P)."""
+    """KalmanIDMModel.rejuvenate (Liu-West in logit space) for ``rows``; ``eps`` (R, N, P);
+    ``lo``/``hi`` (R, P): the prior box of each row."""
     N = theta.shape[1]
     P = theta.shape[2]
     z = np.empty((N, P))
@@ -458,7 +459,7 @@ def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
             zbar[p] = 0.0
         for j in range(N):
             for p in range(P):
-                q = (theta[i, j, p] - lo[p]) / (hi[p] - lo[p])
+                q = (theta[i, j, p] - lo[r, p]) / (hi[r, p] - lo[r, p])
                 q = _min(_max(q, 1e-12), 1.0 - 1e-12)
                 zz = math.log(q / (1.0 - q))  # logit with one log (numpy: log(q) - log1p(-q))
                 z[j, p] = zz
@@ -491,4 +492,4 @@ def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
                 zn = a * z[j, p] + (1.0 - a) * zbar[p] + b * le
                 # expit as 1/(1 + e^-z): equal to numpy's 0.5 (1 + tanh(z/2)) up to round-off,
                 # and libm's exp is ~2x cheaper than its tanh (measured 8 vs 15 ns)
-                theta[i, j, p] = lo[p] + (1.0 / (1.0 + math.exp(-zn))) * (hi[p] - lo[p])
+                theta[i, j, p] = lo[r, p] + (1.0 / (1.0 + math.exp(-zn))) * (hi[r, p] - lo[r, p])

@@ -398,16 +398,28 @@ class KalmanIDMModel:
         return self.fixed_values[name]
 
     # -- the law -----------------------------------------------------------------------
-    def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State:
-        u = rng.random((obs.n_vehicles, n, len(self.params)))
-        lo = np.broadcast_to(self._lo, (obs.n_vehicles, len(self.params))).copy()
-        hi = np.broadcast_to(self._hi, (obs.n_vehicles, len(self.params))).copy()
+    def prior_box(self, obs: Observations) -> tuple[np.ndarray, np.ndarray]:
+        """(V, P) lower and upper ends of each vehicle's uniform prior: the bounds, with the
+        informative v_des prior clipped into them. Every move (Liu-West, MH) works in the
+        logit space of THIS box, so no particle ever leaves its vehicle's prior."""
+        V, P = obs.n_vehicles, len(self.params)
+        lo = np.broadcast_to(self._lo, (V, P)).copy()
+        hi = np.broadcast_to(self._hi, (V, P)).copy()
         if self.v_des_prior is not None and "v_des" in self.params:
             k = self.params.index("v_des")
             v_ref = initial_speed(obs, 1.0)
             have = np.isfinite(v_ref)  # never present: the uninformative prior
             lo[have, k] = np.clip(v_ref[have] + self.v_des_prior[0], self._lo[k], self._hi[k])
             hi[have, k] = np.clip(v_ref[have] + self.v_des_prior[1], self._lo[k], self._hi[k])
+            # a box squeezed onto a bound (v_ref far outside the bounds) keeps a minimal width
+            same = hi[:, k] - lo[:, k] < 1e-6
+            lo[same, k] = np.maximum(self._lo[k], hi[same, k] - 1e-3)
+            hi[same, k] = lo[same, k] + 1e-3
+        return lo, hi
+
+    def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State:
+        u = rng.random((obs.n_vehicles, n, len(self.params)))
+        lo, hi = self.prior_box(obs)
         return self.init_state(lo[:, None, :] + u * (hi - lo)[:, None, :], obs)
 
     def init_state(self, theta: np.ndarray, obs: Observations) -> State:
@@ -418,9 +430,11 @@ class KalmanIDMModel:
         # the recorded speed is derived from noisy positions: start it loose
         rv0 = np.maximum(0.5, np.sqrt(2.0) * r / obs.dt)
         z = np.zeros((V, n))
+        lo, hi = self.prior_box(obs)
         return State(theta=theta, extra={"mx": z.copy(), "mv": z.copy(), "pxx": z.copy(),
                                          "pxv": z.copy(), "pvv": z.copy()},
-                     const={"r2": _col(r * r), "pvv0": _col(rv0 * rv0), "r": _col(r)})
+                     const={"r2": _col(r * r), "pvv0": _col(rv0 * rv0), "r": _col(r),
+                            "lo": lo, "hi": hi})
 
     def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
         dt = obs.dt
@@ -504,12 +518,21 @@ class KalmanIDMModel:
         summed over parameters: log s(z) + log(1 - s(z)) per parameter."""
         return -(np.logaddexp(0.0, -z) + np.logaddexp(0.0, z)).sum(axis=-1)
 
-    def to_z(self, theta: np.ndarray) -> np.ndarray:
-        p = (theta - self._lo) / (self._hi - self._lo)
+    def _box_of(self, const: dict[str, np.ndarray] | None, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """(R, 1, P) prior box of the vehicles whose ``const`` is given (else the bounds)."""
+        if const is not None and "lo" in const:
+            return const["lo"][:, None, :], const["hi"][:, None, :]
+        return self._lo, self._hi
+
+    def to_z(self, theta: np.ndarray, const: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        """Logit of ``theta`` (R, N, P) in its vehicles' prior box (``const`` of those rows)."""
+        lo, hi = self._box_of(const, theta.shape)
+        p = (theta - lo) / (hi - lo)
         return _logit(np.clip(p, 1e-12, 1 - 1e-12))
 
-    def from_z(self, z: np.ndarray) -> np.ndarray:
-        return self._lo + _expit(z) * (self._hi - self._lo)
+    def from_z(self, z: np.ndarray, const: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        lo, hi = self._box_of(const, z.shape)
+        return lo + _expit(z) * (hi - lo)
 
     def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
                    rng: np.random.Generator,
@@ -520,12 +543,19 @@ class KalmanIDMModel:
         if rows.size == 0:
             return
         a = (3.0 * self.shrink - 1.0) / (2.0 * self.shrink)
+        R, P = rows.size, state.theta.shape[2]
+        if "lo" in state.const:
+            lo, hi = state.const["lo"][rows], state.const["hi"][rows]
+        else:  # a bare State (tests): the global bounds
+            lo, hi = np.broadcast_to(self._lo, (R, P)), np.broadcast_to(self._hi, (R, P))
         if kernels.ENABLED:
             eps = rng.standard_normal((rows.size,) + state.theta.shape[1:])
-            kernels.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64), self._lo,
-                             self._hi, a, eps)
+            kernels.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                             np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
+                             a, eps)
             return
-        z = self.to_z(state.theta[rows])  # (R, N, P)
+        const = {"lo": lo, "hi": hi}
+        z = self.to_z(state.theta[rows], const)  # (R, N, P)
         zbar = z.mean(axis=1, keepdims=True)
         dz = z - zbar
         cov = np.einsum("rnp,rnq->rpq", dz, dz) / z.shape[1]
@@ -533,4 +563,4 @@ class KalmanIDMModel:
         L = np.linalg.cholesky(cov)
         eps = rng.standard_normal(z.shape)
         z_new = a * z + (1.0 - a) * zbar + np.sqrt(1.0 - a * a) * np.einsum("rpq,rnq->rnp", L, eps)
-        state.theta[rows] = self.from_z(z_new)
+        state.theta[rows] = self.from_z(z_new, const)

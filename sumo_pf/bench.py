@@ -89,6 +89,7 @@ class Unit:
     models: tuple[str, ...]
     others: tuple[str, ...]
     sample: bool = False
+    others_preset: str = "estimated"  # the IDM of the other vehicles in the all-sim condition
 
 
 @dataclass
@@ -147,7 +148,8 @@ def _cached(target: Path, src: Path) -> bool:
 # --------------------------------------------------------------------------- draw
 def draw_units(scenarios: dict[str, list[Path]], n_scenarios: int, n_targets: int,
                history: float, horizon: float, seed: int, models: Sequence[str],
-               others: Sequence[str], sample: bool = False) -> tuple[list[Unit], list[str]]:
+               others: Sequence[str], sample: bool = False,
+               others_preset: str = "estimated") -> tuple[list[Unit], list[str]]:
     """Draw up to ``n_scenarios`` distinct (scene, t0, targets) per dataset from ``seed``.
 
     Scenes are visited in a seeded random order, round after round. Within a scene, t0 is
@@ -200,7 +202,8 @@ def draw_units(scenarios: dict[str, list[Path]], n_scenarios: int, n_targets: in
                                   t0=round(t0, 9), targets=chosen, eligible=len(elig),
                                   history=history, horizon=horizon,
                                   seed=unit_seed(seed, name, k), models=tuple(models),
-                                  others=tuple(others), sample=sample))
+                                  others=tuple(others), sample=sample,
+                                  others_preset=others_preset))
                 k += 1
         if k < n_scenarios:
             notes.append(f"{name}: only {k} distinct scenarios (non-overlapping {horizon:g} s "
@@ -228,7 +231,9 @@ def run_unit(unit: Unit) -> dict[str, Any]:
         for model in unit.models:
             res = run(sc, model, t0=unit.t0, horizon=unit.horizon, history=unit.history,
                       targets=len(unit.targets), target_ids=list(unit.targets), seed=unit.seed,
-                      others=others, progress=False, fcd_output=False, sample=unit.sample)
+                      others=others, progress=False,
+                      others_preset=unit.others_preset if others == "idm" else "default",
+                      fcd_output=False, sample=unit.sample)
             m = res.metrics
             label = model + OTHERS_LABEL[others]
             values = scalar_metrics(m)
@@ -354,7 +359,8 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
           history: float = 3.0, horizon: float = 5.0, seed: int = 0, workers: int = 1,
           dask: str | None = None, models: Sequence[str] = MODELS,
           others: Sequence[str] = ("replay", "idm"), cf_pairs: Path | None = None,
-          cache: Path | None = None, progress: bool = True, command: str = "") -> BenchResult:
+          cache: Path | None = None, progress: bool = True, command: str = "",
+          others_preset: str = "estimated") -> BenchResult:
     """Everything ``sumo-pf bench`` does; writes the report into ``out`` atomically."""
     from .report import write_report
 
@@ -365,7 +371,7 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
     timings["convert"] = time.perf_counter() - t
     t = time.perf_counter()
     units, notes = draw_units(scenarios, n_scenarios, n_targets, history, horizon, seed,
-                              models, others)
+                              models, others, others_preset=others_preset)
     timings["draw"] = time.perf_counter() - t
     t = time.perf_counter()
     results = execute(units, workers=workers, dask=dask, progress=progress)
@@ -387,6 +393,7 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
     write_report(res, out, cf=cf, command=command, settings={
         "scenarios": n_scenarios, "targets": n_targets, "history": history, "horizon": horizon,
         "seed": seed, "workers": workers, "dask": bool(dask), "models": list(models),
-        "others": list(others), "datasets": {d.name: str(d.path) for d in datasets}})
+        "others": list(others), "others_preset": others_preset,
+        "datasets": {d.name: str(d.path) for d in datasets}})
     timings["report"] = time.perf_counter() - t
     return res

@@ -3,7 +3,8 @@
 The scene starts at t0 from the recorded states of every vehicle present; vehicles that
 enter later are inserted at their recorded entry state and frame, and leave after their
 last frame. Non-target vehicles follow the recording exactly (``others="replay"``) or are
-driven by SUMO's own deterministic IDM (``others="idm"``). Each step every target reads
+driven by SUMO's own deterministic IDM (``others="idm"``: one preset for all, or with
+``others_preset="estimated"`` each vehicle's own particle-filter estimate). Each step every target reads
 its own state and its leader from SUMO, the controller computes all accelerations at once
 and SUMO realises them exactly (speed mode 0, ballistic update). Errors and undesirable
 events are read from SUMO's state, never from the model's own bookkeeping.
@@ -18,7 +19,7 @@ import sys
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
@@ -48,6 +49,7 @@ class RunResult:
     log: str = ""
     controller_info: dict[str, Any] = field(default_factory=dict)
     fcd: bytes | None = None  # SUMO's FCD output of the whole scene
+    others_xml: str | None = None  # the others' vTypes (--others idm), as loaded into SUMO
 
 
 # --------------------------------------------------------------------------- SUMO types
@@ -78,6 +80,86 @@ def idm_types_xml(tracks: Tracks, params: IDMParams, dt: float) -> tuple[str, di
         of_vehicle[int(vid)] = by_size[key]
     lines.append("</additional>")
     return "\n".join(lines) + "\n", of_vehicle
+
+
+#: what ``others_preset="estimated"`` gives a vehicle the filter cannot estimate
+FALLBACK = "population"
+
+
+def estimated_types_xml(tracks: Tracks, history_tracks: Tracks, t0_frame: int,
+                        exclude: Any, dt: float, rng: np.random.Generator,
+                        n_particles: int = 500, t1_frame: int | None = None
+                        ) -> tuple[str, dict[int, str], dict[str, Any]]:
+    """An additional file with one IDM vType per non-target vehicle (``others_preset=
+    "estimated"``), the type of each vehicle id, and what each vehicle got.
+
+    Every vehicle present at ``t0_frame`` and in the history window (targets in
+    ``exclude`` left out) is estimated by the particle filter on that SAME window, all in
+    one vectorised ``estimate()`` call (default mode, recommended configuration, seed drawn
+    from ``rng``); its vType is the posterior mean (fixed values where not estimated). A
+    driver the filter marks as not identified still gets its posterior mean, as the
+    ``idm-pf`` targets do. Vehicles with no usable posterior (too little history) and those
+    entering after t0 (up to ``t1_frame``, the horizon's end) get the population fit.
+    Types are per vehicle (own recorded length/width, sumo_pf.vtypes.vtype_element).
+    """
+    from lxml import etree
+
+    from .controllers import POPULATION_FILE
+    from .fit import load_population
+    from .pf import defaults
+    from .pf.estimate import estimate
+    from .vtypes import vtype_element
+
+    df = tracks.df
+    first = df.drop_duplicates("vehicle_id").set_index("vehicle_id")
+    at_t0 = np.unique(df.loc[df["frame"] == t0_frame, "vehicle_id"].to_numpy())
+    seen = np.unique(history_tracks.df["vehicle_id"].to_numpy())
+    excl = np.asarray(list(exclude), dtype=np.int64)
+    cand = np.setdiff1d(np.intersect1d(at_t0, seen), excl)
+    seed = int(rng.integers(2**31))
+    params: dict[int, IDMParams] = {}
+    not_identified: list[int] = []
+    if len(cand):
+        f0, f1 = history_tracks.frames
+        est = estimate(history_tracks, window=(f0, f1), window_unit="frame",
+                       vehicles=[int(v) for v in cand], mode="default",
+                       params=defaults.PARAMS, n_particles=int(n_particles), seed=seed,
+                       **defaults.options())
+        drv = est.drivers.set_index("vehicle_id")
+        for i in np.flatnonzero(est.has_posterior):
+            vid = int(est.vehicle_ids[i])
+            p = est.params_for(vid)
+            if all(np.isfinite(float(x)) for x in p.to_dict().values()):
+                params[vid] = p
+                if not bool(drv.loc[vid, "estimable"]):
+                    not_identified.append(vid)
+    population = load_population(POPULATION_FILE)
+    root = etree.Element("additional")
+    of_vehicle: dict[int, str] = {}
+    fmin = df.groupby("vehicle_id")["frame"].min()
+    fmax = df.groupby("vehicle_id")["frame"].max()
+    t1 = t1_frame if t1_frame is not None else int(fmax.max())
+    in_run = fmin.index[(fmax >= t0_frame) & (fmin <= t1)].to_numpy(dtype=np.int64)
+    for vid in in_run.tolist():  # only vehicles the run can meet get a type
+        row = first.loc[vid]
+        own = params.get(vid)
+        p = {"sigma": 0.0, **(own or population).to_dict()}
+        tid = f"{'est' if own is not None else 'pop'}_{vid}"
+        vtype_element(root, tid, {k: float(v) for k, v in p.items()}, dt, float(row["length"]),
+                      float(row["width"]), vclass=sumo_vclass(row["vclass"]))
+        of_vehicle[int(vid)] = tid
+    xml = etree.tostring(root, pretty_print=True, encoding="unicode")
+    present = np.setdiff1d(at_t0, excl)
+    enters = (fmin > t0_frame) & (fmin <= t1)
+    later = np.setdiff1d(fmin.index[enters].to_numpy(dtype=np.int64), excl)
+    info = {"estimated": len(params), "not_identified": len(not_identified),
+            f"{FALLBACK}_present_at_t0": int(len(present)) - len(params),
+            f"{FALLBACK}_entering_after_t0": int(len(later)),
+            "fallback": FALLBACK, "n_particles": int(n_particles), "seed": seed,
+            "not_identified_ids": sorted(not_identified),
+            "params": {str(v): {k: float(x) for k, x in p.to_dict().items()}
+                       for v, p in sorted(params.items())}}
+    return xml, of_vehicle, info
 
 
 # --------------------------------------------------------------------------- reading SUMO
@@ -180,15 +262,28 @@ def run(scenario: Any, model: str | Any, t0: float | None = None, horizon: float
         others_preset: str = "default", out: str | Path | None = None, sample: bool = False,
         progress: bool = True, target_ids: list[int] | None = None, force: bool = False,
         hard_brake: float = metrics.HARD_BRAKE, offroad_tol: float = metrics.OFFROAD_TOL,
-        fcd_output: bool = True, model_options: dict[str, Any] | None = None) -> RunResult:
+        fcd_output: bool = True, model_options: dict[str, Any] | None = None,
+        others_particles: int | None = None,
+        on_step: Callable[[Any, int], None] | None = None) -> RunResult:
     """Predict the targets of ``scenario`` for ``horizon`` s after ``t0`` with ``model``.
 
     ``model`` is a name known to :func:`sumo_pf.controllers.make` (or a controller
     object). The same ``seed`` picks the same t0 and targets for every model. With ``out``
     the run's files are written atomically into that directory (see :func:`write_outputs`).
+    ``others_preset="estimated"`` (with ``others="idm"``) gives every other vehicle its own
+    particle-filter estimate from the same history window (:func:`estimated_types_xml`,
+    ``others_particles`` particles each, default: the model's ``n_particles`` or 500).
+    ``on_step(libsumo, k)`` is called at t0 (k = 0) and after every step k (a probe for
+    tests and diagnostics; it must not change the simulation).
     """
     if others not in ("replay", "idm"):
         raise InputError(f"--others must be replay or idm, not {others!r}")
+    if others == "idm":
+        if others_preset != "estimated":
+            _preset(others_preset)  # refuse an unknown name before anything slow
+    elif others_preset != "default":
+        raise InputError(f"--others-preset {others_preset} needs --others idm (the others "
+                         "follow the recording with --others replay)")
     tracks: Tracks = scenario.tracks
     dt = float(tracks.dt)
     ctrl = make(model, sample=sample, **(model_options or {})) if isinstance(model, str) else model
@@ -201,15 +296,29 @@ def run(scenario: Any, model: str | Any, t0: float | None = None, horizon: float
     assert history_tracks.frames[1] <= sel.t0_frame < sel.t0_frame + 1, "history overlaps horizon"
     rng = np.random.default_rng([int(seed), 1])
     ctrl.prepare(history_tracks, list(sel.targets), rng)
+    others_types = None
+    others_info: dict[str, Any] | None = None
+    if others == "idm" and others_preset == "estimated":
+        # own stream: the targets' estimates do not depend on how the others are driven
+        n_p = others_particles or int((model_options or {}).get("n_particles", 500))
+        xml, of_vehicle, others_info = estimated_types_xml(
+            tracks, history_tracks, sel.t0_frame, sel.targets, dt,
+            np.random.default_rng([int(seed), 2]), n_particles=n_p,
+            t1_frame=sel.t0_frame + sel.horizon_steps)
+        others_types = (xml, of_vehicle)
+    elif others == "idm":
+        others_types = idm_types_xml(tracks, _preset(others_preset), dt)
     t_prepared = _time.perf_counter()
 
-    result = _closed_loop(scenario, tracks, sel, ctrl, seed, others, others_preset, out,
-                          progress, hard_brake, offroad_tol, fcd_output)
+    result = _closed_loop(scenario, tracks, sel, ctrl, seed, others, others_types, out,
+                          progress, hard_brake, offroad_tol, fcd_output, on_step)
     t_end = _time.perf_counter()
     m = result.metrics
     m.update(model=getattr(ctrl, "name", str(model)), scenario=getattr(scenario, "name", ""),
              seed=int(seed), others=others,
              others_preset=others_preset if others == "idm" else None, sample=bool(sample))
+    if others_info is not None:
+        m["others_types"] = others_info
     m["model_info"] = _jsonable(getattr(ctrl, "info", {}))
     m["runtime_s"] = {"prepare": t_prepared - t_start, "simulate": t_end - t_prepared,
                       "total": t_end - t_start,
@@ -222,8 +331,9 @@ def run(scenario: Any, model: str | Any, t0: float | None = None, horizon: float
 
 
 def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed: int,
-                 others: str, others_preset: str, out: Any, progress: bool, hard_brake: float,
-                 offroad_tol: float, fcd_output: bool) -> RunResult:
+                 others: str, others_types: tuple[str, dict[int, str]] | None, out: Any,
+                 progress: bool, hard_brake: float, offroad_tol: float, fcd_output: bool,
+                 on_step: Callable[[Any, int], None] | None = None) -> RunResult:
     import tempfile
 
     from .replay import ReplayEngine, ReplayError
@@ -239,8 +349,8 @@ def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed:
     tmpdir = Path(tmp.name)
     additional: list[Path] = []
     idm_type: dict[int, str] = {}
-    if others == "idm":
-        xml, idm_type = idm_types_xml(tracks, _preset(others_preset), dt)
+    if others_types is not None:
+        xml, idm_type = others_types
         additional.append(tmpdir / "others.add.xml")
         additional[-1].write_text(xml, encoding="utf-8")
     # warnings still reach the error log (counted below) but not the user's console
@@ -281,6 +391,8 @@ def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed:
             reader = _Reader(ls, tids, bool(getattr(ctrl, "wants_neighbours", False)))
             reader.read()
             _store(S, L, reader, 0)
+            if on_step is not None:
+                on_step(ls, 0)
             lengths = _target_column(tracks, sel, "length")
             n_coll = len(eng.collisions)
             for k in range(H):
@@ -307,6 +419,8 @@ def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed:
                 coll_vsteps[k] = counter.vehicle_steps
                 reader.read()
                 _store(S, L, reader, k + 1)
+                if on_step is not None:
+                    on_step(ls, k + 1)
                 if bar is not None:
                     bar.update(1)
     except ReplayError as exc:
@@ -379,7 +493,8 @@ def _closed_loop(scenario: Any, tracks: Tracks, sel: Selection, ctrl: Any, seed:
     fcd = _strip_generated((tmpdir / "fcd.xml").read_bytes()) if (tmpdir / "fcd.xml").exists() else None
     tmp.cleanup()
     header = _log_header(scenario, sel, ctrl, others)
-    return RunResult(metrics=m, trajectories=traj, selection=sel, log=header + log_text, fcd=fcd)
+    return RunResult(metrics=m, trajectories=traj, selection=sel, log=header + log_text, fcd=fcd,
+                     others_xml=others_types[0] if others_types is not None else None)
 
 
 def _offroad_steps(geom: metrics.RoadGeometry, x: np.ndarray, y: np.ndarray, length: np.ndarray,
@@ -409,7 +524,8 @@ def _preset(name: str) -> IDMParams:
         from .controllers import POPULATION_FILE
 
         return load_population(POPULATION_FILE)
-    raise InputError(f"--others-preset must be one of {', '.join(PRESETS)}, fit; not {name!r}")
+    raise InputError(f"--others-preset must be one of {', '.join(PRESETS)}, fit, estimated; "
+                     f"not {name!r}")
 
 
 def _hand_over(ls: Any, eng: Any, was_in: np.ndarray, sumo_driven: np.ndarray,
@@ -512,7 +628,8 @@ def metrics_json(m: dict[str, Any]) -> str:
 
 
 def write_outputs(result: RunResult, out: str | Path, force: bool = False) -> Path:
-    """Write metrics.json, trajectories.parquet, fcd.xml, run.log and the plots into
+    """Write metrics.json, trajectories.parquet, fcd.xml, run.log, the plots and (with
+    --others idm) others.add.xml into
     ``out`` atomically (a failure leaves no partial directory)."""
     from . import plots
     from .atomic import atomic_dir
@@ -522,6 +639,8 @@ def write_outputs(result: RunResult, out: str | Path, force: bool = False) -> Pa
         result.trajectories.to_parquet(tmp / "trajectories.parquet", index=False)
         if result.fcd is not None:
             (tmp / "fcd.xml").write_bytes(result.fcd)
+        if result.others_xml is not None:
+            (tmp / "others.add.xml").write_text(result.others_xml, encoding="utf-8")
         (tmp / "run.log").write_text(result.log, encoding="utf-8")
         plots.rmse_over_time(result.metrics, tmp / "rmse.png")
         plots.cumulative_events(result.metrics, tmp / "events.png")

@@ -113,6 +113,27 @@ def driver_params(row: pd.Series, file: str | Path, line: int) -> dict[str, floa
     return out
 
 
+def vtype_element(parent: etree._Element, type_id: str, params: dict[str, float],
+                  step_length: float, length: float, width: float,
+                  vclass: str | None = None) -> etree._Element:
+    """One IDM ``<vType>`` under ``parent`` from a params dict (keys of :data:`ESTIMATED`,
+    optional ``delta``), with the attributes under which SUMO's IDM equals ``sumo_pf.idm``
+    (speedFactor 1, speedDev 0, actionStepLength = stepping = step). The one vType writer:
+    export-vtypes and ``run --others-preset estimated`` both build their types here."""
+    p = params
+    attrs = {"id": type_id, "carFollowModel": "IDM"}
+    if vclass is not None:
+        attrs["vClass"] = vclass
+    attrs.update({"accel": _num(p["a_max"]),
+                  "decel": _num(p["b_pref"]), "tau": _num(p["tau"]), "minGap": _num(p["d_min"]),
+                  "delta": _num(p.get("delta", 4.0)), "stepping": _num(step_length),
+                  "desiredMaxSpeed": _num(p["v_des"]), "maxSpeed": _num(max(MAX_SPEED, p["v_des"])),
+                  "speedFactor": "1", "speedDev": "0", "actionStepLength": _num(step_length),
+                  "length": _num(length), "width": _num(width),
+                  "emergencyDecel": _num(max(EMERGENCY_DECEL, p["b_pref"]))})
+    return etree.SubElement(parent, "vType", attrs)
+
+
 def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,
                 length: float = 4.5, width: float = 1.8, weights: str = "equal",
                 prefix: str = "driver_", distribution_id: str = "drivers",
@@ -145,14 +166,7 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,
         v_wid = (_check_value(row["width"], file, line, "width")
                  if "width" in row.index and pd.notna(row["width"]) else width)
         tid = f"{prefix}{vid}"
-        attrs = {"id": tid, "carFollowModel": "IDM", "accel": _num(p["a_max"]),
-                 "decel": _num(p["b_pref"]), "tau": _num(p["tau"]), "minGap": _num(p["d_min"]),
-                 "delta": "4.0", "stepping": _num(step_length),
-                 "desiredMaxSpeed": _num(p["v_des"]), "maxSpeed": _num(max(MAX_SPEED, p["v_des"])),
-                 "speedFactor": "1", "speedDev": "0", "actionStepLength": _num(step_length),
-                 "length": _num(v_len), "width": _num(v_wid),
-                 "emergencyDecel": _num(max(EMERGENCY_DECEL, p["b_pref"]))}
-        vt = etree.SubElement(root, "vType", attrs)
+        vt = vtype_element(root, tid, p, step_length, v_len, v_wid)
         etree.SubElement(vt, "param", key="sigma_idm", value=_num(p["sigma"]))
         for k in ("n_obs", "ess", "log_evidence"):
             etree.SubElement(vt, "param", key=k, value=str(row[k]))

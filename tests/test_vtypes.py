@@ -95,3 +95,21 @@ def test_missing_columns_and_cli_exit_code(tmp_path, capsys):
     assert cli.main(["export-vtypes", str(csv), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "d.csv" in err and not out.exists()
+
+
+def test_vtype_element_is_the_one_writer_with_sumos_exact_idm_attributes():
+    from sumo_pf.vtypes import vtype_element
+
+    root = etree.Element("additional")
+    p = {"v_des": 21.5, "tau": 0.8, "d_min": 2.5, "a_max": 1.0, "b_pref": 1.5, "sigma": 0.0,
+         "delta": 4.0}
+    e = vtype_element(root, "est_7", p, 0.04, 4.2, 1.7, vclass="truck")
+    a = dict(e.attrib)
+    assert a["vClass"] == "truck" and a["carFollowModel"] == "IDM"
+    assert float(a["tau"]) == 0.8 and float(a["minGap"]) == 2.5
+    assert float(a["desiredMaxSpeed"]) == 21.5 and float(a["maxSpeed"]) >= 21.5
+    # what makes SUMO's IDM the textbook one (sumo-facts): no speed noise, step-wide actions
+    assert (a["speedFactor"], a["speedDev"]) == ("1", "0")
+    assert float(a["actionStepLength"]) == float(a["stepping"]) == 0.04
+    assert (float(a["length"]), float(a["width"])) == (4.2, 1.7)
+    assert "vClass" not in vtype_element(root, "x", p, 0.1, 4.5, 1.8).attrib

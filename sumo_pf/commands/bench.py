@@ -26,6 +26,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--models", default=",".join(MODELS), help="comma-separated models")
     p.add_argument("--others", default="replay,idm",
                    help="conditions for the non-target vehicles: replay (from the data) and/or idm (all simulated)")
+    p.add_argument("--others-preset", default="estimated",
+                   help="the other vehicles' IDM in the all-simulated condition: estimated (each "
+                        "its own particle-filter estimate on the history window; default), "
+                        "default, nlfit, paper-code-default or fit")
     p.add_argument("--cf-pairs", type=Path, metavar="DIR",
                    help="also run the car-following calibration benchmark on these pairs")
     p.add_argument("--cache", type=Path, help="where converted scenarios are kept (default OUT.cache)")
@@ -50,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
     others = [o.strip() for o in args.others.split(",") if o.strip()]
     if not others or any(o not in ("replay", "idm") for o in others):
         raise InputError(f"--others must list replay and/or idm, not {args.others!r}")
+    if args.others_preset not in ("estimated", "default", "nlfit", "paper-code-default", "fit"):
+        raise InputError(f"--others-preset: unknown {args.others_preset!r}")
     for flag in ("scenarios", "targets", "workers"):
         if getattr(args, flag) < 1:
             raise InputError(f"--{flag} must be at least 1")
@@ -61,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                 history=args.history, horizon=args.horizon, seed=args.seed,
                 workers=args.workers, dask=args.dask, models=models, others=others,
                 cf_pairs=args.cf_pairs, cache=args.cache, progress=not args.no_progress,
-                command=command)
+                command=command, others_preset=args.others_preset)
     table = summary_table(results_frame(res))
     cols = ["dataset", "model", "rmse_position_5s_pooled", "rmse_position_5s_vs_cs",
             "rmse_speed_5s_pooled", "rmse_speed_5s_vs_cs", "collisions", "offroad", "hard_brakes"]

@@ -52,8 +52,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--others", choices=("replay", "idm"), default="replay",
                    help="non-target vehicles: follow the recording, or SUMO's own IDM")
     p.add_argument("--others-preset", default="default",
-                   help="IDM parameters of the others with --others idm (default, nlfit, "
-                        "paper-code-default, fit)")
+                   help="IDM parameters of the others with --others idm: a preset (default, "
+                        "nlfit, paper-code-default), fit (the population fit), or estimated "
+                        "(each vehicle's own particle-filter estimate on the history window; "
+                        "the population fit where it cannot be estimated)")
     p.add_argument("--sample", action="store_true",
                    help="idm-pf: draw one particle per driver and the noise term every step")
     p.add_argument("--particles", type=int, default=500, help="particles per driver (idm-pf)")
@@ -86,6 +88,11 @@ def summary(m: dict) -> str:
                  f"{m['collision_vehicle_steps']} vehicle-steps; off-road {m['offroad']} "
                  f"vehicle-steps; hard braking {m['hard_brakes']} (recording: "
                  f"{m['recorded']['hard_brakes']}); SUMO emergency braking {m['emergency_braking']}")
+    ot = m.get("others_types")
+    if ot:
+        lines.append(f"  others: {ot['estimated']} with their own estimated IDM type, "
+                     f"{ot['population_present_at_t0']} present at t0 and "
+                     f"{ot['population_entering_after_t0']} entering later with the population fit")
     nb = m.get("model_info", {}).get("not_estimable")
     if nb:
         lines.append(f"  not estimable (fell back to {m['model_info'].get('fallback')}): {nb}")

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from sumo_pf.pf import estimate as est
 from sumo_pf.pf import filter as pf_filter
 from sumo_pf.pf import kernels
 from sumo_pf.pf import model as pf_model
@@ -67,7 +68,9 @@ def main() -> None:
         rep = a.repeat if V <= 100 else 1
         bench("paper (multinomial every step)", pf_model.PaperModel(), V, 500, 51, rep,
               scheme="multinomial", resample_every_step=True)
-        bench("default, Liu-West move", pf_model.KalmanIDMModel(), V, 500, 51, rep)
+        bench("default, Liu-West only", pf_model.KalmanIDMModel(), V, 500, 51, rep)
+        bench(f"default (LW + {est.DEFAULT_FINAL_MOVES} final MH)", pf_model.KalmanIDMModel(), V, 500, 51,
+              rep, final_moves=est.DEFAULT_FINAL_MOVES)
         if a.no_mh:
             continue
         bench("default, MH move x3", pf_model.KalmanIDMModel(), V, 500, 51, rep,

@@ -160,7 +160,8 @@ def estimate(tracks: Tracks, window: tuple[float, float] | None = None, vehicles
 def estimate_observations(obs: Observations, mode: str = "default", params: Sequence[str] | None = None,
                           n_particles: int = 500, seed: int = 0, keep_particles: bool = False,
                           keep_history: bool = False, move: str = "model",
-                          n_moves: int | None = None, **options: Any) -> DriverEstimates:
+                          n_moves: int | None = None, final_moves: int | None = None,
+                          **options: Any) -> DriverEstimates:
     """:func:`estimate` on prepared observations (e.g. car-following pairs via
     :func:`sumo_pf.pf.observations.from_arrays`). Default mode: ``move="model"`` is the
     Liu-West shrinkage (cheap, online), ``move="mh"`` the Metropolis resample-move with
@@ -178,12 +179,15 @@ def estimate_observations(obs: Observations, mode: str = "default", params: Sequ
     else:
         res = pf_filter.run(mdl, obs, n_particles, rng, scheme="systematic", ess_threshold=0.5,
                             keep_history=keep_history, move=move,
-                            n_moves=DEFAULT_MOVES if n_moves is None else n_moves)
+                            n_moves=DEFAULT_MOVES if n_moves is None else n_moves,
+                            final_moves=DEFAULT_FINAL_MOVES if final_moves is None else final_moves)
     return _summarise(mdl, obs, res, mode, keep_particles, keep_history)
 
 
 #: MH moves after each resampling with ``move="mh"`` (see filter.mh_move)
 DEFAULT_MOVES = 3
+#: MH moves over the whole window after the last step (see filter.run)
+DEFAULT_FINAL_MOVES = 3
 
 
 def weighted_quantiles(theta: np.ndarray, W: np.ndarray, qs: Sequence[float]) -> np.ndarray:

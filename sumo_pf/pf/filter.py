@@ -73,16 +73,17 @@ def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, r
     Updates ``state`` and ``cum_ll`` in place; returns the acceptance rate per row."""
     sub = obs.subset(rows)
     P = state.theta.shape[2]
+    const = {k: v[rows] for k, v in state.const.items()}
     acc_rate = np.zeros(rows.size)
     for _ in range(n_moves):
         theta = state.theta[rows]
-        z = model.to_z(theta)
+        z = model.to_z(theta, const)
         d = z - z.mean(axis=1, keepdims=True)
         cov = np.einsum("rnp,rnq->rpq", d, d) / z.shape[1] + 1e-9 * np.eye(P)
         L = np.linalg.cholesky(cov)
         step = (2.38 / np.sqrt(P)) * scale
         z_prop = z + step * np.einsum("rpq,rnq->rnp", L, rng.standard_normal(z.shape))
-        prop = model.init_state(model.from_z(z_prop), sub)
+        prop = model.init_state(model.from_z(z_prop, const), sub)
         ll = np.zeros(z.shape[:2])
         for s in range(t + 1):
             ll += model.loglik(prop, sub, s, rng)
@@ -96,10 +97,26 @@ def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, r
     return acc_rate
 
 
+def rescore(model: Model, state: State, obs: Observations, rows: np.ndarray, t: int,
+            rng: np.random.Generator) -> np.ndarray:
+    """(R, N) log-likelihood of steps 0..t for the particles of ``rows``, re-run from the
+    start of the data (the online weights of a Liu-West path are not that number: its
+    particles moved). Also leaves the re-run latent state in ``state``."""
+    sub = obs.subset(rows)
+    fresh = model.init_state(state.theta[rows].copy(), sub)
+    ll = np.zeros(fresh.theta.shape[:2])
+    for s in range(t + 1):
+        ll += model.loglik(fresh, sub, s, rng)
+    for k, arr in state.extra.items():
+        arr[rows] = fresh.extra[k]
+    return ll
+
+
 def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Generator,
         scheme: str = "systematic", ess_threshold: float = 0.5,
         resample_every_step: bool = False, keep_history: bool = False,
-        move: str = "model", n_moves: int = 1, block: int = 64) -> FilterResult:
+        move: str = "model", n_moves: int = 1, block: int = 64,
+        final_moves: int = 0) -> FilterResult:
     """Filter every vehicle of ``obs`` through all its valid steps.
 
     ``move``: ``"model"`` (the model's own rejuvenation kernel) or ``"mh"`` (see
@@ -111,7 +128,8 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
         # vehicles are independent: filter them in blocks whose arrays stay in cache
         # (measured ~2-3x faster at 2,000 x 500 than one huge array per operation)
         parts = [run(model, obs.subset(np.arange(i, min(i + block, obs.n_vehicles))), n_particles,
-                     rng, scheme, ess_threshold, resample_every_step, keep_history, move, n_moves, block)
+                     rng, scheme, ess_threshold, resample_every_step, keep_history, move, n_moves, block,
+                     final_moves)
                  for i in range(0, obs.n_vehicles, block)]
         return _concat(parts)
     if n_particles < 2:
@@ -154,5 +172,17 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
         if keep_history:
             m, var = weighted_moments(state.theta, w.W)
             hm[t], hv[t] = m, var
+    if final_moves > 0 and T > 1:
+        rows = np.flatnonzero(valid.any(axis=1) & np.isfinite(log_ev))
+        if rows.size:
+            idx = resample(w.W_rows(rows), n_particles, rng)
+            state.take(rows, idx)
+            w.reset(rows)
+            if mh:
+                cum_ll[rows] = np.take_along_axis(cum_ll[rows], idx, axis=1)
+            else:
+                cum_ll = np.zeros((V, n_particles))
+                cum_ll[rows] = rescore(model, state, obs, rows, T - 2, rng)
+            mh_move(model, state, cum_ll, obs, rows, T - 2, rng, n_moves=final_moves)
     return FilterResult(state=state, weights=w, log_evidence=log_ev, n_steps=valid.sum(axis=1),
                         n_resampled=n_res, hist_mean=hm, hist_var=hv)

@@ -342,7 +342,7 @@ class KalmanIDMModel:
     params: tuple[str, ...] = ALL_PARAMS
     meas_std: float | str = "auto"
     meas_floor: float = 0.03
-    shrink: float = 0.98
+    shrink: float = 0.8
     fixed_values: dict[str, float] = field(default_factory=lambda: dict(FIXED_DEFAULTS))
     bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(PARAM_BOUNDS))
     #: informative desired-speed prior (lo, hi): v_des ~ U[v_ref + lo, v_ref + hi] clipped

@@ -86,3 +86,36 @@ def observe(leaders: list[dict[str, np.ndarray]], x: np.ndarray, noise: np.ndarr
         s, v, dt, lead_s=np.stack([l["s"] for l in leaders]),
         lead_v=np.stack([l["v"] for l in leaders]),
         lead_length=np.array([l["length"] for l in leaders])[:, None])
+
+
+def recommended_drivers(leaders: list[dict[str, np.ndarray]], seed: int, dt: float,
+                        v_des_prior: tuple[float, float], fixed: dict[str, float],
+                        bounds: dict[str, tuple[float, float]],
+                        noise: tuple[float, float] = (0.1, 0.3)):
+    """Drivers drawn from the recommended configuration's OWN prior: tau, d_min, sigma
+    uniform on their bounds, a_max and b_pref at their fixed values, and v_des uniform on
+    [v_ref + lo, v_ref + hi] CLIPPED to its bounds (the model's prior box; a clipped draw
+    would put a point mass on the bound that no 90% interval can cover) where v_ref is the vehicle's mean OBSERVED speed over its first
+    second. v_ref depends (weakly) on v_des, so the draw is iterated to a fixed point with
+    the same random numbers (converges in a few rounds). Returns (truth, observations)."""
+    V = len(leaders)
+    g = np.random.default_rng(seed)
+    u = g.random(V)
+    truth = {"tau": g.uniform(*bounds["tau"], V), "d_min": g.uniform(*bounds["d_min"], V),
+             "sigma": g.uniform(*bounds["sigma"], V),
+             "a_max": np.full(V, float(fixed["a_max"])), "b_pref": np.full(V, float(fixed["b_pref"]))}
+    r = g.uniform(*noise, V)
+    sim_seed = int(g.integers(2**31))
+    v_ref = np.array([l["v0"] for l in leaders])
+    lo, hi = v_des_prior
+    for _ in range(10):
+        a, b = (np.clip(v_ref + e, *bounds["v_des"]) for e in (lo, hi))
+        truth["v_des"] = a + u * (b - a)
+        rs = np.random.default_rng(sim_seed)
+        x, _ = simulate(leaders, truth, dt, rs)
+        obs = observe(leaders, x, r, dt, rs)
+        new = np.nanmean(obs.v[:, : int(round(1.0 / dt))], axis=1)
+        if np.allclose(new, v_ref, atol=1e-9, rtol=0.0):
+            break
+        v_ref = new
+    return truth, obs

@@ -9,7 +9,9 @@ import pandas as pd
 import pytest
 
 from sumo_pf.errors import InputError
+from sumo_pf.pf import defaults
 from sumo_pf.pf import estimate as est
+from sumo_pf.pf.model import PARAM_BOUNDS
 from sumo_pf.pf.observations import from_arrays
 
 from . import synthetic as syn
@@ -17,16 +19,33 @@ from . import synthetic as syn
 DT = 0.1
 
 
+N_DRIVERS = 120  # 40 would leave a binomial SE of 0.05 on each coverage: too coarse a bar
+
+
 @pytest.fixture(scope="module")
-def drivers(shared_data: Path):
-    """40 synthetic drivers, 25 s behind 40 distinct recorded I-80 leaders, 0.1-0.3 m noise."""
+def leaders(shared_data: Path):
+    out = syn.load_leaders(shared_data, N_DRIVERS, 250)
+    assert len(out) == N_DRIVERS
+    return out
+
+
+@pytest.fixture(scope="module")
+def drivers(leaders):
+    """120 synthetic drivers, 25 s behind 120 distinct recorded I-80 leaders, 0.1-0.3 m noise."""
     rng = np.random.default_rng(2024)
-    leaders = syn.load_leaders(shared_data, 40, 250)
-    assert len(leaders) == 40
     truth = syn.draw_truth(len(leaders), rng)
     x, _ = syn.simulate(leaders, truth, DT, rng)
     noise = rng.uniform(0.1, 0.3, len(leaders))
     return leaders, truth, x, syn.observe(leaders, x, noise, DT, rng)
+
+
+@pytest.fixture(scope="module")
+def recommended(leaders):
+    """120 drivers drawn from the recommended configuration's own prior, and its fit."""
+    opt = defaults.options()
+    truth, obs = syn.recommended_drivers(leaders, 7, DT, opt["v_des_prior"], opt["fixed_values"],
+                                         PARAM_BOUNDS)
+    return truth, obs, est.estimate_observations(obs, seed=1, params=list(defaults.PARAMS), **opt)
 
 
 @pytest.fixture(scope="module")
@@ -36,42 +55,65 @@ def default_fit(drivers):
 
 @pytest.fixture(scope="module")
 def mh_fit(drivers):
-    return est.estimate_observations(drivers[3], mode="default", seed=1, move="mh")
+    # 40 drivers: the per-resampling MH move is ~10x slower
+    return est.estimate_observations(drivers[3].subset(np.arange(40)), mode="default", seed=1, move="mh")
 
 
 def _coverage(truth, fit) -> dict[str, float]:
     d = fit.drivers
-    return {p: float(((truth[p] >= d[f"{p}_q05"]) & (truth[p] <= d[f"{p}_q95"])).mean())
+    n = len(d)
+    return {p: float(((truth[p][:n] >= d[f"{p}_q05"]) & (truth[p][:n] <= d[f"{p}_q95"])).mean())
             for p in fit.param_names}
 
 
+def test_coverage_of_90_percent_intervals_all_six(drivers, default_fit) -> None:
+    """The shipped default (Liu-West with discount 0.8, then 3 MH moves over the whole
+    window): the 90% interval covers the truth for >= 85% of drivers for EVERY parameter.
+    Measured (120 drivers): v_des 0.88, tau 0.97, d_min 0.97, a_max 0.95, b_pref 0.98,
+    sigma 0.90; before (Liu-West 0.98, no final move): 0.63, 0.87, 0.82, 0.73, 0.77, 0.57."""
+    cover = _coverage(drivers[1], default_fit)
+    for p, c in cover.items():
+        assert c >= 0.85, (p, cover)
+    d = default_fit.drivers
+    assert d["tau_identified"].mean() >= 0.9  # the headway: what following data identifies
+    # 2 of these 120 keep a tau std of ~0.43 s (> half the prior's 0.78): honestly weak
+    assert d["estimable"].mean() >= 0.95
+
+
+def test_coverage_of_90_percent_intervals_recommended(recommended) -> None:
+    """The recommended configuration (defaults.py) on drivers from its own prior (tau,
+    d_min, sigma over their whole bounds, sigma up to 3 m/s^2). Measured (120 drivers):
+    v_des 0.92, tau 0.88, d_min 0.91, sigma 0.87; before 0.83, 0.79, 0.81, 0.79. Even 8,000
+    particles reach only tau 0.87, sigma 0.88 here: the rest is the EKF's Gaussian
+    approximation (it ignores SUMO's clamps, which bind often at sigma ~ 2-3), not the
+    particles."""
+    truth, _, fit = recommended
+    cover = _coverage(truth, fit)
+    assert set(cover) == set(defaults.PARAMS)
+    for p, c in cover.items():
+        assert c >= 0.85, (p, cover)
+
+
 def test_coverage_of_90_percent_intervals_mh_move(drivers, mh_fit) -> None:
+    """move="mh" (resample-move after every resampling, ~10x slower) stays an option, but
+    it is NOT the calibrated default: its sigma interval is too narrow (measured 0.65 on
+    these 40; 0.95 with 8,000 particles): its proposals use the collapsed cloud's own
+    covariance and are not helped by the wider Liu-West kernel."""
     cover = _coverage(drivers[1], mh_fit)
-    # honest finding: sigma's interval is too narrow with 500 particles (Monte Carlo error
-    # of the particle approximation: it reaches 0.95 with 8,000); see the report
     for p, c in cover.items():
         if p != "sigma":
             assert c >= 0.85, (p, cover)
     assert cover["sigma"] >= 0.5, cover
-    d = mh_fit.drivers
-    assert d["tau_identified"].mean() >= 0.9  # the headway: what following data identifies
-    assert d["estimable"].all()
+    assert mh_fit.drivers["estimable"].all()
 
 
-def test_coverage_of_90_percent_intervals_liu_west(drivers, default_fit, mh_fit) -> None:
-    """The default (Liu-West) move is ~7x cheaper but UNDER-covers: its kernel keeps the
-    particles' mean and covariance but collapses onto the survivors of each resampling,
-    so intervals are too narrow. Measured here (40 drivers): v_des 0.68, tau 0.85, d_min
-    0.88, a_max 0.95, b_pref 0.85, sigma 0.38, against 0.85-0.95 (sigma 0.68) with
-    move="mh". Asserted with margin: what is true, not what is wished."""
-    lw, mh = _coverage(drivers[1], default_fit), _coverage(drivers[1], mh_fit)
-    for p in ("tau", "d_min", "a_max", "b_pref"):
-        assert lw[p] >= 0.75, (p, lw)
-    assert lw["v_des"] >= 0.55 and lw["sigma"] >= 0.25, lw
-    assert np.mean(list(mh.values())) > np.mean(list(lw.values())), (lw, mh)  # MH is better
-    d = default_fit.drivers
-    assert d["tau_identified"].mean() >= 0.9
-    assert d["estimable"].all()
+def test_final_move_is_what_calibrates(drivers) -> None:
+    """Without the final MH move (and with the old discount) the same filter under-covers:
+    the bar above is not met by construction."""
+    obs = drivers[3].subset(np.arange(40))
+    old = est.estimate_observations(obs, seed=1, final_moves=0, shrink=0.98)
+    cover = _coverage(drivers[1], old)
+    assert min(cover.values()) < 0.85, cover
 
 
 def test_posterior_std_shrinks_with_more_data(drivers, default_fit) -> None:

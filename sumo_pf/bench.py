@@ -18,7 +18,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -112,7 +112,7 @@ def unit_seed(seed: int, dataset: str, index: int) -> int:
 def convert_sources(datasets: Sequence[Dataset], cache: Path, progress: bool = False) -> dict[str, list[Path]]:
     """Convert every scene of every dataset once into ``cache`` (re-used when the source's
     checksum matches the cached manifest). Returns dataset -> scenario dirs."""
-    from .scenario import Scenario, convert
+    from .scenario import convert
 
     out: dict[str, list[Path]] = {}
     for ds in datasets:

@@ -18,8 +18,6 @@ import contextlib
 import math
 from typing import Iterator
 
-import numpy as np
-
 from . import idm
 from .jit import HAVE_NUMBA, WANTED, njit, nan_max as _max, nan_min as _min
 

@@ -23,3 +23,11 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def fixtures() -> Path:
     return FIXTURES
+
+
+@pytest.fixture(scope="session")
+def ngsim(fixtures) -> Path:
+    """The committed real NGSIM I-80 18-column cut (tests/fixtures/ngsim/README.md)."""
+    path = fixtures / "ngsim" / "i80_18col_40-46s.txt"
+    assert path.exists(), f"committed fixture {path} is missing"
+    return path

@@ -8,13 +8,6 @@ from sumo_pf.cli import main
 NGSIM = "ngsim/i80_18col_40-46s.txt"
 
 
-@pytest.fixture
-def ngsim(fixtures):
-    path = fixtures / NGSIM
-    if not path.exists():
-        pytest.skip(f"fixture {path} not committed yet")
-    return path
-
 
 def test_convert_prints_a_summary_and_replay_reports_the_error(ngsim, tmp_path, capsys):
     out = tmp_path / "sc"

@@ -32,8 +32,7 @@ RUN = dict(targets=10, history=3, horizon=4, seed=1, others="idm", others_preset
 
 @pytest.fixture(scope="module")
 def sample() -> Scenario:
-    if not SAMPLE.exists():
-        pytest.skip(f"{SAMPLE} absent (ships with a source checkout)")
+    assert SAMPLE.exists(), f"committed fixture {SAMPLE} is missing"
     return Scenario.load(SAMPLE)
 
 

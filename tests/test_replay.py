@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,8 +36,7 @@ def _check_exact(sc, res, frames=None):
 @pytest.mark.parametrize("name", ["i80_18col_40-46s.txt", "i80_coifman-li_frames1000-1299.csv"])
 def test_replay_ngsim_fixture_is_exact(fixtures, tmp_path, name):
     path = fixtures / "ngsim" / name
-    if not path.exists():
-        pytest.skip(f"fixture {path} not committed yet")
+    assert path.exists(), f"committed fixture {path} is missing"
     sc = convert([path], tmp_path / "sc")
     res = replay(sc)
     _check_exact(sc, res)
@@ -56,13 +53,7 @@ def test_replay_commonroad_us101_is_exact(shared_data, tmp_path, name):
 
 @pytest.mark.parametrize("direction", [1, 2])
 def test_replay_highd_fixture_is_exact(tmp_path, direction):
-    sys.path.insert(0, str(Path(__file__).parent / "readers"))
-    try:
-        from highd_fixture import write_highd_recording
-    except ImportError:
-        pytest.skip("highD fixture generator not there yet")
-    finally:
-        sys.path.pop(0)
+    from tests.readers.highd_fixture import write_highd_recording
     tracks = write_highd_recording(tmp_path / "raw")
     sc = convert([tracks], tmp_path / "sc", direction=direction)
     assert sc.dt == pytest.approx(0.04)
@@ -74,8 +65,7 @@ def test_replay_highd_fixture_is_exact(tmp_path, direction):
 @pytest.fixture(scope="module")
 def ngsim_scenario(fixtures, tmp_path_factory):
     path = fixtures / "ngsim" / "i80_18col_40-46s.txt"
-    if not path.exists():
-        pytest.skip("NGSIM fixture not committed yet")
+    assert path.exists(), f"committed fixture {path} is missing"
     return convert([path], tmp_path_factory.mktemp("ng") / "sc")
 
 

@@ -15,19 +15,11 @@ NGSIM = "ngsim/i80_18col_40-46s.txt"
 COIFMAN = "ngsim/i80_coifman-li_frames1000-1299.csv"
 
 
-@pytest.fixture
-def ngsim(fixtures):
-    path = fixtures / NGSIM
-    if not path.exists():
-        pytest.skip(f"fixture {path} not committed yet")
-    return path
-
 
 @pytest.fixture(scope="module")
 def converted(fixtures, tmp_path_factory):
     path = fixtures / NGSIM
-    if not path.exists():
-        pytest.skip(f"fixture {path} not committed yet")
+    assert path.exists(), f"committed fixture {path} is missing"
     out = tmp_path_factory.mktemp("conv") / "sc"
     convert([path], out)
     return out
@@ -84,8 +76,7 @@ def test_existing_out_needs_force(ngsim, tmp_path):
 
 def test_several_files_are_concatenated_with_offset_ids(fixtures, tmp_path):
     path = fixtures / COIFMAN
-    if not path.exists():
-        pytest.skip("Coifman-Li fixture not committed yet")
+    assert path.exists(), f"committed fixture {path} is missing"
     one = convert([path], tmp_path / "one").tracks
     two = convert([path, path], tmp_path / "two").tracks
     assert two.n_vehicles == 2 * one.n_vehicles
@@ -98,8 +89,7 @@ def test_several_files_are_concatenated_with_offset_ids(fixtures, tmp_path):
 
 def test_files_that_do_not_fit_are_refused(ngsim, fixtures, tmp_path):
     other = fixtures / COIFMAN
-    if not other.exists():
-        pytest.skip("Coifman-Li fixture not committed yet")
+    assert other.exists(), f"committed fixture {other} is missing"
     with pytest.raises(InputError) as err:
         convert([ngsim, other], tmp_path / "mixed")
     assert str(other) in err.value.one_line() and "does not fit" in err.value.one_line()

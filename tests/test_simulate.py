@@ -47,7 +47,6 @@ def _scenario(tmp_path, rows: pd.DataFrame, road: Road, dt: float = 0.1) -> Scen
 def _vehicle(vid: int, frames: np.ndarray, s: np.ndarray, v: np.ndarray, lane: int, road: Road,
              length: float = 4.5, width: float = 1.8, d_offset: float = 0.0) -> pd.DataFrame:
     ln = road.lane(lane)
-    n = len(frames)
     return pd.DataFrame({"vehicle_id": vid, "frame": frames, "time": 0.0, "s": s,
                          "d": 0.5 * (ln.d_left + ln.d_right) + d_offset, "lane": lane, "v": v,
                          "a": np.r_[np.diff(v) / 0.1, 0.0], "length": length, "width": width,

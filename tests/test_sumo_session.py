@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sumo_pf.network import network_info, write_network
+from sumo_pf.network import write_network
 from sumo_pf.sumo import InsertionError, SumoSession
 from sumo_pf.tracks import lane_road
 

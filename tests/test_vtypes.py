@@ -5,7 +5,6 @@ and driven behind the recorded leader reproduces ``carfollowing.simulate_followe
 """
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pandas as pd

@@ -38,7 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bench import MODELS, Dataset, bench
+    from ..bench import Dataset, bench
     from ..report import summary_table, results_frame
 
     datasets = [Dataset.parse(d) for d in args.dataset]

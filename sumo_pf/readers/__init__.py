@@ -52,8 +52,8 @@ def detect(path: str | Path) -> str:
             continue
         if mod.sniff(path, head, fmt):
             return fmt
-    raise InputError(f"unknown format (not NGSIM, highD, CommonRoad, car-following pairs or "
-                     f"OpenACC); pass --format to say which it is", file=path)
+    raise InputError("unknown format (not NGSIM, highD, CommonRoad, car-following pairs or "
+                     "OpenACC); pass --format to say which it is", file=path)
 
 
 def _check_file(path: Path) -> None:

@@ -20,7 +20,7 @@ import pandas as pd
 from lxml import etree
 
 from ..errors import InputError
-from ..tracks import (COLUMNS, Road, Tracks, TracksMeta, drop_short_vehicles, infer_leaders,
+from ..tracks import (Tracks, TracksMeta, drop_short_vehicles, infer_leaders,
                       lane_road, normalise, validate)
 
 #: CommonRoad obstacle type -> SUMO vClass.

@@ -49,6 +49,20 @@ def parse_params(text: str | None) -> list[str] | None:
     return names
 
 
+def parse_final_moves(text: str | None) -> int | None:
+    """``--final-moves K``: a non-negative integer (0 = filter only, the fastest); None
+    keeps the filter's default (:data:`sumo_pf.pf.estimate.DEFAULT_FINAL_MOVES`)."""
+    if text is None:
+        return None
+    try:
+        k = int(str(text).strip())
+    except ValueError:
+        raise InputError(f"--final-moves must be a non-negative integer, got {text!r}") from None
+    if k < 0:
+        raise InputError(f"--final-moves must be a non-negative integer, got {text!r}")
+    return k
+
+
 def drivers_with_context(est: "pf_estimate.DriverEstimates", tracks) -> None:
     """Add what a SUMO vType needs beside the estimates: the value each NOT estimated
     parameter was held at (``P_fixed``) and the vehicle's recorded length and width."""
@@ -78,6 +92,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--move", choices=("model", "mh"), default="model",
                    help="default mode rejuvenation: model = Liu-West shrinkage (fast, online), "
                         "mh = Metropolis resample-move (~10x slower, better calibrated intervals)")
+    p.add_argument("--final-moves", default=None, metavar="K",
+                   help="default mode: Metropolis moves over the whole window after the last "
+                        "step; they calibrate the 90%% intervals (0 = filter only, fastest; "
+                        f"default {pf_estimate.DEFAULT_FINAL_MOVES})")
     p.add_argument("--particles", type=int, default=500, help="particles per driver (default 500)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--meas-std", default=None,
@@ -103,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
             if not options["meas_std"] > 0:
                 raise InputError("--meas-std must be positive")
     params = parse_params(args.params)
+    final_moves = parse_final_moves(args.final_moves)
     if args.mode == "default":
         from ..pf import defaults
 
@@ -115,8 +134,12 @@ def run(args: argparse.Namespace) -> int:
             else:
                 options["v_des_prior"] = parse_window(args.v_des_prior, allow_negative=True)
         options["move"] = args.move
+        if final_moves is not None:
+            options["final_moves"] = final_moves
     elif args.v_des_prior is not None or args.params is not None:
         raise InputError("--params and --v-des-prior apply to --mode default only")
+    elif final_moves is not None:
+        raise InputError("--final-moves applies to --mode default only")
     scenario = Scenario.load(args.scenario)
     est = pf_estimate.estimate(scenario.tracks, window=window, vehicles=parse_ids(args.vehicles),
                                mode=args.mode, params=params,

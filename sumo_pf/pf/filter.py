@@ -71,7 +71,9 @@ def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, r
     particles of ``rows``, targeting prior x likelihood of steps 0..t. The proposal
     covariance is the particles' own, times (2.38^2 / P) * scale^2 (Roberts-Rosenthal).
     Updates ``state`` and ``cum_ll`` in place; returns the acceptance rate per row."""
-    sub = obs.subset(rows)
+    # a model's fused whole-window re-run when it has one (KalmanIDMModel.score)
+    score = getattr(model, "score", None)
+    sub = obs.subset(rows) if score is None else obs
     P = state.theta.shape[2]
     const = {k: v[rows] for k, v in state.const.items()}
     acc_rate = np.zeros(rows.size)
@@ -83,16 +85,21 @@ def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, r
         L = np.linalg.cholesky(cov)
         step = (2.38 / np.sqrt(P)) * scale
         z_prop = z + step * np.einsum("rpq,rnq->rnp", L, rng.standard_normal(z.shape))
-        prop = model.init_state(model.from_z(z_prop, const), sub)
-        ll = np.zeros(z.shape[:2])
-        for s in range(t + 1):
-            ll += model.loglik(prop, sub, s, rng)
+        theta_prop = model.from_z(z_prop, const)
+        if score is not None:
+            ll, prop_extra = score(theta_prop, const, obs, rows, t)
+        else:
+            prop = model.init_state(theta_prop, sub)
+            ll = np.zeros(z.shape[:2])
+            for s in range(t + 1):
+                ll += model.loglik(prop, sub, s, rng)
+            prop_extra = prop.extra
         log_a = ll - cum_ll[rows] + model.log_prior_z(z_prop) - model.log_prior_z(z)
         ok = np.log(rng.random(log_a.shape)) < np.nan_to_num(log_a, nan=-np.inf)
         acc_rate += ok.mean(axis=1) / n_moves
-        state.theta[rows] = np.where(ok[:, :, None], prop.theta, theta)
+        state.theta[rows] = np.where(ok[:, :, None], theta_prop, theta)
         for k, arr in state.extra.items():
-            arr[rows] = np.where(ok, prop.extra[k], arr[rows])
+            arr[rows] = np.where(ok, prop_extra[k], arr[rows])
         cum_ll[rows] = np.where(ok, ll, cum_ll[rows])
     return acc_rate
 
@@ -102,6 +109,12 @@ def rescore(model: Model, state: State, obs: Observations, rows: np.ndarray, t: 
     """(R, N) log-likelihood of steps 0..t for the particles of ``rows``, re-run from the
     start of the data (the online weights of a Liu-West path are not that number: its
     particles moved). Also leaves the re-run latent state in ``state``."""
+    score = getattr(model, "score", None)
+    if score is not None:
+        ll, extra = score(state.theta[rows], {k: v[rows] for k, v in state.const.items()}, obs, rows, t)
+        for k, arr in state.extra.items():
+            arr[rows] = extra[k]
+        return ll
     sub = obs.subset(rows)
     fresh = model.init_state(state.theta[rows].copy(), sub)
     ll = np.zeros(fresh.theta.shape[:2])

@@ -47,6 +47,117 @@ def use_numba(flag: bool) -> Iterator[None]:
 
 
 # --------------------------------------------------------------------------- models
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
+    """The per-particle constants of the EKF step from ``th`` (N, P) into ``pk`` (7, N):
+    v_des (floored), tau, d_min, a_max, 1 / (2 sqrt(a_max b_pref)), 1 / v_des, sigma^2.
+    Why: a window re-run computes them once instead of once a step (same values), and
+    the step loop then reads contiguous rows instead of gathering theta columns."""
+    N = th.shape[0]
+    c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
+    f0, f1, f2, f3, f4, f5 = fixed[0], fixed[1], fixed[2], fixed[3], fixed[4], fixed[5]
+    for j in range(N):
+        v_des = _max(EPS, (th[j, c0] if c0 >= 0 else f0))
+        a_max = (th[j, c3] if c3 >= 0 else f3)
+        b_pref = (th[j, c4] if c4 >= 0 else f4)
+        sigma = (th[j, c5] if c5 >= 0 else f5)
+        pk[0, j] = v_des
+        pk[1, j] = (th[j, c1] if c1 >= 0 else f1)
+        pk[2, j] = (th[j, c2] if c2 >= 0 else f2)
+        pk[3, j] = a_max
+        pk[4, j] = 0.5 / math.sqrt(a_max * b_pref)
+        pk[5, j] = 1.0 / v_des
+        pk[6, j] = sigma * sigma
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, sv):  # type: ignore[no-untyped-def]
+    """One EKF step of one vehicle's N particles (``pk`` from :func:`_ekf_params`, the
+    latent (N,) arrays updated in place, log-likelihoods to ``out`` (N,)): the body shared
+    by :func:`kalman_step` (one step, all vehicles) and :func:`kalman_window` (all steps)."""
+    N = mx.shape[0]
+    h2 = 0.5 * dt * dt
+    inv_dt = 1.0 / dt
+    for j in range(N):
+        v_des = pk[0, j]
+        tau = pk[1, j]
+        d_min = pk[2, j]
+        a_max = pk[3, j]
+        inv_2sab = pk[4, j]
+        inv_vd = pk[5, j]
+        q = pk[6, j]
+        x = mx[j]
+        v = mv[j]
+        v_pred = v_des if fr else vl
+        dv = v - v_pred
+        dyn = dv * inv_2sab
+        dyn += tau
+        dyn *= v
+        pos = 1.0 if dyn > 0.0 else 0.0
+        dyn = _max(dyn, 0.0)
+        s_star = dyn + (0.0 if fr else d_min)
+        g = FREE_GAP if fr else lb - x
+        g = _max(g, EPS)
+        inv_g = 1.0 / g
+        ratio = s_star * inv_g
+        rv = v * inv_vd
+        rv2 = rv * rv
+        acc = rv2 * rv2
+        acc += ratio * ratio
+        acc = 1.0 - acc
+        acc *= a_max
+        ds = (v + dv) * inv_2sab
+        ds += tau
+        ds *= pos
+        two_r_over_g = 2.0 * ratio * inv_g
+        dadv = rv2 * rv * (-4.0) * inv_vd
+        dadv -= two_r_over_g * ds
+        dadv *= a_max
+        dadg = two_r_over_g * ratio
+        dadg *= a_max
+        dadg *= 0.0 if fr else 1.0
+        floor = _max(-EMERGENCY, -v * inv_dt)
+        if acc < floor:
+            dadv = 0.0
+            dadg = 0.0
+        acc = _max(acc, floor)
+        f11 = 1.0 - h2 * dadg
+        f12 = dt + h2 * dadv
+        f21 = -dt * dadg
+        f22 = 1.0 + dt * dadv
+        x += v * dt
+        x += acc * h2
+        v += acc * dt
+        v = _max(v, 0.0)
+        a11 = pxx[j]
+        a12 = pxv[j]
+        a22 = pvv[j]
+        nxx = f11 * f11 * a11 + 2.0 * f11 * f12 * a12 + f12 * f12 * a22 + q * (h2 * h2)
+        nxv = f11 * f21 * a11 + (f11 * f22 + f12 * f21) * a12 + f12 * f22 * a22 + q * (h2 * dt)
+        nvv = f21 * f21 * a11 + 2.0 * f21 * f22 * a12 + f22 * f22 * a22 + q * (dt * dt)
+        S = nxx + rr
+        inv_S = 1.0 / S
+        innov = sn - x
+        out[j] = innov * innov * inv_S
+        sv[j] = S
+        kx = nxx * inv_S
+        kv = nxv * inv_S
+        mx[j] = x + kx * innov
+        mv[j] = v + kv * innov
+        r_over_s = rr * inv_S
+        pxx[j] = nxx * r_over_s
+        pxv[j] = nxv * r_over_s
+        pvv[j] = nvv - kv * nxv
+    # the log in a loop of its own, so the loop above has no call and can be
+    # vectorised (same operations in the same order)
+    for j in range(N):
+        ll = out[j]
+        ll += math.log(sv[j])
+        ll += LOG_2PI
+        ll *= -0.5
+        out[j] = ll if ok else 0.0
+
+
 @njit(cache=True, fastmath=False, error_model="numpy")
 def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, lead_v,
                 s_next, valid, dt, out):  # type: ignore[no-untyped-def]
@@ -55,98 +166,56 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
     parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
     V, N = mx.shape
     sv = np.empty(N)
-    h2 = 0.5 * dt * dt
-    inv_dt = 1.0 / dt
-    # hoisted: which theta column holds each parameter (-1 = the fixed value)
-    c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
-    f0, f1, f2, f3, f4, f5 = fixed[0], fixed[1], fixed[2], fixed[3], fixed[4], fixed[5]
+    pk = np.empty((7, N))
     for i in range(V):
-        fr = free[i]
-        lb = lead_back[i]
-        vl = lead_v[i]
-        rr = r2[i]
-        sn = s_next[i]
-        ok = valid[i]
+        _ekf_params(theta[i], col, fixed, pk)
+        _ekf_row(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i],
+                 lead_back[i], lead_v[i], s_next[i], valid[i], dt, out[i], sv)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def kalman_window(theta, rows, col, fixed, r2, pvv0, s, v, present, step_valid, free,
+                  lead_back, lead_v, dt, t_end, ll, mx, mv, pxx, pxv, pvv):  # type: ignore[no-untyped-def]
+    """KalmanIDMModel over steps 0..t_end from the start of the data, for particles
+    ``theta`` (R, N, P) of vehicles ``rows`` of the (V, T) observation arrays: ``ll``
+    (R, N) = the sum of the step log-likelihoods (added in step order, as a Python loop of
+    :func:`kalman_step` calls would), the final latent state to ``mx``..``pvv`` (R, N).
+    Why: the final resample-move re-scores whole windows; one call per window with the
+    latent state in L1-sized row buffers replaces T calls over (R, N) arrays, the latent
+    (re)starts and the ``obs.subset`` copies."""
+    R, N = ll.shape
+    out = np.empty(N)
+    sv = np.empty(N)
+    pk = np.empty((7, N))
+    for r in range(R):
+        i = rows[r]
+        _ekf_params(theta[r], col, fixed, pk)
+        rr = r2[r]
+        lr = ll[r]
+        xr, vr, ar, br, cr = mx[r], mv[r], pxx[r], pxv[r], pvv[r]
         for j in range(N):
-            v_des = _max(EPS, (theta[i, j, c0] if c0 >= 0 else f0))
-            tau = (theta[i, j, c1] if c1 >= 0 else f1)
-            d_min = (theta[i, j, c2] if c2 >= 0 else f2)
-            a_max = (theta[i, j, c3] if c3 >= 0 else f3)
-            b_pref = (theta[i, j, c4] if c4 >= 0 else f4)
-            sigma = (theta[i, j, c5] if c5 >= 0 else f5)
-            x = mx[i, j]
-            v = mv[i, j]
-            inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
-            v_pred = v_des if fr else vl
-            dv = v - v_pred
-            dyn = dv * inv_2sab
-            dyn += tau
-            dyn *= v
-            pos = 1.0 if dyn > 0.0 else 0.0
-            dyn = _max(dyn, 0.0)
-            s_star = dyn + (0.0 if fr else d_min)
-            g = FREE_GAP if fr else lb - x
-            g = _max(g, EPS)
-            inv_g = 1.0 / g
-            inv_vd = 1.0 / v_des
-            ratio = s_star * inv_g
-            rv = v * inv_vd
-            rv2 = rv * rv
-            acc = rv2 * rv2
-            acc += ratio * ratio
-            acc = 1.0 - acc
-            acc *= a_max
-            ds = (v + dv) * inv_2sab
-            ds += tau
-            ds *= pos
-            two_r_over_g = 2.0 * ratio * inv_g
-            dadv = rv2 * rv * (-4.0) * inv_vd
-            dadv -= two_r_over_g * ds
-            dadv *= a_max
-            dadg = two_r_over_g * ratio
-            dadg *= a_max
-            dadg *= 0.0 if fr else 1.0
-            floor = _max(-EMERGENCY, -v * inv_dt)
-            if acc < floor:
-                dadv = 0.0
-                dadg = 0.0
-            acc = _max(acc, floor)
-            f11 = 1.0 - h2 * dadg
-            f12 = dt + h2 * dadv
-            f21 = -dt * dadg
-            f22 = 1.0 + dt * dadv
-            x += v * dt
-            x += acc * h2
-            v += acc * dt
-            v = _max(v, 0.0)
-            q = sigma * sigma
-            a11 = pxx[i, j]
-            a12 = pxv[i, j]
-            a22 = pvv[i, j]
-            nxx = f11 * f11 * a11 + 2.0 * f11 * f12 * a12 + f12 * f12 * a22 + q * (h2 * h2)
-            nxv = f11 * f21 * a11 + (f11 * f22 + f12 * f21) * a12 + f12 * f22 * a22 + q * (h2 * dt)
-            nvv = f21 * f21 * a11 + 2.0 * f21 * f22 * a12 + f22 * f22 * a22 + q * (dt * dt)
-            S = nxx + rr
-            inv_S = 1.0 / S
-            innov = sn - x
-            out[i, j] = innov * innov * inv_S
-            sv[j] = S
-            kx = nxx * inv_S
-            kv = nxv * inv_S
-            mx[i, j] = x + kx * innov
-            mv[i, j] = v + kv * innov
-            r_over_s = rr * inv_S
-            pxx[i, j] = nxx * r_over_s
-            pxv[i, j] = nxv * r_over_s
-            pvv[i, j] = nvv - kv * nxv
-        # the log in a loop of its own, so the loop above has no call and can be
-        # vectorised (same operations in the same order)
-        for j in range(N):
-            ll = out[i, j]
-            ll += math.log(sv[j])
-            ll += LOG_2PI
-            ll *= -0.5
-            out[i, j] = ll if ok else 0.0
+            lr[j] = 0.0
+            xr[j] = 0.0
+            vr[j] = 0.0
+            ar[j] = 0.0
+            br[j] = 0.0
+            cr[j] = 0.0
+        for t in range(t_end + 1):
+            if present[i, t] and not (t > 0 and step_valid[i, t - 1]):
+                # (re)start the latent state at the observation (KalmanIDMModel.loglik)
+                s0 = s[i, t]
+                v0 = v[i, t]
+                p0 = pvv0[r]
+                for j in range(N):
+                    xr[j] = s0
+                    vr[j] = v0
+                    ar[j] = rr
+                    br[j] = 0.0
+                    cr[j] = p0
+            _ekf_row(pk, xr, vr, ar, br, cr, rr, free[i, t], lead_back[i, t],
+                     lead_v[i, t], s[i, t + 1], step_valid[i, t], dt, out, sv)
+            for j in range(N):
+                lr[j] += out[j]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -297,7 +366,6 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
 def take_rows(arr, rows, idx):  # type: ignore[no-untyped-def]
     """arr[rows] = take_along_axis(arr[rows], idx, axis=1) for (V, N) or (V, N, P) arrays
     (given as (V, N, P); P = 1 for 2-d)."""
-    N = arr.shape[1]
     P = arr.shape[2]
     tmp = np.empty((idx.shape[1], P))
     for r in range(rows.size):

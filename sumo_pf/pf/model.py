@@ -438,7 +438,6 @@ class KalmanIDMModel:
 
     def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
         dt = obs.dt
-        h2 = 0.5 * dt * dt
         e = state.extra
         mx, mv, pxx, pxv, pvv = e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"]
         present = obs.present[:, t]
@@ -458,6 +457,34 @@ class KalmanIDMModel:
                                 obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
             return out
         return self._loglik_numpy(state, obs, t)
+
+    def score(self, theta: np.ndarray, const: dict[str, np.ndarray], obs: Observations,
+              rows: np.ndarray, t_end: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(R, N) log-likelihood of steps 0..t_end of particles ``theta`` (R, N, P) of
+        vehicles ``rows`` of ``obs`` (``const``: those rows' constants), re-run from the
+        start of the data, and the latent state it ends in. The same numbers as
+        :meth:`init_state` then :meth:`loglik` per step (what the resample-move re-runs),
+        in one fused kernel call on the numba path."""
+        R, n = theta.shape[:2]
+        if kernels.ENABLED:
+            ll = np.empty((R, n))
+            extra = {k: np.empty((R, n)) for k in ("mx", "mv", "pxx", "pxv", "pvv")}
+            kernels.kalman_window(np.ascontiguousarray(theta, dtype=float),
+                                  np.ascontiguousarray(rows, dtype=np.int64), self._cols, self._fixed_arr,
+                                  np.ascontiguousarray(const["r2"][:, 0], dtype=float),
+                                  np.ascontiguousarray(const["pvv0"][:, 0], dtype=float),
+                                  obs.s, obs.v, obs.present, obs.step_valid, ~np.isfinite(obs.gap),
+                                  obs.lead_s - obs.lead_length, obs.lead_v, obs.dt, int(t_end), ll,
+                                  extra["mx"], extra["mv"], extra["pxx"], extra["pxv"], extra["pvv"])
+            return ll, extra
+        z = np.zeros((R, n))
+        st = State(theta=theta, extra={k: z.copy() for k in ("mx", "mv", "pxx", "pxv", "pvv")},
+                   const=const)
+        sub = obs.subset(rows)
+        ll = np.zeros((R, n))
+        for t in range(t_end + 1):
+            ll += self.loglik(st, sub, t, None)  # type: ignore[arg-type]  # deterministic
+        return ll, st.extra
 
     def _loglik_numpy(self, state: State, obs: Observations, t: int) -> np.ndarray:
         """The reference implementation of :meth:`loglik` after the latent (re)start."""

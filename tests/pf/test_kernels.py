@@ -219,3 +219,51 @@ def test_dither_ancestry_edge_keys() -> None:
                 ref = dither(False)
             with kernels.use_numba(True):
                 assert np.array_equal(dither(True), ref)
+
+
+@needs_numba
+@pytest.mark.parametrize("params", [None, ("v_des", "tau", "sigma")])
+def test_window_score_is_the_step_by_step_rerun(params) -> None:
+    """KalmanIDMModel.score (one fused kernel over the window) gives the log-likelihood and
+    latent state of init_state + loglik step by step, for a subset of rows (with a free
+    vehicle and one with a gap in its data) and a window shorter than the data."""
+    obs = _obs()
+    mdl = KalmanIDMModel(**({} if params is None else {"params": params}))
+    st = mdl.initial(obs, 64, np.random.default_rng(1))
+    rows = np.array([0, 1, 2, 7])
+    const = {k: v[rows] for k, v in st.const.items()}
+    t_end = 30
+
+    def step_by_step():
+        sub = obs.subset(rows)
+        fresh = mdl.init_state(st.theta[rows].copy(), sub)
+        ll = np.zeros((rows.size, 64))
+        for t in range(t_end + 1):
+            ll += mdl.loglik(fresh, sub, t, np.random.default_rng(t))
+        return ll, fresh.extra
+
+    with kernels.use_numba(False):
+        ref_ll, ref_x = step_by_step()
+        np_ll, np_x = mdl.score(st.theta[rows], const, obs, rows, t_end)
+    assert np.array_equal(np_ll, ref_ll)
+    with kernels.use_numba(True):
+        nb_step_ll, nb_step_x = step_by_step()
+        ll, x = mdl.score(st.theta[rows], const, obs, rows, t_end)
+    assert np.array_equal(ll, nb_step_ll)  # same kernel body, same summation order: same bits
+    _close(ll, ref_ll, 1e-10)
+    assert (ll[2] != ll[0]).all()  # the gappy vehicle's score is its own
+    for k in ref_x:
+        assert np.array_equal(x[k], nb_step_x[k])
+        _close(x[k], ref_x[k], 1e-10)
+
+
+@needs_numba
+def test_whole_default_run_with_final_moves_agrees() -> None:
+    """The shipped default (Liu-West + final resample-move, whose re-runs use the fused
+    window kernel) gives the same particles on both paths."""
+    obs = _obs(V=10, T=30)
+    ra, rb = _both(lambda: pf_filter.run(KalmanIDMModel(), obs, 100, np.random.default_rng(11),
+                                         block=4, final_moves=est.DEFAULT_FINAL_MOVES))
+    _close(ra.state.theta, rb.state.theta, 1e-9)
+    for k in ra.state.extra:
+        _close(ra.state.extra[k], rb.state.extra[k], 1e-9)

@@ -46,11 +46,45 @@ def use_numba(flag: bool) -> Iterator[None]:
         ENABLED = old
 
 
+CAP_DECEL = 1.5  # model.CAP_DECEL_FLOOR: IDM's minNextSpeed floor above v_des
+INV_SQRT_2PI = float(1.0 / np.sqrt(2.0 * np.pi))
+TAIL = 7.5  # model.CLIP_TAIL
+SQRT1_2 = math.sqrt(0.5)
+
+
 # --------------------------------------------------------------------------- models
 @njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _clipped_moments(mu, s, lo, hi):  # type: ignore[no-untyped-def]
+    """model.clipped_normal_moments for one particle (same operations): mean, variance,
+    P(below lo), P(inside), P(above hi) of clip(N(mu, s^2), lo, hi)."""
+    inv_s = 1.0 / s
+    al = (lo - mu) * inv_s
+    be = (hi - mu) * inv_s
+    pa = 0.0
+    Pa = 0.0
+    pb = 0.0
+    Qb = 0.0
+    if al > -TAIL:  # a clamp TAIL standard deviations away weighs nothing: skip the calls
+        pa = INV_SQRT_2PI * math.exp(-0.5 * al * al)
+        Pa = 0.5 * math.erfc(-al * SQRT1_2)
+    if be < TAIL:
+        pb = INV_SQRT_2PI * math.exp(-0.5 * be * be)
+        Qb = 0.5 * math.erfc(be * SQRT1_2)
+    pin = (1.0 - Pa) - Qb
+    c = _min(_max(0.0, al), be)
+    da = al - c
+    db = be - c
+    m1 = da * Pa + db * Qb + (pa - pb) - c * pin
+    m2 = da * da * Pa + db * db * Qb + pin * (1.0 + c * c) + (al - 2.0 * c) * pa - (be - 2.0 * c) * pb
+    var = _max(m2 - m1 * m1, 0.0)
+    return mu + s * (c + m1), (s * s) * var, Pa, pin, Qb
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 def _ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
-    """The per-particle constants of the EKF step from ``th`` (N, P) into ``pk`` (7, N):
-    v_des (floored), tau, d_min, a_max, 1 / (2 sqrt(a_max b_pref)), 1 / v_des, sigma^2.
+    """The per-particle constants of the EKF step from ``th`` (N, P) into ``pk`` (8, N):
+    v_des (floored), tau, d_min, a_max, 1 / (2 sqrt(a_max b_pref)), 1 / v_des, sigma,
+    -max(b_pref, 1.5) (the deceleration floor of SUMO's v_des cap).
     Why: a window re-run computes them once instead of once a step (same values), and
     the step loop then reads contiguous rows instead of gathering theta columns."""
     N = th.shape[0]
@@ -67,7 +101,8 @@ def _ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
         pk[3, j] = a_max
         pk[4, j] = 0.5 / math.sqrt(a_max * b_pref)
         pk[5, j] = 1.0 / v_des
-        pk[6, j] = sigma * sigma
+        pk[6, j] = sigma
+        pk[7, j] = -_max(b_pref, CAP_DECEL)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", inline="always")
@@ -85,7 +120,8 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, sv):  #
         a_max = pk[3, j]
         inv_2sab = pk[4, j]
         inv_vd = pk[5, j]
-        q = pk[6, j]
+        sig = pk[6, j]
+        b_min = pk[7, j]
         x = mx[j]
         v = mv[j]
         v_pred = v_des if fr else vl
@@ -116,11 +152,16 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, sv):  #
         dadg = two_r_over_g * ratio
         dadg *= a_max
         dadg *= 0.0 if fr else 1.0
-        floor = _max(-EMERGENCY, -v * inv_dt)
-        if acc < floor:
-            dadv = 0.0
-            dadg = 0.0
-        acc = _max(acc, floor)
+        # SUMO's clamps act on the noisy acceleration (model.sumo_accel_limits)
+        back = -v * inv_dt
+        lo = _max(-EMERGENCY, back)
+        dlo = -inv_dt if back > -EMERGENCY else 0.0
+        cap = (v_des - v) * inv_dt
+        hi = _min(a_max, _max(cap, b_min))
+        dhi = -inv_dt if (cap < a_max and cap > b_min) else 0.0
+        acc, q, p_lo, p_in, p_hi = _clipped_moments(acc, sig, lo, hi)
+        dadv = dadv * p_in + dlo * p_lo + dhi * p_hi
+        dadg = dadg * p_in
         f11 = 1.0 - h2 * dadg
         f12 = dt + h2 * dadv
         f21 = -dt * dadg
@@ -166,7 +207,7 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
     parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
     V, N = mx.shape
     sv = np.empty(N)
-    pk = np.empty((7, N))
+    pk = np.empty((8, N))
     for i in range(V):
         _ekf_params(theta[i], col, fixed, pk)
         _ekf_row(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i],
@@ -186,7 +227,7 @@ def kalman_window(theta, rows, col, fixed, r2, pvv0, s, v, present, step_valid, 
     R, N = ll.shape
     out = np.empty(N)
     sv = np.empty(N)
-    pk = np.empty((7, N))
+    pk = np.empty((8, N))
     for r in range(R):
         i = rows[r]
         _ekf_params(theta[r], col, fixed, pk)

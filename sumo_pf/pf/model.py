@@ -16,7 +16,10 @@ the ballistic kinematics of :func:`sumo_pf.idm.step`.
   sampled (Rao-Blackwellisation): the weight of a particle is the EKF predictive density of
   the next observed position, Gaussian with variance
   ``P_xx(pred) + r^2`` where ``P_xx(pred)`` contains ``(sigma dt^2/2)^2`` plus the propagated
-  state uncertainty. Parameters live in a logit-bounded space, so Liu-West kernel shrinkage
+  state uncertainty. SUMO clips the NOISY acceleration (a_max, the v_des cap, emergency
+  braking, no reversing: :func:`sumo_pf.idm.clamp_accel`), so the prediction uses the mean
+  and variance of that clipped Gaussian (:func:`clipped_normal_moments`), not (a_IDM,
+  sigma^2). Parameters live in a logit-bounded space, so Liu-West kernel shrinkage
   keeps them inside their physical bounds.
 """
 from __future__ import annotations
@@ -25,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+from scipy.special import erfc
 
 from .. import idm
 from . import kernels
@@ -134,6 +138,66 @@ def idm_accel_grad(v: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, free: np.
     dadg *= a_max
     dadg *= ~np.broadcast_to(free, dadg.shape)
     return acc, dadv, dadg
+
+
+#: IDM's minNextSpeed deceleration floor above v_des (idm.clamp_accel: max(b_pref, 1.5))
+CAP_DECEL_FLOOR = min(idm.EMERGENCY_DECEL, 1.5)
+_SQRT1_2 = float(np.sqrt(0.5))
+_INV_SQRT_2PI = float(1.0 / np.sqrt(2.0 * np.pi))
+
+
+def sumo_accel_limits(v: np.ndarray, dt: float, v_des: Any, a_max: Any,
+                      b_pref: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, dlo/dv, dhi/dv): the interval SUMO clips a noisy planned acceleration into
+    at speed ``v`` (:func:`sumo_pf.idm.clamp_accel` written as ``clip(a, lo, hi)``):
+    ``lo = max(-emergency, -v/dt)``, ``hi = min(a_max, max((v_des - v)/dt, -max(b_pref,
+    1.5)))`` (the speed cap at v_des, braking at most b' above it). Always lo <= hi. Exact
+    but for one corner where SUMO's map is not monotone (a driver > 9 dt m/s above v_des
+    whose planned speed stays above v_des may brake beyond the emergency deceleration)."""
+    inv_dt = 1.0 / dt
+    back = -v * inv_dt
+    lo = np.maximum(-idm.EMERGENCY_DECEL, back)
+    dlo = np.where(back > -idm.EMERGENCY_DECEL, -inv_dt, 0.0)
+    cap = (np.maximum(idm.NUMERICAL_EPS, v_des) - v) * inv_dt
+    b_min = -np.maximum(b_pref, CAP_DECEL_FLOOR)
+    hi = np.minimum(a_max, np.maximum(cap, b_min))
+    dhi = np.where((cap < a_max) & (cap > b_min), -inv_dt, 0.0)
+    return lo, hi, dlo, dhi
+
+
+#: a clamp more than this many standard deviations away is ignored (its probability, 3e-14,
+#: and its pdf are taken as 0): most particles are far from one clamp, and the numba kernel
+#: then skips that side's exp and erfc. Cost (tools/bench_filter.py, default mode, LW
+#: only): 17.0 -> 8.0 M particle-updates/s; an A&S 26.2.17 tail (no erfc) gave 11.5
+CLIP_TAIL = 7.5
+
+
+def clipped_normal_moments(mu: np.ndarray, s: Any, lo: np.ndarray, hi: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, variance and (P(below lo), P(inside), P(above hi)) of clip(N(mu, s^2), lo, hi):
+    SUMO's realised acceleration, moment-matched for the EKF. Why: the noisy acceleration
+    is cut at a_max in a quarter of the steps of a noisy driver; a filter that assumes the
+    uncut Gaussian reads those drivers as slower. The moments are of w = z - c with
+    z = clip(eps, alpha, beta) and c = clip(0, alpha, beta), so neither cancels
+    catastrophically when the mass sits on one clamp. kernels._clipped_moments is the
+    scalar twin (same operations)."""
+    inv_s = 1.0 / s
+    al = (lo - mu) * inv_s
+    be = (hi - mu) * inv_s
+    near_a = al > -CLIP_TAIL
+    near_b = be < CLIP_TAIL
+    pa = np.where(near_a, _INV_SQRT_2PI * np.exp(-0.5 * al * al), 0.0)
+    Pa = np.where(near_a, 0.5 * erfc(-al * _SQRT1_2), 0.0)
+    pb = np.where(near_b, _INV_SQRT_2PI * np.exp(-0.5 * be * be), 0.0)
+    Qb = np.where(near_b, 0.5 * erfc(be * _SQRT1_2), 0.0)
+    pin = (1.0 - Pa) - Qb
+    c = np.minimum(np.maximum(0.0, al), be)
+    da = al - c
+    db = be - c
+    m1 = da * Pa + db * Qb + (pa - pb) - c * pin
+    m2 = da * da * Pa + db * db * Qb + pin * (1.0 + c * c) + (al - 2.0 * c) * pa - (be - 2.0 * c) * pb
+    var = np.maximum(m2 - m1 * m1, 0.0)
+    return mu + s * (c + m1), (s * s) * var, Pa, pin, Qb
 
 
 def _col(x: np.ndarray) -> np.ndarray:
@@ -503,12 +567,14 @@ class KalmanIDMModel:
                                            self._value(th, "v_des"), self._value(th, "tau"),
                                            self._value(th, "d_min"), self._value(th, "a_max"),
                                            self._value(th, "b_pref"), grad=True)
-            # SUMO's clamps on the mean: no harder than emergency braking, no reversing
-            floor = np.maximum(-idm.EMERGENCY_DECEL, -mv / dt)
-            clamped = a < floor
-            np.maximum(a, floor, out=a)
-            dadv[clamped] = 0.0
-            dadg[clamped] = 0.0
+            # SUMO's clamps (a_max, the v_des cap, emergency braking, no reversing) act on
+            # the NOISY acceleration: predict with the moments of the clipped Gaussian; its
+            # mean moves with mu by P(inside) and with the clamps by P(on them)
+            lo, hi, dlo, dhi = sumo_accel_limits(mv, dt, self._value(th, "v_des"),
+                                                 self._value(th, "a_max"), self._value(th, "b_pref"))
+            a, q, p_lo, p_in, p_hi = clipped_normal_moments(a, sigma, lo, hi)
+            dadv = dadv * p_in + dlo * p_lo + dhi * p_hi
+            dadg = dadg * p_in
             # Jacobian of (x, v) -> (x + v dt + a h2, v + a dt); d a/d x = -d a/d gap
             f11 = 1.0 - h2 * dadg
             f12 = dt + h2 * dadv
@@ -518,7 +584,6 @@ class KalmanIDMModel:
             mx += a * h2
             mv += a * dt
             np.maximum(mv, 0.0, out=mv)
-            q = sigma * sigma
             nxx = f11 * f11 * pxx + 2.0 * f11 * f12 * pxv + f12 * f12 * pvv + q * (h2 * h2)
             nxv = f11 * f21 * pxx + (f11 * f22 + f12 * f21) * pxv + f12 * f22 * pvv + q * (h2 * dt)
             nvv = f21 * f21 * pxx + 2.0 * f21 * f22 * pxv + f22 * f22 * pvv + q * (dt * dt)

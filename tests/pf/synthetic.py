@@ -1,7 +1,8 @@
 """Synthetic drivers with KNOWN parameters behind REAL recorded leaders (NGSIM I-80 pairs).
 
 The follower is generated with the stochastic IDM of :mod:`sumo_pf.idm` (SUMO's ballistic
-update and clamps), starting from the recorded follower's initial gap and speed; NGSIM-like
+update and SUMO's clamps of the noisy acceleration, :func:`sumo_pf.idm.clamp_accel` with the
+driver's parameters: a <= a_max, the v_des cap, emergency braking, no reversing), starting from the recorded follower's initial gap and speed; NGSIM-like
 position noise is then added and the speed re-derived from the noisy positions, as NGSIM's
 own speeds are.
 """
@@ -66,7 +67,7 @@ def simulate(leaders: list[dict[str, np.ndarray]], truth: dict[str, np.ndarray],
     for t in range(T - 1):
         gap = ls[:, t] - ll - x[:, t]
         a = idm.idm_accel(v[:, t], gap, lv[:, t], p) + truth["sigma"] * rng.standard_normal(V)
-        a = idm.clamp_accel(a, v[:, t], dt)
+        a = idm.clamp_accel(a, v[:, t], dt, p)  # SUMO's clamps: a_max, v_des cap, -9, v' >= 0
         x[:, t + 1], v[:, t + 1] = idm.step(x[:, t], v[:, t], a, dt)
     return x, v
 

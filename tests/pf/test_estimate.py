@@ -68,8 +68,10 @@ def _coverage(truth, fit) -> dict[str, float]:
 def test_coverage_of_90_percent_intervals_all_six(drivers, default_fit) -> None:
     """The shipped default (Liu-West with discount 0.8, then 3 MH moves over the whole
     window): the 90% interval covers the truth for >= 85% of drivers for EVERY parameter.
-    Measured (120 drivers): v_des 0.88, tau 0.97, d_min 0.97, a_max 0.95, b_pref 0.98,
-    sigma 0.90; before (Liu-West 0.98, no final move): 0.63, 0.87, 0.82, 0.73, 0.77, 0.57."""
+    Measured (120 drivers, SUMO's clamps in generator and filter): v_des 0.91, tau 0.93,
+    d_min 0.93, a_max 0.95, b_pref 0.98, sigma 0.88 (sigma is close to the bar: a 1e-8
+    change of the normal cdf moved it to 0.83, binomial SE 0.03); before (Liu-West 0.98,
+    no final move, no clamps): 0.63, 0.87, 0.82, 0.73, 0.77, 0.57."""
     cover = _coverage(drivers[1], default_fit)
     for p, c in cover.items():
         assert c >= 0.85, (p, cover)
@@ -81,11 +83,9 @@ def test_coverage_of_90_percent_intervals_all_six(drivers, default_fit) -> None:
 
 def test_coverage_of_90_percent_intervals_recommended(recommended) -> None:
     """The recommended configuration (defaults.py) on drivers from its own prior (tau,
-    d_min, sigma over their whole bounds, sigma up to 3 m/s^2). Measured (120 drivers):
-    v_des 0.92, tau 0.88, d_min 0.91, sigma 0.87; before 0.83, 0.79, 0.81, 0.79. Even 8,000
-    particles reach only tau 0.87, sigma 0.88 here: the rest is the EKF's Gaussian
-    approximation (it ignores SUMO's clamps, which bind often at sigma ~ 2-3), not the
-    particles."""
+    d_min, sigma over their whole bounds, sigma up to 3 m/s^2). Measured (120 drivers, SUMO's
+    clamps in generator and filter, which bind often at sigma ~ 2-3): v_des 0.92, tau 0.92,
+    d_min 0.91, sigma 0.88; without the clamps in either 0.92, 0.88, 0.91, 0.87."""
     truth, _, fit = recommended
     cover = _coverage(truth, fit)
     assert set(cover) == set(defaults.PARAMS)

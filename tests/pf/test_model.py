@@ -67,3 +67,44 @@ def test_measurement_std_recovers_white_noise() -> None:
     r = model.measurement_std(s, np.ones_like(s, dtype=bool))
     assert np.allclose(r, [0.1, 0.3], rtol=0.15)
     assert model.measurement_std(x[None, :], np.ones((1, t.size), bool))[0] == 0.03  # floor
+
+
+def test_sumo_accel_limits_are_clamp_accel() -> None:
+    """clip(a, lo, hi) with model.sumo_accel_limits is idm.clamp_accel with the driver's
+    parameters (a_max, the v_des cap and its braking floor, emergency braking, v' >= 0),
+    including drivers above v_des and planned stops."""
+    rng = np.random.default_rng(6)
+    n, dt = 20000, 0.1
+    v = rng.uniform(0, 35, n)
+    p = idm.IDMParams(v_des=rng.uniform(5, 45, n), a_max=rng.uniform(0.3, 4, n),
+                      b_pref=rng.uniform(0.5, 5, n))
+    a = rng.normal(0, 6, n)
+    lo, hi, _, _ = model.sumo_accel_limits(v, dt, p.v_des, p.a_max, p.b_pref)
+    assert (lo <= hi).all()
+    ref = idm.clamp_accel(a, v, dt, p)
+    # the one corner where SUMO's map is not a clip: a driver > 9 dt m/s above v_des whose
+    # planned speed stays above v_des brakes beyond the emergency deceleration unclamped
+    corner = ((p.v_des - v) / dt < -9.0) & (a < -9.0) & (v + a * dt > p.v_des)
+    assert corner.mean() < 0.05
+    assert np.allclose(np.clip(a, lo, hi)[~corner], ref[~corner], rtol=0, atol=1e-9)
+    assert (np.clip(a, lo, hi) != a).mean() > 0.2
+
+
+def test_clipped_normal_moments_match_sampling() -> None:
+    """Mean and variance of clip(N(mu, s^2), lo, hi) equal a 4e6-draw sample's (within 5
+    standard errors), from mass mostly inside to mass almost all on one clamp; the
+    probabilities sum to 1; far outside the interval the variance is 0, not round-off."""
+    rng = np.random.default_rng(7)
+    mu = np.array([0.0, 0.8, 1.5, -8.0, -12.0, 3.0, 0.2])
+    s = np.array([1.0, 2.0, 0.3, 2.0, 0.5, 3.0, 0.05])
+    lo = np.array([-9.0, -9.0, -9.0, -9.0, -9.0, -2.0, 0.1])
+    hi = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 0.5, 0.25])
+    m, var, p_lo, p_in, p_hi = model.clipped_normal_moments(mu, s, lo, hi)
+    assert np.allclose(p_lo + p_in + p_hi, 1.0, atol=1e-12)
+    x = np.clip(mu + s * rng.standard_normal((4_000_000, mu.size)), lo, hi)
+    se = x.std(axis=0) / 2000.0 + 1e-9  # + the 1e-9 chance mass the sample cannot see
+    assert (np.abs(x.mean(axis=0) - m) < 5 * se).all(), (x.mean(axis=0), m)
+    assert np.allclose(x.var(axis=0), var, rtol=0.01, atol=1e-6), (x.var(axis=0), var)
+    far_m, far_v, *_ = model.clipped_normal_moments(np.array([1e6, -1e6]), 0.5,
+                                                     np.array([-9.0, -9.0]), np.array([1.0, 1.0]))
+    assert np.array_equal(far_m, [1.0, -9.0]) and np.array_equal(far_v, [0.0, 0.0])

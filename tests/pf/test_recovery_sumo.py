@@ -213,28 +213,26 @@ def _coverage(truth: dict[str, np.ndarray], obs) -> dict[str, float]:
             for p in fit.param_names}
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the filter's model ignores SUMO's a <= a_max clamp of the noisy acceleration (it "
-    "binds in ~25% of steps at a_max = 1, sigma up to 3): measured (194 drivers) v_des "
-    "0.74, tau 0.82, d_min 0.87, sigma 0.84; v_des misses are 49/50 too LOW"))
 def test_coverage_of_90_percent_intervals_sumo_generated(generated) -> None:
     """The issue's bar: the 90% interval covers the truth for >= 85% of the SUMO-generated
-    drivers, for every estimated parameter. Strict xfail: passes -> remove the marker."""
+    drivers, for every estimated parameter. SUMO cuts the noisy acceleration at a_max in
+    ~25% of steps here (a_max 1, sigma up to 3); the EKF predicts with the moments of that
+    clipped Gaussian. Measured (194 drivers): v_des 0.90, tau 0.90, d_min 0.88, sigma 0.89;
+    with the uncut Gaussian it was 0.74, 0.82, 0.87, 0.84 (v_des misses 49/50 too low)."""
     cover = _coverage(generated["truth"], generated["obs"])
     for p, c in cover.items():
         assert c >= 0.85, (p, cover)
 
 
-def test_coverage_without_sumo_accel_cap(generated) -> None:
-    """Why the test above fails: the SAME drivers (truths, leaders, noise streams) driven
-    without SUMO's ``a <= a_max`` / ``v <= v_des`` caps on the noisy acceleration
-    (synthetic.simulate: only the physical clamps, the filter's own model) are covered
-    for >= 85% (measured v_des 0.90, tau 0.88, d_min 0.89, sigma 0.89), so the gap is the
-    cap, not the leaders, the windows or the SUMO run."""
+def test_synthetic_simulate_is_the_sumo_generator(generated) -> None:
+    """synthetic.simulate (the numpy generator of tests/pf/test_estimate.py) drives the same
+    drivers as SUMO did, to 1e-6 m: both coverage suites use SUMO's clamps of the noisy
+    acceleration, the semantics the filter models."""
     g = generated
-    x, _ = syn.simulate(g["leaders"], g["truth"], DT, np.random.default_rng(g["sim_seed"]))
-    obs = syn.observe(g["leaders"], x, g["noise"], DT, np.random.default_rng(g["obs_seed"]))
-    assert np.abs(x - g["s"]).max() > 0.1  # the cap really changed the drivers
-    cover = _coverage(g["truth"], obs)
-    for p, c in cover.items():
-        assert c >= 0.85, (p, cover)
+    x, v = syn.simulate(g["leaders"], g["truth"], DT, np.random.default_rng(g["sim_seed"]))
+    assert np.abs(x - g["s"]).max() < 1e-6
+    assert np.abs(v - g["v"]).max() < 1e-6
+    # and the a_max cap really binds (in >10% of the steps: not a corner case)
+    p = idm.IDMParams(**{k: g["truth"][k] for k in idm.PARAM_NAMES})
+    a = np.diff(v, axis=1) / DT
+    assert (np.abs(a - p.a_max[:, None]) < 1e-9).mean() > 0.1

@@ -568,9 +568,15 @@ def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
             zbar[p] = 0.0
         for j in range(N):
             for p in range(P):
-                q = (theta[i, j, p] - lo[r, p]) / (hi[r, p] - lo[r, p])
-                q = _min(_max(q, 1e-12), 1.0 - 1e-12)
-                zz = math.log(q / (1.0 - q))  # logit with one log (numpy: log(q) - log1p(-q))
+                th = theta[i, j, p]
+                if j > 0 and th == theta[i, j - 1, p]:
+                    # a copy of its neighbour (systematic resampling puts an ancestor's
+                    # copies side by side): the same logit, without the log
+                    zz = z[j - 1, p]
+                else:
+                    q = (th - lo[r, p]) / (hi[r, p] - lo[r, p])
+                    q = _min(_max(q, 1e-12), 1.0 - 1e-12)
+                    zz = math.log(q / (1.0 - q))  # logit with one log (numpy: log(q) - log1p(-q))
                 z[j, p] = zz
                 zbar[p] += zz
         for p in range(P):

@@ -14,34 +14,17 @@ kernels read too). :func:`use_numba` switches it for tests and benchmarks.
 """
 from __future__ import annotations
 
-import contextlib
 import math
-from typing import Iterator
 
 from . import idm
-from .jit import HAVE_NUMBA, WANTED, njit, nan_max as _max, nan_min as _min
+from .jit import HAVE_NUMBA, WANTED, njit, switch, nan_max as _max, nan_min as _min  # noqa: F401 (HAVE_NUMBA re-exported)
 
 ENABLED: bool = WANTED
+path, use_numba = switch(__name__)
 
 _EPS = idm.NUMERICAL_EPS
 _FREE_GAP = idm.FREE_ROAD_GAP
 
-
-def path() -> str:
-    """Which implementation runs now: ``"numba"`` or ``"numpy"``."""
-    return "numba" if ENABLED else "numpy"
-
-
-@contextlib.contextmanager
-def use_numba(flag: bool) -> Iterator[None]:
-    """Temporarily force the numba (if available) or the numpy path."""
-    global ENABLED
-    old = ENABLED
-    ENABLED = bool(flag) and HAVE_NUMBA
-    try:
-        yield
-    finally:
-        ENABLED = old
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

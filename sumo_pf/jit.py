@@ -5,7 +5,10 @@ is missing or ``SUMO_PF_NUMBA=0``), so ``njit`` degrades to the identity decorat
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
+from typing import Callable, ContextManager
 
 try:  # numba is optional: without it every caller takes its numpy path
     from numba import njit
@@ -20,6 +23,28 @@ except ImportError:  # pragma: no cover - exercised only where numba is absent
 
 #: the default of each kernel module's ``ENABLED`` switch
 WANTED: bool = HAVE_NUMBA and os.environ.get("SUMO_PF_NUMBA", "1") != "0"
+
+
+def switch(module_name: str) -> tuple[Callable[[], str], Callable[[bool], ContextManager[None]]]:
+    """``path()`` and ``use_numba(flag)`` for a kernel module whose callers read its
+    module-level ``ENABLED`` flag at call time."""
+
+    def path() -> str:
+        """Which implementation runs now: ``"numba"`` or ``"numpy"``."""
+        return "numba" if sys.modules[module_name].ENABLED else "numpy"
+
+    @contextlib.contextmanager
+    def use_numba(flag: bool):
+        """Temporarily force the numba (if available) or the numpy path."""
+        mod = sys.modules[module_name]
+        old = mod.ENABLED
+        mod.ENABLED = bool(flag) and HAVE_NUMBA
+        try:
+            yield
+        finally:
+            mod.ENABLED = old
+
+    return path, use_numba
 
 
 @njit(cache=True, fastmath=False, inline="always")

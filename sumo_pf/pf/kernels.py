@@ -13,37 +13,20 @@ variable ``SUMO_PF_NUMBA`` not ``0``. :func:`use_numba` switches it (tests, benc
 """
 from __future__ import annotations
 
-import contextlib
 import math
-from typing import Iterator
 
 import numpy as np
 
-from ..jit import HAVE_NUMBA, WANTED, njit, nan_max as _max, nan_min as _min
+from ..jit import HAVE_NUMBA, WANTED, njit, switch, nan_max as _max, nan_min as _min  # noqa: F401 (HAVE_NUMBA re-exported)
 
 ENABLED: bool = WANTED
+path, use_numba = switch(__name__)
 
 EPS = 0.001  # idm.NUMERICAL_EPS
 FREE_GAP = 1e6  # idm.FREE_ROAD_GAP
 EMERGENCY = 9.0  # idm.EMERGENCY_DECEL
 LOG_2PI = float(np.log(2.0 * np.pi))
 
-
-def path() -> str:
-    """Which implementation runs now: ``"numba"`` or ``"numpy"``."""
-    return "numba" if ENABLED else "numpy"
-
-
-@contextlib.contextmanager
-def use_numba(flag: bool) -> Iterator[None]:
-    """Temporarily force the numba (if available) or the numpy path."""
-    global ENABLED
-    old = ENABLED
-    ENABLED = bool(flag) and HAVE_NUMBA
-    try:
-        yield
-    finally:
-        ENABLED = old
 
 
 CAP_DECEL = 1.5  # model.CAP_DECEL_FLOOR: IDM's minNextSpeed floor above v_des

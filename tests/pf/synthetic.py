@@ -99,24 +99,43 @@ def recommended_drivers(leaders: list[dict[str, np.ndarray]], seed: int, dt: flo
     would put a point mass on the bound that no 90% interval can cover) where v_ref is the vehicle's mean OBSERVED speed over its first
     second. v_ref depends (weakly) on v_des, so the draw is iterated to a fixed point with
     the same random numbers (converges in a few rounds). Returns (truth, observations)."""
-    V = len(leaders)
     g = np.random.default_rng(seed)
+    u, truth, r = draw_recommended_truth(g, len(leaders), fixed, bounds, noise)
+    sim_seed = int(g.integers(2**31))
+
+    def observed(truth: dict[str, np.ndarray]):
+        rs = np.random.default_rng(sim_seed)
+        x, _ = simulate(leaders, truth, dt, rs)
+        return observe(leaders, x, r, dt, rs)
+
+    return truth, solve_v_des(leaders, truth, u, v_des_prior, bounds["v_des"], dt, observed)
+
+
+def draw_recommended_truth(g: np.random.Generator, V: int, fixed: dict[str, float],
+                           bounds: dict[str, tuple[float, float]], noise: tuple[float, float]):
+    """(u, truth without v_des, position noise std per driver), drawn from ``g`` in a fixed
+    order: u for v_des, then tau, d_min, sigma, then the noise std."""
     u = g.random(V)
     truth = {"tau": g.uniform(*bounds["tau"], V), "d_min": g.uniform(*bounds["d_min"], V),
              "sigma": g.uniform(*bounds["sigma"], V),
              "a_max": np.full(V, float(fixed["a_max"])), "b_pref": np.full(V, float(fixed["b_pref"]))}
-    r = g.uniform(*noise, V)
-    sim_seed = int(g.integers(2**31))
+    return u, truth, g.uniform(*noise, V)
+
+
+def solve_v_des(leaders, truth: dict[str, np.ndarray], u: np.ndarray, v_des_prior: tuple[float, float],
+                v_des_bounds: tuple[float, float], dt: float, observed):
+    """Set ``truth["v_des"]`` = uniform ``u`` on [v_ref + lo, v_ref + hi] clipped to its
+    bounds, where v_ref is the mean OBSERVED speed over the first second, iterating to a
+    fixed point (``observed(truth)`` must reuse the same random numbers). Returns the
+    observations of the final truth."""
     v_ref = np.array([l["v0"] for l in leaders])
     lo, hi = v_des_prior
     for _ in range(10):
-        a, b = (np.clip(v_ref + e, *bounds["v_des"]) for e in (lo, hi))
+        a, b = (np.clip(v_ref + e, *v_des_bounds) for e in (lo, hi))
         truth["v_des"] = a + u * (b - a)
-        rs = np.random.default_rng(sim_seed)
-        x, _ = simulate(leaders, truth, dt, rs)
-        obs = observe(leaders, x, r, dt, rs)
+        obs = observed(truth)
         new = np.nanmean(obs.v[:, : int(round(1.0 / dt))], axis=1)
         if np.allclose(new, v_ref, atol=1e-9, rtol=0.0):
             break
         v_ref = new
-    return truth, obs
+    return obs

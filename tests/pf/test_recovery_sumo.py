@@ -82,23 +82,12 @@ def draw_recommended(leaders: list[dict], seed: int) -> tuple[dict[str, np.ndarr
     random numbers). Returns (truth, position noise std per driver, sim seed, obs seed)."""
     opt = defaults.options()
     fixed, (lo, hi), bounds = opt["fixed_values"], opt["v_des_prior"], PARAM_BOUNDS
-    V = len(leaders)
     g = np.random.default_rng(seed)
-    u = g.random(V)
-    truth = {"tau": g.uniform(*bounds["tau"], V), "d_min": g.uniform(*bounds["d_min"], V),
-             "sigma": g.uniform(*bounds["sigma"], V),
-             "a_max": np.full(V, float(fixed["a_max"])), "b_pref": np.full(V, float(fixed["b_pref"]))}
-    r = g.uniform(0.1, 0.3, V)
+    u, truth, r = syn.draw_recommended_truth(g, len(leaders), fixed, bounds, (0.1, 0.3))
     sim_seed, obs_seed = (int(x) for x in g.integers(2**31, size=2))
-    v_ref = np.array([l["v0"] for l in leaders])
-    for _ in range(10):
-        a, b = (np.clip(v_ref + e, *bounds["v_des"]) for e in (lo, hi))
-        truth["v_des"] = a + u * (b - a)
-        obs = syn.observe(leaders, _twin(leaders, truth, sim_seed)[0], r, DT, np.random.default_rng(obs_seed))
-        new = np.nanmean(obs.v[:, : int(round(1.0 / DT))], axis=1)
-        if np.allclose(new, v_ref, atol=1e-9, rtol=0.0):
-            break
-        v_ref = new
+    syn.solve_v_des(leaders, truth, u, (lo, hi), bounds["v_des"], DT,
+                    lambda tr: syn.observe(leaders, _twin(leaders, tr, sim_seed)[0], r, DT,
+                                           np.random.default_rng(obs_seed)))
     return truth, r, sim_seed, obs_seed
 
 

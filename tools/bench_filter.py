@@ -4,9 +4,15 @@ advanced and weighted for one step). Run as ``OMP_NUM_THREADS=1 python tools/ben
 Workloads: the paper's (20 vehicles x 500 particles x 50 steps) and a large one
 (2,000 vehicles x 500 particles x 50 steps), on synthetic car-following data (a leader
 with a speed wave, followers at a 1.5 s headway), in both modes; the default mode is
-timed with its Liu-West move (the default) and with the optional MH resample-move (whose
-re-runs are counted as work but not as updates). Each line says which path ran (numba
-kernels, or numpy with ``--numpy`` / without numba).
+timed in its recommended configuration (``sumo_pf.pf.defaults``: v_des, tau, d_min, sigma)
+with Liu-West moves only, as shipped (Liu-West plus the final resample-move, whose window
+re-runs are counted as work but not as updates), with all six parameters, and with the
+optional MH move after every resampling. The same two workload sizes are then run on real
+NGSIM drivers (the bundled I-80 sample scene, or ``--scenario``; the scene's best-covered
+drivers over its first 5 s, repeated to fill 2,000), where slow and stopping cars make the
+clamps of SUMO's IDM bind. Only valid steps (vehicle present at both frames) count as
+updates. Each line says which path ran (numba kernels, or numpy with ``--numpy`` / without
+numba).
 """
 from __future__ import annotations
 
@@ -17,14 +23,19 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
+from sumo_pf.pf import defaults
 from sumo_pf.pf import estimate as est
 from sumo_pf.pf import filter as pf_filter
 from sumo_pf.pf import kernels
 from sumo_pf.pf import model as pf_model
-from sumo_pf.pf.observations import from_arrays
+from sumo_pf.pf.observations import from_arrays, from_tracks
+from sumo_pf.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def workload(V: int, T: int, seed: int = 0):
@@ -39,8 +50,25 @@ def workload(V: int, T: int, seed: int = 0):
     return from_arrays(s, v, dt, lead_s=ls, lead_v=lv, lead_length=5.0)
 
 
-def bench(name: str, mdl, V: int, N: int, T: int, repeat: int, **kw) -> None:
-    obs = workload(V, T)
+def real_workload(scenario: Path, V: int, T: int):
+    """``V`` real drivers over the first ``T`` frames of ``scenario`` in which most drivers
+    are present all along (the drivers with the most valid steps, repeated if the scene
+    has fewer), or None without the scenario."""
+    if not (scenario / "scenario.json").exists():
+        return None
+    tracks = Scenario.load(scenario).tracks
+    f0, f1 = tracks.frames
+    obs = from_tracks(tracks, f0, min(f1, f0 + T - 1))
+    order = np.argsort(-obs.step_valid.sum(axis=1), kind="stable")
+    keep = order[: min(V, order.size)]
+    return obs.subset(np.resize(keep, V))
+
+
+def bench(name: str, mdl, V: int, N: int, T: int, repeat: int, reruns: int = 0, obs=None,
+          **kw) -> None:
+    """Time one configuration; ``reruns``: whole-window re-runs per particle on top of the
+    filter pass (the final resample-move's rescore and sweeps), printed as extra work."""
+    obs = workload(V, T) if obs is None else obs
     t0 = time.perf_counter()  # warm-up: numba compiles (or loads its cache) on first use;
     # resample every step so the move kernels are compiled too
     pf_filter.run(mdl, workload(2, 3), N, np.random.default_rng(0), **{**kw, "resample_every_step": True})
@@ -50,9 +78,11 @@ def bench(name: str, mdl, V: int, N: int, T: int, repeat: int, **kw) -> None:
         t0 = time.perf_counter()
         pf_filter.run(mdl, obs, N, np.random.default_rng(r), **kw)
         best = min(best, time.perf_counter() - t0)
-    ups = V * N * (T - 1) / best
-    print(f"[{kernels.path()}] {name:34s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  {ups / 1e6:6.1f} M particle-updates/s"
-          f"  (warm-up {warm:.1f} s)")
+    ups = int(obs.step_valid.sum()) * N / best  # only valid steps update particles
+    extra = (f"; {ups * (1 + reruns) / 1e6:.1f} M particle-steps/s counting the {reruns} window re-runs"
+             if reruns else "")
+    print(f"[{kernels.path()}] {name:40s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  {ups / 1e6:6.1f} M particle-updates/s"
+          f"  (warm-up {warm:.1f} s{extra})")
 
 
 def main() -> None:
@@ -61,21 +91,30 @@ def main() -> None:
     ap.add_argument("--large", type=int, default=2000, help="vehicles of the large workload")
     ap.add_argument("--numpy", action="store_true", help="force the numpy path")
     ap.add_argument("--no-mh", action="store_true", help="skip the slow MH-move rows")
+    ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "i80-sample",
+                    help="a converted scenario for the real-data rows (default: the bundled I-80 sample)")
     a = ap.parse_args()
     if a.numpy:
         kernels.ENABLED = False
+    shipped = {"params": defaults.PARAMS, **defaults.options()}
     for V in (20, a.large):
-        rep = a.repeat if V <= 100 else 1
+        rep = a.repeat if V <= 100 else max(1, a.repeat - 1)
         bench("paper (multinomial every step)", pf_model.PaperModel(), V, 500, 51, rep,
               scheme="multinomial", resample_every_step=True)
-        bench("default, Liu-West only", pf_model.KalmanIDMModel(), V, 500, 51, rep)
-        bench(f"default (LW + {est.DEFAULT_FINAL_MOVES} final MH)", pf_model.KalmanIDMModel(), V, 500, 51,
-              rep, final_moves=est.DEFAULT_FINAL_MOVES)
+        bench("default, Liu-West only", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep)
+        bench(f"default as shipped (+{est.DEFAULT_FINAL_MOVES} final MH)", pf_model.KalmanIDMModel(**shipped),
+              V, 500, 51, rep, reruns=1 + est.DEFAULT_FINAL_MOVES, final_moves=est.DEFAULT_FINAL_MOVES)
+        bench("default, all 6 parameters, LW only", pf_model.KalmanIDMModel(), V, 500, 51, rep)
+        real = real_workload(a.scenario, V, 51)
+        if real is not None:
+            bench(f"paper, real {a.scenario.name}", pf_model.PaperModel(), V, 500, 51, rep, obs=real,
+                  scheme="multinomial", resample_every_step=True)
+            bench(f"default as shipped, real {a.scenario.name}", pf_model.KalmanIDMModel(**shipped), V, 500,
+                  51, rep, obs=real, reruns=1 + est.DEFAULT_FINAL_MOVES, final_moves=est.DEFAULT_FINAL_MOVES)
         if a.no_mh:
             continue
-        bench("default, MH move x3", pf_model.KalmanIDMModel(), V, 500, 51, rep,
+        bench("default, MH move x3 every resampling", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep,
               move="mh", n_moves=3)
-
 
 if __name__ == "__main__":
     main()

@@ -71,10 +71,17 @@ def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, r
     particles of ``rows``, targeting prior x likelihood of steps 0..t. The proposal
     covariance is the particles' own, times (2.38^2 / P) * scale^2 (Roberts-Rosenthal).
     Updates ``state`` and ``cum_ll`` in place; returns the acceptance rate per row."""
+    P = state.theta.shape[2]
+    step = (2.38 / np.sqrt(P)) * scale
+    # a model's fused move when it has one (KalmanIDMModel.mh_sweeps: the same numbers)
+    fused = getattr(model, "mh_sweeps", None)
+    if fused is not None:
+        acc = fused(state, cum_ll, obs, rows, t, rng, n_moves, step)
+        if acc is not None:
+            return acc
     # a model's fused whole-window re-run when it has one (KalmanIDMModel.score)
     score = getattr(model, "score", None)
     sub = obs.subset(rows) if score is None else obs
-    P = state.theta.shape[2]
     const = {k: v[rows] for k, v in state.const.items()}
     acc_rate = np.zeros(rows.size)
     for _ in range(n_moves):
@@ -83,7 +90,6 @@ def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, r
         d = z - z.mean(axis=1, keepdims=True)
         cov = np.einsum("rnp,rnq->rpq", d, d) / z.shape[1] + 1e-9 * np.eye(P)
         L = np.linalg.cholesky(cov)
-        step = (2.38 / np.sqrt(P)) * scale
         z_prop = z + step * np.einsum("rpq,rnq->rnp", L, rng.standard_normal(z.shape))
         theta_prop = model.from_z(z_prop, const)
         if score is not None:
@@ -180,8 +186,9 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
                 cum_ll[rows] = np.take_along_axis(cum_ll[rows], idx, axis=1)
                 mh_move(model, state, cum_ll, obs, rows, t, rng, n_moves=n_moves)
             else:
-                model.rejuvenate(state, rows, np.take_along_axis(anc_logw, idx, axis=1), rng,
-                                 ancestry=(idx, anc_logw))
+                # the ancestry only: a model that needs each particle's ancestor weight
+                # takes it from there (the paper's fast dithering does not)
+                model.rejuvenate(state, rows, None, rng, ancestry=(idx, anc_logw))
         if keep_history:
             m, var = weighted_moments(state.theta, w.W)
             hm[t], hv[t] = m, var

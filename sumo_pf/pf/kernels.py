@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from ..jit import HAVE_NUMBA, WANTED, njit, switch, nan_max as _max, nan_min as _min  # noqa: F401 (HAVE_NUMBA re-exported)
+from .vmath import phi_q_near, vexp, vlog
 
 ENABLED: bool = WANTED
 path, use_numba = switch(__name__)
@@ -36,33 +37,6 @@ SQRT1_2 = math.sqrt(0.5)
 
 
 # --------------------------------------------------------------------------- models
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _clipped_moments(mu, s, lo, hi):  # type: ignore[no-untyped-def]
-    """model.clipped_normal_moments for one particle (same operations): mean, variance,
-    P(below lo), P(inside), P(above hi) of clip(N(mu, s^2), lo, hi)."""
-    inv_s = 1.0 / s
-    al = (lo - mu) * inv_s
-    be = (hi - mu) * inv_s
-    pa = 0.0
-    Pa = 0.0
-    pb = 0.0
-    Qb = 0.0
-    if al > -TAIL:  # a clamp TAIL standard deviations away weighs nothing: skip the calls
-        pa = INV_SQRT_2PI * math.exp(-0.5 * al * al)
-        Pa = 0.5 * math.erfc(-al * SQRT1_2)
-    if be < TAIL:
-        pb = INV_SQRT_2PI * math.exp(-0.5 * be * be)
-        Qb = 0.5 * math.erfc(be * SQRT1_2)
-    pin = (1.0 - Pa) - Qb
-    c = _min(_max(0.0, al), be)
-    da = al - c
-    db = be - c
-    m1 = da * Pa + db * Qb + (pa - pb) - c * pin
-    m2 = da * da * Pa + db * db * Qb + pin * (1.0 + c * c) + (al - 2.0 * c) * pa - (be - 2.0 * c) * pb
-    var = _max(m2 - m1 * m1, 0.0)
-    return mu + s * (c + m1), (s * s) * var, Pa, pin, Qb
-
-
 @njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 def _ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
     """The per-particle constants of the EKF step from ``th`` (N, P) into ``pk`` (8, N):
@@ -88,15 +62,40 @@ def _ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
         pk[7, j] = -_max(b_pref, CAP_DECEL)
 
 
+#: rows of the (EKF_BUF, N) scratch of :func:`_ekf_row`
+EKF_BUF = 12
+
+
 @njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, sv):  # type: ignore[no-untyped-def]
+def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  # type: ignore[no-untyped-def]
     """One EKF step of one vehicle's N particles (``pk`` from :func:`_ekf_params`, the
-    latent (N,) arrays updated in place, log-likelihoods to ``out`` (N,)): the body shared
-    by :func:`kalman_step` (one step, all vehicles) and :func:`kalman_window` (all steps)."""
+    latent (N,) arrays updated in place, log-likelihoods to ``out`` (N,), ``buf``
+    (EKF_BUF, N) scratch): the body shared by :func:`kalman_step` (one step, all vehicles)
+    and :func:`_window_row` (all steps).
+
+    Why it is five loops: as one loop its ~250 operations per particle form one long
+    dependency chain (two exponentials, a rational function, a log), so the CPU could not
+    overlap particles and ran ~50 ns per particle. Split, every loop is short, call-free
+    (:mod:`.vmath`'s inline exp, log and normal tail) and vectorised by LLVM, and the lower
+    clamp's normal tail, which matters only near a standstill or in a hard stop, runs only
+    for rows that have a particle within TAIL standard deviations of it: ~11 ns."""
     N = mx.shape[0]
     h2 = 0.5 * dt * dt
     inv_dt = 1.0 / dt
-    for j in range(N):
+    b_acc = buf[0]
+    b_dadv = buf[1]
+    b_dadg = buf[2]
+    b_al = buf[3]
+    b_be = buf[4]
+    b_pa = buf[5]
+    b_Pa = buf[6]
+    b_pb = buf[7]
+    b_Qb = buf[8]
+    b_dlo = buf[9]
+    b_dhi = buf[10]
+    b_S = buf[11]
+    any_lo = False
+    for j in range(N):  # 1. the IDM, its gradient and SUMO's clamps (model.sumo_accel_limits)
         v_des = pk[0, j]
         tau = pk[1, j]
         d_min = pk[2, j]
@@ -135,20 +134,62 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, sv):  #
         dadg = two_r_over_g * ratio
         dadg *= a_max
         dadg *= 0.0 if fr else 1.0
-        # SUMO's clamps act on the noisy acceleration (model.sumo_accel_limits)
         back = -v * inv_dt
         lo = _max(-EMERGENCY, back)
-        dlo = -inv_dt if back > -EMERGENCY else 0.0
+        b_dlo[j] = -inv_dt if back > -EMERGENCY else 0.0
         cap = (v_des - v) * inv_dt
         hi = _min(a_max, _max(cap, b_min))
-        dhi = -inv_dt if (cap < a_max and cap > b_min) else 0.0
-        acc, q, p_lo, p_in, p_hi = _clipped_moments(acc, sig, lo, hi)
-        dadv = dadv * p_in + dlo * p_lo + dhi * p_hi
-        dadg = dadg * p_in
+        b_dhi[j] = -inv_dt if (cap < a_max and cap > b_min) else 0.0
+        inv_s = 1.0 / sig
+        al = (lo - acc) * inv_s
+        b_al[j] = al
+        b_be[j] = (hi - acc) * inv_s
+        b_acc[j] = acc
+        b_dadv[j] = dadv
+        b_dadg[j] = dadg
+        any_lo |= al > -TAIL
+    # 2. the normal tails at the clamps; a clamp TAIL standard deviations away weighs nothing
+    for j in range(N):
+        be = b_be[j]
+        pdf, tail = phi_q_near(be)
+        b_pb[j] = pdf if be < TAIL else 0.0
+        b_Qb[j] = tail if be < TAIL else 0.0
+    if any_lo:
+        for j in range(N):
+            al = b_al[j]
+            pdf, tail = phi_q_near(-al)  # phi(al) and P(Z < al)
+            b_pa[j] = pdf if al > -TAIL else 0.0
+            b_Pa[j] = tail if al > -TAIL else 0.0
+    else:
+        for j in range(N):
+            b_pa[j] = 0.0
+            b_Pa[j] = 0.0
+    for j in range(N):  # 3. moments of the clipped Gaussian, EKF predict and update
+        sig = pk[6, j]
+        al = b_al[j]
+        be = b_be[j]
+        pa = b_pa[j]
+        Pa = b_Pa[j]
+        pb = b_pb[j]
+        Qb = b_Qb[j]
+        # model.clipped_normal_moments (the same operations)
+        pin = (1.0 - Pa) - Qb
+        c = _min(_max(0.0, al), be)
+        da = al - c
+        db = be - c
+        m1 = da * Pa + db * Qb + (pa - pb) - c * pin
+        m2 = da * da * Pa + db * db * Qb + pin * (1.0 + c * c) + (al - 2.0 * c) * pa - (be - 2.0 * c) * pb
+        var = _max(m2 - m1 * m1, 0.0)
+        acc = b_acc[j] + sig * (c + m1)
+        q = (sig * sig) * var
+        dadv = b_dadv[j] * pin + b_dlo[j] * Pa + b_dhi[j] * Qb
+        dadg = b_dadg[j] * pin
         f11 = 1.0 - h2 * dadg
         f12 = dt + h2 * dadv
         f21 = -dt * dadg
         f22 = 1.0 + dt * dadv
+        x = mx[j]
+        v = mv[j]
         x += v * dt
         x += acc * h2
         v += acc * dt
@@ -163,7 +204,7 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, sv):  #
         inv_S = 1.0 / S
         innov = sn - x
         out[j] = innov * innov * inv_S
-        sv[j] = S
+        b_S[j] = S
         kx = nxx * inv_S
         kv = nxv * inv_S
         mx[j] = x + kx * innov
@@ -172,11 +213,9 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, sv):  #
         pxx[j] = nxx * r_over_s
         pxv[j] = nxv * r_over_s
         pvv[j] = nvv - kv * nxv
-    # the log in a loop of its own, so the loop above has no call and can be
-    # vectorised (same operations in the same order)
-    for j in range(N):
+    for j in range(N):  # 4. the Gaussian log-density of the innovation
         ll = out[j]
-        ll += math.log(sv[j])
+        ll += vlog(b_S[j])
         ll += LOG_2PI
         ll *= -0.5
         out[j] = ll if ok else 0.0
@@ -189,12 +228,44 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
     in place and writes the log-likelihoods to ``out``. ``col[k]`` is the theta column of
     parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
     V, N = mx.shape
-    sv = np.empty(N)
+    buf = np.empty((EKF_BUF, N))
     pk = np.empty((8, N))
     for i in range(V):
         _ekf_params(theta[i], col, fixed, pk)
         _ekf_row(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i],
-                 lead_back[i], lead_v[i], s_next[i], valid[i], dt, out[i], sv)
+                 lead_back[i], lead_v[i], s_next[i], valid[i], dt, out[i], buf)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v, dt, t_end,
+                lr, xr, vr, ar, br, cr, out, buf):  # type: ignore[no-untyped-def]
+    """Steps 0..t_end of vehicle ``i`` from the start of the data for the N particles of
+    ``pk`` (:func:`_ekf_params`): ``lr`` = the summed log-likelihoods (in step order),
+    ``xr``..``cr`` = the final latent state; ``out`` (N,) and ``buf`` (EKF_BUF, N) are
+    scratch."""
+    N = lr.shape[0]
+    for j in range(N):
+        lr[j] = 0.0
+        xr[j] = 0.0
+        vr[j] = 0.0
+        ar[j] = 0.0
+        br[j] = 0.0
+        cr[j] = 0.0
+    for t in range(t_end + 1):
+        if present[i, t] and not (t > 0 and step_valid[i, t - 1]):
+            # (re)start the latent state at the observation (KalmanIDMModel.loglik)
+            s0 = s[i, t]
+            v0 = v[i, t]
+            for j in range(N):
+                xr[j] = s0
+                vr[j] = v0
+                ar[j] = rr
+                br[j] = 0.0
+                cr[j] = p0
+        _ekf_row(pk, xr, vr, ar, br, cr, rr, free[i, t], lead_back[i, t],
+                 lead_v[i, t], s[i, t + 1], step_valid[i, t], dt, out, buf)
+        for j in range(N):
+            lr[j] += out[j]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -209,86 +280,294 @@ def kalman_window(theta, rows, col, fixed, r2, pvv0, s, v, present, step_valid, 
     (re)starts and the ``obs.subset`` copies."""
     R, N = ll.shape
     out = np.empty(N)
-    sv = np.empty(N)
+    buf = np.empty((EKF_BUF, N))
     pk = np.empty((8, N))
     for r in range(R):
-        i = rows[r]
         _ekf_params(theta[r], col, fixed, pk)
-        rr = r2[r]
-        lr = ll[r]
-        xr, vr, ar, br, cr = mx[r], mv[r], pxx[r], pxv[r], pvv[r]
+        _window_row(pk, rows[r], r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,
+                    lead_v, dt, t_end, ll[r], mx[r], mv[r], pxx[r], pxv[r], pvv[r], out, buf)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _dot4(x, y):  # type: ignore[no-untyped-def]
+    """Dot product with four partial sums (see :func:`_sum4`)."""
+    n = x.shape[0]
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    j = 0
+    while j + 4 <= n:
+        a0 += x[j] * y[j]
+        a1 += x[j + 1] * y[j + 1]
+        a2 += x[j + 2] * y[j + 2]
+        a3 += x[j + 3] * y[j + 3]
+        j += 4
+    while j < n:
+        a0 += x[j] * y[j]
+        j += 1
+    return (a0 + a1) + (a2 + a3)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _logit_chol(th, lo, hi, zT, dzT, zbar, cov, L):  # type: ignore[no-untyped-def]
+    """The logits ``zT`` (P, N) of one vehicle's particles ``th`` (N, P) in its prior box,
+    their mean ``zbar``, centred ``dzT`` (P, N), covariance (+1e-9 I) and its lower
+    Cholesky factor ``L`` (NaN on the diagonal where not positive): what Liu-West and the
+    MH move share. Parameter-major buffers, so every loop over the particles is contiguous
+    and vectorised, and the sums have four partial sums (strided (N, P) loops with one
+    sequential sum each ran ~3x slower)."""
+    P, N = zT.shape
+    for j in range(N):
+        for p in range(P):
+            zT[p, j] = th[j, p]
+    for p in range(P):
+        lo_p = lo[p]
+        inv_w = 1.0 / (hi[p] - lo[p])
+        zp = zT[p]
+        for j in range(N):  # vectorised (vmath.vlog)
+            q = (zp[j] - lo_p) * inv_w
+            q = _min(_max(q, 1e-12), 1.0 - 1e-12)
+            zp[j] = vlog(q / (1.0 - q))  # logit with one log (numpy: log(q) - log1p(-q))
+        zbar[p] = _sum4(zp) / N
+        dp = dzT[p]
+        zb = zbar[p]
+        for j in range(N):  # centred once
+            dp[j] = zp[j] - zb
+    for p in range(P):
+        for q in range(p + 1):  # symmetric: the lower triangle is all Cholesky reads
+            cov[p, q] = _dot4(dzT[p], dzT[q]) / N + (1e-9 if p == q else 0.0)
+    for p in range(P):  # Cholesky, lower
+        for q in range(p + 1):
+            acc = cov[p, q]
+            for m in range(q):
+                acc -= L[p, m] * L[q, m]
+            if p == q:
+                L[p, p] = math.sqrt(acc) if acc > 0.0 else np.nan
+            else:
+                L[p, q] = acc / L[q, q]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _correlated(L, epsT, scale, outT):  # type: ignore[no-untyped-def]
+    """outT (P, N) = scale * (L eps) per particle, each sum in the order s = 0..p."""
+    P, N = outT.shape
+    for p in range(P):
+        o = outT[p]
         for j in range(N):
-            lr[j] = 0.0
-            xr[j] = 0.0
-            vr[j] = 0.0
-            ar[j] = 0.0
-            br[j] = 0.0
-            cr[j] = 0.0
-        for t in range(t_end + 1):
-            if present[i, t] and not (t > 0 and step_valid[i, t - 1]):
-                # (re)start the latent state at the observation (KalmanIDMModel.loglik)
-                s0 = s[i, t]
-                v0 = v[i, t]
-                p0 = pvv0[r]
-                for j in range(N):
-                    xr[j] = s0
-                    vr[j] = v0
-                    ar[j] = rr
-                    br[j] = 0.0
-                    cr[j] = p0
-            _ekf_row(pk, xr, vr, ar, br, cr, rr, free[i, t], lead_back[i, t],
-                     lead_v[i, t], s[i, t + 1], step_valid[i, t], dt, out, sv)
+            o[j] = 0.0
+        for q in range(p + 1):
+            lpq = L[p, q]
+            e = epsT[q]
             for j in range(N):
-                lr[j] += out[j]
+                o[j] += lpq * e[j]
+        for j in range(N):
+            o[j] *= scale
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _log_prior_logit(z):  # type: ignore[no-untyped-def]
+    """model.log_prior_z for one parameter: log s(z) + log(1 - s(z)) = -|z| - 2 log1p(e^-|z|)."""
+    az = abs(z)
+    return -az - 2.0 * vlog(1.0 + vexp(-az))
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def paper_step(theta, s, v, gap, lead_v, s_next, valid, eps, dt, tau, d_min, a_max, b_pref,
+def kalman_mh(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv, pxx, pxv, pvv, s, v,
+              present, step_valid, free, lead_back, lead_v, dt, t_end, n_moves, step, rng,
+              acc_rate):  # type: ignore[no-untyped-def]
+    """filter.mh_move for KalmanIDMModel, fused: ``n_moves`` random-walk Metropolis sweeps
+    in the logit space of each vehicle's prior box, targeting prior x likelihood of steps
+    0..t_end, for the (equally weighted) particles of vehicles ``rows``. The proposal is
+    z + step L eps with L the Cholesky factor of the particles' own logit covariance; each
+    proposal's window is re-run by :func:`_window_row`. Updates ``theta`` (V, N, P), the
+    latent state and ``cum_ll`` (V, N) in place and adds each row's acceptance rate / n_moves
+    to ``acc_rate`` (R,). Each sweep draws ``rng.standard_normal((R, N, P))`` and then
+    ``rng.random((R, N))``, the numbers the numpy path draws. Why fused: the numpy move made
+    ~15 passes over (R, N, P) arrays per sweep (logit, einsum, tanh, logaddexp, where), as
+    long as the window re-runs themselves once those are fast."""
+    R = rows.size
+    N = theta.shape[1]
+    P = theta.shape[2]
+    eps = np.empty((R, P, N))
+    u = np.empty((R, N))
+    zT = np.empty((P, N))
+    dzT = np.empty((P, N))
+    zbar = np.empty(P)
+    cov = np.empty((P, P))
+    L = np.zeros((P, P))
+    thp = np.empty((N, P))
+    zpT = np.empty((P, N))
+    dlp = np.empty(N)
+    pk = np.empty((8, N))
+    lr = np.empty(N)
+    xr = np.empty(N)
+    vr = np.empty(N)
+    ar = np.empty(N)
+    br = np.empty(N)
+    cr = np.empty(N)
+    out = np.empty(N)
+    buf = np.empty((EKF_BUF, N))
+    for _ in range(n_moves):
+        for r in range(R):
+            for j in range(N):
+                for p in range(P):
+                    eps[r, p, j] = rng.standard_normal()
+        for r in range(R):
+            for j in range(N):
+                u[r, j] = rng.random()
+        for r in range(R):
+            i = rows[r]
+            th = theta[i]
+            _logit_chol(th, lo[r], hi[r], zT, dzT, zbar, cov, L)
+            _correlated(L, eps[r], step, zpT)
+            for j in range(N):
+                dlp[j] = 0.0
+            for p in range(P):  # vectorised over the particles
+                lo_p = lo[r, p]
+                w = hi[r, p] - lo[r, p]
+                zp_row = zpT[p]
+                z_row = zT[p]
+                for j in range(N):
+                    zp = z_row[j] + zp_row[j]
+                    zp_row[j] = 1.0 / (1.0 + vexp(-zp))
+                    dlp[j] += _log_prior_logit(zp) - _log_prior_logit(z_row[j])
+                for j in range(N):
+                    zp_row[j] = lo_p + zp_row[j] * w
+            for j in range(N):
+                for p in range(P):
+                    thp[j, p] = zpT[p, j]
+            _ekf_params(thp, col, fixed, pk)
+            _window_row(pk, i, r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,
+                        lead_v, dt, t_end, lr, xr, vr, ar, br, cr, out, buf)
+            n_acc = 0
+            for j in range(N):
+                log_a = lr[j] - cum_ll[i, j] + dlp[j]
+                if math.log(u[r, j]) < log_a:  # NaN: rejected
+                    n_acc += 1
+                    for p in range(P):
+                        th[j, p] = thp[j, p]
+                    cum_ll[i, j] = lr[j]
+                    mx[i, j] = xr[j]
+                    mv[i, j] = vr[j]
+                    pxx[i, j] = ar[j]
+                    pxv[i, j] = br[j]
+                    pvv[i, j] = cr[j]
+            acc_rate[r] += (n_acc / N) / n_moves
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _paper_row(th, eps, row, sdv, fr, lin_fr, vi, g, vl, sn, back, base, inv_2sab, tau, d_min,
+               a_max, half_dt2, dt2):  # type: ignore[no-untyped-def]
+    """The arithmetic of :func:`paper_step` for one vehicle's N particles ``th`` (N, 2):
+    the Gaussian log-density of the next position without its log term to ``row``, the
+    density's std to ``sdv``. A function of its own so that LLVM vectorises it (inside
+    paper_step's loop, next to the random draws, it stayed scalar); plain min/max, whose
+    NaN handling differs from np.clip's only for NaN input, which the invalid rows that
+    carry it overwrite."""
+    N = row.shape[0]
+    for j in range(N):
+        vd_raw = th[j, 0]
+        sigma = th[j, 1]
+        v_des = max(EPS, vd_raw)
+        v_pred = v_des if fr else vl
+        dyn = (vi - v_pred) * inv_2sab
+        dyn += tau
+        dyn *= vi
+        dyn = max(dyn, 0.0)
+        s_star = dyn + (0.0 if fr else d_min)
+        ratio = s_star / g
+        rv = vi / v_des
+        rv2 = rv * rv
+        acc = rv2 * rv2
+        acc += ratio * ratio
+        acc = (1.0 - acc) * a_max
+        acc = (vd_raw - vi) if lin_fr else acc
+        acc += sigma * eps[j]
+        acc = min(max(acc, -EMERGENCY), a_max)
+        acc = max(acc, back)
+        x_next = base + half_dt2 * acc
+        sd = sigma * dt2
+        z = (sn - x_next) / sd
+        row[j] = -0.5 * z * z
+        sdv[j] = sd
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def paper_step(theta, s, v, gap, lead_v, s_next, valid, rng, dt, tau, d_min, a_max, b_pref,
                linear, out):  # type: ignore[no-untyped-def]
-    """PaperModel.loglik for all particles (theta = v_des, sigma; ``eps`` the sampled
-    standard normals of the acceleration noise)."""
-    V, N = eps.shape
+    """PaperModel.loglik for all particles (theta = v_des, sigma). The acceleration noise
+    is drawn here from ``rng`` (numba's Generator runs numpy's own algorithms on the same
+    bit generator: the same numbers, in the same C order, as
+    ``rng.standard_normal((V, N))``, at ~3 instead of ~11 ns each), a row at a time into a
+    buffer, then the arithmetic (:func:`_paper_row`) and the log run as vectorised loops."""
+    V, N = out.shape
     inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
     half_dt2 = 0.5 * dt * dt
     dt2 = dt * dt
+    eps = np.empty(N)
+    sdv = np.empty(N)
     for i in range(V):
+        for j in range(N):
+            eps[j] = rng.standard_normal()
         fr = not math.isfinite(gap[i])
         vi = v[i]
-        base = s[i] + vi * dt
-        g = _max(FREE_GAP if fr else gap[i], EPS)
-        vl = lead_v[i]
-        sn = s_next[i]
-        ok = valid[i]
-        back = -vi / dt
-        for j in range(N):
-            vd_raw = theta[i, j, 0]
-            sigma = theta[i, j, 1]
-            v_des = _max(EPS, vd_raw)
-            v_pred = v_des if fr else vl
-            dyn = (vi - v_pred) * inv_2sab
-            dyn += tau
-            dyn *= vi
-            dyn = _max(dyn, 0.0)
-            s_star = dyn + (0.0 if fr else d_min)
-            ratio = s_star / g
-            rv = vi / v_des
-            rv2 = rv * rv
-            acc = rv2 * rv2
-            acc += ratio * ratio
-            acc = (1.0 - acc) * a_max
-            if linear and fr:
-                acc = vd_raw - vi
-            acc += sigma * eps[i, j]
-            acc = _min(_max(acc, -EMERGENCY), a_max)
-            acc = _max(acc, back)
-            x_next = base + half_dt2 * acc
-            sd = sigma * dt2
-            z = (sn - x_next) / sd
-            ll = -0.5 * z * z - math.log(sd) - 0.5 * LOG_2PI
-            out[i, j] = ll if ok else 0.0
+        row = out[i]
+        _paper_row(theta[i], eps, row, sdv, fr, linear and fr, vi, _max(FREE_GAP if fr else gap[i], EPS),
+                   lead_v[i], s_next[i], -vi / dt, s[i] + vi * dt, inv_2sab, tau, d_min, a_max,
+                   half_dt2, dt2)
+        if valid[i]:
+            for j in range(N):
+                row[j] = row[j] - vlog(sdv[j]) - 0.5 * LOG_2PI
+        else:
+            for j in range(N):
+                row[j] = 0.0
 
 
 # --------------------------------------------------------------------------- weights
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _sum4(x):  # type: ignore[no-untyped-def]
+    """Sum with four partial sums (four independent add chains instead of one; numpy's
+    own sum is pairwise, so neither order is "the" reference)."""
+    n = x.shape[0]
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    j = 0
+    while j + 4 <= n:
+        a0 += x[j]
+        a1 += x[j + 1]
+        a2 += x[j + 2]
+        a3 += x[j + 3]
+        j += 4
+    while j < n:
+        a0 += x[j]
+        j += 1
+    return (a0 + a1) + (a2 + a3)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _sumsq4(x):  # type: ignore[no-untyped-def]
+    """Sum of squares with four partial sums (see :func:`_sum4`)."""
+    n = x.shape[0]
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    j = 0
+    while j + 4 <= n:
+        a0 += x[j] * x[j]
+        a1 += x[j + 1] * x[j + 1]
+        a2 += x[j + 2] * x[j + 2]
+        a3 += x[j + 3] * x[j + 3]
+        j += 4
+    while j < n:
+        a0 += x[j] * x[j]
+        j += 1
+    return (a0 + a1) + (a2 + a3)
+
+
 @njit(cache=True, fastmath=False, error_model="numpy")
 def weights_add(logw, loglik, inc, W, ess):  # type: ignore[no-untyped-def]
     """Weights.add: multiply by exp(loglik), renormalise rows, write the log increments;
@@ -307,22 +586,19 @@ def weights_add(logw, loglik, inc, W, ess):  # type: ignore[no-untyped-def]
             if x > m or x != x:
                 m = x
         ms = m if math.isfinite(m) else 0.0
-        tot = 0.0
-        for j in range(N):
-            e = math.exp(new[j] - ms)
-            W[i, j] = e
-            tot += e
+        Wi = W[i]
+        for j in range(N):  # vectorised (vmath.vexp); exp(-inf) = 0 exactly
+            d = new[j] - ms
+            Wi[j] = vexp(d) if d > -745.0 else 0.0
+        tot = _sum4(Wi)
         out = math.log(tot) + ms if tot > 0.0 else -np.inf
         inc[i] = out
         if math.isfinite(out):
             inv = 1.0 / tot
-            s2 = 0.0
-            for j in range(N):
+            for j in range(N):  # vectorised
                 logw[i, j] = new[j] - out
-                w = W[i, j] * inv
-                W[i, j] = w
-                s2 += w * w
-            ess[i] = 1.0 / s2
+                Wi[j] = Wi[j] * inv
+            ess[i] = 1.0 / _sumsq4(Wi)
         else:  # weights kept: W and ESS of the old ones (rare)
             m = -np.inf
             for j in range(N):
@@ -348,7 +624,8 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
     but a binary search within each row instead of one over all rows."""
     V, N = W.shape
     M = u.shape[1]
-    c = np.empty(N)
+    c = np.empty(N + 1)
+    c[N] = np.inf  # the sentinel of the walks
     start = np.empty(N, dtype=np.int64)
     hist = np.empty(N + 1, dtype=np.int64)
     for i in range(V):
@@ -379,9 +656,14 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
             b = int((q - off) * N)
             b = 0 if b < 0 else (N - 1 if b > N - 1 else b)
             lo = start[b]
-            while lo > 0 and c[lo - 1] > q:
+            while lo > 0 and c[lo - 1] > q:  # rare: the guess rounded the other way
                 lo -= 1
-            while lo < N and c[lo] <= q:  # first index with c > q (side="right")
+            # first index with c > q (side="right"): mostly 0-2 entries on, so two
+            # branch-free steps (c[N] = inf stops them) before the walk, which is then
+            # rarely entered (the walk alone mispredicted about once a query)
+            lo += 1 if c[lo] <= q else 0
+            lo += 1 if c[lo] <= q else 0
+            while c[lo] <= q:
                 lo += 1
             out[i, k] = min(lo, N - 1)
 
@@ -389,17 +671,28 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
 @njit(cache=True, fastmath=False, error_model="numpy")
 def take_rows(arr, rows, idx):  # type: ignore[no-untyped-def]
     """arr[rows] = take_along_axis(arr[rows], idx, axis=1) for (V, N) or (V, N, P) arrays
-    (given as (V, N, P); P = 1 for 2-d)."""
+    (given as (V, N, P); P = 1 for 2-d). The gather has its own loop for P = 1 and 2 (the
+    paper's theta): the generic inner loop over P cost ~2x there."""
     P = arr.shape[2]
-    tmp = np.empty((idx.shape[1], P))
+    M = idx.shape[1]
+    tmp = np.empty((M, P))
     for r in range(rows.size):
         i = rows[r]
-        for k in range(idx.shape[1]):
-            for p in range(P):
-                tmp[k, p] = arr[i, idx[r, k], p]
-        for k in range(idx.shape[1]):
-            for p in range(P):
-                arr[i, k, p] = tmp[k, p]
+        src = arr[i]
+        if P == 1:
+            for k in range(M):
+                tmp[k, 0] = src[idx[r, k], 0]
+        elif P == 2:
+            for k in range(M):
+                j = idx[r, k]
+                tmp[k, 0] = src[j, 0]
+                tmp[k, 1] = src[j, 1]
+        else:
+            for k in range(M):
+                j = idx[r, k]
+                for p in range(P):
+                    tmp[k, p] = src[j, p]
+        src[:M, :] = tmp
 
 
 # --------------------------------------------------------------------------- moves
@@ -430,9 +723,10 @@ def _top_k_by_selection(neg, k, cand, top):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def paper_dither(theta, rows, anc_logw, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
+def paper_dither(theta, rows, anc_logw, k, dv, dsig, floor, v_floor):  # type: ignore[no-untyped-def]
     """PaperModel.rejuvenate: the top ``k`` particles of each row by ancestor weight (stable
-    ties) get the offsets ``dv``/``dsig`` (R, k), sigma floored."""
+    ties) get the offsets ``dv``/``dsig`` (R, k), v_des and sigma floored (the other
+    particles are copies of floored ones)."""
     cand = np.empty(k, dtype=np.int64)
     top = np.empty(k, dtype=np.int64)
     for r in range(rows.size):
@@ -440,154 +734,175 @@ def paper_dither(theta, rows, anc_logw, k, dv, dsig, floor):  # type: ignore[no-
         _top_k_by_selection(-anc_logw[r], k, cand, top)
         for m in range(k):
             j = top[m]
-            theta[i, j, 0] = theta[i, j, 0] + dv[r, m]
+            theta[i, j, 0] = _max(theta[i, j, 0] + dv[r, m], v_floor)
             theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _sift_down(hk, ha, start, n):  # type: ignore[no-untyped-def]
-    """Max-heap (keys ``hk``, payload ``ha``) sift-down of position ``start`` in ``[0, n)``."""
-    pos = start
-    key = hk[pos]
-    val = ha[pos]
-    while True:
-        c = 2 * pos + 1
-        if c >= n:
-            break
-        if c + 1 < n and hk[c + 1] > hk[c]:
-            c += 1
-        if hk[c] > key:
-            hk[pos] = hk[c]
-            ha[pos] = ha[c]
-            pos = c
-        else:
-            break
-    hk[pos] = key
-    ha[pos] = val
-
-
 @njit(cache=True, fastmath=False, error_model="numpy")
-def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, dv, dsig, floor):  # type: ignore[no-untyped-def]
+def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, v_set, s_set, rng, floor,
+                          v_floor):  # type: ignore[no-untyped-def]
     """:func:`paper_dither` when the resampling is known: particle m's ranking key is
     ``rint(parent_logw[r, idx[r, m]] * inv_quantum)`` (model.rank_key, computed here for
     the distinct ancestors only), so only the distinct ancestors need ranking, and only
-    the best few of them: a max-heap over the A ancestors pops key groups (all ancestors
-    of one key) until they cover k particles, then one pass over the N positions hands
-    out the slots (ties by position). O(N + A + G log A) for G popped ancestors instead of
-    a sort; the same top-k in the same order as a stable argsort of -key (tested)."""
+    the best few of them: the A ancestors are bucketed linearly by key (64 buckets between
+    the best key and the worst finite one, -inf in a bucket of its own; a bucket holds only
+    keys below those of every earlier bucket), the buckets whose copies first cover k
+    particles are sorted, their key groups handed out in order, then one pass over the N
+    positions gives out the slots (ties by position). O(N + A) but for an insertion sort
+    within the C ancestors of those buckets; the same top-k in the same order as a stable
+    argsort of -key (tested). (A heap of the ancestors did the same at ~2.5x the cost: its
+    pops are unpredictable branches.) The offsets are drawn here: ``rng.integers(0,
+    n_v n_s, (R, k))`` indexes the product of ``v_set`` and ``s_set``, as on the numpy path."""
     N = idx.shape[1]
+    B = 64
     counts = np.zeros(N, dtype=np.int64)
     grp = np.full(N, -1, dtype=np.int64)
     start = np.zeros(N + 2, dtype=np.int64)
     hk = np.empty(N)
     ha = np.empty(N, dtype=np.int64)
+    ck = np.empty(N)
+    ca = np.empty(N, dtype=np.int64)
+    hist = np.zeros(B + 1, dtype=np.int64)
+    nb = np.zeros(B + 1, dtype=np.int64)
+    off_b = np.zeros(B + 1, dtype=np.int64)
+    hb = np.empty(N, dtype=np.int64)
     top = np.empty(k + 1, dtype=np.int64)  # top[k]: the sink of the slot pass
-    for r in range(rows.size):
+    sel = np.empty(N, dtype=np.int64)
+    # the offsets first, for all rows: rng.integers(0, n_v n_s, (R, k)) of the numpy path
+    R = rows.size
+    ns = s_set.size
+    dv = np.empty((R, k))
+    dsig = np.empty((R, k))
+    for r in range(R):
+        for m in range(k):
+            c = rng.integers(0, v_set.size * ns)
+            dv[r, m] = v_set[c // ns]
+            dsig[r, m] = s_set[c % ns]
+    for r in range(R):
         i = rows[r]
         for m in range(N):
             counts[idx[r, m]] += 1
         A = 0
-        for a in range(N):
-            if counts[a] > 0:
-                hk[A] = np.rint(parent_logw[r, a] * inv_quantum)
-                ha[A] = a
-                A += 1
-        for h in range(A // 2 - 1, -1, -1):  # heapify
-            _sift_down(hk, ha, h, A)
-        n = A
+        for a in range(N):  # branch-free compaction of the distinct ancestors
+            hk[A] = np.rint(parent_logw[r, a] * inv_quantum)
+            ha[A] = a
+            A += 1 if counts[a] > 0 else 0
+        kmax = -np.inf
+        kmin = np.inf
+        for h in range(A):  # selects, not branches (these mispredicted half the time)
+            key = hk[h]
+            kmax = key if key > kmax else kmax
+            kmin = key if (key < kmin and key > -np.inf) else kmin
+        width = (kmax - kmin) / B if kmax > kmin else 1.0
+        inv_w = 1.0 / width
+        for b in range(B + 1):
+            hist[b] = 0
+            nb[b] = 0
+        for h in range(A):
+            key = hk[h]
+            b = B if key == -np.inf else min(int((kmax - key) * inv_w), B - 1)
+            hb[h] = b
+            hist[b] += counts[ha[h]]
+            nb[b] += 1
+        cut = 0
+        cum = 0
+        for b in range(B + 1):
+            cum += hist[b]
+            cut = b
+            if cum >= k:
+                break
+        # the ancestors of buckets <= cut, placed in bucket order (a counting sort: the
+        # buckets are ordered by key), then an insertion sort, which on this nearly
+        # sorted array moves only within buckets (np.argsort cost 3x this whole pass)
+        C = 0
+        for b in range(cut + 1):
+            off_b[b] = C
+            C += nb[b]
+        for h in range(A):
+            b = hb[h]
+            if b <= cut:
+                p = off_b[b]
+                ck[p] = -hk[h]
+                ca[p] = ha[h]
+                off_b[b] = p + 1
+        for h in range(1, C):
+            key = ck[h]
+            a = ca[h]
+            p = h
+            while p > 0 and ck[p - 1] > key:
+                ck[p] = ck[p - 1]
+                ca[p] = ca[p - 1]
+                p -= 1
+            ck[p] = key
+            ca[p] = a
         covered = 0
         g = -1
         prev = 0.0
-        while n > 0:
-            key = hk[0]
+        for h in range(C):
+            key = ck[h]
             if g >= 0 and key != prev and covered >= k:
                 break  # the last group is complete
-            a = ha[0]
-            n -= 1  # pop the max
-            hk[0] = hk[n]
-            ha[0] = ha[n]
-            _sift_down(hk, ha, 0, n)
+            a = ca[h]
             if g < 0 or key != prev:
                 g += 1
                 start[g] = covered
                 prev = key
             grp[a] = g
             covered += counts[a]
-        # slots in (group, position) order; branch-free (the branches mispredicted: 4 us
-        # a row): positions outside the top groups go to group g + 1, whose slots start
-        # at k, and every slot >= k lands in the sink top[k]
-        start[g + 1] = k
+        # the positions held by the top groups, in order (branch-free compaction), then
+        # their slots in (group, position) order
+        M = 0
         for m in range(N):
-            h = grp[idx[r, m]]
-            h = h if h >= 0 else g + 1
-            p = start[h]
-            start[h] = p + 1
+            sel[M] = m
+            M += 1 if grp[idx[r, m]] >= 0 else 0
+        for h in range(M):
+            m = sel[h]
+            gg = grp[idx[r, m]]
+            p = start[gg]
+            start[gg] = p + 1
             top[p if p < k else k] = m
-        for m in range(N):
-            a = idx[r, m]
-            counts[a] = 0
-            grp[a] = -1
+        for h in range(A):
+            counts[ha[h]] = 0
+        for h in range(C):
+            grp[ca[h]] = -1
         for m in range(k):
             j = top[m]
-            theta[i, j, 0] = theta[i, j, 0] + dv[r, m]
+            theta[i, j, 0] = _max(theta[i, j, 0] + dv[r, m], v_floor)
             theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def liu_west(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
-    """KalmanIDMModel.rejuvenate (Liu-West in logit space) for ``rows``; ``eps`` (R, N, P);
-    ``lo``/``hi`` (R, P): the prior box of each row."""
+def liu_west(theta, rows, lo, hi, a, rng):  # type: ignore[no-untyped-def]
+    """KalmanIDMModel.rejuvenate (Liu-West in logit space) for ``rows``; ``lo``/``hi``
+    (R, P): the prior box of each row. The kernel's normals are drawn here from ``rng``
+    (the numbers of ``rng.standard_normal((R, N, P))``, see :func:`paper_step`)."""
     N = theta.shape[1]
     P = theta.shape[2]
-    z = np.empty((N, P))
-    dz = np.empty((N, P))
+    zT = np.empty((P, N))
+    dzT = np.empty((P, N))
     zbar = np.empty(P)
     cov = np.empty((P, P))
     L = np.zeros((P, P))
     b = math.sqrt(1.0 - a * a)
+    epsT = np.empty((P, N))
+    leT = np.empty((P, N))
     for r in range(rows.size):
         i = rows[r]
-        for p in range(P):
-            zbar[p] = 0.0
         for j in range(N):
             for p in range(P):
-                th = theta[i, j, p]
-                if j > 0 and th == theta[i, j - 1, p]:
-                    # a copy of its neighbour (systematic resampling puts an ancestor's
-                    # copies side by side): the same logit, without the log
-                    zz = z[j - 1, p]
-                else:
-                    q = (th - lo[r, p]) / (hi[r, p] - lo[r, p])
-                    q = _min(_max(q, 1e-12), 1.0 - 1e-12)
-                    zz = math.log(q / (1.0 - q))  # logit with one log (numpy: log(q) - log1p(-q))
-                z[j, p] = zz
-                zbar[p] += zz
+                epsT[p, j] = rng.standard_normal()
+        _logit_chol(theta[i], lo[r], hi[r], zT, dzT, zbar, cov, L)
+        _correlated(L, epsT, 1.0, leT)
         for p in range(P):
-            zbar[p] /= N
-        for j in range(N):  # centred once
-            for p in range(P):
-                dz[j, p] = z[j, p] - zbar[p]
-        for p in range(P):
-            for s in range(p + 1):  # symmetric: the lower triangle is all Cholesky reads
-                acc = 0.0
-                for j in range(N):
-                    acc += dz[j, p] * dz[j, s]
-                cov[p, s] = acc / N + (1e-9 if p == s else 0.0)
-        for p in range(P):  # Cholesky, lower
-            for s in range(p + 1):
-                acc = cov[p, s]
-                for m in range(s):
-                    acc -= L[p, m] * L[s, m]
-                if p == s:
-                    L[p, p] = math.sqrt(acc) if acc > 0.0 else np.nan
-                else:
-                    L[p, s] = acc / L[s, s]
+            lo_p = lo[r, p]
+            w = hi[r, p] - lo[r, p]
+            zb = (1.0 - a) * zbar[p]
+            zr = zT[p]
+            le = leT[p]
+            for j in range(N):  # vectorised; expit as 1/(1 + e^-z): numpy's
+                # 0.5 (1 + tanh(z/2)) up to round-off
+                zn = a * zr[j] + zb + b * le[j]
+                le[j] = lo_p + (1.0 / (1.0 + vexp(-zn))) * w
         for j in range(N):
             for p in range(P):
-                le = 0.0
-                for s in range(p + 1):
-                    le += L[p, s] * eps[r, j, s]
-                zn = a * z[j, p] + (1.0 - a) * zbar[p] + b * le
-                # expit as 1/(1 + e^-z): equal to numpy's 0.5 (1 + tanh(z/2)) up to round-off,
-                # and libm's exp is ~2x cheaper than its tanh (measured 8 vs 15 ns)
-                theta[i, j, p] = lo[r, p] + (1.0 / (1.0 + math.exp(-zn))) * (hi[r, p] - lo[r, p])
+                theta[i, j, p] = leT[p, j]

@@ -87,7 +87,7 @@ class Model(Protocol):
 
     def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray: ...
 
-    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
                    rng: np.random.Generator,
                    ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None: ...
 
@@ -166,9 +166,9 @@ def sumo_accel_limits(v: np.ndarray, dt: float, v_des: Any, a_max: Any,
 
 
 #: a clamp more than this many standard deviations away is ignored (its probability, 3e-14,
-#: and its pdf are taken as 0): most particles are far from one clamp, and the numba kernel
-#: then skips that side's exp and erfc. Cost (tools/bench_filter.py, default mode, LW
-#: only): 17.0 -> 8.0 M particle-updates/s; an A&S 26.2.17 tail (no erfc) gave 11.5
+#: and its pdf are taken as 0): the lower clamp (emergency braking, no reversing) is that
+#: far for nearly every particle at highway speed, and the numba kernel then skips its
+#: normal tail for the whole row
 CLIP_TAIL = 7.5
 
 
@@ -179,8 +179,8 @@ def clipped_normal_moments(mu: np.ndarray, s: Any, lo: np.ndarray, hi: np.ndarra
     is cut at a_max in a quarter of the steps of a noisy driver; a filter that assumes the
     uncut Gaussian reads those drivers as slower. The moments are of w = z - c with
     z = clip(eps, alpha, beta) and c = clip(0, alpha, beta), so neither cancels
-    catastrophically when the mass sits on one clamp. kernels._clipped_moments is the
-    scalar twin (same operations)."""
+    catastrophically when the mass sits on one clamp. Step 3 of kernels._ekf_row is the
+    per-particle twin (same operations; its normal tails come from vmath.phi_q)."""
     inv_s = 1.0 / s
     al = (lo - mu) * inv_s
     be = (hi - mu) * inv_s
@@ -252,15 +252,14 @@ class PaperModel:
         return State(theta=theta)
 
     def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
-        eps = rng.standard_normal(state.theta.shape[:2])
-        if kernels.ENABLED:
-            out = np.empty(eps.shape)
+        if kernels.ENABLED:  # draws the same normals as below, inside the kernel
+            out = np.empty(state.theta.shape[:2])
             kernels.paper_step(state.theta, obs.s[:, t], obs.v[:, t], obs.gap[:, t], obs.lead_v[:, t],
-                               obs.s[:, t + 1], obs.step_valid[:, t], eps, obs.dt, PAPER_FIXED["tau"],
+                               obs.s[:, t + 1], obs.step_valid[:, t], rng, obs.dt, PAPER_FIXED["tau"],
                                PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
                                self.free_road == "linear", out)
             return out
-        return self._loglik_numpy(state, obs, t, eps)
+        return self._loglik_numpy(state, obs, t, rng.standard_normal(state.theta.shape[:2]))
 
     def _loglik_numpy(self, state: State, obs: Observations, t: int, eps: np.ndarray) -> np.ndarray:
         """The reference implementation of :meth:`loglik` (``eps``: the sampled N(0, 1))."""
@@ -284,7 +283,7 @@ class PaperModel:
             ll = -0.5 * z * z - np.log(sd) - 0.5 * LOG_2PI
         return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
 
-    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
                    rng: np.random.Generator,
                    ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Dither the top ``dither_frac`` particles (by the weight they had before
@@ -294,32 +293,42 @@ class PaperModel:
         the numba path rank without a full sort (same result)."""
         if rows.size == 0:
             return
+        if ancestor_logw is None and ancestry is None:
+            raise ValueError("rejuvenate needs ancestor_logw or ancestry")
         self._dither(state, rows, ancestor_logw, rng, ancestry)
-        state.theta[rows, :, 0] = np.maximum(state.theta[rows, :, 0], self.v_des_floor)
 
-    def _dither(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
+    def _dither(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
                 rng: np.random.Generator, ancestry: tuple[np.ndarray, np.ndarray] | None) -> None:
         n = state.theta.shape[1]
         k = int(np.ceil(self.dither_frac * n))
-        dv = rng.choice(np.asarray(self.dither_v), size=(rows.size, k))
-        ds = rng.choice(np.asarray(self.dither_sigma), size=(rows.size, k))
-        if kernels.ENABLED and ancestry is not None:
+        # one draw per particle from the product set: the two offsets are independent and
+        # uniform, as two draws would make them, at half the random numbers
+        v_set = np.asarray(self.dither_v, dtype=float)
+        s_set = np.asarray(self.dither_sigma, dtype=float)
+        if kernels.ENABLED and ancestry is not None:  # draws the same offsets itself
             kernels.paper_dither_ancestry(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
                                           np.ascontiguousarray(ancestry[0], dtype=np.int64),
                                           np.ascontiguousarray(ancestry[1], dtype=float),
-                                          1.0 / RANK_QUANTUM, k, dv, ds,
-                                          float(self.sigma_floor))
+                                          1.0 / RANK_QUANTUM, k, v_set, s_set, rng,
+                                          float(self.sigma_floor), float(self.v_des_floor))
             return
+        c = rng.integers(0, v_set.size * s_set.size, size=(rows.size, k))
+        dv = v_set[c // s_set.size]
+        ds = s_set[c % s_set.size]
+        if ancestor_logw is None:  # the filter passes only the ancestry (cheaper)
+            assert ancestry is not None
+            ancestor_logw = np.take_along_axis(ancestry[1], ancestry[0], axis=1)
         if kernels.ENABLED:
             kernels.paper_dither(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
                                  rank_key(ancestor_logw), k, dv, ds,
-                                 float(self.sigma_floor))
+                                 float(self.sigma_floor), float(self.v_des_floor))
             return
         top = top_k_indices(rank_key(ancestor_logw), k)  # (R, k)
         th = state.theta[rows]
         sel = np.take_along_axis(th, top[:, :, None], axis=1)
         sel[..., 0] += dv
         sel[..., 1] += ds
+        np.maximum(sel[..., 0], self.v_des_floor, out=sel[..., 0])
         np.maximum(sel[..., 1], self.sigma_floor, out=sel[..., 1])
         np.put_along_axis(th, top[:, :, None], sel, axis=1)
         state.theta[rows] = th
@@ -550,6 +559,26 @@ class KalmanIDMModel:
             ll += self.loglik(st, sub, t, None)  # type: ignore[arg-type]  # deterministic
         return ll, st.extra
 
+    def mh_sweeps(self, state: State, cum_ll: np.ndarray, obs: Observations, rows: np.ndarray,
+                  t_end: int, rng: np.random.Generator, n_moves: int, step: float) -> np.ndarray | None:
+        """filter.mh_move fused into one kernel call (numba path; None on the numpy path,
+        which then runs the generic move): the same proposals from the same random
+        numbers, accepted by the same rule. Returns the acceptance rate per row."""
+        if not kernels.ENABLED or "lo" not in state.const:
+            return None
+        c = state.const
+        e = state.extra
+        acc = np.zeros(rows.size)
+        kernels.kalman_mh(state.theta, np.ascontiguousarray(rows, dtype=np.int64), self._cols,
+                          self._fixed_arr, np.ascontiguousarray(c["r2"][rows, 0], dtype=float),
+                          np.ascontiguousarray(c["pvv0"][rows, 0], dtype=float),
+                          np.ascontiguousarray(c["lo"][rows], dtype=float),
+                          np.ascontiguousarray(c["hi"][rows], dtype=float), cum_ll,
+                          e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"], obs.s, obs.v, obs.present,
+                          obs.step_valid, ~np.isfinite(obs.gap), obs.lead_s - obs.lead_length,
+                          obs.lead_v, obs.dt, int(t_end), int(n_moves), float(step), rng, acc)
+        return acc
+
     def _loglik_numpy(self, state: State, obs: Observations, t: int) -> np.ndarray:
         """The reference implementation of :meth:`loglik` after the latent (re)start."""
         dt = obs.dt
@@ -626,7 +655,7 @@ class KalmanIDMModel:
         lo, hi = self._box_of(const, z.shape)
         return lo + _expit(z) * (hi - lo)
 
-    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray,
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
                    rng: np.random.Generator,
                    ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Liu-West kernel shrinkage in logit space for the (just resampled, equally
@@ -640,11 +669,10 @@ class KalmanIDMModel:
             lo, hi = state.const["lo"][rows], state.const["hi"][rows]
         else:  # a bare State (tests): the global bounds
             lo, hi = np.broadcast_to(self._lo, (R, P)), np.broadcast_to(self._hi, (R, P))
-        if kernels.ENABLED:
-            eps = rng.standard_normal((rows.size,) + state.theta.shape[1:])
+        if kernels.ENABLED:  # draws rng.standard_normal((R, N, P)) itself
             kernels.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
                              np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
-                             a, eps)
+                             a, rng)
             return
         const = {"lo": lo, "hi": hi}
         z = self.to_z(state.theta[rows], const)  # (R, N, P)

@@ -37,7 +37,7 @@ SQRT1_2 = math.sqrt(0.5)
 
 
 # --------------------------------------------------------------------------- models
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
     """The per-particle constants of the EKF step from ``th`` (N, P) into ``pk`` (8, N):
     v_des (floored), tau, d_min, a_max, 1 / (2 sqrt(a_max b_pref)), 1 / v_des, sigma,
@@ -66,7 +66,7 @@ def _ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
 EKF_BUF = 12
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  # type: ignore[no-untyped-def]
     """One EKF step of one vehicle's N particles (``pk`` from :func:`_ekf_params`, the
     latent (N,) arrays updated in place, log-likelihoods to ``out`` (N,), ``buf``
@@ -231,12 +231,16 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
     buf = np.empty((EKF_BUF, N))
     pk = np.empty((8, N))
     for i in range(V):
+        if not valid[i]:  # weighs nothing; the latent state is left as it is (it restarts
+            for j in range(N):  # at the vehicle's next valid step)
+                out[i, j] = 0.0
+            continue
         _ekf_params(theta[i], col, fixed, pk)
         _ekf_row(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i],
-                 lead_back[i], lead_v[i], s_next[i], valid[i], dt, out[i], buf)
+                 lead_back[i], lead_v[i], s_next[i], True, dt, out[i], buf)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v, dt, t_end,
                 lr, xr, vr, ar, br, cr, out, buf):  # type: ignore[no-untyped-def]
     """Steps 0..t_end of vehicle ``i`` from the start of the data for the N particles of
@@ -262,8 +266,10 @@ def _window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_
                 ar[j] = rr
                 br[j] = 0.0
                 cr[j] = p0
+        if not step_valid[i, t]:
+            continue  # weighs nothing, and the latent state restarts at the next valid step
         _ekf_row(pk, xr, vr, ar, br, cr, rr, free[i, t], lead_back[i, t],
-                 lead_v[i, t], s[i, t + 1], step_valid[i, t], dt, out, buf)
+                 lead_v[i, t], s[i, t + 1], True, dt, out, buf)
         for j in range(N):
             lr[j] += out[j]
 
@@ -309,7 +315,7 @@ def _dot4(x, y):  # type: ignore[no-untyped-def]
     return (a0 + a1) + (a2 + a3)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _logit_chol(th, lo, hi, zT, dzT, zbar, cov, L):  # type: ignore[no-untyped-def]
     """The logits ``zT`` (P, N) of one vehicle's particles ``th`` (N, P) in its prior box,
     their mean ``zbar``, centred ``dzT`` (P, N), covariance (+1e-9 I) and its lower
@@ -499,8 +505,9 @@ def paper_step(theta, s, v, gap, lead_v, s_next, valid, rng, dt, tau, d_min, a_m
     """PaperModel.loglik for all particles (theta = v_des, sigma). The acceleration noise
     is drawn here from ``rng`` (numba's Generator runs numpy's own algorithms on the same
     bit generator: the same numbers, in the same C order, as
-    ``rng.standard_normal((V, N))``, at ~3 instead of ~11 ns each), a row at a time into a
-    buffer, then the arithmetic (:func:`_paper_row`) and the log run as vectorised loops."""
+    ``rng.standard_normal((n_valid, N))`` for the valid rows, at ~3 instead of ~11 ns
+    each), a row at a time into a buffer, then the arithmetic (:func:`_paper_row`) and the
+    log run as vectorised loops."""
     V, N = out.shape
     inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
     half_dt2 = 0.5 * dt * dt
@@ -508,6 +515,10 @@ def paper_step(theta, s, v, gap, lead_v, s_next, valid, rng, dt, tau, d_min, a_m
     eps = np.empty(N)
     sdv = np.empty(N)
     for i in range(V):
+        if not valid[i]:  # no draws: the numpy path draws for the valid rows only
+            for j in range(N):
+                out[i, j] = 0.0
+            continue
         for j in range(N):
             eps[j] = rng.standard_normal()
         fr = not math.isfinite(gap[i])
@@ -516,12 +527,8 @@ def paper_step(theta, s, v, gap, lead_v, s_next, valid, rng, dt, tau, d_min, a_m
         _paper_row(theta[i], eps, row, sdv, fr, linear and fr, vi, _max(FREE_GAP if fr else gap[i], EPS),
                    lead_v[i], s_next[i], -vi / dt, s[i] + vi * dt, inv_2sab, tau, d_min, a_max,
                    half_dt2, dt2)
-        if valid[i]:
-            for j in range(N):
-                row[j] = row[j] - vlog(sdv[j]) - 0.5 * LOG_2PI
-        else:
-            for j in range(N):
-                row[j] = 0.0
+        for j in range(N):
+            row[j] = row[j] - vlog(sdv[j]) - 0.5 * LOG_2PI
 
 
 # --------------------------------------------------------------------------- weights
@@ -692,7 +699,9 @@ def take_rows(arr, rows, idx):  # type: ignore[no-untyped-def]
                 j = idx[r, k]
                 for p in range(P):
                     tmp[k, p] = src[j, p]
-        src[:M, :] = tmp
+        for k in range(M):
+            for p in range(P):
+                src[k, p] = tmp[k, p]
 
 
 # --------------------------------------------------------------------------- moves
@@ -739,7 +748,7 @@ def paper_dither(theta, rows, anc_logw, k, dv, dsig, floor, v_floor):  # type: i
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, v_set, s_set, rng, floor,
+def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, v_set, s_set, combo, floor,
                           v_floor):  # type: ignore[no-untyped-def]
     """:func:`paper_dither` when the resampling is known: particle m's ranking key is
     ``rint(parent_logw[r, idx[r, m]] * inv_quantum)`` (model.rank_key, computed here for
@@ -751,8 +760,8 @@ def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, v_set, 
     positions gives out the slots (ties by position). O(N + A) but for an insertion sort
     within the C ancestors of those buckets; the same top-k in the same order as a stable
     argsort of -key (tested). (A heap of the ancestors did the same at ~2.5x the cost: its
-    pops are unpredictable branches.) The offsets are drawn here: ``rng.integers(0,
-    n_v n_s, (R, k))`` indexes the product of ``v_set`` and ``s_set``, as on the numpy path."""
+    pops are unpredictable branches.) ``combo`` (R, k) indexes the product of ``v_set``
+    and ``s_set`` (the m-th top particle of row r gets offsets ``combo[r, m]``)."""
     N = idx.shape[1]
     B = 64
     counts = np.zeros(N, dtype=np.int64)
@@ -768,16 +777,8 @@ def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, v_set, 
     hb = np.empty(N, dtype=np.int64)
     top = np.empty(k + 1, dtype=np.int64)  # top[k]: the sink of the slot pass
     sel = np.empty(N, dtype=np.int64)
-    # the offsets first, for all rows: rng.integers(0, n_v n_s, (R, k)) of the numpy path
     R = rows.size
     ns = s_set.size
-    dv = np.empty((R, k))
-    dsig = np.empty((R, k))
-    for r in range(R):
-        for m in range(k):
-            c = rng.integers(0, v_set.size * ns)
-            dv[r, m] = v_set[c // ns]
-            dsig[r, m] = s_set[c % ns]
     for r in range(R):
         i = rows[r]
         for m in range(N):
@@ -867,8 +868,9 @@ def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, v_set, 
             grp[ca[h]] = -1
         for m in range(k):
             j = top[m]
-            theta[i, j, 0] = _max(theta[i, j, 0] + dv[r, m], v_floor)
-            theta[i, j, 1] = _max(theta[i, j, 1] + dsig[r, m], floor)
+            c = combo[r, m]
+            theta[i, j, 0] = _max(theta[i, j, 0] + v_set[c // ns], v_floor)
+            theta[i, j, 1] = _max(theta[i, j, 1] + s_set[c % ns], floor)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

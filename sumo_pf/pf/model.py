@@ -259,7 +259,11 @@ class PaperModel:
                                PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
                                self.free_road == "linear", out)
             return out
-        return self._loglik_numpy(state, obs, t, rng.standard_normal(state.theta.shape[:2]))
+        # noise only for the vehicles whose step is valid (the others weigh nothing)
+        valid = obs.step_valid[:, t]
+        eps = np.zeros(state.theta.shape[:2])
+        eps[valid] = rng.standard_normal((int(valid.sum()), eps.shape[1]))
+        return self._loglik_numpy(state, obs, t, eps)
 
     def _loglik_numpy(self, state: State, obs: Observations, t: int, eps: np.ndarray) -> np.ndarray:
         """The reference implementation of :meth:`loglik` (``eps``: the sampled N(0, 1))."""
@@ -305,14 +309,14 @@ class PaperModel:
         # uniform, as two draws would make them, at half the random numbers
         v_set = np.asarray(self.dither_v, dtype=float)
         s_set = np.asarray(self.dither_sigma, dtype=float)
-        if kernels.ENABLED and ancestry is not None:  # draws the same offsets itself
+        c = rng.integers(0, v_set.size * s_set.size, size=(rows.size, k))
+        if kernels.ENABLED and ancestry is not None:
             kernels.paper_dither_ancestry(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
                                           np.ascontiguousarray(ancestry[0], dtype=np.int64),
                                           np.ascontiguousarray(ancestry[1], dtype=float),
-                                          1.0 / RANK_QUANTUM, k, v_set, s_set, rng,
+                                          1.0 / RANK_QUANTUM, k, v_set, s_set, c,
                                           float(self.sigma_floor), float(self.v_des_floor))
             return
-        c = rng.integers(0, v_set.size * s_set.size, size=(rows.size, k))
         dv = v_set[c // s_set.size]
         ds = s_set[c % s_set.size]
         if ancestor_logw is None:  # the filter passes only the ancestry (cheaper)
@@ -580,11 +584,15 @@ class KalmanIDMModel:
         return acc
 
     def _loglik_numpy(self, state: State, obs: Observations, t: int) -> np.ndarray:
-        """The reference implementation of :meth:`loglik` after the latent (re)start."""
+        """The reference implementation of :meth:`loglik` after the latent (re)start. A
+        vehicle whose step is not valid keeps its latent state (it restarts at the next
+        valid step; the kernels skip such rows)."""
         dt = obs.dt
         h2 = 0.5 * dt * dt
         e = state.extra
         mx, mv, pxx, pxv, pvv = e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"]
+        invalid = ~obs.step_valid[:, t]
+        kept = [a[invalid].copy() for a in (mx, mv, pxx, pxv, pvv)] if invalid.any() else None
         th = state.theta
         gap_obs = obs.gap[:, t]
         free = _col(~np.isfinite(gap_obs))
@@ -631,6 +639,9 @@ class KalmanIDMModel:
             pxx[...] = nxx * r_over_s
             pxv[...] = nxv * r_over_s
             pvv[...] = nvv - kv * nxv
+        if kept is not None:
+            for a, k in zip((mx, mv, pxx, pxv, pvv), kept):
+                a[invalid] = k
         return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
 
     # -- the move -----------------------------------------------------------------------

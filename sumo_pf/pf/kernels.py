@@ -4,9 +4,18 @@ Why: one step of the default model is ~60 numpy passes over (V, N) arrays, each 
 through memory; fused per particle it is one pass in registers (measured ~10x). Every
 kernel here reproduces the numpy code of :mod:`sumo_pf.pf.model`, :mod:`.weights` and
 :mod:`.resampling` operation by operation (same order of floating-point operations where
-it matters; tests check agreement to 1e-12 on the same inputs). Kernels never draw random
-numbers: the caller draws them from its numpy Generator and passes the arrays in, so the
-same seed gives the same numbers whichever path runs.
+it matters; tests check agreement to 1e-12 on the same inputs). Where a kernel needs
+normal or uniform draws it takes the caller's numpy Generator: numba runs numpy's own
+algorithms on the same bit generator, so it draws the very numbers, in the same order, that
+the numpy path draws (at ~3 instead of ~11 ns a normal) and the same seed gives the same
+particles whichever path runs. Bounded integers are drawn in numpy (numba's are ~40 ns).
+
+Speed comes from keeping every particle loop vectorised (tools/bench_filter.py): each loop is
+short and call-free (:mod:`.vmath` replaces libm's exp, log and erfc; random draws get loops
+of their own), sums use four partial sums, and (P, N) parameter-major buffers keep the
+loops contiguous. Check a change with the benchmark: a loop that silently stops vectorising
+(as the paper step's did next to its random draws, its NaN-propagating clamps turning into
+mispredicted branches) costs 2x with no other sign.
 
 ``ENABLED`` says whether the numba path is used: numba importable and the environment
 variable ``SUMO_PF_NUMBA`` not ``0``. :func:`use_numba` switches it (tests, benchmarks).

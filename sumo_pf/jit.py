@@ -1,4 +1,5 @@
-"""What the numba kernels share: the optional import and NaN-propagating scalar min/max.
+"""What the numba kernels share: the optional import, the vector width, and NaN-propagating
+scalar min/max.
 
 numba is a dependency, but every kernel module keeps a pure-numpy path (used where numba
 is missing or ``SUMO_PF_NUMBA=0``), so ``njit`` degrades to the identity decorator here.
@@ -9,6 +10,27 @@ import contextlib
 import os
 import sys
 from typing import Callable, ContextManager
+
+
+def _wide_vectors() -> None:
+    """Let LLVM use 512-bit vectors on AVX-512 hosts: its default tuning for these CPUs
+    prefers 256-bit ones, and the filter's vectorised loops ran ~15 % faster at full width
+    (tools/bench_filter.py) with bit-identical results (no fast-math: the same operations,
+    more lanes). Only when the user has not set NUMBA_CPU_FEATURES, numba is not imported
+    yet (it reads the variable once) and SUMO_PF_WIDE_VECTORS is not 0."""
+    if ("NUMBA_CPU_FEATURES" in os.environ or "numba" in sys.modules
+            or os.environ.get("SUMO_PF_WIDE_VECTORS", "1") == "0"):
+        return
+    try:
+        import llvmlite.binding as llvm
+        features = llvm.get_host_cpu_features().flatten()
+    except Exception:  # pragma: no cover - no llvmlite, or an unusual host: keep defaults
+        return
+    if "+avx512f" in features.split(","):
+        os.environ["NUMBA_CPU_FEATURES"] = features + ",-prefer-256-bit"
+
+
+_wide_vectors()
 
 try:  # numba is optional: without it every caller takes its numpy path
     from numba import njit

@@ -87,7 +87,7 @@ def bench(name: str, mdl, V: int, N: int, T: int, repeat: int, reruns: int = 0, 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5, help="best of this many runs (the large workload: one fewer)")
     ap.add_argument("--large", type=int, default=2000, help="vehicles of the large workload")
     ap.add_argument("--numpy", action="store_true", help="force the numpy path")
     ap.add_argument("--no-mh", action="store_true", help="skip the slow MH-move rows")

@@ -529,9 +529,8 @@ class KalmanIDMModel:
         if kernels.ENABLED:
             out = np.empty(mx.shape)
             kernels.kalman_step(state.theta, self._cols, self._fixed_arr, mx, mv, pxx, pxv, pvv,
-                                state.const["r2"][:, 0], ~np.isfinite(obs.gap[:, t]),
-                                obs.lead_s[:, t] - obs.lead_length[:, t], obs.lead_v[:, t],
-                                obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
+                                state.const["r2"][:, 0], obs.free[:, t], obs.lead_back[:, t],
+                                obs.lead_v[:, t], obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
             return out
         return self._loglik_numpy(state, obs, t)
 
@@ -550,8 +549,8 @@ class KalmanIDMModel:
                                   np.ascontiguousarray(rows, dtype=np.int64), self._cols, self._fixed_arr,
                                   np.ascontiguousarray(const["r2"][:, 0], dtype=float),
                                   np.ascontiguousarray(const["pvv0"][:, 0], dtype=float),
-                                  obs.s, obs.v, obs.present, obs.step_valid, ~np.isfinite(obs.gap),
-                                  obs.lead_s - obs.lead_length, obs.lead_v, obs.dt, int(t_end), ll,
+                                  obs.s, obs.v, obs.present, obs.step_valid, obs.free, obs.lead_back,
+                                  obs.lead_v, obs.dt, int(t_end), ll,
                                   extra["mx"], extra["mv"], extra["pxx"], extra["pxv"], extra["pvv"])
             return ll, extra
         z = np.zeros((R, n))
@@ -579,8 +578,8 @@ class KalmanIDMModel:
                           np.ascontiguousarray(c["lo"][rows], dtype=float),
                           np.ascontiguousarray(c["hi"][rows], dtype=float), cum_ll,
                           e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"], obs.s, obs.v, obs.present,
-                          obs.step_valid, ~np.isfinite(obs.gap), obs.lead_s - obs.lead_length,
-                          obs.lead_v, obs.dt, int(t_end), int(n_moves), float(step), rng, acc)
+                          obs.step_valid, obs.free, obs.lead_back, obs.lead_v, obs.dt, int(t_end),
+                          int(n_moves), float(step), rng, acc)
         return acc
 
     def _loglik_numpy(self, state: State, obs: Observations, t: int) -> np.ndarray:

@@ -74,6 +74,16 @@ class Observations:
         return np.where(no_lead, np.inf, g)
 
     @cached_property
+    def free(self) -> np.ndarray:
+        """(V, T) no leader (or no position): the IDM's free-road term applies."""
+        return ~np.isfinite(self.gap)
+
+    @cached_property
+    def lead_back(self) -> np.ndarray:
+        """(V, T) the leader's rear bumper (NaN without a leader)."""
+        return self.lead_s - self.lead_length
+
+    @cached_property
     def has_leader(self) -> np.ndarray:
         return np.isfinite(self.lead_s) & np.isfinite(self.lead_v) & np.isfinite(self.lead_length)
 

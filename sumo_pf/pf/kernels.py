@@ -563,27 +563,6 @@ def _sum4(x):  # type: ignore[no-untyped-def]
     return (a0 + a1) + (a2 + a3)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _sumsq4(x):  # type: ignore[no-untyped-def]
-    """Sum of squares with four partial sums (see :func:`_sum4`)."""
-    n = x.shape[0]
-    a0 = 0.0
-    a1 = 0.0
-    a2 = 0.0
-    a3 = 0.0
-    j = 0
-    while j + 4 <= n:
-        a0 += x[j] * x[j]
-        a1 += x[j + 1] * x[j + 1]
-        a2 += x[j + 2] * x[j + 2]
-        a3 += x[j + 3] * x[j + 3]
-        j += 4
-    while j < n:
-        a0 += x[j] * x[j]
-        j += 1
-    return (a0 + a1) + (a2 + a3)
-
-
 @njit(cache=True, fastmath=False, error_model="numpy")
 def weights_add(logw, loglik, inc, W, ess):  # type: ignore[no-untyped-def]
     """Weights.add: multiply by exp(loglik), renormalise rows, write the log increments;
@@ -614,7 +593,7 @@ def weights_add(logw, loglik, inc, W, ess):  # type: ignore[no-untyped-def]
             for j in range(N):  # vectorised
                 logw[i, j] = new[j] - out
                 Wi[j] = Wi[j] * inv
-            ess[i] = 1.0 / _sumsq4(Wi)
+            ess[i] = 1.0 / _dot4(Wi, Wi)
         else:  # weights kept: W and ESS of the old ones (rare)
             m = -np.inf
             for j in range(N):

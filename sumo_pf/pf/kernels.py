@@ -36,13 +36,8 @@ EPS = 0.001  # idm.NUMERICAL_EPS
 FREE_GAP = 1e6  # idm.FREE_ROAD_GAP
 EMERGENCY = 9.0  # idm.EMERGENCY_DECEL
 LOG_2PI = float(np.log(2.0 * np.pi))
-
-
-
 CAP_DECEL = 1.5  # model.CAP_DECEL_FLOOR: IDM's minNextSpeed floor above v_des
-INV_SQRT_2PI = float(1.0 / np.sqrt(2.0 * np.pi))
 TAIL = 7.5  # model.CLIP_TAIL
-SQRT1_2 = math.sqrt(0.5)
 
 
 # --------------------------------------------------------------------------- models

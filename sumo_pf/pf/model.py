@@ -271,7 +271,7 @@ class PaperModel:
         v_des, sigma = state.theta[..., 0], state.theta[..., 1]
         s, v = _col(obs.s[:, t]), _col(obs.v[:, t])
         gap = obs.gap[:, t]
-        free = _col(~np.isfinite(gap))
+        free = _col(obs.free[:, t])
         with np.errstate(invalid="ignore"):
             a, _, _ = idm_accel_grad(v, _col(gap), _col(obs.lead_v[:, t]), free, v_des,
                                      PAPER_FIXED["tau"], PAPER_FIXED["d_min"],
@@ -593,9 +593,8 @@ class KalmanIDMModel:
         invalid = ~obs.step_valid[:, t]
         kept = [a[invalid].copy() for a in (mx, mv, pxx, pxv, pvv)] if invalid.any() else None
         th = state.theta
-        gap_obs = obs.gap[:, t]
-        free = _col(~np.isfinite(gap_obs))
-        lead_back = _col(obs.lead_s[:, t] - obs.lead_length[:, t])
+        free = _col(obs.free[:, t])
+        lead_back = _col(obs.lead_back[:, t])
         sigma = self._value(th, "sigma")
         with np.errstate(invalid="ignore", over="ignore"):
             gap = lead_back - mx

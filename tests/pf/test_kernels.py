@@ -267,3 +267,16 @@ def test_whole_default_run_with_final_moves_agrees() -> None:
     _close(ra.state.theta, rb.state.theta, 1e-9)
     for k in ra.state.extra:
         _close(ra.state.extra[k], rb.state.extra[k], 1e-9)
+
+
+def test_kernel_constants_are_the_models() -> None:
+    """The kernels restate a few constants as literals (numba freezes globals at compile
+    time); they must stay the values of the modules they copy."""
+    from sumo_pf import idm
+    from sumo_pf.pf import model
+
+    assert kernels.EPS == idm.NUMERICAL_EPS
+    assert kernels.FREE_GAP == idm.FREE_ROAD_GAP
+    assert kernels.EMERGENCY == idm.EMERGENCY_DECEL
+    assert kernels.CAP_DECEL == model.CAP_DECEL_FLOOR
+    assert kernels.TAIL == model.CLIP_TAIL

@@ -47,23 +47,29 @@ def _ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
     v_des (floored), tau, d_min, a_max, 1 / (2 sqrt(a_max b_pref)), 1 / v_des, sigma,
     -max(b_pref, 1.5) (the deceleration floor of SUMO's v_des cap).
     Why: a window re-run computes them once instead of once a step (same values), and
-    the step loop then reads contiguous rows instead of gathering theta columns."""
+    the step loop then reads contiguous rows instead of gathering theta columns. One
+    loop per constant (estimated: a theta column; fixed: a fill), so every loop is
+    branch-free and vectorised; b_pref passes through row 7."""
     N = th.shape[0]
-    c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
-    f0, f1, f2, f3, f4, f5 = fixed[0], fixed[1], fixed[2], fixed[3], fixed[4], fixed[5]
+    for k, row in ((0, 0), (1, 1), (2, 2), (3, 3), (4, 7), (5, 6)):
+        c = col[k]
+        out = pk[row]
+        if c >= 0:
+            for j in range(N):
+                out[j] = th[j, c]
+        else:
+            f = fixed[k]
+            for j in range(N):
+                out[j] = f
+    v_des = pk[0]
+    a_max = pk[3]
+    b_pref = pk[7]
     for j in range(N):
-        v_des = _max(EPS, (th[j, c0] if c0 >= 0 else f0))
-        a_max = (th[j, c3] if c3 >= 0 else f3)
-        b_pref = (th[j, c4] if c4 >= 0 else f4)
-        sigma = (th[j, c5] if c5 >= 0 else f5)
-        pk[0, j] = v_des
-        pk[1, j] = (th[j, c1] if c1 >= 0 else f1)
-        pk[2, j] = (th[j, c2] if c2 >= 0 else f2)
-        pk[3, j] = a_max
-        pk[4, j] = 0.5 / math.sqrt(a_max * b_pref)
-        pk[5, j] = 1.0 / v_des
-        pk[6, j] = sigma
-        pk[7, j] = -_max(b_pref, CAP_DECEL)
+        vd = _max(EPS, v_des[j])
+        v_des[j] = vd
+        pk[4, j] = 0.5 / math.sqrt(a_max[j] * b_pref[j])
+        pk[5, j] = 1.0 / vd
+        b_pref[j] = -_max(b_pref[j], CAP_DECEL)
 
 
 #: rows of the (EKF_BUF, N) scratch of :func:`_ekf_row`

@@ -109,6 +109,8 @@ def main() -> None:
         if real is not None:
             bench(f"paper, real {a.scenario.name}", pf_model.PaperModel(), V, 500, 51, rep, obs=real,
                   scheme="multinomial", resample_every_step=True)
+            bench(f"default, Liu-West only, real {a.scenario.name}", pf_model.KalmanIDMModel(**shipped), V,
+                  500, 51, rep, obs=real)
             bench(f"default as shipped, real {a.scenario.name}", pf_model.KalmanIDMModel(**shipped), V, 500,
                   51, rep, obs=real, reruns=1 + est.DEFAULT_FINAL_MOVES, final_moves=est.DEFAULT_FINAL_MOVES)
         if a.no_mh:

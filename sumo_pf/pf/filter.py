@@ -169,8 +169,8 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
         ll = model.loglik(state, obs, t, rng)
         if mh:
             cum_ll += ll
-        inc = w.add(ll)
-        log_ev += np.where(valid[:, t], inc, 0.0)
+        inc = w.add(ll, valid[:, t])  # a vehicle without data this step keeps its weights
+        log_ev += inc
         if resample_every_step:
             need = valid[:, t]
         else:

@@ -565,13 +565,17 @@ def _sum4(x):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def weights_add(logw, loglik, inc, W, ess):  # type: ignore[no-untyped-def]
+def weights_add(logw, loglik, inc, W, ess, todo):  # type: ignore[no-untyped-def]
     """Weights.add: multiply by exp(loglik), renormalise rows, write the log increments;
     also the normalised weights ``W`` and ``ess`` of the result from the same
-    exponentials (one exp per particle instead of three)."""
+    exponentials (one exp per particle instead of three). Rows not in ``todo`` keep
+    everything (their loglik is 0) and get an increment of 0."""
     V, N = logw.shape
     new = np.empty(N)
     for i in range(V):
+        if not todo[i]:
+            inc[i] = 0.0
+            continue
         m = -np.inf
         for j in range(N):
             ll = loglik[i, j]

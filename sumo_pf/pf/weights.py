@@ -41,26 +41,33 @@ class Weights:
     def shape(self) -> tuple[int, int]:
         return self.logw.shape  # type: ignore[return-value]
 
-    def add(self, loglik: np.ndarray) -> np.ndarray:
+    def add(self, loglik: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Multiply the weights by exp(loglik) and renormalise; return the per-vehicle log
         of the predictive likelihood (the log-evidence increment).
 
+        ``rows`` (V,) bool, optional: the vehicles whose step carries data; the others
+        (their loglik is 0 for every particle) keep their weights exactly and get an
+        increment of 0, without the work.
         A row whose particles ALL get -inf/NaN keeps its old weights and contributes
         -inf to the evidence (the caller reports it); it never turns into NaN weights.
         """
+        V, N = self.logw.shape
         if kernels.ENABLED:
-            V, N = self.logw.shape
             inc = np.empty(V)
-            if self._W is None or self._ess is None:
+            if self._W is None or self._ess is None:  # the caches need every row once
                 self._W, self._ess = np.empty((V, N)), np.empty(V)
+                rows = None
+            todo = np.ones(V, dtype=bool) if rows is None else np.ascontiguousarray(rows, dtype=bool)
             kernels.weights_add(self.logw, np.ascontiguousarray(loglik, dtype=float), inc,
-                                self._W, self._ess)
+                                self._W, self._ess, todo)
             return inc
         self._W = self._ess = None
+        todo = np.ones(V, dtype=bool) if rows is None else np.asarray(rows, dtype=bool)
         ll = np.where(np.isnan(loglik), -np.inf, loglik)
         new = self.logw + ll
-        inc = logsumexp_rows(new)
-        ok = np.isfinite(inc)
+        inc = np.zeros(V)
+        inc[todo] = logsumexp_rows(new[todo])
+        ok = todo & np.isfinite(inc)
         self.logw[ok] = new[ok] - inc[ok, None]
         return inc
 

@@ -24,3 +24,29 @@ def test_all_impossible_row_keeps_weights() -> None:
     inc = w.add(np.array([[-np.inf, np.nan, -np.inf], [0.0, 0.0, 0.0]]))
     assert inc[0] == -np.inf and np.isfinite(inc[1])
     assert np.array_equal(w.logw[0], before[0]) and np.isfinite(w.logw).all()
+
+
+def test_rows_without_data_keep_their_weights_exactly() -> None:
+    """``add(ll, rows)``: a vehicle whose step carries no data keeps its weights bit for
+    bit, its ESS and cached W, and adds 0 to the evidence, on both paths; the other rows
+    are what a plain add gives."""
+    from sumo_pf.pf import kernels
+
+    rng = np.random.default_rng(0)
+    first = rng.normal(size=(3, 50))
+    ll = rng.normal(scale=5.0, size=(3, 50))
+    ll[1] = 0.0  # what the model returns for a vehicle without data
+    rows = np.array([True, False, True])
+    for flag in (False, True):
+        with kernels.use_numba(flag):
+            w, ref = Weights(3, 50), Weights(3, 50)
+            w.add(first)
+            ref.add(first)
+            before, ess_before, W_before = w.logw.copy(), w.ess, w.W
+            inc = w.add(ll, rows)
+            inc_ref = ref.add(ll)
+            assert inc[1] == 0.0 and np.array_equal(w.logw[1], before[1])
+            assert w.ess[1] == ess_before[1] and np.array_equal(w.W[1], W_before[1])
+            assert np.array_equal(inc[rows], inc_ref[rows])
+            assert np.array_equal(w.logw[rows], ref.logw[rows])
+            assert not np.array_equal(w.logw[0], before[0])  # a row with data did change

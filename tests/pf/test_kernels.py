@@ -38,6 +38,16 @@ def _both(fn):
     return a, b
 
 
+def _dither(mdl: PaperModel, st0: State, rows: np.ndarray, parent: np.ndarray, idx: np.ndarray,
+            fast: bool) -> np.ndarray:
+    """theta after dithering a copy of ``st0`` resampled by ``idx`` from ancestor log weights
+    ``parent``: by each particle's ancestor weight, or (``fast``) from the ancestry."""
+    st = State(theta=st0.theta.copy())
+    mdl.rejuvenate(st, rows, np.take_along_axis(parent, idx, axis=1), np.random.default_rng(5),
+                   ancestry=(idx, parent) if fast else None)
+    return st.theta
+
+
 def _close(a, b, tol: float = 1e-12) -> None:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     assert a.shape == b.shape
@@ -91,17 +101,9 @@ def test_paper_step_and_dither_agree(free_road: str) -> None:
         parent[:, :10] = parent[:, 10:20]  # equal weights of DIFFERENT ancestors
         idx = resampling.multinomial(np.exp(parent) / np.exp(parent).sum(axis=1, keepdims=True), 80,
                                      np.random.default_rng(7))
-        anc = np.take_along_axis(parent, idx, axis=1)
-
-        def dither_anc(fast: bool):
-            st = State(theta=st0.theta.copy())
-            mdl.rejuvenate(st, rows, anc, np.random.default_rng(5),
-                           ancestry=(idx, parent) if fast else None)
-            return st.theta
-
-        ref, _ = _both(lambda: dither_anc(False))
+        ref, _ = _both(lambda: _dither(mdl, st0, rows, parent, idx, fast=False))
         with kernels.use_numba(True):
-            assert np.array_equal(dither_anc(True), ref), scale
+            assert np.array_equal(_dither(mdl, st0, rows, parent, idx, fast=True), ref), scale
 
 
 @needs_numba
@@ -207,18 +209,10 @@ def test_dither_ancestry_edge_keys() -> None:
     rows = np.array([0, 1, 2])
     for parent in parents:
         for idx in idxs:
-            anc = np.take_along_axis(parent, idx, axis=1)
-
-            def dither(fast: bool):
-                st = State(theta=st0.theta.copy())
-                mdl.rejuvenate(st, rows, anc, np.random.default_rng(5),
-                               ancestry=(idx, parent) if fast else None)
-                return st.theta
-
             with kernels.use_numba(False):
-                ref = dither(False)
+                ref = _dither(mdl, st0, rows, parent, idx, fast=False)
             with kernels.use_numba(True):
-                assert np.array_equal(dither(True), ref)
+                assert np.array_equal(_dither(mdl, st0, rows, parent, idx, fast=True), ref)
 
 
 @needs_numba

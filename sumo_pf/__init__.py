@@ -6,9 +6,9 @@ command is a thin layer over them.
 """
 from __future__ import annotations
 
-from .errors import InputError
-from .idm import PRESETS, IDMParams
-from .tracks import Lane, Road, Tracks, TracksMeta
+from sumo_pf.errors import InputError
+from sumo_pf.models.idm import PRESETS, IDMParams
+from sumo_pf.data.tracks import Lane, Road, Tracks, TracksMeta
 
 __version__ = "0.1.0"
 
@@ -19,9 +19,9 @@ __all__ = ["InputError", "IDMParams", "PRESETS", "Lane", "Road", "Tracks", "Trac
 def __getattr__(name: str):
     # Lazy so that `import sumo_pf` stays cheap and does not load libsumo.
     if name == "read":
-        from .readers import read
+        from sumo_pf.data.readers import read
         return read
     if name == "Scenario":
-        from .scenario import Scenario
+        from sumo_pf.scenario.folder import Scenario
         return Scenario
     raise AttributeError(name)

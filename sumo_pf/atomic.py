@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-from .errors import InputError
+from sumo_pf.errors import InputError
 
 
 @contextlib.contextmanager

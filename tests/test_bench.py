@@ -14,9 +14,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sumo_pf import bench as B
-from sumo_pf import controllers
-from sumo_pf.scenario import Scenario
+from sumo_pf.evaluation import benchmark as B
+from sumo_pf.evaluation import controllers
+from sumo_pf.scenario.folder import Scenario
 from tests.conftest import FIXTURES, ROOT
 
 CSV = FIXTURES / "ngsim" / "i80_coifman-li_frames1000-1299.csv"

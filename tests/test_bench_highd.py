@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from sumo_pf.bench import Dataset, bench
+from sumo_pf.evaluation.benchmark import Dataset, bench
 from tests.readers.highd_fixture import write_highd_recording
 
 

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sumo_pf import blackbox as bb
-from sumo_pf import carfollowing as cf
+from sumo_pf.models import blackbox as bb
+from sumo_pf.models import follower as cf
 from sumo_pf.errors import InputError
-from sumo_pf.idm import PRESETS
+from sumo_pf.models.idm import PRESETS
 
 PAIRS = Path("cf_pairs") / "i80_teryzh" / "train"
 
@@ -104,7 +104,7 @@ def test_closed_loop_behind_real_leader_stays_finite(model: bb.MLPModel,
 
 def test_follow_recorded_leader_matches_carfollowing_for_idm(heldout: list[cf.Pair]) -> None:
     """The helper uses the project's timing and kinematics: with IDM it is cf's simulation."""
-    from sumo_pf.idm import clamp_accel, idm_accel
+    from sumo_pf.models.idm import clamp_accel, idm_accel
 
     p = heldout[0]
     par = PRESETS["default"]
@@ -116,7 +116,7 @@ def test_follow_recorded_leader_matches_carfollowing_for_idm(heldout: list[cf.Pa
 
 
 def test_registered_as_controller() -> None:
-    from sumo_pf import controllers
+    from sumo_pf.evaluation import controllers
 
     ctl = controllers.make("blackbox")
     ctl.prepare(None, [1, 2, 3], np.random.default_rng(0))

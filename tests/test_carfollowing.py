@@ -7,8 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sumo_pf import carfollowing as cf
-from sumo_pf import idm
+from sumo_pf.models import follower as cf
+from sumo_pf.models import idm
 from sumo_pf.errors import InputError
 
 
@@ -82,7 +82,7 @@ def test_bad_pair_file_is_an_input_error(tmp_path):
 
 
 def _both_paths(*args, **kw):
-    from sumo_pf import cf_kernels
+    from sumo_pf.models import follower_kernels as cf_kernels
 
     out = {}
     for flag in (False, True):
@@ -96,7 +96,7 @@ def test_numba_kernel_equals_numpy_path_on_real_leaders(pairs):
     """The fused kernel reproduces idm_accel + clamp_accel + step (1e-12) over a random
     grid of parameter sets: congested and free-flowing drivers, v_des below the start
     speed (SUMO's capped branch), noise drawn from the same rng stream."""
-    from sumo_pf import cf_kernels
+    from sumo_pf.models import follower_kernels as cf_kernels
 
     if not cf_kernels.HAVE_NUMBA:
         pytest.skip("numba not installed")
@@ -119,7 +119,7 @@ def test_numba_kernel_equals_numpy_path_on_real_leaders(pairs):
 
 
 def test_numba_kernel_equals_numpy_on_free_road_and_hard_stop(pairs):
-    from sumo_pf import cf_kernels
+    from sumo_pf.models import follower_kernels as cf_kernels
 
     if not cf_kernels.HAVE_NUMBA:
         pytest.skip("numba not installed")

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sumo_pf import controllers, idm
+from sumo_pf.evaluation import controllers
+from sumo_pf.models import idm
 from sumo_pf.errors import InputError
 
 
@@ -95,7 +96,7 @@ def test_idm_models_are_sumos_idm_with_its_clamps(name, preset):
 
 
 def test_particle_filter_model_uses_the_history_only(shared_data):
-    from sumo_pf.readers import read
+    from sumo_pf.data.readers import read
 
     tracks = read(shared_data / "commonroad" / "us101" / "USA_US101-13_1_T-1.xml")
     hist = tracks.window(37, 67)

@@ -9,7 +9,7 @@ import pytest
 from lxml import etree
 
 from sumo_pf.cli import main
-from sumo_pf.scenario import Scenario
+from sumo_pf.scenario.folder import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "scenarios" / "i80-sample"
@@ -48,7 +48,7 @@ def test_estimate_bad_prior_is_one_line_exit_2(tmp_path, capsys):
 def test_final_moves_is_passed_to_the_filter(tmp_path):
     """--final-moves K reaches the filter: the default equals the filter's own default
     (same bytes), 0 (filter only) gives a different posterior."""
-    from sumo_pf.pf.estimate import DEFAULT_FINAL_MOVES
+    from sumo_pf.estimation.pf.estimate import DEFAULT_FINAL_MOVES
 
     base = ["estimate", "--scenario", str(SAMPLE), "--window", "0:2", "--particles", "200",
             "--vehicles", ",".join(str(v) for v in _first_vehicles(4))]

@@ -8,8 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sumo_pf import carfollowing as cf
-from sumo_pf import cli, fit, idm
+from sumo_pf.models import follower as cf
+from sumo_pf import cli
+from sumo_pf.estimation import calibration as fit
+from sumo_pf.models import idm
 from sumo_pf.errors import InputError
 
 
@@ -94,7 +96,7 @@ def test_numba_and_numpy_paths_fit_the_same_driver(files):
     """The kernel changes speed, not results: both paths reach the same optimum (the
     simulations agree to ~1e-14; numpy's vectorised pow is not libm's, so not to the bit),
     and each path is deterministic to the last bit."""
-    from sumo_pf import cf_kernels
+    from sumo_pf.models import follower_kernels as cf_kernels
 
     if not cf_kernels.HAVE_NUMBA:
         pytest.skip("numba not installed")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sumo_pf import idm
+from sumo_pf.models import idm
 
 
 def test_equilibrium_gap_gives_zero_acceleration():

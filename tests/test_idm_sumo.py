@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sumo_pf import carfollowing, idm
-from sumo_pf.network import EDGE_ID, write_network
-from sumo_pf.tracks import lane_road
+from sumo_pf.models import follower as carfollowing
+from sumo_pf.models import idm
+from sumo_pf.sumo.network import EDGE_ID, write_network
+from sumo_pf.data.tracks import lane_road
 
 libsumo = pytest.importorskip("libsumo")
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from sumo_pf import simulate
-from sumo_pf.tracks import lane_road
+from sumo_pf.evaluation import closed_loop as simulate
+from sumo_pf.data.tracks import lane_road
 from tests.test_simulate import _scenario, _vehicle
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sumo_pf import metrics
-from sumo_pf.tracks import Lane, Road
+from sumo_pf.evaluation import metrics
+from sumo_pf.data.tracks import Lane, Road
 
 
 def test_rmse_is_a_real_root_mean_square_and_differs_from_the_papers_mean():
@@ -61,7 +61,7 @@ def test_offroad_footprint_against_lane_borders_and_partial_lanes():
 
 
 def test_offroad_on_a_real_us101_road(shared_data):
-    from sumo_pf.readers import read
+    from sumo_pf.data.readers import read
 
     tracks = read(shared_data / "commonroad" / "us101" / "USA_US101-9_1_T-1.xml")
     g = metrics.RoadGeometry.from_road(tracks.road)

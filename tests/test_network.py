@@ -4,8 +4,8 @@ from __future__ import annotations
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.network import border_mismatch, lane_geometry, network_info, write_network
-from sumo_pf.tracks import Lane, Road, lane_road
+from sumo_pf.sumo.network import border_mismatch, lane_geometry, network_info, write_network
+from sumo_pf.data.tracks import Lane, Road, lane_road
 
 
 def _road_with_gap() -> Road:

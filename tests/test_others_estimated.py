@@ -17,11 +17,12 @@ import pandas as pd
 import pytest
 from lxml import etree
 
-from sumo_pf import carfollowing as cf
-from sumo_pf import idm, simulate
-from sumo_pf.controllers import POPULATION_FILE
-from sumo_pf.fit import load_population
-from sumo_pf.scenario import Scenario
+from sumo_pf.models import follower as cf
+from sumo_pf.models import idm
+from sumo_pf.evaluation import closed_loop as simulate
+from sumo_pf.evaluation.controllers import POPULATION_FILE
+from sumo_pf.estimation.calibration import load_population
+from sumo_pf.scenario.folder import Scenario
 
 from tests.conftest import ROOT
 

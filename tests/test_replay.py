@@ -6,10 +6,10 @@ import subprocess
 import numpy as np
 import pytest
 
-from sumo_pf.network import sumo_binary
-from sumo_pf.replay import ReplayEngine, replay
-from sumo_pf.scenario import convert
-from sumo_pf.sumo import SumoSession
+from sumo_pf.sumo.network import sumo_binary
+from sumo_pf.sumo.replay import ReplayEngine, replay
+from sumo_pf.scenario.folder import convert
+from sumo_pf.sumo.session import SumoSession
 
 pytestmark = pytest.mark.sumo
 

@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sumo_pf.bench import SCALARS, BenchResult, Unit
-from sumo_pf.report import results_frame, summary_table, write_report
+from sumo_pf.evaluation.benchmark import SCALARS, BenchResult, Unit
+from sumo_pf.evaluation.report import results_frame, summary_table, write_report
 
 PNG = b"\x89PNG\r\n\x1a\n"
 # (model, scenario) -> (n_targets, rmse_position_5s, rmse_speed_5s)

@@ -13,7 +13,7 @@ from tests.conftest import ROOT
 
 @pytest.fixture(scope="module")
 def scenario(fixtures, tmp_path_factory):
-    from sumo_pf.scenario import convert
+    from sumo_pf.scenario.folder import convert
 
     out = tmp_path_factory.mktemp("cli") / "ngsim"
     convert([fixtures / "ngsim" / "i80_coifman-li_frames1000-1299.csv"], out)

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.scenario import MANIFEST, Scenario, convert
+from sumo_pf.scenario.folder import MANIFEST, Scenario, convert
 
 NGSIM = "ngsim/i80_18col_40-46s.txt"
 COIFMAN = "ngsim/i80_coifman-li_frames1000-1299.csv"

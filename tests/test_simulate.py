@@ -8,11 +8,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sumo_pf import idm, simulate, targets
+from sumo_pf.models import idm
+from sumo_pf.evaluation import closed_loop as simulate
+from sumo_pf.evaluation import targets
 from sumo_pf.errors import InputError
-from sumo_pf.network import write_network
-from sumo_pf.scenario import Scenario, convert
-from sumo_pf.tracks import COLUMNS, Lane, Road, Tracks, TracksMeta, infer_leaders, lane_road, normalise
+from sumo_pf.sumo.network import write_network
+from sumo_pf.scenario.folder import Scenario, convert
+from sumo_pf.data.tracks import COLUMNS, Lane, Road, Tracks, TracksMeta, infer_leaders, lane_road, normalise
 
 US101_SCENE = "USA_US101-13_1_T-1.xml"  # 43 vehicles, 12.5 s: many feasible t0
 

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sumo_pf.readers import read
-from sumo_pf.smoothing import noise_std, residuals, smooth
+from sumo_pf.data.readers import read
+from sumo_pf.data.smoothing import noise_std, residuals, smooth
 
 DT = 0.1
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sumo_pf.network import write_network
-from sumo_pf.sumo import InsertionError, SumoSession
-from sumo_pf.tracks import lane_road
+from sumo_pf.sumo.network import write_network
+from sumo_pf.sumo.session import InsertionError, SumoSession
+from sumo_pf.data.tracks import lane_road
 
 pytestmark = pytest.mark.sumo
 

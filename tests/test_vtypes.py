@@ -11,13 +11,15 @@ import pandas as pd
 import pytest
 from lxml import etree
 
-from sumo_pf import carfollowing as cf
-from sumo_pf import cli, fit, idm
-from sumo_pf.commands.fit import driver_rows
+from sumo_pf.models import follower as cf
+from sumo_pf import cli
+from sumo_pf.estimation import calibration as fit
+from sumo_pf.models import idm
+from sumo_pf.cli.fit import driver_rows
 from sumo_pf.errors import InputError
-from sumo_pf.vtypes import export_vtypes, read_drivers
+from sumo_pf.sumo.vtypes import export_vtypes, read_drivers
 
-from .test_idm_sumo import run_sumo
+from tests.test_idm_sumo import run_sumo
 
 
 def _table(rows: list[dict]) -> pd.DataFrame:
@@ -97,7 +99,7 @@ def test_missing_columns_and_cli_exit_code(tmp_path, capsys):
 
 
 def test_vtype_element_is_the_one_writer_with_sumos_exact_idm_attributes():
-    from sumo_pf.vtypes import vtype_element
+    from sumo_pf.sumo.vtypes import vtype_element
 
     root = etree.Element("additional")
     p = {"v_des": 21.5, "tau": 0.8, "d_min": 2.5, "a_max": 1.0, "b_pref": 1.5, "sigma": 0.0,

@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sumo_pf import simulate
-from sumo_pf.network import write_network
-from sumo_pf.scenario import Scenario
-from sumo_pf.sumo import SumoSession
-from sumo_pf.tracks import COLUMNS, Tracks, TracksMeta, infer_leaders, lane_road, normalise
+from sumo_pf.evaluation import closed_loop as simulate
+from sumo_pf.sumo.network import write_network
+from sumo_pf.scenario.folder import Scenario
+from sumo_pf.sumo.session import SumoSession
+from sumo_pf.data.tracks import COLUMNS, Tracks, TracksMeta, infer_leaders, lane_road, normalise
 
 DT = 0.1
 LANES = 5

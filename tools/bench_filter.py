@@ -27,13 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sumo_pf.pf import defaults
-from sumo_pf.pf import estimate as est
-from sumo_pf.pf import filter as pf_filter
-from sumo_pf.pf import kernels
-from sumo_pf.pf import model as pf_model
-from sumo_pf.pf.observations import from_arrays, from_tracks
-from sumo_pf.scenario import Scenario
+from sumo_pf.estimation.pf import defaults
+from sumo_pf.estimation.pf import estimate as est
+from sumo_pf.estimation.pf import filter as pf_filter
+from sumo_pf.estimation.pf import kernels
+from sumo_pf.estimation.pf import model as pf_model
+from sumo_pf.estimation.pf.observations import from_arrays, from_tracks
+from sumo_pf.scenario.folder import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

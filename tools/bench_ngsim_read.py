@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sumo_pf.readers import read
+from sumo_pf.data.readers import read
 
 
 def synthetic_raw(path: Path, rows: int, seed: int = 0) -> None:

@@ -53,8 +53,8 @@ def main(argv: list[str] | None = None) -> int:
               "(set SUMO_PF_SHARED_DATA)", file=sys.stderr)
         return 0
 
-    from sumo_pf.bench import MODELS, Dataset, bench
-    from sumo_pf.report import results_frame, summary_table
+    from sumo_pf.evaluation.benchmark import MODELS, Dataset, bench
+    from sumo_pf.evaluation.report import results_frame, summary_table
 
     models = tuple(m for m in args.models.split(",") if m) if args.models else MODELS
     tmp = tempfile.TemporaryDirectory(prefix="bench-perf-")

@@ -13,9 +13,9 @@ import argparse
 import json
 from pathlib import Path
 
-from sumo_pf.network import border_mismatch, write_network
-from sumo_pf.readers import read
-from sumo_pf.tracks import lane_road
+from sumo_pf.sumo.network import border_mismatch, write_network
+from sumo_pf.data.readers import read
+from sumo_pf.data.tracks import lane_road
 
 ROOT = Path(__file__).resolve().parents[1]
 

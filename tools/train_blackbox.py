@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sumo_pf import blackbox as bb
-from sumo_pf import carfollowing as cf
+from sumo_pf.models import blackbox as bb
+from sumo_pf.models import follower as cf
 from sumo_pf.errors import InputError
-from sumo_pf.idm import PRESETS
+from sumo_pf.models.idm import PRESETS
 
 #: pair file name -> driver (run, follower id): the split unit, so one driver's pairs
 #: (several leaders, repeated extractions) never straddle train and held-out.

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sumo_pf import idm
-from sumo_pf.pf import observations
+from sumo_pf.models import idm
+from sumo_pf.estimation.pf import observations
 
 FT = 0.3048
 PAIRS = Path("cf_pairs") / "i80_teryzh" / "train"

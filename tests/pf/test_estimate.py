@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.pf import defaults
-from sumo_pf.pf import estimate as est
-from sumo_pf.pf.model import PARAM_BOUNDS
-from sumo_pf.pf.observations import from_arrays
+from sumo_pf.estimation.pf import defaults
+from sumo_pf.estimation.pf import estimate as est
+from sumo_pf.estimation.pf.model import PARAM_BOUNDS
+from sumo_pf.estimation.pf.observations import from_arrays
 
-from . import synthetic as syn
+from tests.pf import synthetic as syn
 
 DT = 0.1
 
@@ -180,7 +180,7 @@ def test_bad_arguments() -> None:
 
 
 def test_estimate_on_real_ngsim_tracks(fixtures: Path) -> None:
-    from sumo_pf import readers
+    from sumo_pf.data import readers
 
     tr = readers.read(fixtures / "ngsim" / "i80_coifman-li_frames1000-1299.csv")
     out = est.estimate(tr, window=(0, 5), n_particles=100, seed=0)

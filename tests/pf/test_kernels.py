@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.pf import estimate as est
-from sumo_pf.pf import filter as pf_filter
-from sumo_pf.pf import kernels, resampling
-from sumo_pf.pf.model import KalmanIDMModel, PaperModel, State, initial_speed
-from sumo_pf.pf.observations import from_arrays
-from sumo_pf.pf.weights import Weights
+from sumo_pf.estimation.pf import estimate as est
+from sumo_pf.estimation.pf import filter as pf_filter
+from sumo_pf.estimation.pf import kernels
+from sumo_pf.estimation.pf import resampling
+from sumo_pf.estimation.pf.model import KalmanIDMModel, PaperModel, State, initial_speed
+from sumo_pf.estimation.pf.observations import from_arrays
+from sumo_pf.estimation.pf.weights import Weights
 
 needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
 DT = 0.1
@@ -266,8 +267,8 @@ def test_whole_default_run_with_final_moves_agrees() -> None:
 def test_kernel_constants_are_the_models() -> None:
     """The kernels restate a few constants as literals (numba freezes globals at compile
     time); they must stay the values of the modules they copy."""
-    from sumo_pf import idm
-    from sumo_pf.pf import model
+    from sumo_pf.models import idm
+    from sumo_pf.estimation.pf import model
 
     assert kernels.EPS == idm.NUMERICAL_EPS
     assert kernels.FREE_GAP == idm.FREE_ROAD_GAP

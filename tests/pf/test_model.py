@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sumo_pf import idm
-from sumo_pf.pf import model
-from sumo_pf.pf.model import PaperModel, State, idm_accel_grad
+from sumo_pf.models import idm
+from sumo_pf.estimation.pf import model
+from sumo_pf.estimation.pf.model import PaperModel, State, idm_accel_grad
 
 
 def _scene(rng: np.random.Generator, n: int = 2000):

@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.pf import observations
-from sumo_pf.tracks import Tracks, TracksMeta, lane_road, normalise
+from sumo_pf.estimation.pf import observations
+from sumo_pf.data.tracks import Tracks, TracksMeta, lane_road, normalise
 
 
 def _tracks() -> Tracks:

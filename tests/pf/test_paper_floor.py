@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sumo_pf.pf.estimate import estimate_observations
-from sumo_pf.pf.observations import from_arrays
+from sumo_pf.estimation.pf.estimate import estimate_observations
+from sumo_pf.estimation.pf.observations import from_arrays
 
 
 def test_paper_mode_keeps_v_des_positive_for_a_crawling_vehicle():

@@ -23,15 +23,16 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from sumo_pf import carfollowing, idm
-from sumo_pf.network import write_network
-from sumo_pf.pf import defaults
-from sumo_pf.pf import estimate as est
-from sumo_pf.pf.model import PARAM_BOUNDS
-from sumo_pf.tracks import lane_road
-from sumo_pf.vtypes import vtype_element
+from sumo_pf.models import follower as carfollowing
+from sumo_pf.models import idm
+from sumo_pf.sumo.network import write_network
+from sumo_pf.estimation.pf import defaults
+from sumo_pf.estimation.pf import estimate as est
+from sumo_pf.estimation.pf.model import PARAM_BOUNDS
+from sumo_pf.data.tracks import lane_road
+from sumo_pf.sumo.vtypes import vtype_element
 
-from . import synthetic as syn
+from tests.pf import synthetic as syn
 
 pytest.importorskip("libsumo")
 
@@ -95,7 +96,7 @@ def run_in_sumo(tmp: Path, leaders: list[dict], truth: dict[str, np.ndarray],
                 z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Drive every follower in SUMO (lane i = driver i); ``z`` (T, V) is the standard
     normal acceleration noise of step k -> k+1. Returns SUMO's positions, speeds (V, T)."""
-    from sumo_pf.sumo import SumoSession
+    from sumo_pf.sumo.session import SumoSession
 
     V = len(leaders)
     ls = np.stack([l["s"] for l in leaders])

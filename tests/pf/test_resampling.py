@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sumo_pf.pf import resampling
+from sumo_pf.estimation.pf import resampling
 
 W0 = np.array([0.30, 0.25, 0.15, 0.12, 0.08, 0.05, 0.03, 0.015, 0.004, 0.001])
 

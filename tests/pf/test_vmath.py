@@ -20,7 +20,7 @@ import pytest
 import scipy.special as sp
 
 from sumo_pf.jit import HAVE_NUMBA, njit
-from sumo_pf.pf import vmath as vm
+from sumo_pf.estimation.pf import vmath as vm
 
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 pytestmark = needs_numba
@@ -345,7 +345,7 @@ def test_vectorised_equals_scalar() -> None:
 _FALLBACK = r'''
 import json, sys
 sys.modules["numba"] = None  # the import fails: sumo_pf.jit's njit is the identity
-from sumo_pf.pf import vmath as vm
+from sumo_pf.estimation.pf import vmath as vm
 xs = json.loads(sys.stdin.read())
 print(json.dumps([[vm.vexp(v) for v in xs[0]], [vm.vlog(v) for v in xs[1]],
                   [list(vm.phi_q(v)) for v in xs[2]], [list(vm.phi_q_near(v)) for v in xs[2]]]))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sumo_pf.pf.weights import Weights
+from sumo_pf.estimation.pf.weights import Weights
 
 
 def test_extreme_likelihoods_give_finite_ess() -> None:
@@ -30,7 +30,7 @@ def test_rows_without_data_keep_their_weights_exactly() -> None:
     """``add(ll, rows)``: a vehicle whose step carries no data keeps its weights bit for
     bit, its ESS and cached W, and adds 0 to the evidence, on both paths; the other rows
     are what a plain add gives."""
-    from sumo_pf.pf import kernels
+    from sumo_pf.estimation.pf import kernels
 
     rng = np.random.default_rng(0)
     first = rng.normal(size=(3, 50))

@@ -6,9 +6,9 @@ import pandas as pd
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.readers import detect, read
-from sumo_pf.readers.cfpairs import FT, IMPUTED_LENGTH, list_pair_files, read_pairs
-from sumo_pf.tracks import gaps
+from sumo_pf.data.readers import detect, read
+from sumo_pf.data.readers.cfpairs import FT, IMPUTED_LENGTH, list_pair_files, read_pairs
+from sumo_pf.data.tracks import gaps
 
 I80 = "cf_pairs/i80_teryzh/train"
 METRIC = "cf_pairs/mccarthy/ngsim_16pairs.csv"

@@ -7,7 +7,7 @@ from lxml import etree
 from matplotlib.path import Path as Polygon
 
 from sumo_pf.errors import InputError
-from sumo_pf.readers import detect, read
+from sumo_pf.data.readers import detect, read
 
 SCENES = [f"USA_US101-{k}_1_T-1.xml" for k in (1, 2, 3, 4, 5, 6, 8, 9, 10, 11, 12, 13, 14, 15, 22)]
 _cache: dict[str, object] = {}

@@ -6,11 +6,11 @@ import pandas as pd
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.readers import detect, read
-from sumo_pf.readers.highd import read as read_highd
-from sumo_pf.tracks import gaps
+from sumo_pf.data.readers import detect, read
+from sumo_pf.data.readers.highd import read as read_highd
+from sumo_pf.data.tracks import gaps
 
-from .highd_fixture import LC_VEHICLE, LOWER, UPPER, write_highd_recording
+from tests.readers.highd_fixture import LC_VEHICLE, LOWER, UPPER, write_highd_recording
 
 
 @pytest.fixture()

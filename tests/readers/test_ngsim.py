@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.readers import detect, read
-from sumo_pf.readers.ngsim import FT
-from sumo_pf.tracks import NO_LEADER, gaps
+from sumo_pf.data.readers import detect, read
+from sumo_pf.data.readers.ngsim import FT
+from sumo_pf.data.tracks import NO_LEADER, gaps
 
 CL_REAL = "ngsim/i80-0400-0415_camera6_coifman-li_part1.csv"
 RAW_REAL = "ngsim/i80-0400-0415_first60s_downsampled_18col.txt"

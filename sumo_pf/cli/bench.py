@@ -1,0 +1,79 @@
+"""``sumo-pf bench``: the paper's experiment on real data, one command."""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from sumo_pf.errors import InputError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from sumo_pf.evaluation.benchmark import MODELS
+
+    p.add_argument("--dataset", action="append", required=True, metavar="NAME=PATH",
+                   help="a dataset: a scene file or a folder of scene files (repeatable); "
+                        "a name starting with 'highd' reads a folder of highD recordings")
+    p.add_argument("--scenarios", type=int, default=15, help="scenarios per dataset (default 15)")
+    p.add_argument("--targets", type=int, default=20, help="target vehicles per scenario (default 20)")
+    p.add_argument("--history", type=float, default=3.0, help="estimation window before t0, s")
+    p.add_argument("--horizon", type=float, default=5.0, help="prediction horizon, s")
+    p.add_argument("--seed", type=int, default=0, help="declares every random choice")
+    p.add_argument("--workers", type=int, default=1, help="processes (libsumo is one simulation per process)")
+    p.add_argument("--dask", metavar="ADDRESS", help="run the work units on a Dask scheduler instead")
+    p.add_argument("--models", default=",".join(MODELS), help="comma-separated models")
+    p.add_argument("--others", default="replay,idm",
+                   help="conditions for the non-target vehicles: replay (from the data) and/or idm (all simulated)")
+    p.add_argument("--others-preset", default="estimated",
+                   help="the other vehicles' IDM in the all-simulated condition: estimated (each "
+                        "its own particle-filter estimate on the history window; default), "
+                        "default, nlfit, paper-code-default or fit")
+    p.add_argument("--cf-pairs", type=Path, metavar="DIR",
+                   help="also run the car-following calibration benchmark on these pairs")
+    p.add_argument("--cache", type=Path, help="where converted scenarios are kept (default OUT.cache)")
+    p.add_argument("--out", type=Path, default=Path("bench"), help="report folder (replaced atomically)")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    from sumo_pf.evaluation.benchmark import Dataset, bench
+    from sumo_pf.evaluation.report import summary_table, results_frame
+
+    datasets = [Dataset.parse(d) for d in args.dataset]
+    names = [d.name for d in datasets]
+    if len(set(names)) != len(names):
+        raise InputError(f"--dataset names must be unique, got {names}")
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    from sumo_pf.evaluation.controllers import MODELS as KNOWN
+
+    unknown = [m for m in models if m not in KNOWN]
+    if unknown:
+        raise InputError(f"--models: unknown {unknown}; known: {', '.join(KNOWN)}")
+    others = [o.strip() for o in args.others.split(",") if o.strip()]
+    if not others or any(o not in ("replay", "idm") for o in others):
+        raise InputError(f"--others must list replay and/or idm, not {args.others!r}")
+    if args.others_preset not in ("estimated", "default", "nlfit", "paper-code-default", "fit"):
+        raise InputError(f"--others-preset: unknown {args.others_preset!r}")
+    for flag in ("scenarios", "targets", "workers"):
+        if getattr(args, flag) < 1:
+            raise InputError(f"--{flag} must be at least 1")
+    if args.cf_pairs is not None and not args.cf_pairs.exists():
+        raise InputError("no such file or directory", file=args.cf_pairs)
+    command = "sumo-pf " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    t = time.perf_counter()
+    res = bench(datasets, args.out, n_scenarios=args.scenarios, n_targets=args.targets,
+                history=args.history, horizon=args.horizon, seed=args.seed,
+                workers=args.workers, dask=args.dask, models=models, others=others,
+                cf_pairs=args.cf_pairs, cache=args.cache, progress=not args.no_progress,
+                command=command, others_preset=args.others_preset)
+    table = summary_table(results_frame(res))
+    cols = ["dataset", "model", "rmse_position_5s_pooled", "rmse_position_5s_vs_cs",
+            "rmse_speed_5s_pooled", "rmse_speed_5s_vs_cs", "collisions", "offroad", "hard_brakes"]
+    cols = [c for c in cols if c in table]
+    print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.2f}"))
+    print("timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in res.timings.items())
+          + f"; wall {time.perf_counter() - t:.1f}")
+    print(f"report: {args.out / 'REPORT.md'}")
+    return 0

@@ -1,0 +1,51 @@
+"""``sumo-pf convert``: data files -> a scenario folder (network, routes, FCD, sumocfg)."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sumo_pf.errors import InputError
+
+
+def parse_time_range(text: str | None) -> tuple[float, float] | None:
+    """``T0:T1`` in seconds (either side may be empty)."""
+    if text is None:
+        return None
+    try:
+        a, b = text.split(":")
+        t0 = float(a) if a.strip() else float("-inf")
+        t1 = float(b) if b.strip() else float("inf")
+    except ValueError:
+        raise InputError(f"--time-range {text!r} is not T0:T1 (seconds)") from None
+    if t1 <= t0:
+        raise InputError(f"--time-range {text!r} is empty (T1 <= T0)")
+    return t0, t1
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("inputs", nargs="+", type=Path, metavar="INPUT",
+                   help="trajectory file(s) of one recording (several are concatenated)")
+    p.add_argument("--out", type=Path, help="scenario folder to write (default scenarios/<name>)")
+    p.add_argument("--format", default="auto", help="input format (default: detect from content)")
+    p.add_argument("--location", help="study area, e.g. us-101, i-80 (NGSIM CSV export)")
+    p.add_argument("--direction", help="driving direction to keep (highD: upper / lower, 1 / 2)")
+    p.add_argument("--smooth", choices=["none", "savgol", "ema"], help="smooth positions")
+    p.add_argument("--time-range", help="keep only T0:T1 (seconds)")
+    p.add_argument("--name", help="scenario name (default: the first input's stem)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out")
+
+
+def run(args: argparse.Namespace) -> int:
+    from sumo_pf.scenario.folder import convert, safe_name, summary
+
+    name = safe_name(args.name or args.inputs[0].stem)
+    out = args.out or Path("scenarios") / name
+    direction = args.direction
+    if direction is not None and direction.strip().isdigit():
+        direction = int(direction)  # highD's drivingDirection 1 / 2
+    smooth = None if args.smooth in (None, "none") else args.smooth
+    sc = convert(args.inputs, out, format=args.format, force=args.force, name=name,
+                 location=args.location, direction=direction, smooth=smooth,
+                 time_range=parse_time_range(args.time_range))
+    print(summary(sc))
+    return 0

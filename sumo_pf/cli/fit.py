@@ -1,0 +1,88 @@
+"""``sumo-pf fit``: least-squares IDM fits on car-following pairs (population + per driver).
+
+The population parameters go to a JSON file (``fit.load_population`` reads it; the
+committed ``sumo_pf/data/population_i80.json`` is this command's output on the I-80 train
+pairs). ``--per-driver`` also fits each pair alone and writes the drivers-table columns
+that ``sumo-pf export-vtypes`` reads (the particle filter's ``estimate`` writes the same).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+import pandas as pd
+
+from sumo_pf.models import follower as carfollowing
+from sumo_pf.estimation import calibration as fit
+from sumo_pf.atomic import atomic_file, write_text
+from sumo_pf.models.idm import PARAM_NAMES
+
+Z90 = 1.6448536269514722  # two-sided 90 %: q05/q95 of the Gaussian approximation
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--pairs", nargs="+", required=True, metavar="DIR_OR_FILE",
+                        help="pair files, or a folder (its manifest.csv if present)")
+    parser.add_argument("--out", required=True, help="population JSON to write")
+    parser.add_argument("--per-driver", metavar="CSV", help="also fit each driver; write this table")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the multi-start grid (default 0)")
+    parser.add_argument("--split", choices=("first-half", "all"), default="first-half",
+                        help="fit on each pair's first half (default; the second half is for "
+                             "validation) or on all of it")
+    parser.add_argument("--starts", type=int, default=3, help="least-squares starts (default 3)")
+
+
+def _window(pair: carfollowing.Pair, split: str) -> carfollowing.Pair:
+    return carfollowing.split_halves(pair)[0] if split == "first-half" else pair
+
+
+def driver_rows(pairs: list[carfollowing.Pair], results: list[fit.FitResult]) -> pd.DataFrame:
+    """The drivers-table convention: vehicle_id, n_obs, ess, log_evidence, estimable, then
+    P_mean/P_std/P_q05/P_q95 per parameter (std from the Jacobian at the optimum, quantiles
+    its Gaussian approximation clipped to the search box)."""
+    rows = []
+    for i, (pair, r) in enumerate(zip(pairs, results)):
+        sigma2 = max(r.rmse, 1e-12) ** 2
+        row = {"vehicle_id": i, "pair": pair.name, "n_obs": r.n, "ess": float(r.n),
+               "log_evidence": -0.5 * r.n * (np.log(2 * np.pi * sigma2) + 1.0),
+               "estimable": bool(r.success and np.isfinite(r.rmse)),
+               "rmse": r.rmse, "rel_rmse": r.rmspe}
+        for k in PARAM_NAMES:
+            m = float(getattr(r.params, k))
+            sd = float((r.std or {}).get(k, np.nan))
+            lo, hi = fit.BOUNDS[k]
+            row[f"{k}_mean"] = m
+            row[f"{k}_std"] = sd
+            row[f"{k}_q05"] = float(np.clip(m - Z90 * sd, lo, hi)) if np.isfinite(sd) else m
+            row[f"{k}_q95"] = float(np.clip(m + Z90 * sd, lo, hi)) if np.isfinite(sd) else m
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    missing: list = []
+    pairs = carfollowing.load_pairs(args.pairs, missing)
+    if missing:
+        print(f"sumo-pf fit: skipped {len(missing)} manifest entr{'y' if len(missing) == 1 else 'ies'} "
+              f"whose file is absent (e.g. {missing[0].name})", file=sys.stderr)
+    windows = [_window(p, args.split) for p in pairs]
+    pop = fit.fit_population(windows, seed=args.seed, n_starts=args.starts)
+    source = (f"sumo-pf fit --pairs {' '.join(args.pairs)} --split {args.split} "
+              f"--seed {args.seed} --starts {args.starts}; data: U.S. DOT FHWA NGSIM via the "
+              "pair files (see shared/data/SOURCES.md)")
+    doc = fit.population_dict(pop, source=source,
+                              method="bounded TRF least squares on spacing, recorded leader "
+                                     "replayed, ballistic IDM (SUMO semantics), multi-start")
+    per = None
+    if args.per_driver:
+        results = [fit.fit_driver(w, seed=args.seed, n_starts=args.starts) for w in windows]
+        per = driver_rows(pairs, results)
+    write_text(args.out, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    if per is not None:
+        with atomic_file(args.per_driver) as tmp:
+            per.to_csv(tmp, index=False, float_format="%.17g")
+    print(f"population of {pop.n_drivers} drivers: spacing RMSE {pop.rmse:.3f} m "
+          f"({100 * pop.rmspe:.1f} % of the mean gap) -> {args.out}")
+    return 0

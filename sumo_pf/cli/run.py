@@ -1,0 +1,133 @@
+"""``sumo-pf run``: closed-loop prediction of target vehicles with a driver model."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from sumo_pf.errors import InputError
+
+
+def _targets(text: str) -> int | str:
+    if text == "all":
+        return "all"
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive number or 'all', not {text!r}")
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive number or 'all', not {text!r}")
+    return n
+
+
+def _ids(text: str) -> list[int]:
+    try:
+        return [int(t) for t in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"vehicle ids must be integers: {text!r}")
+
+
+#: the real NGSIM sample shipped in the repository (tests/fixtures/ngsim, converted).
+BUNDLED_SAMPLE = Path(__file__).resolve().parents[2] / "scenarios" / "i80-sample"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from sumo_pf.evaluation.controllers import MODELS
+
+    p.add_argument("--scenario", type=Path, default=None,
+                   help="scenario folder (sumo-pf convert); default: the bundled real sample "
+                        "scenarios/i80-sample")
+    p.add_argument("--model", default="idm-pf",
+                   help=f"driver model: {', '.join(MODELS)}, or package.module:Class")
+    p.add_argument("--targets", type=_targets, default=20,
+                   help="number of target vehicles drawn with the seed, or 'all' (default 20)")
+    p.add_argument("--target-ids", type=_ids, default=None,
+                   help="explicit target vehicle ids (comma separated) instead of --targets")
+    p.add_argument("--history", type=float, default=3.0, help="estimation window before t0 (s)")
+    p.add_argument("--horizon", type=float, default=5.0, help="prediction horizon after t0 (s)")
+    p.add_argument("--t0", type=float, default=None,
+                   help="prediction start in s from the scenario's first frame (default: drawn "
+                        "with the seed among feasible frames)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--others", choices=("replay", "idm"), default="replay",
+                   help="non-target vehicles: follow the recording, or SUMO's own IDM")
+    p.add_argument("--others-preset", default="default",
+                   help="IDM parameters of the others with --others idm: a preset (default, "
+                        "nlfit, paper-code-default), fit (the population fit), or estimated "
+                        "(each vehicle's own particle-filter estimate on the history window; "
+                        "the population fit where it cannot be estimated)")
+    p.add_argument("--sample", action="store_true",
+                   help="idm-pf: draw one particle per driver and the noise term every step")
+    p.add_argument("--particles", type=int, default=500, help="particles per driver (idm-pf)")
+    p.add_argument("--population", type=Path, default=None,
+                   help="population fit for idm-fit (default: the committed I-80 fit)")
+    p.add_argument("--hard-brake", type=float, default=-3.0,
+                   help="hard-braking threshold (m/s^2, default -3)")
+    p.add_argument("--offroad-tol", type=float, default=0.5,
+                   help="how far (m) a footprint may overhang the outer lane border before it "
+                        "counts as off-road (default 0.5: lane borders from data are good to "
+                        "a few decimetres)")
+    p.add_argument("--no-fcd", action="store_true", help="do not write SUMO's FCD output")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--force", action="store_true", help="replace an existing --out")
+
+
+def summary(m: dict) -> str:
+    """A one-screen summary of a run's metrics."""
+    n = len(m["rmse_position_m"])
+    marks = sorted({k for k in (9, 19, 29, 39, n - 1) if k < n})
+    lines = [f"sumo-pf run: model {m['model']} on {m['scenario']} (seed {m['seed']}, others "
+             f"{m['others']})",
+             f"  t0 = {m['t0']:.2f} s (frame {m['t0_frame']}), history {m['history']:g} s, horizon "
+             f"{m['horizon']:g} s, {len(m['targets'])} target(s) of {m['eligible_targets']} eligible",
+             "  t (s)   RMSE pos (m)  RMSE speed (m/s)  mean err pos (paper, m)"]
+    for k in marks:
+        lines.append(f"  {m['time_s'][k]:5.1f}   {m['rmse_position_m'][k]:12.3f}  "
+                     f"{m['rmse_speed_mps'][k]:16.3f}  {m['mean_error_position_m'][k]:23.3f}")
+    lines.append(f"  collisions {m['collisions']} event(s) ({m['collisions_target']} with a target), "
+                 f"{m['collision_vehicle_steps']} vehicle-steps; off-road {m['offroad']} "
+                 f"vehicle-steps; hard braking {m['hard_brakes']} (recording: "
+                 f"{m['recorded']['hard_brakes']}); SUMO emergency braking {m['emergency_braking']}")
+    ot = m.get("others_types")
+    if ot:
+        lines.append(f"  others: {ot['estimated']} with their own estimated IDM type, "
+                     f"{ot['population_present_at_t0']} present at t0 and "
+                     f"{ot['population_entering_after_t0']} entering later with the population fit")
+    nb = m.get("model_info", {}).get("not_estimable")
+    if nb:
+        lines.append(f"  not estimable (fell back to {m['model_info'].get('fallback')}): {nb}")
+    lines.append(f"  runtime {m['runtime_s']['total']:.2f} s ({m['runtime_s']['per_step_ms']:.2f} ms "
+                 "per step)")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sumo_pf.scenario.folder import Scenario
+    from sumo_pf.evaluation.closed_loop import run as simulate
+
+    if args.out.exists() and not args.force:  # fail before the slow part
+        raise InputError(f"{args.out} exists; pass --force to replace it")
+    if args.particles < 1:
+        raise InputError("--particles must be positive")
+    if args.scenario is None:
+        args.scenario = BUNDLED_SAMPLE
+        if not BUNDLED_SAMPLE.exists():
+            raise InputError("no --scenario given and the bundled sample scenarios/i80-sample "
+                             "is not there (it ships with a source checkout)")
+    scenario = Scenario.load(args.scenario)
+    options = {"n_particles": args.particles}
+    if args.population is not None:
+        options["population"] = args.population
+    result = simulate(scenario, args.model, t0=args.t0, horizon=args.horizon, history=args.history,
+                      targets=args.targets, seed=args.seed, others=args.others,
+                      others_preset=args.others_preset, out=args.out, sample=args.sample,
+                      progress=True, target_ids=args.target_ids, force=args.force,
+                      hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
+                      fcd_output=not args.no_fcd,
+                      model_options=options)
+    if args.targets == "all":
+        print(f"sumo-pf run: warning: --targets all took the {len(result.selection.targets)} "
+              "eligible vehicle(s)", file=sys.stderr)
+    print(summary(result.metrics))
+    print(f"  outputs in {args.out}")
+    return 0

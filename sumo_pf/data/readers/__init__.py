@@ -1,0 +1,83 @@
+"""Readers: one adapter per file format, all returning one :class:`~sumo_pf.tracks.Tracks`.
+
+Each reader module exposes ``sniff(path: Path, head: str, fmt: str) -> bool`` (does the file's
+CONTENT look like this format; ``head`` is the first ~64 KiB decoded leniently) and
+``read(path: Path, fmt: str, **options) -> Tracks``. ``read`` below picks the format (``auto`` =
+first reader whose ``sniff`` says yes, in ``FORMATS`` order) and turns any failure to
+parse into an :class:`~sumo_pf.errors.InputError` that names the file.
+"""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Any
+
+from sumo_pf.errors import InputError
+from sumo_pf.data.tracks import Tracks
+
+#: format name -> module in sumo_pf.readers. Order matters for ``auto`` (most specific first).
+FORMATS: dict[str, str] = {
+    "highd": "highd",              # NN_tracks.csv (+ tracksMeta, recordingMeta beside it)
+    "commonroad": "commonroad",    # CommonRoad XML scenario
+    "ngsim-csv": "ngsim",          # data.transportation.gov export, 25 columns, header
+    "ngsim-coifman-li": "ngsim",   # Coifman & Li I-80 re-extraction, 8 columns, header
+    "ngsim": "ngsim",              # raw trajectories-*.txt, 18 columns, no header
+    "cf-pairs": "cfpairs",         # one follower/leader pair per file (I-80 reconstructed)
+    "cf-pairs-metric": "cfpairs",  # many pairs in one metric file (trajectory_number column)
+    "openacc": "cfpairs",          # JRC OpenACC platoon file
+}
+
+HEAD_BYTES = 65536
+
+
+def _module(fmt: str):
+    return importlib.import_module(f"sumo_pf.data.readers.{FORMATS[fmt]}")
+
+
+def head_text(path: Path, n: int = HEAD_BYTES) -> str:
+    with open(path, "rb") as fh:
+        raw = fh.read(n)
+    return raw.decode("utf-8-sig", errors="replace")
+
+
+def detect(path: str | Path) -> str:
+    """The format of ``path`` judged from its content (and, for highD, its siblings)."""
+    path = Path(path)
+    _check_file(path)
+    head = head_text(path)
+    for fmt in FORMATS:
+        try:
+            mod = _module(fmt)
+        except ModuleNotFoundError:
+            continue
+        if mod.sniff(path, head, fmt):
+            return fmt
+    raise InputError("unknown format (not NGSIM, highD, CommonRoad, car-following pairs or "
+                     "OpenACC); pass --format to say which it is", file=path)
+
+
+def _check_file(path: Path) -> None:
+    if not path.exists():
+        raise InputError("no such file", file=path)
+    if path.is_dir():
+        raise InputError("is a directory, not a trajectory file", file=path)
+    if path.stat().st_size == 0:
+        raise InputError("file is empty", file=path)
+
+
+def read(path: str | Path, format: str = "auto", **options: Any) -> Tracks:
+    """Read one trajectory file into a Tracks table.
+
+    ``options`` are passed to the reader: e.g. ``location`` (NGSIM CSV export),
+    ``smooth`` (``None``, ``"savgol"``, ``"ema"``), ``time_range`` ((t0, t1) in s),
+    ``direction`` (highD: 1 or 2), ``recording`` (highD folder: which NN).
+    """
+    path = Path(path)
+    if path.is_dir() and format in ("auto", "highd") and any(path.glob("*_tracks.csv")):
+        # a highD folder: the reader picks the recording (option ``recording=``)
+        return _module("highd").read(path, fmt="highd", **options)
+    _check_file(path)
+    fmt = detect(path) if format == "auto" else format
+    if fmt not in FORMATS:
+        raise InputError(f"unknown format {fmt!r}; known: auto, {', '.join(FORMATS)}")
+    return _module(fmt).read(path, fmt=fmt, **options)

@@ -1,0 +1,271 @@
+"""Tracks window -> one row of IDM parameter estimates per driver (the drivers table).
+
+Modes: ``paper`` (the seed paper's filter: theta = v_des, sigma) and ``default``
+(Rao-Blackwellised stochastic IDM with measurement noise, Liu-West moves by default or the
+MH resample-move with ``move="mh"``; see
+:mod:`sumo_pf.pf.model` and :mod:`sumo_pf.pf.filter`).
+
+Identification, per driver and parameter P (column ``P_identified``):
+  * P is identified when its posterior std is at most ``IDENT_RATIO`` (0.5) of its prior std;
+  * ``v_des`` additionally needs at least ``MIN_FREE_STEPS`` (20) valid steps of free
+    driving: no leader, or a bumper gap above ``20 m + 5 s x speed`` (there the IDM's
+    interaction term is below ~10 %): a driver who only ever follows says nothing about
+    the speed they would choose alone, whatever the posterior looks like.
+``estimable`` is True when the driver had at least one valid step, a finite evidence, and
+at least one CORE parameter (``v_des``, ``tau``, those estimated) is identified; ``reason``
+says why not otherwise. A driver with fewer than 2 frames or no valid step gets a row with
+empty (NaN) estimates and ``estimable = False``: never a NaN presented as a result.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import pandas as pd
+
+from sumo_pf.models import idm
+from sumo_pf.atomic import atomic_file
+from sumo_pf.errors import InputError
+from sumo_pf.data.tracks import Tracks
+from sumo_pf.estimation.pf import filter as pf_filter
+from sumo_pf.estimation.pf import model as pf_model
+from sumo_pf.estimation.pf.observations import Observations, from_tracks
+
+MODES = ("default", "paper")
+IDENT_RATIO = 0.5
+MIN_FREE_STEPS = 20
+CORE_PARAMS = ("v_des", "tau")
+FLOAT_FORMAT = "%.6f"
+
+
+@dataclass
+class DriverEstimates:
+    """The drivers table plus the final particles behind it (see the module doc)."""
+
+    drivers: pd.DataFrame
+    param_names: tuple[str, ...]
+    fixed: dict[str, float]
+    theta: np.ndarray  # (V, N, P) final particles
+    weights: np.ndarray  # (V, N) normalised
+    vehicle_ids: np.ndarray
+    has_posterior: np.ndarray  # (V,) at least one valid step
+    particles: pd.DataFrame | None = None
+    history: pd.DataFrame | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def _row(self, vehicle_id: int) -> int:
+        i = int(np.searchsorted(self.vehicle_ids, vehicle_id))
+        if i >= len(self.vehicle_ids) or self.vehicle_ids[i] != vehicle_id:
+            raise InputError(f"vehicle {vehicle_id} was not estimated")
+        if not self.has_posterior[i]:
+            raise InputError(f"vehicle {vehicle_id} has no posterior (not estimable: "
+                             f"{self.drivers['reason'].iloc[i]})")
+        return i
+
+    def _params(self, values: dict[str, float]) -> idm.IDMParams:
+        full = {**{k: v for k, v in self.fixed.items()}, **values}
+        return idm.IDMParams.from_mapping(full)
+
+    def params_for(self, vehicle_id: int) -> idm.IDMParams:
+        """Posterior mean of the estimated parameters; fixed ones at their values."""
+        i = self._row(vehicle_id)
+        row = self.drivers.iloc[i]
+        return self._params({p: float(row[f"{p}_mean"]) for p in self.param_names})
+
+    def sigma_for(self, vehicle_id: int) -> float:
+        """The driver's acceleration noise std: posterior mean, or the fixed value."""
+        i = self._row(vehicle_id)
+        if "sigma" in self.param_names:
+            return float(self.drivers["sigma_mean"].iloc[i])
+        return float(self.fixed["sigma"])
+
+    def sample_params(self, rng: np.random.Generator) -> dict[int, idm.IDMParams]:
+        """One particle per driver with a posterior, drawn by weight (``--sample`` runs)."""
+        out: dict[int, idm.IDMParams] = {}
+        for i in np.flatnonzero(self.has_posterior):  # one draw per driver, not per particle
+            j = int(rng.choice(self.weights.shape[1], p=self.weights[i]))
+            out[int(self.vehicle_ids[i])] = self._params(
+                {p: float(self.theta[i, j, k]) for k, p in enumerate(self.param_names)})
+        return out
+
+    def write_csv(self, path: str | Path) -> None:
+        """drivers.csv, atomically, with fixed float formatting (same seed, same bytes)."""
+        with atomic_file(path) as tmp:
+            self.drivers.to_csv(tmp, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+
+
+def make_model(mode: str, params: Sequence[str] | None = None, **options: Any) -> pf_model.Model:
+    """The model of ``mode``; ``params`` (default mode only) picks what is estimated."""
+    if mode == "paper":
+        if params is not None and set(params) != {"v_des", "sigma"}:
+            raise InputError("paper mode estimates exactly v_des and sigma; drop --params")
+        try:
+            return pf_model.PaperModel(**options)
+        except (ValueError, TypeError) as exc:  # e.g. an option only the default mode has
+            raise InputError(f"paper mode: {exc}") from None
+    if mode == "default":
+        try:
+            return pf_model.KalmanIDMModel(params=tuple(params or pf_model.ALL_PARAMS), **options)
+        except (ValueError, TypeError) as exc:  # bad value or unknown option name
+            raise InputError(str(exc)) from None
+    raise InputError(f"unknown mode {mode!r}; known: {', '.join(MODES)}")
+
+
+def window_frames(tracks: Tracks, window: tuple[float, float], unit: str = "s") -> tuple[int, int]:
+    """Frames of ``window``: seconds relative to the first frame of the data (``unit="s"``)
+    or absolute frame numbers (``unit="frame"``), both ends inclusive."""
+    if len(tracks.df) == 0:
+        raise InputError("the scenario holds no trajectories")
+    f0, f1 = tracks.frames
+    a, b = window
+    if not (np.isfinite(a) and np.isfinite(b)) or b <= a:
+        raise InputError(f"window {a}:{b} is empty or reversed")
+    if unit == "s":
+        if a < 0:
+            raise InputError(f"window start {a} s is before the start of the data")
+        fa, fb = f0 + int(round(a / tracks.dt)), f0 + int(round(b / tracks.dt))
+    elif unit == "frame":
+        fa, fb = int(a), int(b)
+    else:
+        raise ValueError(f"unit must be 's' or 'frame', not {unit!r}")
+    if fa > f1 or fb < f0:
+        span = f"0..{(f1 - f0) * tracks.dt:g} s" if unit == "s" else f"frames {f0}..{f1}"
+        raise InputError(f"window {a}:{b} lies outside the data ({span})")
+    return max(fa, f0), min(fb, f1)
+
+
+def estimate(tracks: Tracks, window: tuple[float, float] | None = None, vehicles: Sequence[int] | None = None,
+             mode: str = "default", params: Sequence[str] | None = None, n_particles: int = 500,
+             seed: int = 0, keep_particles: bool = False, keep_history: bool = False,
+             window_unit: str = "s", **options: Any) -> DriverEstimates:
+    """Estimate every driver of ``vehicles`` (default: all seen) over ``window``.
+
+    ``window`` is (start, end) in seconds relative to the first frame of ``tracks``
+    (``window_unit="frame"``: absolute frames), inclusive; None = all the data.
+    ``options`` go to :func:`estimate_observations` (``move``, ``n_moves``) and the model
+    (e.g. ``meas_std=0.2``, ``v_des_prior=(-2.0, 8.0)``, ``bounds={...}``,
+    ``free_road="linear"``).
+    """
+    if window is None:
+        fa, fb = tracks.frames
+    else:
+        fa, fb = window_frames(tracks, window, window_unit)
+    obs = from_tracks(tracks, fa, fb, vehicles)
+    return estimate_observations(obs, mode=mode, params=params, n_particles=n_particles, seed=seed,
+                                 keep_particles=keep_particles, keep_history=keep_history, **options)
+
+
+def estimate_observations(obs: Observations, mode: str = "default", params: Sequence[str] | None = None,
+                          n_particles: int = 500, seed: int = 0, keep_particles: bool = False,
+                          keep_history: bool = False, move: str = "model",
+                          n_moves: int | None = None, final_moves: int | None = None,
+                          **options: Any) -> DriverEstimates:
+    """:func:`estimate` on prepared observations (e.g. car-following pairs via
+    :func:`sumo_pf.pf.observations.from_arrays`). Default mode: ``move="model"`` is the
+    Liu-West shrinkage (cheap, online), ``move="mh"`` the Metropolis resample-move with
+    ``n_moves`` (default :data:`DEFAULT_MOVES`) moves per resampling (~10x slower, better
+    calibrated intervals)."""
+    if move not in ("model", "mh"):
+        raise InputError(f"move must be 'model' or 'mh', not {move!r}")
+    if n_particles < 2:
+        raise InputError(f"--particles must be at least 2, got {n_particles}")
+    mdl = make_model(mode, params, **options)
+    rng = np.random.default_rng(seed)
+    if mode == "paper":
+        res = pf_filter.run(mdl, obs, n_particles, rng, scheme="multinomial",
+                            resample_every_step=True, keep_history=keep_history, move="model")
+    else:
+        res = pf_filter.run(mdl, obs, n_particles, rng, scheme="systematic", ess_threshold=0.5,
+                            keep_history=keep_history, move=move,
+                            n_moves=DEFAULT_MOVES if n_moves is None else n_moves,
+                            final_moves=DEFAULT_FINAL_MOVES if final_moves is None else final_moves)
+    return _summarise(mdl, obs, res, mode, keep_particles, keep_history)
+
+
+#: MH moves after each resampling with ``move="mh"`` (see filter.mh_move)
+DEFAULT_MOVES = 3
+#: MH moves over the whole window after the last step (see filter.run)
+DEFAULT_FINAL_MOVES = 3
+
+
+def weighted_quantiles(theta: np.ndarray, W: np.ndarray, qs: Sequence[float]) -> np.ndarray:
+    """(len(qs), V, P) weighted quantiles of particles (V, N, P): the smallest particle
+    value whose cumulative weight reaches q."""
+    order = np.argsort(theta, axis=1, kind="stable")
+    ts = np.take_along_axis(theta, order, axis=1)
+    cw = np.cumsum(np.take_along_axis(np.broadcast_to(W[:, :, None], theta.shape), order, axis=1), axis=1)
+    out = []
+    for q in qs:
+        k = np.minimum((cw < q - 1e-12).sum(axis=1), theta.shape[1] - 1)  # (V, P)
+        out.append(np.take_along_axis(ts, k[:, None, :], axis=1)[:, 0, :])
+    return np.stack(out)
+
+
+def free_steps(obs: Observations) -> np.ndarray:
+    """(V,) valid steps with free driving (see the module doc)."""
+    with np.errstate(invalid="ignore"):
+        free = obs.gap[:, :-1] > 20.0 + 5.0 * obs.v[:, :-1]
+    return (free & obs.step_valid).sum(axis=1)
+
+
+def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResult, mode: str,
+               keep_particles: bool, keep_history: bool) -> DriverEstimates:
+    names = tuple(mdl.param_names)
+    theta, W = res.state.theta, res.weights.W
+    V = obs.n_vehicles
+    n_obs = obs.n_obs
+    has = (res.n_steps > 0) & np.isfinite(res.log_evidence) & np.all(np.isfinite(theta), axis=(1, 2))
+    if mode == "paper":  # the paper's point estimate: the plain mean of the final particles
+        mean = theta.mean(axis=1)
+        std = theta.std(axis=1)
+    else:
+        mean, var = pf_filter.weighted_moments(theta, W)
+        std = np.sqrt(var)
+    q05, q95 = weighted_quantiles(theta, W, (0.05, 0.95))
+    ratio = std / mdl.prior_std(obs)[None, :]
+    ident = (ratio <= IDENT_RATIO) & has[:, None]
+    if "v_des" in names:
+        ident[:, names.index("v_des")] &= free_steps(obs) >= MIN_FREE_STEPS
+    core = [names.index(p) for p in CORE_PARAMS if p in names]
+    core_ok = ident[:, core].any(axis=1) if core else ident.any(axis=1)
+    estimable = has & core_ok
+    reason = np.where(n_obs < 2, "fewer than 2 frames",
+             np.where(res.n_steps == 0, "no valid step",
+             np.where(~has, "degenerate likelihood",
+             np.where(~core_ok, "no core parameter identified", ""))))
+    cols: dict[str, Any] = {
+        "vehicle_id": obs.vehicle_ids, "n_obs": n_obs, "n_steps": res.n_steps,
+        "ess": res.weights.ess, "log_evidence": res.log_evidence, "estimable": estimable,
+        "reason": reason}
+    for k, p in enumerate(names):
+        for suffix, arr in (("mean", mean), ("std", std), ("q05", q05), ("q95", q95)):
+            cols[f"{p}_{suffix}"] = np.where(has, arr[:, k], np.nan)
+        cols[f"{p}_identified"] = ident[:, k]
+    for c in ("ess", "log_evidence"):
+        cols[c] = np.where(has, cols[c], np.nan)
+    drivers = pd.DataFrame(cols)
+    particles = None
+    if keep_particles:
+        N = theta.shape[1]
+        pdict: dict[str, Any] = {"vehicle_id": np.repeat(obs.vehicle_ids[has], N),
+                                 "particle": np.tile(np.arange(N), int(has.sum()))}
+        for k, p in enumerate(names):
+            pdict[p] = theta[has, :, k].ravel()
+        pdict["weight"] = W[has].ravel()
+        particles = pd.DataFrame(pdict)
+    history = None
+    if keep_history and res.hist_mean is not None and res.hist_mean.shape[0]:
+        Tm = res.hist_mean.shape[0]
+        rms = np.sqrt(res.hist_var + (res.hist_mean - mean[None, :, :]) ** 2)  # (T-1, V, P)
+        hdict: dict[str, Any] = {"step": np.repeat(np.arange(1, Tm + 1), V),
+                                 "frame": np.repeat(obs.frames[1:], V),
+                                 "vehicle_id": np.tile(obs.vehicle_ids, Tm)}
+        for k, p in enumerate(names):
+            hdict[f"{p}_rms"] = rms[:, :, k].ravel()
+        history = pd.DataFrame(hdict)
+        history = history[np.tile(has, Tm)].reset_index(drop=True)
+    return DriverEstimates(drivers=drivers, param_names=names, fixed=mdl.fixed(), theta=theta,
+                           weights=W, vehicle_ids=obs.vehicle_ids, has_posterior=has,
+                           particles=particles, history=history, meta={"mode": mode})

@@ -1,0 +1,695 @@
+"""Stochastic IDM as a state-space model for the particle filter (the model, not the algorithm).
+
+A model tells :func:`sumo_pf.pf.filter.run` three things and nothing else: the initial law
+of the particles (:meth:`initial`), how one step of data re-weights them
+(:meth:`loglik`, which also advances any latent state carried by a particle) and how
+resampled particles are moved to keep diversity (:meth:`rejuvenate`). The driver's
+acceleration is ``a = a_IDM(theta; v, gap, v_lead) + sigma * eps`` with ``eps ~ N(0, 1)`` and
+the ballistic kinematics of :func:`sumo_pf.idm.step`.
+
+* :class:`PaperModel` is the seed paper's filter: theta = (v_des, sigma), every particle
+  is propagated one step from the OBSERVED scene with a SAMPLED acceleration, and weighted
+  by N(x_obs(t+1); x_particle(t+1), sigma dt^2) (evaluated in log space).
+* :class:`KalmanIDMModel` (mode ``default``) treats the observed positions as noisy
+  (std ``r`` per vehicle) measurements of a latent (x, v). Given theta, the latent state is
+  tracked by an extended Kalman filter, so the acceleration noise is MARGINALISED, not
+  sampled (Rao-Blackwellisation): the weight of a particle is the EKF predictive density of
+  the next observed position, Gaussian with variance
+  ``P_xx(pred) + r^2`` where ``P_xx(pred)`` contains ``(sigma dt^2/2)^2`` plus the propagated
+  state uncertainty. SUMO clips the NOISY acceleration (a_max, the v_des cap, emergency
+  braking, no reversing: :func:`sumo_pf.idm.clamp_accel`), so the prediction uses the mean
+  and variance of that clipped Gaussian (:func:`clipped_normal_moments`), not (a_IDM,
+  sigma^2). Parameters live in a logit-bounded space, so Liu-West kernel shrinkage
+  keeps them inside their physical bounds.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from scipy.special import erfc
+
+from sumo_pf.models import idm
+from sumo_pf.estimation.pf import kernels
+from sumo_pf.estimation.pf.observations import Observations
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+#: every parameter the default mode can estimate, with its prior bounds (uniform prior on
+#: [lo, hi]) and the value used when it is NOT estimated. Bounds are physical: a desired
+#: speed of 5-45 m/s, a time headway of 0.3-3 s, etc.
+PARAM_BOUNDS: dict[str, tuple[float, float]] = {
+    "v_des": (5.0, 45.0),
+    "tau": (0.3, 3.0),
+    "d_min": (0.5, 6.0),
+    "a_max": (0.3, 4.0),
+    "b_pref": (0.5, 5.0),
+    "sigma": (0.05, 3.0),
+}
+FIXED_DEFAULTS: dict[str, float] = {**{k: float(v) for k, v in idm.PRESETS["default"].to_dict().items()
+                                       if k != "delta"}, "sigma": 0.5}
+ALL_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "a_max", "b_pref", "sigma")
+
+#: the seed paper's fixed IDM constants (its code; see shared notes paper-vs-code.md)
+PAPER_FIXED: dict[str, float] = {"tau": 0.2, "d_min": 0.5, "a_max": 3.0, "b_pref": 2.0}
+
+
+@dataclass
+class State:
+    """Particles: ``theta`` (V, N, P) plus model-private per-particle arrays (V, N)."""
+
+    theta: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    #: per-vehicle constants (V, 1) of this run (e.g. measurement variance): not resampled
+    const: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def take(self, rows: np.ndarray, idx: np.ndarray) -> None:
+        """Replace the particles of vehicles ``rows`` by their particles ``idx`` (R, N)."""
+        if kernels.ENABLED:
+            r = np.ascontiguousarray(rows, dtype=np.int64)
+            i = np.ascontiguousarray(idx, dtype=np.int64)
+            kernels.take_rows(self.theta, r, i)
+            for arr in self.extra.values():
+                kernels.take_rows(arr[:, :, None], r, i)
+            return
+        self.theta[rows] = np.take_along_axis(self.theta[rows], idx[:, :, None], axis=1)
+        for k, arr in self.extra.items():
+            arr[rows] = np.take_along_axis(arr[rows], idx, axis=1)
+
+
+class Model(Protocol):
+    """What the filter needs from a model (see the module doc)."""
+
+    param_names: tuple[str, ...]
+
+    def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State: ...
+
+    def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray: ...
+
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
+                   rng: np.random.Generator,
+                   ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None: ...
+
+    def prior_std(self, obs: Observations) -> np.ndarray: ...
+
+    def fixed(self) -> dict[str, float]: ...
+
+
+# --------------------------------------------------------------------------- IDM kernel
+def idm_accel_grad(v: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, free: np.ndarray,
+                   v_des: Any, tau: Any, d_min: Any, a_max: Any, b_pref: Any,
+                   grad: bool = False) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """IDM acceleration with delta = 4, identical to :func:`sumo_pf.idm.idm_accel` (tested
+    to round-off) but written for the filter's hot loop: in-place ops, x*x instead of
+    np.power. ``free`` (broadcasts against ``v``) marks rows with no leader, which use
+    SUMO's free-road convention (gap 1e6, leader speed v_des, no d_min). With ``grad``
+    also returns da/dv and da/dgap (for the EKF)."""
+    v_des = np.maximum(idm.NUMERICAL_EPS, v_des)
+    inv_2sab = 0.5 / np.sqrt(np.multiply(a_max, b_pref))
+    v_pred = np.where(free, v_des, v_lead)
+    dv = v - v_pred
+    dyn = dv * inv_2sab
+    dyn += tau
+    dyn *= v  # v*tau + v*dv/(2 sqrt(ab))
+    pos = dyn > 0.0
+    np.maximum(dyn, 0.0, out=dyn)
+    s_star = dyn + np.where(free, 0.0, d_min)
+    g = np.where(free, idm.FREE_ROAD_GAP, gap)
+    np.maximum(g, idm.NUMERICAL_EPS, out=g)
+    ratio = s_star / g
+    rv = v / v_des
+    rv2 = rv * rv
+    acc = rv2 * rv2
+    acc += ratio * ratio
+    np.subtract(1.0, acc, out=acc)
+    acc *= a_max
+    if not grad:
+        return acc, None, None
+    # d/dv: -4 v^3 / v0^4 - 2 (s*/g) (ds*/dv) / g, ds*/dv = tau + (2v - v_pred)/(2 sqrt(ab))
+    ds = (v + dv) * inv_2sab
+    ds += tau
+    ds *= pos
+    two_r_over_g = 2.0 * ratio / g
+    dadv = rv2 * rv * (-4.0) / v_des
+    dadv -= two_r_over_g * ds
+    dadv *= a_max
+    dadg = two_r_over_g * ratio  # 2 s*^2 / g^3
+    dadg *= a_max
+    dadg *= ~np.broadcast_to(free, dadg.shape)
+    return acc, dadv, dadg
+
+
+#: IDM's minNextSpeed deceleration floor above v_des (idm.clamp_accel: max(b_pref, 1.5))
+CAP_DECEL_FLOOR = min(idm.EMERGENCY_DECEL, 1.5)
+_SQRT1_2 = float(np.sqrt(0.5))
+_INV_SQRT_2PI = float(1.0 / np.sqrt(2.0 * np.pi))
+
+
+def sumo_accel_limits(v: np.ndarray, dt: float, v_des: Any, a_max: Any,
+                      b_pref: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, dlo/dv, dhi/dv): the interval SUMO clips a noisy planned acceleration into
+    at speed ``v`` (:func:`sumo_pf.idm.clamp_accel` written as ``clip(a, lo, hi)``):
+    ``lo = max(-emergency, -v/dt)``, ``hi = min(a_max, max((v_des - v)/dt, -max(b_pref,
+    1.5)))`` (the speed cap at v_des, braking at most b' above it). Always lo <= hi. Exact
+    but for one corner where SUMO's map is not monotone (a driver > 9 dt m/s above v_des
+    whose planned speed stays above v_des may brake beyond the emergency deceleration)."""
+    inv_dt = 1.0 / dt
+    back = -v * inv_dt
+    lo = np.maximum(-idm.EMERGENCY_DECEL, back)
+    dlo = np.where(back > -idm.EMERGENCY_DECEL, -inv_dt, 0.0)
+    cap = (np.maximum(idm.NUMERICAL_EPS, v_des) - v) * inv_dt
+    b_min = -np.maximum(b_pref, CAP_DECEL_FLOOR)
+    hi = np.minimum(a_max, np.maximum(cap, b_min))
+    dhi = np.where((cap < a_max) & (cap > b_min), -inv_dt, 0.0)
+    return lo, hi, dlo, dhi
+
+
+#: a clamp more than this many standard deviations away is ignored (its probability, 3e-14,
+#: and its pdf are taken as 0): the lower clamp (emergency braking, no reversing) is that
+#: far for nearly every particle at highway speed, and the numba kernel then skips its
+#: normal tail for the whole row
+CLIP_TAIL = 7.5
+
+
+def clipped_normal_moments(mu: np.ndarray, s: Any, lo: np.ndarray, hi: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, variance and (P(below lo), P(inside), P(above hi)) of clip(N(mu, s^2), lo, hi):
+    SUMO's realised acceleration, moment-matched for the EKF. Why: the noisy acceleration
+    is cut at a_max in a quarter of the steps of a noisy driver; a filter that assumes the
+    uncut Gaussian reads those drivers as slower. The moments are of w = z - c with
+    z = clip(eps, alpha, beta) and c = clip(0, alpha, beta), so neither cancels
+    catastrophically when the mass sits on one clamp. Step 3 of kernels._ekf_row is the
+    per-particle twin (same operations; its normal tails come from vmath.phi_q)."""
+    inv_s = 1.0 / s
+    al = (lo - mu) * inv_s
+    be = (hi - mu) * inv_s
+    near_a = al > -CLIP_TAIL
+    near_b = be < CLIP_TAIL
+    pa = np.where(near_a, _INV_SQRT_2PI * np.exp(-0.5 * al * al), 0.0)
+    Pa = np.where(near_a, 0.5 * erfc(-al * _SQRT1_2), 0.0)
+    pb = np.where(near_b, _INV_SQRT_2PI * np.exp(-0.5 * be * be), 0.0)
+    Qb = np.where(near_b, 0.5 * erfc(be * _SQRT1_2), 0.0)
+    pin = (1.0 - Pa) - Qb
+    c = np.minimum(np.maximum(0.0, al), be)
+    da = al - c
+    db = be - c
+    m1 = da * Pa + db * Qb + (pa - pb) - c * pin
+    m2 = da * da * Pa + db * db * Qb + pin * (1.0 + c * c) + (al - 2.0 * c) * pa - (be - 2.0 * c) * pb
+    var = np.maximum(m2 - m1 * m1, 0.0)
+    return mu + s * (c + m1), (s * s) * var, Pa, pin, Qb
+
+
+def _col(x: np.ndarray) -> np.ndarray:
+    return x[:, None]
+
+
+# --------------------------------------------------------------------------- paper model
+@dataclass
+class PaperModel:
+    """The seed paper's filter (see the module doc). ``free_road="linear"`` reproduces the
+    reference code's no-leader law a = v_des - v (clamped to [-9, 3]); ``"idm"`` uses the
+    IDM free-road term. Dithering moves the top ``dither_frac`` of the resampled particles
+    by ANCESTOR weight (the code applied it to a random 20%: a bug)."""
+
+    v_grid_half: float = 2.0
+    v_grid_step: float = 0.5
+    sigma_grid: tuple[float, float, float] = (1.0, 5.0, 0.1)
+    free_road: str = "idm"
+    dither_frac: float = 0.2
+    dither_v: tuple[float, ...] = (-0.5, 0.0, 0.5)
+    dither_sigma: tuple[float, ...] = (-0.1, 0.0, 0.1)
+    sigma_floor: float = 0.1
+    #: a desired speed is positive: the +-2 m/s grid around a slow vehicle's first speed and
+    #: the dithering would otherwise give v_des < 0 (the published code allowed it)
+    v_des_floor: float = 0.5
+    param_names: tuple[str, ...] = ("v_des", "sigma")
+
+    def __post_init__(self) -> None:
+        if self.free_road not in ("idm", "linear"):
+            raise ValueError(f"free_road must be 'idm' or 'linear', not {self.free_road!r}")
+
+    def _grids(self) -> tuple[np.ndarray, np.ndarray]:
+        k = int(round(self.v_grid_half / self.v_grid_step))
+        lo, hi, step = self.sigma_grid
+        return (np.arange(-k, k + 1) * self.v_grid_step,
+                lo + step * np.arange(int(round((hi - lo) / step)) + 1))
+
+    def fixed(self) -> dict[str, float]:
+        return dict(PAPER_FIXED)
+
+    def prior_std(self, obs: Observations) -> np.ndarray:
+        vg, sg = self._grids()
+        return np.array([vg.std(), sg.std()])
+
+    def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State:
+        vg, sg = self._grids()
+        v0 = first_value(obs.v, obs.present)
+        theta = np.empty((obs.n_vehicles, n, 2))
+        theta[..., 0] = np.nan_to_num(v0)[:, None] + rng.choice(vg, size=(obs.n_vehicles, n))
+        np.maximum(theta[..., 0], self.v_des_floor, out=theta[..., 0])
+        theta[..., 1] = rng.choice(sg, size=(obs.n_vehicles, n))
+        return State(theta=theta)
+
+    def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
+        if kernels.ENABLED:  # draws the same normals as below, inside the kernel
+            out = np.empty(state.theta.shape[:2])
+            kernels.paper_step(state.theta, obs.s[:, t], obs.v[:, t], obs.gap[:, t], obs.lead_v[:, t],
+                               obs.s[:, t + 1], obs.step_valid[:, t], rng, obs.dt, PAPER_FIXED["tau"],
+                               PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
+                               self.free_road == "linear", out)
+            return out
+        # noise only for the vehicles whose step is valid (the others weigh nothing)
+        valid = obs.step_valid[:, t]
+        eps = np.zeros(state.theta.shape[:2])
+        eps[valid] = rng.standard_normal((int(valid.sum()), eps.shape[1]))
+        return self._loglik_numpy(state, obs, t, eps)
+
+    def _loglik_numpy(self, state: State, obs: Observations, t: int, eps: np.ndarray) -> np.ndarray:
+        """The reference implementation of :meth:`loglik` (``eps``: the sampled N(0, 1))."""
+        dt = obs.dt
+        v_des, sigma = state.theta[..., 0], state.theta[..., 1]
+        s, v = _col(obs.s[:, t]), _col(obs.v[:, t])
+        gap = obs.gap[:, t]
+        free = _col(obs.free[:, t])
+        with np.errstate(invalid="ignore"):
+            a, _, _ = idm_accel_grad(v, _col(gap), _col(obs.lead_v[:, t]), free, v_des,
+                                     PAPER_FIXED["tau"], PAPER_FIXED["d_min"],
+                                     PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"])
+            if self.free_road == "linear":
+                a = np.where(free, v_des - v, a)
+            a += sigma * eps
+            np.clip(a, -idm.EMERGENCY_DECEL, PAPER_FIXED["a_max"], out=a)
+            np.maximum(a, -v / dt, out=a)  # never drive backwards within the step
+            x_next = s + v * dt + 0.5 * dt * dt * a
+            sd = sigma * (dt * dt)
+            z = (_col(obs.s[:, t + 1]) - x_next) / sd
+            ll = -0.5 * z * z - np.log(sd) - 0.5 * LOG_2PI
+        return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
+
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
+                   rng: np.random.Generator,
+                   ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Dither the top ``dither_frac`` particles (by the weight they had before
+        resampling, on the :func:`rank_key` grid, ties by index) of each vehicle in
+        ``rows`` by offsets from the two offset sets.
+        ``ancestry`` = (resampled indices, weights before resampling), when known, lets
+        the numba path rank without a full sort (same result)."""
+        if rows.size == 0:
+            return
+        if ancestor_logw is None and ancestry is None:
+            raise ValueError("rejuvenate needs ancestor_logw or ancestry")
+        self._dither(state, rows, ancestor_logw, rng, ancestry)
+
+    def _dither(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
+                rng: np.random.Generator, ancestry: tuple[np.ndarray, np.ndarray] | None) -> None:
+        n = state.theta.shape[1]
+        k = int(np.ceil(self.dither_frac * n))
+        # one draw per particle from the product set: the two offsets are independent and
+        # uniform, as two draws would make them, at half the random numbers
+        v_set = np.asarray(self.dither_v, dtype=float)
+        s_set = np.asarray(self.dither_sigma, dtype=float)
+        c = rng.integers(0, v_set.size * s_set.size, size=(rows.size, k))
+        if kernels.ENABLED and ancestry is not None:
+            kernels.paper_dither_ancestry(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                                          np.ascontiguousarray(ancestry[0], dtype=np.int64),
+                                          np.ascontiguousarray(ancestry[1], dtype=float),
+                                          1.0 / RANK_QUANTUM, k, v_set, s_set, c,
+                                          float(self.sigma_floor), float(self.v_des_floor))
+            return
+        dv = v_set[c // s_set.size]
+        ds = s_set[c % s_set.size]
+        if ancestor_logw is None:  # the filter passes only the ancestry (cheaper)
+            assert ancestry is not None
+            ancestor_logw = np.take_along_axis(ancestry[1], ancestry[0], axis=1)
+        if kernels.ENABLED:
+            kernels.paper_dither(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                                 rank_key(ancestor_logw), k, dv, ds,
+                                 float(self.sigma_floor), float(self.v_des_floor))
+            return
+        top = top_k_indices(rank_key(ancestor_logw), k)  # (R, k)
+        th = state.theta[rows]
+        sel = np.take_along_axis(th, top[:, :, None], axis=1)
+        sel[..., 0] += dv
+        sel[..., 1] += ds
+        np.maximum(sel[..., 0], self.v_des_floor, out=sel[..., 0])
+        np.maximum(sel[..., 1], self.sigma_floor, out=sel[..., 1])
+        np.put_along_axis(th, top[:, :, None], sel, axis=1)
+        state.theta[rows] = th
+
+
+#: log weights are ranked on a grid of this step: weights within ~1e-9 of each other count
+#: as tied (then ranked by index), so the 1-ulp differences between numpy's SIMD log/exp
+#: and libm's (numba) cannot reorder the top-k (they did: clamped accelerations give many
+#: exactly tied particles whose numpy log weights differ in the last bit by array position)
+RANK_QUANTUM = 1e-9
+
+
+def rank_key(logw: np.ndarray) -> np.ndarray:
+    """The ranking key of log weights: rint(logw / RANK_QUANTUM), exact and identical on
+    both paths for inputs equal up to a few ulp (unless one straddles a grid point: odds
+    ~1e-6 per tied group)."""
+    return np.rint(np.asarray(logw, dtype=float) * (1.0 / RANK_QUANTUM))  # kernels too
+
+
+def top_k_indices(logw: np.ndarray, k: int) -> np.ndarray:
+    """Per row, the indices of the k largest values (ties broken by index: deterministic)."""
+    order = np.argsort(-logw, axis=1, kind="stable")
+    return order[:, :k]
+
+
+def first_value(x: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """(V,) value of ``x`` at each row's first present frame (NaN if never present)."""
+    j = np.argmax(present, axis=1)
+    out = x[np.arange(x.shape[0]), j].astype(float)
+    out[~present.any(axis=1)] = np.nan
+    return out
+
+
+def initial_speed(obs: Observations, seconds: float = 1.0) -> np.ndarray:
+    """(V,) mean observed speed over each vehicle's first ``seconds`` in the window (from
+    its first present frame; NaN if never present)."""
+    j0 = np.argmax(obs.present, axis=1)
+    k = np.arange(obs.n_frames)[None, :] - j0[:, None]
+    m = int(max(1, round(seconds / obs.dt)))
+    sel = (k >= 0) & (k < m) & obs.present
+    n = sel.sum(axis=1)
+    tot = np.where(sel, obs.v, 0.0).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, tot / np.maximum(n, 1), np.nan)
+
+
+# --------------------------------------------------------------------------- default model
+def measurement_std(s: np.ndarray, present: np.ndarray, floor: float = 0.03) -> np.ndarray:
+    """Per-vehicle position noise std from the data: the third difference of white noise
+    of std r has std r sqrt(20), while a smooth trajectory's third difference (jerk dt^3)
+    is ~1e-3 m at 10 Hz; a robust (MAD) std of it over the valid frames, floored at
+    ``floor`` so an over-smoothed trajectory does not make the filter over-confident."""
+    d3 = s[:, 3:] - 3 * s[:, 2:-1] + 3 * s[:, 1:-2] - s[:, :-3]
+    ok = present[:, 3:] & present[:, 2:-1] & present[:, 1:-2] & present[:, :-3]
+    d3 = np.where(ok, d3, np.nan)
+    out = np.full(s.shape[0], floor)
+    have = ok.sum(axis=1) >= 5
+    if have.any():
+        with np.errstate(all="ignore"):
+            med = np.nanmedian(d3[have], axis=1)
+            mad = np.nanmedian(np.abs(d3[have] - med[:, None]), axis=1)
+        out[have] = np.maximum(floor, 1.4826 * mad / np.sqrt(20.0))
+    return out
+
+
+def _logit(p: np.ndarray) -> np.ndarray:
+    return np.log(p) - np.log1p(-p)
+
+
+def _expit(z: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * z))
+
+
+@dataclass
+class KalmanIDMModel:
+    """Mode ``default``: Rao-Blackwellised stochastic IDM with measurement noise.
+
+    ``params`` are estimated (uniform priors on :data:`PARAM_BOUNDS`); the others are fixed
+    at ``fixed_values`` (default :data:`FIXED_DEFAULTS`). ``meas_std`` is the position noise
+    std in m, a number or ``"auto"`` (per vehicle, :func:`measurement_std`). ``shrink``
+    is Liu-West's discount delta (a = (3 delta - 1) / (2 delta)).
+    """
+
+    params: tuple[str, ...] = ALL_PARAMS
+    meas_std: float | str = "auto"
+    meas_floor: float = 0.03
+    shrink: float = 0.8
+    fixed_values: dict[str, float] = field(default_factory=lambda: dict(FIXED_DEFAULTS))
+    bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(PARAM_BOUNDS))
+    #: informative desired-speed prior (lo, hi): v_des ~ U[v_ref + lo, v_ref + hi] clipped
+    #: to the bounds, v_ref = the vehicle's mean observed speed over its first second
+    v_des_prior: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        bad = [p for p in self.params if p not in ALL_PARAMS]
+        if bad or not self.params or len(set(self.params)) != len(self.params):
+            raise ValueError(f"params must be distinct names from {', '.join(ALL_PARAMS)}; got "
+                             f"{', '.join(self.params) or 'none'}")
+        # canonical order, so the column order never depends on how the user spelled it
+        self.params = tuple(p for p in ALL_PARAMS if p in self.params)
+        # a partial override (e.g. only v_des) keeps the other defaults
+        self.bounds = {**PARAM_BOUNDS, **{k: (float(v[0]), float(v[1])) for k, v in self.bounds.items()}}
+        bad_b = [k for k, (lo, hi) in self.bounds.items() if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi)]
+        if bad_b or set(self.bounds) - set(ALL_PARAMS):
+            raise ValueError(f"bounds must map names from {', '.join(ALL_PARAMS)} to (lo, hi) with "
+                             f"lo < hi; got {self.bounds!r}")
+        self._lo = np.array([self.bounds[p][0] for p in self.params])
+        self._hi = np.array([self.bounds[p][1] for p in self.params])
+        # for the fused kernel: theta column of each of ALL_PARAMS (-1 = fixed value)
+        self._cols = np.array([self.params.index(p) if p in self.params else -1 for p in ALL_PARAMS],
+                              dtype=np.int64)
+        self._fixed_arr = np.array([float(self.fixed_values.get(p, np.nan)) if p not in self.params
+                                    else np.nan for p in ALL_PARAMS])
+        if self.v_des_prior is not None:
+            lo, hi = (float(x) for x in self.v_des_prior)
+            if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
+                raise ValueError(f"v_des_prior must be (lo, hi) with lo < hi, got {self.v_des_prior!r}")
+            self.v_des_prior = (lo, hi)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return self.params
+
+    def fixed(self) -> dict[str, float]:
+        return {k: v for k, v in self.fixed_values.items() if k not in self.params}
+
+    def prior_std(self, obs: Observations) -> np.ndarray:
+        """(P,) prior std per parameter: what "identified" is measured against (for an
+        informative v_des prior, its width before clipping, so the prior alone never
+        counts as identification)."""
+        out = (self._hi - self._lo) / np.sqrt(12.0)
+        if self.v_des_prior is not None and "v_des" in self.params:
+            lo, hi = self.v_des_prior
+            out[self.params.index("v_des")] = min(out[self.params.index("v_des")], (hi - lo) / np.sqrt(12.0))
+        return out
+
+    def _value(self, theta: np.ndarray, name: str) -> Any:
+        if name in self.params:
+            return theta[..., self.params.index(name)]
+        return self.fixed_values[name]
+
+    # -- the law -----------------------------------------------------------------------
+    def prior_box(self, obs: Observations) -> tuple[np.ndarray, np.ndarray]:
+        """(V, P) lower and upper ends of each vehicle's uniform prior: the bounds, with the
+        informative v_des prior clipped into them. Every move (Liu-West, MH) works in the
+        logit space of THIS box, so no particle ever leaves its vehicle's prior."""
+        V, P = obs.n_vehicles, len(self.params)
+        lo = np.broadcast_to(self._lo, (V, P)).copy()
+        hi = np.broadcast_to(self._hi, (V, P)).copy()
+        if self.v_des_prior is not None and "v_des" in self.params:
+            k = self.params.index("v_des")
+            v_ref = initial_speed(obs, 1.0)
+            have = np.isfinite(v_ref)  # never present: the uninformative prior
+            lo[have, k] = np.clip(v_ref[have] + self.v_des_prior[0], self._lo[k], self._hi[k])
+            hi[have, k] = np.clip(v_ref[have] + self.v_des_prior[1], self._lo[k], self._hi[k])
+            # a box squeezed onto a bound (v_ref far outside the bounds) keeps a minimal width
+            same = hi[:, k] - lo[:, k] < 1e-6
+            lo[same, k] = np.maximum(self._lo[k], hi[same, k] - 1e-3)
+            hi[same, k] = lo[same, k] + 1e-3
+        return lo, hi
+
+    def initial(self, obs: Observations, n: int, rng: np.random.Generator) -> State:
+        u = rng.random((obs.n_vehicles, n, len(self.params)))
+        lo, hi = self.prior_box(obs)
+        return self.init_state(lo[:, None, :] + u * (hi - lo)[:, None, :], obs)
+
+    def init_state(self, theta: np.ndarray, obs: Observations) -> State:
+        """Particles ``theta`` (V, N, P) at the start of the data (latent state unset)."""
+        V, n = theta.shape[:2]
+        r = (np.full(V, float(self.meas_std)) if self.meas_std != "auto"
+             else measurement_std(obs.s, obs.present, self.meas_floor))
+        # the recorded speed is derived from noisy positions: start it loose
+        rv0 = np.maximum(0.5, np.sqrt(2.0) * r / obs.dt)
+        z = np.zeros((V, n))
+        lo, hi = self.prior_box(obs)
+        return State(theta=theta, extra={"mx": z.copy(), "mv": z.copy(), "pxx": z.copy(),
+                                         "pxv": z.copy(), "pvv": z.copy()},
+                     const={"r2": _col(r * r), "pvv0": _col(rv0 * rv0), "r": _col(r),
+                            "lo": lo, "hi": hi})
+
+    def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
+        dt = obs.dt
+        e = state.extra
+        mx, mv, pxx, pxv, pvv = e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"]
+        present = obs.present[:, t]
+        prev_ok = obs.step_valid[:, t - 1] if t > 0 else np.zeros_like(present)
+        fresh = present & ~prev_ok
+        if fresh.any():  # (re)start the latent state at the observation
+            mx[fresh] = obs.s[fresh, t][:, None]
+            mv[fresh] = obs.v[fresh, t][:, None]
+            pxx[fresh] = state.const["r2"][fresh]
+            pxv[fresh] = 0.0
+            pvv[fresh] = state.const["pvv0"][fresh]
+        if kernels.ENABLED:
+            out = np.empty(mx.shape)
+            kernels.kalman_step(state.theta, self._cols, self._fixed_arr, mx, mv, pxx, pxv, pvv,
+                                state.const["r2"][:, 0], obs.free[:, t], obs.lead_back[:, t],
+                                obs.lead_v[:, t], obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
+            return out
+        return self._loglik_numpy(state, obs, t)
+
+    def score(self, theta: np.ndarray, const: dict[str, np.ndarray], obs: Observations,
+              rows: np.ndarray, t_end: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(R, N) log-likelihood of steps 0..t_end of particles ``theta`` (R, N, P) of
+        vehicles ``rows`` of ``obs`` (``const``: those rows' constants), re-run from the
+        start of the data, and the latent state it ends in. The same numbers as
+        :meth:`init_state` then :meth:`loglik` per step (what the resample-move re-runs),
+        in one fused kernel call on the numba path."""
+        R, n = theta.shape[:2]
+        if kernels.ENABLED:
+            ll = np.empty((R, n))
+            extra = {k: np.empty((R, n)) for k in ("mx", "mv", "pxx", "pxv", "pvv")}
+            kernels.kalman_window(np.ascontiguousarray(theta, dtype=float),
+                                  np.ascontiguousarray(rows, dtype=np.int64), self._cols, self._fixed_arr,
+                                  np.ascontiguousarray(const["r2"][:, 0], dtype=float),
+                                  np.ascontiguousarray(const["pvv0"][:, 0], dtype=float),
+                                  obs.s, obs.v, obs.present, obs.step_valid, obs.free, obs.lead_back,
+                                  obs.lead_v, obs.dt, int(t_end), ll,
+                                  extra["mx"], extra["mv"], extra["pxx"], extra["pxv"], extra["pvv"])
+            return ll, extra
+        z = np.zeros((R, n))
+        st = State(theta=theta, extra={k: z.copy() for k in ("mx", "mv", "pxx", "pxv", "pvv")},
+                   const=const)
+        sub = obs.subset(rows)
+        ll = np.zeros((R, n))
+        for t in range(t_end + 1):
+            ll += self.loglik(st, sub, t, None)  # type: ignore[arg-type]  # deterministic
+        return ll, st.extra
+
+    def mh_sweeps(self, state: State, cum_ll: np.ndarray, obs: Observations, rows: np.ndarray,
+                  t_end: int, rng: np.random.Generator, n_moves: int, step: float) -> np.ndarray | None:
+        """filter.mh_move fused into one kernel call (numba path; None on the numpy path,
+        which then runs the generic move): the same proposals from the same random
+        numbers, accepted by the same rule. Returns the acceptance rate per row."""
+        if not kernels.ENABLED or "lo" not in state.const:
+            return None
+        c = state.const
+        e = state.extra
+        acc = np.zeros(rows.size)
+        kernels.kalman_mh(state.theta, np.ascontiguousarray(rows, dtype=np.int64), self._cols,
+                          self._fixed_arr, np.ascontiguousarray(c["r2"][rows, 0], dtype=float),
+                          np.ascontiguousarray(c["pvv0"][rows, 0], dtype=float),
+                          np.ascontiguousarray(c["lo"][rows], dtype=float),
+                          np.ascontiguousarray(c["hi"][rows], dtype=float), cum_ll,
+                          e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"], obs.s, obs.v, obs.present,
+                          obs.step_valid, obs.free, obs.lead_back, obs.lead_v, obs.dt, int(t_end),
+                          int(n_moves), float(step), rng, acc)
+        return acc
+
+    def _loglik_numpy(self, state: State, obs: Observations, t: int) -> np.ndarray:
+        """The reference implementation of :meth:`loglik` after the latent (re)start. A
+        vehicle whose step is not valid keeps its latent state (it restarts at the next
+        valid step; the kernels skip such rows)."""
+        dt = obs.dt
+        h2 = 0.5 * dt * dt
+        e = state.extra
+        mx, mv, pxx, pxv, pvv = e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"]
+        invalid = ~obs.step_valid[:, t]
+        kept = [a[invalid].copy() for a in (mx, mv, pxx, pxv, pvv)] if invalid.any() else None
+        th = state.theta
+        free = _col(obs.free[:, t])
+        lead_back = _col(obs.lead_back[:, t])
+        sigma = self._value(th, "sigma")
+        with np.errstate(invalid="ignore", over="ignore"):
+            gap = lead_back - mx
+            a, dadv, dadg = idm_accel_grad(mv, gap, _col(obs.lead_v[:, t]), free,
+                                           self._value(th, "v_des"), self._value(th, "tau"),
+                                           self._value(th, "d_min"), self._value(th, "a_max"),
+                                           self._value(th, "b_pref"), grad=True)
+            # SUMO's clamps (a_max, the v_des cap, emergency braking, no reversing) act on
+            # the NOISY acceleration: predict with the moments of the clipped Gaussian; its
+            # mean moves with mu by P(inside) and with the clamps by P(on them)
+            lo, hi, dlo, dhi = sumo_accel_limits(mv, dt, self._value(th, "v_des"),
+                                                 self._value(th, "a_max"), self._value(th, "b_pref"))
+            a, q, p_lo, p_in, p_hi = clipped_normal_moments(a, sigma, lo, hi)
+            dadv = dadv * p_in + dlo * p_lo + dhi * p_hi
+            dadg = dadg * p_in
+            # Jacobian of (x, v) -> (x + v dt + a h2, v + a dt); d a/d x = -d a/d gap
+            f11 = 1.0 - h2 * dadg
+            f12 = dt + h2 * dadv
+            f21 = -dt * dadg
+            f22 = 1.0 + dt * dadv
+            mx += mv * dt
+            mx += a * h2
+            mv += a * dt
+            np.maximum(mv, 0.0, out=mv)
+            nxx = f11 * f11 * pxx + 2.0 * f11 * f12 * pxv + f12 * f12 * pvv + q * (h2 * h2)
+            nxv = f11 * f21 * pxx + (f11 * f22 + f12 * f21) * pxv + f12 * f22 * pvv + q * (h2 * dt)
+            nvv = f21 * f21 * pxx + 2.0 * f21 * f22 * pxv + f22 * f22 * pvv + q * (dt * dt)
+            # observe the next position: y = x + N(0, r^2)
+            S = nxx + state.const["r2"]
+            innov = _col(obs.s[:, t + 1]) - mx
+            ll = innov * innov / S
+            ll += np.log(S)
+            ll += LOG_2PI
+            ll *= -0.5
+            kx = nxx / S
+            kv = nxv / S
+            mx += kx * innov
+            mv += kv * innov
+            r_over_s = state.const["r2"] / S
+            pxx[...] = nxx * r_over_s
+            pxv[...] = nxv * r_over_s
+            pvv[...] = nvv - kv * nxv
+        if kept is not None:
+            for a, k in zip((mx, mv, pxx, pxv, pvv), kept):
+                a[invalid] = k
+        return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
+
+    # -- the move -----------------------------------------------------------------------
+    def log_prior_z(self, z: np.ndarray) -> np.ndarray:
+        """Log density of the uniform prior in logit space (Jacobian of the transform),
+        summed over parameters: log s(z) + log(1 - s(z)) per parameter."""
+        return -(np.logaddexp(0.0, -z) + np.logaddexp(0.0, z)).sum(axis=-1)
+
+    def _box_of(self, const: dict[str, np.ndarray] | None, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """(R, 1, P) prior box of the vehicles whose ``const`` is given (else the bounds)."""
+        if const is not None and "lo" in const:
+            return const["lo"][:, None, :], const["hi"][:, None, :]
+        return self._lo, self._hi
+
+    def to_z(self, theta: np.ndarray, const: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        """Logit of ``theta`` (R, N, P) in its vehicles' prior box (``const`` of those rows)."""
+        lo, hi = self._box_of(const, theta.shape)
+        p = (theta - lo) / (hi - lo)
+        return _logit(np.clip(p, 1e-12, 1 - 1e-12))
+
+    def from_z(self, z: np.ndarray, const: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        lo, hi = self._box_of(const, z.shape)
+        return lo + _expit(z) * (hi - lo)
+
+    def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
+                   rng: np.random.Generator,
+                   ancestry: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Liu-West kernel shrinkage in logit space for the (just resampled, equally
+        weighted) particles of ``rows``: z' = a z + (1 - a) mean + sqrt(1 - a^2) L eps,
+        which keeps the set's mean and covariance and never leaves the bounds."""
+        if rows.size == 0:
+            return
+        a = (3.0 * self.shrink - 1.0) / (2.0 * self.shrink)
+        R, P = rows.size, state.theta.shape[2]
+        if "lo" in state.const:
+            lo, hi = state.const["lo"][rows], state.const["hi"][rows]
+        else:  # a bare State (tests): the global bounds
+            lo, hi = np.broadcast_to(self._lo, (R, P)), np.broadcast_to(self._hi, (R, P))
+        if kernels.ENABLED:  # draws rng.standard_normal((R, N, P)) itself
+            kernels.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                             np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
+                             a, rng)
+            return
+        const = {"lo": lo, "hi": hi}
+        z = self.to_z(state.theta[rows], const)  # (R, N, P)
+        zbar = z.mean(axis=1, keepdims=True)
+        dz = z - zbar
+        cov = np.einsum("rnp,rnq->rpq", dz, dz) / z.shape[1]
+        cov += 1e-9 * np.eye(z.shape[2])
+        L = np.linalg.cholesky(cov)
+        eps = rng.standard_normal(z.shape)
+        z_new = a * z + (1.0 - a) * zbar + np.sqrt(1.0 - a * a) * np.einsum("rpq,rnq->rnp", L, eps)
+        state.theta[rows] = self.from_z(z_new, const)

@@ -1,0 +1,181 @@
+"""What the filter sees: aligned (vehicle x frame) arrays of own and leader states.
+
+The filter never touches a DataFrame in its loop; this module turns a
+:class:`~sumo_pf.tracks.Tracks` window (or plain arrays, e.g. car-following pairs) into
+dense arrays once. Conventions:
+
+* arrays are (V, T): vehicle ``i`` at frame ``frames[j]``; NaN where the vehicle is absent;
+* the leader is the one of EACH frame (``leader_id`` may change with lane changes);
+  ``gap`` is bumper to bumper (leader front - leader length - own front), ``+inf`` where the
+  vehicle is present but has no leader (free road for :func:`sumo_pf.idm.idm_accel`);
+* ``step_valid[i, j]`` says the step ``frames[j] -> frames[j+1]`` can be used: the vehicle is
+  present at both frames with finite position and speed, and the gap at ``j`` is known
+  (finite, or inf = no leader). A leader that is named but missing from the window makes the
+  step invalid rather than silently "free".
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import pandas as pd
+
+from sumo_pf.errors import InputError
+from sumo_pf.data.tracks import NO_LEADER, Tracks
+
+
+@dataclass(frozen=True)
+class Observations:
+    """Dense observation arrays for V vehicles over T frames (see the module doc)."""
+
+    vehicle_ids: np.ndarray  # (V,) int64
+    frames: np.ndarray  # (T,) int64
+    dt: float
+    s: np.ndarray  # (V, T) own front position (m)
+    v: np.ndarray  # (V, T) own speed (m/s)
+    a: np.ndarray  # (V, T) own acceleration as recorded (m/s^2; NaN if unknown)
+    lead_s: np.ndarray  # (V, T) leader front position, NaN = no leader
+    lead_v: np.ndarray  # (V, T)
+    lead_length: np.ndarray  # (V, T)
+    #: (V, T) a leader is named but its state is not in the data: the gap is unknown
+    lead_unknown: np.ndarray | None = None
+
+    @property
+    def n_vehicles(self) -> int:
+        return int(self.s.shape[0])
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.s.shape[1])
+
+    def subset(self, rows: np.ndarray) -> "Observations":
+        """The observations of vehicles ``rows`` only (same frames)."""
+        def take(x: np.ndarray | None) -> np.ndarray | None:
+            return None if x is None else x[rows]
+        return Observations(vehicle_ids=self.vehicle_ids[rows], frames=self.frames, dt=self.dt,
+                            s=self.s[rows], v=self.v[rows], a=self.a[rows],
+                            lead_s=self.lead_s[rows], lead_v=self.lead_v[rows],
+                            lead_length=self.lead_length[rows],
+                            lead_unknown=take(self.lead_unknown))
+
+    @cached_property
+    def present(self) -> np.ndarray:
+        """(V, T): own position and speed known."""
+        return np.isfinite(self.s) & np.isfinite(self.v)
+
+    @cached_property
+    def gap(self) -> np.ndarray:
+        """(V, T) bumper gap; +inf = present without leader; NaN = unknown."""
+        g = self.lead_s - self.lead_length - self.s
+        no_lead = ~np.isfinite(self.lead_s) & self.present
+        if self.lead_unknown is not None:
+            no_lead &= ~self.lead_unknown
+        return np.where(no_lead, np.inf, g)
+
+    @cached_property
+    def free(self) -> np.ndarray:
+        """(V, T) no leader (or no position): the IDM's free-road term applies."""
+        return ~np.isfinite(self.gap)
+
+    @cached_property
+    def lead_back(self) -> np.ndarray:
+        """(V, T) the leader's rear bumper (NaN without a leader)."""
+        return self.lead_s - self.lead_length
+
+    @cached_property
+    def has_leader(self) -> np.ndarray:
+        return np.isfinite(self.lead_s) & np.isfinite(self.lead_v) & np.isfinite(self.lead_length)
+
+    @cached_property
+    def step_valid(self) -> np.ndarray:
+        """(V, T-1): the step j -> j+1 is usable (see the module doc)."""
+        p = self.present
+        g = self.gap
+        lead_ok = np.isposinf(g) | (np.isfinite(g) & np.isfinite(self.lead_v))
+        return p[:, :-1] & p[:, 1:] & lead_ok[:, :-1]
+
+    @cached_property
+    def n_obs(self) -> np.ndarray:
+        """(V,) frames at which each vehicle is present."""
+        return self.present.sum(axis=1)
+
+
+def from_arrays(s: np.ndarray, v: np.ndarray, dt: float, lead_s: np.ndarray | None = None,
+                lead_v: np.ndarray | None = None, lead_length: np.ndarray | float | None = None,
+                a: np.ndarray | None = None, vehicle_ids: np.ndarray | None = None,
+                frames: np.ndarray | None = None) -> Observations:
+    """Observations from plain arrays, (T,) for one vehicle or (V, T).
+
+    Used for car-following pairs (one follower behind its recorded leader). ``lead_s`` NaN
+    (or None) means no leader. Units SI; ``dt`` the sampling step in seconds.
+    """
+    s2 = np.atleast_2d(np.asarray(s, dtype=float))
+    shape = s2.shape
+
+    def arr(x: np.ndarray | float | None) -> np.ndarray:
+        if x is None:
+            return np.full(shape, np.nan)
+        return np.broadcast_to(np.atleast_2d(np.asarray(x, dtype=float)), shape).copy()
+
+    v2 = arr(v)
+    if not dt > 0:
+        raise InputError(f"time step must be positive, got {dt!r}")
+    vids = np.arange(shape[0], dtype=np.int64) if vehicle_ids is None else np.asarray(vehicle_ids, dtype=np.int64)
+    frs = np.arange(shape[1], dtype=np.int64) if frames is None else np.asarray(frames, dtype=np.int64)
+    if vids.shape != (shape[0],) or frs.shape != (shape[1],):
+        raise InputError("vehicle_ids / frames do not match the array shape")
+    return Observations(vehicle_ids=vids, frames=frs, dt=float(dt), s=s2.copy(), v=v2,
+                        a=arr(a), lead_s=arr(lead_s), lead_v=arr(lead_v),
+                        lead_length=arr(lead_length))
+
+
+def from_tracks(tracks: Tracks, frame_start: int, frame_end: int,
+                vehicles: np.ndarray | list[int] | None = None) -> Observations:
+    """Observations of ``vehicles`` (default: every vehicle seen in the window) over frames
+    ``frame_start..frame_end`` inclusive. Leaders are looked up at each frame in the FULL
+    table, so a leader that is outside the estimation set is still seen."""
+    df = tracks.df
+    if frame_end < frame_start:
+        raise InputError(f"empty window: frames {frame_start}..{frame_end}")
+    f = df["frame"].to_numpy()
+    in_win = (f >= frame_start) & (f <= frame_end)
+    if not in_win.any():
+        lo, hi = tracks.frames if len(df) else (None, None)
+        raise InputError(f"window frames {frame_start}..{frame_end} holds no data "
+                         f"(the data spans frames {lo}..{hi})")
+    win = df[in_win]
+    if vehicles is None:
+        vids = np.unique(win["vehicle_id"].to_numpy())
+    else:
+        vids = np.unique(np.asarray(list(vehicles), dtype=np.int64))
+        known = np.isin(vids, df["vehicle_id"].to_numpy())
+        if not known.all():
+            raise InputError(f"unknown vehicle id(s) {vids[~known][:5].tolist()}")
+    frames = np.arange(frame_start, frame_end + 1, dtype=np.int64)
+    V, T = len(vids), len(frames)
+    mine = win[np.isin(win["vehicle_id"].to_numpy(), vids)]
+    row = np.searchsorted(vids, mine["vehicle_id"].to_numpy())
+    col = mine["frame"].to_numpy() - frame_start
+
+    def grid(values: np.ndarray) -> np.ndarray:
+        out = np.full((V, T), np.nan)
+        out[row, col] = values
+        return out
+
+    # leader state at the same frame, from the whole table (leader may be outside `vids`)
+    key = pd.MultiIndex.from_arrays([df["vehicle_id"].to_numpy(), f])
+    lead_id = mine["leader_id"].to_numpy()
+    probe = pd.MultiIndex.from_arrays([lead_id, mine["frame"].to_numpy()])
+    lead = df[["s", "v", "length"]].set_axis(key).reindex(probe).to_numpy()
+    named = lead_id != NO_LEADER
+    # named but absent leader -> unknown gap (NaN in all three), not free road
+    unknown = named & ~np.all(np.isfinite(lead), axis=1)
+    return Observations(vehicle_ids=vids, frames=frames, dt=float(tracks.dt),
+                        s=grid(mine["s"].to_numpy(dtype=float)),
+                        v=grid(mine["v"].to_numpy(dtype=float)),
+                        a=grid(mine["a"].to_numpy(dtype=float)),
+                        lead_s=grid(np.where(named, lead[:, 0], np.nan)),
+                        lead_v=grid(np.where(named, lead[:, 1], np.nan)),
+                        lead_length=grid(np.where(named, lead[:, 2], np.nan)),
+                        lead_unknown=grid(unknown.astype(float)) == 1.0)

@@ -1,0 +1,399 @@
+"""The seed paper's experiment (its Table I), done honestly and reproducibly.
+
+Stages, each timed: **convert** (every data source into scenarios, once, in the parent),
+**draw** (the scenarios and targets, from the declared seed only: no picking),
+**simulate** (work units - one scenario with all its models - run in worker processes or on
+a Dask cluster; libsumo is one simulation per process), **report** (tables, figures).
+
+A work unit is plain data (paths, numbers, names) so it pickles to any executor, and its
+result depends only on the unit, never on which worker ran it or when: the result files
+are identical for any number of workers and for Dask.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from sumo_pf.errors import InputError
+
+#: all models of the table, in the table's order.
+MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
+                           "const-speed", "const-accel", "blackbox")
+#: the per-scenario scalar metrics written to results.csv (one row each).
+SCALARS: tuple[str, ...] = ("rmse_position_5s", "rmse_speed_5s", "mean_error_position_5s",
+                            "mean_error_speed_5s", "collisions", "collisions_target_collider",
+                            "collisions_target_victim", "collision_vehicle_steps",
+                            "offroad", "hard_brakes", "emergency_braking", "n_targets")
+#: dt of each dataset family; highD is 25 Hz, the NGSIM-derived ones 10 Hz.
+OTHERS_LABEL = {"replay": "", "idm": "@all-sim"}
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """``name=PATH`` from the command line: a file, or a folder of scene files."""
+
+    name: str
+    path: Path
+    format: str = "auto"
+
+    @classmethod
+    def parse(cls, text: str) -> "Dataset":
+        if "=" not in text:
+            raise InputError(f"--dataset {text!r}: expected NAME=PATH (e.g. us101=../shared/data/commonroad/us101)")
+        name, path = text.split("=", 1)
+        name = name.strip()
+        if not name or not name.replace("-", "").replace("_", "").isalnum():
+            raise InputError(f"--dataset {text!r}: the name must be letters, digits, - or _")
+        p = Path(path).expanduser()
+        if not p.exists():
+            raise InputError("no such file or directory", file=p)
+        fmt = "highd" if name.lower().startswith("highd") else "auto"
+        return cls(name=name, path=p, format=fmt)
+
+    def sources(self) -> list[Path]:
+        """The scene files of this dataset (a folder holds one scene per file; for highD, one
+        recording per ``NN_tracks.csv``)."""
+        if self.path.is_file():
+            return [self.path]
+        if self.format == "highd":
+            files = sorted(self.path.glob("*_tracks.csv"))
+        else:
+            files = sorted(p for p in self.path.iterdir()
+                           if p.is_file() and p.suffix.lower() in (".xml", ".csv", ".txt"))
+        if not files:
+            raise InputError("folder holds no scene files", file=self.path)
+        return files
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One scenario with everything needed to run all its models, as plain data."""
+
+    dataset: str
+    index: int
+    scenario_dir: str
+    t0: float           # seconds from the scenario's first frame
+    targets: tuple[int, ...]
+    eligible: int       # vehicles eligible at t0 (>= len(targets))
+    history: float
+    horizon: float
+    seed: int
+    models: tuple[str, ...]
+    others: tuple[str, ...]
+    sample: bool = False
+    others_preset: str = "estimated"  # the IDM of the other vehicles in the all-sim condition
+
+
+@dataclass
+class BenchResult:
+    units: list[Unit]
+    rows: list[dict[str, Any]]           # long format: dataset, scenario, model, metric, value
+    curves: list[dict[str, Any]]         # per-step curves per unit/model (figures)
+    estimates: list[dict[str, Any]]      # per-target posterior summaries (figures)
+    timings: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def unit_seed(seed: int, dataset: str, index: int) -> int:
+    """A per-unit seed that depends on the declared seed, the dataset and the index only."""
+    h = hashlib.sha256(f"{seed}:{dataset}:{index}".encode()).digest()
+    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF  # SUMO takes a signed 32-bit seed
+
+
+# --------------------------------------------------------------------------- convert
+def convert_sources(datasets: Sequence[Dataset], cache: Path, progress: bool = False) -> dict[str, list[Path]]:
+    """Convert every scene of every dataset once into ``cache`` (re-used when the source's
+    checksum matches the cached manifest). Returns dataset -> scenario dirs."""
+    from sumo_pf.scenario.folder import convert
+
+    out: dict[str, list[Path]] = {}
+    for ds in datasets:
+        dirs = []
+        for src in ds.sources():
+            stem = src.name.split(".")[0]
+            target = cache / ds.name / stem
+            if _cached(target, src):
+                dirs.append(target)
+                continue
+            convert([src], target, format=ds.format, force=True, name=stem)
+            dirs.append(target)
+        out[ds.name] = dirs
+    return out
+
+
+def _cached(target: Path, src: Path) -> bool:
+    manifest = target / "scenario.json"
+    if not manifest.exists():
+        return False
+    import json
+
+    try:
+        m = json.loads(manifest.read_text())
+        sums = {s.get("sha256") for s in m.get("sources", [])}
+    except (ValueError, AttributeError):
+        return False
+    from sumo_pf.scenario.folder import sha256_file
+
+    return sha256_file(src) in sums
+
+
+# --------------------------------------------------------------------------- draw
+def draw_units(scenarios: dict[str, list[Path]], n_scenarios: int, n_targets: int,
+               history: float, horizon: float, seed: int, models: Sequence[str],
+               others: Sequence[str], sample: bool = False,
+               others_preset: str = "estimated") -> tuple[list[Unit], list[str]]:
+    """Draw up to ``n_scenarios`` distinct (scene, t0, targets) per dataset from ``seed``.
+
+    Scenes are visited in a seeded random order, round after round. Within a scene, t0 is
+    uniform among the frames where at least ``n_targets`` vehicles are present over the
+    whole history + horizon (``n_targets`` of them are drawn); where no frame has that many,
+    among the frames with at least one, taking all that are present (noted). A scene is
+    drawn again only at a t0 whose evaluation window does not overlap one already drawn
+    there, so no scenario is counted twice; when every scene is used up, fewer scenarios
+    than asked are drawn and a note says so.
+    """
+    from sumo_pf.scenario.folder import Scenario
+    from sumo_pf.evaluation.targets import eligible_at, eligible_counts, steps
+
+    units: list[Unit] = []
+    notes: list[str] = []
+    for name, dirs in scenarios.items():
+        rng = np.random.default_rng([int(seed), int.from_bytes(name.encode()[:8].ljust(8, b"\0"), "little")])
+        loaded = [Scenario.load(d) for d in dirs]
+        state = []  # per scene: (first frame of counts, counts, h, H, need, allowed frames)
+        for sc in loaded:
+            h = steps(history, sc.dt, "--history")
+            H = steps(horizon, sc.dt, "--horizon")
+            base, counts = eligible_counts(sc.tracks, h, H)
+            most = int(counts.max()) if counts.size else 0
+            need = n_targets if most >= n_targets else 1
+            state.append([base, counts, h, H, need, counts >= need if most else counts > 0])
+        if not any(st[5].any() for st in state):
+            raise InputError(f"dataset {name}: no scene has a vehicle present for {history:g} s "
+                             f"+ {horizon:g} s", file=dirs[0] if dirs else None)
+        short = 0
+        k = 0
+        while k < n_scenarios and any(st[5].any() for st in state):
+            for i in rng.permutation(len(loaded)):
+                if k >= n_scenarios:
+                    break
+                base, counts, h, H, need, allowed = state[int(i)]
+                if not allowed.any():
+                    continue
+                sc = loaded[int(i)]
+                t0_frame = int(rng.choice(np.flatnonzero(allowed))) + base
+                # later draws in this scene keep their evaluation windows apart
+                lo, hi = t0_frame - H - base + 1, t0_frame + H - base
+                allowed[max(lo, 0):max(hi, 0)] = False
+                elig = eligible_at(sc.tracks, t0_frame, h, H)
+                take = min(n_targets, len(elig))
+                short += take < n_targets
+                chosen = tuple(sorted(int(v) for v in rng.choice(elig, size=take, replace=False)))
+                t0 = (t0_frame - sc.tracks.frames[0]) * sc.dt
+                units.append(Unit(dataset=name, index=k, scenario_dir=str(dirs[int(i)]),
+                                  t0=round(t0, 9), targets=chosen, eligible=len(elig),
+                                  history=history, horizon=horizon,
+                                  seed=unit_seed(seed, name, k), models=tuple(models),
+                                  others=tuple(others), sample=sample,
+                                  others_preset=others_preset))
+                k += 1
+        if k < n_scenarios:
+            notes.append(f"{name}: only {k} distinct scenarios (non-overlapping {horizon:g} s "
+                         f"evaluation windows with a vehicle present for {history:g} s + "
+                         f"{horizon:g} s) exist in the data; {n_scenarios} were asked for")
+        if short:
+            notes.append(f"{name}: {short} of {k} scenarios have fewer than {n_targets} vehicles "
+                         f"present for {history:g} s + {horizon:g} s; all that were present were taken")
+    return units, notes
+
+
+# --------------------------------------------------------------------------- simulate
+def run_unit(unit: Unit) -> dict[str, Any]:
+    """Run every model (and others-condition) of one scenario; returns plain data only."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from sumo_pf.scenario.folder import Scenario
+    from sumo_pf.evaluation.closed_loop import run
+
+    sc = Scenario.load(unit.scenario_dir)
+    rows: list[dict[str, Any]] = []
+    curves: list[dict[str, Any]] = []
+    estimates: list[dict[str, Any]] = []
+    timing: dict[str, float] = {"estimate": 0.0, "simulate": 0.0}
+    for others in unit.others:
+        for model in unit.models:
+            res = run(sc, model, t0=unit.t0, horizon=unit.horizon, history=unit.history,
+                      targets=len(unit.targets), target_ids=list(unit.targets), seed=unit.seed,
+                      others=others, progress=False,
+                      others_preset=unit.others_preset if others == "idm" else "default",
+                      fcd_output=False, sample=unit.sample)
+            m = res.metrics
+            label = model + OTHERS_LABEL[others]
+            values = scalar_metrics(m)
+            for metric, value in values.items():
+                rows.append({"dataset": unit.dataset, "scenario": unit.index, "model": label,
+                             "metric": metric, "value": value})
+            curves.append({"dataset": unit.dataset, "scenario": unit.index, "model": label,
+                           "time_s": m["time_s"], "rmse_position_m": m["rmse_position_m"],
+                           "rmse_speed_mps": m["rmse_speed_mps"],
+                           "mean_error_position_m": m["mean_error_position_m"],
+                           "n_targets": len(m["targets"]),
+                           "events": {k: v for k, v in m["events_per_step"].items()}})
+            info = m.get("model_info") or {}
+            if others == "replay" and isinstance(info, dict) and info.get("drivers"):
+                for d in info["drivers"]:
+                    estimates.append({"dataset": unit.dataset, "scenario": unit.index,
+                                      "model": model, **d})
+            elif others == "replay" and isinstance(info, dict) and info.get("not_estimable") is not None:
+                # the particle-filter models report each driver's chosen (posterior mean)
+                # parameters under "params"; fall-back drivers are no estimate, left out
+                skip = {str(v) for v in info["not_estimable"]}
+                for vid, p in (info.get("params") or {}).items():
+                    if vid not in skip:
+                        estimates.append({"dataset": unit.dataset, "scenario": unit.index,
+                                          "model": model, "vehicle_id": int(vid),
+                                          **{f"{k}_mean": v for k, v in p.items()},
+                                          "sigma_mean": (info.get("sigma") or {}).get(vid)})
+            if others == "replay" and isinstance(info, dict) and info.get("convergence"):
+                estimates.append({"dataset": unit.dataset, "scenario": unit.index, "model": model,
+                                  "convergence": info["convergence"]})
+            rt = m.get("runtime_s", {})
+            timing["estimate"] += float(rt.get("prepare", 0.0))
+            timing["simulate"] += float(rt.get("simulate", 0.0))
+    return {"unit": asdict(unit), "rows": rows, "curves": curves, "estimates": estimates,
+            "timing": timing}
+
+
+def scalar_metrics(m: dict[str, Any]) -> dict[str, float]:
+    """The per-scenario numbers of the table from one run's metrics.json content."""
+    return {
+        "rmse_position_5s": float(m["rmse_position_m"][-1]),
+        "rmse_speed_5s": float(m["rmse_speed_mps"][-1]),
+        "mean_error_position_5s": float(m["mean_error_position_m"][-1]),
+        "mean_error_speed_5s": float(m.get("mean_error_speed_mps", [np.nan])[-1]),
+        "collisions": float(m["collisions"]),
+        "collisions_target_collider": float(m.get("collisions_target_collider", 0)),
+        "collisions_target_victim": float(m.get("collisions_target_victim", 0)),
+        "collision_vehicle_steps": float(m["collision_vehicle_steps"]),
+        "offroad": float(m["offroad"]),
+        "hard_brakes": float(m["hard_brakes"]),
+        "emergency_braking": float(m["emergency_braking"]),
+        "n_targets": float(len(m["targets"])),
+    }
+
+
+def execute(units: Sequence[Unit], workers: int = 1, dask: str | None = None,
+            progress: bool = True, fn: Callable[[Unit], dict[str, Any]] = run_unit) -> list[dict[str, Any]]:
+    """Run the units locally (``workers`` processes; 1 = this process) or on Dask.
+
+    Results come back in unit order whatever finished first, so the output is identical
+    for any executor.
+    """
+    bar = _bar(len(units), progress)
+    results: list[dict[str, Any] | None] = [None] * len(units)
+    try:
+        if dask:
+            results = _execute_dask(units, dask, bar, fn)
+        elif workers <= 1:
+            for i, u in enumerate(units):
+                results[i] = fn(u)
+                bar.update(1) if bar else None
+        else:
+            ctx = get_context("spawn")  # libsumo must never be inherited across a fork
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                     initializer=_worker_init) as pool:
+                futs = {pool.submit(fn, u): i for i, u in enumerate(units)}
+                for f in as_completed(futs):
+                    results[futs[f]] = f.result()
+                    bar.update(1) if bar else None
+    finally:
+        if bar:
+            bar.close()
+    return [r for r in results if r is not None]
+
+
+def _worker_init() -> None:
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def _execute_dask(units: Sequence[Unit], address: Any, bar: Any, fn: Callable) -> list[dict[str, Any]]:
+    try:
+        from distributed import Client, as_completed as dask_completed
+    except ImportError:
+        raise InputError("--dask needs the 'distributed' package: pip install 'sumo-pf[dask]'") from None
+    own = isinstance(address, str)
+    try:
+        client = Client(address, timeout="20s") if own else address
+    except (OSError, TimeoutError) as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    try:
+        futs = client.map(fn, list(units), pure=False)
+        index = {f.key: i for i, f in enumerate(futs)}
+        results: list[Any] = [None] * len(units)
+        for f in dask_completed(futs):
+            results[index[f.key]] = f.result()
+            bar.update(1) if bar else None
+        return results
+    finally:
+        if own:
+            client.close()
+
+
+def _bar(total: int, progress: bool):
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="scenarios", unit="scn", leave=False)
+
+
+# --------------------------------------------------------------------------- the whole run
+def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targets: int = 20,
+          history: float = 3.0, horizon: float = 5.0, seed: int = 0, workers: int = 1,
+          dask: str | None = None, models: Sequence[str] = MODELS,
+          others: Sequence[str] = ("replay", "idm"), cf_pairs: Path | None = None,
+          cache: Path | None = None, progress: bool = True, command: str = "",
+          others_preset: str = "estimated") -> BenchResult:
+    """Everything ``sumo-pf bench`` does; writes the report into ``out`` atomically."""
+    from sumo_pf.evaluation.report import write_report
+
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    cache = Path(cache) if cache else Path(out).with_name(Path(out).name + ".cache")
+    scenarios = convert_sources(datasets, cache, progress)
+    timings["convert"] = time.perf_counter() - t
+    t = time.perf_counter()
+    units, notes = draw_units(scenarios, n_scenarios, n_targets, history, horizon, seed,
+                              models, others, others_preset=others_preset)
+    timings["draw"] = time.perf_counter() - t
+    t = time.perf_counter()
+    results = execute(units, workers=workers, dask=dask, progress=progress)
+    timings["simulate_wall"] = time.perf_counter() - t
+    timings["estimate_in_workers"] = sum(r["timing"]["estimate"] for r in results)
+    timings["simulate_in_workers"] = sum(r["timing"]["simulate"] for r in results)
+    res = BenchResult(units=units, rows=[row for r in results for row in r["rows"]],
+                      curves=[c for r in results for c in r["curves"]],
+                      estimates=[e for r in results for e in r["estimates"]],
+                      timings=timings, notes=notes)
+    cf = None
+    if cf_pairs is not None:
+        t = time.perf_counter()
+        from sumo_pf.evaluation.cfbench import calibration_benchmark
+
+        cf = calibration_benchmark(cf_pairs, seed=seed, workers=workers)
+        timings["cf_pairs"] = time.perf_counter() - t
+    t = time.perf_counter()
+    write_report(res, out, cf=cf, command=command, settings={
+        "scenarios": n_scenarios, "targets": n_targets, "history": history, "horizon": horizon,
+        "seed": seed, "workers": workers, "dask": bool(dask), "models": list(models),
+        "others": list(others), "others_preset": others_preset,
+        "datasets": {d.name: str(d.path) for d in datasets}})
+    timings["report"] = time.perf_counter() - t
+    return res

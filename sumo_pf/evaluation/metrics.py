@@ -1,0 +1,167 @@
+"""The maths of a closed-loop run: errors against the recording and undesirable events.
+
+Pure numpy (no SUMO): :mod:`sumo_pf.simulate` reads SUMO's state each step and feeds the
+arrays here, so every formula can be unit-tested on its own.
+
+* Errors per step over the target vehicles: the honest RMSE (a real root of the mean of
+  squared Euclidean distances) and, beside it, the seed paper's "RMSE", which is the mean
+  Euclidean distance (no square, no root; see ../shared/notes/paper-vs-code.md).
+* Collisions: SUMO reports a persistent overlap every step, so an *event* is a distinct
+  unordered pair over the whole run (a pair counts once); *vehicle-steps in collision* (the
+  paper's unit) counts each vehicle once per step in which it is in any collision.
+* Off-road: a vehicle's footprint (centre +- width/2) must lie within the lanes that exist
+  at its longitudinal position (partial lanes only exist over [s_start, s_end]).
+* Hard braking: acceleration <= threshold (default -3 m/s^2, the paper's).
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from sumo_pf.data.tracks import Road
+
+HARD_BRAKE = -3.0  # m/s^2, the paper's threshold
+#: how far (m) a footprint may overhang the outer lane border before it counts as off-road:
+#: lane borders estimated from CommonRoad lanelets / NGSIM lateral positions are good to a
+#: few decimetres, and a bounding box over the edge line is not yet driving off the road.
+OFFROAD_TOL = 0.5
+
+#: the counters every run reports, in this order (metrics.json, plots, summary).
+COUNTERS: tuple[str, ...] = ("collisions", "collision_vehicle_steps", "offroad", "hard_brakes",
+                             "emergency_braking")
+
+
+def euclidean_errors(x_sim: np.ndarray, y_sim: np.ndarray, x_rec: np.ndarray,
+                     y_rec: np.ndarray) -> np.ndarray:
+    """Per (step, vehicle) Euclidean distance between simulated and recorded positions."""
+    return np.hypot(np.asarray(x_sim, float) - x_rec, np.asarray(y_sim, float) - y_rec)
+
+
+def rmse(err: np.ndarray, axis: int = 1) -> np.ndarray:
+    """A real root-mean-square over ``axis`` (vehicles), ignoring NaN (vehicle absent)."""
+    err = np.asarray(err, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.sqrt(np.nanmean(err * err, axis=axis))
+
+
+def mean_error(err: np.ndarray, axis: int = 1) -> np.ndarray:
+    """The paper's per-step metric: mean absolute (Euclidean) error, no square, no root."""
+    return np.nanmean(np.abs(np.asarray(err, dtype=float)), axis=axis)
+
+
+# --------------------------------------------------------------------------- off-road
+@dataclass(frozen=True)
+class RoadGeometry:
+    """Lane borders as arrays, prepared once so the per-step off-road test is vectorised."""
+
+    d_right: np.ndarray
+    d_left: np.ndarray
+    s_start: np.ndarray
+    s_end: np.ndarray
+
+    @classmethod
+    def from_road(cls, road: Road) -> "RoadGeometry":
+        """Main lanes continue beyond the recorded section (the network has a lead-in and
+        lead-out, the real road goes on, and their measured ends differ by centimetres);
+        partial lanes (``kind`` aux / ramp) end where the data says."""
+        lanes = road.lanes
+        main = np.array([l.kind == "main" for l in lanes])
+        s_start = np.where(main, -np.inf, [l.s_start for l in lanes])
+        s_end = np.where(main, np.inf, [l.s_end for l in lanes])
+        return cls(d_right=np.array([l.d_right for l in lanes], float),
+                   d_left=np.array([l.d_left for l in lanes], float),
+                   s_start=s_start, s_end=s_end)
+
+
+def offroad(geom: RoadGeometry, s_centre: np.ndarray, d: np.ndarray, width: np.ndarray,
+            tol: float = 0.0) -> np.ndarray:
+    """True where a vehicle's footprint leaves the road.
+
+    ``s_centre`` is the longitudinal position of the vehicle's centre, ``d`` its lateral
+    centre, ``width`` its width. The road at ``s_centre`` spans from the lowest right border
+    to the highest left border of the lanes that exist there (lanes of one road are
+    contiguous; borders measured from data can leave mm-wide slivers between lanes, which
+    are road, not off-road); ``tol`` (m) forgives that much overhang. Where no lane exists at
+    ``s_centre`` (before a partial road begins) the vehicle is off-road.
+    """
+    s_c = np.asarray(s_centre, float)[:, None]
+    present = (s_c >= geom.s_start - tol) & (s_c <= geom.s_end + tol)  # (V, L)
+    lo = np.min(np.where(present, geom.d_right, np.inf), axis=1) - tol
+    hi = np.max(np.where(present, geom.d_left, -np.inf), axis=1) + tol
+    half = 0.5 * np.asarray(width, float)
+    d = np.asarray(d, float)
+    return (d - half < lo) | (d + half > hi)
+
+
+# --------------------------------------------------------------------------- collisions
+@dataclass
+class CollisionCounter:
+    """Accumulates SUMO's per-step collision pairs into events and vehicle-steps.
+
+    ``targets`` are SUMO ids of the controlled vehicles: an event involving at least one
+    target is a *target* event; vehicle-steps are split by the vehicle's own role.
+    """
+
+    targets: frozenset[str]
+    pairs: set[frozenset[str]] = field(default_factory=set)
+    target_events: int = 0
+    other_events: int = 0
+    target_vehicle_steps: int = 0
+    other_vehicle_steps: int = 0
+    #: target events in which SUMO names a target the collider (it ran into something) vs
+    #: only the victim (something ran into it: with replayed others, a recorded follower
+    #: cannot react to a target that drives slower than the recording)
+    target_collider_events: int = 0
+    target_victim_events: int = 0
+
+    def add_step(self, pairs: Iterable[tuple[str, str]]) -> None:
+        """``pairs`` are SUMO's (collider, victim) pairs of one step."""
+        in_collision: set[str] = set()
+        for a, b in pairs:
+            key = frozenset((a, b))
+            in_collision.update(key)
+            if key not in self.pairs:
+                self.pairs.add(key)
+                if key & self.targets:
+                    self.target_events += 1
+                    if a in self.targets:
+                        self.target_collider_events += 1
+                    else:
+                        self.target_victim_events += 1
+                else:
+                    self.other_events += 1
+        n_t = len(in_collision & self.targets)
+        self.target_vehicle_steps += n_t
+        self.other_vehicle_steps += len(in_collision) - n_t
+
+    @property
+    def events(self) -> int:
+        return self.target_events + self.other_events
+
+    @property
+    def vehicle_steps(self) -> int:
+        return self.target_vehicle_steps + self.other_vehicle_steps
+
+
+# --------------------------------------------------------------------------- SUMO's log
+_EMERGENCY = re.compile(r"Vehicle '([^']*)' performs emergency braking.*?time=(-?[0-9]+(?:\.[0-9]+)?)")
+
+
+def emergency_braking(log_text: str) -> list[tuple[str, float]]:
+    """(vehicle id, time in s) of every "performs emergency braking" warning in SUMO's log."""
+    return [(m.group(1), float(m.group(2))) for m in _EMERGENCY.finditer(log_text)]
+
+
+def per_step_counts(times: Sequence[float], t_start: float, dt: float, n_steps: int) -> np.ndarray:
+    """Histogram of event times onto the run's steps. SUMO stamps a warning with the time
+    at the START of the step that produced it (measured), so step k (from t_start + k dt
+    to t_start + (k+1) dt) owns time t_start + k dt; events outside the run are dropped."""
+    out = np.zeros(n_steps, dtype=np.int64)
+    if len(times):
+        k = np.rint((np.asarray(times, float) - t_start) / dt).astype(np.int64)
+        k = k[(k >= 0) & (k < n_steps)]
+        np.add.at(out, k, 1)
+    return out

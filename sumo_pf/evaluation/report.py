@@ -1,0 +1,382 @@
+"""The benchmark's report: results.csv, REPORT.md and its figures, from a BenchResult.
+
+Nothing here is edited by hand: ``sumo-pf bench`` regenerates every table and figure.
+The honest table (a real RMSE over the targets of each scenario at 5 s; mean and standard
+deviation over scenarios) stands first; the paper's own metric (mean Euclidean error,
++- half the range over scenarios) stands beside the paper's published numbers.
+"""
+from __future__ import annotations
+
+import json
+import platform
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+
+from sumo_pf.atomic import atomic_dir
+
+if TYPE_CHECKING:
+    from sumo_pf.evaluation.benchmark import BenchResult
+
+#: the paper's Table I (NGSIM and highD, 5 s, its metric): position / speed per model.
+PUBLISHED: dict[str, dict[str, tuple[float, float]]] = {
+    "ngsim": {"idm-pf": (5.90, 2.12), "idm-default": (27.78, 10.72), "blackbox": (10.42, 3.52),
+              "const-speed": (6.24, 2.22), "const-accel": (12.64, 5.03), "idm-nlfit": (7.34, 2.69)},
+    "highd": {"idm-pf": (8.02, 2.14), "idm-default": (18.30, 4.59), "blackbox": (13.63, 2.94),
+              "const-speed": (2.42, 0.94), "const-accel": (11.01, 4.39), "idm-nlfit": (35.13, 10.05)},
+}
+WHY_DIFFERENT = (
+    "The published numbers are not comparable to ours, for reasons found in the paper's own "
+    "code (../shared/notes/paper-vs-code.md): its \"ours\" row is a deterministic IDM with the "
+    "desired speed set to each vehicle's initial speed, not the particle filter; it estimated on "
+    "the same window it evaluated on; its \"RMSE\" is a mean Euclidean error and its \"+-\" half "
+    "the range over 15 scenarios picked where constant speed did worse (\"seeds with cv "
+    "higher\"); non-sampled vehicles were deleted and IDM collisions were hard-coded zeros. "
+    "Here scenarios and targets are drawn from a declared seed, estimation uses only the 3 s "
+    "before t0, the other vehicles are replayed from the data (or all simulated, the "
+    "'@all-sim' rows), and every counter is read from SUMO's state.")
+EVENTS = ("collisions", "collision_vehicle_steps", "offroad", "hard_brakes")
+
+
+def results_frame(res: "BenchResult") -> pd.DataFrame:
+    """Long format, sorted, so the file is identical for any executor."""
+    df = pd.DataFrame(res.rows, columns=["dataset", "scenario", "model", "metric", "value"])
+    return df.sort_values(["dataset", "scenario", "model", "metric"], kind="stable").reset_index(drop=True)
+
+
+def summary_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Per dataset and model: mean and std over scenarios of the 5 s RMSEs, event totals,
+    the pooled RMSE (root of the mean square over every target of every scenario), and the
+    ratio to constant speed."""
+    wide = df.pivot_table(index=["dataset", "model", "scenario"], columns="metric",
+                          values="value", aggfunc="first").reset_index()
+    out = []
+    for (ds, model), g in wide.groupby(["dataset", "model"], sort=False):
+        n = g["n_targets"].to_numpy()
+        row = {"dataset": ds, "model": model, "scenarios": len(g), "targets": int(n.sum())}
+        for m in ("rmse_position_5s", "rmse_speed_5s"):
+            x = g[m].to_numpy()
+            row[f"{m}_mean"] = float(np.mean(x))
+            row[f"{m}_std"] = float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+            row[f"{m}_pooled"] = float(np.sqrt(np.sum(n * x * x) / n.sum()))
+        for m in ("mean_error_position_5s", "mean_error_speed_5s"):
+            x = g[m].to_numpy()
+            row[f"{m}_mean"] = float(np.mean(x))
+            row[f"{m}_halfrange"] = float((x.max() - x.min()) / 2)
+        for m in EVENTS + ("emergency_braking", "collisions_target_collider", "collisions_target_victim"):
+            if m in g:
+                row[m] = int(g[m].sum())
+        out.append(row)
+    t = pd.DataFrame(out)
+    t = t.iloc[sorted(range(len(t)), key=lambda i: (t["dataset"].iloc[i], _model_key(t["model"].iloc[i])))]
+    t = t.reset_index(drop=True)
+    for ds, g in t.groupby("dataset"):
+        for base_name in ("const-speed", "const-speed@all-sim"):
+            ref = g[g["model"] == base_name]
+            if ref.empty:
+                continue
+            suffix = "@all-sim" if base_name.endswith("@all-sim") else ""
+            for m in ("rmse_position_5s_pooled", "rmse_speed_5s_pooled"):
+                sel = (t["dataset"] == ds) & t["model"].str.endswith(suffix) if suffix else \
+                    (t["dataset"] == ds) & ~t["model"].str.endswith("@all-sim")
+                t.loc[sel, m.replace("_pooled", "_vs_cs")] = t.loc[sel, m] / float(ref[m].iloc[0])
+    return t
+
+
+def _model_key(label: str) -> tuple[int, int, str]:
+    """Table order: the benchmark's model order, each model's all-simulated row after it."""
+    from sumo_pf.evaluation.benchmark import MODELS
+
+    base, _, cond = label.partition("@")
+    return (MODELS.index(base) if base in MODELS else len(MODELS), 1 if cond else 0, label)
+
+
+def _fmt(x: Any, nd: int = 2) -> str:
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "-"
+    return f"{x:.{nd}f}" if isinstance(x, float) else str(x)
+
+
+def markdown_tables(t: pd.DataFrame) -> str:
+    lines = []
+    for ds, g in t.groupby("dataset", sort=True):
+        lines += [f"### {ds}", "",
+                  "| model | scen. | targets | pos. RMSE 5 s (m) mean +- std | pooled | x const-speed "
+                  "| speed RMSE 5 s (m/s) mean +- std | pooled | x const-speed | collisions: events "
+                  "(target ran into / was hit) / veh-steps | off-road | hard brakes |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for _, r in g.iterrows():
+            lines.append(
+                f"| {r['model']} | {r['scenarios']} | {r['targets']} | "
+                f"{r['rmse_position_5s_mean']:.2f} +- {r['rmse_position_5s_std']:.2f} | "
+                f"{r['rmse_position_5s_pooled']:.2f} | {_fmt(r.get('rmse_position_5s_vs_cs'))} | "
+                f"{r['rmse_speed_5s_mean']:.2f} +- {r['rmse_speed_5s_std']:.2f} | "
+                f"{r['rmse_speed_5s_pooled']:.2f} | {_fmt(r.get('rmse_speed_5s_vs_cs'))} | "
+                f"{r['collisions']} ({r.get('collisions_target_collider', '-')} / "
+                f"{r.get('collisions_target_victim', '-')}) / {r['collision_vehicle_steps']} | "
+                f"{r['offroad']} | {r['hard_brakes']} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def paper_metric_tables(t: pd.DataFrame) -> str:
+    lines = []
+    for ds, g in t.groupby("dataset", sort=True):
+        family = "highd" if ds.lower().startswith("highd") else "ngsim"
+        pub = PUBLISHED[family]
+        lines += [f"### {ds} (paper's metric; published numbers are the paper's {family.upper()} column)", "",
+                  "| model | mean Euclidean error 5 s (m) +- half range | published | mean speed error 5 s (m/s) +- half range | published |",
+                  "|---|---|---|---|---|"]
+        for _, r in g[~g["model"].str.endswith("@all-sim")].iterrows():
+            p = pub.get(r["model"])
+            lines.append(f"| {r['model']} | {r['mean_error_position_5s_mean']:.2f} +- "
+                         f"{r['mean_error_position_5s_halfrange']:.2f} | {p[0] if p else '-'} | "
+                         f"{r['mean_error_speed_5s_mean']:.2f} +- {r['mean_error_speed_5s_halfrange']:.2f} | "
+                         f"{p[1] if p else '-'} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- figures
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig_rmse(curves: list[dict[str, Any]], path: Path) -> None:
+    """Paper's Fig. 2: position RMSE over the horizon per model (pooled over scenarios)."""
+    plt = _plt()
+    datasets = sorted({c["dataset"] for c in curves})
+    fig, axes = plt.subplots(len(datasets), 2, figsize=(11, 3.6 * len(datasets)), squeeze=False)
+    for row, ds in enumerate(datasets):
+        for col, key in enumerate(("rmse_position_m", "rmse_speed_mps")):
+            ax = axes[row][col]
+            for model in _models(curves, ds):
+                cs = [c for c in curves if c["dataset"] == ds and c["model"] == model]
+                n = np.array([c["n_targets"] for c in cs], dtype=float)[:, None]
+                y = np.array([c[key] for c in cs], dtype=float)
+                pooled = np.sqrt(np.nansum(n * y * y, axis=0) / n.sum())
+                ax.plot(cs[0]["time_s"], pooled, label=model, **_style(model))
+            ax.set_xlabel("time after t0 (s)")
+            ax.set_ylabel(("position" if col == 0 else "speed") + " RMSE " + ("(m)" if col == 0 else "(m/s)"))
+            ax.set_title(ds)
+            ax.grid(alpha=0.3)
+    axes[0][1].legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_events(curves: list[dict[str, Any]], path: Path) -> None:
+    """Paper's Fig. 5: cumulative undesirable events (collision vehicle-steps + off-road +
+    hard brakes), summed over scenarios."""
+    plt = _plt()
+    datasets = sorted({c["dataset"] for c in curves})
+    fig, axes = plt.subplots(1, len(datasets), figsize=(5.5 * len(datasets), 3.8), squeeze=False)
+    for i, ds in enumerate(datasets):
+        ax = axes[0][i]
+        for model in _models(curves, ds):
+            cs = [c for c in curves if c["dataset"] == ds and c["model"] == model]
+            total = sum(np.asarray(c["events"]["collision_vehicle_steps"], float)
+                        + np.asarray(c["events"]["offroad"], float)
+                        + np.asarray(c["events"]["hard_brakes"], float) for c in cs)
+            ax.plot(cs[0]["time_s"], total, label=model, **_style(model))
+        ax.set_xlabel("time after t0 (s)")
+        ax.set_ylabel("cumulative undesirable events")
+        ax.set_title(ds)
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_convergence(estimates: list[dict[str, Any]], path: Path) -> bool:
+    """Paper's Fig. 3: RMS distance of the particle set from its final mean per iteration."""
+    conv = [e for e in estimates if "convergence" in e]
+    if not conv:
+        return False
+    plt = _plt()
+    models = sorted({e["model"] for e in conv})
+    datasets = sorted({e["dataset"] for e in conv})
+    fig, axes = plt.subplots(1, len(datasets), figsize=(5.5 * len(datasets), 3.8), squeeze=False)
+    for i, ds in enumerate(datasets):
+        ax = axes[0][i]
+        for model in models:
+            runs = [e["convergence"] for e in conv if e["dataset"] == ds and e["model"] == model]
+            if not runs:
+                continue
+            params = sorted({p for r in runs for p in r if p != "step"})
+            for p in params:
+                ys = [np.asarray(r[p], float) for r in runs if p in r]
+                k = min(len(y) for y in ys)
+                ax.plot(np.arange(k), np.nanmean([y[:k] for y in ys], axis=0), label=f"{model}: {p}")
+        ax.set_xlabel("filter iteration")
+        ax.set_ylabel("RMS distance from final mean")
+        ax.set_yscale("log")
+        ax.set_title(ds)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def fig_parameters(estimates: list[dict[str, Any]], path: Path) -> bool:
+    """Paper's Fig. 4 and the parameter scatter: each target's posterior mean."""
+    est = pd.DataFrame([e for e in estimates if "convergence" not in e])
+    if est.empty or "v_des_mean" not in est:
+        return False
+    plt = _plt()
+    pairs = [("v_des_mean", "sigma_mean"), ("v_des_mean", "tau_mean"), ("tau_mean", "d_min_mean"),
+             ("a_max_mean", "b_pref_mean")]
+    # a pair is shown only where some model estimated both (a fixed value is no estimate)
+    pairs = [p for p in pairs if p[0] in est and p[1] in est
+             and any((g[list(p)].dropna().nunique() > 1).all() for _, g in est.groupby("model"))]
+    fig, axes = plt.subplots(1, len(pairs), figsize=(4.2 * len(pairs), 3.8), squeeze=False)
+    for ax, (x, y) in zip(axes[0], pairs):
+        for (ds, model), g in est.groupby(["dataset", "model"]):
+            ok = g[x].notna() & g[y].notna()
+            ax.scatter(g.loc[ok, x], g.loc[ok, y], s=8, alpha=0.6, label=f"{ds} {model}")
+        ax.set_xlabel(x.replace("_mean", ""))
+        ax.set_ylabel(y.replace("_mean", ""))
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def _style(label: str) -> dict[str, Any]:
+    """One colour per model (the benchmark's order), dashed for its all-simulated row."""
+    import matplotlib
+
+    key = _model_key(label)
+    return {"color": matplotlib.colormaps["tab10"](key[0] % 10),
+            "ls": "--" if key[1] else "-", "lw": 2.0 if label.startswith("idm-pf") else 1.2}
+
+
+def _models(curves: list[dict[str, Any]], ds: str) -> list[str]:
+    seen: list[str] = []
+    for c in curves:
+        if c["dataset"] == ds and c["model"] not in seen:
+            seen.append(c["model"])
+    return sorted(seen, key=_model_key)
+
+
+# --------------------------------------------------------------------------- the report
+def write_report(res: "BenchResult", out: str | Path, cf: pd.DataFrame | None = None,
+                 command: str = "", settings: dict[str, Any] | None = None) -> Path:
+    """Write results.csv, summary.csv, REPORT.md and the figures into ``out`` atomically."""
+    from sumo_pf import __version__
+
+    df = results_frame(res)
+    table = summary_table(df)
+    with atomic_dir(out, force=True) as tmp:
+        df.to_csv(tmp / "results.csv", index=False, float_format="%.6g", lineterminator="\n")
+        table.to_csv(tmp / "summary.csv", index=False, float_format="%.6g", lineterminator="\n")
+        units = pd.DataFrame([{"dataset": u.dataset, "scenario": u.index,
+                               "scene": Path(u.scenario_dir).name, "t0": u.t0,
+                               "eligible": u.eligible, "targets": " ".join(map(str, u.targets)),
+                               "seed": u.seed} for u in res.units])
+        units.to_csv(tmp / "scenarios.csv", index=False, lineterminator="\n")
+        figs = []
+        if res.curves:
+            fig_rmse(res.curves, tmp / "fig_rmse.png")
+            fig_events(res.curves, tmp / "fig_events.png")
+            figs += [("RMSE over the horizon (paper's Fig. 2)", "fig_rmse.png"),
+                     ("Cumulative undesirable events (paper's Fig. 5)", "fig_events.png")]
+        if fig_convergence(res.estimates, tmp / "fig_convergence.png"):
+            figs.append(("Filter convergence (paper's Fig. 3)", "fig_convergence.png"))
+        if fig_parameters(res.estimates, tmp / "fig_parameters.png"):
+            figs.append(("Estimated parameters per target (paper's Fig. 4 and scatter)", "fig_parameters.png"))
+        if cf is not None:
+            cf.to_csv(tmp / "cf_calibration.csv", index=False, float_format="%.6g", lineterminator="\n")
+        text = _markdown(table, cf, figs, res, command, settings or {}, __version__)
+        (tmp / "REPORT.md").write_text(text, encoding="utf-8")
+    return Path(out)
+
+
+def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str, str]],
+              res: "BenchResult", command: str, settings: dict[str, Any], version: str) -> str:
+    import numpy
+    import pandas
+
+    try:
+        import libsumo
+
+        sumo_version = str(libsumo.getVersion()[1]).replace("SUMO ", "")
+    except Exception:  # pragma: no cover - reporting only
+        sumo_version = "?"
+    tm = res.timings
+    parts = [
+        "# sumo-pf benchmark report",
+        "",
+        "Regenerated by the command below; do not edit by hand.",
+        "",
+        "```", command or "sumo-pf bench ...", "```",
+        "",
+        f"sumo-pf {version}, SUMO {sumo_version}, Python {platform.python_version()}, numpy "
+        f"{numpy.__version__}, pandas {pandas.__version__}; {platform.machine()}, "
+        f"{_cpus()} CPUs. Settings: `{json.dumps(settings, sort_keys=True)}`.",
+        "",
+        "Runtime (s): " + ", ".join(f"{k} {v:.1f}" for k, v in tm.items()),
+        "",
+        "## Prediction accuracy and safety (5 s horizon)",
+        "",
+        "Per scenario, the RMSE is a real root-mean-square over its target vehicles of the "
+        "Euclidean position error (and of the speed error) at 5 s; the table gives its mean "
+        "+- standard deviation over scenarios, and the pooled RMSE over every target of every "
+        "scenario. 'x const-speed' is the pooled RMSE divided by constant speed's in the same "
+        "condition. Rows without a suffix have the other vehicles replayed from the data; "
+        "'@all-sim' rows simulate every other vehicle with SUMO's deterministic IDM (settings "
+        "`others_preset`: `estimated` gives each other vehicle its own particle-filter estimate "
+        "from the same history window, the same for every model). Collisions, off-road and hard brakes (a <= -3 m/s^2) are totals over all "
+        "scenarios, read from SUMO's state; collision events count a colliding pair once, and "
+        "say whether SUMO named the target the collider (it ran into something) or only the "
+        "victim (a replayed vehicle, which cannot react, ran into it). Off-road counts "
+        "target vehicle-steps whose footprint overhangs the outer border of the lanes that "
+        "exist there by more than 0.5 m (lane borders from data are good to a few "
+        "decimetres).",
+        "",
+        markdown_tables(table),
+        "## The paper's metric, beside its published numbers",
+        "",
+        WHY_DIFFERENT,
+        "",
+        paper_metric_tables(table),
+    ]
+    if cf is not None:
+        parts += ["## Car-following calibration (I-80 pairs: estimate on the first half, validate on the second)",
+                  "",
+                  "Spacing RMSE of the follower simulated behind the recorded leader over the "
+                  "second half. The literature's range for IDM is 22-30 % validation error "
+                  "(Kesting and Treiber 2008).", "",
+                  _markdown_frame(cf), ""]
+    if res.notes:
+        parts += ["## Notes", ""] + [f"- {n}" for n in res.notes] + [""]
+    for title, f in figs:
+        parts += [f"## {title}", "", f"![{title}]({f})", ""]
+    return "\n".join(parts)
+
+
+def _markdown_frame(df: pd.DataFrame) -> str:
+    """A DataFrame as a Markdown table (numbers to 3 decimals)."""
+    cell = lambda x: f"{x:.3f}" if isinstance(x, float) else str(x)  # noqa: E731
+    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
+    lines += ["| " + " | ".join(cell(x) for x in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines)
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

@@ -1,0 +1,168 @@
+"""The recording as SUMO files: vTypes, routes (rou.xml), FCD trajectories and a sumocfg.
+
+Why the vTypes live in their own file: SUMO's fcd-replay device reads the FCD file before
+route files, so the types it names must come from an ADDITIONAL file; the rou.xml (every
+vehicle at its recorded entry state, for a model-driven run) then references them.
+Use ``sumo -n NET -a VTYPES -r ROU`` for a model run, ``sumo -c CFG`` for the replay.
+All formatting is vectorised (numpy string ops), and the output is deterministic.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+import pandas as pd
+
+from sumo_pf.models.idm import PRESETS
+from sumo_pf.sumo.network import EDGE_ID, NetworkInfo
+from sumo_pf.sumo.session import ROUTE_ID
+from sumo_pf.data.tracks import Road
+
+#: Tracks ``vclass`` -> SUMO vClass / guiShape; anything unknown is a passenger car.
+VCLASS = {"car": "passenger", "passenger": "passenger", "truck": "truck", "bus": "bus",
+          "motorcycle": "motorcycle", "motorbike": "motorcycle", "trailer": "trailer",
+          "van": "delivery", "delivery": "delivery"}
+GUI_SHAPE = {"passenger": "passenger", "truck": "truck", "bus": "bus", "motorcycle": "motorcycle",
+             "trailer": "truck/semitrailer", "delivery": "delivery"}
+
+
+def sumo_vclass(vclass: str) -> str:
+    return VCLASS.get(str(vclass).strip().lower(), "passenger")
+
+
+def type_id(vehicle_id: int) -> str:
+    return f"t{int(vehicle_id)}"
+
+
+def _fmt(x: np.ndarray, spec: str = "%.4f") -> np.ndarray:
+    return np.char.mod(spec, np.asarray(x))
+
+
+def _cat(*parts) -> np.ndarray:
+    out = parts[0]
+    for p in parts[1:]:
+        out = np.char.add(out, p)
+    return out
+
+
+def first_rows(df: pd.DataFrame) -> pd.DataFrame:
+    """Each vehicle's first recorded row (its entry state), sorted by (frame, vehicle)."""
+    first = df.sort_values(["vehicle_id", "frame"], kind="stable").drop_duplicates("vehicle_id")
+    return first.sort_values(["frame", "vehicle_id"], kind="stable").reset_index(drop=True)
+
+
+def lane_centres(road: Road) -> np.ndarray:
+    return np.array([(l.d_left + l.d_right) / 2 for l in sorted(road.lanes, key=lambda l: l.index)])
+
+
+def vtypes_xml(df: pd.DataFrame, dt: float, v_max: float) -> str:
+    """One vType per vehicle: the recorded size and class, IDM with SUMO's randomness off
+    (speedFactor 1, speedDev 0) and ``stepping = dt`` (one IDM iteration per step, so it
+    is the textbook model of sumo_pf.idm); parameters are the paper's default IDM."""
+    first = first_rows(df)
+    p = PRESETS["default"]
+    vc = np.array([sumo_vclass(c) for c in pd.unique(first["vclass"])], dtype=object)
+    cls_of = dict(zip(pd.unique(first["vclass"]), vc))
+    vclass = first["vclass"].map(cls_of).to_numpy(dtype=str)
+    shape = np.array([GUI_SHAPE.get(c, "passenger") for c in vclass], dtype=str) if len(vclass) else np.array([], dtype=str)
+    ids = first["vehicle_id"].to_numpy()
+    lines = _cat('    <vType id="t', _fmt(ids, "%d"), '" length="', _fmt(first["length"].to_numpy(), "%.3f"),
+                 '" width="', _fmt(first["width"].to_numpy(), "%.3f"), '" vClass="', vclass,
+                 '" guiShape="', shape,
+                 f'" carFollowModel="IDM" accel="{p.a_max:g}" decel="{p.b_pref:g}" tau="{p.tau:g}" '
+                 f'minGap="{p.d_min:g}" delta="{p.delta:g}" stepping="{dt:g}" '
+                 f'desiredMaxSpeed="{p.v_des:g}" maxSpeed="{v_max:g}" speedFactor="1" speedDev="0" '
+                 'sigma="0" lcCooperativeSpeed="0"/>') if len(ids) else np.array([], dtype=str)
+    return "<additional>\n" + "".join(l + "\n" for l in lines.tolist()) + "</additional>\n"
+
+
+def routes_xml(df: pd.DataFrame, road: Road, info: NetworkInfo, frame0: int, dt: float) -> str:
+    """Every vehicle departing at its first recorded frame, at its recorded state (front
+    bumper lane position, lane, speed, lateral offset), sorted by depart as SUMO requires;
+    ``insertionChecks="none"`` so no insertion is silently postponed."""
+    first = first_rows(df)
+    centres = lane_centres(road)
+    lane = first["lane"].to_numpy()
+    lat = first["d"].to_numpy() - centres[lane]
+    depart = (first["frame"].to_numpy() - frame0) * dt
+    ids = first["vehicle_id"].to_numpy()
+    if len(ids):
+        lines = _cat('    <vehicle id="', _fmt(ids, "%d"), '" type="t', _fmt(ids, "%d"),
+                     f'" route="{ROUTE_ID}" depart="', _fmt(depart, "%.3f"),
+                     '" departLane="', _fmt(lane, "%d"),
+                     '" departPos="', _fmt(first["s"].to_numpy() - info.x_start, "%.4f"),
+                     '" departSpeed="', _fmt(np.maximum(first["v"].to_numpy(), 0.0), "%.4f"),
+                     '" departPosLat="', _fmt(lat, "%.4f"), '" insertionChecks="none"/>').tolist()
+    else:
+        lines = []
+    return (f'<routes>\n    <route id="{ROUTE_ID}" edges="{EDGE_ID}"/>\n'
+            + "".join(l + "\n" for l in lines) + "</routes>\n")
+
+
+def fcd_xml(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float) -> str:
+    """The recording in SUMO's FCD format (x, y = Tracks s, d; time relative to
+    ``frame0``), for ``--device.fcd-replay.files``."""
+    d = df.sort_values(["frame", "vehicle_id"], kind="stable")
+    if d.empty:
+        return "<fcd-export>\n</fcd-export>\n"
+    frame = d["frame"].to_numpy()
+    ids = d["vehicle_id"].to_numpy()
+    veh = _cat('        <vehicle id="', _fmt(ids, "%d"), '" x="', _fmt(d["s"].to_numpy()),
+               '" y="', _fmt(d["d"].to_numpy()), '" angle="90.00" type="t', _fmt(ids, "%d"),
+               '" speed="', _fmt(np.maximum(d["v"].to_numpy(), 0.0)),
+               '" pos="', _fmt(d["s"].to_numpy() - info.x_start),
+               f'" lane="{EDGE_ID}_', _fmt(d["lane"].to_numpy(), "%d"), '"/>\n')
+    new = np.ones(len(frame), dtype=bool)
+    new[1:] = frame[1:] != frame[:-1]
+    head = np.where(new, _cat('    <timestep time="', _fmt((frame - frame0) * dt, "%.3f"), '">\n'), "")
+    close = np.zeros(len(frame), dtype=bool)
+    close[1:] = new[1:]
+    tail = np.where(close, "    </timestep>\n", "")
+    body = "".join(_cat(tail, head, veh).tolist())
+    return "<fcd-export>\n" + body + "    </timestep>\n</fcd-export>\n"
+
+
+def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
+    """A configuration that replays the recording in plain ``sumo`` / ``sumo-gui``. After a
+    vehicle's last recorded frame SUMO keeps driving it (the device has no 'arrive here');
+    the simulation ends with the recording."""
+    return (f'<configuration>\n'
+            f'    <input>\n'
+            f'        <net-file value={quoteattr(files["net"])}/>\n'
+            f'        <additional-files value={quoteattr(files["vtypes"])}/>\n'
+            f'    </input>\n'
+            f'    <time>\n'
+            f'        <begin value="0"/>\n'
+            f'        <end value="{end:.3f}"/>\n'
+            f'        <step-length value="{dt:g}"/>\n'
+            f'    </time>\n'
+            f'    <processing>\n'
+            f'        <step-method.ballistic value="true"/>\n'
+            f'        <collision.action value="warn"/>\n'
+            f'        <collision.mingap-factor value="0"/>\n'
+            f'        <time-to-teleport value="-1"/>\n'
+            f'        <insertion-checks value="none"/>\n'
+            f'        <lateral-resolution value="0.1"/>\n'
+            f'        <default.speeddev value="0"/>\n'
+            f'    </processing>\n'
+            f'    <report>\n'
+            f'        <no-step-log value="true"/>\n'
+            f'    </report>\n'
+            f'    <fcd_replay_device>\n'
+            f'        <device.fcd-replay.files value={quoteattr(files["fcd"])}/>\n'
+            f'    </fcd_replay_device>\n'
+            f'</configuration>\n')
+
+
+def write_all(out: Path, name: str, df: pd.DataFrame, road: Road, info: NetworkInfo,
+              frame0: int, frame1: int, dt: float) -> dict[str, str]:
+    """Write vtypes, rou, fcd and sumocfg into ``out``; return role -> file name."""
+    files = {"net": f"{name}.net.xml", "vtypes": f"{name}.vtypes.xml", "rou": f"{name}.rou.xml",
+             "fcd": f"{name}.fcd.xml", "cfg": f"{name}.sumocfg"}
+    (out / files["vtypes"]).write_text(vtypes_xml(df, dt, info.lane_speed), encoding="utf-8")
+    (out / files["rou"]).write_text(routes_xml(df, road, info, frame0, dt), encoding="utf-8")
+    (out / files["fcd"]).write_text(fcd_xml(df, info, frame0, dt), encoding="utf-8")
+    (out / files["cfg"]).write_text(sumocfg_xml(name, files, dt, (frame1 - frame0 + 1) * dt),
+                                    encoding="utf-8")
+    return files

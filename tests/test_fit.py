@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sumo_pf.models.population import POPULATION_FILE, load_population
 from sumo_pf.models import follower as cf
 from sumo_pf import cli
 from sumo_pf.estimation import calibration as fit
@@ -64,7 +65,7 @@ def test_cli_writes_population_and_drivers_table_identically(tmp_path, files):
     first = ((tmp_path / "pop.json").read_bytes(), (tmp_path / "d.csv").read_bytes())
     doc = json.loads(first[0])
     assert doc["n_drivers"] == 2 and set(doc) >= {"params", "source", "rmse", "method"}
-    assert fit.load_population(tmp_path / "pop.json") == idm.IDMParams.from_mapping(doc["params"])
+    assert load_population(tmp_path / "pop.json") == idm.IDMParams.from_mapping(doc["params"])
     table = pd.read_csv(tmp_path / "d.csv")
     assert {"vehicle_id", "n_obs", "ess", "log_evidence", "estimable"} <= set(table.columns)
     assert {"tau_mean", "tau_std", "tau_q05", "tau_q95"} <= set(table.columns)
@@ -74,8 +75,8 @@ def test_cli_writes_population_and_drivers_table_identically(tmp_path, files):
 
 
 def test_committed_population_file_is_valid():
-    p = fit.load_population(fit.default_population_path())
-    doc = json.loads(fit.default_population_path().read_text())
+    p = load_population()
+    doc = json.loads(POPULATION_FILE.read_text())
     assert "sumo-pf fit" in doc["source"] and doc["n_drivers"] > 50
     assert all(lo <= getattr(p, k) <= hi for k, (lo, hi) in fit.BOUNDS.items())
 
@@ -84,10 +85,10 @@ def test_bad_inputs(tmp_path, capsys):
     bad = tmp_path / "pop.json"
     bad.write_text('{"params": {"v_des": 30, "tau": -1, "d_min": 2, "a_max": 1, "b_pref": 2}}')
     with pytest.raises(InputError, match="tau"):
-        fit.load_population(bad)
+        load_population(bad)
     bad.write_text("not json")
     with pytest.raises(InputError):
-        fit.load_population(bad)
+        load_population(bad)
     assert cli.main(["fit", "--pairs", str(tmp_path / "none"), "--out", str(tmp_path / "o.json")]) == 2
     assert "error" in capsys.readouterr().err and not (tmp_path / "o.json").exists()
 

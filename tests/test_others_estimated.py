@@ -20,8 +20,8 @@ from lxml import etree
 from sumo_pf.models import follower as cf
 from sumo_pf.models import idm
 from sumo_pf.evaluation import closed_loop as simulate
-from sumo_pf.evaluation.controllers import POPULATION_FILE
-from sumo_pf.estimation.calibration import load_population
+from sumo_pf.models.population import POPULATION_FILE
+from sumo_pf.models.population import load_population
 from sumo_pf.scenario.folder import Scenario
 
 from tests.conftest import ROOT

@@ -15,7 +15,6 @@ fallback), so a driver takes ~30 ms (1.2 s on the numpy path).
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -210,28 +209,3 @@ def evaluate(pair: Pair, params: IDMParams) -> tuple[float, float]:
 def population_dict(result: FitResult, source: str, method: str) -> dict:
     return {"params": result.params.to_dict(), "source": source, "n_drivers": result.n_drivers,
             "n_points": result.n, "rmse": result.rmse, "rmspe": result.rmspe, "method": method}
-
-
-def load_population(path: str | Path) -> IDMParams:
-    """Read a population file written by ``sumo-pf fit`` into :class:`IDMParams`."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("no such population file", file=path) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not a JSON population file: {exc}", file=path) from None
-    params = data.get("params") if isinstance(data, dict) else None
-    if not isinstance(params, dict):
-        raise InputError("population file has no 'params' object", file=path)
-    for k in PARAM_NAMES:
-        v = params.get(k)
-        if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
-            raise InputError(f"parameter {k} must be a positive number, got {v!r}", file=path,
-                             column=k)
-    return IDMParams.from_mapping(params)
-
-
-def default_population_path() -> Path:
-    """The committed I-80 population (the ``idm-fit`` model)."""
-    return Path(__file__).resolve().parents[1] / "models" / "fitted" / "population_i80.json"

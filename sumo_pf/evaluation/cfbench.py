@@ -51,9 +51,9 @@ def ls_estimator(seed: int) -> Callable[[Pair], IDMParams]:
 
 
 def estimators(seed: int, names: Sequence[str] = ESTIMATORS) -> dict[str, Callable[[Pair], IDMParams]]:
-    from sumo_pf.estimation.calibration import default_population_path, load_population
+    from sumo_pf.models.population import load_population
 
-    population = load_population(default_population_path())
+    population = load_population()
     table: dict[str, Callable[[Pair], IDMParams]] = {
         "idm-pf": pf_estimator("default", seed),
         "idm-pf-paper": pf_estimator("paper", seed),

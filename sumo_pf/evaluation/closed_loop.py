@@ -104,8 +104,8 @@ def estimated_types_xml(tracks: Tracks, history_tracks: Tracks, t0_frame: int,
     """
     from lxml import etree
 
-    from sumo_pf.evaluation.controllers import POPULATION_FILE
-    from sumo_pf.estimation.calibration import load_population
+    from sumo_pf.models.population import POPULATION_FILE
+    from sumo_pf.models.population import load_population
     from sumo_pf.estimation.pf import defaults
     from sumo_pf.estimation.pf.estimate import estimate
     from sumo_pf.sumo.vtypes import vtype_element
@@ -520,8 +520,8 @@ def _preset(name: str) -> IDMParams:
     if name in PRESETS:
         return PRESETS[name]
     if name == "fit":
-        from sumo_pf.estimation.calibration import load_population
-        from sumo_pf.evaluation.controllers import POPULATION_FILE
+        from sumo_pf.models.population import load_population
+        from sumo_pf.models.population import POPULATION_FILE
 
         return load_population(POPULATION_FILE)
     raise InputError(f"--others-preset must be one of {', '.join(PRESETS)}, fit, estimated; "

@@ -28,7 +28,7 @@ from sumo_pf.models.idm import PRESETS, IDMParams, clamp_accel, idm_accel
 from sumo_pf.data.tracks import Tracks
 
 #: the committed population fit (the ``idm-fit`` model's default).
-POPULATION_FILE = Path(__file__).resolve().parents[1] / "models" / "fitted" / "population_i80.json"
+from sumo_pf.models.population import POPULATION_FILE, load_population  # noqa: F401 (re-exported)
 CONST_ACCEL = 1.0  # m/s^2, the paper's constant-acceleration baseline
 
 
@@ -159,7 +159,7 @@ class PopulationIDM(IDMController):
 
     def __init__(self, population: str | Path | None = None, **kw: Any) -> None:
         path = Path(population) if population else POPULATION_FILE
-        from sumo_pf.estimation.calibration import load_population  # lazy: fit.py is optional for the other models
+        from sumo_pf.models.population import load_population  # lazy: fit.py is optional for the other models
 
         if not path.exists():
             raise InputError("no such population file (produce it with sumo-pf fit)", file=path)
@@ -170,7 +170,7 @@ class PopulationIDM(IDMController):
 def _fallback_params() -> tuple[IDMParams, str]:
     """What a driver the filter cannot estimate gets: the population fit when there is one."""
     try:
-        from sumo_pf.estimation.calibration import load_population
+        from sumo_pf.models.population import load_population
 
         return load_population(POPULATION_FILE), "population"
     except Exception:  # no committed population yet: the paper's default

@@ -139,7 +139,7 @@ def window_frames(tracks: Tracks, window: tuple[float, float], unit: str = "s") 
 def estimate(tracks: Tracks, window: tuple[float, float] | None = None, vehicles: Sequence[int] | None = None,
              mode: str = "default", params: Sequence[str] | None = None, n_particles: int = 500,
              seed: int = 0, keep_particles: bool = False, keep_history: bool = False,
-             window_unit: str = "s", **options: Any) -> DriverEstimates:
+             window_unit: str = "s", config: Any = None, **options: Any) -> DriverEstimates:
     """Estimate every driver of ``vehicles`` (default: all seen) over ``window``.
 
     ``window`` is (start, end) in seconds relative to the first frame of ``tracks``
@@ -153,6 +153,10 @@ def estimate(tracks: Tracks, window: tuple[float, float] | None = None, vehicles
     else:
         fa, fb = window_frames(tracks, window, window_unit)
     obs = from_tracks(tracks, fa, fb, vehicles)
+    if config is not None:  # a FilterConfig (sumo_pf.estimation.config) in place of the keywords
+        kw = config.estimate_kwargs()
+        mode, params, n_particles = kw.pop("mode"), kw.pop("params", None), kw.pop("n_particles")
+        options = {**kw, **options}
     return estimate_observations(obs, mode=mode, params=params, n_particles=n_particles, seed=seed,
                                  keep_particles=keep_particles, keep_history=keep_history, **options)
 

@@ -25,7 +25,7 @@ test: venv
 
 bench: venv
 	$(BIN)/python tools/bench_filter.py
-	$(BIN)/python tools/bench_cosim.py
+	$(BIN)/python tools/perf_cosim.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

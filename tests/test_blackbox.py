@@ -117,11 +117,12 @@ def test_follow_recorded_leader_matches_carfollowing_for_idm(heldout: list[cf.Pa
 
 def test_registered_as_controller() -> None:
     from sumo_pf.evaluation import controllers
+    from sumo_pf.models.controllers import ControlInput
 
     ctl = controllers.make("blackbox")
     ctl.prepare(None, [1, 2, 3], np.random.default_rng(0))
     n = 3
-    obs = controllers.Observation(
+    obs = ControlInput(
         ids=np.arange(1, 4), v=np.array([10.0, 20.0, 0.0]), gap=np.array([15.0, np.inf, 2.0]),
         v_lead=np.array([9.0, np.nan, 0.0]), a=np.zeros(n), s=np.zeros(n), d=np.zeros(n),
         lane=np.zeros(n, dtype=np.int64), length=np.full(n, 4.5), dt=0.1, step=0)

@@ -5,20 +5,21 @@ import numpy as np
 import pytest
 
 from sumo_pf.evaluation import controllers
+from sumo_pf.models import controllers as base
 from sumo_pf.models import idm
 from sumo_pf.errors import InputError
 
 
-def _obs(n: int = 4, step: int = 0) -> controllers.Observation:
+def _obs(n: int = 4, step: int = 0) -> base.ControlInput:
     rng = np.random.default_rng(0)
     gap = rng.uniform(2.0, 60.0, n)
     gap[0] = np.inf  # no leader
     vl = rng.uniform(0.0, 25.0, n)
     vl[0] = np.nan
-    return controllers.Observation(ids=np.arange(n), v=rng.uniform(0.0, 30.0, n), gap=gap,
-                                   v_lead=vl, a=rng.normal(0, 1, n), s=np.zeros(n),
-                                   d=np.zeros(n), lane=np.zeros(n, dtype=np.int64),
-                                   length=np.full(n, 4.5), dt=0.1, step=step)
+    return base.ControlInput(ids=np.arange(n), v=rng.uniform(0.0, 30.0, n), gap=gap,
+                             v_lead=vl, a=rng.normal(0, 1, n), s=np.zeros(n),
+                             d=np.zeros(n), lane=np.zeros(n, dtype=np.int64),
+                             length=np.full(n, 4.5), dt=0.1, step=step)
 
 
 class HalfBrake:
@@ -37,7 +38,7 @@ class HalfBrake:
 
 
 class KeywordPolicy:
-    """A plug-in that takes named arrays (like sumo_pf.blackbox.BlackBoxPolicy)."""
+    """A plug-in that takes named arrays (like sumo_pf.models.blackbox.BlackBoxPolicy)."""
 
     def prepare(self, history_tracks=None, target_ids=None, rng=None) -> None:
         pass
@@ -81,7 +82,7 @@ def test_keyword_policies_are_adapted_to_the_obs_protocol():
 def test_baselines():
     o = _obs()
     assert np.all(controllers.make("const-speed").accelerations(o) == 0.0)
-    assert np.all(controllers.make("const-accel").accelerations(o) == controllers.CONST_ACCEL)
+    assert np.all(controllers.make("const-accel").accelerations(o) == base.CONST_ACCEL)
     assert controllers.make("replay").follows_recording
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from sumo_pf.evaluation import closed_loop as simulate
+from sumo_pf.evaluation.prediction import predict
 from sumo_pf.data.tracks import lane_road
 from tests.test_simulate import _scenario, _vehicle
 
@@ -34,8 +34,8 @@ def test_a_truck_on_the_lane_line_beside_the_target_is_not_its_leader(tmp_path):
     # centre at -3.6, just inside lane 0 (so SUMO lists it on lane 0, like a truck riding
     # the lane line): footprint -4.85..-2.35, 1 m clear of the target's
     sc = _scene(tmp_path, truck_d=-3.6)
-    res = simulate.run(sc, "idm-default", target_ids=[1], t0=1.0, history=1, horizon=5,
-                       seed=0, progress=False)
+    res = predict(sc, "idm-default", target_ids=[1], t0=1.0, history=1, horizon=5,
+                  seed=0, progress=False)
     tr = res.trajectories
     assert (tr["leader_sim"] == 2).all()
     assert tr["gap_sim"].min() > 40  # it follows the car 60 m ahead
@@ -46,7 +46,7 @@ def test_a_truck_on_the_lane_line_beside_the_target_is_not_its_leader(tmp_path):
 def test_a_truck_that_really_overlaps_the_target_stays_its_leader(tmp_path):
     # centre at -5.0: footprint -6.25..-3.75 overlaps the target's by 0.4 m sideways
     sc = _scene(tmp_path, truck_d=-5.0)
-    res = simulate.run(sc, "const-speed", target_ids=[1], t0=1.0, history=1, horizon=5,
-                       seed=0, progress=False)
+    res = predict(sc, "const-speed", target_ids=[1], t0=1.0, history=1, horizon=5,
+                  seed=0, progress=False)
     assert (res.trajectories["leader_sim"].iloc[0] == 3)
     assert res.metrics["leaders_relinked"] == 0

@@ -1,9 +1,9 @@
 """``run --others idm --others-preset estimated``: every other vehicle drives in SUMO with
 its own particle-filter estimate (the population fit where it has none), exactly as
-sumo_pf.idm / carfollowing.simulate_follower with those parameters, deterministically.
+sumo_pf.models.idm / follower.simulate_follower with those parameters, deterministically.
 
 Real data: the committed NGSIM I-80 scenario ``scenarios/i80-sample``; what SUMO does is
-read back from SUMO itself through ``simulate.run(on_step=...)``.
+read back from SUMO itself through ``predict(on_step=...)``.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from lxml import etree
 
 from sumo_pf.models import follower as cf
 from sumo_pf.models import idm
-from sumo_pf.evaluation import closed_loop as simulate
+from sumo_pf.evaluation.prediction import predict
 from sumo_pf.models.population import POPULATION_FILE
 from sumo_pf.models.population import load_population
 from sumo_pf.scenario.folder import Scenario
@@ -62,7 +62,7 @@ class _Probe:
 def probed(sample, tmp_path_factory):
     probe = _Probe()
     out = tmp_path_factory.mktemp("est") / "run"
-    r = simulate.run(sample, "idm-pf", out=out, on_step=probe, **RUN)
+    r = predict(sample, "idm-pf", out=out, on_step=probe, **RUN)
     return r, probe.rec, out
 
 
@@ -153,7 +153,7 @@ def test_same_seed_same_outputs_and_targets_unchanged_by_the_others(sample, tmp_
     kw = {**RUN, "targets": 3, "horizon": 2}
     outs = []
     for name in ("a", "b"):
-        simulate.run(sample, "idm-pf", out=tmp_path / name, **kw)
+        predict(sample, "idm-pf", out=tmp_path / name, **kw)
         m = json.loads((tmp_path / name / "metrics.json").read_text())
         m.pop("runtime_s")
         outs.append(m)
@@ -164,7 +164,7 @@ def test_same_seed_same_outputs_and_targets_unchanged_by_the_others(sample, tmp_
                                   pd.read_parquet(tmp_path / "b" / "trajectories.parquet"))
     # the others' estimates draw from their own stream: the targets' estimates are the same
     # as with a preset for the others, only the scene around them changes
-    preset = simulate.run(sample, "idm-pf", **{**kw, "others_preset": "default"}).metrics
+    preset = predict(sample, "idm-pf", **{**kw, "others_preset": "default"}).metrics
     assert preset["model_info"]["params"] == outs[0]["model_info"]["params"]
     assert "others_types" not in preset
     assert preset["rmse_position_m"] != outs[0]["rmse_position_m"]

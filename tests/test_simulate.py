@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from sumo_pf.models import idm
-from sumo_pf.evaluation import closed_loop as simulate
+from sumo_pf.evaluation.prediction import predict
 from sumo_pf.evaluation import targets
 from sumo_pf.errors import InputError
 from sumo_pf.sumo.network import write_network
@@ -89,7 +89,7 @@ def test_target_choice_refuses_impossible_requests(us101):
 @pytest.mark.parametrize("scene", ["us101", "ngsim"])
 def test_replay_model_has_zero_error_and_no_events(scene, request):
     sc = request.getfixturevalue(scene)
-    r = simulate.run(sc, "replay", targets=8, history=3, horizon=5, seed=2, progress=False)
+    r = predict(sc, "replay", targets=8, history=3, horizon=5, seed=2, progress=False)
     m = r.metrics
     assert len(m["rmse_position_m"]) == 50
     assert max(m["rmse_position_m"]) < 1e-6
@@ -102,8 +102,8 @@ def test_replay_model_has_zero_error_and_no_events(scene, request):
 
 
 def test_replay_with_sumo_driven_others_keeps_targets_exact(us101):
-    m = simulate.run(us101, "replay", targets=5, history=3, horizon=5, seed=3, others="idm",
-                     progress=False).metrics
+    m = predict(us101, "replay", targets=5, history=3, horizon=5, seed=3, others="idm",
+                progress=False).metrics
     assert max(m["rmse_position_m"]) < 1e-6
 
 
@@ -123,8 +123,8 @@ def stopped_ahead(tmp_path) -> Scenario:
 
 
 def test_const_speed_into_a_stopped_vehicle_is_one_collision_and_idm_is_none(stopped_ahead):
-    crash = simulate.run(stopped_ahead, "const-speed", target_ids=[2], t0=1.0, history=1,
-                         horizon=5, seed=0, progress=False).metrics
+    crash = predict(stopped_ahead, "const-speed", target_ids=[2], t0=1.0, history=1,
+                    horizon=5, seed=0, progress=False).metrics
     # 60 m - 4.5 m at 15 m/s: contact after ~3.7 s, and the overlap then persists
     assert crash["collisions"] == 1
     assert crash["collisions_target"] == 1
@@ -133,8 +133,8 @@ def test_const_speed_into_a_stopped_vehicle_is_one_collision_and_idm_is_none(sto
     assert 5 <= steps_in_contact <= 15
     assert crash["collision_vehicle_steps"] == crash["collision_vehicle_steps_target"] * 2
     assert crash["events_per_step"]["collisions"][-1] == 1
-    safe = simulate.run(stopped_ahead, "idm-default", target_ids=[2], t0=1.0, history=1,
-                        horizon=5, seed=0, progress=False).metrics
+    safe = predict(stopped_ahead, "idm-default", target_ids=[2], t0=1.0, history=1,
+                   horizon=5, seed=0, progress=False).metrics
     assert safe["collisions"] == 0 and safe["collision_vehicle_steps"] == 0
 
 
@@ -147,8 +147,8 @@ def test_driving_past_the_end_of_an_auxiliary_lane_is_off_road(tmp_path):
     aux = _vehicle(1, frames, 170.0 + 2.0 * frames, v, 0, road)
     other = _vehicle(2, frames, 100.0 + 2.0 * frames, v, 1, road)
     sc = _scenario(tmp_path, pd.concat([aux, other]), road)
-    r = simulate.run(sc, "const-speed", target_ids=[1], t0=1.0, history=1, horizon=5, seed=0,
-                     progress=False)
+    r = predict(sc, "const-speed", target_ids=[1], t0=1.0, history=1, horizon=5, seed=0,
+                progress=False)
     tr = r.trajectories[r.trajectories["step"] > 0]
     beyond = int(((tr["s_sim"] - 4.5 / 2) > 250.0).sum())
     assert beyond > 10
@@ -156,8 +156,8 @@ def test_driving_past_the_end_of_an_auxiliary_lane_is_off_road(tmp_path):
     assert r.metrics["offroad_vehicles"] == 1
     assert r.metrics["events_per_step"]["offroad"][-1] == beyond
     # the other vehicle, on a full lane, never counts (targets only)
-    ok = simulate.run(sc, "const-speed", target_ids=[2], t0=1.0, history=1, horizon=5, seed=0,
-                      progress=False)
+    ok = predict(sc, "const-speed", target_ids=[2], t0=1.0, history=1, horizon=5, seed=0,
+                 progress=False)
     assert ok.metrics["offroad"] == 0
 
 
@@ -165,8 +165,8 @@ def test_driving_past_the_end_of_an_auxiliary_lane_is_off_road(tmp_path):
 def test_idm_target_equals_numpy_idm_fed_the_same_leader_states(us101):
     """Closed loop (SUMO) vs sumo_pf.idm: same start, leader states from the recording (or
     from the simulation when the leader is itself a target), SUMO's leader choice."""
-    r = simulate.run(us101, "idm-default", targets=10, history=3, horizon=5, seed=5,
-                     progress=False)
+    r = predict(us101, "idm-default", targets=10, history=3, horizon=5, seed=5,
+                progress=False)
     tr = r.trajectories.sort_values(["step", "vehicle_id"])
     df = us101.tracks.df.set_index(["vehicle_id", "frame"])
     length = us101.tracks.df.groupby("vehicle_id")["length"].first()
@@ -204,8 +204,8 @@ def test_idm_target_equals_numpy_idm_fed_the_same_leader_states(us101):
 def test_same_seed_same_outputs_except_runtime(us101, tmp_path):
     outs = []
     for name in ("a", "b"):
-        simulate.run(us101, "idm-pf", targets=4, history=3, horizon=2, seed=7, sample=True,
-                     model_options={"n_particles": 64}, out=tmp_path / name, progress=False)
+        predict(us101, "idm-pf", targets=4, history=3, horizon=2, seed=7, sample=True,
+                model_options={"n_particles": 64}, out=tmp_path / name, progress=False)
         m = json.loads((tmp_path / name / "metrics.json").read_text())
         m.pop("runtime_s")
         outs.append(m)
@@ -216,6 +216,6 @@ def test_same_seed_same_outputs_except_runtime(us101, tmp_path):
     tb = pd.read_parquet(tmp_path / "b" / "trajectories.parquet")
     pd.testing.assert_frame_equal(ta, tb)
     assert (tmp_path / "a" / "fcd.xml").read_bytes() == (tmp_path / "b" / "fcd.xml").read_bytes()
-    other = simulate.run(us101, "idm-pf", targets=4, history=3, horizon=2, seed=8, sample=True,
-                         model_options={"n_particles": 64}, progress=False).metrics
+    other = predict(us101, "idm-pf", targets=4, history=3, horizon=2, seed=8, sample=True,
+                    model_options={"n_particles": 64}, progress=False).metrics
     assert other["targets"] != outs[0]["targets"] or other["t0"] != outs[0]["t0"]

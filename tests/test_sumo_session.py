@@ -6,6 +6,7 @@ import pytest
 
 from sumo_pf.sumo.network import write_network
 from sumo_pf.sumo.session import InsertionError, SumoSession
+from sumo_pf.sumo.state import TargetState
 from sumo_pf.data.tracks import lane_road
 
 pytestmark = pytest.mark.sumo
@@ -66,15 +67,18 @@ def test_leader_gap_is_bumper_to_bumper(net):
         s.ensure_type("car", 4.5, 1.8)
         s.ensure_type("truck", 12.0, 2.5, vclass="truck")
         y = road.lane(2).d_right + road.lane(2).width / 2
-        s.add_vehicle("f", "car", 2, 100.0 - info.x_start, 10.0, x=100.0, y=y)
-        s.add_vehicle("l", "truck", 2, 130.0 - info.x_start, 10.0, x=130.0, y=y)
+        s.add_vehicle("1", "car", 2, 100.0 - info.x_start, 10.0, x=100.0, y=y)
+        s.add_vehicle("2", "truck", 2, 130.0 - info.x_start, 8.0, x=130.0, y=y)
         s.step()
         # a non-zero minGap must not leak into the gap
-        s.libsumo.vehicle.setMinGap("f", 2.5)
-        ids, gap = s.leaders(["f", "l"])
-        assert ids == ["l", None]
-        assert gap[0] == pytest.approx(130.0 - 12.0 - 100.0, abs=1e-9)
-        assert np.isinf(gap[1])
+        s.libsumo.vehicle.setMinGap("1", 2.5)
+        st = TargetState(s, ["1", "2"])
+        st.read()
+        assert st.leader.tolist() == [2, -1]
+        assert st.gap[0] == pytest.approx(130.0 - 12.0 - 100.0, abs=1e-9)
+        assert st.v_lead[0] == pytest.approx(8.0, abs=1e-12)
+        assert np.isinf(st.gap[1]) and np.isnan(st.v_lead[1])
+        assert st.relinked == 0
 
 
 def test_failed_insertion_raises(net):

@@ -103,7 +103,7 @@ def summary(m: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from sumo_pf.scenario.folder import Scenario
-    from sumo_pf.evaluation.closed_loop import run as simulate
+    from sumo_pf.evaluation.prediction import predict
 
     if args.out.exists() and not args.force:  # fail before the slow part
         raise InputError(f"{args.out} exists; pass --force to replace it")
@@ -118,13 +118,13 @@ def run(args: argparse.Namespace) -> int:
     options = {"n_particles": args.particles}
     if args.population is not None:
         options["population"] = args.population
-    result = simulate(scenario, args.model, t0=args.t0, horizon=args.horizon, history=args.history,
-                      targets=args.targets, seed=args.seed, others=args.others,
-                      others_preset=args.others_preset, out=args.out, sample=args.sample,
-                      progress=True, target_ids=args.target_ids, force=args.force,
-                      hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
-                      fcd_output=not args.no_fcd,
-                      model_options=options)
+    result = predict(scenario, args.model, t0=args.t0, horizon=args.horizon, history=args.history,
+                     targets=args.targets, seed=args.seed, others=args.others,
+                     others_preset=args.others_preset, out=args.out, sample=args.sample,
+                     progress=True, target_ids=args.target_ids, force=args.force,
+                     hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
+                     fcd_output=not args.no_fcd,
+                     model_options=options)
     if args.targets == "all":
         print(f"sumo-pf run: warning: --targets all took the {len(result.selection.targets)} "
               "eligible vehicle(s)", file=sys.stderr)

@@ -220,7 +220,7 @@ def run_unit(unit: Unit) -> dict[str, Any]:
     """Run every model (and others-condition) of one scenario; returns plain data only."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from sumo_pf.scenario.folder import Scenario
-    from sumo_pf.evaluation.closed_loop import run
+    from sumo_pf.evaluation.prediction import predict
 
     sc = Scenario.load(unit.scenario_dir)
     rows: list[dict[str, Any]] = []
@@ -229,11 +229,11 @@ def run_unit(unit: Unit) -> dict[str, Any]:
     timing: dict[str, float] = {"estimate": 0.0, "simulate": 0.0}
     for others in unit.others:
         for model in unit.models:
-            res = run(sc, model, t0=unit.t0, horizon=unit.horizon, history=unit.history,
-                      targets=len(unit.targets), target_ids=list(unit.targets), seed=unit.seed,
-                      others=others, progress=False,
-                      others_preset=unit.others_preset if others == "idm" else "default",
-                      fcd_output=False, sample=unit.sample)
+            res = predict(sc, model, t0=unit.t0, horizon=unit.horizon, history=unit.history,
+                          targets=len(unit.targets), target_ids=list(unit.targets), seed=unit.seed,
+                          others=others, progress=False,
+                          others_preset=unit.others_preset if others == "idm" else "default",
+                          fcd_output=False, sample=unit.sample)
             m = res.metrics
             label = model + OTHERS_LABEL[others]
             values = scalar_metrics(m)

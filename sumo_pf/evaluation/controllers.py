@@ -1,180 +1,54 @@
-"""Driver models for the closed loop: what each target does, given what SUMO shows it.
+"""The driver models by name: the registry, plug-ins by dotted path, and the particle-filter
+model (the one controller that needs the estimation, hence here and not in
+:mod:`sumo_pf.models.controllers`).
 
-A controller is a small object with
-
-* ``prepare(history_tracks, target_ids, rng)``: called once before the horizon with the
-  Tracks of the HISTORY window only (so a model can never see the evaluation window);
-* ``accelerations(obs) -> np.ndarray``: called every step with an :class:`Observation`
-  of all targets at once (arrays, vectorised), returns one acceleration per target (m/s^2).
-
-``follows_recording = True`` marks the sanity model ``replay``: its targets are left to the
-replay engine, so the whole measurement chain must report zero error. Models are found by
-name in :data:`MODELS` (``register`` adds one) or by dotted path ``package.module:Class``;
-a plug-in whose ``accelerations`` takes named arrays (``v, gap, v_lead, a_prev, dt``...)
-instead of one ``obs`` is adapted automatically (e.g. :class:`sumo_pf.blackbox.BlackBoxPolicy`).
+Models are found by name in :data:`MODELS` (``register`` adds one) or by dotted path
+``package.module:Class``; :func:`make` returns them ready for the closed loop
+(:func:`sumo_pf.models.controllers.adapt`).
 """
 from __future__ import annotations
 
 import importlib
 import inspect
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Callable, Protocol, Sequence, runtime_checkable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from sumo_pf.errors import InputError
-from sumo_pf.models.idm import PRESETS, IDMParams, clamp_accel, idm_accel
 from sumo_pf.data.tracks import Tracks
-
-#: the committed population fit (the ``idm-fit`` model's default).
-from sumo_pf.models.population import POPULATION_FILE, load_population  # noqa: F401 (re-exported)
-CONST_ACCEL = 1.0  # m/s^2, the paper's constant-acceleration baseline
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the targets see at one step, read from SUMO; one entry per target, in
-    ``ids`` order. ``gap`` is the bumper-to-bumper gap to the leader (``inf`` = none) and
-    ``v_lead`` the leader's speed (NaN = none). ``neighbours`` is filled only for
-    controllers that set ``wants_neighbours`` (name -> array: gap / speed of the leader
-    and follower on the left and right lanes, ``inf``/NaN when absent)."""
-
-    ids: np.ndarray        # Tracks vehicle ids (int64)
-    v: np.ndarray
-    gap: np.ndarray
-    v_lead: np.ndarray
-    a: np.ndarray          # acceleration realised in the previous step
-    s: np.ndarray          # front bumper along the road (SUMO x)
-    d: np.ndarray          # lateral centre (SUMO y)
-    lane: np.ndarray       # SUMO lane index, 0 = rightmost
-    length: np.ndarray
-    dt: float
-    step: int              # 0 = the step that starts at t0
-    neighbours: dict[str, np.ndarray] | None = None
-
-    @property
-    def a_prev(self) -> np.ndarray:
-        return self.a
-
-
-@runtime_checkable
-class Controller(Protocol):
-    name: str
-
-    def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
-                rng: np.random.Generator) -> None: ...
-
-    def accelerations(self, obs: Observation) -> np.ndarray: ...
-
-
-class Base:
-    """Defaults shared by the built-in models (none of them needs neighbours)."""
-
-    name = "base"
-    follows_recording = False
-    wants_neighbours = False
-
-    def __init__(self, **_: Any) -> None:
-        self.info: dict[str, Any] = {}
-
-    def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
-                rng: np.random.Generator) -> None:
-        self.ids = np.asarray(target_ids, dtype=np.int64)
-
-
-class ReplayModel(Base):
-    """Targets follow the recording (moved by the replay engine): errors must be 0."""
-
-    name = "replay"
-    follows_recording = True
-
-    def accelerations(self, obs: Observation) -> np.ndarray:  # never called
-        raise RuntimeError("the replay model has no accelerations; its targets are replayed")
-
-
-class ConstSpeed(Base):
-    name = "const-speed"
-
-    def accelerations(self, obs: Observation) -> np.ndarray:
-        return np.zeros_like(obs.v)
-
-
-class ConstAccel(Base):
-    """The paper's constant-acceleration baseline: +1 m/s^2 whatever happens."""
-
-    name = "const-accel"
-
-    def __init__(self, accel: float = CONST_ACCEL, **kw: Any) -> None:
-        super().__init__(**kw)
-        self.accel = float(accel)
-
-    def accelerations(self, obs: Observation) -> np.ndarray:
-        return np.full_like(obs.v, self.accel)
-
-
-def stack_params(params: Sequence[IDMParams]) -> IDMParams:
-    """One IDMParams of arrays (one entry per target) so a step is one vectorised call."""
-    names = ("v_des", "tau", "d_min", "a_max", "b_pref", "delta")
-    return IDMParams(**{n: np.array([float(getattr(p, n)) for p in params]) for n in names})
-
-
-class IDMController(Base):
-    """IDM with fixed parameters per target (a preset, the population fit, or one set per
-    driver after :meth:`set_params`). Accelerations are clamped as SUMO's own IDM would
-    clamp them (``idm.clamp_accel``), so this is exactly SUMO's IDM fed SUMO's state.
-    ``sigma`` (per target, m/s^2) adds the stochastic IDM's noise each step when given."""
-
-    name = "idm"
-
-    def __init__(self, params: IDMParams | None = None, name: str | None = None,
-                 **kw: Any) -> None:
-        super().__init__(**kw)
-        self.base = params or PRESETS["default"]
-        if name:
-            self.name = name
-        self.params: IDMParams | None = None
-        self.sigma: np.ndarray | None = None
-        self.rng: np.random.Generator | None = None
-
-    def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
-                rng: np.random.Generator) -> None:
-        super().prepare(history_tracks, target_ids, rng)
-        self.params = stack_params([self.base] * len(self.ids))
-        self.rng = rng
-        self.info["params"] = {k: float(v) for k, v in self.base.to_dict().items()}
-
-    def accelerations(self, obs: Observation) -> np.ndarray:
-        p = self.params
-        a = idm_accel(obs.v, obs.gap, obs.v_lead, p)
-        if self.sigma is not None:
-            a = a + self.sigma * self.rng.standard_normal(len(a))
-        return clamp_accel(a, obs.v, obs.dt, p)
-
-
-class PopulationIDM(IDMController):
-    """``idm-fit``: one parameter set fitted offline on car-following pairs."""
-
-    name = "idm-fit"
-
-    def __init__(self, population: str | Path | None = None, **kw: Any) -> None:
-        path = Path(population) if population else POPULATION_FILE
-        from sumo_pf.models.population import load_population  # lazy: fit.py is optional for the other models
-
-        if not path.exists():
-            raise InputError("no such population file (produce it with sumo-pf fit)", file=path)
-        super().__init__(params=load_population(path), **kw)
-        self.population_file = str(path)
+from sumo_pf.errors import InputError
+from sumo_pf.estimation.config import FilterConfig, default_config
+from sumo_pf.models.controllers import (Base, ConstAccel, ConstSpeed, IDMController,
+                                        PopulationIDM, ReplayModel, adapt, stack_params)
+from sumo_pf.models.idm import PRESETS, IDMParams
+from sumo_pf.models.population import POPULATION_FILE, load_population
 
 
 def _fallback_params() -> tuple[IDMParams, str]:
     """What a driver the filter cannot estimate gets: the population fit when there is one."""
     try:
-        from sumo_pf.models.population import load_population
-
         return load_population(POPULATION_FILE), "population"
     except Exception:  # no committed population yet: the paper's default
         return PRESETS["default"], "default"
+
+
+def filter_config(mode: str, n_particles: int, params: Sequence[str] | None,
+                  pf_options: dict[str, Any] | None) -> tuple[FilterConfig, dict[str, Any]]:
+    """The filter configuration of ``mode`` and the extra ``estimate()`` options.
+
+    The default mode's recommended configuration applies only when the caller chose
+    neither ``params`` nor ``pf_options``; otherwise the caller's choice stands alone on
+    the model's own defaults (flat v_des prior, the model's fixed values), as
+    ``sumo-pf estimate --params`` does. The paper mode has no choice of parameters."""
+    if mode == "paper" and params is not None and set(params) != {"v_des", "sigma"}:
+        raise InputError("paper mode estimates exactly v_des and sigma; drop --params")
+    cfg = default_config(mode, n_particles=int(n_particles))
+    if mode == "default" and (params is not None or pf_options is not None):
+        from sumo_pf.estimation.pf.model import FIXED_DEFAULTS
+
+        cfg = cfg.with_(params=tuple(params) if params else None, v_des_prior=None,
+                        fixed_values=dict(FIXED_DEFAULTS))
+    options = {k: (dict(v) if isinstance(v, dict) else v) for k, v in (pf_options or {}).items()}
+    return cfg, options
 
 
 class ParticleFilterIDM(IDMController):
@@ -193,16 +67,10 @@ class ParticleFilterIDM(IDMController):
                  params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
                  **kw: Any) -> None:
         super().__init__(**kw)
-        if mode == "default" and params is None and pf_options is None:
-            from sumo_pf.estimation.pf import defaults  # the default mode's recommended configuration
-
-            params, pf_options = defaults.PARAMS, defaults.options()
-        self.pf_options = {k: (dict(v) if isinstance(v, dict) else v)
-                           for k, v in (pf_options or {}).items()}
+        self.config, self.pf_options = filter_config(mode, n_particles, params, pf_options)
         self.mode = mode
         self.sample = bool(sample)
         self.n_particles = int(n_particles)
-        self.estimated = list(params) if params else None
         self.name = "idm-pf" if mode == "default" else f"idm-pf-{mode}"
         self.estimates: Any = None
 
@@ -213,16 +81,30 @@ class ParticleFilterIDM(IDMController):
 
         f0, f1 = history_tracks.frames
         seed = int(rng.integers(2**31))
-        kw: dict[str, Any] = dict(self.pf_options)
-        if self.estimated:
-            kw["params"] = self.estimated
         est = estimate(history_tracks, window=(f0, f1), window_unit="frame",
                        vehicles=[int(v) for v in self.ids], keep_history=True,
-                       mode=self.mode, n_particles=self.n_particles, seed=seed, **kw)
+                       config=self.config, seed=seed, **self.pf_options)
         self.estimates = est
-        drivers = est.drivers.set_index("vehicle_id")
         fallback, fb_name = _fallback_params()
         sampled = est.sample_params(rng) if self.sample else {}
+        chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled)
+        self.params = stack_params(chosen)
+        self.sigma = np.asarray(sigma) if self.sample else None
+        self.rng = rng
+        self.info = {"mode": self.mode, "sample": self.sample, "n_particles": self.n_particles,
+                     "not_estimable": fell_back, "fallback": fb_name,
+                     "not_identified": not_identified,
+                     "params": {str(v): {k: float(x) for k, x in p.to_dict().items()}
+                                for v, p in zip(self.ids.tolist(), chosen)},
+                     "sigma": {str(v): float(est.sigma_for(v)) for v in self.ids.tolist()
+                               if v not in fell_back},
+                     "convergence": _convergence(est.history)}
+
+    def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams]
+                ) -> tuple[list[IDMParams], list[float], list[int], list[int]]:
+        """Per target: its parameters, its noise (sampling only), and the two lists of
+        drivers that fell back / were not identified."""
+        drivers = est.drivers.set_index("vehicle_id")
         chosen: list[IDMParams] = []
         sigma: list[float] = []
         fell_back: list[int] = []
@@ -241,17 +123,7 @@ class ParticleFilterIDM(IDMController):
             chosen.append(sampled[vid] if self.sample else p)
             if self.sample:
                 sigma.append(float(est.sigma_for(vid)))
-        self.params = stack_params(chosen)
-        self.sigma = np.asarray(sigma) if self.sample else None
-        self.rng = rng
-        self.info = {"mode": self.mode, "sample": self.sample, "n_particles": self.n_particles,
-                     "not_estimable": fell_back, "fallback": fb_name,
-                     "not_identified": not_identified,
-                     "params": {str(v): {k: float(x) for k, x in p.to_dict().items()}
-                                for v, p in zip(self.ids.tolist(), chosen)},
-                     "sigma": {str(v): float(est.sigma_for(v)) for v in self.ids.tolist()
-                               if v not in fell_back},
-                     "convergence": _convergence(est.history)}
+        return chosen, sigma, fell_back, not_identified
 
 
 def _convergence(history: Any) -> dict[str, list[float]]:
@@ -262,43 +134,6 @@ def _convergence(history: Any) -> dict[str, list[float]]:
     g = history.groupby("step", sort=True)
     return {c[:-4]: [float(x) for x in g[c].mean().to_numpy()]
             for c in history.columns if c.endswith("_rms")}
-
-
-class KeywordPolicy(Base):
-    """Adapter for a plug-in whose ``accelerations`` takes named arrays (``v``, ``gap``,
-    ``v_lead``, ``a_prev``, ``dt``, any :class:`Observation` field) instead of ``obs``."""
-
-    def __init__(self, policy: Any) -> None:
-        super().__init__()
-        self.policy = policy
-        self.name = getattr(policy, "name", type(policy).__name__)
-        self.wants_neighbours = bool(getattr(policy, "wants_neighbours", False))
-        sig = inspect.signature(policy.accelerations)
-        self.args = [p for p in sig.parameters if p not in ("self",)]
-        unknown = [a for a in self.args if not hasattr(Observation, a) and
-                   a not in Observation.__dataclass_fields__ and
-                   sig.parameters[a].default is inspect.Parameter.empty]
-        if unknown:
-            raise InputError(f"model {self.name}: accelerations() asks for {unknown}, which the "
-                             f"closed loop does not provide")
-
-    def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
-                rng: np.random.Generator) -> None:
-        super().prepare(history_tracks, target_ids, rng)
-        self.policy.prepare(history_tracks, target_ids, rng)
-        self.info = dict(getattr(self.policy, "info", {}) or {})
-
-    def accelerations(self, obs: Observation) -> np.ndarray:
-        kw = {a: getattr(obs, a) for a in self.args if hasattr(obs, a)}
-        return np.asarray(self.policy.accelerations(**kw), dtype=float)
-
-
-def adapt(obj: Any) -> Any:
-    """A controller as the closed loop calls it (``accelerations(obs)``)."""
-    params = list(inspect.signature(obj.accelerations).parameters)
-    if params[:1] == ["obs"] or isinstance(obj, Base):
-        return obj
-    return KeywordPolicy(obj)
 
 
 #: model name -> factory(**options) -> controller

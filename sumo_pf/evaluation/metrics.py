@@ -1,7 +1,8 @@
 """The maths of a closed-loop run: errors against the recording and undesirable events.
 
-Pure numpy (no SUMO): :mod:`sumo_pf.simulate` reads SUMO's state each step and feeds the
-arrays here, so every formula can be unit-tested on its own.
+Pure numpy (no SUMO): :mod:`sumo_pf.evaluation.closed_loop` returns what SUMO showed as
+arrays, and :func:`summarise` turns them, with the recording (:func:`recorded`), into the
+metrics dict of metrics.json in one pass; every formula can be unit-tested on its own.
 
 * Errors per step over the target vehicles: the honest RMSE (a real root of the mean of
   squared Euclidean distances) and, beside it, the seed paper's "RMSE", which is the mean
@@ -17,11 +18,15 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
-from sumo_pf.data.tracks import Road
+from sumo_pf.data.tracks import Road, Tracks
+from sumo_pf.evaluation.targets import Selection
+
+if TYPE_CHECKING:
+    from sumo_pf.evaluation.closed_loop import Simulated
 
 HARD_BRAKE = -3.0  # m/s^2, the paper's threshold
 #: how far (m) a footprint may overhang the outer lane border before it counts as off-road:
@@ -165,3 +170,89 @@ def per_step_counts(times: Sequence[float], t_start: float, dt: float, n_steps: 
         k = k[(k >= 0) & (k < n_steps)]
         np.add.at(out, k, 1)
     return out
+
+
+# --------------------------------------------------------------------------- one run
+def recorded(tracks: Tracks, sel: Selection) -> dict[str, np.ndarray]:
+    """The targets' recorded states over [t0, t0 + H] as (H + 1, n) arrays."""
+    t0, H = sel.t0_frame, sel.horizon_steps
+    df = tracks.df
+    df = df[(df["frame"] >= t0) & (df["frame"] <= t0 + H) & df["vehicle_id"].isin(sel.targets)]
+    out = {}
+    for c in ("s", "d", "v", "lane", "length", "width"):
+        p = df.pivot(index="frame", columns="vehicle_id", values=c)
+        out[c] = p.reindex(index=range(t0, t0 + H + 1), columns=list(sel.targets)).to_numpy()
+    return out
+
+
+def errors(sim: "Simulated", rec: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per (step, target) position error (Euclidean, m) and speed error (m/s)."""
+    S = sim.states
+    return euclidean_errors(S["x"], S["y"], rec["s"], rec["d"]), S["v"] - rec["v"]
+
+
+def offroad_steps(geom: RoadGeometry, x: np.ndarray, y: np.ndarray, length: np.ndarray,
+                  width: np.ndarray, tol: float) -> np.ndarray:
+    """(steps, targets) off-road flags in one vectorised call (x = front bumper)."""
+    shape = x.shape
+    lb = np.broadcast_to(length, shape).ravel()
+    wb = np.broadcast_to(width, shape).ravel()
+    return offroad(geom, x.ravel() - 0.5 * lb, y.ravel(), wb, tol=tol).reshape(shape)
+
+
+def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
+              err_v: np.ndarray, tracks: Tracks, sel: Selection, hard_brake: float = HARD_BRAKE,
+              offroad_tol: float = OFFROAD_TOL) -> dict[str, Any]:
+    """The run's metrics (metrics.json without the run's description): errors per step,
+    collisions, off-road, hard and emergency braking, and their counts per step."""
+    dt = float(tracks.dt)
+    t0, H = sel.t0_frame, sel.horizon_steps
+    S, counter = sim.states, sim.collisions
+    geom = RoadGeometry.from_road(tracks.road)
+    length, width = rec["length"][0], rec["width"][0]
+    off = offroad_steps(geom, S["x"][1:], S["y"][1:], length, width, offroad_tol)
+    hard = S["a"][1:] <= hard_brake
+    rec_off = offroad_steps(geom, rec["s"][1:], rec["d"][1:], length, width, offroad_tol)
+    rec_a = np.diff(rec["v"], axis=0) / dt
+    tset = counter.targets
+    eb = emergency_braking(sim.sumo_log)
+    eb_t = [t for v, t in eb if v in tset]
+    eb_steps = per_step_counts([t for _, t in eb], t0 * dt, dt, H)
+    return {
+        "dt": dt, "t0": (t0 - tracks.frames[0]) * dt, "t0_frame": int(t0), "t0_time": t0 * dt,
+        "history": sel.history_steps * dt, "horizon": H * dt, "steps": H,
+        "targets": [int(v) for v in sel.targets], "eligible_targets": sel.eligible,
+        "time_s": [round((k + 1) * dt, 10) for k in range(H)],
+        "rmse_position_m": rmse(err_pos[1:]).tolist(),
+        "rmse_speed_mps": rmse(err_v[1:]).tolist(),
+        "mean_error_position_m": mean_error(err_pos[1:]).tolist(),
+        "mean_error_speed_mps": mean_error(err_v[1:]).tolist(),
+        "collisions": counter.events,
+        "collisions_target": counter.target_events,
+        "collisions_other": counter.other_events,
+        "collisions_target_collider": counter.target_collider_events,
+        "collisions_target_victim": counter.target_victim_events,
+        "collision_vehicle_steps": counter.vehicle_steps,
+        "collision_vehicle_steps_target": counter.target_vehicle_steps,
+        "collision_vehicle_steps_other": counter.other_vehicle_steps,
+        "collision_pairs": sorted(sorted(p) for p in counter.pairs),
+        "offroad": int(off.sum()),
+        "offroad_vehicles": int(off.any(axis=0).sum()),
+        "hard_brakes": int(hard.sum()),
+        "hard_brake_vehicles": int(hard.any(axis=0).sum()),
+        "hard_brake_threshold": hard_brake,
+        "emergency_braking": len(eb),
+        "emergency_braking_target": len(eb_t),
+        "emergency_braking_other": len(eb) - len(eb_t),
+        "events_per_step": {
+            "collisions": sim.collision_events_per_step.tolist(),
+            "collision_vehicle_steps": sim.collision_vehicle_steps_per_step.tolist(),
+            "offroad": np.cumsum(off.sum(axis=1)).tolist(),
+            "hard_brakes": np.cumsum(hard.sum(axis=1)).tolist(),
+            "emergency_braking": np.cumsum(eb_steps).tolist(),
+        },
+        "recorded": {"offroad": int(rec_off.sum()), "hard_brakes": int((rec_a <= hard_brake).sum())},
+        # target-steps where SUMO's lane-based leader did not overlap the target sideways and
+        # the nearest overlapping vehicle ahead was used instead (sumo_pf.sumo.state.Leaders)
+        "leaders_relinked": int(sim.leaders_relinked),
+    }

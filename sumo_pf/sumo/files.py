@@ -4,7 +4,10 @@ Why the vTypes live in their own file: SUMO's fcd-replay device reads the FCD fi
 route files, so the types it names must come from an ADDITIONAL file; the rou.xml (every
 vehicle at its recorded entry state, for a model-driven run) then references them.
 Use ``sumo -n NET -a VTYPES -r ROU`` for a model run, ``sumo -c CFG`` for the replay.
-All formatting is vectorised (numpy string ops), and the output is deterministic.
+The vTypes come from the project's one vType writer (:mod:`sumo_pf.sumo.vtypes`); the
+per-row files (rou.xml, FCD: one line per vehicle / per recorded row) are formatted with
+vectorised numpy string ops (about 1.6 times faster than an lxml tree on the FCD of a
+scenario, and no tree of every recorded row in memory). The output is deterministic.
 """
 from __future__ import annotations
 
@@ -13,11 +16,13 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 import pandas as pd
+from lxml import etree
 
+from sumo_pf.data.tracks import Road
 from sumo_pf.models.idm import PRESETS
 from sumo_pf.sumo.network import EDGE_ID, NetworkInfo
 from sumo_pf.sumo.session import ROUTE_ID
-from sumo_pf.data.tracks import Road
+from sumo_pf.sumo.vtypes import additional_xml, vtype_element
 
 #: Tracks ``vclass`` -> SUMO vClass / guiShape; anything unknown is a passenger car.
 VCLASS = {"car": "passenger", "passenger": "passenger", "truck": "truck", "bus": "bus",
@@ -25,6 +30,9 @@ VCLASS = {"car": "passenger", "passenger": "passenger", "truck": "truck", "bus":
           "van": "delivery", "delivery": "delivery"}
 GUI_SHAPE = {"passenger": "passenger", "truck": "truck", "bus": "bus", "motorcycle": "motorcycle",
              "trailer": "truck/semitrailer", "delivery": "delivery"}
+#: beyond the IDM attributes: SUMO's driver imperfection off, and no slowing down to let a
+#: lane changer in (it would break the textbook IDM in a model run of the rou.xml)
+_SCENARIO_EXTRA = {"sigma": "0", "lcCooperativeSpeed": "0"}
 
 
 def sumo_vclass(vclass: str) -> str:
@@ -56,25 +64,20 @@ def lane_centres(road: Road) -> np.ndarray:
     return np.array([(l.d_left + l.d_right) / 2 for l in sorted(road.lanes, key=lambda l: l.index)])
 
 
-def vtypes_xml(df: pd.DataFrame, dt: float, v_max: float) -> str:
-    """One vType per vehicle: the recorded size and class, IDM with SUMO's randomness off
-    (speedFactor 1, speedDev 0) and ``stepping = dt`` (one IDM iteration per step, so it
-    is the textbook model of sumo_pf.idm); parameters are the paper's default IDM."""
+def vtypes_xml(df: pd.DataFrame, dt: float) -> str:
+    """One vType per vehicle (:func:`sumo_pf.sumo.vtypes.vtype_element`): the recorded size
+    (to the mm) and class, the paper's default IDM, SUMO's randomness off and no
+    cooperative speed adjustment for lane changers."""
     first = first_rows(df)
-    p = PRESETS["default"]
-    vc = np.array([sumo_vclass(c) for c in pd.unique(first["vclass"])], dtype=object)
-    cls_of = dict(zip(pd.unique(first["vclass"]), vc))
-    vclass = first["vclass"].map(cls_of).to_numpy(dtype=str)
-    shape = np.array([GUI_SHAPE.get(c, "passenger") for c in vclass], dtype=str) if len(vclass) else np.array([], dtype=str)
-    ids = first["vehicle_id"].to_numpy()
-    lines = _cat('    <vType id="t', _fmt(ids, "%d"), '" length="', _fmt(first["length"].to_numpy(), "%.3f"),
-                 '" width="', _fmt(first["width"].to_numpy(), "%.3f"), '" vClass="', vclass,
-                 '" guiShape="', shape,
-                 f'" carFollowModel="IDM" accel="{p.a_max:g}" decel="{p.b_pref:g}" tau="{p.tau:g}" '
-                 f'minGap="{p.d_min:g}" delta="{p.delta:g}" stepping="{dt:g}" '
-                 f'desiredMaxSpeed="{p.v_des:g}" maxSpeed="{v_max:g}" speedFactor="1" speedDev="0" '
-                 'sigma="0" lcCooperativeSpeed="0"/>') if len(ids) else np.array([], dtype=str)
-    return "<additional>\n" + "".join(l + "\n" for l in lines.tolist()) + "</additional>\n"
+    params = PRESETS["default"].to_dict()
+    root = etree.Element("additional")
+    rows = first[["vehicle_id", "length", "width", "vclass"]].itertuples(index=False)
+    for vid, length, width, vclass in rows:
+        cls = sumo_vclass(vclass)
+        vtype_element(root, type_id(vid), params, dt, round(float(length), 3),
+                      round(float(width), 3), vclass=cls, gui_shape=GUI_SHAPE.get(cls, "passenger"),
+                      extra=_SCENARIO_EXTRA)
+    return additional_xml(root)
 
 
 def routes_xml(df: pd.DataFrame, road: Road, info: NetworkInfo, frame0: int, dt: float) -> str:
@@ -160,7 +163,7 @@ def write_all(out: Path, name: str, df: pd.DataFrame, road: Road, info: NetworkI
     """Write vtypes, rou, fcd and sumocfg into ``out``; return role -> file name."""
     files = {"net": f"{name}.net.xml", "vtypes": f"{name}.vtypes.xml", "rou": f"{name}.rou.xml",
              "fcd": f"{name}.fcd.xml", "cfg": f"{name}.sumocfg"}
-    (out / files["vtypes"]).write_text(vtypes_xml(df, dt, info.lane_speed), encoding="utf-8")
+    (out / files["vtypes"]).write_text(vtypes_xml(df, dt), encoding="utf-8")
     (out / files["rou"]).write_text(routes_xml(df, road, info, frame0, dt), encoding="utf-8")
     (out / files["fcd"]).write_text(fcd_xml(df, info, frame0, dt), encoding="utf-8")
     (out / files["cfg"]).write_text(sumocfg_xml(name, files, dt, (frame1 - frame0 + 1) * dt),

@@ -6,8 +6,9 @@ The primitives are deliberately thin (they sit in the closed-loop hot path; each
 call costs ~0.3-0.6 us, see sumo-facts) and take plain lists / numpy arrays.
 
 Conventions: vehicle ids are strings (``str(Tracks.vehicle_id)``); positions are the
-network's x / y, which equal Tracks s / d (see :mod:`sumo_pf.network`); ``x`` of a vehicle
-is its FRONT bumper (what ``vehicle.getPosition`` and ``moveToXY`` use).
+network's x / y, which equal Tracks s / d (see :mod:`sumo_pf.sumo.network`); ``x`` of a
+vehicle is its FRONT bumper (what ``vehicle.getPosition`` and ``moveToXY`` use). Leaders
+and the targets' state are read by :mod:`sumo_pf.sumo.state`.
 """
 from __future__ import annotations
 
@@ -234,22 +235,6 @@ class SumoSession:
     def lanes(self, vids: Sequence[str]) -> np.ndarray:
         get = self.libsumo.vehicle.getLaneIndex
         return np.array([get(v) for v in vids], dtype=np.int64)
-
-    def leaders(self, vids: Sequence[str], dist: float = 200.0) -> tuple[list[str | None], np.ndarray]:
-        """Leader id (None if none) and bumper-to-bumper gap per vehicle (inf if none).
-        SUMO's getLeader subtracts the ego's minGap; it is added back here so the gap is
-        the one the IDM uses (and :func:`sumo_pf.tracks.gaps` computes)."""
-        veh = self.libsumo.vehicle
-        ids: list[str | None] = []
-        gap = np.full(len(vids), np.inf)
-        for i, vid in enumerate(vids):
-            res = veh.getLeader(vid, dist)
-            if res is None or res[0] == "":
-                ids.append(None)
-            else:
-                ids.append(res[0])
-                gap[i] = res[1] + veh.getMinGap(vid)
-        return ids, gap
 
     # -- counters ------------------------------------------------------------------------
     def collisions(self) -> set[tuple[str, str]]:

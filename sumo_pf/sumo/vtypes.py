@@ -1,4 +1,5 @@
-"""Estimated drivers -> a SUMO additional file of IDM ``<vType>`` definitions.
+"""SUMO IDM ``<vType>`` definitions: the one writer (:func:`vtype_element`), and estimated
+drivers -> an additional file of them (``sumo-pf export-vtypes``).
 
 Why XML and not TraCI: ``vehicle.setAccel``/``setDecel`` at run time change IDM's prefactor
 but NOT its ``2 sqrt(a b)`` term (sumo-facts.md, TRAP), so a per-driver IDM must be a vType
@@ -9,15 +10,16 @@ Input: the drivers table of ``sumo-pf estimate`` / ``sumo-pf fit --per-driver``:
 ``v_des, sigma, tau, d_min, a_max, b_pref``, ``P_mean, P_std, P_q05, P_q95``. A parameter
 whose columns are absent takes the default in :data:`DEFAULTS` (IDMParams' defaults =
 the ``default`` preset; sigma 0). Non-estimable drivers are skipped and reported.
-Every vType is written with the attributes under which SUMO's IDM equals ``sumo_pf.idm``
-(see idm.py); ``sigma`` (SUMO's IDM has no noise term) and the posterior spread go into
-``<param>`` children. The ``<vTypeDistribution>`` weights members equally by default
+Every vType is written with the attributes under which SUMO's IDM equals
+``sumo_pf.models.idm``; ``sigma`` (SUMO's IDM has no noise term) and the posterior spread
+go into ``<param>`` children. The ``<vTypeDistribution>`` weights members equally by default
 (``weights="n_obs"``: proportional to the observations behind each estimate).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 import pandas as pd
@@ -113,17 +115,22 @@ def driver_params(row: pd.Series, file: str | Path, line: int) -> dict[str, floa
     return out
 
 
-def vtype_element(parent: etree._Element, type_id: str, params: dict[str, float],
+def vtype_element(parent: etree._Element, type_id: str, params: Mapping[str, float],
                   step_length: float, length: float, width: float,
-                  vclass: str | None = None) -> etree._Element:
+                  vclass: str | None = None, gui_shape: str | None = None,
+                  extra: Mapping[str, str] | None = None) -> etree._Element:
     """One IDM ``<vType>`` under ``parent`` from a params dict (keys of :data:`ESTIMATED`,
-    optional ``delta``), with the attributes under which SUMO's IDM equals ``sumo_pf.idm``
-    (speedFactor 1, speedDev 0, actionStepLength = stepping = step). The one vType writer:
-    export-vtypes and ``run --others-preset estimated`` both build their types here."""
+    optional ``delta``), with the attributes under which SUMO's IDM equals
+    ``sumo_pf.models.idm`` (speedFactor 1, speedDev 0, actionStepLength = stepping = step,
+    emergencyDecel as ``idm.clamp_accel`` assumes). The one vType writer: export-vtypes,
+    the scenario's vtypes file and the closed loop's other vehicles all build their types
+    here; ``extra`` attributes (already text) come last."""
     p = params
     attrs = {"id": type_id, "carFollowModel": "IDM"}
     if vclass is not None:
         attrs["vClass"] = vclass
+    if gui_shape is not None:
+        attrs["guiShape"] = gui_shape
     attrs.update({"accel": _num(p["a_max"]),
                   "decel": _num(p["b_pref"]), "tau": _num(p["tau"]), "minGap": _num(p["d_min"]),
                   "delta": _num(p.get("delta", 4.0)), "stepping": _num(step_length),
@@ -131,7 +138,13 @@ def vtype_element(parent: etree._Element, type_id: str, params: dict[str, float]
                   "speedFactor": "1", "speedDev": "0", "actionStepLength": _num(step_length),
                   "length": _num(length), "width": _num(width),
                   "emergencyDecel": _num(max(EMERGENCY_DECEL, p["b_pref"]))})
+    attrs.update(extra or {})
     return etree.SubElement(parent, "vType", attrs)
+
+
+def additional_xml(root: etree._Element) -> str:
+    """An additional file's text as SUMO reads it (no declaration, one element a line)."""
+    return etree.tostring(root, pretty_print=True, encoding="unicode")
 
 
 def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,

@@ -1,4 +1,5 @@
-"""Cost per step of the closed loop (``sumo_pf.simulate.run``) beside the bare libsumo floor.
+"""Cost per step of the closed loop (``sumo_pf.evaluation.prediction.predict``) beside the
+bare libsumo floor.
 
 The floor is what any controller of N vehicles must pay per step in libsumo:
 simulationStep + per vehicle getPosition, getSpeed, getAcceleration, getLaneIndex,
@@ -6,11 +7,12 @@ getLeader, getSpeed(leader) and setAcceleration. Both are measured as the MARGIN
 of a step (difference of two horizons / difference of steps), so start-up, target choice
 and output writing do not count. Goal: run <= 1.5 x floor.
 
-    python tools/bench_cosim.py [--vehicles 20 500] [--repeat 3]
+    python tools/perf_cosim.py [--vehicles 20 500] [--repeat 3]
 """
 from __future__ import annotations
 
 import argparse
+import platform
 import tempfile
 import time
 from pathlib import Path
@@ -18,11 +20,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sumo_pf.evaluation import closed_loop as simulate
-from sumo_pf.sumo.network import write_network
-from sumo_pf.scenario.folder import Scenario
-from sumo_pf.sumo.session import SumoSession
 from sumo_pf.data.tracks import COLUMNS, Tracks, TracksMeta, infer_leaders, lane_road, normalise
+from sumo_pf.evaluation.prediction import predict
+from sumo_pf.scenario.folder import Scenario
+from sumo_pf.sumo.network import write_network
+from sumo_pf.sumo.session import SumoSession
+from sumo_pf.sumo.state import LEADER_DIST
 
 DT = 0.1
 LANES = 5
@@ -55,8 +58,7 @@ def scene(n: int, seconds: float, folder: Path) -> Scenario:
 
 def run_cost(sc: Scenario, n: int, horizon: float, model: str) -> float:
     t = time.perf_counter()
-    simulate.run(sc, model, targets=n, history=0.1, horizon=horizon, t0=0.1, seed=0,
-                 progress=False)
+    predict(sc, model, targets=n, history=0.1, horizon=horizon, t0=0.1, seed=0, progress=False)
     return time.perf_counter() - t
 
 
@@ -80,12 +82,23 @@ def floor_cost(sc: Scenario, n: int, steps: int) -> float:
         for _ in range(steps):
             for vid in ids:
                 gp(vid); gs(vid); ga(vid); gl(vid)
-                res = gld(vid, 1000.0)
+                res = gld(vid, LEADER_DIST)
                 if res:
                     gs(res[0])
                 sa(vid, 0.0, DT)
             ls.simulationStep()
     return time.perf_counter() - t
+
+
+def cpu_name() -> str:
+    """The processor the timings were taken on (they mean little without it)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def main() -> None:
@@ -98,6 +111,7 @@ def main() -> None:
     # const-speed commands a = 0 like the floor (same physical scene, same SUMO work);
     # idm-default adds the model's own numpy cost and a different traffic state
     models = ("const-speed", "idm-default")
+    print(f"CPU: {cpu_name()}")
     print(f"{'vehicles':>8} {'floor ms/step':>14} " + " ".join(f"{m + ' ms/step':>22} {'ratio':>6}" for m in models))
     for n in args.vehicles:
         with tempfile.TemporaryDirectory() as tmp:

@@ -1,0 +1,98 @@
+"""Closed-loop prediction of target vehicles: the entry point, :func:`predict`.
+
+One pass, in order: choose t0 and the targets (:mod:`sumo_pf.evaluation.targets`), let
+the model see the history window only, give the other vehicles their models
+(:mod:`sumo_pf.evaluation.others`), run the loop in SUMO
+(:mod:`sumo_pf.evaluation.closed_loop`), compare with the recording
+(:mod:`sumo_pf.evaluation.metrics`) and write the files (:mod:`sumo_pf.evaluation.outputs`).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+
+from sumo_pf.evaluation import metrics, others as others_mod, outputs
+from sumo_pf.evaluation.closed_loop import simulate
+from sumo_pf.evaluation.controllers import make
+from sumo_pf.evaluation.targets import Selection, choose
+
+
+@dataclass
+class Prediction:
+    """Everything a prediction produced. ``metrics`` is what goes to metrics.json."""
+
+    metrics: dict[str, Any]
+    trajectories: pd.DataFrame
+    selection: Selection
+    log: str = ""
+    controller_info: dict[str, Any] = field(default_factory=dict)
+    fcd: bytes | None = None  # SUMO's FCD output of the whole scene
+    others_xml: str | None = None  # the others' vTypes (--others idm), as loaded into SUMO
+
+
+def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: float = 5.0,
+            history: float = 3.0, targets: int | str = 20, seed: int = 0,
+            others: str = "replay", others_preset: str = "default",
+            out: str | Path | None = None, sample: bool = False, progress: bool = True,
+            target_ids: list[int] | None = None, force: bool = False,
+            hard_brake: float = metrics.HARD_BRAKE, offroad_tol: float = metrics.OFFROAD_TOL,
+            fcd_output: bool = True, model_options: dict[str, Any] | None = None,
+            others_particles: int | None = None,
+            on_step: Callable[[Any, int], None] | None = None) -> Prediction:
+    """Predict the targets of ``scenario`` for ``horizon`` s after ``t0`` with ``model``.
+
+    ``model`` is a name known to :func:`sumo_pf.evaluation.controllers.make` (or a
+    controller object). The same ``seed`` picks the same t0 and targets for every model.
+    With ``out`` the files are written atomically into that directory
+    (:func:`sumo_pf.evaluation.outputs.write_outputs`). ``others_preset="estimated"``
+    (with ``others="idm"``) gives every other vehicle its own particle-filter estimate from
+    the same history window (``others_particles`` particles each, default: the model's
+    ``n_particles`` or 500). ``on_step(libsumo, k)`` is called at t0 (k = 0) and after
+    every step k (a probe for tests and diagnostics; it must not change the simulation).
+    """
+    others_mod.check(others, others_preset)
+    tracks = scenario.tracks
+    ctrl = make(model, sample=sample, **(model_options or {})) if isinstance(model, str) else model
+    sel = choose(tracks, history, horizon, targets, seed, t0=t0, target_ids=target_ids)
+    t_start = time.perf_counter()
+
+    # the model sees the history window only; the evaluation window starts after t0
+    h0, h1 = sel.history_frames
+    history_tracks = tracks.window(h0, h1)
+    assert history_tracks.frames[1] <= sel.t0_frame < sel.t0_frame + 1, "history overlaps horizon"
+    ctrl.prepare(history_tracks, list(sel.targets), np.random.default_rng([int(seed), 1]))
+    types = None
+    if others == "idm":
+        n_p = others_particles or int((model_options or {}).get("n_particles", 500))
+        types = others_mod.others_types(tracks, history_tracks, sel, others_preset, seed, n_p)
+    t_prepared = time.perf_counter()
+
+    sim = simulate(scenario, sel, ctrl, seed, others, types,
+                   fcd_output=fcd_output and out is not None, progress=progress, on_step=on_step)
+    rec = metrics.recorded(tracks, sel)
+    err_pos, err_v = metrics.errors(sim, rec)
+    m = metrics.summarise(sim, rec, err_pos, err_v, tracks, sel, hard_brake, offroad_tol)
+    traj = outputs.trajectories(sel, sim, rec, err_pos, err_v, float(tracks.dt))
+    t_end = time.perf_counter()
+    m.update(model=getattr(ctrl, "name", str(model)), scenario=getattr(scenario, "name", ""),
+             seed=int(seed), others=others,
+             others_preset=others_preset if others == "idm" else None, sample=bool(sample))
+    if types is not None and types.info is not None:
+        m["others_types"] = types.info
+    m["model_info"] = outputs.jsonable(getattr(ctrl, "info", {}))
+    m["runtime_s"] = {"prepare": t_prepared - t_start, "simulate": t_end - t_prepared,
+                      "total": t_end - t_start,
+                      "per_step_ms": 1e3 * (t_end - t_prepared) / max(1, sel.horizon_steps)}
+    result = Prediction(metrics=outputs.ordered(m), trajectories=traj, selection=sel,
+                        log=outputs.log_header(scenario, sel, ctrl, others) + sim.sumo_log,
+                        controller_info=m["model_info"],
+                        fcd=outputs.strip_generated(sim.fcd) if sim.fcd is not None else None,
+                        others_xml=types.xml if types is not None else None)
+    if out is not None:
+        outputs.write_outputs(result, out, force=force)
+    return result

@@ -1,0 +1,202 @@
+"""Driver models that need no estimation: what each target does, given what SUMO shows it.
+
+A controller is a small object with
+
+* ``prepare(history_tracks, target_ids, rng)``: called once before the horizon with the
+  Tracks of the HISTORY window only (so a model can never see the evaluation window);
+* ``accelerations(inp) -> np.ndarray``: called every step with a :class:`ControlInput`
+  of all targets at once (arrays, vectorised), returns one acceleration per target (m/s^2).
+
+``follows_recording = True`` marks the sanity model ``replay``: its targets are left to the
+replay engine, so the whole measurement chain must report zero error. A plug-in whose
+``accelerations`` takes named arrays (``v, gap, v_lead, a_prev, dt``...) instead of one
+input is wrapped by :func:`adapt` (e.g. :class:`sumo_pf.models.blackbox.BlackBoxPolicy`).
+The particle-filter model, which needs the estimation, lives in
+:mod:`sumo_pf.evaluation.controllers` with the registry of names.
+"""
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from sumo_pf.data.tracks import Tracks
+from sumo_pf.errors import InputError
+from sumo_pf.models.idm import PRESETS, IDMParams, clamp_accel, idm_accel
+from sumo_pf.models.population import POPULATION_FILE, load_population
+
+CONST_ACCEL = 1.0  # m/s^2, the paper's constant-acceleration baseline
+
+
+@dataclass(frozen=True)
+class ControlInput:
+    """What the targets see at one step, read from SUMO; one entry per target, in
+    ``ids`` order. ``gap`` is the bumper-to-bumper gap to the leader (``inf`` = none) and
+    ``v_lead`` the leader's speed (NaN = none). ``neighbours`` is filled only for
+    controllers that set ``wants_neighbours`` (name -> array: gap / speed of the leader
+    and follower on the left and right lanes, ``inf``/NaN when absent)."""
+
+    ids: np.ndarray        # Tracks vehicle ids (int64)
+    v: np.ndarray
+    gap: np.ndarray
+    v_lead: np.ndarray
+    a: np.ndarray          # acceleration realised in the previous step
+    s: np.ndarray          # front bumper along the road (SUMO x)
+    d: np.ndarray          # lateral centre (SUMO y)
+    lane: np.ndarray       # SUMO lane index, 0 = rightmost
+    length: np.ndarray
+    dt: float
+    step: int              # 0 = the step that starts at t0
+    neighbours: dict[str, np.ndarray] | None = None
+
+    @property
+    def a_prev(self) -> np.ndarray:
+        return self.a
+
+
+@runtime_checkable
+class Controller(Protocol):
+    name: str
+
+    def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
+                rng: np.random.Generator) -> None: ...
+
+    def accelerations(self, inp: ControlInput) -> np.ndarray: ...
+
+
+class Base:
+    """Defaults shared by the built-in models (none of them needs neighbours)."""
+
+    name = "base"
+    follows_recording = False
+    wants_neighbours = False
+
+    def __init__(self, **_: Any) -> None:
+        self.info: dict[str, Any] = {}
+
+    def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
+                rng: np.random.Generator) -> None:
+        self.ids = np.asarray(target_ids, dtype=np.int64)
+
+
+class ReplayModel(Base):
+    """Targets follow the recording (moved by the replay engine): errors must be 0."""
+
+    name = "replay"
+    follows_recording = True
+
+    def accelerations(self, inp: ControlInput) -> np.ndarray:  # never called
+        raise RuntimeError("the replay model has no accelerations; its targets are replayed")
+
+
+class ConstSpeed(Base):
+    name = "const-speed"
+
+    def accelerations(self, inp: ControlInput) -> np.ndarray:
+        return np.zeros_like(inp.v)
+
+
+class ConstAccel(Base):
+    """The paper's constant-acceleration baseline: +1 m/s^2 whatever happens."""
+
+    name = "const-accel"
+
+    def __init__(self, accel: float = CONST_ACCEL, **kw: Any) -> None:
+        super().__init__(**kw)
+        self.accel = float(accel)
+
+    def accelerations(self, inp: ControlInput) -> np.ndarray:
+        return np.full_like(inp.v, self.accel)
+
+
+def stack_params(params: Sequence[IDMParams]) -> IDMParams:
+    """One IDMParams of arrays (one entry per target) so a step is one vectorised call."""
+    names = ("v_des", "tau", "d_min", "a_max", "b_pref", "delta")
+    return IDMParams(**{n: np.array([float(getattr(p, n)) for p in params]) for n in names})
+
+
+class IDMController(Base):
+    """IDM with fixed parameters per target (a preset, the population fit, or one set per
+    driver chosen by a subclass). Accelerations are clamped as SUMO's own IDM would clamp
+    them (``idm.clamp_accel``), so this is exactly SUMO's IDM fed SUMO's state.
+    ``sigma`` (per target, m/s^2) adds the stochastic IDM's noise each step when given."""
+
+    name = "idm"
+
+    def __init__(self, params: IDMParams | None = None, name: str | None = None,
+                 **kw: Any) -> None:
+        super().__init__(**kw)
+        self.base = params or PRESETS["default"]
+        if name:
+            self.name = name
+        self.params: IDMParams | None = None
+        self.sigma: np.ndarray | None = None
+        self.rng: np.random.Generator | None = None
+
+    def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
+                rng: np.random.Generator) -> None:
+        super().prepare(history_tracks, target_ids, rng)
+        self.params = stack_params([self.base] * len(self.ids))
+        self.rng = rng
+        self.info["params"] = {k: float(v) for k, v in self.base.to_dict().items()}
+
+    def accelerations(self, inp: ControlInput) -> np.ndarray:
+        p = self.params
+        a = idm_accel(inp.v, inp.gap, inp.v_lead, p)
+        if self.sigma is not None:
+            a = a + self.sigma * self.rng.standard_normal(len(a))
+        return clamp_accel(a, inp.v, inp.dt, p)
+
+
+class PopulationIDM(IDMController):
+    """``idm-fit``: one parameter set fitted offline on car-following pairs."""
+
+    name = "idm-fit"
+
+    def __init__(self, population: str | Path | None = None, **kw: Any) -> None:
+        path = Path(population) if population else POPULATION_FILE
+        if not path.exists():
+            raise InputError("no such population file (produce it with sumo-pf fit)", file=path)
+        super().__init__(params=load_population(path), **kw)
+        self.population_file = str(path)
+
+
+class KeywordPolicy(Base):
+    """Adapter for a plug-in whose ``accelerations`` takes named arrays (``v``, ``gap``,
+    ``v_lead``, ``a_prev``, ``dt``, any :class:`ControlInput` field) instead of one input."""
+
+    def __init__(self, policy: Any) -> None:
+        super().__init__()
+        self.policy = policy
+        self.name = getattr(policy, "name", type(policy).__name__)
+        self.wants_neighbours = bool(getattr(policy, "wants_neighbours", False))
+        sig = inspect.signature(policy.accelerations)
+        self.args = [p for p in sig.parameters if p not in ("self",)]
+        unknown = [a for a in self.args if not hasattr(ControlInput, a) and
+                   a not in ControlInput.__dataclass_fields__ and
+                   sig.parameters[a].default is inspect.Parameter.empty]
+        if unknown:
+            raise InputError(f"model {self.name}: accelerations() asks for {unknown}, which the "
+                             f"closed loop does not provide")
+
+    def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
+                rng: np.random.Generator) -> None:
+        super().prepare(history_tracks, target_ids, rng)
+        self.policy.prepare(history_tracks, target_ids, rng)
+        self.info = dict(getattr(self.policy, "info", {}) or {})
+
+    def accelerations(self, inp: ControlInput) -> np.ndarray:
+        kw = {a: getattr(inp, a) for a in self.args if hasattr(inp, a)}
+        return np.asarray(self.policy.accelerations(**kw), dtype=float)
+
+
+def adapt(obj: Any) -> Any:
+    """A controller as the closed loop calls it (``accelerations(inp)``): a plug-in whose
+    first argument is not the one input is wrapped in :class:`KeywordPolicy`."""
+    params = list(inspect.signature(obj.accelerations).parameters)
+    if params[:1] in (["inp"], ["obs"]) or isinstance(obj, Base):
+        return obj
+    return KeywordPolicy(obj)

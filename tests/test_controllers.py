@@ -118,3 +118,19 @@ def test_particle_filter_model_uses_the_history_only(shared_data):
     s2.prepare(hist, ids, np.random.default_rng(5))
     np.testing.assert_array_equal(s1.accelerations(o), s2.accelerations(o))
     assert s1.sigma is not None and s1.sigma.shape == (3,)
+
+
+def test_particle_filter_configuration_is_the_recommended_one_unless_the_user_chooses():
+    from sumo_pf.estimation.config import default_config
+    from sumo_pf.estimation.pf.model import FIXED_DEFAULTS
+
+    rec = controllers.make("idm-pf", n_particles=64)
+    assert rec.config == default_config(n_particles=64) and rec.pf_options == {}
+    # the user's own parameters stand alone: flat v_des prior, the model's fixed values
+    own = controllers.make("idm-pf", params=["v_des", "tau"], pf_options={"meas_std": 0.3})
+    assert own.config.params == ("v_des", "tau") and own.config.v_des_prior is None
+    assert dict(own.config.fixed_values) == FIXED_DEFAULTS
+    assert own.pf_options == {"meas_std": 0.3}
+    assert controllers.make("idm-pf-paper").config == default_config("paper")
+    with pytest.raises(InputError, match="paper mode"):
+        controllers.make("idm-pf-paper", params=["tau"])

@@ -163,7 +163,7 @@ def test_driving_past_the_end_of_an_auxiliary_lane_is_off_road(tmp_path):
 
 # --------------------------------------------------------------------------- IDM twin
 def test_idm_target_equals_numpy_idm_fed_the_same_leader_states(us101):
-    """Closed loop (SUMO) vs sumo_pf.idm: same start, leader states from the recording (or
+    """Closed loop (SUMO) vs sumo_pf.models.idm: same start, leader states from the recording (or
     from the simulation when the leader is itself a target), SUMO's leader choice."""
     r = predict(us101, "idm-default", targets=10, history=3, horizon=5, seed=5,
                 progress=False)

@@ -1,4 +1,4 @@
-"""sumo_pf.vtypes / ``sumo-pf export-vtypes``: drivers table -> SUMO IDM vTypes.
+"""sumo_pf.sumo.vtypes / ``sumo-pf export-vtypes``: drivers table -> SUMO IDM vTypes.
 
 Round trip: a driver fitted on a real I-80 pair, exported, loaded into SUMO with ``-a``
 and driven behind the recorded leader reproduces ``carfollowing.simulate_follower``.
@@ -114,3 +114,30 @@ def test_vtype_element_is_the_one_writer_with_sumos_exact_idm_attributes():
     assert float(a["actionStepLength"]) == float(a["stepping"]) == 0.04
     assert (float(a["length"]), float(a["width"])) == (4.2, 1.7)
     assert "vClass" not in vtype_element(root, "x", p, 0.1, 4.5, 1.8).attrib
+
+
+
+def test_scenario_and_closed_loop_types_come_from_the_one_writer():
+    """The scenario's vtypes file and the others' types (--others idm) carry the same IDM
+    attributes, formatted the same way, as export-vtypes: they are built by vtype_element."""
+    from sumo_pf.evaluation.others import idm_types_xml
+    from sumo_pf.models.idm import PRESETS
+    from sumo_pf.scenario.folder import Scenario
+    from sumo_pf.sumo.files import vtypes_xml
+    from sumo_pf.sumo.vtypes import vtype_element
+    from tests.conftest import ROOT
+
+    sc = Scenario.load(ROOT / "scenarios" / "i80-sample")
+    p = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_max": 3.0, "b_pref": 2.0}
+    core = set(vtype_element(etree.Element("additional"), "x", p, 0.1, 4.5, 1.8).attrib)
+    scenario = etree.fromstring(vtypes_xml(sc.tracks.df, sc.dt).encode())
+    others = etree.fromstring(idm_types_xml(sc.tracks, PRESETS["default"], sc.dt).xml.encode())
+    for tree, extra in ((scenario, {"vClass", "guiShape", "sigma", "lcCooperativeSpeed"}),
+                        (others, {"vClass"})):
+        types = list(tree.iter("vType"))
+        assert types
+        for e in types:
+            assert set(e.attrib) == core | extra
+            assert (e.get("accel"), e.get("decel"), e.get("tau")) == ("3.0", "2.0", "1.0")
+            assert e.get("stepping") == e.get("actionStepLength") == repr(sc.dt)
+            assert float(e.get("length")) == round(float(e.get("length")), 3)

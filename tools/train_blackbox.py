@@ -1,11 +1,11 @@
-"""Train the black-box driving policy (sumo_pf.blackbox) by behaviour cloning.
+"""Train the black-box driving policy (sumo_pf.models.blackbox) by behaviour cloning.
 
 A small scikit-learn MLPRegressor learns the next-step acceleration of real NGSIM I-80
 followers from (speed, gap, relative speed, time headway, previous acceleration). The
 fit is judged on followers held out BY DRIVER (never on the US-101 evaluation scenes):
 one-step acceleration RMSE against "zero" and "keep the previous acceleration", then a
 closed-loop check where each held-out follower is driven by the net behind its recorded
-leader, against the IDM default preset. Weights go to an .npz that sumo_pf.blackbox
+leader, against the IDM default preset. Weights go to an .npz that sumo_pf.models.blackbox
 reads with numpy only. Same arguments -> same bytes (single-threaded BLAS, fixed seeds,
 fixed zip timestamps).
 
@@ -15,7 +15,7 @@ on that input during training (a standard behaviour-cloning remedy) makes it use
 and relative speed.
 
   python tools/train_blackbox.py --pairs ../shared/data/cf_pairs/i80_teryzh/train \\
-      --out sumo_pf/data/blackbox_mlp.npz --seed 0
+      --out sumo_pf/models/fitted/blackbox_mlp.npz --seed 0
 """
 from __future__ import annotations
 

@@ -5,8 +5,8 @@ driver sees (own speed, bumper gap, leader speed, own previous acceleration) to 
 longitudinal acceleration, with weights learned by behaviour cloning on the NGSIM I-80
 car-following pairs (``tools/train_blackbox.py``; never the US-101 evaluation scenes).
 
-Inference is pure numpy from the weights stored in ``sumo_pf/data/blackbox_mlp.npz``, so
-running the policy needs no scikit-learn. Its output is clipped only to what a car can
+Inference is pure numpy from the weights stored in
+``sumo_pf/models/fitted/blackbox_mlp.npz``, so running the policy needs no scikit-learn. Its output is clipped only to what a car can
 physically do in SUMO ([-9, 4] m/s^2); there is deliberately NO safety layer: the
 benchmark counts the collisions this policy causes.
 """
@@ -242,7 +242,8 @@ def follow_recorded_leader(accel: Callable[[np.ndarray, np.ndarray, np.ndarray, 
     """Drive followers behind recorded leaders with ``accel(v, gap, v_lead, a_prev)``.
 
     ``x_lead``/``v_lead`` are (steps, pairs) front-bumper positions and speeds (or (steps,)
-    for one pair); ``leader_length`` a scalar, (steps,) or (steps, pairs); the follower starts at ``x0, v0, a0`` (pairs,). Kinematics are SUMO's ballistic update
+    for one pair); ``leader_length`` a scalar, (steps,) or (steps, pairs); the follower
+    starts at ``x0, v0, a0`` (pairs,). Kinematics are SUMO's ballistic update
     (``idm.step``) with only SUMO's physical clamps (a >= -9, v >= 0): a crash is left
     to happen. Returns follower x, v, a of shape (steps, pairs).
     """

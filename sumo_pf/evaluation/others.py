@@ -83,7 +83,8 @@ def idm_types_xml(tracks: Tracks, params: IDMParams, dt: float) -> OthersTypes:
     root = etree.Element("additional")
     by_size: dict[tuple, str] = {}
     of_vehicle: dict[int, str] = {}
-    for vid, length, width, vclass in first[["vehicle_id", "length", "width", "vclass"]].itertuples(index=False):
+    rows = first[["vehicle_id", "length", "width", "vclass"]].itertuples(index=False)
+    for vid, length, width, vclass in rows:
         key = (round(float(length), 3), round(float(width), 3), sumo_vclass(vclass))
         if key not in by_size:
             by_size[key] = f"idm_{len(by_size)}"

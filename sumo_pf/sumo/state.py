@@ -97,7 +97,8 @@ class TargetState:
         self.leader = np.empty(n, dtype=np.int64)
 
     def read(self) -> None:
-        gp, gs, ga, gl, find = self.get_pos, self.get_speed, self.get_acc, self.get_lane, self.leaders.find
+        gp, gs, ga, gl = self.get_pos, self.get_speed, self.get_acc, self.get_lane
+        find = self.leaders.find
         x, y, v, a, lane = self.x, self.y, self.v, self.a, self.lane
         gap, vl, leader, mg, width = self.gap, self.v_lead, self.leader, self.min_gap, self.width
         for i, vid in enumerate(self.ids):

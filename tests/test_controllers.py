@@ -5,20 +5,21 @@ import numpy as np
 import pytest
 
 from sumo_pf.evaluation import controllers
+from sumo_pf.models import controllers as base
 from sumo_pf.models import idm
 from sumo_pf.errors import InputError
 
 
-def _obs(n: int = 4, step: int = 0) -> controllers.Observation:
+def _obs(n: int = 4, step: int = 0) -> base.ControlInput:
     rng = np.random.default_rng(0)
     gap = rng.uniform(2.0, 60.0, n)
     gap[0] = np.inf  # no leader
     vl = rng.uniform(0.0, 25.0, n)
     vl[0] = np.nan
-    return controllers.Observation(ids=np.arange(n), v=rng.uniform(0.0, 30.0, n), gap=gap,
-                                   v_lead=vl, a=rng.normal(0, 1, n), s=np.zeros(n),
-                                   d=np.zeros(n), lane=np.zeros(n, dtype=np.int64),
-                                   length=np.full(n, 4.5), dt=0.1, step=step)
+    return base.ControlInput(ids=np.arange(n), v=rng.uniform(0.0, 30.0, n), gap=gap,
+                             v_lead=vl, a=rng.normal(0, 1, n), s=np.zeros(n),
+                             d=np.zeros(n), lane=np.zeros(n, dtype=np.int64),
+                             length=np.full(n, 4.5), dt=0.1, step=step)
 
 
 class HalfBrake:
@@ -37,7 +38,7 @@ class HalfBrake:
 
 
 class KeywordPolicy:
-    """A plug-in that takes named arrays (like sumo_pf.blackbox.BlackBoxPolicy)."""
+    """A plug-in that takes named arrays (like sumo_pf.models.blackbox.BlackBoxPolicy)."""
 
     def prepare(self, history_tracks=None, target_ids=None, rng=None) -> None:
         pass
@@ -81,7 +82,7 @@ def test_keyword_policies_are_adapted_to_the_obs_protocol():
 def test_baselines():
     o = _obs()
     assert np.all(controllers.make("const-speed").accelerations(o) == 0.0)
-    assert np.all(controllers.make("const-accel").accelerations(o) == controllers.CONST_ACCEL)
+    assert np.all(controllers.make("const-accel").accelerations(o) == base.CONST_ACCEL)
     assert controllers.make("replay").follows_recording
 
 
@@ -117,3 +118,19 @@ def test_particle_filter_model_uses_the_history_only(shared_data):
     s2.prepare(hist, ids, np.random.default_rng(5))
     np.testing.assert_array_equal(s1.accelerations(o), s2.accelerations(o))
     assert s1.sigma is not None and s1.sigma.shape == (3,)
+
+
+def test_particle_filter_configuration_is_the_recommended_one_unless_the_user_chooses():
+    from sumo_pf.estimation.config import default_config
+    from sumo_pf.estimation.pf.model import FIXED_DEFAULTS
+
+    rec = controllers.make("idm-pf", n_particles=64)
+    assert rec.config == default_config(n_particles=64) and rec.pf_options == {}
+    # the user's own parameters stand alone: flat v_des prior, the model's fixed values
+    own = controllers.make("idm-pf", params=["v_des", "tau"], pf_options={"meas_std": 0.3})
+    assert own.config.params == ("v_des", "tau") and own.config.v_des_prior is None
+    assert dict(own.config.fixed_values) == FIXED_DEFAULTS
+    assert own.pf_options == {"meas_std": 0.3}
+    assert controllers.make("idm-pf-paper").config == default_config("paper")
+    with pytest.raises(InputError, match="paper mode"):
+        controllers.make("idm-pf-paper", params=["tau"])

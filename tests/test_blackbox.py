@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sumo_pf.data.pairs import load_pairs
 from sumo_pf.models import blackbox as bb
 from sumo_pf.models import follower as cf
 from sumo_pf.errors import InputError
@@ -24,7 +25,7 @@ def model() -> bb.MLPModel:
 def heldout(model: bb.MLPModel, shared_data: Path) -> list[cf.Pair]:
     """A few of the pairs whose DRIVERS the committed model never saw in training."""
     names = model.meta["training_data"]["heldout_files"][:8]
-    return [cf.read_i80_pair_csv(shared_data / PAIRS / n) for n in names]
+    return [load_pairs(shared_data / PAIRS / n)[0] for n in names]
 
 
 def test_committed_model_loads_and_is_small(model: bb.MLPModel) -> None:

@@ -1,4 +1,5 @@
-"""sumo_pf.carfollowing on real I-80 pairs: simulation, errors, halves, the table."""
+"""models/follower.py and data/pairs.py on real I-80 pairs: reading, simulation (the kernel
+against the numpy oracle), errors, halves, the table."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,23 +8,26 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sumo_pf.data.pairs import Pair, load_pairs, pair_files
+from sumo_pf.data.readers.cfpairs import FT
+from sumo_pf.errors import InputError
 from sumo_pf.models import follower as cf
 from sumo_pf.models import idm
-from sumo_pf.errors import InputError
+from tests.reference.follower_numpy import numpy_path
 
 
 @pytest.fixture(scope="module")
-def pairs(shared_data: Path) -> list[cf.Pair]:
+def pairs(shared_data: Path) -> list[Pair]:
     root = shared_data / "cf_pairs" / "i80_teryzh"
-    return cf.load_pairs(cf.pair_files(root)[:4])
+    return load_pairs(pair_files(root)[:4])
 
 
 def test_pairs_are_metric_and_gap_is_the_recorded_spacing(shared_data, pairs):
     root = shared_data / "cf_pairs" / "i80_teryzh"
-    raw = pd.read_csv(cf.pair_files(root)[0])
+    raw = pd.read_csv(pair_files(root)[0])
     p = pairs[0]
     assert p.dt == pytest.approx(0.1) and p.n == len(raw)
-    assert np.allclose(p.gap, raw["spacing"].to_numpy() * cf.FEET, atol=1e-9)
+    assert np.allclose(p.gap, raw["spacing"].to_numpy() * FT, atol=1e-9)
     assert 0 < p.v_f.mean() < 40  # m/s, not ft/s
 
 
@@ -72,34 +76,31 @@ def test_calibration_table_ranks_estimators(pairs):
 
 def test_bad_pair_file_is_an_input_error(tmp_path):
     f = tmp_path / "bad.csv"
-    f.write_text("t,x_follower,v_follower,x_leader,v_leader,leader_length\n"
-                 "0.0,1,2,30,2,14\n0.1,1.2,2,30.2,2,14\n0.2,1.4,x,30.4,2,14\n0.3,1.6,2,30.6,2,14\n")
+    f.write_text("t,x_follower,v_follower,a_follower,x_leader,v_leader,a_leader,leader_length,spacing,dv\n"
+                 "0.0,1,2,0,30,2,0,14,15,0\n0.1,1.2,2,0,30.2,2,0,14,15,0\n"
+                 "0.2,1.4,x,0,30.4,2,0,14,15,0\n0.3,1.6,2,0,30.6,2,0,14,15,0\n")
     with pytest.raises(InputError) as e:
-        cf.read_i80_pair_csv(f)
-    assert e.value.row == 4 and e.value.column == "v_follower"
+        load_pairs(f)
+    assert e.value.row == 4 and e.value.column == "v_follower" and e.value.file == str(f)
     with pytest.raises(InputError):
-        cf.load_pairs(tmp_path / "absent")
+        load_pairs(tmp_path / "absent")
 
 
 def _both_paths(*args, **kw):
-    from sumo_pf.models import follower_kernels as cf_kernels
+    """simulate_follower through the numpy oracle, then through the kernel."""
+    def run():
+        rng = np.random.default_rng(11) if "noise" in kw else None
+        return cf.simulate_follower(*args, **kw, **({"rng": rng} if rng else {}))
 
-    out = {}
-    for flag in (False, True):
-        with cf_kernels.use_numba(flag):
-            rng = np.random.default_rng(11) if "noise" in kw else None
-            out[flag] = cf.simulate_follower(*args, **kw, **({"rng": rng} if rng else {}))
-    return out[False], out[True]
+    with numpy_path():
+        ref = run()
+    return ref, run()
 
 
 def test_numba_kernel_equals_numpy_path_on_real_leaders(pairs):
     """The fused kernel reproduces idm_accel + clamp_accel + step (1e-12) over a random
     grid of parameter sets: congested and free-flowing drivers, v_des below the start
     speed (SUMO's capped branch), noise drawn from the same rng stream."""
-    from sumo_pf.models import follower_kernels as cf_kernels
-
-    if not cf_kernels.HAVE_NUMBA:
-        pytest.skip("numba not installed")
     rng = np.random.default_rng(1)
     K = 64
     P = idm.IDMParams(v_des=rng.uniform(1.0, 45.0, K), tau=rng.uniform(0.1, 4.0, K),
@@ -119,10 +120,6 @@ def test_numba_kernel_equals_numpy_path_on_real_leaders(pairs):
 
 
 def test_numba_kernel_equals_numpy_on_free_road_and_hard_stop(pairs):
-    from sumo_pf.models import follower_kernels as cf_kernels
-
-    if not cf_kernels.HAVE_NUMBA:
-        pytest.skip("numba not installed")
     T, dt = 300, 0.1
     P = idm.IDMParams(v_des=np.array([10.0, 25.0, 33.0]), tau=1.2, d_min=2.0, a_max=1.5,
                       b_pref=np.array([0.5, 2.0, 4.0]))

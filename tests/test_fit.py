@@ -8,25 +8,27 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sumo_pf.data.pairs import Pair, load_pairs, pair_files
 from sumo_pf.models.population import POPULATION_FILE, load_population
 from sumo_pf.models import follower as cf
 from sumo_pf import cli
 from sumo_pf.estimation import calibration as fit
 from sumo_pf.models import idm
 from sumo_pf.errors import InputError
+from tests.reference.follower_numpy import numpy_path
 
 
 @pytest.fixture(scope="module")
 def files(shared_data: Path) -> list[Path]:
-    return cf.pair_files(shared_data / "cf_pairs" / "i80_teryzh")
+    return pair_files(shared_data / "cf_pairs" / "i80_teryzh")
 
 
 def test_recovers_known_driver_behind_a_real_leader(files):
     """Synthetic follower (known IDM) behind a REAL recorded leader: the fit finds it."""
-    real = cf.split_halves(cf.load_pairs(files[:1])[0])[0]
+    real = cf.split_halves(load_pairs(files[:1])[0])[0]
     truth = idm.IDMParams(v_des=24.0, tau=1.3, d_min=3.0, a_max=1.1, b_pref=1.8)
     s, v, _ = cf.simulate_pair(real, truth)
-    synth = cf.Pair(name="synthetic", dt=real.dt, t=real.t, s_f=s[0], v_f=v[0], s_l=real.s_l,
+    synth = Pair(name="synthetic", dt=real.dt, t=real.t, s_f=s[0], v_f=v[0], s_l=real.s_l,
                     v_l=real.v_l, leader_length=real.leader_length)
     r = fit.fit_driver(synth, n_starts=2)
     assert r.success and r.rmse < 1e-3
@@ -35,7 +37,7 @@ def test_recovers_known_driver_behind_a_real_leader(files):
 
 
 def test_real_fit_beats_presets_and_is_deterministic(files):
-    first = cf.split_halves(cf.load_pairs(files[1:2])[0])[0]
+    first = cf.split_halves(load_pairs(files[1:2])[0])[0]
     r = fit.fit_driver(first, seed=5)
     for name in ("default", "nlfit"):
         assert r.rmse <= fit.evaluate(first, idm.PRESETS[name])[0] + 1e-12
@@ -47,7 +49,7 @@ def test_real_fit_beats_presets_and_is_deterministic(files):
 
 
 def test_population_fit_is_one_set_for_all(files):
-    halves = [cf.split_halves(p)[0] for p in cf.load_pairs(files[:3])]
+    halves = [cf.split_halves(p)[0] for p in load_pairs(files[:3])]
     pop = fit.fit_population(halves, n_starts=2)
     assert pop.n_drivers == 3 and pop.n == sum(h.n for h in halves)
     total = np.sqrt(np.sum([fit.evaluate(h, pop.params)[0] ** 2 * h.n for h in halves]) / pop.n)
@@ -93,29 +95,22 @@ def test_bad_inputs(tmp_path, capsys):
     assert "error" in capsys.readouterr().err and not (tmp_path / "o.json").exists()
 
 
-def test_numba_and_numpy_paths_fit_the_same_driver(files):
-    """The kernel changes speed, not results: both paths reach the same optimum (the
-    simulations agree to ~1e-14; numpy's vectorised pow is not libm's, so not to the bit),
-    and each path is deterministic to the last bit."""
-    from sumo_pf.models import follower_kernels as cf_kernels
-
-    if not cf_kernels.HAVE_NUMBA:
-        pytest.skip("numba not installed")
-    first = cf.split_halves(cf.load_pairs(files[4:5])[0])[0]
-    res = {}
-    for flag in (False, True):
-        with cf_kernels.use_numba(flag):
-            res[flag] = fit.fit_driver(first, seed=1, n_starts=2)
-    ref, got = res[False], res[True]
+def test_kernel_and_numpy_oracle_fit_the_same_driver(files):
+    """The kernel changes speed, not results: it and the numpy oracle reach the same
+    optimum (the simulations agree to ~1e-14; numpy's vectorised pow is not libm's, so not
+    to the bit), and the kernel is deterministic to the last bit."""
+    first = cf.split_halves(load_pairs(files[4:5])[0])[0]
+    with numpy_path():
+        ref = fit.fit_driver(first, seed=1, n_starts=2)
+    got = fit.fit_driver(first, seed=1, n_starts=2)
     assert got.rmse == pytest.approx(ref.rmse, rel=1e-9)
     for k in idm.PARAM_NAMES:
         assert getattr(got.params, k) == pytest.approx(getattr(ref.params, k), rel=1e-5)
-    with cf_kernels.use_numba(True):
-        assert fit.fit_driver(first, seed=1, n_starts=2).params == got.params
-        # a population (D padded drivers) through the kernel equals the numpy path too
-        halves = [cf.split_halves(p)[0] for p in cf.load_pairs(files[:3])]
-        prob = fit._Problem(halves)
-        X = np.array([[25.0, 1.2, 2.5, 1.0, 1.5], [12.0, 0.6, 4.0, 2.5, 3.0]])
-        kern = prob.residuals(X)
-    with cf_kernels.use_numba(False):
+    assert fit.fit_driver(first, seed=1, n_starts=2).params == got.params
+    # a population (D padded drivers) through the kernel equals the numpy oracle too
+    halves = [cf.split_halves(p)[0] for p in load_pairs(files[:3])]
+    prob = fit._Problem(halves)
+    X = np.array([[25.0, 1.2, 2.5, 1.0, 1.5], [12.0, 0.6, 4.0, 2.5, 3.0]])
+    kern = prob.residuals(X)
+    with numpy_path():
         np.testing.assert_allclose(kern, prob.residuals(X), rtol=0, atol=1e-11)

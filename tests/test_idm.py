@@ -1,4 +1,4 @@
-"""sumo_pf.idm: the IDM formula, SUMO's clamps and the ballistic step (pure numpy)."""
+"""models/idm.py: the IDM formula, its gradient, SUMO's clamps and the ballistic step."""
 from __future__ import annotations
 
 import numpy as np
@@ -54,3 +54,55 @@ def test_params_roundtrip():
     p = idm.PRESETS["nlfit"]
     assert idm.IDMParams.from_mapping({**p.to_dict(), "junk": 1}) == p
     assert p.with_(tau=2.0).tau == 2.0
+
+
+def _scene(rng: np.random.Generator, n: int = 2000):
+    v = rng.uniform(0, 35, n)
+    gap = rng.uniform(0.5, 120, n)
+    gap[::7] = np.inf  # free road
+    vl = rng.uniform(0, 35, n)
+    p = dict(v_des=rng.uniform(5, 45, n), tau=rng.uniform(0.3, 3, n), d_min=rng.uniform(0.5, 6, n),
+             a_max=rng.uniform(0.3, 4, n), b_pref=rng.uniform(0.5, 5, n))
+    return v, gap, vl, p
+
+
+def test_idm_accel_grad_equals_idm_accel() -> None:
+    """The filter's delta = 4 form (x*x, free road as a mask) is idm_accel to round-off."""
+    v, gap, vl, p = _scene(np.random.default_rng(3))
+    ref = idm.idm_accel(v, gap, vl, idm.IDMParams(**p))
+    got, _, _ = idm.idm_accel_grad(v, gap, vl, ~np.isfinite(gap), **p)
+    assert np.allclose(got, ref, rtol=1e-12, atol=1e-9)
+
+
+def test_idm_gradient_matches_finite_differences() -> None:
+    v, gap, vl, p = _scene(np.random.default_rng(4))
+    free = ~np.isfinite(gap)
+    _, dadv, dadg = idm.idm_accel_grad(v, gap, vl, free, **p, grad=True)
+    h = 1e-6
+    fd_v = (idm.idm_accel_grad(v + h, gap, vl, free, **p)[0] - idm.idm_accel_grad(v - h, gap, vl, free, **p)[0]) / (2 * h)
+    fd_g = (idm.idm_accel_grad(v, gap + h, vl, free, **p)[0] - idm.idm_accel_grad(v, gap - h, vl, free, **p)[0]) / (2 * h)
+    fd_g[free] = 0.0
+    # away from the kink of max(0, .) in s*
+    assert np.allclose(dadv, fd_v, rtol=1e-4, atol=1e-4)
+    assert np.allclose(dadg, fd_g, rtol=1e-4, atol=1e-6)
+
+
+def test_sumo_accel_limits_are_clamp_accel() -> None:
+    """clip(a, lo, hi) with sumo_accel_limits is clamp_accel with the driver's
+    parameters (a_max, the v_des cap and its braking floor, emergency braking, v' >= 0),
+    including drivers above v_des and planned stops."""
+    rng = np.random.default_rng(6)
+    n, dt = 20000, 0.1
+    v = rng.uniform(0, 35, n)
+    p = idm.IDMParams(v_des=rng.uniform(5, 45, n), a_max=rng.uniform(0.3, 4, n),
+                      b_pref=rng.uniform(0.5, 5, n))
+    a = rng.normal(0, 6, n)
+    lo, hi, _, _ = idm.sumo_accel_limits(v, dt, p.v_des, p.a_max, p.b_pref)
+    assert (lo <= hi).all()
+    ref = idm.clamp_accel(a, v, dt, p)
+    # the one corner where SUMO's map is not a clip: a driver > 9 dt m/s above v_des whose
+    # planned speed stays above v_des brakes beyond the emergency deceleration unclamped
+    corner = ((p.v_des - v) / dt < -9.0) & (a < -9.0) & (v + a * dt > p.v_des)
+    assert corner.mean() < 0.05
+    assert np.allclose(np.clip(a, lo, hi)[~corner], ref[~corner], rtol=0, atol=1e-9)
+    assert (np.clip(a, lo, hi) != a).mean() > 0.2

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sumo_pf.data.pairs import Pair, load_pairs, pair_files
 from sumo_pf.models import follower as carfollowing
 from sumo_pf.models import idm
 from sumo_pf.sumo.network import EDGE_ID, write_network
@@ -106,12 +107,12 @@ def one_step_error(sumo: dict[str, np.ndarray], p: idm.IDMParams, dt: float,
 
 
 @pytest.fixture(scope="module")
-def i80_pair(shared_data: Path) -> carfollowing.Pair:
+def i80_pair(shared_data: Path) -> Pair:
     root = shared_data / "cf_pairs" / "i80_teryzh"
-    return carfollowing.load_pairs(carfollowing.pair_files(root)[:1])[0]
+    return load_pairs(pair_files(root)[:1])[0]
 
 
-def resample(pair: carfollowing.Pair, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
+def resample(pair: Pair, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
     """Leader (s, v) on a dt grid (linear interpolation of the 10 Hz record)."""
     T = int(np.floor((pair.t[-1] - pair.t[0]) / dt + 1e-9)) + 1
     tt = pair.t[0] + np.arange(T) * dt

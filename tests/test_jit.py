@@ -1,48 +1,51 @@
-"""The vector-width switch of sumo_pf.jit: on where the host has AVX-512 (and the user left
-numba's CPU features alone), off with SUMO_PF_WIDE_VECTORS=0, and the same drivers table
-bit for bit either way (no fast-math: wider vectors do the same operations)."""
+"""sumo_pf.jit: importing sumo-pf and running its kernels leaves the caller's environment
+alone, and a missing numba is an ImportError that says what to install."""
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
-from sumo_pf import jit
-
 ROOT = Path(__file__).resolve().parents[1]
-SAMPLE = ROOT / "scenarios" / "i80-sample"
 
 
-def _estimate(tmp: Path, name: str, **env: str) -> tuple[bytes, str]:
-    """Run ``sumo-pf estimate`` on the bundled real I-80 sample in a fresh process with
-    ``env``; return the drivers table's bytes and the NUMBA_CPU_FEATURES it ran with."""
-    out = tmp / f"{name}.csv"
-    code = ("import os, sys; from sumo_pf import cli; "
-            "rc = cli.main(['estimate', '--scenario', sys.argv[1], '--window', '0:2', "
-            "'--particles', '100', '--out', sys.argv[2]]); "
-            "print('FEATURES=' + os.environ.get('NUMBA_CPU_FEATURES', '')); sys.exit(rc)")
-    full = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "SUMO_PF_WIDE_VECTORS")}
-    full.update(env)
-    res = subprocess.run([sys.executable, "-c", code, str(SAMPLE), str(out)], env=full,
-                         capture_output=True, text=True, timeout=600)
+def _run(code: str) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter (a clean module table and environment to observe)."""
+    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_import_and_kernels_leave_the_environment_unchanged() -> None:
+    code = """
+import os
+before = dict(os.environ)
+import numpy as np
+import sumo_pf
+from sumo_pf.estimation.pf.weights import Weights
+from sumo_pf.models.follower import simulate_follower
+from sumo_pf.models.idm import PRESETS
+w = Weights(2, 8)
+w.add(np.random.default_rng(0).normal(size=(2, 8)))
+simulate_follower(np.arange(20.0) + 30.0, np.ones(20), 4.5, 0.0, 1.0, PRESETS["default"], 0.1)
+assert dict(os.environ) == before, set(os.environ.items()) ^ set(before.items())
+print("ok")
+"""
+    res = _run(code)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
+
+
+def test_missing_numba_is_a_clear_import_error() -> None:
+    code = """
+import sys
+sys.modules["numba"] = None  # what an absent numba looks like to an import
+try:
+    import sumo_pf.jit
+except ImportError as exc:
+    print(exc)
+else:
+    raise SystemExit("sumo_pf.jit imported without numba")
+"""
+    res = _run(code)
     assert res.returncode == 0, res.stderr
-    features = [ln for ln in res.stdout.splitlines() if ln.startswith("FEATURES=")][0][9:]
-    return out.read_bytes(), features
-
-
-@pytest.mark.skipif(not jit.HAVE_NUMBA, reason="numba not installed")
-def test_wide_vectors_switch_and_same_results(tmp_path: Path) -> None:
-    import llvmlite.binding as llvm
-
-    avx512 = "+avx512f" in llvm.get_host_cpu_features().flatten().split(",")
-    wide, f_wide = _estimate(tmp_path, "wide")
-    narrow, f_narrow = _estimate(tmp_path, "narrow", SUMO_PF_WIDE_VECTORS="0")
-    assert f_narrow == ""  # switched off: numba's own choice
-    assert f_wide.endswith(",-prefer-256-bit") == avx512
-    mine, f_mine = _estimate(tmp_path, "mine", NUMBA_CPU_FEATURES="")
-    assert f_mine == ""  # a user's own setting (even empty) is left alone
-    assert wide == narrow == mine
-    assert wide.count(b"\n") > 10  # a real table, not an empty one
+    assert res.stdout.startswith("sumo-pf needs numba (pip install numba): "), res.stdout
+    assert "numba" in res.stdout.split(": ", 1)[1]  # the cause follows

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 from lxml import etree
 
+from sumo_pf.data.pairs import load_pairs, pair_files
 from sumo_pf.models import follower as cf
 from sumo_pf import cli
 from sumo_pf.estimation import calibration as fit
@@ -36,7 +37,7 @@ def _row(vid, estimable=True, n_obs=100, **p):
 
 @pytest.mark.parametrize("dt", [0.1])
 def test_roundtrip_exported_type_in_sumo_matches_numpy(tmp_path, shared_data, dt):
-    pair = cf.load_pairs(cf.pair_files(shared_data / "cf_pairs" / "i80_teryzh")[4:5])[0]
+    pair = load_pairs(pair_files(shared_data / "cf_pairs" / "i80_teryzh")[4:5])[0]
     first, _ = cf.split_halves(pair)
     res = fit.fit_driver(first, n_starts=1)
     drivers = tmp_path / "drivers.csv"

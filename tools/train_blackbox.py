@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sumo_pf.data.pairs import load_pairs
 from sumo_pf.models import blackbox as bb
 from sumo_pf.models import follower as cf
 from sumo_pf.errors import InputError
@@ -68,7 +69,7 @@ def load_unique_pairs(files: list[Path]) -> tuple[list[cf.Pair], int]:
         if digest not in seen:
             seen.add(digest)
             keep.append(f)
-    return cf.load_pairs(keep), len(files) - len(keep)
+    return load_pairs(keep), len(files) - len(keep)
 
 
 def split_drivers(pairs: list[cf.Pair], frac: float, seed: int) -> set[str]:

@@ -14,6 +14,7 @@ import sys
 import numpy as np
 import pandas as pd
 
+from sumo_pf.data.pairs import load_pairs
 from sumo_pf.models import follower as carfollowing
 from sumo_pf.estimation import calibration as fit
 from sumo_pf.atomic import atomic_file, write_text
@@ -63,7 +64,7 @@ def driver_rows(pairs: list[carfollowing.Pair], results: list[fit.FitResult]) ->
 
 def run(args: argparse.Namespace) -> int:
     missing: list = []
-    pairs = carfollowing.load_pairs(args.pairs, missing)
+    pairs = load_pairs(args.pairs, missing)
     if missing:
         print(f"sumo-pf fit: skipped {len(missing)} manifest entr{'y' if len(missing) == 1 else 'ies'} "
               f"whose file is absent (e.g. {missing[0].name})", file=sys.stderr)

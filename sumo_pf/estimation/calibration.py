@@ -2,12 +2,12 @@
 
 The 5 IDM parameters (v_des, tau, d_min, a_max, b_pref; delta fixed at 4) minimise the
 squared error of the simulated SPACING (bumper gap) with the recorded leader replayed
-(``carfollowing.simulate_follower``, the numpy twin of SUMO's IDM). scipy's bounded
+(SUMO's IDM, as in :func:`sumo_pf.models.follower.simulate_follower`). scipy's bounded
 trust-region-reflective least squares is local and the IDM error surface has several
 minima, so it is started from the best few points of a fixed-seed random grid; every
-evaluation is one vectorised simulation (the Jacobian's 5 finite differences and the
-whole grid included) through the fused kernel of ``cf_kernels`` (the numpy loop is the
-fallback), so a driver takes ~30 ms (1.2 s on the numpy path).
+evaluation is one call of the fused kernel :func:`sumo_pf.models.follower_kernels.follow`
+(the Jacobian's 5 finite differences and the whole grid included), so a driver takes
+~30 ms (a numpy loop took 1.2 s).
 
 ``fit_driver`` fits one pair, ``fit_population`` one parameter set for many drivers
 (minimising the total squared spacing error). Population files are JSON:
@@ -16,16 +16,16 @@ fallback), so a driver takes ~30 ms (1.2 s on the numpy path).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from sumo_pf.models import follower_kernels as cf_kernels
-from sumo_pf.models import idm
-from sumo_pf.models.follower import Pair, pair_from_tracks, simulate_follower, spacing_error
+from sumo_pf.data.pairs import Pair, pair_from_tracks
 from sumo_pf.errors import InputError
+from sumo_pf.models import idm
+from sumo_pf.models.follower import simulate_follower, spacing_error
+from sumo_pf.models.follower_kernels import follow
 from sumo_pf.models.idm import PARAM_NAMES, IDMParams
 
 #: search box (SI); wide enough for congested and free-flowing I-80 drivers.
@@ -69,49 +69,40 @@ class _Problem:
         T = max(p.n for p in pairs)
         self.T = T
         self.mask = np.zeros((self.D, T), dtype=bool)
-        self.ls = np.empty((self.D, T))
+        ls = np.empty((self.D, T))
         self.lv = np.empty((self.D, T))
-        self.ll = np.empty((self.D, T))
+        ll = np.empty((self.D, T))
         self.obs = np.zeros((self.D, T))
         for i, p in enumerate(pairs):
             n = p.n
             self.mask[i, :n] = True
             # pad: the leader keeps driving at its last speed (never reached by the residual)
             extra = np.arange(1, T - n + 1) * p.dt * p.v_l[-1]
-            self.ls[i] = np.r_[p.s_l, p.s_l[-1] + extra]
+            ls[i] = np.r_[p.s_l, p.s_l[-1] + extra]
             self.lv[i] = np.r_[p.v_l, np.full(T - n, p.v_l[-1])]
-            self.ll[i] = np.r_[p.leader_length, np.full(T - n, p.leader_length[-1])]
+            ll[i] = np.r_[p.leader_length, np.full(T - n, p.leader_length[-1])]
             self.obs[i, :n] = p.gap
         self.s0 = np.array([p.s_f[0] for p in pairs])
         self.v0 = np.array([p.v_f[0] for p in pairs])
         self.n = int(self.mask.sum())
-        self.back = self.ls - self.ll  # = tile(ls) - tile(ll) of the numpy path, per row
+        self.back = ls - ll  # the leaders' back bumpers
         self._no_noise = np.empty((0, 0))
         self.mean_obs = float(self.obs[self.mask].mean())
 
     def gaps(self, X: np.ndarray) -> np.ndarray:
-        """Simulated gaps (M, D, T) for M parameter vectors X (M, 5)."""
+        """Simulated gaps (M, D, T) for M parameter vectors X (M, 5): the D leaders once,
+        indexed by the kernel, instead of M copies."""
         M = X.shape[0]
-        if cf_kernels.ENABLED:  # the D leaders once, indexed, instead of M copies
-            K = M * self.D
-            theta = np.empty((K, 7))
-            theta[:, :5] = np.repeat(X, self.D, axis=0)
-            theta[:, 5] = self.delta
-            theta[:, 6] = 0.0
-            s = np.empty((K, self.T))
-            cf_kernels.follow(self.back, self.lv, self._rows(M), np.tile(self.s0, M),
-                              np.tile(self.v0, M), theta, float(self.dt),
-                              float(idm.EMERGENCY_DECEL), self._no_noise, s,
-                              np.empty_like(s), np.empty_like(s))
-            return (self.back[self._rows(M)] - s).reshape(M, self.D, self.T)
-        rep = lambda a: np.repeat(X[:, a], self.D)  # noqa: E731 - (M*D,)
-        p = IDMParams(v_des=rep(0), tau=rep(1), d_min=rep(2), a_max=rep(3), b_pref=rep(4),
-                      delta=self.delta)
-        tile = lambda a: np.tile(a, (M, 1))  # noqa: E731
-        s, _, _ = simulate_follower(tile(self.ls), tile(self.lv), tile(self.ll),
-                                    np.tile(self.s0, M), np.tile(self.v0, M), p, self.dt)
-        gap = tile(self.ls) - tile(self.ll) - s
-        return gap.reshape(M, self.D, self.T)
+        K = M * self.D
+        theta = np.empty((K, 7))
+        theta[:, :5] = np.repeat(X, self.D, axis=0)
+        theta[:, 5] = self.delta
+        theta[:, 6] = 0.0
+        s = np.empty((K, self.T))
+        follow(self.back, self.lv, self._rows(M), np.tile(self.s0, M), np.tile(self.v0, M), theta,
+               float(self.dt), float(idm.EMERGENCY_DECEL), self._no_noise, s,
+               np.empty_like(s), np.empty_like(s))
+        return (self.back[self._rows(M)] - s).reshape(M, self.D, self.T)
 
     def _rows(self, M: int) -> np.ndarray:
         return np.tile(np.arange(self.D, dtype=np.int64), M)

@@ -16,7 +16,8 @@ from typing import Callable, Sequence
 
 import pandas as pd
 
-from sumo_pf.models.follower import Pair, calibration_table, load_pairs
+from sumo_pf.data.pairs import Pair, load_pairs
+from sumo_pf.models.follower import calibration_table
 from sumo_pf.models.idm import PRESETS, IDMParams
 
 #: estimators in the table's order

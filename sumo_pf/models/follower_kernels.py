@@ -1,30 +1,21 @@
 """Fused numba kernel for the follower simulation behind a recorded leader.
 
-Why: ``carfollowing.simulate_follower`` loops over T time steps of ~30 small numpy ops on
-(K,) vectors; for a least-squares fit (K = 1..6, T ~ 300) that is pure interpreter
-overhead (~8 ms per evaluation, ~1 s per driver fit). Fused over (K parameter sets x T
-steps) it runs in registers in microseconds. The kernel repeats ``idm.idm_accel``,
-``idm.clamp_accel`` and ``idm.step`` operation by operation in numpy's evaluation order
-(no fastmath, no FMA contraction), so both paths agree to the last bit
-(tests/test_carfollowing.py checks <= 1e-12, measured 0) and a fit gives the same
-parameters whichever path runs.
-
-``ENABLED``: numba importable and ``SUMO_PF_NUMBA`` not ``0`` (the variable the filter's
-kernels read too). :func:`use_numba` switches it for tests and benchmarks.
+Why: a follower simulation loops over T time steps of ~30 small numpy ops on (K,) vectors;
+for a least-squares fit (K = 1..6, T ~ 300) that is pure interpreter overhead (~8 ms per
+evaluation, ~1 s per driver fit). Fused over (K parameter sets x T steps) it runs in
+registers in microseconds. :func:`follow` is the compiled form of
+:func:`sumo_pf.models.idm.idm_accel`, :func:`sumo_pf.models.idm.clamp_accel` and
+:func:`sumo_pf.models.idm.step`, operation by operation in numpy's evaluation order (no
+fastmath, no FMA contraction), so it agrees with the numpy loop over those functions
+(``tests/reference/follower_numpy.py``) to ~1e-14 (tests/test_carfollowing.py checks
+<= 1e-12; numpy's vectorised pow is not libm's).
 """
 from __future__ import annotations
 
 import math
 
-from sumo_pf.models import idm
-from sumo_pf.jit import HAVE_NUMBA, WANTED, njit, switch, nan_max as _max, nan_min as _min  # noqa: F401 (HAVE_NUMBA re-exported)
-
-ENABLED: bool = WANTED
-path, use_numba = switch(__name__)
-
-_EPS = idm.NUMERICAL_EPS
-_FREE_GAP = idm.FREE_ROAD_GAP
-
+from sumo_pf.jit import nan_max as _max, nan_min as _min, njit
+from sumo_pf.models.idm import FREE_ROAD_GAP, MIN_NEXT_SPEED_DECEL, NUMERICAL_EPS
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -38,7 +29,7 @@ def follow(back, lead_v, row, s0, v0, theta, dt, emergency, z, s_out, v_out, a_o
     """
     K, T = s_out.shape
     noisy = z.shape[0] > 0
-    b_floor = min(emergency, 1.5)
+    b_floor = min(emergency, MIN_NEXT_SPEED_DECEL)
     for k in range(K):
         r = row[k]
         v_des_raw = theta[k, 0]
@@ -49,7 +40,7 @@ def follow(back, lead_v, row, s0, v0, theta, dt, emergency, z, s_out, v_out, a_o
         delta = theta[k, 5]
         sig = theta[k, 6]
         two_sqrt_ab = 2.0 * math.sqrt(a_max * b_pref)
-        v_des = _max(_EPS, v_des_raw)
+        v_des = _max(NUMERICAL_EPS, v_des_raw)
         b_min_next = _max(b_pref, b_floor)
         x = s0[k]
         u = v0[k]
@@ -62,10 +53,10 @@ def follow(back, lead_v, row, s0, v0, theta, dt, emergency, z, s_out, v_out, a_o
             if math.isfinite(gap):
                 dyn = _max(0.0, u * tau + u * (u - lead_v[r, t]) / two_sqrt_ab)
                 s_star = dyn + d_min
-                g = _max(_EPS, gap)
+                g = _max(NUMERICAL_EPS, gap)
             else:  # free road: SUMO's convention (gap 1e6, leader speed = v_des, no d_min)
                 s_star = _max(0.0, u * tau + u * (u - v_des) / two_sqrt_ab)
-                g = _FREE_GAP
+                g = FREE_ROAD_GAP
             acc = a_max * (1.0 - free_road - (s_star * s_star) / (g * g))
             if noisy:
                 acc = acc + sig * z[t, k]

@@ -1,7 +1,11 @@
 """The Intelligent Driver Model in pure numpy, with SUMO's semantics (no I/O, no SUMO).
 
+This module is THE IDM of the package: value, gradient, SUMO's clamps, constants, presets.
 Every function broadcasts over arrays (vehicles x particles), so the particle filter,
-the offline fits and the closed-loop controllers share one implementation. The update is
+the offline fits and the closed-loop controllers share one definition. The numba kernels
+(:mod:`sumo_pf.models.follower_kernels`, :mod:`sumo_pf.estimation.pf.kernels`) hold its
+compiled, fused forms: they import every constant from here and each names the function
+it fuses (tests check them against these to ~1e-12). The update is
 SUMO's ballistic one (``--step-method.ballistic true``), which is also the paper's
 kinematics with the ``v dt`` term restored: ``v' = max(0, v + a dt)``,
 ``x' = x + (v + v') dt / 2`` (= ``x + v dt + a dt^2 / 2`` while the vehicle keeps moving).
@@ -38,6 +42,11 @@ EMERGENCY_DECEL = 9.0
 FREE_ROAD_GAP = 1e6
 #: SUMO's NUMERICAL_EPS: gaps and desired speeds are floored at this to avoid division by 0.
 NUMERICAL_EPS = 0.001
+#: the deceleration (m/s^2) of IDM's minNextSpeed: a driver above v_des is capped at v_des
+#: but brakes by at most max(b_pref, min(emergency decel, this)) per step.
+MIN_NEXT_SPEED_DECEL = 1.5
+#: that braking floor with the default emergency deceleration (the filter's v_des cap).
+CAP_DECEL_FLOOR = min(EMERGENCY_DECEL, MIN_NEXT_SPEED_DECEL)
 
 PARAM_NAMES: tuple[str, ...] = ("v_des", "tau", "d_min", "a_max", "b_pref")
 
@@ -125,7 +134,7 @@ def clamp_accel(a: np.ndarray, v: np.ndarray, dt: float, p: IDMParams | None = N
     v_next = np.maximum(v_pos, v - emergency_decel * dt)
     over = v_pos > p.v_des
     if over.any():  # rare: only a driver faster than its desired speed
-        b_min_next = np.maximum(p.b_pref, min(emergency_decel, 1.5))
+        b_min_next = np.maximum(p.b_pref, min(emergency_decel, MIN_NEXT_SPEED_DECEL))
         capped = np.maximum(p.v_des, np.minimum(v - b_min_next * dt, v_pos))
         v_next = np.where(over, capped, v_next)
     return (v_next - v) / dt
@@ -136,3 +145,69 @@ def step(x: np.ndarray, v: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.nda
     ``x' = x + (v + v') dt / 2``. ``a`` should already be clamped."""
     v_next = np.maximum(0.0, v + a * dt)
     return x + 0.5 * (v + v_next) * dt, v_next
+
+
+def idm_accel_grad(v: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, free: np.ndarray,
+                   v_des: Any, tau: Any, d_min: Any, a_max: Any, b_pref: Any,
+                   grad: bool = False) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """:func:`idm_accel` with delta = 4 and its gradient, for the particle filter's EKF.
+
+    The same acceleration to round-off (tested), written as the filter's kernels compute it
+    (x*x instead of np.power, the free road as a mask): ``free`` (broadcasts against ``v``)
+    marks rows without a leader, which use SUMO's free-road convention (gap 1e6, leader
+    speed v_des, no d_min). With ``grad`` also returns da/dv and da/dgap, which the EKF
+    needs to propagate the state covariance through the IDM."""
+    v_des = np.maximum(NUMERICAL_EPS, v_des)
+    inv_2sab = 0.5 / np.sqrt(np.multiply(a_max, b_pref))
+    v_pred = np.where(free, v_des, v_lead)
+    dv = v - v_pred
+    dyn = dv * inv_2sab
+    dyn += tau
+    dyn *= v  # v*tau + v*dv/(2 sqrt(ab))
+    pos = dyn > 0.0
+    np.maximum(dyn, 0.0, out=dyn)
+    s_star = dyn + np.where(free, 0.0, d_min)
+    g = np.where(free, FREE_ROAD_GAP, gap)
+    np.maximum(g, NUMERICAL_EPS, out=g)
+    ratio = s_star / g
+    rv = v / v_des
+    rv2 = rv * rv
+    acc = rv2 * rv2
+    acc += ratio * ratio
+    np.subtract(1.0, acc, out=acc)
+    acc *= a_max
+    if not grad:
+        return acc, None, None
+    # d/dv: -4 v^3 / v0^4 - 2 (s*/g) (ds*/dv) / g, ds*/dv = tau + (2v - v_pred)/(2 sqrt(ab))
+    ds = (v + dv) * inv_2sab
+    ds += tau
+    ds *= pos
+    two_r_over_g = 2.0 * ratio / g
+    dadv = rv2 * rv * (-4.0) / v_des
+    dadv -= two_r_over_g * ds
+    dadv *= a_max
+    dadg = two_r_over_g * ratio  # 2 s*^2 / g^3
+    dadg *= a_max
+    dadg *= ~np.broadcast_to(free, dadg.shape)
+    return acc, dadv, dadg
+
+
+def sumo_accel_limits(v: np.ndarray, dt: float, v_des: Any, a_max: Any,
+                      b_pref: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, dlo/dv, dhi/dv): the interval SUMO clips a noisy planned acceleration into
+    at speed ``v``, i.e. :func:`clamp_accel` written as ``clip(a, lo, hi)``, so the filter
+    can treat the realised acceleration as a clipped Gaussian:
+    ``lo = max(-emergency, -v/dt)``, ``hi = min(a_max, max((v_des - v)/dt,
+    -max(b_pref, CAP_DECEL_FLOOR)))`` (the speed cap at v_des, braking at most b' above it).
+    Always lo <= hi. Exact but for one corner where SUMO's map is not monotone (a driver
+    > 9 dt m/s above v_des whose planned speed stays above v_des may brake beyond the
+    emergency deceleration)."""
+    inv_dt = 1.0 / dt
+    back = -v * inv_dt
+    lo = np.maximum(-EMERGENCY_DECEL, back)
+    dlo = np.where(back > -EMERGENCY_DECEL, -inv_dt, 0.0)
+    cap = (np.maximum(NUMERICAL_EPS, v_des) - v) * inv_dt
+    b_min = -np.maximum(b_pref, CAP_DECEL_FLOOR)
+    hi = np.minimum(a_max, np.maximum(cap, b_min))
+    dhi = np.where((cap < a_max) & (cap > b_min), -inv_dt, 0.0)
+    return lo, hi, dlo, dhi

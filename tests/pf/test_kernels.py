@@ -1,5 +1,6 @@
-"""The numba kernels compute what the numpy code computes (1e-12), from the same random
-numbers; the informative v_des prior and partial bounds overrides."""
+"""The numba kernels compute what the numpy oracle (tests/reference/pf_numpy.py) computes
+(1e-12), from the same random numbers; their fused IDM is models/idm.py's; the informative
+v_des prior and partial bounds overrides."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,13 +9,12 @@ import pytest
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.pf import estimate as est
 from sumo_pf.estimation.pf import filter as pf_filter
-from sumo_pf.estimation.pf import kernels
 from sumo_pf.estimation.pf import resampling
 from sumo_pf.estimation.pf.model import KalmanIDMModel, PaperModel, State, initial_speed
 from sumo_pf.estimation.pf.observations import from_arrays
 from sumo_pf.estimation.pf.weights import Weights
+from tests.reference.pf_numpy import numpy_path
 
-needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
 DT = 0.1
 
 
@@ -32,11 +32,10 @@ def _obs(V: int = 12, T: int = 40, seed: int = 0):
 
 
 def _both(fn):
-    with kernels.use_numba(False):
+    """fn() through the numpy oracle, then through the kernels."""
+    with numpy_path():
         a = fn()
-    with kernels.use_numba(True):
-        b = fn()
-    return a, b
+    return a, fn()
 
 
 def _dither(mdl: PaperModel, st0: State, rows: np.ndarray, parent: np.ndarray, idx: np.ndarray,
@@ -57,7 +56,6 @@ def _close(a, b, tol: float = 1e-12) -> None:
     assert np.allclose(a[f], b[f], rtol=tol, atol=tol), np.abs(a[f] - b[f]).max()
 
 
-@needs_numba
 @pytest.mark.parametrize("params", [None, ("v_des", "tau", "sigma")])
 def test_kalman_step_agrees(params) -> None:
     obs = _obs()
@@ -77,7 +75,6 @@ def test_kalman_step_agrees(params) -> None:
         _close(ea[k], eb[k], 1e-10)
 
 
-@needs_numba
 @pytest.mark.parametrize("free_road", ["idm", "linear"])
 def test_paper_step_and_dither_agree(free_road: str) -> None:
     obs = _obs()
@@ -103,11 +100,9 @@ def test_paper_step_and_dither_agree(free_road: str) -> None:
         idx = resampling.multinomial(np.exp(parent) / np.exp(parent).sum(axis=1, keepdims=True), 80,
                                      np.random.default_rng(7))
         ref, _ = _both(lambda: _dither(mdl, st0, rows, parent, idx, fast=False))
-        with kernels.use_numba(True):
-            assert np.array_equal(_dither(mdl, st0, rows, parent, idx, fast=True), ref), scale
+        assert np.array_equal(_dither(mdl, st0, rows, parent, idx, fast=True), ref), scale
 
 
-@needs_numba
 def test_weights_resampling_take_and_liu_west_agree() -> None:
     rng = np.random.default_rng(6)
     ll = rng.normal(scale=30.0, size=(7, 50))
@@ -145,7 +140,6 @@ def test_weights_resampling_take_and_liu_west_agree() -> None:
     assert np.array_equal(ma, mb)
 
 
-@needs_numba
 def test_whole_default_run_agrees() -> None:
     obs = _obs(V=10, T=30)
     ra, rb = _both(lambda: pf_filter.run(KalmanIDMModel(), obs, 100, np.random.default_rng(11), block=4))
@@ -176,11 +170,10 @@ def test_v_des_prior_is_centred_on_the_first_second() -> None:
         est.estimate_observations(obs, n_particles=50, no_such_option=1)
 
 
-@needs_numba
 def test_whole_paper_run_is_identical_on_both_paths(shared_data) -> None:
     """Real I-80 leaders: clamped accelerations tie many particles exactly, and numpy's SIMD
     log differs from libm's in the last bit by array position; the rank key's grid keeps the
-    dithering's top-k (and so every later step) the same on both paths."""
+    dithering's top-k (and so every later step) the same through the kernels and the oracle."""
     from pathlib import Path
 
     from tests.pf import synthetic as syn
@@ -197,7 +190,6 @@ def test_whole_paper_run_is_identical_on_both_paths(shared_data) -> None:
         _close(ra.log_evidence, rb.log_evidence, 1e-9)
 
 
-@needs_numba
 def test_dither_ancestry_edge_keys() -> None:
     """The heap ranking of the ancestry path equals a stable argsort of -key when every
     ancestor ties, when some keys are -inf and when one ancestor holds all copies."""
@@ -210,13 +202,11 @@ def test_dither_ancestry_edge_keys() -> None:
     rows = np.array([0, 1, 2])
     for parent in parents:
         for idx in idxs:
-            with kernels.use_numba(False):
+            with numpy_path():
                 ref = _dither(mdl, st0, rows, parent, idx, fast=False)
-            with kernels.use_numba(True):
-                assert np.array_equal(_dither(mdl, st0, rows, parent, idx, fast=True), ref)
+            assert np.array_equal(_dither(mdl, st0, rows, parent, idx, fast=True), ref)
 
 
-@needs_numba
 @pytest.mark.parametrize("params", [None, ("v_des", "tau", "sigma")])
 def test_window_score_is_the_step_by_step_rerun(params) -> None:
     """KalmanIDMModel.score (one fused kernel over the window) gives the log-likelihood and
@@ -237,13 +227,12 @@ def test_window_score_is_the_step_by_step_rerun(params) -> None:
             ll += mdl.loglik(fresh, sub, t, np.random.default_rng(t))
         return ll, fresh.extra
 
-    with kernels.use_numba(False):
+    with numpy_path():
         ref_ll, ref_x = step_by_step()
         np_ll, np_x = mdl.score(st.theta[rows], const, obs, rows, t_end)
     assert np.array_equal(np_ll, ref_ll)
-    with kernels.use_numba(True):
-        nb_step_ll, nb_step_x = step_by_step()
-        ll, x = mdl.score(st.theta[rows], const, obs, rows, t_end)
+    nb_step_ll, nb_step_x = step_by_step()
+    ll, x = mdl.score(st.theta[rows], const, obs, rows, t_end)
     assert np.array_equal(ll, nb_step_ll)  # same kernel body, same summation order: same bits
     _close(ll, ref_ll, 1e-10)
     assert (ll[2] != ll[0]).all()  # the gappy vehicle's score is its own
@@ -252,10 +241,9 @@ def test_window_score_is_the_step_by_step_rerun(params) -> None:
         _close(x[k], ref_x[k], 1e-10)
 
 
-@needs_numba
 def test_whole_default_run_with_final_moves_agrees() -> None:
     """The shipped default (Liu-West + final resample-move, whose re-runs use the fused
-    window kernel) gives the same particles on both paths."""
+    window kernel) gives the same particles through the kernels and the oracle."""
     obs = _obs(V=10, T=30)
     ra, rb = _both(lambda: pf_filter.run(KalmanIDMModel(), obs, 100, np.random.default_rng(11),
                                          block=4, final_moves=est.DEFAULT_FINAL_MOVES))
@@ -264,14 +252,43 @@ def test_whole_default_run_with_final_moves_agrees() -> None:
         _close(ra.state.extra[k], rb.state.extra[k], 1e-9)
 
 
-def test_kernel_constants_are_the_models() -> None:
-    """The kernels restate a few constants as literals (numba freezes globals at compile
-    time); they must stay the values of the modules they copy."""
-    from sumo_pf.models import idm
-    from sumo_pf.estimation.pf import model
+def _random_scene(rng: np.random.Generator, V: int = 40, T: int = 3):
+    """Vehicles in random states behind random leaders (a quarter free, some near a
+    standstill, some above any v_des): every branch of the IDM and of SUMO's clamps."""
+    v = rng.uniform(0.0, 30.0, (V, T))
+    v[::5] = rng.uniform(0.0, 0.3, (len(v[::5]), T))
+    s = v * DT * np.arange(T) + rng.normal(0.0, 0.3, (V, T))
+    lead_s = s + rng.uniform(10.0, 80.0, (V, 1))
+    lead_s[::4] = np.nan
+    return from_arrays(s, v, DT, lead_s=lead_s, lead_v=rng.uniform(0.0, 40.0, (V, T)), lead_length=4.5)
 
-    assert kernels.EPS == idm.NUMERICAL_EPS
-    assert kernels.FREE_GAP == idm.FREE_ROAD_GAP
-    assert kernels.EMERGENCY == idm.EMERGENCY_DECEL
-    assert kernels.CAP_DECEL == model.CAP_DECEL_FLOOR
-    assert kernels.TAIL == model.CLIP_TAIL
+
+def test_fused_idm_forms_equal_models_idm() -> None:
+    """The IDM fused into the EKF step (kernels.ekf._ekf_row: idm.idm_accel_grad and
+    idm.sumo_accel_limits) and into the paper step (kernels.paper._paper_row:
+    idm.idm_accel_grad) give, on random inputs, what the oracle built on models/idm.py
+    gives (1e-12). The EKF starts step 1 from a random latent state (no restart: step 0
+    was valid), so the gradient and the clamps' derivatives enter the covariance."""
+    rng = np.random.default_rng(21)
+    obs = _random_scene(rng)
+    mdl = KalmanIDMModel()
+    theta = mdl.initial(obs, 64, rng).theta
+    latent = {"mx": obs.s[:, 1:2] + rng.normal(0.0, 0.5, (40, 64)),
+              "mv": np.maximum(0.0, obs.v[:, 1:2] + rng.normal(0.0, 2.0, (40, 64))),
+              "pxx": rng.uniform(0.01, 0.1, (40, 64)), "pxv": rng.uniform(-0.01, 0.01, (40, 64)),
+              "pvv": rng.uniform(0.1, 1.0, (40, 64))}
+
+    def ekf_step():
+        st = mdl.init_state(theta.copy(), obs)
+        st.extra.update({k: v.copy() for k, v in latent.items()})
+        return mdl.loglik(st, obs, 1, None), st.extra
+
+    (la, ea), (lb, eb) = _both(ekf_step)
+    _close(la, lb)
+    for k in ea:
+        _close(ea[k], eb[k])
+    for free_road in ("idm", "linear"):
+        pm = PaperModel(free_road=free_road)
+        th = pm.initial(obs, 64, np.random.default_rng(24)).theta
+        la, lb = _both(lambda: pm.loglik(State(theta=th.copy()), obs, 1, np.random.default_rng(25)))
+        _close(la, lb)

@@ -1,41 +1,12 @@
-"""The filter's IDM kernel equals sumo_pf.idm; the paper's dithering hits the top 20%."""
+"""The paper's dithering hits the top 20%; the default model's noise estimate and its
+clipped-Gaussian moments (in the numpy oracle the kernel is tested against)."""
 from __future__ import annotations
 
 import numpy as np
 
-from sumo_pf.models import idm
 from sumo_pf.estimation.pf import model
-from sumo_pf.estimation.pf.model import PaperModel, State, idm_accel_grad
-
-
-def _scene(rng: np.random.Generator, n: int = 2000):
-    v = rng.uniform(0, 35, n)
-    gap = rng.uniform(0.5, 120, n)
-    gap[::7] = np.inf  # free road
-    vl = rng.uniform(0, 35, n)
-    p = dict(v_des=rng.uniform(5, 45, n), tau=rng.uniform(0.3, 3, n), d_min=rng.uniform(0.5, 6, n),
-             a_max=rng.uniform(0.3, 4, n), b_pref=rng.uniform(0.5, 5, n))
-    return v, gap, vl, p
-
-
-def test_kernel_equals_idm_module() -> None:
-    v, gap, vl, p = _scene(np.random.default_rng(3))
-    ref = idm.idm_accel(v, gap, vl, idm.IDMParams(**p))
-    got, _, _ = idm_accel_grad(v, gap, vl, ~np.isfinite(gap), **p)
-    assert np.allclose(got, ref, rtol=1e-12, atol=1e-9)
-
-
-def test_kernel_gradient_matches_finite_differences() -> None:
-    v, gap, vl, p = _scene(np.random.default_rng(4))
-    free = ~np.isfinite(gap)
-    _, dadv, dadg = idm_accel_grad(v, gap, vl, free, **p, grad=True)
-    h = 1e-6
-    fd_v = (idm_accel_grad(v + h, gap, vl, free, **p)[0] - idm_accel_grad(v - h, gap, vl, free, **p)[0]) / (2 * h)
-    fd_g = (idm_accel_grad(v, gap + h, vl, free, **p)[0] - idm_accel_grad(v, gap - h, vl, free, **p)[0]) / (2 * h)
-    fd_g[free] = 0.0
-    # away from the kink of max(0, .) in s*
-    assert np.allclose(dadv, fd_v, rtol=1e-4, atol=1e-4)
-    assert np.allclose(dadg, fd_g, rtol=1e-4, atol=1e-6)
+from sumo_pf.estimation.pf.model import PaperModel, State
+from tests.reference.pf_numpy import clipped_normal_moments, top_k_indices
 
 
 def test_paper_dithering_moves_exactly_the_top_20_percent() -> None:
@@ -48,7 +19,7 @@ def test_paper_dithering_moves_exactly_the_top_20_percent() -> None:
     logw = np.random.default_rng(0).normal(size=(2, n))
     m.rejuvenate(st, np.array([0, 1]), logw, np.random.default_rng(1))
     moved = np.any(st.theta != theta, axis=2)
-    top = model.top_k_indices(logw, 10)
+    top = top_k_indices(logw, 10)
     outside = np.ones((2, n), dtype=bool)
     np.put_along_axis(outside, top, False, axis=1)
     assert not moved[outside].any()  # nothing outside the top 20% moves
@@ -69,27 +40,6 @@ def test_measurement_std_recovers_white_noise() -> None:
     assert model.measurement_std(x[None, :], np.ones((1, t.size), bool))[0] == 0.03  # floor
 
 
-def test_sumo_accel_limits_are_clamp_accel() -> None:
-    """clip(a, lo, hi) with model.sumo_accel_limits is idm.clamp_accel with the driver's
-    parameters (a_max, the v_des cap and its braking floor, emergency braking, v' >= 0),
-    including drivers above v_des and planned stops."""
-    rng = np.random.default_rng(6)
-    n, dt = 20000, 0.1
-    v = rng.uniform(0, 35, n)
-    p = idm.IDMParams(v_des=rng.uniform(5, 45, n), a_max=rng.uniform(0.3, 4, n),
-                      b_pref=rng.uniform(0.5, 5, n))
-    a = rng.normal(0, 6, n)
-    lo, hi, _, _ = model.sumo_accel_limits(v, dt, p.v_des, p.a_max, p.b_pref)
-    assert (lo <= hi).all()
-    ref = idm.clamp_accel(a, v, dt, p)
-    # the one corner where SUMO's map is not a clip: a driver > 9 dt m/s above v_des whose
-    # planned speed stays above v_des brakes beyond the emergency deceleration unclamped
-    corner = ((p.v_des - v) / dt < -9.0) & (a < -9.0) & (v + a * dt > p.v_des)
-    assert corner.mean() < 0.05
-    assert np.allclose(np.clip(a, lo, hi)[~corner], ref[~corner], rtol=0, atol=1e-9)
-    assert (np.clip(a, lo, hi) != a).mean() > 0.2
-
-
 def test_clipped_normal_moments_match_sampling() -> None:
     """Mean and variance of clip(N(mu, s^2), lo, hi) equal a 4e6-draw sample's (within 5
     standard errors), from mass mostly inside to mass almost all on one clamp; the
@@ -99,12 +49,12 @@ def test_clipped_normal_moments_match_sampling() -> None:
     s = np.array([1.0, 2.0, 0.3, 2.0, 0.5, 3.0, 0.05])
     lo = np.array([-9.0, -9.0, -9.0, -9.0, -9.0, -2.0, 0.1])
     hi = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 0.5, 0.25])
-    m, var, p_lo, p_in, p_hi = model.clipped_normal_moments(mu, s, lo, hi)
+    m, var, p_lo, p_in, p_hi = clipped_normal_moments(mu, s, lo, hi)
     assert np.allclose(p_lo + p_in + p_hi, 1.0, atol=1e-12)
     x = np.clip(mu + s * rng.standard_normal((4_000_000, mu.size)), lo, hi)
     se = x.std(axis=0) / 2000.0 + 1e-9  # + the 1e-9 chance mass the sample cannot see
     assert (np.abs(x.mean(axis=0) - m) < 5 * se).all(), (x.mean(axis=0), m)
     assert np.allclose(x.var(axis=0), var, rtol=0.01, atol=1e-6), (x.var(axis=0), var)
-    far_m, far_v, *_ = model.clipped_normal_moments(np.array([1e6, -1e6]), 0.5,
-                                                     np.array([-9.0, -9.0]), np.array([1.0, 1.0]))
+    far_m, far_v, *_ = clipped_normal_moments(np.array([1e6, -1e6]), 0.5,
+                                              np.array([-9.0, -9.0]), np.array([1.0, 1.0]))
     assert np.array_equal(far_m, [1.0, -9.0]) and np.array_equal(far_v, [0.0, 0.0])

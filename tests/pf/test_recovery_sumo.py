@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 from lxml import etree
 
+from sumo_pf.data.pairs import load_pairs
 from sumo_pf.models import follower as carfollowing
 from sumo_pf.models import idm
 from sumo_pf.sumo.network import write_network
@@ -49,7 +50,7 @@ SEED = 11
 def _leaders(shared_data: Path) -> list[dict]:
     """Leader windows in synthetic.py's format (s, v, length, s0, v0 of the recorded
     follower at the window start); duplicated recordings skipped."""
-    pairs = carfollowing.load_pairs(shared_data / "cf_pairs" / "i80_teryzh")
+    pairs = load_pairs(shared_data / "cf_pairs" / "i80_teryzh")
     out, seen = [], set()
     for p in pairs:
         key = (round(float(p.s_l[0]), 3), round(float(p.t[0]), 1))

@@ -19,16 +19,14 @@ import numpy as np
 import pytest
 import scipy.special as sp
 
-from sumo_pf.jit import HAVE_NUMBA, njit
+from sumo_pf.jit import njit
 from sumo_pf.estimation.pf import vmath as vm
 
-needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
-pytestmark = needs_numba
 LD = np.longdouble
 HAVE_LONG_DOUBLE = np.finfo(LD).nmant >= 63  # x86 80-bit: a truth ~2^11 times finer than double
 needs_ld = pytest.mark.skipif(not HAVE_LONG_DOUBLE, reason="long double is not extended precision")
 
-# caller loops use error_model="numpy" as kernels.py does: the inlined divisions then carry
+# caller loops use error_model="numpy" as the kernels do: the inlined divisions then carry
 # no ZeroDivisionError branch, which would stop vectorisation
 _LOOP = dict(error_model="numpy", cache=False)
 
@@ -314,7 +312,7 @@ def _host_has_avx2() -> bool:
     return bool(llvm.get_host_cpu_features().get("avx2", False))
 
 
-@pytest.mark.skipif(not HAVE_NUMBA or not _host_has_avx2(), reason="needs numba on an AVX2 host")
+@pytest.mark.skipif(not _host_has_avx2(), reason="needs an AVX2 host")
 @pytest.mark.parametrize("fn", [_map_exp, _map_log, _map_pq_sum, _map_pqn_sum], ids=["vexp", "vlog", "phi_q", "phi_q_near"])
 def test_loops_vectorise(fn) -> None:
     x = np.linspace(0.1, 5.0, 64)
@@ -340,34 +338,3 @@ def test_vectorised_equals_scalar() -> None:
     one = np.array([_one(3, float(v)) for v in xq])
     assert np.array_equal(pn.view(np.int64), one[:, 0].view(np.int64))
     assert np.array_equal(qn.view(np.int64), one[:, 1].view(np.int64))
-
-
-_FALLBACK = r'''
-import json, sys
-sys.modules["numba"] = None  # the import fails: sumo_pf.jit's njit is the identity
-from sumo_pf.estimation.pf import vmath as vm
-xs = json.loads(sys.stdin.read())
-print(json.dumps([[vm.vexp(v) for v in xs[0]], [vm.vlog(v) for v in xs[1]],
-                  [list(vm.phi_q(v)) for v in xs[2]], [list(vm.phi_q_near(v)) for v in xs[2]]]))
-'''
-
-
-def test_pure_python_fallback_gives_the_same_bits() -> None:
-    """Without numba the same code runs as Python on floats (numpy bit casts, Dekker's
-    product error instead of fma): every value must be bit-identical."""
-    import json
-    import subprocess
-    import sys
-    rng = np.random.default_rng(15)
-    xs = [list(rng.uniform(-750, 712, 200)) + [np.nan, np.inf, -np.inf],
-          list(np.exp(rng.uniform(-745, 709, 200))) + [0.0, -1.0, 5e-324, np.inf],
-          list(rng.uniform(-12, 12, 200)) + [0.0, np.inf, -np.inf]]
-    r = subprocess.run([sys.executable, "-c", _FALLBACK], input=json.dumps(xs), capture_output=True,
-                       text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    e, lg, pq, pqn = json.loads(r.stdout)
-    bits = lambda a: np.asarray(a, dtype=float).view(np.int64)  # noqa: E731
-    assert np.array_equal(bits(e), bits([_one(0, v)[0] for v in xs[0]]))
-    assert np.array_equal(bits(lg), bits([_one(1, v)[0] for v in xs[1]]))
-    assert np.array_equal(bits(pq), bits([list(_one(2, v)) for v in xs[2]]))
-    assert np.array_equal(bits(pqn), bits([list(_one(3, v)) for v in xs[2]]))

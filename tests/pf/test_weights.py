@@ -1,9 +1,12 @@
 """Log-space weights never underflow and never turn into NaN."""
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
 from sumo_pf.estimation.pf.weights import Weights
+from tests.reference.pf_numpy import numpy_path
 
 
 def test_extreme_likelihoods_give_finite_ess() -> None:
@@ -28,17 +31,15 @@ def test_all_impossible_row_keeps_weights() -> None:
 
 def test_rows_without_data_keep_their_weights_exactly() -> None:
     """``add(ll, rows)``: a vehicle whose step carries no data keeps its weights bit for
-    bit, its ESS and cached W, and adds 0 to the evidence, on both paths; the other rows
-    are what a plain add gives."""
-    from sumo_pf.estimation.pf import kernels
-
+    bit, its ESS and cached W, and adds 0 to the evidence, through the kernel and through
+    the numpy oracle; the other rows are what a plain add gives."""
     rng = np.random.default_rng(0)
     first = rng.normal(size=(3, 50))
     ll = rng.normal(scale=5.0, size=(3, 50))
     ll[1] = 0.0  # what the model returns for a vehicle without data
     rows = np.array([True, False, True])
-    for flag in (False, True):
-        with kernels.use_numba(flag):
+    for path in (numpy_path, contextlib.nullcontext):
+        with path():
             w, ref = Weights(3, 50), Weights(3, 50)
             w.add(first)
             ref.add(first)

@@ -13,8 +13,9 @@ seen so far for each proposal, which costs O(t) (~10x slower per step) but keeps
 particles honest in 6 dimensions where Liu-West collapses onto fewer survivors. The default
 is Liu-West (cheap, online); see tests/pf/test_estimate.py for what that costs in coverage.
 
-The hot loop runs in fused numba kernels (:mod:`.kernels`) when numba is installed, else
-in numpy; the random numbers come from ``rng`` either way, drawn in the same order.
+The models' hot loops run in fused numba kernels (:mod:`sumo_pf.estimation.pf.kernels`),
+which draw their random numbers from ``rng`` in the order the numpy formulation would.
+The generic MH move and re-run below serve models without fused ones (and bare States).
 """
 from __future__ import annotations
 

@@ -1,11 +1,13 @@
 """Stochastic IDM as a state-space model for the particle filter (the model, not the algorithm).
 
-A model tells :func:`sumo_pf.pf.filter.run` three things and nothing else: the initial law
+A model tells :func:`sumo_pf.estimation.pf.filter.run` three things and nothing else: the initial law
 of the particles (:meth:`initial`), how one step of data re-weights them
 (:meth:`loglik`, which also advances any latent state carried by a particle) and how
 resampled particles are moved to keep diversity (:meth:`rejuvenate`). The driver's
 acceleration is ``a = a_IDM(theta; v, gap, v_lead) + sigma * eps`` with ``eps ~ N(0, 1)`` and
-the ballistic kinematics of :func:`sumo_pf.idm.step`.
+the ballistic kinematics of :func:`sumo_pf.models.idm.step`. The arithmetic runs in the
+fused kernels of :mod:`sumo_pf.estimation.pf.kernels`; the numpy formulation of every
+method is the test oracle ``tests/reference/pf_numpy.py``.
 
 * :class:`PaperModel` is the seed paper's filter: theta = (v_des, sigma), every particle
   is propagated one step from the OBSERVED scene with a SAMPLED acceleration, and weighted
@@ -17,24 +19,22 @@ the ballistic kinematics of :func:`sumo_pf.idm.step`.
   the next observed position, Gaussian with variance
   ``P_xx(pred) + r^2`` where ``P_xx(pred)`` contains ``(sigma dt^2/2)^2`` plus the propagated
   state uncertainty. SUMO clips the NOISY acceleration (a_max, the v_des cap, emergency
-  braking, no reversing: :func:`sumo_pf.idm.clamp_accel`), so the prediction uses the mean
-  and variance of that clipped Gaussian (:func:`clipped_normal_moments`), not (a_IDM,
-  sigma^2). Parameters live in a logit-bounded space, so Liu-West kernel shrinkage
-  keeps them inside their physical bounds.
+  braking, no reversing: :func:`sumo_pf.models.idm.sumo_accel_limits`), so the prediction
+  uses the mean and variance of that clipped Gaussian, not (a_IDM, sigma^2). Parameters
+  live in a logit-bounded space, so Liu-West kernel shrinkage keeps them inside their
+  physical bounds.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
-from scipy.special import erfc
 
-from sumo_pf.models import idm
-from sumo_pf.estimation.pf import kernels
+from sumo_pf.estimation.pf.kernels import ekf, moves, paper
+from sumo_pf.estimation.pf.kernels.resampling import take_rows
 from sumo_pf.estimation.pf.observations import Observations
-
-LOG_2PI = float(np.log(2.0 * np.pi))
+from sumo_pf.models import idm
 
 #: every parameter the default mode can estimate, with its prior bounds (uniform prior on
 #: [lo, hi]) and the value used when it is NOT estimated. Bounds are physical: a desired
@@ -66,16 +66,11 @@ class State:
 
     def take(self, rows: np.ndarray, idx: np.ndarray) -> None:
         """Replace the particles of vehicles ``rows`` by their particles ``idx`` (R, N)."""
-        if kernels.ENABLED:
-            r = np.ascontiguousarray(rows, dtype=np.int64)
-            i = np.ascontiguousarray(idx, dtype=np.int64)
-            kernels.take_rows(self.theta, r, i)
-            for arr in self.extra.values():
-                kernels.take_rows(arr[:, :, None], r, i)
-            return
-        self.theta[rows] = np.take_along_axis(self.theta[rows], idx[:, :, None], axis=1)
-        for k, arr in self.extra.items():
-            arr[rows] = np.take_along_axis(arr[rows], idx, axis=1)
+        r = np.ascontiguousarray(rows, dtype=np.int64)
+        i = np.ascontiguousarray(idx, dtype=np.int64)
+        take_rows(self.theta, r, i)
+        for arr in self.extra.values():
+            take_rows(arr[:, :, None], r, i)
 
 
 class Model(Protocol):
@@ -94,110 +89,6 @@ class Model(Protocol):
     def prior_std(self, obs: Observations) -> np.ndarray: ...
 
     def fixed(self) -> dict[str, float]: ...
-
-
-# --------------------------------------------------------------------------- IDM kernel
-def idm_accel_grad(v: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, free: np.ndarray,
-                   v_des: Any, tau: Any, d_min: Any, a_max: Any, b_pref: Any,
-                   grad: bool = False) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """IDM acceleration with delta = 4, identical to :func:`sumo_pf.idm.idm_accel` (tested
-    to round-off) but written for the filter's hot loop: in-place ops, x*x instead of
-    np.power. ``free`` (broadcasts against ``v``) marks rows with no leader, which use
-    SUMO's free-road convention (gap 1e6, leader speed v_des, no d_min). With ``grad``
-    also returns da/dv and da/dgap (for the EKF)."""
-    v_des = np.maximum(idm.NUMERICAL_EPS, v_des)
-    inv_2sab = 0.5 / np.sqrt(np.multiply(a_max, b_pref))
-    v_pred = np.where(free, v_des, v_lead)
-    dv = v - v_pred
-    dyn = dv * inv_2sab
-    dyn += tau
-    dyn *= v  # v*tau + v*dv/(2 sqrt(ab))
-    pos = dyn > 0.0
-    np.maximum(dyn, 0.0, out=dyn)
-    s_star = dyn + np.where(free, 0.0, d_min)
-    g = np.where(free, idm.FREE_ROAD_GAP, gap)
-    np.maximum(g, idm.NUMERICAL_EPS, out=g)
-    ratio = s_star / g
-    rv = v / v_des
-    rv2 = rv * rv
-    acc = rv2 * rv2
-    acc += ratio * ratio
-    np.subtract(1.0, acc, out=acc)
-    acc *= a_max
-    if not grad:
-        return acc, None, None
-    # d/dv: -4 v^3 / v0^4 - 2 (s*/g) (ds*/dv) / g, ds*/dv = tau + (2v - v_pred)/(2 sqrt(ab))
-    ds = (v + dv) * inv_2sab
-    ds += tau
-    ds *= pos
-    two_r_over_g = 2.0 * ratio / g
-    dadv = rv2 * rv * (-4.0) / v_des
-    dadv -= two_r_over_g * ds
-    dadv *= a_max
-    dadg = two_r_over_g * ratio  # 2 s*^2 / g^3
-    dadg *= a_max
-    dadg *= ~np.broadcast_to(free, dadg.shape)
-    return acc, dadv, dadg
-
-
-#: IDM's minNextSpeed deceleration floor above v_des (idm.clamp_accel: max(b_pref, 1.5))
-CAP_DECEL_FLOOR = min(idm.EMERGENCY_DECEL, 1.5)
-_SQRT1_2 = float(np.sqrt(0.5))
-_INV_SQRT_2PI = float(1.0 / np.sqrt(2.0 * np.pi))
-
-
-def sumo_accel_limits(v: np.ndarray, dt: float, v_des: Any, a_max: Any,
-                      b_pref: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(lo, hi, dlo/dv, dhi/dv): the interval SUMO clips a noisy planned acceleration into
-    at speed ``v`` (:func:`sumo_pf.idm.clamp_accel` written as ``clip(a, lo, hi)``):
-    ``lo = max(-emergency, -v/dt)``, ``hi = min(a_max, max((v_des - v)/dt, -max(b_pref,
-    1.5)))`` (the speed cap at v_des, braking at most b' above it). Always lo <= hi. Exact
-    but for one corner where SUMO's map is not monotone (a driver > 9 dt m/s above v_des
-    whose planned speed stays above v_des may brake beyond the emergency deceleration)."""
-    inv_dt = 1.0 / dt
-    back = -v * inv_dt
-    lo = np.maximum(-idm.EMERGENCY_DECEL, back)
-    dlo = np.where(back > -idm.EMERGENCY_DECEL, -inv_dt, 0.0)
-    cap = (np.maximum(idm.NUMERICAL_EPS, v_des) - v) * inv_dt
-    b_min = -np.maximum(b_pref, CAP_DECEL_FLOOR)
-    hi = np.minimum(a_max, np.maximum(cap, b_min))
-    dhi = np.where((cap < a_max) & (cap > b_min), -inv_dt, 0.0)
-    return lo, hi, dlo, dhi
-
-
-#: a clamp more than this many standard deviations away is ignored (its probability, 3e-14,
-#: and its pdf are taken as 0): the lower clamp (emergency braking, no reversing) is that
-#: far for nearly every particle at highway speed, and the numba kernel then skips its
-#: normal tail for the whole row
-CLIP_TAIL = 7.5
-
-
-def clipped_normal_moments(mu: np.ndarray, s: Any, lo: np.ndarray, hi: np.ndarray
-                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Mean, variance and (P(below lo), P(inside), P(above hi)) of clip(N(mu, s^2), lo, hi):
-    SUMO's realised acceleration, moment-matched for the EKF. Why: the noisy acceleration
-    is cut at a_max in a quarter of the steps of a noisy driver; a filter that assumes the
-    uncut Gaussian reads those drivers as slower. The moments are of w = z - c with
-    z = clip(eps, alpha, beta) and c = clip(0, alpha, beta), so neither cancels
-    catastrophically when the mass sits on one clamp. Step 3 of kernels._ekf_row is the
-    per-particle twin (same operations; its normal tails come from vmath.phi_q)."""
-    inv_s = 1.0 / s
-    al = (lo - mu) * inv_s
-    be = (hi - mu) * inv_s
-    near_a = al > -CLIP_TAIL
-    near_b = be < CLIP_TAIL
-    pa = np.where(near_a, _INV_SQRT_2PI * np.exp(-0.5 * al * al), 0.0)
-    Pa = np.where(near_a, 0.5 * erfc(-al * _SQRT1_2), 0.0)
-    pb = np.where(near_b, _INV_SQRT_2PI * np.exp(-0.5 * be * be), 0.0)
-    Qb = np.where(near_b, 0.5 * erfc(be * _SQRT1_2), 0.0)
-    pin = (1.0 - Pa) - Qb
-    c = np.minimum(np.maximum(0.0, al), be)
-    da = al - c
-    db = be - c
-    m1 = da * Pa + db * Qb + (pa - pb) - c * pin
-    m2 = da * da * Pa + db * db * Qb + pin * (1.0 + c * c) + (al - 2.0 * c) * pa - (be - 2.0 * c) * pb
-    var = np.maximum(m2 - m1 * m1, 0.0)
-    return mu + s * (c + m1), (s * s) * var, Pa, pin, Qb
 
 
 def _col(x: np.ndarray) -> np.ndarray:
@@ -252,40 +143,12 @@ class PaperModel:
         return State(theta=theta)
 
     def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
-        if kernels.ENABLED:  # draws the same normals as below, inside the kernel
-            out = np.empty(state.theta.shape[:2])
-            kernels.paper_step(state.theta, obs.s[:, t], obs.v[:, t], obs.gap[:, t], obs.lead_v[:, t],
-                               obs.s[:, t + 1], obs.step_valid[:, t], rng, obs.dt, PAPER_FIXED["tau"],
-                               PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
-                               self.free_road == "linear", out)
-            return out
-        # noise only for the vehicles whose step is valid (the others weigh nothing)
-        valid = obs.step_valid[:, t]
-        eps = np.zeros(state.theta.shape[:2])
-        eps[valid] = rng.standard_normal((int(valid.sum()), eps.shape[1]))
-        return self._loglik_numpy(state, obs, t, eps)
-
-    def _loglik_numpy(self, state: State, obs: Observations, t: int, eps: np.ndarray) -> np.ndarray:
-        """The reference implementation of :meth:`loglik` (``eps``: the sampled N(0, 1))."""
-        dt = obs.dt
-        v_des, sigma = state.theta[..., 0], state.theta[..., 1]
-        s, v = _col(obs.s[:, t]), _col(obs.v[:, t])
-        gap = obs.gap[:, t]
-        free = _col(obs.free[:, t])
-        with np.errstate(invalid="ignore"):
-            a, _, _ = idm_accel_grad(v, _col(gap), _col(obs.lead_v[:, t]), free, v_des,
-                                     PAPER_FIXED["tau"], PAPER_FIXED["d_min"],
-                                     PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"])
-            if self.free_road == "linear":
-                a = np.where(free, v_des - v, a)
-            a += sigma * eps
-            np.clip(a, -idm.EMERGENCY_DECEL, PAPER_FIXED["a_max"], out=a)
-            np.maximum(a, -v / dt, out=a)  # never drive backwards within the step
-            x_next = s + v * dt + 0.5 * dt * dt * a
-            sd = sigma * (dt * dt)
-            z = (_col(obs.s[:, t + 1]) - x_next) / sd
-            ll = -0.5 * z * z - np.log(sd) - 0.5 * LOG_2PI
-        return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
+        out = np.empty(state.theta.shape[:2])  # the kernel draws the normals of the valid rows
+        paper.paper_step(state.theta, obs.s[:, t], obs.v[:, t], obs.gap[:, t], obs.lead_v[:, t],
+                         obs.s[:, t + 1], obs.step_valid[:, t], rng, obs.dt, PAPER_FIXED["tau"],
+                         PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
+                         self.free_road == "linear", out)
+        return out
 
     def rejuvenate(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
                    rng: np.random.Generator,
@@ -294,7 +157,7 @@ class PaperModel:
         resampling, on the :func:`rank_key` grid, ties by index) of each vehicle in
         ``rows`` by offsets from the two offset sets.
         ``ancestry`` = (resampled indices, weights before resampling), when known, lets
-        the numba path rank without a full sort (same result)."""
+        the kernel rank only the distinct ancestors (same result)."""
         if rows.size == 0:
             return
         if ancestor_logw is None and ancestry is None:
@@ -310,32 +173,18 @@ class PaperModel:
         v_set = np.asarray(self.dither_v, dtype=float)
         s_set = np.asarray(self.dither_sigma, dtype=float)
         c = rng.integers(0, v_set.size * s_set.size, size=(rows.size, k))
-        if kernels.ENABLED and ancestry is not None:
-            kernels.paper_dither_ancestry(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
-                                          np.ascontiguousarray(ancestry[0], dtype=np.int64),
-                                          np.ascontiguousarray(ancestry[1], dtype=float),
-                                          1.0 / RANK_QUANTUM, k, v_set, s_set, c,
-                                          float(self.sigma_floor), float(self.v_des_floor))
+        if ancestry is not None:
+            paper.paper_dither_ancestry(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                                        np.ascontiguousarray(ancestry[0], dtype=np.int64),
+                                        np.ascontiguousarray(ancestry[1], dtype=float),
+                                        1.0 / RANK_QUANTUM, k, v_set, s_set, c,
+                                        float(self.sigma_floor), float(self.v_des_floor))
             return
         dv = v_set[c // s_set.size]
         ds = s_set[c % s_set.size]
-        if ancestor_logw is None:  # the filter passes only the ancestry (cheaper)
-            assert ancestry is not None
-            ancestor_logw = np.take_along_axis(ancestry[1], ancestry[0], axis=1)
-        if kernels.ENABLED:
-            kernels.paper_dither(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
-                                 rank_key(ancestor_logw), k, dv, ds,
-                                 float(self.sigma_floor), float(self.v_des_floor))
-            return
-        top = top_k_indices(rank_key(ancestor_logw), k)  # (R, k)
-        th = state.theta[rows]
-        sel = np.take_along_axis(th, top[:, :, None], axis=1)
-        sel[..., 0] += dv
-        sel[..., 1] += ds
-        np.maximum(sel[..., 0], self.v_des_floor, out=sel[..., 0])
-        np.maximum(sel[..., 1], self.sigma_floor, out=sel[..., 1])
-        np.put_along_axis(th, top[:, :, None], sel, axis=1)
-        state.theta[rows] = th
+        paper.paper_dither(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                           rank_key(ancestor_logw), k, dv, ds,
+                           float(self.sigma_floor), float(self.v_des_floor))
 
 
 #: log weights are ranked on a grid of this step: weights within ~1e-9 of each other count
@@ -346,16 +195,10 @@ RANK_QUANTUM = 1e-9
 
 
 def rank_key(logw: np.ndarray) -> np.ndarray:
-    """The ranking key of log weights: rint(logw / RANK_QUANTUM), exact and identical on
-    both paths for inputs equal up to a few ulp (unless one straddles a grid point: odds
+    """The ranking key of log weights: rint(logw / RANK_QUANTUM), exact and identical for
+    the kernels and the numpy oracle for inputs equal up to a few ulp (unless one straddles a grid point: odds
     ~1e-6 per tied group)."""
     return np.rint(np.asarray(logw, dtype=float) * (1.0 / RANK_QUANTUM))  # kernels too
-
-
-def top_k_indices(logw: np.ndarray, k: int) -> np.ndarray:
-    """Per row, the indices of the k largest values (ties broken by index: deterministic)."""
-    order = np.argsort(-logw, axis=1, kind="stable")
-    return order[:, :k]
 
 
 def first_value(x: np.ndarray, present: np.ndarray) -> np.ndarray:
@@ -469,11 +312,6 @@ class KalmanIDMModel:
             out[self.params.index("v_des")] = min(out[self.params.index("v_des")], (hi - lo) / np.sqrt(12.0))
         return out
 
-    def _value(self, theta: np.ndarray, name: str) -> Any:
-        if name in self.params:
-            return theta[..., self.params.index(name)]
-        return self.fixed_values[name]
-
     # -- the law -----------------------------------------------------------------------
     def prior_box(self, obs: Observations) -> tuple[np.ndarray, np.ndarray]:
         """(V, P) lower and upper ends of each vehicle's uniform prior: the bounds, with the
@@ -526,13 +364,11 @@ class KalmanIDMModel:
             pxx[fresh] = state.const["r2"][fresh]
             pxv[fresh] = 0.0
             pvv[fresh] = state.const["pvv0"][fresh]
-        if kernels.ENABLED:
-            out = np.empty(mx.shape)
-            kernels.kalman_step(state.theta, self._cols, self._fixed_arr, mx, mv, pxx, pxv, pvv,
-                                state.const["r2"][:, 0], obs.free[:, t], obs.lead_back[:, t],
-                                obs.lead_v[:, t], obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
-            return out
-        return self._loglik_numpy(state, obs, t)
+        out = np.empty(mx.shape)
+        ekf.kalman_step(state.theta, self._cols, self._fixed_arr, mx, mv, pxx, pxv, pvv,
+                        state.const["r2"][:, 0], obs.free[:, t], obs.lead_back[:, t],
+                        obs.lead_v[:, t], obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
+        return out
 
     def score(self, theta: np.ndarray, const: dict[str, np.ndarray], obs: Observations,
               rows: np.ndarray, t_end: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -540,107 +376,38 @@ class KalmanIDMModel:
         vehicles ``rows`` of ``obs`` (``const``: those rows' constants), re-run from the
         start of the data, and the latent state it ends in. The same numbers as
         :meth:`init_state` then :meth:`loglik` per step (what the resample-move re-runs),
-        in one fused kernel call on the numba path."""
+        in one fused kernel call."""
         R, n = theta.shape[:2]
-        if kernels.ENABLED:
-            ll = np.empty((R, n))
-            extra = {k: np.empty((R, n)) for k in ("mx", "mv", "pxx", "pxv", "pvv")}
-            kernels.kalman_window(np.ascontiguousarray(theta, dtype=float),
-                                  np.ascontiguousarray(rows, dtype=np.int64), self._cols, self._fixed_arr,
-                                  np.ascontiguousarray(const["r2"][:, 0], dtype=float),
-                                  np.ascontiguousarray(const["pvv0"][:, 0], dtype=float),
-                                  obs.s, obs.v, obs.present, obs.step_valid, obs.free, obs.lead_back,
-                                  obs.lead_v, obs.dt, int(t_end), ll,
-                                  extra["mx"], extra["mv"], extra["pxx"], extra["pxv"], extra["pvv"])
-            return ll, extra
-        z = np.zeros((R, n))
-        st = State(theta=theta, extra={k: z.copy() for k in ("mx", "mv", "pxx", "pxv", "pvv")},
-                   const=const)
-        sub = obs.subset(rows)
-        ll = np.zeros((R, n))
-        for t in range(t_end + 1):
-            ll += self.loglik(st, sub, t, None)  # type: ignore[arg-type]  # deterministic
-        return ll, st.extra
+        ll = np.empty((R, n))
+        extra = {k: np.empty((R, n)) for k in ("mx", "mv", "pxx", "pxv", "pvv")}
+        ekf.kalman_window(np.ascontiguousarray(theta, dtype=float),
+                          np.ascontiguousarray(rows, dtype=np.int64), self._cols, self._fixed_arr,
+                          np.ascontiguousarray(const["r2"][:, 0], dtype=float),
+                          np.ascontiguousarray(const["pvv0"][:, 0], dtype=float),
+                          obs.s, obs.v, obs.present, obs.step_valid, obs.free, obs.lead_back,
+                          obs.lead_v, obs.dt, int(t_end), ll,
+                          extra["mx"], extra["mv"], extra["pxx"], extra["pxv"], extra["pvv"])
+        return ll, extra
 
     def mh_sweeps(self, state: State, cum_ll: np.ndarray, obs: Observations, rows: np.ndarray,
                   t_end: int, rng: np.random.Generator, n_moves: int, step: float) -> np.ndarray | None:
-        """filter.mh_move fused into one kernel call (numba path; None on the numpy path,
-        which then runs the generic move): the same proposals from the same random
-        numbers, accepted by the same rule. Returns the acceptance rate per row."""
-        if not kernels.ENABLED or "lo" not in state.const:
+        """filter.mh_move fused into one kernel call: the same proposals from the same
+        random numbers, accepted by the same rule. Returns the acceptance rate per row, or
+        None for a bare State without prior boxes (the filter then runs its generic move)."""
+        if "lo" not in state.const:
             return None
         c = state.const
         e = state.extra
         acc = np.zeros(rows.size)
-        kernels.kalman_mh(state.theta, np.ascontiguousarray(rows, dtype=np.int64), self._cols,
-                          self._fixed_arr, np.ascontiguousarray(c["r2"][rows, 0], dtype=float),
-                          np.ascontiguousarray(c["pvv0"][rows, 0], dtype=float),
-                          np.ascontiguousarray(c["lo"][rows], dtype=float),
-                          np.ascontiguousarray(c["hi"][rows], dtype=float), cum_ll,
-                          e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"], obs.s, obs.v, obs.present,
-                          obs.step_valid, obs.free, obs.lead_back, obs.lead_v, obs.dt, int(t_end),
-                          int(n_moves), float(step), rng, acc)
+        moves.kalman_mh(state.theta, np.ascontiguousarray(rows, dtype=np.int64), self._cols,
+                        self._fixed_arr, np.ascontiguousarray(c["r2"][rows, 0], dtype=float),
+                        np.ascontiguousarray(c["pvv0"][rows, 0], dtype=float),
+                        np.ascontiguousarray(c["lo"][rows], dtype=float),
+                        np.ascontiguousarray(c["hi"][rows], dtype=float), cum_ll,
+                        e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"], obs.s, obs.v, obs.present,
+                        obs.step_valid, obs.free, obs.lead_back, obs.lead_v, obs.dt, int(t_end),
+                        int(n_moves), float(step), rng, acc)
         return acc
-
-    def _loglik_numpy(self, state: State, obs: Observations, t: int) -> np.ndarray:
-        """The reference implementation of :meth:`loglik` after the latent (re)start. A
-        vehicle whose step is not valid keeps its latent state (it restarts at the next
-        valid step; the kernels skip such rows)."""
-        dt = obs.dt
-        h2 = 0.5 * dt * dt
-        e = state.extra
-        mx, mv, pxx, pxv, pvv = e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"]
-        invalid = ~obs.step_valid[:, t]
-        kept = [a[invalid].copy() for a in (mx, mv, pxx, pxv, pvv)] if invalid.any() else None
-        th = state.theta
-        free = _col(obs.free[:, t])
-        lead_back = _col(obs.lead_back[:, t])
-        sigma = self._value(th, "sigma")
-        with np.errstate(invalid="ignore", over="ignore"):
-            gap = lead_back - mx
-            a, dadv, dadg = idm_accel_grad(mv, gap, _col(obs.lead_v[:, t]), free,
-                                           self._value(th, "v_des"), self._value(th, "tau"),
-                                           self._value(th, "d_min"), self._value(th, "a_max"),
-                                           self._value(th, "b_pref"), grad=True)
-            # SUMO's clamps (a_max, the v_des cap, emergency braking, no reversing) act on
-            # the NOISY acceleration: predict with the moments of the clipped Gaussian; its
-            # mean moves with mu by P(inside) and with the clamps by P(on them)
-            lo, hi, dlo, dhi = sumo_accel_limits(mv, dt, self._value(th, "v_des"),
-                                                 self._value(th, "a_max"), self._value(th, "b_pref"))
-            a, q, p_lo, p_in, p_hi = clipped_normal_moments(a, sigma, lo, hi)
-            dadv = dadv * p_in + dlo * p_lo + dhi * p_hi
-            dadg = dadg * p_in
-            # Jacobian of (x, v) -> (x + v dt + a h2, v + a dt); d a/d x = -d a/d gap
-            f11 = 1.0 - h2 * dadg
-            f12 = dt + h2 * dadv
-            f21 = -dt * dadg
-            f22 = 1.0 + dt * dadv
-            mx += mv * dt
-            mx += a * h2
-            mv += a * dt
-            np.maximum(mv, 0.0, out=mv)
-            nxx = f11 * f11 * pxx + 2.0 * f11 * f12 * pxv + f12 * f12 * pvv + q * (h2 * h2)
-            nxv = f11 * f21 * pxx + (f11 * f22 + f12 * f21) * pxv + f12 * f22 * pvv + q * (h2 * dt)
-            nvv = f21 * f21 * pxx + 2.0 * f21 * f22 * pxv + f22 * f22 * pvv + q * (dt * dt)
-            # observe the next position: y = x + N(0, r^2)
-            S = nxx + state.const["r2"]
-            innov = _col(obs.s[:, t + 1]) - mx
-            ll = innov * innov / S
-            ll += np.log(S)
-            ll += LOG_2PI
-            ll *= -0.5
-            kx = nxx / S
-            kv = nxv / S
-            mx += kx * innov
-            mv += kv * innov
-            r_over_s = state.const["r2"] / S
-            pxx[...] = nxx * r_over_s
-            pxv[...] = nxv * r_over_s
-            pvv[...] = nvv - kv * nxv
-        if kept is not None:
-            for a, k in zip((mx, mv, pxx, pxv, pvv), kept):
-                a[invalid] = k
-        return np.where(_col(obs.step_valid[:, t]), ll, 0.0)
 
     # -- the move -----------------------------------------------------------------------
     def log_prior_z(self, z: np.ndarray) -> np.ndarray:
@@ -678,18 +445,7 @@ class KalmanIDMModel:
             lo, hi = state.const["lo"][rows], state.const["hi"][rows]
         else:  # a bare State (tests): the global bounds
             lo, hi = np.broadcast_to(self._lo, (R, P)), np.broadcast_to(self._hi, (R, P))
-        if kernels.ENABLED:  # draws rng.standard_normal((R, N, P)) itself
-            kernels.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
-                             np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
-                             a, rng)
-            return
-        const = {"lo": lo, "hi": hi}
-        z = self.to_z(state.theta[rows], const)  # (R, N, P)
-        zbar = z.mean(axis=1, keepdims=True)
-        dz = z - zbar
-        cov = np.einsum("rnp,rnq->rpq", dz, dz) / z.shape[1]
-        cov += 1e-9 * np.eye(z.shape[2])
-        L = np.linalg.cholesky(cov)
-        eps = rng.standard_normal(z.shape)
-        z_new = a * z + (1.0 - a) * zbar + np.sqrt(1.0 - a * a) * np.einsum("rpq,rnq->rnp", L, eps)
-        state.theta[rows] = self.from_z(z_new, const)
+        # the kernel draws rng.standard_normal((R, N, P)) itself
+        moves.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
+                       np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
+                       a, rng)

@@ -11,29 +11,17 @@ from typing import Callable
 
 import numpy as np
 
-from sumo_pf.estimation.pf import kernels
+from sumo_pf.estimation.pf.kernels.resampling import inverse_cdf
 
 Scheme = Callable[[np.ndarray, int, np.random.Generator], np.ndarray]
 
 
 def _inverse_cdf(W: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Indices j with cumsum(W)[j-1] <= u < cumsum(W)[j], per row, for u in [0, 1).
-
-    Rows are offset by their row number so ONE searchsorted serves all vehicles.
-    """
-    V, N = W.shape
-    if kernels.ENABLED:
-        out = np.empty(u.shape, dtype=np.int64)
-        kernels.inverse_cdf(np.ascontiguousarray(W, dtype=float), np.ascontiguousarray(u, dtype=float), out)
-        return out
-    c = np.cumsum(W, axis=1)
-    c /= c[:, -1:]
-    off = np.arange(V, dtype=float)[:, None]
-    flat = (c + off).ravel()
-    idx = np.searchsorted(flat, (u + off).ravel(), side="right").reshape(u.shape)
-    idx -= (np.arange(V) * N)[:, None]
-    np.clip(idx, 0, N - 1, out=idx)
-    return idx
+    """Indices j with cumsum(W)[j-1] <= u < cumsum(W)[j], per row, for u in [0, 1) (the
+    kernel :func:`sumo_pf.estimation.pf.kernels.resampling.inverse_cdf`)."""
+    out = np.empty(u.shape, dtype=np.int64)
+    inverse_cdf(np.ascontiguousarray(W, dtype=float), np.ascontiguousarray(u, dtype=float), out)
+    return out
 
 
 def multinomial(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:

@@ -5,88 +5,68 @@ vectorising it (this llvmlite has no SVML), which costs ~70 ns per particle in t
 Everything here is straight-line float64 code (selects, bit casts, ``llvm.fma``) that
 ``inline="always"`` pastes into the caller's loop, where LLVM turns it into packed AVX-512
 instructions (checked in tests/pf/test_vmath.py by reading the assembly). The CALLER must be
-compiled with ``error_model="numpy"`` (as kernels.py is): inlined code takes the caller's error
+compiled with ``error_model="numpy"`` (as the kernels are): inlined code takes the caller's error
 model, and a Python-model division carries a ZeroDivisionError branch that blocks vectorising.
 
 Accuracy (measured, see tests): ``vexp`` and ``vlog`` are within 1 ulp of numpy (~0.5 ulp of
 the true value); ``phi_q`` gives the pdf to <= 4e-16 relative and Q = P(Z > x) to ~1e-15
 relative, for every x (not only [-8, 8]).
-
-Without numba the same functions run as plain Python on scalars (the numpy fallback of the
-bit casts; ``_two_prod_err`` by Dekker's split), giving the same values.
 """
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core.extending import intrinsic
 
-from sumo_pf.jit import HAVE_NUMBA, njit
+from sumo_pf.jit import njit
 
 _JIT = dict(cache=True, fastmath=False, error_model="numpy", inline="always")
 
-if HAVE_NUMBA:
-    from numba import types
-    from numba.core.extending import intrinsic
-    from llvmlite import ir
 
-    @intrinsic
-    def f64_to_i64(typingctx, x):  # type: ignore[no-untyped-def]
-        """The bits of a float64 as an int64 (LLVM bitcast: free, and it vectorises)."""
-        if not isinstance(x, (types.Float, types.Integer)):
-            return None
+@intrinsic
+def f64_to_i64(typingctx, x):  # type: ignore[no-untyped-def]
+    """The bits of a float64 as an int64 (LLVM bitcast: free, and it vectorises)."""
+    if not isinstance(x, (types.Float, types.Integer)):
+        return None
 
-        def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
-            v = context.cast(builder, args[0], sig.args[0], types.float64)
-            return builder.bitcast(v, ir.IntType(64))
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        v = context.cast(builder, args[0], sig.args[0], types.float64)
+        return builder.bitcast(v, ir.IntType(64))
 
-        return types.int64(x), codegen
+    return types.int64(x), codegen
 
-    @intrinsic
-    def i64_to_f64(typingctx, i):  # type: ignore[no-untyped-def]
-        """The float64 whose bits are the int64 ``i`` (LLVM bitcast)."""
-        if not isinstance(i, types.Integer):
-            return None
 
-        def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
-            v = context.cast(builder, args[0], sig.args[0], types.int64)
-            return builder.bitcast(v, ir.DoubleType())
+@intrinsic
+def i64_to_f64(typingctx, i):  # type: ignore[no-untyped-def]
+    """The float64 whose bits are the int64 ``i`` (LLVM bitcast)."""
+    if not isinstance(i, types.Integer):
+        return None
 
-        return types.float64(i), codegen
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        v = context.cast(builder, args[0], sig.args[0], types.int64)
+        return builder.bitcast(v, ir.DoubleType())
 
-    @intrinsic
-    def _fma(typingctx, a, b, c):  # type: ignore[no-untyped-def]
-        """llvm.fma.f64: a*b + c with one rounding (one vfmadd on this machine)."""
-        if not all(isinstance(t, types.Float) for t in (a, b, c)):
-            return None
+    return types.float64(i), codegen
 
-        def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
-            vs = [context.cast(builder, v, t, types.float64) for v, t in zip(args, sig.args)]
-            return builder.fma(*vs)
 
-        return types.float64(a, b, c), codegen
+@intrinsic
+def _fma(typingctx, a, b, c):  # type: ignore[no-untyped-def]
+    """llvm.fma.f64: a*b + c with one rounding (one vfmadd on this machine)."""
+    if not all(isinstance(t, types.Float) for t in (a, b, c)):
+        return None
 
-    @njit(**_JIT)
-    def _two_prod_err(a: float, b: float, p: float) -> float:
-        """a*b - p exactly, for p = fl(a*b) (representable, so fma gives it exactly)."""
-        return _fma(a, b, -p)
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        vs = [context.cast(builder, v, t, types.float64) for v, t in zip(args, sig.args)]
+        return builder.fma(*vs)
 
-else:  # pragma: no cover - exercised only where numba is absent
-    def f64_to_i64(x: float) -> int:
-        """The bits of a float64 as an int (numpy fallback)."""
-        return int(np.float64(x).view(np.int64))
+    return types.float64(a, b, c), codegen
 
-    def i64_to_f64(i: int) -> float:
-        """The float64 whose bits are ``i`` (wrapped to 64 bits like the LLVM version)."""
-        return float(np.uint64(int(i) & 0xFFFFFFFFFFFFFFFF).view(np.float64))
 
-    def _two_prod_err(a: float, b: float, p: float) -> float:
-        """a*b - p exactly for p = fl(a*b), by Dekker's split (same value as the fma)."""
-        c = 134217729.0 * a
-        ah = c - (c - a)
-        al = a - ah
-        c = 134217729.0 * b
-        bh = c - (c - b)
-        bl = b - bh
-        return ((ah * bh - p) + ah * bl + al * bh) + al * bl
+@njit(**_JIT)
+def _two_prod_err(a: float, b: float, p: float) -> float:
+    """a*b - p exactly, for p = fl(a*b) (representable, so fma gives it exactly)."""
+    return _fma(a, b, -p)
 
 
 # --------------------------------------------------------------------------- exp

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sumo_pf.estimation.pf import kernels
+from sumo_pf.estimation.pf.kernels.weights import weights_add
 
 
 def logsumexp_rows(x: np.ndarray) -> np.ndarray:
@@ -23,10 +23,11 @@ def logsumexp_rows(x: np.ndarray) -> np.ndarray:
 class Weights:
     """Log weights (V, N), normalised so that logsumexp over each row is 0.
 
-    On the numba path :meth:`add` also leaves the normalised weights and the ESS of the
-    result in caches (from the same exponentials), which :attr:`W`, :attr:`ess` and
+    :meth:`add` also leaves the normalised weights and the ESS of the result in caches
+    (from the same exponentials, in the kernel), which :attr:`W`, :attr:`ess` and
     :meth:`W_rows` return until the next change; assign ``logw`` only through
-    :meth:`set_logw` so the caches stay right."""
+    :meth:`set_logw` so the caches stay right (without caches they are computed from
+    ``logw``)."""
 
     def __init__(self, n_vehicles: int, n_particles: int) -> None:
         self.logw = np.full((n_vehicles, n_particles), -np.log(n_particles))
@@ -52,23 +53,12 @@ class Weights:
         -inf to the evidence (the caller reports it); it never turns into NaN weights.
         """
         V, N = self.logw.shape
-        if kernels.ENABLED:
-            inc = np.empty(V)
-            if self._W is None or self._ess is None:  # the caches need every row once
-                self._W, self._ess = np.empty((V, N)), np.empty(V)
-                rows = None
-            todo = np.ones(V, dtype=bool) if rows is None else np.ascontiguousarray(rows, dtype=bool)
-            kernels.weights_add(self.logw, np.ascontiguousarray(loglik, dtype=float), inc,
-                                self._W, self._ess, todo)
-            return inc
-        self._W = self._ess = None
-        todo = np.ones(V, dtype=bool) if rows is None else np.asarray(rows, dtype=bool)
-        ll = np.where(np.isnan(loglik), -np.inf, loglik)
-        new = self.logw + ll
-        inc = np.zeros(V)
-        inc[todo] = logsumexp_rows(new[todo])
-        ok = todo & np.isfinite(inc)
-        self.logw[ok] = new[ok] - inc[ok, None]
+        inc = np.empty(V)
+        if self._W is None or self._ess is None:  # the caches need every row once
+            self._W, self._ess = np.empty((V, N)), np.empty(V)
+            rows = None
+        todo = np.ones(V, dtype=bool) if rows is None else np.ascontiguousarray(rows, dtype=bool)
+        weights_add(self.logw, np.ascontiguousarray(loglik, dtype=float), inc, self._W, self._ess, todo)
         return inc
 
     @property

@@ -24,7 +24,7 @@ test: venv
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
 bench: venv
-	$(BIN)/python tools/bench_filter.py
+	$(BIN)/python tools/perf_filter.py
 	$(BIN)/python tools/bench_cosim.py
 
 clean:

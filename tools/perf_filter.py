@@ -1,5 +1,5 @@
 """Particle-updates per second of the filter on one core (one update = one particle
-advanced and weighted for one step). Run as ``OMP_NUM_THREADS=1 python tools/bench_filter.py``.
+advanced and weighted for one step). Run as ``OMP_NUM_THREADS=1 python tools/perf_filter.py``.
 
 Workloads: the paper's (20 vehicles x 500 particles x 50 steps) and a large one
 (2,000 vehicles x 500 particles x 50 steps), on synthetic car-following data (a leader
@@ -11,8 +11,9 @@ optional MH move after every resampling. The same two workload sizes are then ru
 NGSIM drivers (the bundled I-80 sample scene, or ``--scenario``; the scene's best-covered
 drivers over its first 5 s, repeated to fill 2,000), where slow and stopping cars make the
 clamps of SUMO's IDM bind. Only valid steps (vehicle present at both frames) count as
-updates. Each line says which path ran (numba kernels, or numpy with ``--numpy`` / without
-numba).
+updates. The CPU (and numba's target) is printed first: the figures depend on it. Each line
+says which path ran: the numba kernels, or with ``--numpy`` the numpy oracle the tests
+check the kernels against (``tests/reference/pf_numpy.py``; for comparison only).
 """
 from __future__ import annotations
 
@@ -22,20 +23,39 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 import argparse
+import contextlib
+import platform
+import sys
 import time
 from pathlib import Path
 
+import llvmlite.binding as llvm
+import numba
 import numpy as np
 
 from sumo_pf.estimation.pf import defaults
 from sumo_pf.estimation.pf import estimate as est
 from sumo_pf.estimation.pf import filter as pf_filter
-from sumo_pf.estimation.pf import kernels
 from sumo_pf.estimation.pf import model as pf_model
 from sumo_pf.estimation.pf.observations import from_arrays, from_tracks
 from sumo_pf.scenario.folder import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the path the rows ran on (``numba`` or ``numpy``), set by main()
+PATH = "numba"
+
+
+def cpu() -> str:
+    """The CPU model, numba's target CPU and the feature override, if any."""
+    name = platform.processor() or "?"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            name = next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    feats = os.environ.get("NUMBA_CPU_FEATURES")
+    return (f"CPU: {name}; numba {numba.__version__} target {llvm.get_host_cpu_name()}"
+            + (f"; NUMBA_CPU_FEATURES={feats}" if feats else ""))
 
 
 def workload(V: int, T: int, seed: int = 0):
@@ -81,21 +101,33 @@ def bench(name: str, mdl, V: int, N: int, T: int, repeat: int, reruns: int = 0, 
     ups = int(obs.step_valid.sum()) * N / best  # only valid steps update particles
     extra = (f"; {ups * (1 + reruns) / 1e6:.1f} M particle-steps/s counting the {reruns} window re-runs"
              if reruns else "")
-    print(f"[{kernels.path()}] {name:40s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  {ups / 1e6:6.1f} M particle-updates/s"
+    print(f"[{PATH}] {name:40s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  {ups / 1e6:6.1f} M particle-updates/s"
           f"  (warm-up {warm:.1f} s{extra})")
 
 
 def main() -> None:
+    global PATH
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="best of this many runs (the large workload: one fewer)")
     ap.add_argument("--large", type=int, default=2000, help="vehicles of the large workload")
-    ap.add_argument("--numpy", action="store_true", help="force the numpy path")
+    ap.add_argument("--numpy", action="store_true", help="run the numpy oracle of tests/reference instead")
     ap.add_argument("--no-mh", action="store_true", help="skip the slow MH-move rows")
     ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "i80-sample",
                     help="a converted scenario for the real-data rows (default: the bundled I-80 sample)")
     a = ap.parse_args()
+    print(cpu())
+    path = contextlib.nullcontext()
     if a.numpy:
-        kernels.ENABLED = False
+        sys.path.insert(0, str(ROOT))  # tests/ is not installed
+        from tests.reference.pf_numpy import numpy_path
+
+        PATH, path = "numpy", numpy_path()
+    with path:
+        run_all(a)
+
+
+def run_all(a: argparse.Namespace) -> None:
+    """Every row of the benchmark (see the module doc)."""
     shipped = {"params": defaults.PARAMS, **defaults.options()}
     for V in (20, a.large):
         rep = a.repeat if V <= 100 else max(1, a.repeat - 1)
@@ -117,6 +149,7 @@ def main() -> None:
             continue
         bench("default, MH move x3 every resampling", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep,
               move="mh", n_moves=3)
+
 
 if __name__ == "__main__":
     main()

@@ -6,6 +6,7 @@ import pytest
 
 from sumo_pf.evaluation import metrics
 from sumo_pf.data.tracks import Lane, Road
+from sumo_pf.sumo.state import CollisionCounter
 
 
 def test_rmse_is_a_real_root_mean_square_and_differs_from_the_papers_mean():
@@ -73,7 +74,7 @@ def test_offroad_on_a_real_us101_road(shared_data):
 
 
 def test_a_persistent_collision_is_one_event_but_counts_every_vehicle_step():
-    c = metrics.CollisionCounter(targets=frozenset({"t1"}))
+    c = CollisionCounter(targets=frozenset({"t1"}))
     c.add_step([("t1", "o1")])
     c.add_step([("o1", "t1")])          # same pair, reversed: still one event
     c.add_step([("t1", "o1"), ("o2", "o3")])

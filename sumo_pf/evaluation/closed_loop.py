@@ -26,13 +26,12 @@ import numpy as np
 
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
-from sumo_pf.evaluation.metrics import CollisionCounter
 from sumo_pf.evaluation.others import OthersTypes
 from sumo_pf.evaluation.targets import Selection
 from sumo_pf.models.controllers import ControlInput
 from sumo_pf.sumo.replay import ReplayEngine, ReplayError
 from sumo_pf.sumo.session import SumoSession
-from sumo_pf.sumo.state import TargetState, hand_over
+from sumo_pf.sumo.state import CollisionCounter, TargetState, hand_over
 
 #: the per-step states of the targets, as (H + 1, n) arrays (row 0 = the state at t0)
 STATES = ("x", "y", "v", "a", "gap", "v_lead")

@@ -17,8 +17,8 @@ metrics dict of metrics.json in one pass; every formula can be unit-tested on it
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -102,56 +102,6 @@ def offroad(geom: RoadGeometry, s_centre: np.ndarray, d: np.ndarray, width: np.n
 
 
 # --------------------------------------------------------------------------- collisions
-@dataclass
-class CollisionCounter:
-    """Accumulates SUMO's per-step collision pairs into events and vehicle-steps.
-
-    ``targets`` are SUMO ids of the controlled vehicles: an event involving at least one
-    target is a *target* event; vehicle-steps are split by the vehicle's own role.
-    """
-
-    targets: frozenset[str]
-    pairs: set[frozenset[str]] = field(default_factory=set)
-    target_events: int = 0
-    other_events: int = 0
-    target_vehicle_steps: int = 0
-    other_vehicle_steps: int = 0
-    #: target events in which SUMO names a target the collider (it ran into something) vs
-    #: only the victim (something ran into it: with replayed others, a recorded follower
-    #: cannot react to a target that drives slower than the recording)
-    target_collider_events: int = 0
-    target_victim_events: int = 0
-
-    def add_step(self, pairs: Iterable[tuple[str, str]]) -> None:
-        """``pairs`` are SUMO's (collider, victim) pairs of one step."""
-        in_collision: set[str] = set()
-        for a, b in pairs:
-            key = frozenset((a, b))
-            in_collision.update(key)
-            if key not in self.pairs:
-                self.pairs.add(key)
-                if key & self.targets:
-                    self.target_events += 1
-                    if a in self.targets:
-                        self.target_collider_events += 1
-                    else:
-                        self.target_victim_events += 1
-                else:
-                    self.other_events += 1
-        n_t = len(in_collision & self.targets)
-        self.target_vehicle_steps += n_t
-        self.other_vehicle_steps += len(in_collision) - n_t
-
-    @property
-    def events(self) -> int:
-        return self.target_events + self.other_events
-
-    @property
-    def vehicle_steps(self) -> int:
-        return self.target_vehicle_steps + self.other_vehicle_steps
-
-
-# --------------------------------------------------------------------------- SUMO's log
 _EMERGENCY = re.compile(r"Vehicle '([^']*)' performs emergency braking.*?time=(-?[0-9]+(?:\.[0-9]+)?)")
 
 

@@ -8,6 +8,7 @@ SUMO's FCD loses its "generated on <date>" comment.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,11 +20,23 @@ from sumo_pf.evaluation.targets import Selection
 
 if TYPE_CHECKING:
     from sumo_pf.evaluation.closed_loop import Simulated
-    from sumo_pf.evaluation.prediction import Prediction
 
 #: the keys metrics.json starts with, in this order; the others follow as computed
 _FIRST = ("model", "scenario", "seed", "dt", "t0", "t0_frame", "t0_time", "history", "horizon",
           "steps", "targets")
+
+
+@dataclass
+class Prediction:
+    """Everything a prediction produced. ``metrics`` is what goes to metrics.json."""
+
+    metrics: dict[str, Any]
+    trajectories: pd.DataFrame
+    selection: Selection
+    log: str = ""
+    controller_info: dict[str, Any] = field(default_factory=dict)
+    fcd: bytes | None = None  # SUMO's FCD output of the whole scene
+    others_xml: str | None = None  # the others' vTypes (--others idm), as loaded into SUMO
 
 
 def trajectories(sel: Selection, sim: "Simulated", rec: dict[str, np.ndarray],
@@ -92,7 +105,7 @@ def metrics_json(m: dict[str, Any]) -> str:
     return json.dumps(jsonable(m), indent=1, allow_nan=False) + "\n"
 
 
-def write_outputs(result: "Prediction", out: str | Path, force: bool = False) -> Path:
+def write_outputs(result: Prediction, out: str | Path, force: bool = False) -> Path:
     """Write metrics.json, trajectories.parquet, fcd.xml, run.log, the plots and (with
     --others idm) others.add.xml into ``out`` atomically (a failure leaves no partial
     directory)."""

@@ -9,30 +9,16 @@ the model see the history window only, give the other vehicles their models
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-import pandas as pd
 
 from sumo_pf.evaluation import metrics, others as others_mod, outputs
 from sumo_pf.evaluation.closed_loop import simulate
+from sumo_pf.evaluation.outputs import Prediction
 from sumo_pf.evaluation.controllers import make
-from sumo_pf.evaluation.targets import Selection, choose
-
-
-@dataclass
-class Prediction:
-    """Everything a prediction produced. ``metrics`` is what goes to metrics.json."""
-
-    metrics: dict[str, Any]
-    trajectories: pd.DataFrame
-    selection: Selection
-    log: str = ""
-    controller_info: dict[str, Any] = field(default_factory=dict)
-    fcd: bytes | None = None  # SUMO's FCD output of the whole scene
-    others_xml: str | None = None  # the others' vTypes (--others idm), as loaded into SUMO
+from sumo_pf.evaluation.targets import choose
 
 
 def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: float = 5.0,

@@ -12,6 +12,7 @@ footprint does. Vehicle ids follow :mod:`sumo_pf.sumo.session` (``str`` of the T
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -150,3 +151,55 @@ def hand_over(session: SumoSession, vehicles: Iterable[tuple[str, str]]) -> None
         veh.setSpeed(vid, -1.0)
         veh.setSpeedMode(vid, SAFE_SPEED_MODE)
         veh.setLaneChangeMode(vid, NO_CHECKS)
+
+
+@dataclass
+class CollisionCounter:
+    """Accumulates SUMO's per-step collision pairs into events and vehicle-steps.
+
+    ``targets`` are SUMO ids of the controlled vehicles: an event involving at least one
+    target is a *target* event; vehicle-steps are split by the vehicle's own role.
+    """
+
+    targets: frozenset[str]
+    pairs: set[frozenset[str]] = field(default_factory=set)
+    target_events: int = 0
+    other_events: int = 0
+    target_vehicle_steps: int = 0
+    other_vehicle_steps: int = 0
+    #: target events in which SUMO names a target the collider (it ran into something) vs
+    #: only the victim (something ran into it: with replayed others, a recorded follower
+    #: cannot react to a target that drives slower than the recording)
+    target_collider_events: int = 0
+    target_victim_events: int = 0
+
+    def add_step(self, pairs: Iterable[tuple[str, str]]) -> None:
+        """``pairs`` are SUMO's (collider, victim) pairs of one step."""
+        in_collision: set[str] = set()
+        for a, b in pairs:
+            key = frozenset((a, b))
+            in_collision.update(key)
+            if key not in self.pairs:
+                self.pairs.add(key)
+                if key & self.targets:
+                    self.target_events += 1
+                    if a in self.targets:
+                        self.target_collider_events += 1
+                    else:
+                        self.target_victim_events += 1
+                else:
+                    self.other_events += 1
+        n_t = len(in_collision & self.targets)
+        self.target_vehicle_steps += n_t
+        self.other_vehicle_steps += len(in_collision) - n_t
+
+    @property
+    def events(self) -> int:
+        return self.target_events + self.other_events
+
+    @property
+    def vehicle_steps(self) -> int:
+        return self.target_vehicle_steps + self.other_vehicle_steps
+
+
+# --------------------------------------------------------------------------- SUMO's log

@@ -8,7 +8,7 @@ downstream knows a file format. Conventions (SI units throughout):
   direction (m); ``d`` is the lateral position of the vehicle's centre, positive to the
   left of the driving direction, with ``d = 0`` at the left border of the leftmost lane
   (so lanes lie at ``d < 0``). These are exactly the x / y coordinates of the SUMO network
-  that :mod:`sumo_pf.network` builds (one straight edge along +x whose line is ``y = 0``);
+  that :mod:`sumo_pf.sumo.network` builds (one straight edge along +x whose line is ``y = 0``);
 * ``lane`` is SUMO's lane index: 0 is the RIGHTMOST lane. ``source_lane`` keeps the data's
   own label (NGSIM lane 1 is the leftmost);
 * ``leader_id`` is the vehicle ahead in the same lane at that frame, ``-1`` for none;

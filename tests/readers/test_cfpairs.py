@@ -7,7 +7,9 @@ import pytest
 
 from sumo_pf.errors import InputError
 from sumo_pf.data.readers import detect, read
-from sumo_pf.data.readers.cfpairs import FT, IMPUTED_LENGTH, list_pair_files, read_pairs
+from sumo_pf.data.readers.cfpairs import list_pair_files, read_pairs
+from sumo_pf.data.readers.ngsim.common import FT
+from sumo_pf.data.readers.single_lane import IMPUTED_LENGTH
 from sumo_pf.data.tracks import gaps
 
 I80 = "cf_pairs/i80_teryzh/train"

@@ -14,7 +14,7 @@ import pytest
 
 from sumo_pf.errors import InputError
 from sumo_pf.data.readers import detect, read
-from sumo_pf.data.readers.ngsim import FT
+from sumo_pf.data.readers.ngsim.common import FT
 from sumo_pf.data.tracks import NO_LEADER, gaps
 
 CL_REAL = "ngsim/i80-0400-0415_camera6_coifman-li_part1.csv"

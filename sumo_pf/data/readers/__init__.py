@@ -1,4 +1,4 @@
-"""Readers: one adapter per file format, all returning one :class:`~sumo_pf.tracks.Tracks`.
+"""Readers: one adapter per file format, all returning one :class:`~sumo_pf.data.tracks.Tracks`.
 
 Each reader module exposes ``sniff(path: Path, head: str, fmt: str) -> bool`` (does the file's
 CONTENT look like this format; ``head`` is the first ~64 KiB decoded leniently) and
@@ -10,34 +10,29 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-from sumo_pf.errors import InputError
+from sumo_pf.data.readers.csvtable import head_text
 from sumo_pf.data.tracks import Tracks
+from sumo_pf.errors import InputError
 
-#: format name -> module in sumo_pf.readers. Order matters for ``auto`` (most specific first).
+#: format name -> module in sumo_pf.data.readers. Order matters for ``auto`` (most specific
+#: first).
 FORMATS: dict[str, str] = {
-    "highd": "highd",              # NN_tracks.csv (+ tracksMeta, recordingMeta beside it)
-    "commonroad": "commonroad",    # CommonRoad XML scenario
-    "ngsim-csv": "ngsim",          # data.transportation.gov export, 25 columns, header
-    "ngsim-coifman-li": "ngsim",   # Coifman & Li I-80 re-extraction, 8 columns, header
-    "ngsim": "ngsim",              # raw trajectories-*.txt, 18 columns, no header
-    "cf-pairs": "cfpairs",         # one follower/leader pair per file (I-80 reconstructed)
-    "cf-pairs-metric": "cfpairs",  # many pairs in one metric file (trajectory_number column)
-    "openacc": "cfpairs",          # JRC OpenACC platoon file
+    "highd": "highd",                        # NN_tracks.csv (+ tracksMeta, recordingMeta beside it)
+    "commonroad": "commonroad",              # CommonRoad XML scenario
+    "ngsim-csv": "ngsim.export",             # data.transportation.gov export, 25 columns, header
+    "ngsim-coifman-li": "ngsim.coifman_li",  # Coifman & Li I-80 re-extraction, 8 columns, header
+    "ngsim": "ngsim.raw",                    # raw trajectories-*.txt, 18 columns, no header
+    "cf-pairs": "cfpairs",                   # one follower/leader pair per file (I-80 reconstructed)
+    "cf-pairs-metric": "cfpairs",            # many pairs in one metric file (trajectory_number)
+    "openacc": "openacc",                    # JRC OpenACC platoon file
 }
 
-HEAD_BYTES = 65536
 
-
-def _module(fmt: str):
+def _module(fmt: str) -> ModuleType:
     return importlib.import_module(f"sumo_pf.data.readers.{FORMATS[fmt]}")
-
-
-def head_text(path: Path, n: int = HEAD_BYTES) -> str:
-    with open(path, "rb") as fh:
-        raw = fh.read(n)
-    return raw.decode("utf-8-sig", errors="replace")
 
 
 def detect(path: str | Path) -> str:

@@ -19,9 +19,9 @@ import numpy as np
 import pandas as pd
 from lxml import etree
 
-from sumo_pf.errors import InputError
 from sumo_pf.data.tracks import (Tracks, TracksMeta, drop_short_vehicles, infer_leaders,
-                      lane_road, normalise, validate)
+                                 lane_road, normalise, validate)
+from sumo_pf.errors import InputError
 
 #: CommonRoad obstacle type -> SUMO vClass.
 VCLASS = {"car": "passenger", "truck": "truck", "bus": "bus", "motorcycle": "motorcycle",
@@ -223,11 +223,7 @@ def _chains(lanelets: dict[int, dict[str, Any]], path: Path) -> list[list[int]]:
     return chains
 
 
-def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | None = None,
-         **_: Any) -> Tracks:
-    """Read one CommonRoad scenario (all dynamic obstacles) into Tracks."""
-    path = Path(path)
-    root, lanelets, st = _parse(path)
+def _time_step(root: etree._Element, path: Path) -> float:
     try:
         dt = float(root.get("timeStepSize", ""))
     except ValueError:
@@ -236,10 +232,12 @@ def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | 
     if not dt > 0:
         raise InputError(f"timeStepSize {dt} is not positive", file=path, row=root.sourceline,
                          column="timeStepSize")
-    if any(ll["opposite"] for ll in lanelets.values()):
-        raise InputError("lanelets with opposite driving direction; only one-way roads are "
-                         "supported", file=path)
-    chains = _chains(lanelets, path)
+    return dt
+
+
+def _reference_line(lanelets: dict[int, dict[str, Any]], chains: list[list[int]],
+                    st: pd.DataFrame, path: Path) -> ReferenceLine:
+    """Fitted to the longest leftmost chain's left border, oriented by the mean heading."""
     leftmost = [c for c in chains if all(not lanelets[l]["adjacentLeft"] for l in c)]
     if not leftmost:
         raise InputError("no leftmost lanelet chain (every lanelet has an adjacentLeft)", file=path)
@@ -248,10 +246,13 @@ def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | 
     left_pts = max(border.values(), key=lambda p: np.ptp(p, axis=0).max())
     ori = st["orientation"].to_numpy()
     heading = np.array([np.cos(ori).sum(), np.sin(ori).sum()])
-    ref = ReferenceLine.fit(left_pts, heading / np.linalg.norm(heading), all_pts)
-    notes: list[str] = []
+    return ReferenceLine.fit(left_pts, heading / np.linalg.norm(heading), all_pts)
 
-    # lanes: project each chain's borders; order by lateral position (leftmost first)
+
+def _lane_geometry(ref: ReferenceLine, lanelets: dict[int, dict[str, Any]],
+                   chains: list[list[int]], path: Path) -> tuple[list[dict[str, Any]], float]:
+    """Each chain's borders projected on ``ref``, leftmost first, with its SUMO ``index``,
+    ``triple`` (index, d_right, d_left), ``kind`` and first lanelet; and the road's s_max."""
     lane_geo = []
     for chain in chains:
         ls, ld = ref.project(np.vstack([lanelets[l]["left"] for l in chain]))
@@ -265,20 +266,23 @@ def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | 
     lane_geo.sort(key=lambda g: -g["centre"])
     n = len(lane_geo)
     s_min, s_max = 0.0, float(max(g["s1"] for g in lane_geo))
-    triples, kinds, src = [], {}, {}
     for rank, g in enumerate(lane_geo):
-        idx = n - 1 - rank
-        g["index"] = idx
-        triples.append((idx, float(np.median(g["rd"])), float(np.median(g["ld"]))))
-        kinds[idx] = "main" if (g["s1"] - g["s0"]) >= 0.9 * (s_max - s_min) else "aux"
-        src[idx] = g["chain"][0]
-    if any(dr >= dl for _, dr, dl in triples):
+        g["index"] = n - 1 - rank
+        g["triple"] = (g["index"], float(np.median(g["rd"])), float(np.median(g["ld"])))
+        g["kind"] = "main" if (g["s1"] - g["s0"]) >= 0.9 * (s_max - s_min) else "aux"
+    if any(dr >= dl for _, dr, dl in (g["triple"] for g in lane_geo)):
         raise InputError("a lanelet's left bound lies right of its right bound (reversed lanelet)",
                          file=path)
+    return lane_geo, s_max
 
-    # states -> (s, d), lane and lanelet membership
-    xy = st[["x", "y"]].to_numpy()
-    s_c, d = ref.project(xy)
+
+def _lanes_of_states(ref: ReferenceLine, st: pd.DataFrame, lane_geo: list[dict[str, Any]],
+                     notes: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(s of the centre, d, lane, source lanelet) of every state: the lane whose projected
+    borders contain it, else the nearest lane centre."""
+    n = len(lane_geo)
+    triples = [g["triple"] for g in lane_geo]
+    s_c, d = ref.project(st[["x", "y"]].to_numpy())
     inside = np.zeros((len(st), n), dtype=bool)
     centre_off = np.full((len(st), n), np.inf)
     for j, g in enumerate(lane_geo):
@@ -306,7 +310,14 @@ def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | 
         ends = np.array([max(a, b) for _, a, b in g["spans"]])
         k = np.minimum(np.searchsorted(ends, s_c[rows]), len(ends) - 1)
         source_lane[rows] = np.array([l for l, _, _ in g["spans"]])[k]
+    return s_c, d, lane, source_lane
 
+
+def _accelerations(st: pd.DataFrame, ref: ReferenceLine, dt: float,
+                   notes: list[str]) -> np.ndarray:
+    """The states' own accelerations, those missing derived from speed; notes on states
+    heading against the road."""
+    ori = st["orientation"].to_numpy()
     tangent_ok = np.cos(ori - np.arctan2(ref.axis[1], ref.axis[0])) > 0
     wrong_way = st.loc[~tangent_ok, "vehicle_id"].nunique()
     if wrong_way:
@@ -316,6 +327,25 @@ def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | 
         notes.append(f"{int(np.isnan(a).sum())} state(s) without acceleration: derived from speed")
         dv = st.groupby("vehicle_id")["v"].transform(lambda x: np.gradient(x) / dt if len(x) > 1 else 0 * x)
         a = np.where(np.isnan(a), dv.to_numpy(), a)
+    return a
+
+
+def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | None = None,
+         **_: Any) -> Tracks:
+    """Read one CommonRoad scenario (all dynamic obstacles) into Tracks."""
+    path = Path(path)
+    root, lanelets, st = _parse(path)
+    dt = _time_step(root, path)
+    if any(ll["opposite"] for ll in lanelets.values()):
+        raise InputError("lanelets with opposite driving direction; only one-way roads are "
+                         "supported", file=path)
+    chains = _chains(lanelets, path)
+    ref = _reference_line(lanelets, chains, st, path)
+    notes: list[str] = []
+    lane_geo, s_max = _lane_geometry(ref, lanelets, chains, path)
+    s_min, n = 0.0, len(lane_geo)
+    s_c, d, lane, source_lane = _lanes_of_states(ref, st, lane_geo, notes)
+    a = _accelerations(st, ref, dt, notes)
     df = pd.DataFrame({
         "vehicle_id": st["vehicle_id"], "frame": st["frame"], "time": st["frame"] * dt,
         "s": s_c + st["length"].to_numpy() / 2, "d": d, "lane": lane, "v": st["v"], "a": a,
@@ -335,7 +365,9 @@ def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | 
     name = root.get("benchmarkID", path.stem)
     notes.append("reference line: cubic fit to the left border of the leftmost lanelet chain; "
                  f"s = arc length + length/2 (front bumper), {n} lanes from lanelet chains")
-    road = lane_road(triples, s_min, s_max, name=name, kinds=kinds, source_lanes=src)
+    road = lane_road([g["triple"] for g in lane_geo], s_min, s_max, name=name,
+                     kinds={g["index"]: g["kind"] for g in lane_geo},
+                     source_lanes={g["index"]: g["chain"][0] for g in lane_geo})
     extent = {g["index"]: (max(s_min, g["s0"]), min(s_max, g["s1"])) for g in lane_geo}
     road = replace(road, lanes=tuple(replace(l, s_start=extent[l.index][0], s_end=extent[l.index][1])
                                      for l in road.lanes))

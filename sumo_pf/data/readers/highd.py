@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sumo_pf.errors import InputError
+from sumo_pf.data.readers.csvtable import read_numeric_csv, read_text_columns
 from sumo_pf.data.tracks import (Tracks, TracksMeta, drop_short_vehicles, lane_road, normalise,
-                      reconcile_leaders, validate)
-from sumo_pf.data.readers.cfpairs import read_numeric_csv
+                                 reconcile_leaders, validate)
+from sumo_pf.errors import InputError
 
 TRACKS_COLUMNS = ("frame", "id", "x", "y", "width", "height", "xVelocity", "xAcceleration",
                   "precedingId", "laneId")
@@ -72,7 +72,7 @@ def recording_files(path: str | Path, recording: int | str | None = None) -> dic
     return files
 
 
-def _markings(rec: pd.DataFrame, raw: pd.DataFrame, key: str, file: Path) -> np.ndarray:
+def _markings(raw: pd.DataFrame, key: str, file: Path) -> np.ndarray:
     text = str(raw[key].iloc[0]).strip()
     try:
         m = np.array([float(v) for v in text.split(";") if v.strip() != ""])
@@ -83,17 +83,10 @@ def _markings(rec: pd.DataFrame, raw: pd.DataFrame, key: str, file: Path) -> np.
     return m
 
 
-def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | str | None = None,
-         time_range: tuple[float, float] | None = None, **_: Any) -> Tracks:
-    """Read one driving direction (1 = toward -x, 2 = toward +x; default 2) of a recording."""
-    if isinstance(direction, str) and direction.strip() in ("1", "2"):
-        direction = int(direction.strip())
-    if direction not in (1, 2):
-        raise InputError(f"direction must be 1 or 2, not {direction!r}", column="direction")
-    files = recording_files(path, recording)
+def _recording(files: dict[str, Path], direction: int) -> tuple[float, np.ndarray, float]:
+    """(dt, the lane markings of ``direction``, speed limit) from NN_recordingMeta.csv."""
     rec, _ = read_numeric_csv(files["recordingMeta"], RECORDING_COLUMNS)
-    rec_raw = pd.read_csv(files["recordingMeta"], dtype=str, keep_default_na=False)
-    rec_raw.columns = [c.strip() for c in rec_raw.columns]
+    rec_raw = read_text_columns(files["recordingMeta"])
     for key in ("upperLaneMarkings", "lowerLaneMarkings"):
         if key not in rec_raw.columns:
             raise InputError(f"missing column {key}", file=files["recordingMeta"], row=1)
@@ -102,25 +95,32 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
     rate = float(rec["frameRate"].iloc[0])
     if not rate > 0:
         raise InputError(f"frameRate {rate} is not positive", file=files["recordingMeta"], row=2, column="frameRate")
-    dt = 1.0 / rate
     key = "lowerLaneMarkings" if direction == 2 else "upperLaneMarkings"
-    marks = _markings(rec, rec_raw, key, files["recordingMeta"])
+    marks = _markings(rec_raw, key, files["recordingMeta"])
+    return 1.0 / rate, marks, float(rec["speedLimit"].iloc[0])
 
-    meta_df, meta_lines = read_numeric_csv(files["tracksMeta"], META_COLUMNS)
-    meta_raw = pd.read_csv(files["tracksMeta"], dtype=str, keep_default_na=False)
-    meta_raw.columns = [c.strip() for c in meta_raw.columns]
+
+def _vehicles(file: Path) -> tuple[pd.Series, pd.Series]:
+    """Per vehicle id: its drivingDirection and its class, from NN_tracksMeta.csv."""
+    meta_df, meta_lines = read_numeric_csv(file, META_COLUMNS)
+    meta_raw = read_text_columns(file)
     cls = meta_raw["class"].str.strip().str.lower() if "class" in meta_raw else pd.Series("car", index=meta_raw.index)
     if meta_df["id"].duplicated().any():
         i = int(np.flatnonzero(meta_df["id"].duplicated().to_numpy())[0])
-        raise InputError("duplicated id", file=files["tracksMeta"], row=int(meta_lines[i]), column="id")
+        raise InputError("duplicated id", file=file, row=int(meta_lines[i]), column="id")
     bad_dir = ~meta_df["drivingDirection"].isin([1, 2])
     if bad_dir.any():
         i = int(np.flatnonzero(bad_dir.to_numpy())[0])
-        raise InputError("drivingDirection is neither 1 nor 2", file=files["tracksMeta"],
+        raise InputError("drivingDirection is neither 1 nor 2", file=file,
                          row=int(meta_lines[i]), column="drivingDirection")
     dir_of = pd.Series(meta_df["drivingDirection"].to_numpy(), index=meta_df["id"].astype(np.int64))
     class_of = pd.Series(cls.to_numpy(), index=meta_df["id"].astype(np.int64))
+    return dir_of, class_of
 
+
+def _rows_of_direction(files: dict[str, Path], dir_of: pd.Series, direction: int
+                       ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
+    """NN_tracks.csv rows of the vehicles driving in ``direction``: (rows, lines, ids)."""
     tr, lines = read_numeric_csv(files["tracks"], TRACKS_COLUMNS)
     if tr.empty:
         raise InputError("no data rows", file=files["tracks"], row=2)
@@ -139,8 +139,12 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
     sel = d_of_row == direction
     if not sel.any():
         raise InputError(f"no vehicle drives in direction {direction}", file=files["tracks"])
-    tr, lines, ids = tr[sel].reset_index(drop=True), lines[sel], ids[sel]
+    return tr[sel].reset_index(drop=True), lines[sel], ids[sel]
 
+
+def _in_road_frame(tr: pd.DataFrame, marks: np.ndarray, direction: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(s, d, v, a, lane borders leftmost first) per the module doc's derivation."""
     x, y, w, h = (tr[c].to_numpy() for c in ("x", "y", "width", "height"))
     yc = y + h / 2
     if direction == 2:
@@ -149,6 +153,21 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
     else:
         s, d, v, a = -x, yc - marks[-1], -tr["xVelocity"].to_numpy(), -tr["xAcceleration"].to_numpy()
         borders = marks[::-1] - marks[-1]
+    return s, d, v, a, borders
+
+
+def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | str | None = None,
+         time_range: tuple[float, float] | None = None, **_: Any) -> Tracks:
+    """Read one driving direction (1 = toward -x, 2 = toward +x; default 2) of a recording."""
+    if isinstance(direction, str) and direction.strip() in ("1", "2"):
+        direction = int(direction.strip())
+    if direction not in (1, 2):
+        raise InputError(f"direction must be 1 or 2, not {direction!r}", column="direction")
+    files = recording_files(path, recording)
+    dt, marks, limit = _recording(files, direction)
+    dir_of, class_of = _vehicles(files["tracksMeta"])
+    tr, lines, ids = _rows_of_direction(files, dir_of, direction)
+    s, d, v, a, borders = _in_road_frame(tr, marks, direction)
     n = len(borders) - 1
     # interval k (0 = leftmost) holds borders[k] >= d > borders[k+1]; SUMO index n-1-k
     k = np.clip(np.searchsorted(-borders, -d, side="right") - 1, 0, n - 1)
@@ -157,7 +176,7 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
     frame = tr["frame"].to_numpy().astype(np.int64)
     df = pd.DataFrame({
         "vehicle_id": ids, "frame": frame, "time": frame * dt, "s": s, "d": d, "lane": lane,
-        "v": v, "a": a, "length": w, "width": h,
+        "v": v, "a": a, "length": tr["width"].to_numpy(), "width": tr["height"].to_numpy(),
         "vclass": class_of.reindex(ids).map(lambda c: VCLASS.get(c, "passenger")).to_numpy(),
         "leader_id": -1, "source_id": ids, "source_lane": tr["laneId"].to_numpy().astype(np.int64)})
     validate(df, files["tracks"], rows=lines, source_columns={
@@ -178,7 +197,6 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
     df["leader_id"] = leader
     notes += short + lnotes
     triples = [(n - 1 - i, float(borders[i + 1]), float(borders[i])) for i in range(n)]
-    limit = float(rec["speedLimit"].iloc[0])
     road = lane_road(triples, float(np.floor(df["s"].min() - df["length"].max())), float(np.ceil(df["s"].max())),
                      speed_limit=limit if limit > 0 else None, name=f"highD {files['tracks'].name[:2]} dir {direction}")
     meta = TracksMeta(dt=dt, dataset="highd", location=f"highd-recording-{files['tracks'].name[:2]}",

@@ -1,12 +1,15 @@
-"""Benchmark: read a ~150 MB raw NGSIM-layout file (synthetic, whitespace separated, like
-the real US-101 trajectories-*.txt: ~1.2 M rows) in full and with a time_range.
+"""Reader performance: read a ~150 MB raw NGSIM-layout file (synthetic, whitespace
+separated, like the real US-101 trajectories-*.txt: ~1.2 M rows) in full and with a
+time_range. Prints the CPU first: the timings mean nothing without it.
 
 The file is generated in a temporary directory and deleted afterwards (never committed).
-Usage: python tools/bench_ngsim_read.py [--rows 1200000] [--keep PATH]
+Usage: python tools/perf_ngsim_read.py [--rows 1200000] [--keep PATH]
 """
 from __future__ import annotations
 
 import argparse
+import os
+import platform
 import resource
 import tempfile
 import time
@@ -38,11 +41,24 @@ def synthetic_raw(path: Path, rows: int, seed: int = 0) -> None:
     df.to_csv(path, sep=" ", header=False, index=False, float_format="%.3f")
 
 
+def cpu_description() -> str:
+    """The CPU model (from /proc/cpuinfo on Linux, else what platform knows) and core count."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            model = next((ln.split(":", 1)[1].strip() for ln in fh
+                          if ln.lower().startswith("model name")), model)
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} logical CPUs"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=1_200_000)
     ap.add_argument("--keep", type=Path, help="write the synthetic file here and keep it")
     args = ap.parse_args()
+    print(f"CPU: {cpu_description()}")
     with tempfile.TemporaryDirectory() as tmp:
         path = args.keep or Path(tmp) / "trajectories-synthetic.txt"
         t0 = time.perf_counter()

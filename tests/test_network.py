@@ -1,11 +1,21 @@
-"""The SUMO network is exactly where the Road says (x = s, y = d), deterministically."""
+"""The SUMO network is exactly where the Road says (x = s, y = d), deterministically;
+networks/ is what that code builds; an existing network is reused only if it fits."""
 from __future__ import annotations
+
+import importlib.util
+import json
+from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
-from sumo_pf.errors import InputError
-from sumo_pf.sumo.network import border_mismatch, lane_geometry, network_info, write_network
 from sumo_pf.data.tracks import Lane, Road, lane_road
+from sumo_pf.errors import InputError
+from sumo_pf.sumo.network import (border_mismatch, fit_network, lane_geometry, network_info,
+                                  sumo_binary, write_network)
+
+ROOT = Path(__file__).resolve().parents[1]
+NETWORKS = ROOT / "networks"
 
 
 def _road_with_gap() -> Road:
@@ -60,3 +70,71 @@ def test_overlapping_lanes_are_refused(tmp_path):
     with pytest.raises(InputError, match="overlap"):
         write_network(road, tmp_path / "x.net.xml")
     assert not (tmp_path / "x.net.xml").exists()
+
+
+# ------------------------------------------------------------------ networks/
+def _make_networks():
+    """tools/make_networks.py as a module (tools/ is not a package)."""
+    spec = importlib.util.spec_from_file_location("make_networks", ROOT / "tools" / "make_networks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _committed_roads() -> dict[str, Road]:
+    index = json.loads((NETWORKS / "networks.json").read_text(encoding="utf-8"))
+    return {name: Road.from_dict(entry["road"]) for name, entry in index.items()}
+
+
+@pytest.fixture(scope="module")
+def netconvert() -> str:
+    try:
+        return sumo_binary("netconvert")
+    except RuntimeError as exc:
+        pytest.skip(f"cannot rebuild networks/: {exc}")
+
+
+def test_networks_folder_equals_a_fresh_build(netconvert, tmp_path):
+    _make_networks().build(_committed_roads(), tmp_path)
+    built = sorted(p.name for p in tmp_path.iterdir())
+    assert built == sorted(p.name for p in NETWORKS.iterdir())
+    for name in built:
+        assert (tmp_path / name).read_bytes() == (NETWORKS / name).read_bytes(), name
+
+
+def test_networks_roads_are_read_as_convert_reads_them(shared_data):
+    assert _make_networks().read_roads(shared_data) == _committed_roads()
+
+
+# ------------------------------------------------------------------ reusing a network
+def test_a_network_fits_its_own_road_and_nearby_ones(tmp_path):
+    road = _road_with_gap()
+    info = write_network(road, tmp_path / "g.net.xml")
+    assert fit_network(road, tmp_path / "g.net.xml") == (info, pytest.approx(0.2, abs=1e-6))
+    inside = replace(road, s_min=50.0, s_max=300.0, lanes=tuple(
+        replace(l, d_right=l.d_right + 0.1) for l in road.lanes))
+    fitted, worst = fit_network(inside, tmp_path / "g.net.xml")
+    assert (fitted.x_start, fitted.x_end) == (info.x_start, info.x_end)  # the network's extent
+    assert fitted.partial_lanes == network_info(inside).partial_lanes  # the recording's lanes
+    assert worst == pytest.approx(0.3, abs=1e-6)
+
+
+@pytest.mark.parametrize("change,why", [
+    (lambda r: lane_road([(0, -7.4, -3.77), (1, -3.77, 0.0)], r.s_min, r.s_max), "road 2"),
+    (lambda r: replace(r, lanes=tuple(replace(l, d_right=l.d_right - 0.8) if l.index == 0 else l
+                                      for l in r.lanes)), "lane 0 lies at"),
+    (lambda r: replace(r, s_max=r.s_max + 10.0), "needs"),
+])
+def test_a_network_that_does_not_fit_is_refused(tmp_path, change, why):
+    road = _road_with_gap()
+    write_network(road, tmp_path / "g.net.xml")
+    with pytest.raises(InputError, match=why) as e:
+        fit_network(change(road), tmp_path / "g.net.xml")
+    assert e.value.file == str(tmp_path / "g.net.xml")
+
+
+def test_not_a_network_is_refused(tmp_path):
+    bad = tmp_path / "x.net.xml"
+    bad.write_text("<routes/>\n")
+    with pytest.raises(InputError, match="not a sumo-pf network"):
+        fit_network(_road_with_gap(), bad)

@@ -115,3 +115,22 @@ def test_damaged_scenarios_name_the_file(converted, tmp_path, damage):
     with pytest.raises(InputError) as err:
         Scenario.load(tmp_path / ("nowhere" if damage == "no_dir" else "sc"))
     assert err.value.file == str(target)
+
+
+def test_convert_reuses_a_network_that_fits(fixtures, converted, tmp_path):
+    net = next(converted.glob("*.net.xml"))
+    sc = convert([fixtures / NGSIM], tmp_path / "again", network=net)
+    for f in converted.iterdir():
+        if f.name != MANIFEST:
+            assert (tmp_path / "again" / f.name).read_bytes() == f.read_bytes(), f.name
+    built = json.loads((converted / MANIFEST).read_text())
+    assert sc.manifest["network"] == built["network"]
+    assert list(sc.manifest["meta"]["notes"][:-1]) == built["meta"]["notes"]
+    assert "reused" in sc.manifest["meta"]["notes"][-1]
+
+
+def test_convert_refuses_a_network_that_does_not_fit(fixtures, converted, tmp_path):
+    with pytest.raises(InputError, match="lane") as e:
+        convert([fixtures / COIFMAN], tmp_path / "cl", network=next(converted.glob("*.net.xml")))
+    assert e.value.file.endswith(".net.xml")
+    assert not (tmp_path / "cl").exists()

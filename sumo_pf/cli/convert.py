@@ -33,6 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-range", help="keep only T0:T1 (seconds)")
     p.add_argument("--name", help="scenario name (default: the first input's stem)")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--network", type=Path, metavar="FILE",
+                   help="reuse this sumo-pf network (e.g. networks/i-80.net.xml) if its lanes "
+                        "fit the recording's road, instead of building one")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         direction = int(direction)  # highD's drivingDirection 1 / 2
     smooth = None if args.smooth in (None, "none") else args.smooth
     sc = convert(args.inputs, out, format=args.format, force=args.force, name=name,
-                 location=args.location, direction=direction, smooth=smooth,
+                 network=args.network, location=args.location, direction=direction, smooth=smooth,
                  time_range=parse_time_range(args.time_range))
     print(summary(sc))
     return 0

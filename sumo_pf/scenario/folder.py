@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+import shutil
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -22,7 +23,7 @@ import pandas as pd
 
 from sumo_pf.atomic import atomic_dir
 from sumo_pf.errors import InputError
-from sumo_pf.sumo.network import NetworkInfo, border_mismatch, write_network
+from sumo_pf.sumo.network import NetworkInfo, border_mismatch, fit_network, write_network
 from sumo_pf.sumo.files import write_all
 from sumo_pf.data.tracks import COLUMNS, NO_LEADER, Road, Tracks, TracksMeta, normalise
 
@@ -184,7 +185,8 @@ class Scenario:
 
 
 def build_manifest(name: str, tracks: Tracks, inputs: Sequence[Path], fmt: str,
-                   info: NetworkInfo, files: dict[str, str]) -> dict[str, Any]:
+                   info: NetworkInfo, files: dict[str, str], mismatch: float) -> dict[str, Any]:
+    """The scenario.json content; ``mismatch``: largest data vs SUMO lane border distance."""
     from sumo_pf import __version__
 
     df = tracks.df
@@ -208,24 +210,17 @@ def build_manifest(name: str, tracks: Tracks, inputs: Sequence[Path], fmt: str,
         "rows": int(len(df)),
         "lanes": tracks.road.n_lanes,
         "road": tracks.road.to_dict(),
-        "sumo_border_mismatch": border_mismatch(tracks.road),
+        "sumo_border_mismatch": mismatch,
         "network": info.to_dict(),
         "meta": tracks.meta.to_dict(),
         "files": {"tracks": TRACKS_FILE, **files},
     }
 
 
-def convert(inputs: Sequence[str | Path], out: str | Path, format: str = "auto", force: bool = False,
-            name: str | None = None, **reader_options: Any) -> Scenario:
-    """Read ``inputs`` (one recording; several files are concatenated) and write the
-    scenario folder ``out`` atomically. ``reader_options`` (``location``, ``smooth``,
-    ``time_range``, ``direction`` ...) go to the reader; ``None`` values are dropped."""
-    inputs = [Path(p) for p in inputs]
-    if not inputs:
-        raise InputError("no input files given")
-    out = Path(out)
-    if out.exists() and not force:  # fail before the (possibly slow) reading
-        raise InputError(f"{out} exists; pass --force to replace it")
+def read_recording(inputs: Sequence[Path], format: str = "auto", **reader_options: Any) -> Tracks:
+    """The Tracks a scenario is made of: every input read (``None`` options dropped),
+    concatenated, normalised, each lane a lane of the road. tools/make_networks.py reads
+    the study areas' roads through here too, so networks/ is what convert would build."""
     opts = {k: v for k, v in reader_options.items() if v is not None}
     parts = [_read_one(p, format, opts) for p in inputs]
     for tr, p in zip(parts, inputs):
@@ -238,19 +233,54 @@ def convert(inputs: Sequence[str | Path], out: str | Path, format: str = "auto",
         i = int(np.flatnonzero(bad_lane.to_numpy())[0])
         raise InputError(f"lane {tracks.df['lane'].iloc[i]} of vehicle {tracks.df['source_id'].iloc[i]} "
                          f"is not a lane of the road (0..{tracks.road.n_lanes - 1})", file=inputs[0])
+    return tracks
+
+
+def _with_note(tracks: Tracks, note: str) -> Tracks:
+    return replace(tracks, meta=replace(tracks.meta, notes=tracks.meta.notes + (note,)))
+
+
+def convert(inputs: Sequence[str | Path], out: str | Path, format: str = "auto", force: bool = False,
+            name: str | None = None, network: str | Path | None = None,
+            **reader_options: Any) -> Scenario:
+    """Read ``inputs`` (one recording; several files are concatenated) and write the
+    scenario folder ``out`` atomically. ``reader_options`` (``location``, ``smooth``,
+    ``time_range``, ``direction`` ...) go to the reader; ``None`` values are dropped.
+
+    ``network``: an existing sumo-pf network (e.g. networks/i-80.net.xml) to copy instead
+    of building one from the recording's road; refused unless its lanes fit that road
+    (:func:`~sumo_pf.sumo.network.fit_network`)."""
+    inputs = [Path(p) for p in inputs]
+    if not inputs:
+        raise InputError("no input files given")
+    out = Path(out)
+    if out.exists() and not force:  # fail before the (possibly slow) reading
+        raise InputError(f"{out} exists; pass --force to replace it")
+    tracks = read_recording(inputs, format, **reader_options)
     name = safe_name(name or inputs[0].stem)
-    mismatch = border_mismatch(tracks.road)
+    fitted = None
+    if network is not None:
+        network = Path(network)
+        fitted, mismatch = fit_network(tracks.road, network)
+        tracks = _with_note(tracks, f"network {network.name} reused: its lane borders lie within "
+                                    f"{mismatch:.3f} m of the recording's")
+    else:
+        mismatch = border_mismatch(tracks.road)
     if mismatch > 0.1:
-        tracks = replace(tracks, meta=replace(tracks.meta, notes=tracks.meta.notes + (
-            f"SUMO lane borders differ from the data's by up to {mismatch:.2f} m (gaps between "
-            "lanes split in the middle; positions are exact)",)))
+        tracks = _with_note(tracks, f"SUMO lane borders differ from the data's by up to {mismatch:.2f} m "
+                                    "(gaps between lanes split in the middle; positions are exact)")
     f0, f1 = tracks.frames
     with atomic_dir(out, force=force) as tmp:
-        info = write_network(tracks.road, tmp / f"{name}.net.xml")
-        files = {"net": f"{name}.net.xml"}
+        net_file = tmp / f"{name}.net.xml"
+        if fitted is None:
+            info = write_network(tracks.road, net_file)
+        else:
+            shutil.copyfile(network, net_file)
+            info = fitted
+        files = {"net": net_file.name}
         files.update(write_all(tmp, name, tracks.df, tracks.road, info, f0, f1, tracks.dt))
         tracks.df.to_parquet(tmp / TRACKS_FILE, index=False)
-        manifest = build_manifest(name, tracks, inputs, format, info, files)
+        manifest = build_manifest(name, tracks, inputs, format, info, files, mismatch)
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n",
                                     encoding="utf-8")
     return Scenario(dir=out, manifest=manifest, tracks=tracks)

@@ -1,4 +1,4 @@
-"""A :class:`~sumo_pf.tracks.Road` as a SUMO network: one straight edge, x = s, y = d.
+"""A :class:`~sumo_pf.data.tracks.Road` as a SUMO network: one straight edge, x = s, y = d.
 
 Why one edge: lane positions restart on every edge and each junction adds an internal
 lane, so a single edge whose line is ``y = 0`` (netconvert's default spreadType "right"
@@ -178,6 +178,60 @@ def _strip_header(net_file: Path) -> None:
         end = text.find("-->", start)
         text = text[:start] + text[end + 3:].lstrip("\n")
     net_file.write_text(text, encoding="utf-8")
+
+
+def _net_lanes(net_file: Path) -> list[tuple[float, float, float, float, float]]:
+    """(d_right, d_left, x start, x end, speed) of each lane of a sumo-pf network, lane 0
+    first; anything else (not a net file, no edge ``road``, a bent lane) is an InputError."""
+    import sumolib
+
+    try:
+        edge = sumolib.net.readNet(str(net_file)).getEdge(EDGE_ID)
+    except Exception as exc:  # sumolib raises several types for a file that is not a net
+        raise InputError(f"not a sumo-pf network (one edge {EDGE_ID!r}): {exc}",
+                         file=net_file) from None
+    out = []
+    for lane in sorted(edge.getLanes(), key=lambda l: l.getIndex()):
+        shape = lane.getShape()
+        if len(shape) != 2 or shape[0][1] != shape[1][1]:
+            raise InputError(f"lane {lane.getIndex()} is not straight along x: {shape}",
+                             file=net_file)
+        y, w = shape[0][1], lane.getWidth()
+        out.append((y - w / 2, y + w / 2, shape[0][0], shape[1][0], lane.getSpeed()))
+    return out
+
+
+def fit_network(road: Road, net_file: str | Path, lead: float = LEAD) -> tuple[NetworkInfo, float]:
+    """Check that an existing network (e.g. one of networks/) can carry a recording on
+    ``road``: the same number of lanes, every lane border within MAX_BORDER_MISMATCH of the
+    road's, the lane speed of :func:`write_network`, and at least the lead-in / lead-out it
+    would build. Returns the network's :class:`NetworkInfo` (partial lanes from ``road``)
+    and the largest border difference (m)."""
+    check_road(road)
+    net_file = Path(net_file)
+    lanes = _net_lanes(net_file)
+    ours = sorted(road.lanes, key=lambda l: l.index)
+    if len(lanes) != len(ours):
+        raise InputError(f"the network has {len(lanes)} lanes, the recording's road "
+                         f"{len(ours)}", file=net_file)
+    worst = 0.0
+    for l, (r, le, _, _, speed) in zip(ours, lanes):
+        diff = max(abs(l.d_right - r), abs(l.d_left - le))
+        if diff > MAX_BORDER_MISMATCH:
+            raise InputError(f"lane {l.index} lies at d {r:.3f}..{le:.3f} in the network, "
+                             f"{l.d_right:.3f}..{l.d_left:.3f} in the recording", file=net_file)
+        if speed != LANE_SPEED:
+            raise InputError(f"lane {l.index} has speed {speed:g} m/s, not the {LANE_SPEED:g} "
+                             "m/s of a sumo-pf network", file=net_file)
+        worst = max(worst, diff)
+    need = network_info(road, lead)
+    x0, x1 = lanes[0][2], lanes[0][3]
+    if x0 > need.x_start or x1 < need.x_end:
+        raise InputError(f"the network spans x {x0:g}..{x1:g} m; the recording needs "
+                         f"{need.x_start:g}..{need.x_end:g} m (its road plus the lead-in/out)",
+                         file=net_file)
+    return NetworkInfo(edge=EDGE_ID, x_start=x0, x_end=x1, lane_speed=LANE_SPEED,
+                       partial_lanes=need.partial_lanes), worst
 
 
 def lane_geometry(net_file: str | Path) -> dict[int, tuple[float, float, float, float]]:

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sumo_pf.evaluation.benchmark import SCALARS, BenchResult, Unit
+from sumo_pf.evaluation.results import SCALARS, BenchResult, Unit
 from sumo_pf.evaluation.report import results_frame, summary_table, write_report
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -135,3 +135,21 @@ def test_report_has_tables_figures_and_results(tmp_path):
     assert sc["scene"].tolist() == ["scene0", "scene1", "scene2"]
     summ = pd.read_csv(out / "summary.csv")
     assert set(summ["model"]) == {m for m, _ in VALUES}
+
+
+def test_figures_leave_the_callers_matplotlib_backend_alone(tmp_path):
+    """No ``matplotlib.use`` and no pyplot: a notebook's backend survives a report or a run."""
+    import matplotlib
+
+    from sumo_pf.evaluation import plots
+
+    backend = lambda: dict.__getitem__(matplotlib.rcParams, "backend")  # noqa: E731 (no resolving)
+    before = backend()
+    write_report(_result(), tmp_path / "report")
+    m = {"model": "idm-pf", "scenario": "x", "seed": 0, "targets": [1], "dt": 0.1,
+         "rmse_position_m": [0.1, 0.2], "rmse_speed_mps": [0.1, 0.1],
+         "mean_error_position_m": [0.1, 0.2], "events_per_step": {"collisions": [0, 1]}}
+    plots.rmse_over_time(m, tmp_path / "rmse.png")
+    plots.cumulative_events(m, tmp_path / "events.png")
+    assert (tmp_path / "rmse.png").read_bytes()[:8] == PNG
+    assert backend() == before

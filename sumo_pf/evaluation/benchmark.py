@@ -15,7 +15,7 @@ import hashlib
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -23,17 +23,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from sumo_pf.errors import InputError
-
-#: all models of the table, in the table's order.
-MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
-                           "const-speed", "const-accel", "blackbox")
-#: the per-scenario scalar metrics written to results.csv (one row each).
-SCALARS: tuple[str, ...] = ("rmse_position_5s", "rmse_speed_5s", "mean_error_position_5s",
-                            "mean_error_speed_5s", "collisions", "collisions_target_collider",
-                            "collisions_target_victim", "collision_vehicle_steps",
-                            "offroad", "hard_brakes", "emergency_braking", "n_targets")
-#: dt of each dataset family; highD is 25 Hz, the NGSIM-derived ones 10 Hz.
-OTHERS_LABEL = {"replay": "", "idm": "@all-sim"}
+from sumo_pf.evaluation.report import write_report
+from sumo_pf.evaluation.results import MODELS, OTHERS_LABEL, BenchResult, Unit
 
 
 @dataclass(frozen=True)
@@ -71,35 +62,6 @@ class Dataset:
         if not files:
             raise InputError("folder holds no scene files", file=self.path)
         return files
-
-
-@dataclass(frozen=True)
-class Unit:
-    """One scenario with everything needed to run all its models, as plain data."""
-
-    dataset: str
-    index: int
-    scenario_dir: str
-    t0: float           # seconds from the scenario's first frame
-    targets: tuple[int, ...]
-    eligible: int       # vehicles eligible at t0 (>= len(targets))
-    history: float
-    horizon: float
-    seed: int
-    models: tuple[str, ...]
-    others: tuple[str, ...]
-    sample: bool = False
-    others_preset: str = "estimated"  # the IDM of the other vehicles in the all-sim condition
-
-
-@dataclass
-class BenchResult:
-    units: list[Unit]
-    rows: list[dict[str, Any]]           # long format: dataset, scenario, model, metric, value
-    curves: list[dict[str, Any]]         # per-step curves per unit/model (figures)
-    estimates: list[dict[str, Any]]      # per-target posterior summaries (figures)
-    timings: dict[str, float] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
 
 
 def unit_seed(seed: int, dataset: str, index: int) -> int:
@@ -362,8 +324,6 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
           cache: Path | None = None, progress: bool = True, command: str = "",
           others_preset: str = "estimated") -> BenchResult:
     """Everything ``sumo-pf bench`` does; writes the report into ``out`` atomically."""
-    from sumo_pf.evaluation.report import write_report
-
     timings: dict[str, float] = {}
     t = time.perf_counter()
     cache = Path(cache) if cache else Path(out).with_name(Path(out).name + ".cache")

@@ -1,20 +1,27 @@
-"""The run's figures from its metrics dict (matplotlib Agg: no display needed).
+"""The run's figures from its metrics dict.
 
 Figures are regenerated from metrics.json, never edited by hand: RMSE over time (honest
 RMSE beside the paper's mean error) and the cumulative undesirable events (paper Fig. 5).
+Each is drawn on its own Agg canvas, never through pyplot: no display is needed, and the
+caller's matplotlib backend (a notebook's) is left as it was.
 """
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any, Mapping
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 #: no timestamps in the PNG metadata: same metrics -> same bytes.
 _META = {"Software": None}
+
+
+def new_figure(**kw: Any) -> Figure:
+    """A ``Figure(**kw)`` on its own Agg canvas, unknown to pyplot (see the module doc)."""
+    fig = Figure(**kw)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def _time(m: Mapping[str, Any]) -> list[float]:
@@ -23,7 +30,8 @@ def _time(m: Mapping[str, Any]) -> list[float]:
 
 def rmse_over_time(m: Mapping[str, Any], path: str | Path) -> None:
     t = _time(m)
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
+    fig = new_figure(figsize=(9, 3.4), constrained_layout=True)
+    ax1, ax2 = fig.subplots(1, 2)
     ax1.plot(t, m["rmse_position_m"], label="RMSE")
     ax1.plot(t, m["mean_error_position_m"], "--", label="mean error (paper)")
     ax1.set(xlabel="time after t0 (s)", ylabel="position error (m)")
@@ -37,12 +45,12 @@ def rmse_over_time(m: Mapping[str, Any], path: str | Path) -> None:
     fig.suptitle(f"{m.get('model', '')} on {m.get('scenario', '')}: "
                  f"{len(m.get('targets', []))} targets, seed {m.get('seed', '')}", fontsize=10)
     fig.savefig(path, dpi=100, metadata=_META)
-    plt.close(fig)
 
 
 def cumulative_events(m: Mapping[str, Any], path: str | Path) -> None:
     t = _time(m)
-    fig, ax = plt.subplots(figsize=(5.5, 3.4), constrained_layout=True)
+    fig = new_figure(figsize=(5.5, 3.4), constrained_layout=True)
+    ax = fig.subplots()
     labels = {"collisions": "collision events", "collision_vehicle_steps": "vehicle-steps in collision",
               "offroad": "off-road (vehicle-steps)", "hard_brakes": "hard braking (vehicle-steps)",
               "emergency_braking": "SUMO emergency braking"}
@@ -53,4 +61,3 @@ def cumulative_events(m: Mapping[str, Any], path: str | Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=100, metadata=_META)
-    plt.close(fig)

@@ -10,15 +10,14 @@ from __future__ import annotations
 import json
 import platform
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from sumo_pf.atomic import atomic_dir
+from sumo_pf.evaluation.results import MODELS, BenchResult
 
-if TYPE_CHECKING:
-    from sumo_pf.evaluation.benchmark import BenchResult
 
 #: the paper's Table I (NGSIM and highD, 5 s, its metric): position / speed per model.
 PUBLISHED: dict[str, dict[str, tuple[float, float]]] = {
@@ -40,7 +39,7 @@ WHY_DIFFERENT = (
 EVENTS = ("collisions", "collision_vehicle_steps", "offroad", "hard_brakes")
 
 
-def results_frame(res: "BenchResult") -> pd.DataFrame:
+def results_frame(res: BenchResult) -> pd.DataFrame:
     """Long format, sorted, so the file is identical for any executor."""
     df = pd.DataFrame(res.rows, columns=["dataset", "scenario", "model", "metric", "value"])
     return df.sort_values(["dataset", "scenario", "model", "metric"], kind="stable").reset_index(drop=True)
@@ -87,8 +86,6 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
 
 def _model_key(label: str) -> tuple[int, int, str]:
     """Table order: the benchmark's model order, each model's all-simulated row after it."""
-    from sumo_pf.evaluation.benchmark import MODELS
-
     base, _, cond = label.partition("@")
     return (MODELS.index(base) if base in MODELS else len(MODELS), 1 if cond else 0, label)
 
@@ -140,20 +137,13 @@ def paper_metric_tables(t: pd.DataFrame) -> str:
 
 
 # --------------------------------------------------------------------------- figures
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def fig_rmse(curves: list[dict[str, Any]], path: Path) -> None:
     """Paper's Fig. 2: position RMSE over the horizon per model (pooled over scenarios)."""
-    plt = _plt()
+    from sumo_pf.evaluation.plots import new_figure  # matplotlib only when drawing
+
     datasets = sorted({c["dataset"] for c in curves})
-    fig, axes = plt.subplots(len(datasets), 2, figsize=(11, 3.6 * len(datasets)), squeeze=False)
+    fig = new_figure(figsize=(11, 3.6 * len(datasets)))
+    axes = fig.subplots(len(datasets), 2, squeeze=False)
     for row, ds in enumerate(datasets):
         for col, key in enumerate(("rmse_position_m", "rmse_speed_mps")):
             ax = axes[row][col]
@@ -170,15 +160,16 @@ def fig_rmse(curves: list[dict[str, Any]], path: Path) -> None:
     axes[0][1].legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def fig_events(curves: list[dict[str, Any]], path: Path) -> None:
     """Paper's Fig. 5: cumulative undesirable events (collision vehicle-steps + off-road +
     hard brakes), summed over scenarios."""
-    plt = _plt()
+    from sumo_pf.evaluation.plots import new_figure  # matplotlib only when drawing
+
     datasets = sorted({c["dataset"] for c in curves})
-    fig, axes = plt.subplots(1, len(datasets), figsize=(5.5 * len(datasets), 3.8), squeeze=False)
+    fig = new_figure(figsize=(5.5 * len(datasets), 3.8))
+    axes = fig.subplots(1, len(datasets), squeeze=False)
     for i, ds in enumerate(datasets):
         ax = axes[0][i]
         for model in _models(curves, ds):
@@ -194,18 +185,19 @@ def fig_events(curves: list[dict[str, Any]], path: Path) -> None:
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def fig_convergence(estimates: list[dict[str, Any]], path: Path) -> bool:
     """Paper's Fig. 3: RMS distance of the particle set from its final mean per iteration."""
+    from sumo_pf.evaluation.plots import new_figure  # matplotlib only when drawing
+
     conv = [e for e in estimates if "convergence" in e]
     if not conv:
         return False
-    plt = _plt()
     models = sorted({e["model"] for e in conv})
     datasets = sorted({e["dataset"] for e in conv})
-    fig, axes = plt.subplots(1, len(datasets), figsize=(5.5 * len(datasets), 3.8), squeeze=False)
+    fig = new_figure(figsize=(5.5 * len(datasets), 3.8))
+    axes = fig.subplots(1, len(datasets), squeeze=False)
     for i, ds in enumerate(datasets):
         ax = axes[0][i]
         for model in models:
@@ -225,22 +217,23 @@ def fig_convergence(estimates: list[dict[str, Any]], path: Path) -> bool:
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return True
 
 
 def fig_parameters(estimates: list[dict[str, Any]], path: Path) -> bool:
     """Paper's Fig. 4 and the parameter scatter: each target's posterior mean."""
+    from sumo_pf.evaluation.plots import new_figure  # matplotlib only when drawing
+
     est = pd.DataFrame([e for e in estimates if "convergence" not in e])
     if est.empty or "v_des_mean" not in est:
         return False
-    plt = _plt()
     pairs = [("v_des_mean", "sigma_mean"), ("v_des_mean", "tau_mean"), ("tau_mean", "d_min_mean"),
              ("a_max_mean", "b_pref_mean")]
     # a pair is shown only where some model estimated both (a fixed value is no estimate)
     pairs = [p for p in pairs if p[0] in est and p[1] in est
              and any((g[list(p)].dropna().nunique() > 1).all() for _, g in est.groupby("model"))]
-    fig, axes = plt.subplots(1, len(pairs), figsize=(4.2 * len(pairs), 3.8), squeeze=False)
+    fig = new_figure(figsize=(4.2 * len(pairs), 3.8))
+    axes = fig.subplots(1, len(pairs), squeeze=False)
     for ax, (x, y) in zip(axes[0], pairs):
         for (ds, model), g in est.groupby(["dataset", "model"]):
             ok = g[x].notna() & g[y].notna()
@@ -251,7 +244,6 @@ def fig_parameters(estimates: list[dict[str, Any]], path: Path) -> bool:
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return True
 
 
@@ -273,7 +265,7 @@ def _models(curves: list[dict[str, Any]], ds: str) -> list[str]:
 
 
 # --------------------------------------------------------------------------- the report
-def write_report(res: "BenchResult", out: str | Path, cf: pd.DataFrame | None = None,
+def write_report(res: BenchResult, out: str | Path, cf: pd.DataFrame | None = None,
                  command: str = "", settings: dict[str, Any] | None = None) -> Path:
     """Write results.csv, summary.csv, REPORT.md and the figures into ``out`` atomically."""
     from sumo_pf import __version__
@@ -306,7 +298,7 @@ def write_report(res: "BenchResult", out: str | Path, cf: pd.DataFrame | None = 
 
 
 def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str, str]],
-              res: "BenchResult", command: str, settings: dict[str, Any], version: str) -> str:
+              res: BenchResult, command: str, settings: dict[str, Any], version: str) -> str:
     import numpy
     import pandas
 

@@ -1,0 +1,53 @@
+"""What the benchmark experiment produces and its report reads: the work units, the result
+record and the table's model list.
+
+Its own module so both import it downward (``benchmark`` -> ``report`` -> ``results``)
+instead of each other; it imports nothing heavy, so ``sumo-pf bench --help`` can list the
+models without loading numpy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+#: all models of the table, in the table's order.
+MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
+                           "const-speed", "const-accel", "blackbox")
+#: the per-scenario scalar metrics written to results.csv (one row each).
+SCALARS: tuple[str, ...] = ("rmse_position_5s", "rmse_speed_5s", "mean_error_position_5s",
+                            "mean_error_speed_5s", "collisions", "collisions_target_collider",
+                            "collisions_target_victim", "collision_vehicle_steps",
+                            "offroad", "hard_brakes", "emergency_braking", "n_targets")
+#: the suffix of a model's label under each condition of the other vehicles.
+OTHERS_LABEL: dict[str, str] = {"replay": "", "idm": "@all-sim"}
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One scenario with everything needed to run all its models, as plain data."""
+
+    dataset: str
+    index: int
+    scenario_dir: str
+    t0: float           # seconds from the scenario's first frame
+    targets: tuple[int, ...]
+    eligible: int       # vehicles eligible at t0 (>= len(targets))
+    history: float
+    horizon: float
+    seed: int
+    models: tuple[str, ...]
+    others: tuple[str, ...]
+    sample: bool = False
+    others_preset: str = "estimated"  # the IDM of the other vehicles in the all-sim condition
+
+
+@dataclass
+class BenchResult:
+    """Everything a benchmark run measured, in unit order (the report's only input)."""
+
+    units: list[Unit]
+    rows: list[dict[str, Any]]           # long format: dataset, scenario, model, metric, value
+    curves: list[dict[str, Any]]         # per-step curves per unit/model (figures)
+    estimates: list[dict[str, Any]]      # per-target posterior summaries (figures)
+    timings: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)

@@ -1,4 +1,5 @@
-"""End to end: `sumo-pf estimate` on the bundled real sample, then `export-vtypes`."""
+"""End to end: `sumo-pf estimate` on the bundled real sample, then `export-vtypes`; the
+command and the Python API share one configuration."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,6 +10,7 @@ import pytest
 from lxml import etree
 
 from sumo_pf.cli import main
+from sumo_pf.estimation.config import ESTIMABLE, default_config
 from sumo_pf.scenario.folder import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,12 +50,11 @@ def test_estimate_bad_prior_is_one_line_exit_2(tmp_path, capsys):
 def test_final_moves_is_passed_to_the_filter(tmp_path):
     """--final-moves K reaches the filter: the default equals the filter's own default
     (same bytes), 0 (filter only) gives a different posterior."""
-    from sumo_pf.estimation.pf.estimate import DEFAULT_FINAL_MOVES
-
+    final_moves = default_config().final_moves
     base = ["estimate", "--scenario", str(SAMPLE), "--window", "0:2", "--particles", "200",
             "--vehicles", ",".join(str(v) for v in _first_vehicles(4))]
     out = {}
-    for name, extra in (("default", []), ("same", ["--final-moves", str(DEFAULT_FINAL_MOVES)]),
+    for name, extra in (("default", []), ("same", ["--final-moves", str(final_moves)]),
                         ("zero", ["--final-moves", "0"])):
         out[name] = tmp_path / f"{name}.csv"
         assert main(base + extra + ["--out", str(out[name])]) == 0
@@ -88,3 +89,34 @@ def test_final_moves_refused_in_paper_mode(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "--final-moves" in err
     assert not (tmp_path / "d.csv").exists()
+
+
+def test_python_api_default_is_the_cli_default(tmp_path, capsys):
+    """``estimate(tracks, window)`` with no configuration gives the drivers table of
+    ``sumo-pf estimate`` without flags, byte for byte (the README's snippet once gave
+    v_des 28-34 m/s where the command gave ~20)."""
+    import sumo_pf
+    from sumo_pf.cli.estimate import drivers_with_context
+
+    ids = _first_vehicles(3)
+    cli_out, api_out = tmp_path / "cli.csv", tmp_path / "api.csv"
+    assert main(["estimate", "--scenario", str(SAMPLE), "--window", "0:2",
+                 "--vehicles", ",".join(map(str, ids)), "--out", str(cli_out)]) == 0
+    tracks = sumo_pf.Scenario.load(SAMPLE).tracks
+    est = sumo_pf.estimate(tracks, window=(0, 2), vehicles=ids)
+    assert est.param_names == default_config().params
+    drivers_with_context(est, tracks)
+    est.write_csv(api_out)
+    assert api_out.read_bytes() == cli_out.read_bytes()
+
+
+def test_config_defaults_are_the_models_own():
+    """The configuration repeats a few of the model's defaults (so --help needs no numpy);
+    they must agree, and the named parameter sets must be the model's."""
+    from sumo_pf.estimation.pf import model as pf_model
+    from sumo_pf.estimation.pf.estimate import make_model
+
+    assert ESTIMABLE == pf_model.ALL_PARAMS
+    flat = default_config(params=None, v_des_prior=None, fixed_values=pf_model.FIXED_DEFAULTS)
+    assert make_model(flat) == pf_model.KalmanIDMModel()
+    assert make_model(default_config("paper")) == pf_model.PaperModel()

@@ -4,7 +4,7 @@ advanced and weighted for one step). Run as ``OMP_NUM_THREADS=1 python tools/ben
 Workloads: the paper's (20 vehicles x 500 particles x 50 steps) and a large one
 (2,000 vehicles x 500 particles x 50 steps), on synthetic car-following data (a leader
 with a speed wave, followers at a 1.5 s headway), in both modes; the default mode is
-timed in its recommended configuration (``sumo_pf.pf.defaults``: v_des, tau, d_min, sigma)
+timed in its recommended configuration (``sumo_pf.estimation.config``: v_des, tau, d_min, sigma)
 with Liu-West moves only, as shipped (Liu-West plus the final resample-move, whose window
 re-runs are counted as work but not as updates), with all six parameters, and with the
 optional MH move after every resampling. The same two workload sizes are then run on real
@@ -27,8 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sumo_pf.estimation.pf import defaults
-from sumo_pf.estimation.pf import estimate as est
+from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import kernels
 from sumo_pf.estimation.pf import model as pf_model
@@ -96,14 +95,15 @@ def main() -> None:
     a = ap.parse_args()
     if a.numpy:
         kernels.ENABLED = False
-    shipped = {"params": defaults.PARAMS, **defaults.options()}
+    cfg = default_config()
+    shipped = {"params": cfg.params, "v_des_prior": cfg.v_des_prior, "fixed_values": dict(cfg.fixed_values)}
     for V in (20, a.large):
         rep = a.repeat if V <= 100 else max(1, a.repeat - 1)
         bench("paper (multinomial every step)", pf_model.PaperModel(), V, 500, 51, rep,
               scheme="multinomial", resample_every_step=True)
         bench("default, Liu-West only", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep)
-        bench(f"default as shipped (+{est.DEFAULT_FINAL_MOVES} final MH)", pf_model.KalmanIDMModel(**shipped),
-              V, 500, 51, rep, reruns=1 + est.DEFAULT_FINAL_MOVES, final_moves=est.DEFAULT_FINAL_MOVES)
+        bench(f"default as shipped (+{cfg.final_moves} final MH)", pf_model.KalmanIDMModel(**shipped),
+              V, 500, 51, rep, reruns=1 + cfg.final_moves, final_moves=cfg.final_moves)
         bench("default, all 6 parameters, LW only", pf_model.KalmanIDMModel(), V, 500, 51, rep)
         real = real_workload(a.scenario, V, 51)
         if real is not None:
@@ -112,7 +112,7 @@ def main() -> None:
             bench(f"default, Liu-West only, real {a.scenario.name}", pf_model.KalmanIDMModel(**shipped), V,
                   500, 51, rep, obs=real)
             bench(f"default as shipped, real {a.scenario.name}", pf_model.KalmanIDMModel(**shipped), V, 500,
-                  51, rep, obs=real, reruns=1 + est.DEFAULT_FINAL_MOVES, final_moves=est.DEFAULT_FINAL_MOVES)
+                  51, rep, obs=real, reruns=1 + cfg.final_moves, final_moves=cfg.final_moves)
         if a.no_mh:
             continue
         bench("default, MH move x3 every resampling", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep,

@@ -1,7 +1,8 @@
 """The ``sumo-pf`` command: a thin layer over the Python API.
 
 Each sub-command lives in ``sumo_pf/cli/<name>.py`` with two functions,
-``add_arguments(parser)`` and ``run(args) -> int``. Bad input raises
+``add_arguments(parser)`` and ``main(args) -> int``; a command module imports numpy and
+the rest inside ``main``, so building the parser (``sumo-pf --help``) stays fast. Bad input raises
 :class:`sumo_pf.errors.InputError`; this module turns it into one line on stderr and exit
 code 2, never a traceback.
 """
@@ -38,29 +39,28 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sumo-pf", description="Learn individual human drivers from real "
                      "trajectory data with a particle filter and replay them in SUMO.")
     parser.add_argument("--version", action="version", version=f"sumo-pf {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    parser.add_argument("--debug", action="store_true",
+                        help="show tracebacks of internal errors (default: one line)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, (module, help_text) in COMMANDS.items():
-        try:
-            mod = importlib.import_module(f"sumo_pf.cli.{module}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"sumo_pf.cli.{module}":
-                raise
-            continue  # command not built yet
+        mod = importlib.import_module(f"sumo_pf.cli.{module}")
         p = sub.add_parser(name, help=help_text, description=help_text)
         mod.add_arguments(p)
-        p.set_defaults(_run=mod.run)
+        p.set_defaults(_main=mod.main)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``sumo-pf`` with ``argv`` (default: the process's arguments); the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     args = parser.parse_args(argv)
-    if not getattr(args, "_run", None):
+    args.argv = argv  # what was typed, for the records (bench writes it into its report)
+    if not getattr(args, "_main", None):
         parser.print_help()
         return 2
     try:
-        return int(args._run(args) or 0)
+        return int(args._main(args) or 0)
     except InputError as exc:
         print(f"sumo-pf {args.command}: error: {exc.one_line()}", file=sys.stderr)
         return 2

@@ -3,51 +3,61 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 import time
 from pathlib import Path
 
 from sumo_pf.errors import InputError
+from sumo_pf.evaluation.results import MODELS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from sumo_pf.evaluation.benchmark import MODELS
-
     p.add_argument("--dataset", action="append", required=True, metavar="NAME=PATH",
                    help="a dataset: a scene file or a folder of scene files (repeatable); "
                         "a name starting with 'highd' reads a folder of highD recordings")
-    p.add_argument("--scenarios", type=int, default=15, help="scenarios per dataset (default 15)")
-    p.add_argument("--targets", type=int, default=20, help="target vehicles per scenario (default 20)")
-    p.add_argument("--history", type=float, default=3.0, help="estimation window before t0, s")
-    p.add_argument("--horizon", type=float, default=5.0, help="prediction horizon, s")
-    p.add_argument("--seed", type=int, default=0, help="declares every random choice")
-    p.add_argument("--workers", type=int, default=1, help="processes (libsumo is one simulation per process)")
-    p.add_argument("--dask", metavar="ADDRESS", help="run the work units on a Dask scheduler instead")
-    p.add_argument("--models", default=",".join(MODELS), help="comma-separated models")
+    p.add_argument("--scenarios", type=int, default=15,
+                   help="scenarios per dataset (default %(default)s)")
+    p.add_argument("--targets", type=int, default=20,
+                   help="target vehicles per scenario (default %(default)s)")
+    p.add_argument("--history", type=float, default=3.0,
+                   help="estimation window before t0, s (default %(default)g)")
+    p.add_argument("--horizon", type=float, default=5.0,
+                   help="prediction horizon, s (default %(default)g)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="declares every random choice (default %(default)s)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes (libsumo is one simulation per process; default %(default)s)")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run the work units on a Dask scheduler instead (default: local processes)")
+    p.add_argument("--models", default=",".join(MODELS),
+                   help="comma-separated models (default: all, %(default)s)")
     p.add_argument("--others", default="replay,idm",
-                   help="conditions for the non-target vehicles: replay (from the data) and/or idm (all simulated)")
+                   help="conditions for the non-target vehicles: replay (from the data) and/or "
+                        "idm (all simulated); default %(default)s")
     p.add_argument("--others-preset", default="estimated",
                    help="the other vehicles' IDM in the all-simulated condition: estimated (each "
                         "its own particle-filter estimate on the history window; default), "
                         "default, nlfit, paper-code-default or fit")
     p.add_argument("--cf-pairs", type=Path, metavar="DIR",
-                   help="also run the car-following calibration benchmark on these pairs")
-    p.add_argument("--cache", type=Path, help="where converted scenarios are kept (default OUT.cache)")
-    p.add_argument("--out", type=Path, default=Path("bench"), help="report folder (replaced atomically)")
-    p.add_argument("--no-progress", action="store_true")
+                   help="also run the car-following calibration benchmark on these pairs "
+                        "(default: not run)")
+    p.add_argument("--cache", type=Path,
+                   help="where converted scenarios are kept (default OUT.cache)")
+    p.add_argument("--out", type=Path, default=Path("bench"),
+                   help="report folder (replaced atomically; default %(default)s)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="do not show the progress bar (default: shown)")
 
 
-def run(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:
     from sumo_pf.evaluation.benchmark import Dataset, bench
-    from sumo_pf.evaluation.report import summary_table, results_frame
+    from sumo_pf.evaluation.controllers import MODELS as KNOWN
+    from sumo_pf.evaluation.report import results_frame, summary_table
 
     datasets = [Dataset.parse(d) for d in args.dataset]
     names = [d.name for d in datasets]
     if len(set(names)) != len(names):
         raise InputError(f"--dataset names must be unique, got {names}")
     models = [m.strip() for m in args.models.split(",") if m.strip()]
-    from sumo_pf.evaluation.controllers import MODELS as KNOWN
-
     unknown = [m for m in models if m not in KNOWN]
     if unknown:
         raise InputError(f"--models: unknown {unknown}; known: {', '.join(KNOWN)}")
@@ -61,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--{flag} must be at least 1")
     if args.cf_pairs is not None and not args.cf_pairs.exists():
         raise InputError("no such file or directory", file=args.cf_pairs)
-    command = "sumo-pf " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = "sumo-pf " + " ".join(shlex.quote(a) for a in args.argv)
     t = time.perf_counter()
     res = bench(datasets, args.out, n_scenarios=args.scenarios, n_targets=args.targets,
                 history=args.history, horizon=args.horizon, seed=args.seed,

@@ -27,15 +27,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="trajectory file(s) of one recording (several are concatenated)")
     p.add_argument("--out", type=Path, help="scenario folder to write (default scenarios/<name>)")
     p.add_argument("--format", default="auto", help="input format (default: detect from content)")
-    p.add_argument("--location", help="study area, e.g. us-101, i-80 (NGSIM CSV export)")
-    p.add_argument("--direction", help="driving direction to keep (highD: upper / lower, 1 / 2)")
-    p.add_argument("--smooth", choices=["none", "savgol", "ema"], help="smooth positions")
-    p.add_argument("--time-range", help="keep only T0:T1 (seconds)")
+    p.add_argument("--location",
+                   help="study area, e.g. us-101, i-80 (NGSIM CSV export; default: every "
+                        "location in the file)")
+    p.add_argument("--direction",
+                   help="driving direction to keep (highD: upper / lower, 1 / 2; default 2, "
+                        "the lower half)")
+    p.add_argument("--smooth", choices=["none", "savgol", "ema"], help="smooth positions (default: none)")
+    p.add_argument("--time-range", help="keep only T0:T1 (seconds; default: all)")
     p.add_argument("--name", help="scenario name (default: the first input's stem)")
-    p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
-def run(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:
     from sumo_pf.scenario.folder import convert, safe_name, summary
 
     name = safe_name(args.name or args.inputs[0].stem)

@@ -1,6 +1,6 @@
 """``sumo-pf estimate``: per-driver IDM parameters from a converted scenario.
 
-Reads the scenario with :meth:`sumo_pf.scenario.Scenario.load`, filters the drivers of
+Reads the scenario with :meth:`sumo_pf.scenario.folder.Scenario.load`, filters the drivers of
 ``--window`` (seconds relative to the scenario start, ``A:B``) and writes the drivers table
 (and optionally the final particles and the convergence history) atomically.
 """
@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from sumo_pf.atomic import atomic_file
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.pf import estimate as pf_estimate
-from sumo_pf.estimation.pf.model import ALL_PARAMS
+from sumo_pf.estimation.config import ESTIMABLE, MODES, FilterConfig, default_config
+
+if TYPE_CHECKING:
+    from sumo_pf.data.tracks import Tracks
+    from sumo_pf.estimation.pf.estimate import DriverEstimates
+
+DEFAULTS = default_config()
 
 
 def parse_window(text: str, allow_negative: bool = False) -> tuple[float, float]:
@@ -41,17 +46,17 @@ def parse_params(text: str | None) -> list[str] | None:
     if not text:
         return None
     if text.strip() == "all":
-        return list(ALL_PARAMS)
+        return list(ESTIMABLE)
     names = [x.strip() for x in text.split(",") if x.strip()]
-    bad = [n for n in names if n not in ALL_PARAMS]
+    bad = [n for n in names if n not in ESTIMABLE]
     if bad:
-        raise InputError(f"--params: unknown parameter(s) {', '.join(bad)}; known: {', '.join(ALL_PARAMS)}")
+        raise InputError(f"--params: unknown parameter(s) {', '.join(bad)}; known: {', '.join(ESTIMABLE)}")
     return names
 
 
 def parse_final_moves(text: str | None) -> int | None:
     """``--final-moves K``: a non-negative integer (0 = filter only, the fastest); None
-    keeps the filter's default (:data:`sumo_pf.pf.estimate.DEFAULT_FINAL_MOVES`)."""
+    keeps the configuration's default."""
     if text is None:
         return None
     try:
@@ -63,12 +68,59 @@ def parse_final_moves(text: str | None) -> int | None:
     return k
 
 
-def drivers_with_context(est: "pf_estimate.DriverEstimates", tracks) -> None:
+def parse_meas_std(text: str | None) -> float | None:
+    """``--meas-std``: a positive number, or ``auto`` (None: the configuration's default)."""
+    if text is None or text == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"--meas-std must be a number or 'auto', got {text!r}") from None
+    if not value > 0:
+        raise InputError("--meas-std must be positive")
+    return value
+
+
+def filter_config(args: argparse.Namespace) -> FilterConfig:
+    """``default_config(--mode)`` with the user's flags applied.
+
+    Naming ``--params`` estimates exactly those with flat priors and the others at the
+    filter model's own fixed values (IDM's default preset), as it always has; without it
+    the recommended configuration applies (see :mod:`sumo_pf.estimation.config`).
+    """
+    changes: dict[str, Any] = {"n_particles": args.particles}
+    if args.meas_std is not None and args.mode != "default":
+        raise InputError("--meas-std applies to --mode default only")
+    meas_std = parse_meas_std(args.meas_std)
+    if meas_std is not None:
+        changes["meas_std"] = meas_std
+    params = parse_params(args.params)
+    final_moves = parse_final_moves(args.final_moves)
+    if args.mode != "default":
+        if args.v_des_prior is not None or args.params is not None:
+            raise InputError("--params and --v-des-prior apply to --mode default only")
+        if final_moves is not None:
+            raise InputError("--final-moves applies to --mode default only")
+        return default_config(args.mode, **changes)
+    if params is not None:
+        from sumo_pf.estimation.pf.model import FIXED_DEFAULTS
+
+        changes.update(params=tuple(params), v_des_prior=None, fixed_values=dict(FIXED_DEFAULTS))
+    if args.v_des_prior is not None:
+        flat = args.v_des_prior.strip().lower() == "none"
+        changes["v_des_prior"] = None if flat else parse_window(args.v_des_prior, allow_negative=True)
+    changes["move"] = args.move
+    if final_moves is not None:
+        changes["final_moves"] = final_moves
+    return default_config(**changes)
+
+
+def drivers_with_context(est: DriverEstimates, tracks: Tracks) -> None:
     """Add what a SUMO vType needs beside the estimates: the value each NOT estimated
     parameter was held at (``P_fixed``) and the vehicle's recorded length and width."""
     d = est.drivers
     for p, v in est.fixed.items():
-        if p in ALL_PARAMS and f"{p}_fixed" not in d:
+        if p in ESTIMABLE and f"{p}_fixed" not in d:
             d[f"{p}_fixed"] = float(v)
     size = tracks.df.groupby("vehicle_id")[["length", "width"]].median()
     d["length"] = d["vehicle_id"].map(size["length"])
@@ -76,76 +128,58 @@ def drivers_with_context(est: "pf_estimate.DriverEstimates", tracks) -> None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    lo, hi = DEFAULTS.v_des_prior or (None, None)
     p.add_argument("--scenario", required=True, type=Path, help="scenario directory (sumo-pf convert)")
     p.add_argument("--window", default=None, help="START:END in seconds from the scenario start (default: all)")
     p.add_argument("--vehicles", default=None, help="comma-separated vehicle ids (default: all in the window)")
-    p.add_argument("--mode", choices=pf_estimate.MODES, default="default",
-                   help="default: measurement-noise-aware filter; paper: the seed paper's filter")
+    p.add_argument("--mode", choices=MODES, default=DEFAULTS.mode,
+                   help="default: measurement-noise-aware filter; paper: the seed paper's filter "
+                        "(default: %(default)s)")
     p.add_argument("--params", default=None,
-                   help=f"default mode: parameters to estimate, from {','.join(ALL_PARAMS)}, or "
-                        "'all' (flat priors on every one); default: v_des,tau,d_min,sigma with "
-                        "a_max and b_pref at textbook values and a v_des prior relative to the "
-                        "driver's speed (see sumo_pf/pf/defaults.py)")
+                   help=f"default mode: parameters to estimate, from {','.join(ESTIMABLE)}, or "
+                        "'all', with flat priors and the others at the IDM's default values; "
+                        f"default: {','.join(DEFAULTS.params or ESTIMABLE)} with "
+                        + ", ".join(f"{k} {v:g}" for k, v in DEFAULTS.fixed_values.items()
+                                    if k not in (DEFAULTS.params or ()))
+                        + " (textbook values) and a v_des prior relative to the driver's speed "
+                        "(see sumo_pf/estimation/config.py)")
     p.add_argument("--v-des-prior", default=None, metavar="LO:HI",
                    help="default mode: v_des prior uniform on [v_obs+LO, v_obs+HI] m/s "
-                        "(default -2:8 with the default --params; 'none' for flat 5-45 m/s)")
-    p.add_argument("--move", choices=("model", "mh"), default="model",
+                        f"(default {lo:g}:{hi:g} with the default --params; 'none' for flat "
+                        "5-45 m/s)")
+    p.add_argument("--move", choices=("model", "mh"), default=DEFAULTS.move,
                    help="default mode rejuvenation: model = Liu-West shrinkage (fast, online), "
-                        "mh = Metropolis resample-move (~10x slower, better calibrated intervals)")
+                        f"mh = {DEFAULTS.n_moves} Metropolis moves after each resampling (~10x "
+                        "slower, better calibrated intervals); default %(default)s")
     p.add_argument("--final-moves", default=None, metavar="K",
                    help="default mode: Metropolis moves over the whole window after the last "
                         "step; they calibrate the 90%% intervals (0 = filter only, fastest; "
-                        f"default {pf_estimate.DEFAULT_FINAL_MOVES})")
-    p.add_argument("--particles", type=int, default=500, help="particles per driver (default 500)")
-    p.add_argument("--seed", type=int, default=0)
+                        f"default {DEFAULTS.final_moves})")
+    p.add_argument("--particles", type=int, default=DEFAULTS.n_particles,
+                   help="particles per driver (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the filter's random numbers: same seed, same bytes (default %(default)s)")
     p.add_argument("--meas-std", default=None,
-                   help="default mode: position noise std in m, or 'auto' (per driver from the data)")
+                   help="default mode: position noise std in m, or 'auto' (per driver from the "
+                        f"data; default {DEFAULTS.meas_std})")
     p.add_argument("--out", required=True, type=Path, help="drivers table (CSV)")
-    p.add_argument("--particles-out", type=Path, default=None, help="final particles (parquet)")
-    p.add_argument("--history-out", type=Path, default=None, help="convergence history (CSV)")
+    p.add_argument("--particles-out", type=Path, default=None,
+                   help="final particles (parquet; default: not written)")
+    p.add_argument("--history-out", type=Path, default=None,
+                   help="convergence history (CSV; default: not written)")
 
 
-def run(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:
+    from sumo_pf.atomic import atomic_file
+    from sumo_pf.estimation.pf.estimate import FLOAT_FORMAT, estimate
     from sumo_pf.scenario.folder import Scenario  # the scenario module owns the on-disk layout
 
     window = parse_window(args.window) if args.window else None
-    options = {}
-    if args.meas_std is not None:
-        if args.mode != "default":
-            raise InputError("--meas-std applies to --mode default only")
-        if args.meas_std != "auto":
-            try:
-                options["meas_std"] = float(args.meas_std)
-            except ValueError:
-                raise InputError(f"--meas-std must be a number or 'auto', got {args.meas_std!r}") from None
-            if not options["meas_std"] > 0:
-                raise InputError("--meas-std must be positive")
-    params = parse_params(args.params)
-    final_moves = parse_final_moves(args.final_moves)
-    if args.mode == "default":
-        from sumo_pf.estimation.pf import defaults
-
-        if params is None:
-            params = list(defaults.PARAMS)
-            options = {**defaults.options(), **options}
-        if args.v_des_prior is not None:
-            if args.v_des_prior.strip().lower() == "none":
-                options.pop("v_des_prior", None)
-            else:
-                options["v_des_prior"] = parse_window(args.v_des_prior, allow_negative=True)
-        options["move"] = args.move
-        if final_moves is not None:
-            options["final_moves"] = final_moves
-    elif args.v_des_prior is not None or args.params is not None:
-        raise InputError("--params and --v-des-prior apply to --mode default only")
-    elif final_moves is not None:
-        raise InputError("--final-moves applies to --mode default only")
+    config = filter_config(args)
     scenario = Scenario.load(args.scenario)
-    est = pf_estimate.estimate(scenario.tracks, window=window, vehicles=parse_ids(args.vehicles),
-                               mode=args.mode, params=params,
-                               n_particles=args.particles, seed=args.seed,
-                               keep_particles=args.particles_out is not None,
-                               keep_history=args.history_out is not None, **options)
+    est = estimate(scenario.tracks, window=window, vehicles=parse_ids(args.vehicles),
+                   config=config, seed=args.seed, keep_particles=args.particles_out is not None,
+                   keep_history=args.history_out is not None)
     drivers_with_context(est, scenario.tracks)
     # write everything to temporaries first: either all outputs appear or none changes
     if args.particles_out is not None:
@@ -153,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
             est.particles.to_parquet(tmp, index=False)
     if args.history_out is not None:
         with atomic_file(args.history_out) as tmp:
-            est.history.to_csv(tmp, index=False, float_format=pf_estimate.FLOAT_FORMAT, lineterminator="\n")
+            est.history.to_csv(tmp, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
     est.write_csv(args.out)
     n_ok = int(est.drivers["estimable"].sum())
     print(f"estimated {len(est.drivers)} driver(s) ({n_ok} estimable) -> {args.out}")

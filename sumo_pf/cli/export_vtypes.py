@@ -4,8 +4,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sumo_pf.sumo.vtypes import export_vtypes
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("drivers", help="drivers table (sumo-pf estimate, or fit --per-driver)")
@@ -16,10 +14,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulation step the types are for: stepping and actionStepLength (default 0.1)")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
-    parser.add_argument("--source", default="", help="text naming the source data, put in the comment")
+    parser.add_argument("--source", default="",
+                        help="text naming the source data, put in the comment (default: none)")
 
 
-def run(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:
+    from sumo_pf.sumo.vtypes import export_vtypes
+
     info = export_vtypes(args.drivers, args.out, step_length=args.step_length, length=args.length,
                          width=args.width, weights=args.weights, source=args.source)
     print(f"{len(info.type_ids)} driver type(s) -> {args.out}")

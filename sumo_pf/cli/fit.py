@@ -1,23 +1,21 @@
 """``sumo-pf fit``: least-squares IDM fits on car-following pairs (population + per driver).
 
-The population parameters go to a JSON file (``fit.load_population`` reads it; the
-committed ``sumo_pf/data/population_i80.json`` is this command's output on the I-80 train
-pairs). ``--per-driver`` also fits each pair alone and writes the drivers-table columns
+The population parameters go to a JSON file (``sumo_pf.models.population.load_population``
+reads it; the committed ``sumo_pf/models/fitted/population_i80.json`` is this command's
+output on the I-80 train pairs). ``--per-driver`` also fits each pair alone and writes the drivers-table columns
 that ``sumo-pf export-vtypes`` reads (the particle filter's ``estimate`` writes the same).
 """
 from __future__ import annotations
 
 import argparse
-import json
 import sys
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
 
-from sumo_pf.models import follower as carfollowing
-from sumo_pf.estimation import calibration as fit
-from sumo_pf.atomic import atomic_file, write_text
-from sumo_pf.models.idm import PARAM_NAMES
+    from sumo_pf.estimation.calibration import FitResult
+    from sumo_pf.models.follower import Pair
 
 Z90 = 1.6448536269514722  # two-sided 90 %: q05/q95 of the Gaussian approximation
 
@@ -26,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pairs", nargs="+", required=True, metavar="DIR_OR_FILE",
                         help="pair files, or a folder (its manifest.csv if present)")
     parser.add_argument("--out", required=True, help="population JSON to write")
-    parser.add_argument("--per-driver", metavar="CSV", help="also fit each driver; write this table")
+    parser.add_argument("--per-driver", metavar="CSV",
+                        help="also fit each driver; write this table (default: population only)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the multi-start grid (default 0)")
     parser.add_argument("--split", choices=("first-half", "all"), default="first-half",
                         help="fit on each pair's first half (default; the second half is for "
@@ -34,14 +33,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--starts", type=int, default=3, help="least-squares starts (default 3)")
 
 
-def _window(pair: carfollowing.Pair, split: str) -> carfollowing.Pair:
-    return carfollowing.split_halves(pair)[0] if split == "first-half" else pair
+def _window(pair: Pair, split: str) -> Pair:
+    from sumo_pf.models.follower import split_halves
+
+    return split_halves(pair)[0] if split == "first-half" else pair
 
 
-def driver_rows(pairs: list[carfollowing.Pair], results: list[fit.FitResult]) -> pd.DataFrame:
+def driver_rows(pairs: list[Pair], results: list[FitResult]) -> pd.DataFrame:
     """The drivers-table convention: vehicle_id, n_obs, ess, log_evidence, estimable, then
     P_mean/P_std/P_q05/P_q95 per parameter (std from the Jacobian at the optimum, quantiles
     its Gaussian approximation clipped to the search box)."""
+    import numpy as np
+    import pandas as pd
+
+    from sumo_pf.estimation.calibration import BOUNDS
+    from sumo_pf.models.idm import PARAM_NAMES
+
     rows = []
     for i, (pair, r) in enumerate(zip(pairs, results)):
         sigma2 = max(r.rmse, 1e-12) ** 2
@@ -52,7 +59,7 @@ def driver_rows(pairs: list[carfollowing.Pair], results: list[fit.FitResult]) ->
         for k in PARAM_NAMES:
             m = float(getattr(r.params, k))
             sd = float((r.std or {}).get(k, np.nan))
-            lo, hi = fit.BOUNDS[k]
+            lo, hi = BOUNDS[k]
             row[f"{k}_mean"] = m
             row[f"{k}_std"] = sd
             row[f"{k}_q05"] = float(np.clip(m - Z90 * sd, lo, hi)) if np.isfinite(sd) else m
@@ -61,9 +68,15 @@ def driver_rows(pairs: list[carfollowing.Pair], results: list[fit.FitResult]) ->
     return pd.DataFrame(rows)
 
 
-def run(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:
+    import json
+
+    from sumo_pf.atomic import atomic_file, write_text
+    from sumo_pf.estimation import calibration as fit
+    from sumo_pf.models.follower import load_pairs
+
     missing: list = []
-    pairs = carfollowing.load_pairs(args.pairs, missing)
+    pairs = load_pairs(args.pairs, missing)
     if missing:
         print(f"sumo-pf fit: skipped {len(missing)} manifest entr{'y' if len(missing) == 1 else 'ies'} "
               f"whose file is absent (e.g. {missing[0].name})", file=sys.stderr)

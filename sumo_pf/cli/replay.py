@@ -9,11 +9,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", type=Path, required=True, help="scenario folder (sumo-pf convert)")
     p.add_argument("--t0", type=float, help="start time (s, Tracks time; default: first frame)")
     p.add_argument("--t1", type=float, help="end time (s; default: last frame)")
-    p.add_argument("--out", type=Path, help="write per (vehicle, frame) recorded vs SUMO values as CSV")
-    p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--out", type=Path, help="write per (vehicle, frame) recorded vs SUMO values as CSV (default: not written)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
-def run(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:
     from sumo_pf.atomic import atomic_file
     from sumo_pf.errors import InputError
     from sumo_pf.sumo.replay import replay

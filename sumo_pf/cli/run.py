@@ -6,6 +6,8 @@ import sys
 from pathlib import Path
 
 from sumo_pf.errors import InputError
+from sumo_pf.estimation.config import default_config
+from sumo_pf.evaluation.results import MODELS
 
 
 def _targets(text: str) -> int | str:
@@ -32,33 +34,40 @@ BUNDLED_SAMPLE = Path(__file__).resolve().parents[2] / "scenarios" / "i80-sample
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from sumo_pf.evaluation.controllers import MODELS
-
     p.add_argument("--scenario", type=Path, default=None,
                    help="scenario folder (sumo-pf convert); default: the bundled real sample "
                         "scenarios/i80-sample")
     p.add_argument("--model", default="idm-pf",
-                   help=f"driver model: {', '.join(MODELS)}, or package.module:Class")
+                   help=f"driver model: {', '.join(MODELS)}, replay (the recording: zero "
+                        "error), or package.module:Class (default %(default)s)")
     p.add_argument("--targets", type=_targets, default=20,
                    help="number of target vehicles drawn with the seed, or 'all' (default 20)")
     p.add_argument("--target-ids", type=_ids, default=None,
-                   help="explicit target vehicle ids (comma separated) instead of --targets")
-    p.add_argument("--history", type=float, default=3.0, help="estimation window before t0 (s)")
-    p.add_argument("--horizon", type=float, default=5.0, help="prediction horizon after t0 (s)")
+                   help="explicit target vehicle ids (comma separated) instead of --targets "
+                        "(default: drawn)")
+    p.add_argument("--history", type=float, default=3.0,
+                   help="estimation window before t0 (s, default %(default)g)")
+    p.add_argument("--horizon", type=float, default=5.0,
+                   help="prediction horizon after t0 (s, default %(default)g)")
     p.add_argument("--t0", type=float, default=None,
                    help="prediction start in s from the scenario's first frame (default: drawn "
                         "with the seed among feasible frames)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of t0, the targets and every random draw: same seed, same bytes "
+                        "(default %(default)s)")
     p.add_argument("--others", choices=("replay", "idm"), default="replay",
-                   help="non-target vehicles: follow the recording, or SUMO's own IDM")
+                   help="non-target vehicles: follow the recording, or SUMO's own IDM (default "
+                        "%(default)s)")
     p.add_argument("--others-preset", default="default",
                    help="IDM parameters of the others with --others idm: a preset (default, "
                         "nlfit, paper-code-default), fit (the population fit), or estimated "
                         "(each vehicle's own particle-filter estimate on the history window; "
-                        "the population fit where it cannot be estimated)")
+                        "the population fit where it cannot be estimated; default %(default)s)")
     p.add_argument("--sample", action="store_true",
-                   help="idm-pf: draw one particle per driver and the noise term every step")
-    p.add_argument("--particles", type=int, default=500, help="particles per driver (idm-pf)")
+                   help="idm-pf: draw one particle per driver and the noise term every step "
+                        "(default: the posterior mean, no noise)")
+    p.add_argument("--particles", type=int, default=default_config().n_particles,
+                   help="particles per driver (idm-pf; default %(default)s)")
     p.add_argument("--population", type=Path, default=None,
                    help="population fit for idm-fit (default: the committed I-80 fit)")
     p.add_argument("--hard-brake", type=float, default=-3.0,
@@ -67,9 +76,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="how far (m) a footprint may overhang the outer lane border before it "
                         "counts as off-road (default 0.5: lane borders from data are good to "
                         "a few decimetres)")
-    p.add_argument("--no-fcd", action="store_true", help="do not write SUMO's FCD output")
+    p.add_argument("--no-fcd", action="store_true", help="do not write SUMO's FCD output (default: written)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
 def summary(m: dict) -> str:
@@ -101,7 +110,7 @@ def summary(m: dict) -> str:
     return "\n".join(lines)
 
 
-def run(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:
     from sumo_pf.scenario.folder import Scenario
     from sumo_pf.evaluation.closed_loop import run as simulate
 

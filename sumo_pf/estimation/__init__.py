@@ -1,0 +1,2 @@
+"""Estimating drivers from data: the particle filter (``pf``, configured by ``config``) and
+the offline least-squares calibration (``calibration``)."""

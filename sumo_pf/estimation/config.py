@@ -3,62 +3,101 @@
 Why one object: the recommended configuration used to be applied at four call sites under
 different conditions, so ``estimate()`` from Python and ``sumo-pf estimate`` gave different
 drivers on the same window. Now every caller starts from :func:`default_config` and changes
-fields on it; nothing else holds a default.
+fields on it, and :func:`sumo_pf.estimation.pf.estimate.estimate_observations` is the one
+place that turns a configuration into a model and a filter run.
 
 The default mode's recommended configuration: a few seconds (or a minute) of car following
-rarely identify the IDM's a_max and b_pref, so they are fixed at Treiber and Kesting's
-textbook values (1.0 and 1.5 m/s^2) and v_des, tau, d_min and sigma are estimated. Most
-drivers never drive freely in a short window, so v_des gets a prior relative to the
-driver's own observed speed (-2 .. +8 m/s) instead of a flat 5-45 m/s.
+rarely identify the IDM's a_max and b_pref (their posterior means then drift with the
+prior), so they are fixed at Treiber and Kesting's textbook values (1.0 and 1.5 m/s^2) and
+v_des, tau, d_min and sigma are estimated. Most drivers never drive freely in a short
+window, so v_des gets a prior relative to the driver's own observed speed (-2 .. +8 m/s)
+instead of a flat 5-45 m/s. Chosen on the I-80 development data (closed-loop prediction on
+the Coifman-Li scenes and spacing error on the I-80 pairs), never on the US-101 scenes.
+
+This module imports nothing heavy: the CLI reads its defaults to print them in ``--help``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, Mapping
 
+from sumo_pf.errors import InputError
+
+MODES: tuple[str, ...] = ("default", "paper")
+#: what the default mode can estimate, in the order of the drivers table's columns (the
+#: same as ``sumo_pf.estimation.pf.model.ALL_PARAMS``; repeated here so ``--help`` needs
+#: no numpy, and a test checks they agree)
+ESTIMABLE: tuple[str, ...] = ("v_des", "tau", "d_min", "a_max", "b_pref", "sigma")
 #: what the default mode estimates unless told otherwise
 RECOMMENDED_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "sigma")
-#: the values of the parameters the default mode does not estimate
+#: the values of the parameters the recommended configuration does not estimate
 RECOMMENDED_FIXED: Mapping[str, float] = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0,
                                           "a_max": 1.0, "b_pref": 1.5, "sigma": 0.5}
 #: v_des prior relative to the driver's observed speed (m/s)
 RECOMMENDED_V_DES_PRIOR: tuple[float, float] = (-2.0, 8.0)
 
+#: fields that only the default mode reads (``params`` is checked by each mode itself)
+DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",
+                                      "shrink", "bounds", "move", "n_moves", "final_moves")
+#: fields that only the paper mode reads
+PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
+
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """Everything that decides a particle filter's result, except the data and the seed."""
+    """Everything that decides a particle filter's result, except the data and the seed.
+
+    Both modes: ``mode`` and ``n_particles`` (per driver). Default mode: ``params`` to
+    estimate (None = all six, uniform priors on the model's bounds, overridden per name by
+    ``bounds``), ``v_des_prior`` (lo, hi) relative to the driver's observed speed or None,
+    ``fixed_values`` of the parameters not estimated, the position noise ``meas_std`` (m,
+    or ``"auto"``: per driver from the data, at least ``meas_floor``), Liu-West's discount
+    ``shrink``, the rejuvenation ``move`` (``"model"``: Liu-West; ``"mh"``: ``n_moves``
+    Metropolis moves per resampling) and ``final_moves`` Metropolis moves over the whole
+    window after the last step. Paper mode: ``free_road`` (``"idm"``, or ``"linear"``:
+    the reference code's a = v_des - v).
+    """
 
     mode: str = "default"
-    params: tuple[str, ...] | None = RECOMMENDED_PARAMS
     n_particles: int = 500
+    params: tuple[str, ...] | None = RECOMMENDED_PARAMS
     v_des_prior: tuple[float, float] | None = RECOMMENDED_V_DES_PRIOR
     fixed_values: Mapping[str, float] = field(default_factory=lambda: dict(RECOMMENDED_FIXED))
+    meas_std: float | str = "auto"
+    meas_floor: float = 0.03
+    shrink: float = 0.8
+    bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    move: str = "model"
+    n_moves: int = 3
+    final_moves: int = 3
+    free_road: str = "idm"
+
+    def __post_init__(self) -> None:
+        if self.params is not None:  # a list is fine to pass; store the immutable form
+            object.__setattr__(self, "params", tuple(self.params))
 
     def with_(self, **changes: Any) -> "FilterConfig":
+        """A copy with ``changes`` (field names) applied; an unknown name is an InputError."""
+        known = {f.name for f in fields(self)}
+        bad = sorted(set(changes) - known)
+        if bad:
+            raise InputError(f"unknown filter setting(s) {', '.join(bad)}; known: "
+                             f"{', '.join(sorted(known))}")
         return replace(self, **changes)
 
-    def model_options(self) -> dict[str, Any]:
-        """The keyword options of the mode's model (paper mode has none)."""
-        if self.mode != "default":
-            return {}
-        out: dict[str, Any] = {"fixed_values": dict(self.fixed_values)}
-        if self.v_des_prior is not None:
-            out["v_des_prior"] = tuple(self.v_des_prior)
-        return out
-
-    def estimate_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of :func:`sumo_pf.estimation.pf.estimate.estimate`."""
-        kw: dict[str, Any] = {"mode": self.mode, "n_particles": int(self.n_particles),
-                              **self.model_options()}
-        if self.mode == "default":
-            kw["params"] = tuple(self.params) if self.params else None
-        return kw
+    def unused_settings(self) -> list[str]:
+        """The fields set away from their mode's defaults that this mode does not read:
+        a setting silently ignored would look like a result of it."""
+        if self.mode == "paper":
+            base, names = default_config("paper"), DEFAULT_MODE_ONLY
+        else:
+            base, names = FilterConfig(), PAPER_MODE_ONLY
+        return [n for n in names if getattr(self, n) != getattr(base, n)]
 
 
 def default_config(mode: str = "default", **changes: Any) -> FilterConfig:
     """The recommended configuration of ``mode`` (``"default"`` or ``"paper"``), with
     ``changes`` applied (any :class:`FilterConfig` field)."""
-    base = FilterConfig(mode=mode) if mode == "default" else FilterConfig(
+    base = FilterConfig(mode=mode) if mode != "paper" else FilterConfig(
         mode=mode, params=None, v_des_prior=None, fixed_values={})
     return base.with_(**changes) if changes else base

@@ -28,17 +28,16 @@ PF_PARTICLES = 500
 def pf_estimator(mode: str, seed: int, n_particles: int = PF_PARTICLES) -> Callable[[Pair], IDMParams]:
     """The particle filter as a calibration estimator: filter the whole first half online
     and take the posterior mean."""
+    from sumo_pf.estimation.config import default_config
     from sumo_pf.estimation.pf.estimate import estimate_observations
     from sumo_pf.estimation.pf.observations import from_arrays
 
-    from sumo_pf.estimation.pf import defaults
-
-    kw = {"params": defaults.PARAMS, **defaults.options()} if mode == "default" else {}
+    config = default_config(mode, n_particles=n_particles)
 
     def est(pair: Pair) -> IDMParams:
         obs = from_arrays(pair.s_f, pair.v_f, pair.dt, lead_s=pair.s_l, lead_v=pair.v_l,
                           lead_length=pair.leader_length)
-        res = estimate_observations(obs, mode=mode, n_particles=n_particles, seed=seed, **kw)
+        res = estimate_observations(obs, config=config, seed=seed)
         return res.params_for(int(res.vehicle_ids[0]))
 
     return est

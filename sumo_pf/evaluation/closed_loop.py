@@ -106,7 +106,7 @@ def estimated_types_xml(tracks: Tracks, history_tracks: Tracks, t0_frame: int,
 
     from sumo_pf.models.population import POPULATION_FILE
     from sumo_pf.models.population import load_population
-    from sumo_pf.estimation.pf import defaults
+    from sumo_pf.estimation.config import default_config
     from sumo_pf.estimation.pf.estimate import estimate
     from sumo_pf.sumo.vtypes import vtype_element
 
@@ -122,9 +122,8 @@ def estimated_types_xml(tracks: Tracks, history_tracks: Tracks, t0_frame: int,
     if len(cand):
         f0, f1 = history_tracks.frames
         est = estimate(history_tracks, window=(f0, f1), window_unit="frame",
-                       vehicles=[int(v) for v in cand], mode="default",
-                       params=defaults.PARAMS, n_particles=int(n_particles), seed=seed,
-                       **defaults.options())
+                       vehicles=[int(v) for v in cand],
+                       config=default_config(n_particles=int(n_particles)), seed=seed)
         drv = est.drivers.set_index("vehicle_id")
         for i in np.flatnonzero(est.has_posterior):
             vid = int(est.vehicle_ids[i])

@@ -193,10 +193,6 @@ class ParticleFilterIDM(IDMController):
                  params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
                  **kw: Any) -> None:
         super().__init__(**kw)
-        if mode == "default" and params is None and pf_options is None:
-            from sumo_pf.estimation.pf import defaults  # the default mode's recommended configuration
-
-            params, pf_options = defaults.PARAMS, defaults.options()
         self.pf_options = {k: (dict(v) if isinstance(v, dict) else v)
                            for k, v in (pf_options or {}).items()}
         self.mode = mode
@@ -209,6 +205,7 @@ class ParticleFilterIDM(IDMController):
     def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
                 rng: np.random.Generator) -> None:
         Base.prepare(self, history_tracks, target_ids, rng)
+        from sumo_pf.estimation.config import default_config
         from sumo_pf.estimation.pf.estimate import estimate  # lazy: the filter is heavy to import
 
         f0, f1 = history_tracks.frames
@@ -218,7 +215,7 @@ class ParticleFilterIDM(IDMController):
             kw["params"] = self.estimated
         est = estimate(history_tracks, window=(f0, f1), window_unit="frame",
                        vehicles=[int(v) for v in self.ids], keep_history=True,
-                       mode=self.mode, n_particles=self.n_particles, seed=seed, **kw)
+                       config=default_config(self.mode, n_particles=self.n_particles, **kw), seed=seed)
         self.estimates = est
         drivers = est.drivers.set_index("vehicle_id")
         fallback, fb_name = _fallback_params()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.pf import defaults
+from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import estimate as est
 from sumo_pf.estimation.pf.model import PARAM_BOUNDS
 from sumo_pf.estimation.pf.observations import from_arrays
@@ -16,6 +16,8 @@ from sumo_pf.estimation.pf.observations import from_arrays
 from tests.pf import synthetic as syn
 
 DT = 0.1
+#: all six parameters with flat priors (``sumo-pf estimate --params all``)
+ALL_SIX = default_config(params=None, v_des_prior=None)
 
 
 N_DRIVERS = 120  # 40 would leave a binomial SE of 0.05 on each coverage: too coarse a bar
@@ -41,21 +43,22 @@ def drivers(leaders):
 @pytest.fixture(scope="module")
 def recommended(leaders):
     """120 drivers drawn from the recommended configuration's own prior, and its fit."""
-    opt = defaults.options()
-    truth, obs = syn.recommended_drivers(leaders, 7, DT, opt["v_des_prior"], opt["fixed_values"],
+    cfg = default_config()
+    truth, obs = syn.recommended_drivers(leaders, 7, DT, cfg.v_des_prior, cfg.fixed_values,
                                          PARAM_BOUNDS)
-    return truth, obs, est.estimate_observations(obs, seed=1, params=list(defaults.PARAMS), **opt)
+    return truth, obs, est.estimate_observations(obs, seed=1)
 
 
 @pytest.fixture(scope="module")
 def default_fit(drivers):
-    return est.estimate_observations(drivers[3], mode="default", seed=1)
+    return est.estimate_observations(drivers[3], ALL_SIX, seed=1)
 
 
 @pytest.fixture(scope="module")
 def mh_fit(drivers):
     # 40 drivers: the per-resampling MH move is ~10x slower
-    return est.estimate_observations(drivers[3].subset(np.arange(40)), mode="default", seed=1, move="mh")
+    return est.estimate_observations(drivers[3].subset(np.arange(40)), ALL_SIX.with_(move="mh"),
+                                     seed=1)
 
 
 def _coverage(truth, fit) -> dict[str, float]:
@@ -82,13 +85,13 @@ def test_coverage_of_90_percent_intervals_all_six(drivers, default_fit) -> None:
 
 
 def test_coverage_of_90_percent_intervals_recommended(recommended) -> None:
-    """The recommended configuration (defaults.py) on drivers from its own prior (tau,
+    """The recommended configuration (default_config()) on drivers from its own prior (tau,
     d_min, sigma over their whole bounds, sigma up to 3 m/s^2). Measured (120 drivers, SUMO's
     clamps in generator and filter, which bind often at sigma ~ 2-3): v_des 0.92, tau 0.92,
     d_min 0.91, sigma 0.88; without the clamps in either 0.92, 0.88, 0.91, 0.87."""
     truth, _, fit = recommended
     cover = _coverage(truth, fit)
-    assert set(cover) == set(defaults.PARAMS)
+    assert set(cover) == set(default_config().params)
     for p, c in cover.items():
         assert c >= 0.85, (p, cover)
 
@@ -110,7 +113,7 @@ def test_final_move_is_what_calibrates(drivers) -> None:
     """Without the final MH move (and with the old discount) the same filter under-covers:
     the bar above is not met by construction."""
     obs = drivers[3].subset(np.arange(40))
-    old = est.estimate_observations(obs, seed=1, final_moves=0, shrink=0.98)
+    old = est.estimate_observations(obs, ALL_SIX.with_(final_moves=0, shrink=0.98), seed=1)
     cover = _coverage(drivers[1], old)
     assert min(cover.values()) < 0.85, cover
 
@@ -119,7 +122,7 @@ def test_posterior_std_shrinks_with_more_data(drivers, default_fit) -> None:
     obs = drivers[3]
     cut = from_arrays(obs.s[:, :60], obs.v[:, :60], DT, lead_s=obs.lead_s[:, :60],
                       lead_v=obs.lead_v[:, :60], lead_length=obs.lead_length[:, :60])
-    short = est.estimate_observations(cut, seed=1)
+    short = est.estimate_observations(cut, ALL_SIX, seed=1)
     for p in ("tau", "sigma"):
         ratio = default_fit.drivers[f"{p}_std"] / short.drivers[f"{p}_std"]
         assert np.median(ratio) < 0.8, (p, np.median(ratio))
@@ -127,7 +130,8 @@ def test_posterior_std_shrinks_with_more_data(drivers, default_fit) -> None:
 
 def test_paper_mode_runs_and_means_are_plain_particle_means(drivers) -> None:
     obs = drivers[3].subset(np.arange(8))
-    out = est.estimate_observations(obs, mode="paper", seed=3, keep_particles=True, keep_history=True)
+    out = est.estimate_observations(obs, default_config("paper"), seed=3, keep_particles=True,
+                                    keep_history=True)
     d = out.drivers
     assert list(out.param_names) == ["v_des", "sigma"]
     parts = out.particles
@@ -143,7 +147,8 @@ def test_paper_mode_runs_and_means_are_plain_particle_means(drivers) -> None:
 
 def test_same_seed_same_bytes(tmp_path: Path, drivers) -> None:
     obs = drivers[3].subset(np.arange(4))
-    a, b, c = (est.estimate_observations(obs, seed=s, n_particles=100) for s in (5, 5, 6))
+    a, b, c = (est.estimate_observations(obs, ALL_SIX.with_(n_particles=100), seed=s)
+               for s in (5, 5, 6))
     for e, name in ((a, "a"), (b, "b"), (c, "c")):
         e.write_csv(tmp_path / f"{name}.csv")
     ba, bb, bc = ((tmp_path / f"{n}.csv").read_bytes() for n in "abc")
@@ -156,7 +161,7 @@ def test_not_estimable_rows() -> None:
     s[1, 5] = 3.0  # one frame only
     v = np.where(np.isfinite(s), 10.0, np.nan)
     v[2, ::2] = np.nan  # never two consecutive frames: no valid step
-    out = est.estimate_observations(from_arrays(s, v, DT), n_particles=50)
+    out = est.estimate_observations(from_arrays(s, v, DT), ALL_SIX.with_(n_particles=50))
     d = out.drivers.set_index("vehicle_id")
     assert d.loc[1, "reason"] == "fewer than 2 frames" and d.loc[2, "reason"] == "no valid step"
     assert not d.loc[[1, 2], "estimable"].any()
@@ -172,18 +177,27 @@ def test_not_estimable_rows() -> None:
 def test_bad_arguments() -> None:
     obs = from_arrays(np.arange(10.0), np.ones(10), DT)
     with pytest.raises(InputError, match="params"):
-        est.estimate_observations(obs, params=["v_des", "speed"])
+        est.estimate_observations(obs, default_config(params=["v_des", "speed"]))
     with pytest.raises(InputError, match="paper mode"):
-        est.estimate_observations(obs, mode="paper", params=["tau"])
+        est.estimate_observations(obs, default_config("paper", params=["tau"]))
     with pytest.raises(InputError, match="mode"):
-        est.estimate_observations(obs, mode="fancy")
+        est.estimate_observations(obs, default_config("fancy"))
+    # a setting the mode does not read is refused, not silently ignored
+    with pytest.raises(InputError, match="paper mode does not use meas_std"):
+        est.estimate_observations(obs, default_config("paper", meas_std=0.2))
+    with pytest.raises(InputError, match="default mode does not use free_road"):
+        est.estimate_observations(obs, default_config(free_road="linear"))
+    with pytest.raises(InputError, match="unknown filter setting"):
+        default_config(particles=100)
+    with pytest.raises(InputError, match="at least 2"):
+        est.estimate_observations(obs, default_config(n_particles=1))
 
 
 def test_estimate_on_real_ngsim_tracks(fixtures: Path) -> None:
     from sumo_pf.data import readers
 
     tr = readers.read(fixtures / "ngsim" / "i80_coifman-li_frames1000-1299.csv")
-    out = est.estimate(tr, window=(0, 5), n_particles=100, seed=0)
+    out = est.estimate(tr, window=(0, 5), config=ALL_SIX.with_(n_particles=100), seed=0)
     d = out.drivers
     assert len(d) == len(set(d["vehicle_id"])) > 10
     ok = d["n_steps"] > 0

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from sumo_pf.errors import InputError
+from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import estimate as est
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import kernels
@@ -166,14 +167,15 @@ def test_v_des_prior_is_centred_on_the_first_second() -> None:
     assert (hi < v_ref + 8.0).any()  # the bound override clipped some vehicle
     assert mdl.bounds["tau"] == (0.3, 3.0)  # partial override keeps the other bounds
     assert mdl.prior_std(obs)[0] == pytest.approx(10.0 / np.sqrt(12.0))
-    # through estimate(..., **options); a bad prior is an InputError, not a traceback
-    out = est.estimate_observations(obs, n_particles=50, v_des_prior=(-2.0, 8.0))
+    # through estimate's FilterConfig; a bad prior is an InputError, not a traceback
+    out = est.estimate_observations(obs, default_config(params=None, n_particles=50))
     ok = out.drivers["n_steps"] > 0
     assert out.drivers.loc[ok, "v_des_q05"].ge(lo[ok.to_numpy()] - 1e-9).all()
     with pytest.raises(InputError, match="v_des_prior"):
-        est.estimate_observations(obs, n_particles=50, v_des_prior=(3.0, 1.0))
+        est.estimate_observations(obs, default_config(params=None, n_particles=50,
+                                                      v_des_prior=(3.0, 1.0)))
     with pytest.raises(InputError):
-        est.estimate_observations(obs, n_particles=50, no_such_option=1)
+        est.estimate_observations(obs, default_config(params=None, n_particles=50, no_such_option=1))
 
 
 @needs_numba
@@ -258,7 +260,7 @@ def test_whole_default_run_with_final_moves_agrees() -> None:
     window kernel) gives the same particles on both paths."""
     obs = _obs(V=10, T=30)
     ra, rb = _both(lambda: pf_filter.run(KalmanIDMModel(), obs, 100, np.random.default_rng(11),
-                                         block=4, final_moves=est.DEFAULT_FINAL_MOVES))
+                                         block=4, final_moves=default_config().final_moves))
     _close(ra.state.theta, rb.state.theta, 1e-9)
     for k in ra.state.extra:
         _close(ra.state.extra[k], rb.state.extra[k], 1e-9)

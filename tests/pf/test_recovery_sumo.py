@@ -26,7 +26,7 @@ from lxml import etree
 from sumo_pf.models import follower as carfollowing
 from sumo_pf.models import idm
 from sumo_pf.sumo.network import write_network
-from sumo_pf.estimation.pf import defaults
+from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import estimate as est
 from sumo_pf.estimation.pf.model import PARAM_BOUNDS
 from sumo_pf.data.tracks import lane_road
@@ -81,8 +81,8 @@ def draw_recommended(leaders: list[dict], seed: int) -> tuple[dict[str, np.ndarr
     at the fixed values, v_des uniform on [v_ref-2, v_ref+8] clipped to its bounds, v_ref =
     mean OBSERVED speed over the first second, iterated to a fixed point with the same
     random numbers). Returns (truth, position noise std per driver, sim seed, obs seed)."""
-    opt = defaults.options()
-    fixed, (lo, hi), bounds = opt["fixed_values"], opt["v_des_prior"], PARAM_BOUNDS
+    cfg = default_config()
+    fixed, (lo, hi), bounds = cfg.fixed_values, cfg.v_des_prior, PARAM_BOUNDS
     g = np.random.default_rng(seed)
     u, truth, r = syn.draw_recommended_truth(g, len(leaders), fixed, bounds, (0.1, 0.3))
     sim_seed, obs_seed = (int(x) for x in g.integers(2**31, size=2))
@@ -194,11 +194,10 @@ def test_sumo_generator_equals_simulate_follower(generated) -> None:
 
 
 def _coverage(truth: dict[str, np.ndarray], obs) -> dict[str, float]:
-    """90% interval coverage of the shipped defaults (defaults.PARAMS, defaults.options(),
-    the filter's default particles and final moves)."""
-    fit = est.estimate_observations(obs, seed=1, params=list(defaults.PARAMS), **defaults.options())
+    """90% interval coverage of the shipped defaults (default_config())."""
+    fit = est.estimate_observations(obs, seed=1)
     d = fit.drivers
-    assert set(fit.param_names) == set(defaults.PARAMS) and len(d) == len(truth["tau"])
+    assert set(fit.param_names) == set(default_config().params) and len(d) == len(truth["tau"])
     return {p: float(((truth[p] >= d[f"{p}_q05"]) & (truth[p] <= d[f"{p}_q95"])).mean())
             for p in fit.param_names}
 

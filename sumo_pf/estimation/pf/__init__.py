@@ -1,3 +1,3 @@
-"""Particle filter over IDM parameters: model (``model``), weights, resampling, the
+"""Particle filter over IDM parameters: the model (``model``), weights, resampling, the
 algorithm (``filter``), observations from Tracks or arrays, and ``estimate`` (the drivers
-table). See DESIGN.md."""
+table). Its settings are one :class:`sumo_pf.estimation.config.FilterConfig`. See DESIGN.md."""

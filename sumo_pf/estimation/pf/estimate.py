@@ -2,8 +2,9 @@
 
 Modes: ``paper`` (the seed paper's filter: theta = v_des, sigma) and ``default``
 (Rao-Blackwellised stochastic IDM with measurement noise, Liu-West moves by default or the
-MH resample-move with ``move="mh"``; see
-:mod:`sumo_pf.pf.model` and :mod:`sumo_pf.pf.filter`).
+MH resample-move with ``move="mh"``; see :mod:`sumo_pf.estimation.pf.model` and
+:mod:`sumo_pf.estimation.pf.filter`). Every setting is a field of
+:class:`sumo_pf.estimation.config.FilterConfig`; None means :func:`default_config`.
 
 Identification, per driver and parameter P (column ``P_identified``):
   * P is identified when its posterior std is at most ``IDENT_RATIO`` (0.5) of its prior std;
@@ -29,11 +30,11 @@ from sumo_pf.models import idm
 from sumo_pf.atomic import atomic_file
 from sumo_pf.errors import InputError
 from sumo_pf.data.tracks import Tracks
+from sumo_pf.estimation.config import MODES, FilterConfig, default_config
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
 from sumo_pf.estimation.pf.observations import Observations, from_tracks
 
-MODES = ("default", "paper")
 IDENT_RATIO = 0.5
 MIN_FREE_STEPS = 20
 CORE_PARAMS = ("v_des", "tau")
@@ -96,21 +97,29 @@ class DriverEstimates:
             self.drivers.to_csv(tmp, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
 
 
-def make_model(mode: str, params: Sequence[str] | None = None, **options: Any) -> pf_model.Model:
-    """The model of ``mode``; ``params`` (default mode only) picks what is estimated."""
+def make_model(config: FilterConfig) -> pf_model.Model:
+    """The model of ``config.mode`` with the settings that mode reads."""
+    mode, params = config.mode, config.params
+    if mode not in MODES:
+        raise InputError(f"unknown mode {mode!r}; known: {', '.join(MODES)}")
+    unused = config.unused_settings()
+    if unused:
+        raise InputError(f"{mode} mode does not use {', '.join(unused)}")
     if mode == "paper":
         if params is not None and set(params) != {"v_des", "sigma"}:
             raise InputError("paper mode estimates exactly v_des and sigma; drop --params")
         try:
-            return pf_model.PaperModel(**options)
-        except (ValueError, TypeError) as exc:  # e.g. an option only the default mode has
+            return pf_model.PaperModel(free_road=config.free_road)
+        except ValueError as exc:
             raise InputError(f"paper mode: {exc}") from None
-    if mode == "default":
-        try:
-            return pf_model.KalmanIDMModel(params=tuple(params or pf_model.ALL_PARAMS), **options)
-        except (ValueError, TypeError) as exc:  # bad value or unknown option name
-            raise InputError(str(exc)) from None
-    raise InputError(f"unknown mode {mode!r}; known: {', '.join(MODES)}")
+    try:
+        return pf_model.KalmanIDMModel(
+            params=tuple(params or pf_model.ALL_PARAMS), meas_std=config.meas_std,
+            meas_floor=config.meas_floor, shrink=config.shrink,
+            fixed_values=dict(config.fixed_values), bounds=dict(config.bounds),
+            v_des_prior=None if config.v_des_prior is None else tuple(config.v_des_prior))
+    except (ValueError, TypeError) as exc:  # a bad value
+        raise InputError(str(exc)) from None
 
 
 def window_frames(tracks: Tracks, window: tuple[float, float], unit: str = "s") -> tuple[int, int]:
@@ -136,62 +145,48 @@ def window_frames(tracks: Tracks, window: tuple[float, float], unit: str = "s") 
     return max(fa, f0), min(fb, f1)
 
 
-def estimate(tracks: Tracks, window: tuple[float, float] | None = None, vehicles: Sequence[int] | None = None,
-             mode: str = "default", params: Sequence[str] | None = None, n_particles: int = 500,
+def estimate(tracks: Tracks, window: tuple[float, float] | None = None,
+             vehicles: Sequence[int] | None = None, config: FilterConfig | None = None,
              seed: int = 0, keep_particles: bool = False, keep_history: bool = False,
-             window_unit: str = "s", config: Any = None, **options: Any) -> DriverEstimates:
-    """Estimate every driver of ``vehicles`` (default: all seen) over ``window``.
+             window_unit: str = "s") -> DriverEstimates:
+    """Estimate every driver of ``vehicles`` (default: all seen) over ``window`` with
+    ``config`` (None: :func:`sumo_pf.estimation.config.default_config`, as ``sumo-pf
+    estimate`` without flags).
 
     ``window`` is (start, end) in seconds relative to the first frame of ``tracks``
     (``window_unit="frame"``: absolute frames), inclusive; None = all the data.
-    ``options`` go to :func:`estimate_observations` (``move``, ``n_moves``) and the model
-    (e.g. ``meas_std=0.2``, ``v_des_prior=(-2.0, 8.0)``, ``bounds={...}``,
-    ``free_road="linear"``).
     """
     if window is None:
         fa, fb = tracks.frames
     else:
         fa, fb = window_frames(tracks, window, window_unit)
     obs = from_tracks(tracks, fa, fb, vehicles)
-    if config is not None:  # a FilterConfig (sumo_pf.estimation.config) in place of the keywords
-        kw = config.estimate_kwargs()
-        mode, params, n_particles = kw.pop("mode"), kw.pop("params", None), kw.pop("n_particles")
-        options = {**kw, **options}
-    return estimate_observations(obs, mode=mode, params=params, n_particles=n_particles, seed=seed,
-                                 keep_particles=keep_particles, keep_history=keep_history, **options)
+    return estimate_observations(obs, config=config, seed=seed, keep_particles=keep_particles,
+                                 keep_history=keep_history)
 
 
-def estimate_observations(obs: Observations, mode: str = "default", params: Sequence[str] | None = None,
-                          n_particles: int = 500, seed: int = 0, keep_particles: bool = False,
-                          keep_history: bool = False, move: str = "model",
-                          n_moves: int | None = None, final_moves: int | None = None,
-                          **options: Any) -> DriverEstimates:
+def estimate_observations(obs: Observations, config: FilterConfig | None = None, seed: int = 0,
+                          keep_particles: bool = False, keep_history: bool = False
+                          ) -> DriverEstimates:
     """:func:`estimate` on prepared observations (e.g. car-following pairs via
-    :func:`sumo_pf.pf.observations.from_arrays`). Default mode: ``move="model"`` is the
-    Liu-West shrinkage (cheap, online), ``move="mh"`` the Metropolis resample-move with
-    ``n_moves`` (default :data:`DEFAULT_MOVES`) moves per resampling (~10x slower, better
-    calibrated intervals)."""
-    if move not in ("model", "mh"):
-        raise InputError(f"move must be 'model' or 'mh', not {move!r}")
-    if n_particles < 2:
-        raise InputError(f"--particles must be at least 2, got {n_particles}")
-    mdl = make_model(mode, params, **options)
+    :func:`sumo_pf.estimation.pf.observations.from_arrays`): the one place a
+    :class:`FilterConfig` becomes a model and a filter run."""
+    cfg = default_config() if config is None else config
+    if cfg.move not in ("model", "mh"):
+        raise InputError(f"move must be 'model' or 'mh', not {cfg.move!r}")
+    if cfg.n_particles < 2:
+        raise InputError(f"--particles must be at least 2, got {cfg.n_particles}")
+    mdl = make_model(cfg)
     rng = np.random.default_rng(seed)
-    if mode == "paper":
+    n_particles = int(cfg.n_particles)
+    if cfg.mode == "paper":
         res = pf_filter.run(mdl, obs, n_particles, rng, scheme="multinomial",
                             resample_every_step=True, keep_history=keep_history, move="model")
     else:
         res = pf_filter.run(mdl, obs, n_particles, rng, scheme="systematic", ess_threshold=0.5,
-                            keep_history=keep_history, move=move,
-                            n_moves=DEFAULT_MOVES if n_moves is None else n_moves,
-                            final_moves=DEFAULT_FINAL_MOVES if final_moves is None else final_moves)
-    return _summarise(mdl, obs, res, mode, keep_particles, keep_history)
-
-
-#: MH moves after each resampling with ``move="mh"`` (see filter.mh_move)
-DEFAULT_MOVES = 3
-#: MH moves over the whole window after the last step (see filter.run)
-DEFAULT_FINAL_MOVES = 3
+                            keep_history=keep_history, move=cfg.move, n_moves=cfg.n_moves,
+                            final_moves=cfg.final_moves)
+    return _summarise(mdl, obs, res, cfg.mode, keep_particles, keep_history)
 
 
 def weighted_quantiles(theta: np.ndarray, W: np.ndarray, qs: Sequence[float]) -> np.ndarray:

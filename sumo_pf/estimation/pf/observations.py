@@ -1,13 +1,13 @@
 """What the filter sees: aligned (vehicle x frame) arrays of own and leader states.
 
 The filter never touches a DataFrame in its loop; this module turns a
-:class:`~sumo_pf.tracks.Tracks` window (or plain arrays, e.g. car-following pairs) into
+:class:`~sumo_pf.data.tracks.Tracks` window (or plain arrays, e.g. car-following pairs) into
 dense arrays once. Conventions:
 
 * arrays are (V, T): vehicle ``i`` at frame ``frames[j]``; NaN where the vehicle is absent;
 * the leader is the one of EACH frame (``leader_id`` may change with lane changes);
   ``gap`` is bumper to bumper (leader front - leader length - own front), ``+inf`` where the
-  vehicle is present but has no leader (free road for :func:`sumo_pf.idm.idm_accel`);
+  vehicle is present but has no leader (free road for :func:`sumo_pf.models.idm.idm_accel`);
 * ``step_valid[i, j]`` says the step ``frames[j] -> frames[j+1]`` can be used: the vehicle is
   present at both frames with finite position and speed, and the gap at ``j`` is known
   (finite, or inf = no leader). A leader that is named but missing from the window makes the

@@ -5,8 +5,6 @@ One benchmark run (module fixture) is shared by most tests so the file stays fas
 """
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -14,10 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sumo_pf.cli import main
 from sumo_pf.evaluation import benchmark as B
 from sumo_pf.evaluation import controllers
+from sumo_pf.evaluation.results import BenchResult
 from sumo_pf.scenario.folder import Scenario
-from tests.conftest import FIXTURES, ROOT
+from tests.conftest import FIXTURES
 
 CSV = FIXTURES / "ngsim" / "i80_coifman-li_frames1000-1299.csv"
 MODELS = ("replay", "const-speed", "idm-default", "idm-pf")
@@ -26,7 +26,7 @@ KW: dict[str, Any] = dict(n_scenarios=2, n_targets=5, history=3.0, horizon=5.0,
 
 
 def _bench(out: Path, cache: Path, models=MODELS, seed: int = 0, workers: int = 1,
-           dask: Any = None) -> B.BenchResult:
+           dask: Any = None) -> BenchResult:
     ds = B.Dataset.parse(f"i80={CSV}")
     return B.bench([ds], out, seed=seed, workers=workers, dask=dask, models=models,
                    cache=cache, **KW)
@@ -38,7 +38,7 @@ def tmp(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def run_a(tmp) -> tuple[B.BenchResult, Path]:
+def run_a(tmp) -> tuple[BenchResult, Path]:
     out = tmp / "a"
     return _bench(out, tmp / "cache"), out
 
@@ -179,11 +179,6 @@ def test_too_many_targets_takes_all_present_with_a_note(run_a):
 
 
 # --------------------------------------------------------------------------- CLI errors
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sumo_pf.cli", "bench", "--no-progress", *args],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
-
-
 @pytest.mark.parametrize("args,message", [
     (["--dataset", "i80"], "expected NAME=PATH"),
     (["--dataset", "i80={tmp}/nowhere.csv"], "no such file"),
@@ -191,14 +186,16 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     (["--dataset", f"i80={CSV}", "--scenarios", "0"], "--scenarios must be at least 1"),
     (["--dataset", "i80={tmp}/bad.csv"], "bad.csv"),
 ])
-def test_cli_bad_input_is_one_line_exit_2_and_no_output(tmp_path, args, message):
+def test_cli_bad_input_is_one_line_exit_2_and_no_output(tmp_path, capsys, args, message):
     (tmp_path / "bad.csv").write_text("this,is,not\nngsim,data,at all\n", encoding="utf-8")
     out = tmp_path / "report"
-    res = _cli(*[a.replace("{tmp}", str(tmp_path)) for a in args], "--out", str(out))
-    assert res.returncode == 2, res.stderr
-    assert "Traceback" not in res.stderr
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("sumo-pf bench: error:"), res.stderr
+    rc = main(["bench", "--no-progress", *[a.replace("{tmp}", str(tmp_path)) for a in args],
+               "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sumo-pf bench: error:"), err
     assert message in lines[0]
     assert not out.exists()
 

@@ -1,14 +1,13 @@
-"""`sumo-pf run`: outputs, summary, and one-line errors with exit 2 and no partial output."""
+"""`sumo-pf run` (in-process): outputs, summary, and one-line errors with exit 2 and no
+partial output."""
 from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 
 import pytest
 
-from tests.conftest import ROOT
+from sumo_pf.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -20,17 +19,13 @@ def scenario(fixtures, tmp_path_factory):
     return out
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sumo_pf.cli", "run", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
-
-
-def test_run_writes_every_output_and_a_summary(scenario, tmp_path):
+def test_run_writes_every_output_and_a_summary(scenario, tmp_path, capsys):
     out = tmp_path / "runs" / "a"
-    res = _cli("--scenario", str(scenario), "--model", "const-speed", "--targets", "5",
-               "--history", "3", "--horizon", "5", "--seed", "1", "--out", str(out))
-    assert res.returncode == 0, res.stderr
-    assert "RMSE pos" in res.stdout and "collisions" in res.stdout
+    rc = main(["run", "--scenario", str(scenario), "--model", "const-speed", "--targets", "5",
+               "--history", "3", "--horizon", "5", "--seed", "1", "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert "RMSE pos" in cap.out and "collisions" in cap.out
     m = json.loads((out / "metrics.json").read_text())
     for key in ("model", "scenario", "seed", "dt", "t0", "horizon", "targets", "rmse_position_m",
                 "rmse_speed_mps", "mean_error_position_m", "collisions", "collision_vehicle_steps",
@@ -41,9 +36,9 @@ def test_run_writes_every_output_and_a_summary(scenario, tmp_path):
     for f in ("trajectories.parquet", "fcd.xml", "run.log", "rmse.png", "events.png"):
         assert (out / f).stat().st_size > 0
     # an existing --out needs --force
-    again = _cli("--scenario", str(scenario), "--model", "const-speed", "--targets", "5",
-                 "--seed", "1", "--out", str(out))
-    assert again.returncode == 2 and "--force" in again.stderr
+    again = main(["run", "--scenario", str(scenario), "--model", "const-speed", "--targets", "5",
+                  "--seed", "1", "--out", str(out)])
+    assert again == 2 and "--force" in capsys.readouterr().err
 
 
 def _corrupt(scenario, tmp_path):
@@ -61,16 +56,17 @@ def _corrupt(scenario, tmp_path):
     ("manifest", ["--scenario", "{bad}", "--model", "const-speed"], "corrupt manifest"),
     ("ids", ["--model", "const-speed", "--target-ids", "999999"], "999999"),
 ])
-def test_bad_input_is_one_line_exit_2_and_no_output(scenario, tmp_path, case, args, message):
+def test_bad_input_is_one_line_exit_2_and_no_output(scenario, tmp_path, capsys, case, args, message):
     bad = _corrupt(scenario, tmp_path) if case == "manifest" else None
     argv = [a.format(tmp=tmp_path, bad=bad) for a in args]
     if "--scenario" not in argv:
         argv = ["--scenario", str(scenario), *argv]
     parent = tmp_path / "runs"
     parent.mkdir()
-    res = _cli(*argv, "--out", str(parent / "r"))
-    assert res.returncode == 2, res.stderr
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in res.stderr
+    rc = main(["run", *argv, "--out", str(parent / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
     assert message in lines[0]
     assert list(parent.iterdir()) == []  # nothing half-written, no temp dir left behind

@@ -4,7 +4,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test perf venv clean
 
 $(BIN)/sumo-pf: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -23,9 +23,11 @@ demo: venv
 test: venv
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
-bench: venv
-	$(BIN)/python tools/bench_filter.py
-	$(BIN)/python tools/bench_cosim.py
+# Performance (not the paper's experiment, which is `sumo-pf bench`): the filter's
+# particle-updates per second and the closed loop's cost per step.
+perf: venv
+	$(BIN)/python tools/perf_filter.py
+	$(BIN)/python tools/perf_cosim.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

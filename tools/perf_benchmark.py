@@ -6,15 +6,17 @@ other vehicles - and prints the wall time of each stage: convert (cold cache by 
 draw, simulate (wall, and the seconds summed over the workers' runs spent estimating /
 simulating; with N busy workers they add up to about N x the wall),
 cf pairs (with ``--cf-pairs``), report. Goal: the whole table in < 60 s on 2 cores.
-Other processes on the machine inflate the numbers; the load average is printed with them.
+Other processes on the machine inflate the numbers; the CPU model and the load average are
+printed with them.
 
-    python tools/bench_perf.py [--workers 2] [--scenarios 15] [--targets 20] [--cf-pairs]
+    python tools/perf_benchmark.py [--workers 2] [--scenarios 15] [--targets 20] [--cf-pairs]
                                [--warm] [--out DIR]
 """
 from __future__ import annotations
 
 import argparse
 import os
+import platform
 import resource
 import sys
 import tempfile
@@ -35,6 +37,18 @@ def _cpu() -> float:
     return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
 
 
+def _cpu_name() -> str:
+    """The processor's model name (Linux: /proc/cpuinfo), so numbers from different
+    machines are not compared blindly."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--workers", type=int, default=2)
@@ -49,19 +63,21 @@ def main(argv: list[str] | None = None) -> int:
 
     missing = [p for p in (US101, I80) + ((CF_PAIRS,) if args.cf_pairs else ()) if not p.exists()]
     if missing:
-        print(f"bench_perf: skipped, real data not found: {', '.join(map(str, missing))} "
+        print(f"perf_benchmark: skipped, real data not found: {', '.join(map(str, missing))} "
               "(set SUMO_PF_SHARED_DATA)", file=sys.stderr)
         return 0
 
-    from sumo_pf.evaluation.benchmark import MODELS, Dataset, bench
+    from sumo_pf.evaluation.benchmark import Dataset, bench
     from sumo_pf.evaluation.report import results_frame, summary_table
+    from sumo_pf.evaluation.results import MODELS
 
     models = tuple(m for m in args.models.split(",") if m) if args.models else MODELS
-    tmp = tempfile.TemporaryDirectory(prefix="bench-perf-")
+    tmp = tempfile.TemporaryDirectory(prefix="perf-benchmark-")
     out = args.out or Path(tmp.name) / "bench"
     cache = out.with_name(out.name + ".cache") if args.warm else Path(tmp.name) / "cold-cache"
     datasets = [Dataset.parse(f"us101={US101}"), Dataset.parse(f"i80={I80}")]
-    print(f"bench_perf: {args.scenarios} scenarios x {args.targets} targets per dataset, "
+    print(f"perf_benchmark: {_cpu_name()}, {os.cpu_count()} CPUs", flush=True)
+    print(f"perf_benchmark: {args.scenarios} scenarios x {args.targets} targets per dataset, "
           f"{len(models)} models x 2 conditions, --workers {args.workers}, "
           f"{'warm' if args.warm else 'cold'} cache; load average before "
           f"{os.getloadavg()[0]:.2f}", flush=True)
@@ -69,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     res = bench(datasets, out, n_scenarios=args.scenarios, n_targets=args.targets,
                 seed=args.seed, workers=args.workers, models=models,
                 cf_pairs=CF_PAIRS if args.cf_pairs else None, cache=cache, progress=False,
-                command="tools/bench_perf.py")
+                command="tools/perf_benchmark.py")
     wall, cpu = time.perf_counter() - t0, _cpu() - cpu0
     tm = res.timings
     n_units = len(res.units)

@@ -16,7 +16,7 @@ import numpy as np
 
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.config import FilterConfig, default_config
+from sumo_pf.estimation.config import FilterConfig, chosen_params_config, default_config
 from sumo_pf.models.controllers import (Base, ConstAccel, ConstSpeed, IDMController,
                                         PopulationIDM, ReplayModel, adapt, stack_params)
 from sumo_pf.models.idm import PRESETS, IDMParams
@@ -32,23 +32,17 @@ def _fallback_params() -> tuple[IDMParams, str]:
 
 
 def filter_config(mode: str, n_particles: int, params: Sequence[str] | None,
-                  pf_options: dict[str, Any] | None) -> tuple[FilterConfig, dict[str, Any]]:
-    """The filter configuration of ``mode`` and the extra ``estimate()`` options.
-
-    The default mode's recommended configuration applies only when the caller chose
-    neither ``params`` nor ``pf_options``; otherwise the caller's choice stands alone on
-    the model's own defaults (flat v_des prior, the model's fixed values), as
-    ``sumo-pf estimate --params`` does. The paper mode has no choice of parameters."""
+                  pf_options: dict[str, Any] | None) -> FilterConfig:
+    """The filter configuration of ``mode``: the recommended one unless the caller chose
+    ``params`` or ``pf_options`` (any :class:`FilterConfig` field), in which case the
+    caller's choice stands on the model's own defaults, as ``sumo-pf estimate --params``
+    does (:func:`chosen_params_config`). The paper mode has no choice of parameters."""
     if mode == "paper" and params is not None and set(params) != {"v_des", "sigma"}:
         raise InputError("paper mode estimates exactly v_des and sigma; drop --params")
-    cfg = default_config(mode, n_particles=int(n_particles))
+    options = dict(pf_options or {})
     if mode == "default" and (params is not None or pf_options is not None):
-        from sumo_pf.estimation.pf.model import FIXED_DEFAULTS
-
-        cfg = cfg.with_(params=tuple(params) if params else None, v_des_prior=None,
-                        fixed_values=dict(FIXED_DEFAULTS))
-    options = {k: (dict(v) if isinstance(v, dict) else v) for k, v in (pf_options or {}).items()}
-    return cfg, options
+        return chosen_params_config(params, n_particles=int(n_particles), **options)
+    return default_config(mode, n_particles=int(n_particles), **options)
 
 
 class ParticleFilterIDM(IDMController):
@@ -67,7 +61,7 @@ class ParticleFilterIDM(IDMController):
                  params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
                  **kw: Any) -> None:
         super().__init__(**kw)
-        self.config, self.pf_options = filter_config(mode, n_particles, params, pf_options)
+        self.config = filter_config(mode, n_particles, params, pf_options)
         self.mode = mode
         self.sample = bool(sample)
         self.n_particles = int(n_particles)
@@ -83,7 +77,7 @@ class ParticleFilterIDM(IDMController):
         seed = int(rng.integers(2**31))
         est = estimate(history_tracks, window=(f0, f1), window_unit="frame",
                        vehicles=[int(v) for v in self.ids], keep_history=True,
-                       config=self.config, seed=seed, **self.pf_options)
+                       config=self.config, seed=seed)
         self.estimates = est
         fallback, fb_name = _fallback_params()
         sampled = est.sample_params(rng) if self.sample else {}

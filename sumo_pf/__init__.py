@@ -12,7 +12,7 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-__version__ = "0.1.0"
+from sumo_pf._version import __version__
 
 #: public name -> the module that defines it
 _API: dict[str, str] = {

@@ -41,7 +41,7 @@ def test_estimate(tmp_path):
 
 
 def test_fit(shared_data, tmp_path):
-    from sumo_pf.models.follower import pair_files
+    from sumo_pf.data.pairs import pair_files
 
     pair = pair_files(shared_data / "cf_pairs" / "i80_teryzh")[0]
     _ok(_sumo_pf("fit", "--pairs", str(pair), "--starts", "1", "--out", str(tmp_path / "p.json")),

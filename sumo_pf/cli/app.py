@@ -34,7 +34,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sumo_pf import __version__
+    from sumo_pf._version import __version__
 
     parser = _Parser(prog="sumo-pf", description="Learn individual human drivers from real "
                      "trajectory data with a particle filter and replay them in SUMO.")

@@ -268,7 +268,7 @@ def _models(curves: list[dict[str, Any]], ds: str) -> list[str]:
 def write_report(res: BenchResult, out: str | Path, cf: pd.DataFrame | None = None,
                  command: str = "", settings: dict[str, Any] | None = None) -> Path:
     """Write results.csv, summary.csv, REPORT.md and the figures into ``out`` atomically."""
-    from sumo_pf import __version__
+    from sumo_pf._version import __version__
 
     df = results_frame(res)
     table = summary_table(df)

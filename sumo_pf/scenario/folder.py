@@ -187,7 +187,7 @@ class Scenario:
 def build_manifest(name: str, tracks: Tracks, inputs: Sequence[Path], fmt: str,
                    info: NetworkInfo, files: dict[str, str], mismatch: float) -> dict[str, Any]:
     """The scenario.json content; ``mismatch``: largest data vs SUMO lane border distance."""
-    from sumo_pf import __version__
+    from sumo_pf._version import __version__
 
     df = tracks.df
     f0, f1 = tracks.frames

@@ -2,12 +2,12 @@
 and an independent 90-digit decimal reference; special values; Q's symmetry; and that the
 primitives vectorise (packed AVX instructions in the loop) without changing any value.
 
-Measured (/work/dev/h18/acc.py, bench.py; 1e7 points): vexp <= 0.529 ulp of the truth
+Measured (1e7 points; tools/vmath_coefficients.py --check repeats the polynomial part): vexp <= 0.529 ulp of the truth
 (numpy's own AVX-512 exp: 0.72 ulp, so the two differ by 1 ulp on 4.7% of points, i.e.
 2.2e-16 relative where the mantissa is near 1); vlog <= 0.90 ulp (numpy 0.62);
 phi_q: pdf <= 3.3e-16 relative, Q <= 1.4e-16 absolute and 5.8e-16 relative on [-8, 8]
 (scipy's erfc itself is 1.1e-14 off near x = 7.9).
-phi_q_near (only for |x| <= 8; /work/dev/h19/acc.py, 29575 points vs the decimal truth):
+phi_q_near (only for |x| <= 8; 29575 points vs the decimal truth):
 Q <= 2.6e-16 absolute, 1.6e-14 relative; pdf identical to phi_q's.
 """
 from __future__ import annotations

@@ -10,7 +10,9 @@ model, and a Python-model division carries a ZeroDivisionError branch that block
 
 Accuracy (measured, see tests): ``vexp`` and ``vlog`` are within 1 ulp of numpy (~0.5 ulp of
 the true value); ``phi_q`` gives the pdf to <= 4e-16 relative and Q = P(Z > x) to ~1e-15
-relative, for every x (not only [-8, 8]).
+relative for |x| <= 8; beyond, up to ~4e-15 / 7e-15 near |x| = 35 (exp2sum adds the tail
+of -x^2/2 as rl (1 + r), not rl e^r; tools/vmath_coefficients.py measures it). Finite and
+in [0, 1] for every x.
 """
 from __future__ import annotations
 
@@ -213,14 +215,16 @@ _MILLS = (
 @njit(**_JIT)
 def mills(y: float) -> float:
     """Mills ratio R(y) = Q(y)/phi(y) = sqrt(pi/2) erfcx(y/sqrt 2) for y >= 0, relative
-    error ~3e-16 on [0, 4], ~1e-15 on [4, 8.5], < 4e-15 up to 40 (the rounding of u).
+    error ~3e-16 on [0, 4], ~5e-16 on [4, 8.5], < 6e-15 up to 40 (~5e-15 measured near 40,
+    where R ~ 1/y is small against the rounding of the coefficients and of u).
 
     One polynomial of degree 28 in u = (y - 3)/(y + 3), which maps [0, inf) onto [-1, 1)
     (Boyd's erfcx mapping; R is smooth at u = 1 since R ~ 1/y). Coefficients: interpolation
-    at 29 Chebyshev nodes in u, solved in 90-digit decimal arithmetic against a decimal
-    reference of R (series for y < 6, Laplace continued fraction above; independent of
-    scipy), rounded to double last -- /work/dev/h18/fit2.py 3 1 28 (reference in
-    mills_ref.py there). Evaluated by Horner (monomial coefficients decay; sum |c| = 1.3).
+    at the 29 Chebyshev nodes u_k = cos((2k + 1) pi/58) (computed in double), solved in
+    90-digit arithmetic against a reference of R (series for y < 6, Laplace continued
+    fraction above; independent of scipy), rounded to double last -- regenerated bit for bit
+    by tools/vmath_coefficients.py --fit. Evaluated by Horner (monomial coefficients decay;
+    sum |c| = 1.3).
     """
     u = (y - _MILLS_C) / (y + _MILLS_C)
     h = _MILLS[28]
@@ -307,7 +311,10 @@ def mills_near(y: float) -> float:
     small with a small relative error, so the sum is d0 plus small terms (no rounding of u near
     -1 amplified by dR/du). Coefficients: weighted discrete minimax (tolerance ~1e-16 relative
     where Q ~ 1/2, loose to 2e-14 in the tail, where only 1e-13 relative is asked), 90-digit
-    decimal against h18's reference, rounded to double last -- /work/dev/h19/fit_vw.py 8.1 5 15.
+    arithmetic against the reference of :func:`mills`, rounded to double last. The original
+    script is lost: tools/vmath_coefficients.py --fit refits by the same method (Remez,
+    tolerance min(1e-16 Q(0)/Q(y), 2e-14)) to a polynomial within the same budget but not
+    bit-identical (the committed tuple is kept); --check verifies the committed one.
     Evaluated by Estrin's scheme (shorter dependency chain than Horner: ~0.6 ns/elem less).
     """
     v = (_NEAR_B * y) / (y + _NEAR_C)

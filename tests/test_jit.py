@@ -2,20 +2,10 @@
 alone, and a missing numba is an ImportError that says what to install."""
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(code: str) -> subprocess.CompletedProcess:
-    """``code`` in a fresh interpreter (a clean module table and environment to observe)."""
-    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                          timeout=600)
-
-
-def test_import_and_kernels_leave_the_environment_unchanged() -> None:
+def test_import_and_kernels_leave_the_environment_unchanged(run_process) -> None:
+    """In a fresh interpreter: a clean module table and environment to observe."""
     code = """
 import os
 before = dict(os.environ)
@@ -30,11 +20,11 @@ simulate_follower(np.arange(20.0) + 30.0, np.ones(20), 4.5, 0.0, 1.0, PRESETS["d
 assert dict(os.environ) == before, set(os.environ.items()) ^ set(before.items())
 print("ok")
 """
-    res = _run(code)
+    res = run_process("-c", code)
     assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
 
 
-def test_missing_numba_is_a_clear_import_error() -> None:
+def test_missing_numba_is_a_clear_import_error(run_process) -> None:
     code = """
 import sys
 sys.modules["numba"] = None  # what an absent numba looks like to an import
@@ -45,7 +35,7 @@ except ImportError as exc:
 else:
     raise SystemExit("sumo_pf.jit imported without numba")
 """
-    res = _run(code)
+    res = run_process("-c", code)
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("sumo-pf needs numba (pip install numba): "), res.stdout
     assert "numba" in res.stdout.split(": ", 1)[1]  # the cause follows

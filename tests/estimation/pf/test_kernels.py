@@ -178,7 +178,7 @@ def test_whole_paper_run_is_identical_on_both_paths(shared_data) -> None:
     dithering's top-k (and so every later step) the same through the kernels and the oracle."""
     from pathlib import Path
 
-    from tests.pf import synthetic as syn
+    from tests import helpers as syn
 
     leaders = syn.load_leaders(Path(shared_data), 30, 120)
     rng = np.random.default_rng(0)

@@ -8,8 +8,6 @@ read back from SUMO itself through ``predict(on_step=...)``.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from collections import defaultdict
 
 import numpy as np
@@ -17,6 +15,7 @@ import pandas as pd
 import pytest
 from lxml import etree
 
+from sumo_pf import cli
 from sumo_pf.models import follower as cf
 from sumo_pf.models import idm
 from sumo_pf.evaluation.prediction import predict
@@ -24,7 +23,9 @@ from sumo_pf.models.population import POPULATION_FILE
 from sumo_pf.models.population import load_population
 from sumo_pf.scenario.folder import Scenario
 
-from tests.conftest import ROOT
+from tests.helpers import ROOT
+
+pytestmark = pytest.mark.usefixtures("sumo")
 
 SAMPLE = ROOT / "scenarios" / "i80-sample"
 RUN = dict(targets=10, history=3, horizon=4, seed=1, others="idm", others_preset="estimated",
@@ -170,23 +171,17 @@ def test_same_seed_same_outputs_and_targets_unchanged_by_the_others(sample, tmp_
     assert preset["rmse_position_m"] != outs[0]["rmse_position_m"]
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sumo_pf.cli", "run", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
-
-
-def test_cli_accepts_estimated_and_refuses_misuse_in_one_line(sample, tmp_path):
-    base = ["--scenario", str(SAMPLE), "--model", "idm-default", "--targets", "3",
+def test_cli_accepts_estimated_and_refuses_misuse_in_one_line(sample, tmp_path, capsys):
+    base = ["run", "--scenario", str(SAMPLE), "--model", "idm-default", "--targets", "3",
             "--horizon", "2", "--seed", "1", "--particles", "50"]
-    ok = _cli(*base, "--others", "idm", "--others-preset", "estimated", "--out", str(tmp_path / "ok"))
-    assert ok.returncode == 0, ok.stderr
-    assert "own estimated IDM type" in ok.stdout
+    assert cli.main([*base, "--others", "idm", "--others-preset", "estimated",
+                     "--out", str(tmp_path / "ok")]) == 0
+    assert "own estimated IDM type" in capsys.readouterr().out
     assert json.loads((tmp_path / "ok" / "metrics.json").read_text())["others_preset"] == "estimated"
     assert (tmp_path / "ok" / "others.add.xml").exists()
     for extra, message in ((["--others-preset", "estimated"], "needs --others idm"),
                            (["--others", "idm", "--others-preset", "guessed"], "estimated")):
-        res = _cli(*base, *extra, "--out", str(tmp_path / "bad"))
-        assert res.returncode == 2, res.stderr
-        lines = res.stderr.strip().splitlines()
-        assert len(lines) == 1 and "Traceback" not in res.stderr and message in lines[0]
+        assert cli.main([*base, *extra, "--out", str(tmp_path / "bad")]) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0]
         assert not (tmp_path / "bad").exists()

@@ -20,7 +20,7 @@ from sumo_pf.cli.fit import driver_rows
 from sumo_pf.errors import InputError
 from sumo_pf.sumo.vtypes import export_vtypes, read_drivers
 
-from tests.test_idm_sumo import run_sumo
+from tests.helpers import run_sumo
 
 
 def _table(rows: list[dict]) -> pd.DataFrame:
@@ -126,7 +126,7 @@ def test_scenario_and_closed_loop_types_come_from_the_one_writer():
     from sumo_pf.scenario.folder import Scenario
     from sumo_pf.sumo.files import vtypes_xml
     from sumo_pf.sumo.vtypes import vtype_element
-    from tests.conftest import ROOT
+    from tests.helpers import ROOT
 
     sc = Scenario.load(ROOT / "scenarios" / "i80-sample")
     p = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_max": 3.0, "b_pref": 2.0}

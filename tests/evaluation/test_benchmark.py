@@ -17,7 +17,9 @@ from sumo_pf.evaluation import benchmark as B
 from sumo_pf.evaluation import controllers
 from sumo_pf.evaluation.results import BenchResult
 from sumo_pf.scenario.folder import Scenario
-from tests.conftest import FIXTURES
+from tests.helpers import FIXTURES
+
+pytestmark = pytest.mark.usefixtures("sumo")
 
 CSV = FIXTURES / "ngsim" / "i80_coifman-li_frames1000-1299.csv"
 MODELS = ("replay", "const-speed", "idm-default", "idm-pf")

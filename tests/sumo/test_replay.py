@@ -11,7 +11,8 @@ from sumo_pf.sumo.replay import ReplayEngine, replay
 from sumo_pf.scenario.folder import convert
 from sumo_pf.sumo.session import SumoSession
 
-pytestmark = pytest.mark.sumo
+pytestmark = pytest.mark.usefixtures("sumo")
+
 
 TOL = 0.05
 US101 = ["USA_US101-10_1_T-1.xml",  # auxiliary lane, a 5 m gap between lanes, a recorded overlap
@@ -53,7 +54,7 @@ def test_replay_commonroad_us101_is_exact(shared_data, tmp_path, name):
 
 @pytest.mark.parametrize("direction", [1, 2])
 def test_replay_highd_fixture_is_exact(tmp_path, direction):
-    from tests.readers.highd_fixture import write_highd_recording
+    from tests.helpers import write_highd_recording
     tracks = write_highd_recording(tmp_path / "raw")
     sc = convert([tracks], tmp_path / "sc", direction=direction)
     assert sc.dt == pytest.approx(0.04)

@@ -3,6 +3,7 @@ clipped-Gaussian moments (in the numpy oracle the kernel is tested against)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sumo_pf.estimation.pf import model
 from sumo_pf.estimation.pf.model import PaperModel, State
@@ -40,6 +41,7 @@ def test_measurement_std_recovers_white_noise() -> None:
     assert model.measurement_std(x[None, :], np.ones((1, t.size), bool))[0] == 0.03  # floor
 
 
+@pytest.mark.slow  # a million draws per case
 def test_clipped_normal_moments_match_sampling() -> None:
     """Mean and variance of clip(N(mu, s^2), lo, hi) equal a 4e6-draw sample's (within 5
     standard errors), from mass mostly inside to mass almost all on one clamp; the

@@ -13,7 +13,7 @@ from sumo_pf.estimation.pf import estimate as est
 from sumo_pf.estimation.pf.model import PARAM_BOUNDS
 from sumo_pf.estimation.pf.observations import from_arrays
 
-from tests.pf import synthetic as syn
+from tests import helpers as syn
 
 DT = 0.1
 #: all six parameters with flat priors (``sumo-pf estimate --params all``)

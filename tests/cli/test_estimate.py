@@ -2,7 +2,6 @@
 command and the Python API share one configuration."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -13,7 +12,7 @@ from sumo_pf.cli import main
 from sumo_pf.estimation.config import ESTIMABLE, default_config
 from sumo_pf.scenario.folder import Scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.helpers import ROOT
 SAMPLE = ROOT / "scenarios" / "i80-sample"
 
 

@@ -7,12 +7,16 @@ the sideways overlap and follows the nearest overlapping vehicle ahead instead.
 """
 from __future__ import annotations
 
+import pytest
+
 import numpy as np
 import pandas as pd
 
 from sumo_pf.evaluation.prediction import predict
 from sumo_pf.data.tracks import lane_road
-from tests.test_simulate import _scenario, _vehicle
+from tests.helpers import scenario_from_rows, vehicle_rows
+
+pytestmark = pytest.mark.usefixtures("sumo")
 
 
 def _scene(tmp_path, truck_d: float):
@@ -23,11 +27,11 @@ def _scene(tmp_path, truck_d: float):
     frames = np.arange(0, 81)
     s = lambda s0: s0 + 20.0 * frames * 0.1  # noqa: E731
     v = np.full(81, 20.0)
-    target = _vehicle(1, frames, s(100.0), v, 0, road, d_offset=-1.0)
-    ahead = _vehicle(2, frames, s(160.0), v, 0, road, d_offset=-1.0)
-    truck = _vehicle(3, frames, s(116.0), v, 0, road, length=18.0, width=2.5,
+    target = vehicle_rows(1, frames, s(100.0), v, 0, road, d_offset=-1.0)
+    ahead = vehicle_rows(2, frames, s(160.0), v, 0, road, d_offset=-1.0)
+    truck = vehicle_rows(3, frames, s(116.0), v, 0, road, length=18.0, width=2.5,
                      d_offset=truck_d + 5.75)
-    return _scenario(tmp_path, pd.concat([target, ahead, truck]), road)
+    return scenario_from_rows(tmp_path, pd.concat([target, ahead, truck]), road)
 
 
 def test_a_truck_on_the_lane_line_beside_the_target_is_not_its_leader(tmp_path):

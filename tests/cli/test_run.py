@@ -9,6 +9,8 @@ import pytest
 
 from sumo_pf.cli import main
 
+pytestmark = pytest.mark.usefixtures("sumo")
+
 
 @pytest.fixture(scope="module")
 def scenario(fixtures, tmp_path_factory):

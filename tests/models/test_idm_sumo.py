@@ -6,8 +6,8 @@ compared with ``idm.idm_accel`` + ``idm.clamp_accel`` + ``idm.step`` fed the sam
 Also: free road, a start faster than v_des (SUMO's speed cap), and a hard stop behind a
 standing vehicle (emergency-decel clamp, stop inside a step).
 
-Self-contained libsumo use (sumo_pf/sumo.py did not exist when this was written); the
-network comes from sumo_pf.network. The helpers here are reused by tests/test_vtypes.py.
+Self-contained libsumo use (not through sumo_pf.sumo, which it checks); the
+network comes from sumo_pf.sumo.network; the bare libsumo run is tests/helpers.run_sumo.
 """
 from __future__ import annotations
 
@@ -19,13 +19,11 @@ import pytest
 from sumo_pf.data.pairs import Pair, load_pairs, pair_files
 from sumo_pf.models import follower as carfollowing
 from sumo_pf.models import idm
-from sumo_pf.sumo.network import EDGE_ID, write_network
-from sumo_pf.data.tracks import lane_road
 
-libsumo = pytest.importorskip("libsumo")
+from tests.helpers import run_sumo
 
-LANE_WIDTH = 3.2
-Y = -LANE_WIDTH / 2  # centre of the only lane (d < 0, see DESIGN.md)
+pytestmark = pytest.mark.usefixtures("sumo")
+
 TOL_STEP = 1e-9
 
 
@@ -36,62 +34,6 @@ def vtype_xml(type_id: str, p: idm.IDMParams, dt: float, length: float = 4.5) ->
             f'desiredMaxSpeed="{p.v_des!r}" maxSpeed="70" speedFactor="1" speedDev="0" '
             f'actionStepLength="{dt!r}" length="{length!r}" width="1.8" '
             f'emergencyDecel="{idm.EMERGENCY_DECEL!r}"/>')
-
-
-def run_sumo(tmp_path: Path, dt: float, add_xml: str | Path, type_id: str, s0: float, v0: float,
-             T: int, leader: tuple[np.ndarray, np.ndarray] | None = None,
-             leader_length: float = 4.5, v_cap: float = np.inf) -> dict[str, np.ndarray]:
-    """Drive ``type_id`` from (s0, v0) for T frames, behind ``leader`` = (s, v) replayed
-    exactly, or on a free road. Returns SUMO's states per frame (index k = sim step k+1,
-    since a vehicle added 'now' appears exactly at departPos after the next step). A start
-    faster than the type's desiredMaxSpeed ``v_cap`` is inserted at ``v_cap`` and then set
-    with setPreviousSpeed (SUMO refuses such a departSpeed)."""
-    s_min = float(s0) if leader is None else float(min(s0, leader[0].min()))
-    s_max = float(s0 + 80.0 * T * dt) if leader is None else float(leader[0].max())
-    net = tmp_path / "one.net.xml"
-    info = write_network(lane_road([(0, -LANE_WIDTH, 0.0)], s_min, s_max + 50.0), net)
-    lead_type = tmp_path / "replayed.add.xml"
-    lead_type.write_text(f"<additional>\n<vType id=\"replayed\" length=\"{leader_length!r}\" "
-                         f"width=\"1.8\" maxSpeed=\"70\" speedFactor=\"1\" speedDev=\"0\" "
-                         f"accel=\"30\" decel=\"30\" emergencyDecel=\"30\" "
-                         f"actionStepLength=\"{dt!r}\"/>\n</additional>\n")
-    if isinstance(add_xml, Path):  # e.g. an exported drivers.add.xml
-        add = add_xml
-    else:
-        add = tmp_path / "types.add.xml"
-        add.write_text(f"<additional>\n{add_xml}\n</additional>\n")
-    libsumo.start(["sumo", "-n", str(net), "-a", f"{add},{lead_type}", "--step-length", repr(dt),
-                   "--step-method.ballistic", "true", "--lanechange.overtake-right", "true",
-                   "--collision.action", "warn", "--collision.mingap-factor", "0",
-                   "--time-to-teleport", "-1", "--insertion-checks", "none", "--no-step-log", "true", "--no-warnings", "true",
-                   "--seed", "1"])
-    try:
-        libsumo.route.add("r", [EDGE_ID])
-        out = {k: np.full(T, np.nan) for k in ("fs", "fv", "ls", "lv")}
-        if leader is not None:
-            libsumo.vehicle.add("L", "r", typeID="replayed", depart="now", departLane="0",
-                                departPos=repr(float(leader[0][0] - info.x_start)),
-                                departSpeed=repr(float(leader[1][0])))
-            libsumo.vehicle.setSpeedMode("L", 0)
-            libsumo.vehicle.setLaneChangeMode("L", 0)
-        libsumo.vehicle.add("F", "r", typeID=type_id, depart="now", departLane="0",
-                            departPos=repr(float(s0 - info.x_start)), departSpeed=repr(float(min(v0, v_cap))))
-        libsumo.vehicle.setLaneChangeMode("F", 0)
-        for k in range(T):
-            if k > 0 and leader is not None:
-                libsumo.vehicle.moveToXY("L", EDGE_ID, 0, float(leader[0][k]), Y, keepRoute=2)
-                libsumo.vehicle.setSpeed("L", float(leader[1][k]))
-            libsumo.simulationStep()
-            if k == 0 and v0 > v_cap:  # SUMO refuses to insert faster than desiredMaxSpeed
-                libsumo.vehicle.setPreviousSpeed("F", float(v0))
-            out["fs"][k] = libsumo.vehicle.getPosition("F")[0]
-            out["fv"][k] = libsumo.vehicle.getSpeed("F")
-            if leader is not None:
-                out["ls"][k] = libsumo.vehicle.getPosition("L")[0]
-                out["lv"][k] = libsumo.vehicle.getSpeed("L")
-    finally:
-        libsumo.close()
-    return out
 
 
 def one_step_error(sumo: dict[str, np.ndarray], p: idm.IDMParams, dt: float,

@@ -2,10 +2,14 @@
 recording: real highD data may never be committed or shipped (its licence)."""
 from __future__ import annotations
 
+import pytest
+
 import pandas as pd
 
 from sumo_pf.evaluation.benchmark import Dataset, bench
-from tests.readers.highd_fixture import write_highd_recording
+from tests.helpers import write_highd_recording
+
+pytestmark = pytest.mark.usefixtures("sumo")
 
 
 def test_bench_runs_highd_at_25_hz(tmp_path):

@@ -55,13 +55,13 @@ def test_every_registered_model_builds_and_unknown_names_are_input_errors():
     with pytest.raises(InputError, match="unknown model"):
         controllers.make("idm-nope")
     with pytest.raises(InputError, match="cannot load"):
-        controllers.make("tests.test_controllers:Missing")
+        controllers.make("tests.evaluation.test_controllers:Missing")
     with pytest.raises(InputError, match="cannot load"):
         controllers.make("no_such_module_xyz:Thing")
 
 
 def test_dotted_path_plugin_and_register():
-    c = controllers.make("tests.test_controllers:HalfBrake", factor=0.25, unrelated=1)
+    c = controllers.make("tests.evaluation.test_controllers:HalfBrake", factor=0.25, unrelated=1)
     c.prepare(None, [1, 2, 3, 4], np.random.default_rng(0))
     o = _obs()
     assert np.allclose(c.accelerations(o), -0.25 * o.v)
@@ -73,7 +73,7 @@ def test_dotted_path_plugin_and_register():
 
 
 def test_keyword_policies_are_adapted_to_the_obs_protocol():
-    c = controllers.make("tests.test_controllers:KeywordPolicy")
+    c = controllers.make("tests.evaluation.test_controllers:KeywordPolicy")
     c.prepare(None, [1, 2, 3, 4], np.random.default_rng(0))
     a = c.accelerations(_obs())
     assert a.tolist() == [1.0, -1.0, -1.0, -1.0]

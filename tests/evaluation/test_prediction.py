@@ -12,9 +12,12 @@ from sumo_pf.models import idm
 from sumo_pf.evaluation.prediction import predict
 from sumo_pf.evaluation import targets
 from sumo_pf.errors import InputError
-from sumo_pf.sumo.network import write_network
 from sumo_pf.scenario.folder import Scenario, convert
-from sumo_pf.data.tracks import COLUMNS, Lane, Road, Tracks, TracksMeta, infer_leaders, lane_road, normalise
+from sumo_pf.data.tracks import Lane, Road, lane_road
+
+from tests.helpers import scenario_from_rows, vehicle_rows
+
+pytestmark = pytest.mark.usefixtures("sumo")
 
 US101_SCENE = "USA_US101-13_1_T-1.xml"  # 43 vehicles, 12.5 s: many feasible t0
 
@@ -31,29 +34,6 @@ def us101(shared_data, tmp_path_factory) -> Scenario:
 def ngsim(fixtures, tmp_path_factory) -> Scenario:
     return convert([fixtures / "ngsim" / "i80_coifman-li_frames1000-1299.csv"],
                    tmp_path_factory.mktemp("sc") / "ngsim")
-
-
-def _scenario(tmp_path, rows: pd.DataFrame, road: Road, dt: float = 0.1) -> Scenario:
-    """A Scenario from a constructed Tracks table (network written as convert does)."""
-    df = rows.copy()
-    df["time"] = df["frame"] * dt
-    df["leader_id"] = infer_leaders(df)
-    df = normalise(df)
-    tracks = Tracks(df=df, meta=TracksMeta(dt=dt, dataset="constructed"), road=road)
-    info = write_network(road, tmp_path / "c.net.xml")
-    manifest = {"name": "constructed", "dt": dt, "network": info.to_dict(),
-                "files": {"net": "c.net.xml"}}
-    return Scenario(dir=tmp_path, manifest=manifest, tracks=tracks)
-
-
-def _vehicle(vid: int, frames: np.ndarray, s: np.ndarray, v: np.ndarray, lane: int, road: Road,
-             length: float = 4.5, width: float = 1.8, d_offset: float = 0.0) -> pd.DataFrame:
-    ln = road.lane(lane)
-    return pd.DataFrame({"vehicle_id": vid, "frame": frames, "time": 0.0, "s": s,
-                         "d": 0.5 * (ln.d_left + ln.d_right) + d_offset, "lane": lane, "v": v,
-                         "a": np.r_[np.diff(v) / 0.1, 0.0], "length": length, "width": width,
-                         "vclass": "car", "leader_id": -1, "source_id": vid,
-                         "source_lane": lane})[list(COLUMNS)]
 
 
 # --------------------------------------------------------------------------- targets
@@ -114,12 +94,12 @@ def stopped_ahead(tmp_path) -> Scenario:
     whose recording brakes smoothly to a halt (only the start state matters here)."""
     road = lane_road([(0, -7.0, -3.5), (1, -3.5, 0.0)], 0.0, 400.0)
     frames = np.arange(0, 81)
-    lead = _vehicle(1, frames, np.full(81, 200.0), np.zeros(81), 0, road)
+    lead = vehicle_rows(1, frames, np.full(81, 200.0), np.zeros(81), 0, road)
     t = frames * 0.1
     v = np.maximum(0.0, 15.0 - 2.0 * t)
     s = 140.0 + np.cumsum(np.r_[0.0, 0.5 * (v[1:] + v[:-1]) * 0.1])
-    follower = _vehicle(2, frames, s, v, 0, road)
-    return _scenario(tmp_path, pd.concat([lead, follower]), road)
+    follower = vehicle_rows(2, frames, s, v, 0, road)
+    return scenario_from_rows(tmp_path, pd.concat([lead, follower]), road)
 
 
 def test_const_speed_into_a_stopped_vehicle_is_one_collision_and_idm_is_none(stopped_ahead):
@@ -144,9 +124,9 @@ def test_driving_past_the_end_of_an_auxiliary_lane_is_off_road(tmp_path):
     frames = np.arange(0, 81)
     v = np.full(81, 20.0)
     # the target is on the auxiliary lane at t0 = 1 s (s = 190 m) and cannot change lanes
-    aux = _vehicle(1, frames, 170.0 + 2.0 * frames, v, 0, road)
-    other = _vehicle(2, frames, 100.0 + 2.0 * frames, v, 1, road)
-    sc = _scenario(tmp_path, pd.concat([aux, other]), road)
+    aux = vehicle_rows(1, frames, 170.0 + 2.0 * frames, v, 0, road)
+    other = vehicle_rows(2, frames, 100.0 + 2.0 * frames, v, 1, road)
+    sc = scenario_from_rows(tmp_path, pd.concat([aux, other]), road)
     r = predict(sc, "const-speed", target_ids=[1], t0=1.0, history=1, horizon=5, seed=0,
                 progress=False)
     tr = r.trajectories[r.trajectories["step"] > 0]

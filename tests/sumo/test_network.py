@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib.util
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
@@ -14,7 +13,7 @@ from sumo_pf.errors import InputError
 from sumo_pf.sumo.network import (border_mismatch, fit_network, lane_geometry, network_info,
                                   sumo_binary, write_network)
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.helpers import ROOT
 NETWORKS = ROOT / "networks"
 
 

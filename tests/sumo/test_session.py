@@ -9,7 +9,8 @@ from sumo_pf.sumo.session import InsertionError, SumoSession
 from sumo_pf.sumo.state import TargetState
 from sumo_pf.data.tracks import lane_road
 
-pytestmark = pytest.mark.sumo
+pytestmark = pytest.mark.usefixtures("sumo")
+
 
 DT = 0.1
 

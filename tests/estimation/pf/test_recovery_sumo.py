@@ -33,9 +33,10 @@ from sumo_pf.estimation.pf.model import PARAM_BOUNDS
 from sumo_pf.data.tracks import lane_road
 from sumo_pf.sumo.vtypes import vtype_element
 
-from tests.pf import synthetic as syn
+from tests import helpers as syn
 
-pytest.importorskip("libsumo")
+pytestmark = pytest.mark.usefixtures("sumo")
+
 
 DT = 0.1
 T = 250  # 25 s per driver, as in test_estimate.py

@@ -5,21 +5,19 @@ from __future__ import annotations
 
 import argparse
 import subprocess
-import sys
 
 import pytest
 
 from sumo_pf.cli import main
 from sumo_pf.cli.app import build_parser
-from tests.conftest import FIXTURES, ROOT
+from tests.helpers import FIXTURES, ROOT
+
+pytestmark = pytest.mark.usefixtures("sumo")
 
 SAMPLE = ROOT / "scenarios" / "i80-sample"
+#: the command as a user runs it, for run_process
+CLI = ("-m", "sumo_pf.cli")
 CSV = FIXTURES / "ngsim" / "i80_coifman-li_frames1000-1299.csv"
-
-
-def _sumo_pf(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sumo_pf.cli", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
 
 
 def _ok(res: subprocess.CompletedProcess, expect: str) -> None:
@@ -27,54 +25,53 @@ def _ok(res: subprocess.CompletedProcess, expect: str) -> None:
     assert any(expect in line for line in res.stdout.splitlines()), res.stdout
 
 
-def test_convert(ngsim, tmp_path):
-    _ok(_sumo_pf("convert", str(ngsim), "--out", str(tmp_path / "sc")), "vehicles")
+def test_convert(ngsim, tmp_path, run_process):
+    _ok(run_process(*CLI, "convert", str(ngsim), "--out", str(tmp_path / "sc")), "vehicles")
 
 
-def test_replay():
-    _ok(_sumo_pf("replay", "--scenario", str(SAMPLE)), "replayed")
+def test_replay(run_process):
+    _ok(run_process(*CLI, "replay", "--scenario", str(SAMPLE)), "replayed")
 
 
-def test_estimate(tmp_path):
-    _ok(_sumo_pf("estimate", "--scenario", str(SAMPLE), "--window", "0:1", "--particles", "50",
+def test_estimate(tmp_path, run_process):
+    _ok(run_process(*CLI, "estimate", "--scenario", str(SAMPLE), "--window", "0:1", "--particles", "50",
                  "--out", str(tmp_path / "d.csv")), "estimated")
 
 
-def test_fit(shared_data, tmp_path):
+def test_fit(shared_data, tmp_path, run_process):
     from sumo_pf.data.pairs import pair_files
 
     pair = pair_files(shared_data / "cf_pairs" / "i80_teryzh")[0]
-    _ok(_sumo_pf("fit", "--pairs", str(pair), "--starts", "1", "--out", str(tmp_path / "p.json")),
+    _ok(run_process(*CLI, "fit", "--pairs", str(pair), "--starts", "1", "--out", str(tmp_path / "p.json")),
         "population of 1 drivers")
 
 
-def test_export_vtypes(tmp_path, capsys):
+def test_export_vtypes(tmp_path, run_process):
     drivers = tmp_path / "d.csv"
     assert main(["estimate", "--scenario", str(SAMPLE), "--window", "0:1", "--particles", "50",
                  "--out", str(drivers)]) == 0
-    _ok(_sumo_pf("export-vtypes", str(drivers), "--out", str(tmp_path / "d.add.xml")),
+    _ok(run_process(*CLI, "export-vtypes", str(drivers), "--out", str(tmp_path / "d.add.xml")),
         "driver type(s)")
 
 
-def test_run(tmp_path):
-    _ok(_sumo_pf("run", "--model", "const-speed", "--targets", "2", "--history", "1",
+def test_run(tmp_path, run_process):
+    _ok(run_process(*CLI, "run", "--model", "const-speed", "--targets", "2", "--history", "1",
                  "--horizon", "1", "--no-fcd", "--out", str(tmp_path / "r")), "RMSE pos")
 
 
-def test_bench(tmp_path):
-    _ok(_sumo_pf("bench", "--dataset", f"i80={CSV}", "--scenarios", "1", "--targets", "2",
+def test_bench(tmp_path, run_process):
+    _ok(run_process(*CLI, "bench", "--dataset", f"i80={CSV}", "--scenarios", "1", "--targets", "2",
                  "--models", "const-speed", "--others", "replay", "--no-progress",
                  "--out", str(tmp_path / "b")), "report:")
 
 
-def test_help_loads_nothing_heavy():
+def test_help_loads_nothing_heavy(run_process):
     """``sumo-pf --help`` builds every sub-command's parser without numpy, pandas, numba,
     scipy or matplotlib (it took 1.2 s and ~250 MB when each command imported them)."""
     code = ("import sys; from sumo_pf.cli.app import build_parser; build_parser(); "
             "print(sorted(m for m in ('numpy', 'pandas', 'numba', 'scipy', 'matplotlib', "
             "'libsumo') if m in sys.modules))")
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=60)
+    res = run_process("-c", code, timeout=60)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "[]"
 

@@ -10,7 +10,7 @@ from sumo_pf.data.readers import detect, read
 from sumo_pf.data.readers.highd import read as read_highd
 from sumo_pf.data.tracks import gaps
 
-from tests.readers.highd_fixture import LC_VEHICLE, LOWER, UPPER, write_highd_recording
+from tests.helpers import LC_VEHICLE, LOWER, UPPER, write_highd_recording
 
 
 @pytest.fixture()

@@ -39,6 +39,7 @@ def test_i80_pair_units_and_gap_by_hand(shared_data):
     assert np.abs(g - raw["spacing"].to_numpy() * FT).max() < 1e-6
 
 
+@pytest.mark.slow  # reads all 297 pair files
 def test_i80_directory_honours_manifest(shared_data):
     listing = list_pair_files(shared_data / I80)
     manifest = pd.read_csv(shared_data / I80 / ".." / "manifest.csv")
@@ -76,6 +77,7 @@ def test_metric_pairs(shared_data):
     assert (inferred_ok["min"].to_numpy()[2::2] > inferred_ok["max"].to_numpy()[1:-1:2]).all()
 
 
+@pytest.mark.slow  # 280-445 s platoons at 10 Hz
 @pytest.mark.parametrize("name", OPENACC)
 def test_openacc_platoon(shared_data, name):
     path = shared_data / name

@@ -36,6 +36,7 @@ import numpy as np
 from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
+from sumo_pf.estimation.pf.paper_model import PaperModel
 from sumo_pf.estimation.pf.observations import from_arrays, from_tracks
 from sumo_pf.scenario.folder import Scenario
 
@@ -131,7 +132,7 @@ def run_all(a: argparse.Namespace) -> None:
     shipped = {"params": cfg.params, "v_des_prior": cfg.v_des_prior, "fixed_values": dict(cfg.fixed_values)}
     for V in (20, a.large):
         rep = a.repeat if V <= 100 else max(1, a.repeat - 1)
-        bench("paper (multinomial every step)", pf_model.PaperModel(), V, 500, 51, rep,
+        bench("paper (multinomial every step)", PaperModel(), V, 500, 51, rep,
               scheme="multinomial", resample_every_step=True)
         bench("default, Liu-West only", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep)
         bench(f"default as shipped (+{cfg.final_moves} final MH)", pf_model.KalmanIDMModel(**shipped),
@@ -139,7 +140,7 @@ def run_all(a: argparse.Namespace) -> None:
         bench("default, all 6 parameters, LW only", pf_model.KalmanIDMModel(), V, 500, 51, rep)
         real = real_workload(a.scenario, V, 51)
         if real is not None:
-            bench(f"paper, real {a.scenario.name}", pf_model.PaperModel(), V, 500, 51, rep, obs=real,
+            bench(f"paper, real {a.scenario.name}", PaperModel(), V, 500, 51, rep, obs=real,
                   scheme="multinomial", resample_every_step=True)
             bench(f"default, Liu-West only, real {a.scenario.name}", pf_model.KalmanIDMModel(**shipped), V,
                   500, 51, rep, obs=real)

@@ -113,9 +113,10 @@ def test_config_defaults_are_the_models_own():
     """The configuration repeats a few of the model's defaults (so --help needs no numpy);
     they must agree, and the named parameter sets must be the model's."""
     from sumo_pf.estimation.pf import model as pf_model
+    from sumo_pf.estimation.pf.paper_model import PaperModel
     from sumo_pf.estimation.pf.estimate import make_model
 
     assert ESTIMABLE == pf_model.ALL_PARAMS
     flat = default_config(params=None, v_des_prior=None, fixed_values=pf_model.FIXED_DEFAULTS)
     assert make_model(flat) == pf_model.KalmanIDMModel()
-    assert make_model(default_config("paper")) == pf_model.PaperModel()
+    assert make_model(default_config("paper")) == PaperModel()

@@ -17,7 +17,8 @@ from scipy.special import erfc
 
 from sumo_pf.estimation.pf import resampling
 from sumo_pf.estimation.pf.kernels.ekf import CLIP_TAIL
-from sumo_pf.estimation.pf.model import PAPER_FIXED, KalmanIDMModel, PaperModel, State, rank_key
+from sumo_pf.estimation.pf.model import KalmanIDMModel, State, rank_key
+from sumo_pf.estimation.pf.paper_model import PAPER_FIXED, PaperModel
 from sumo_pf.estimation.pf.observations import Observations
 from sumo_pf.estimation.pf.weights import Weights, logsumexp_rows
 from sumo_pf.models import idm

@@ -33,6 +33,7 @@ from sumo_pf.data.tracks import Tracks
 from sumo_pf.estimation.config import MODES, FilterConfig, default_config
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
+from sumo_pf.estimation.pf.paper_model import PaperModel
 from sumo_pf.estimation.pf.observations import Observations, from_tracks
 
 IDENT_RATIO = 0.5
@@ -109,7 +110,7 @@ def make_model(config: FilterConfig) -> pf_model.Model:
         if params is not None and set(params) != {"v_des", "sigma"}:
             raise InputError("paper mode estimates exactly v_des and sigma; drop --params")
         try:
-            return pf_model.PaperModel(free_road=config.free_road)
+            return PaperModel(free_road=config.free_road)
         except ValueError as exc:
             raise InputError(f"paper mode: {exc}") from None
     try:

@@ -11,7 +11,8 @@ from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import estimate as est
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import resampling
-from sumo_pf.estimation.pf.model import KalmanIDMModel, PaperModel, State, initial_speed
+from sumo_pf.estimation.pf.model import KalmanIDMModel, State, initial_speed
+from sumo_pf.estimation.pf.paper_model import PaperModel
 from sumo_pf.estimation.pf.observations import from_arrays
 from sumo_pf.estimation.pf.weights import Weights
 from tests.reference.pf_numpy import numpy_path

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from sumo_pf.estimation.pf import model
-from sumo_pf.estimation.pf.model import PaperModel, State
+from sumo_pf.estimation.pf.model import State
+from sumo_pf.estimation.pf.paper_model import PaperModel
 from tests.reference.pf_numpy import clipped_normal_moments, top_k_indices
 
 

@@ -1,6 +1,6 @@
 """A follower behind its recorded leader: the standard car-following simulation.
 
-Calibration (``fit.py``), validation and the calibration table all need the same thing:
+Calibration (:mod:`sumo_pf.estimation.calibration`), validation and the calibration table all need the same thing:
 replay the leader exactly as recorded, let the follower drive by the IDM from its observed
 initial state, and compare the simulated bumper-to-bumper gap with the observed one
 (Punzo et al.: calibrate and judge on SPACING, not speed). The simulation is SUMO's

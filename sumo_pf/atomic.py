@@ -1,67 +1,208 @@
 """Atomic outputs: a reader of DIR or FILE sees the old version or the whole new one.
 
 Everything sumo-pf writes goes through these helpers, so a failure half-way (bad input
-found late, Ctrl-C, a SUMO error) never leaves a half-written scenario or run behind.
+found late, Ctrl-C, SIGTERM, a SUMO error) never leaves a half-written scenario or run.
+:class:`Outputs` commits several outputs together or none; the commit renames without
+replacing (unless ``force``), so two writers to one path cannot silently replace each
+other; temporaries are named ``.NAME.<pid>.<tag>.tmp`` so a killed writer's are removed by
+the next one (:func:`sumo_pf.paths.remove_stale_beside`).
 """
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import functools
 import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 from sumo_pf.errors import InputError
+from sumo_pf.paths import remove_stale_beside
+
+_RENAME_NOREPLACE = 1
+_AT_FDCWD = -100
+
+
+@functools.lru_cache(maxsize=1)
+def _renameat2() -> Callable[..., int] | None:
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    return fn
+
+
+def rename_noreplace(src: Path, dst: Path) -> None:
+    """Rename ``src`` to ``dst``; FileExistsError if ``dst`` exists (checked atomically).
+
+    Linux's renameat2(RENAME_NOREPLACE) where the file system has it; otherwise a file is
+    hard-linked (link fails on an existing name) and a folder renamed onto an empty folder
+    reserved with mkdir (which fails on an existing name).
+    """
+    fn = _renameat2()
+    if fn is not None:
+        if fn(_AT_FDCWD, os.fsencode(src), _AT_FDCWD, os.fsencode(dst), _RENAME_NOREPLACE) == 0:
+            return
+        err = ctypes.get_errno()
+        if err == errno.EEXIST:
+            raise FileExistsError(err, os.strerror(err), str(dst))
+        if err not in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP):
+            raise OSError(err, os.strerror(err), str(dst))
+    if src.is_dir():
+        os.mkdir(dst)  # the reservation: FileExistsError if someone has it
+        try:
+            os.rename(src, dst)  # onto our own empty folder
+        except BaseException:
+            os.rmdir(dst)
+            raise
+    else:
+        os.link(src, dst)
+        os.unlink(src)
+
+
+def _prefix(target: Path) -> str:
+    """``.NAME.<pid>.``: the owner's pid in the name lets a later writer judge it stale."""
+    return f".{target.name}.{os.getpid()}."
+
+
+def _cannot_write(target: Path, exc: OSError, tmp: Path | None = None) -> InputError:
+    """One line for an OSError met while writing ``target`` (read-only, full disk, a file
+    where a folder should be): the path the user gave and the system's reason."""
+    name = getattr(exc, "filename", None)
+    reason = " ".join(str(exc.strerror or exc).split())
+    if name and tmp is not None and not str(name).startswith((str(tmp), str(target))):
+        return InputError(f"{name}: {reason}")  # not the output: say which file it was
+    return InputError(f"cannot write {target}: {reason}")
+
+
+class Outputs:
+    """A set of outputs that appear together or not at all.
+
+    ``with Outputs(force) as out: tmp = out.dir(path); tmp2 = out.file(path2)`` gives
+    temporaries beside each target; on a clean exit every target is checked (it must not
+    exist unless ``force``) and they are committed one after another; if one commit fails,
+    the ones before are undone (a replaced target gets its old version back).
+    """
+
+    def __init__(self, force: bool = False) -> None:
+        self.force = force
+        self._items: list[tuple[Path, Path, bool]] = []  # (target, tmp, is_dir)
+
+    def _add(self, target: str | Path, is_dir: bool) -> Path:
+        target = Path(target)
+        if os.path.lexists(target) and not self.force:
+            raise InputError(f"{target} exists; pass --force to replace it")
+        if os.path.lexists(target) and target.is_dir() != is_dir:
+            raise InputError(f"{target} exists and is not a {'directory' if is_dir else 'file'}")
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            remove_stale_beside(target)
+            if is_dir:
+                tmp = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".tmp",
+                                            dir=target.parent))
+                os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
+            else:
+                fd, name = tempfile.mkstemp(prefix=_prefix(target), suffix=".tmp",
+                                            dir=target.parent)
+                os.close(fd)
+                tmp = Path(name)
+                os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600
+        except OSError as exc:
+            raise _cannot_write(target, exc) from None
+        self._items.append((target, tmp, is_dir))
+        return tmp
+
+    def dir(self, target: str | Path) -> Path:
+        """A temporary folder that becomes ``target`` at the commit."""
+        return self._add(target, True)
+
+    def file(self, target: str | Path) -> Path:
+        """A temporary file path that becomes ``target`` at the commit."""
+        return self._add(target, False)
+
+    def __enter__(self) -> "Outputs":
+        return self
+
+    def __exit__(self, kind: type | None, exc: BaseException | None, tb: object) -> None:
+        try:
+            if kind is None:
+                self._commit()
+            elif isinstance(exc, OSError) and self._items:
+                raise _cannot_write(self._items[0][0], exc, self._items[0][1]) from None
+        finally:
+            for _, tmp, _ in self._items:
+                _discard(tmp)
+
+    def _commit(self) -> None:
+        for target, _, _ in self._items:  # nothing is renamed if one target is taken
+            if os.path.lexists(target) and not self.force:
+                raise InputError(f"{target} appeared while this command ran (another writer?); "
+                                 "nothing was replaced; pass --force to replace it")
+        done: list[tuple[Path, Path | None]] = []  # (target, its old version set aside)
+        try:
+            for target, tmp, _ in self._items:
+                done.append((target, _commit_one(target, tmp, self.force)))
+        except BaseException as exc:
+            for target, old in reversed(done):  # undo: the earlier outputs as they were
+                _discard(target)
+                if old is not None:
+                    with contextlib.suppress(OSError):
+                        os.rename(old, target)
+            if isinstance(exc, FileExistsError):
+                raise InputError(f"{exc.filename} appeared while this command ran (another "
+                                 "writer?); nothing was replaced") from None
+            if isinstance(exc, OSError):
+                raise _cannot_write(Path(exc.filename or self._items[0][0]), exc) from None
+            raise
+        for _, old in done:  # the old versions go only once every new one is in place
+            if old is not None:
+                _discard(old)
+
+
+def _commit_one(target: Path, tmp: Path, force: bool) -> Path | None:
+    """Put ``tmp`` at ``target``; returns where an old ``target`` was set aside (or None)."""
+    old: Path | None = None
+    if force and os.path.lexists(target):
+        old = target.with_name(f".{target.name}.{os.getpid()}.{os.urandom(4).hex()}.old")
+        os.rename(target, old)
+    try:
+        rename_noreplace(tmp, target)
+    except BaseException:
+        if old is not None:
+            os.rename(old, target)
+        raise
+    return old
+
+
+def _discard(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(OSError):
+            path.unlink()
 
 
 @contextlib.contextmanager
 def atomic_dir(target: str | Path, force: bool = False) -> Iterator[Path]:
-    """Yield a temporary directory beside ``target``; on success rename it to ``target``.
+    """Yield a temporary directory beside ``target``; on success it becomes ``target``.
 
-    An existing ``target`` is an error unless ``force``; with ``force`` it is replaced only
-    after the new content is complete. On any exception the temporary directory is removed.
+    An existing ``target`` is an error unless ``force`` (checked on entry and again at the
+    rename); with ``force`` it is replaced only after the new content is complete.
     """
-    target = Path(target)
-    if target.exists() and not force:
-        raise InputError(f"{target} exists; pass --force to replace it")
-    if target.exists() and not target.is_dir():
-        raise InputError(f"{target} exists and is not a directory")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
-    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; outputs get the usual mode
-    try:
-        yield tmp
-        if target.exists():
-            old = target.with_name(f".{target.name}.old.{os.getpid()}")
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with Outputs(force) as out:
+        yield out.dir(target)
 
 
 @contextlib.contextmanager
 def atomic_file(target: str | Path, mode: str = "w", force: bool = True) -> Iterator[Path]:
-    """Yield a temporary path beside ``target`` to write; rename it over ``target`` at the
-    end (``mode`` is unused by the helper itself; the caller opens the path)."""
-    target = Path(target)
-    if target.exists() and not force:
-        raise InputError(f"{target} exists; pass --force to replace it")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    tmp = Path(name)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
-    try:
-        yield tmp
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    """Yield a temporary path beside ``target`` to write; it becomes ``target`` at the end
+    (``mode`` is unused by the helper itself; the caller opens the path)."""
+    with Outputs(force) as out:
+        yield out.file(target)
 
 
 def _umask() -> int:
@@ -70,6 +211,7 @@ def _umask() -> int:
     return mask
 
 
-def write_text(target: str | Path, text: str) -> None:
-    with atomic_file(target) as tmp:
+def write_text(target: str | Path, text: str, force: bool = True) -> None:
+    """``text`` into ``target`` atomically (UTF-8)."""
+    with atomic_file(target, force=force) as tmp:
         tmp.write_text(text, encoding="utf-8")

@@ -1,6 +1,10 @@
 """``python -m sumo_pf.cli``: the same as the ``sumo-pf`` command."""
 import sys
 
-from sumo_pf.cli.app import main
+try:
+    from sumo_pf.cli.app import main
+except KeyboardInterrupt:  # Ctrl-C while Python is still importing: no traceback
+    sys.stderr.write("sumo-pf: interrupted\n")
+    sys.exit(130)
 
 sys.exit(main())

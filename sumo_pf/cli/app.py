@@ -4,14 +4,19 @@ Each sub-command lives in ``sumo_pf/cli/<name>.py`` with two functions,
 ``add_arguments(parser)`` and ``main(args) -> int``; a command module imports numpy and
 the rest inside ``main``, so building the parser (``sumo-pf --help``) stays fast. Bad input raises
 :class:`sumo_pf.errors.InputError`; this module turns it into one line on stderr and exit
-code 2, never a traceback.
+code 2, never a traceback. SIGTERM and SIGHUP raise :class:`Terminated`, so every atomic
+output and temporary folder is cleaned up on the way out, as on Ctrl-C.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import re
+import signal
 import sys
-from typing import Sequence
+import threading
+from typing import Iterator, Sequence
 
 from sumo_pf.errors import InputError
 
@@ -29,8 +34,32 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse exits 2 already; keep it one line
-        self.print_usage(sys.stderr)
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class Terminated(BaseException):
+    """SIGTERM / SIGHUP, raised like KeyboardInterrupt so that with-blocks clean up."""
+
+
+@contextlib.contextmanager
+def _signals_raise() -> Iterator[None]:
+    """While the body runs, SIGTERM and SIGHUP raise :class:`Terminated` (once: a second
+    signal during the clean-up is ignored, so the clean-up completes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        for s in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(s, signal.SIG_IGN)
+        raise Terminated(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,9 +79,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_NUMPY_SCALAR = re.compile(r"np\.(?:float|int|uint|bool|str)_?\d*\(([^()]*)\)")
+
+
+def plain(text: str) -> str:
+    """``np.float64(1.5)`` -> ``1.5`` in a message: numpy 2's repr is noise to a user."""
+    return _NUMPY_SCALAR.sub(r"\1", text)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``sumo-pf`` with ``argv`` (default: the process's arguments); the exit code."""
-    argv = sys.argv[1:] if argv is None else list(argv)
+    from sumo_pf.cli.args import join_negative
+
+    argv = join_negative(sys.argv[1:] if argv is None else list(argv))
+    label = "sumo-pf " + next((a for a in argv if a in COMMANDS), "")
+    try:
+        with _signals_raise():
+            return _run(argv, label.strip())
+    except KeyboardInterrupt:
+        print(f"{label.strip()}: interrupted", file=sys.stderr)
+        return 130
+    except Terminated:
+        print(f"{label.strip()}: terminated", file=sys.stderr)
+        return 143
+
+
+def _run(argv: list[str], label: str) -> int:
+    from sumo_pf.paths import process_tempdir
+
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv  # what was typed, for the records (bench writes it into its report)
@@ -60,19 +114,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args._main(args) or 0)
+        with process_tempdir():
+            return int(args._main(args) or 0)
     except InputError as exc:
-        print(f"sumo-pf {args.command}: error: {exc.one_line()}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"sumo-pf {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return _fail(label, f"error: {exc.one_line()}", 2)
+    except OSError as exc:  # a file the system refused: read-only, full disk, permissions
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        return _fail(label, f"error: {where}{exc.strerror or exc}", 2)
+    except MemoryError:
+        return _fail(label, "error: out of memory (the input asks for more than fits)", 2)
+    except SystemExit as exc:  # none of sumo-pf's code exits: a plug-in did
+        return _fail(label, f"error: exit({exc.code!r}) was called inside the command "
+                            "(by a plug-in model?)", 2)
     except Exception as exc:  # a bug: say so in one line unless --debug
         if args.debug:
             raise
-        print(f"sumo-pf {args.command}: internal error: {type(exc).__name__}: {exc} "
-              "(re-run with --debug for the traceback and please report it)", file=sys.stderr)
-        return 1
+        return _fail(label, f"internal error: {type(exc).__name__}: {exc} (re-run with "
+                            "--debug for the traceback and please report it)", 1)
+
+
+def _fail(label: str, message: str, code: int) -> int:
+    print(f"{label}: {' '.join(plain(message).split())}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import shlex
 import time
 from pathlib import Path
 
+from sumo_pf.cli.args import positive_float, positive_int, seed
 from sumo_pf.errors import InputError
 from sumo_pf.evaluation.results import MODELS
 
@@ -14,17 +15,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", action="append", required=True, metavar="NAME=PATH",
                    help="a dataset: a scene file or a folder of scene files (repeatable); "
                         "a name starting with 'highd' reads a folder of highD recordings")
-    p.add_argument("--scenarios", type=int, default=15,
+    p.add_argument("--scenarios", type=positive_int, default=15,
                    help="scenarios per dataset (default %(default)s)")
-    p.add_argument("--targets", type=int, default=20,
+    p.add_argument("--targets", type=positive_int, default=20,
                    help="target vehicles per scenario (default %(default)s)")
-    p.add_argument("--history", type=float, default=3.0,
+    p.add_argument("--history", type=positive_float, default=3.0,
                    help="estimation window before t0, s (default %(default)g)")
-    p.add_argument("--horizon", type=float, default=5.0,
+    p.add_argument("--horizon", type=positive_float, default=5.0,
                    help="prediction horizon, s (default %(default)g)")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="declares every random choice (default %(default)s)")
-    p.add_argument("--workers", type=int, default=1,
+    p.add_argument("--workers", type=positive_int, default=1,
                    help="processes (libsumo is one simulation per process; default %(default)s)")
     p.add_argument("--dask", metavar="ADDRESS",
                    help="run the work units on a Dask scheduler instead (default: local processes)")
@@ -43,7 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", type=Path,
                    help="where converted scenarios are kept (default OUT.cache)")
     p.add_argument("--out", type=Path, default=Path("bench"),
-                   help="report folder (replaced atomically; default %(default)s)")
+                   help="report folder (written atomically; default %(default)s)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out (default: refuse)")
     p.add_argument("--no-progress", action="store_true",
                    help="do not show the progress bar (default: shown)")
 
@@ -52,6 +55,7 @@ def main(args: argparse.Namespace) -> int:
     from sumo_pf.evaluation.benchmark import Dataset, bench
     from sumo_pf.evaluation.controllers import MODELS as KNOWN
     from sumo_pf.evaluation.report import results_frame, summary_table
+    from sumo_pf.paths import check_new, check_outputs
 
     datasets = [Dataset.parse(d) for d in args.dataset]
     names = [d.name for d in datasets]
@@ -66,18 +70,19 @@ def main(args: argparse.Namespace) -> int:
         raise InputError(f"--others must list replay and/or idm, not {args.others!r}")
     if args.others_preset not in ("estimated", "default", "nlfit", "paper-code-default", "fit"):
         raise InputError(f"--others-preset: unknown {args.others_preset!r}")
-    for flag in ("scenarios", "targets", "workers"):
-        if getattr(args, flag) < 1:
-            raise InputError(f"--{flag} must be at least 1")
     if args.cf_pairs is not None and not args.cf_pairs.exists():
         raise InputError("no such file or directory", file=args.cf_pairs)
+    cache = args.cache or args.out.with_name(args.out.name + ".cache")
+    inputs = {f"--dataset {d.name}": d.path for d in datasets}
+    check_outputs({"--out": args.out, "--cache": cache}, {**inputs, "--cf-pairs": args.cf_pairs})
+    check_new(args.out, "--out", args.force)
     command = "sumo-pf " + " ".join(shlex.quote(a) for a in args.argv)
     t = time.perf_counter()
     res = bench(datasets, args.out, n_scenarios=args.scenarios, n_targets=args.targets,
                 history=args.history, horizon=args.horizon, seed=args.seed,
                 workers=args.workers, dask=args.dask, models=models, others=others,
-                cf_pairs=args.cf_pairs, cache=args.cache, progress=not args.no_progress,
-                command=command, others_preset=args.others_preset)
+                cf_pairs=args.cf_pairs, cache=cache, progress=not args.no_progress,
+                command=command, others_preset=args.others_preset, force=args.force)
     table = summary_table(results_frame(res))
     cols = ["dataset", "model", "rmse_position_5s_pooled", "rmse_position_5s_vs_cs",
             "rmse_speed_5s_pooled", "rmse_speed_5s_vs_cs", "collisions", "offroad", "hard_brakes"]
@@ -85,5 +90,5 @@ def main(args: argparse.Namespace) -> int:
     print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.2f}"))
     print("timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in res.timings.items())
           + f"; wall {time.perf_counter() - t:.1f}")
-    print(f"report: {args.out / 'REPORT.md'}")
+    print(f"report: {args.out / 'REPORT.md'} (timings: {args.out / 'timings.json'})")
     return 0

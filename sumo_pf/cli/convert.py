@@ -4,22 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from sumo_pf.errors import InputError
-
-
-def parse_time_range(text: str | None) -> tuple[float, float] | None:
-    """``T0:T1`` in seconds (either side may be empty)."""
-    if text is None:
-        return None
-    try:
-        a, b = text.split(":")
-        t0 = float(a) if a.strip() else float("-inf")
-        t1 = float(b) if b.strip() else float("inf")
-    except ValueError:
-        raise InputError(f"--time-range {text!r} is not T0:T1 (seconds)") from None
-    if t1 <= t0:
-        raise InputError(f"--time-range {text!r} is empty (T1 <= T0)")
-    return t0, t1
+from sumo_pf.cli.args import time_range
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,7 +19,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="driving direction to keep (highD: upper / lower, 1 / 2; default 2, "
                         "the lower half)")
     p.add_argument("--smooth", choices=["none", "savgol", "ema"], help="smooth positions (default: none)")
-    p.add_argument("--time-range", help="keep only T0:T1 (seconds; default: all)")
+    p.add_argument("--time-range", type=time_range, metavar="T0:T1",
+                   help="keep only T0:T1 (seconds, either side may be empty; default: all)")
     p.add_argument("--name", help="scenario name (default: the first input's stem)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
     p.add_argument("--network", type=Path, metavar="FILE",
@@ -43,16 +29,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from sumo_pf.paths import check_new, check_outputs
     from sumo_pf.scenario.folder import convert, safe_name, summary
 
     name = safe_name(args.name or args.inputs[0].stem)
     out = args.out or Path("scenarios") / name
+    check_outputs({"--out": out}, {"file": args.inputs, "--network": args.network})
+    check_new(out, "--out", args.force)
     direction = args.direction
     if direction is not None and direction.strip().isdigit():
         direction = int(direction)  # highD's drivingDirection 1 / 2
     smooth = None if args.smooth in (None, "none") else args.smooth
     sc = convert(args.inputs, out, format=args.format, force=args.force, name=name,
                  network=args.network, location=args.location, direction=direction, smooth=smooth,
-                 time_range=parse_time_range(args.time_range))
+                 time_range=args.time_range)
     print(summary(sc))
     return 0

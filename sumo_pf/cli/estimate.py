@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from sumo_pf.cli.args import id_list, interval, nonnegative_int, positive_float, positive_int, seed
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import ESTIMABLE, MODES, FilterConfig, chosen_params_config, default_config
 
@@ -20,26 +21,16 @@ if TYPE_CHECKING:
 DEFAULTS = default_config()
 
 
-def parse_window(text: str, allow_negative: bool = False) -> tuple[float, float]:
-    """``A:B`` -> (A, B); an InputError names the argument otherwise."""
-    flag = "--v-des-prior" if allow_negative else "--window"
-    try:
-        a, b = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise InputError(f"{flag} must be A:B (e.g. {'-2:8' if allow_negative else '0:3'}), "
-                         f"got {text!r}") from None
-    if not b > a:
-        raise InputError(f"{flag} {text!r}: the end must be after the start")
-    return a, b
+def v_des_prior(text: str) -> tuple[float, float] | str:
+    """``--v-des-prior LO:HI`` (m/s relative to the driver's speed) or ``none`` (flat)."""
+    if text.strip().lower() == "none":
+        return "none"
+    return interval(text)
 
 
-def parse_ids(text: str | None) -> list[int] | None:
-    if not text:
-        return None
-    try:
-        return [int(x) for x in text.replace(" ", "").split(",") if x]
-    except ValueError:
-        raise InputError(f"--vehicles must be comma-separated integer ids, got {text!r}") from None
+def meas_std(text: str) -> float | str:
+    """``--meas-std``: a positive finite number, or ``auto`` (per driver from the data)."""
+    return "auto" if text.strip() == "auto" else positive_float(text)
 
 
 def parse_params(text: str | None) -> list[str] | None:
@@ -54,33 +45,6 @@ def parse_params(text: str | None) -> list[str] | None:
     return names
 
 
-def parse_final_moves(text: str | None) -> int | None:
-    """``--final-moves K``: a non-negative integer (0 = filter only, the fastest); None
-    keeps the configuration's default."""
-    if text is None:
-        return None
-    try:
-        k = int(str(text).strip())
-    except ValueError:
-        raise InputError(f"--final-moves must be a non-negative integer, got {text!r}") from None
-    if k < 0:
-        raise InputError(f"--final-moves must be a non-negative integer, got {text!r}")
-    return k
-
-
-def parse_meas_std(text: str | None) -> float | None:
-    """``--meas-std``: a positive number, or ``auto`` (None: the configuration's default)."""
-    if text is None or text == "auto":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(f"--meas-std must be a number or 'auto', got {text!r}") from None
-    if not value > 0:
-        raise InputError("--meas-std must be positive")
-    return value
-
-
 def filter_config(args: argparse.Namespace) -> FilterConfig:
     """``default_config(--mode)`` with the user's flags applied.
 
@@ -91,11 +55,10 @@ def filter_config(args: argparse.Namespace) -> FilterConfig:
     changes: dict[str, Any] = {"n_particles": args.particles}
     if args.meas_std is not None and args.mode != "default":
         raise InputError("--meas-std applies to --mode default only")
-    meas_std = parse_meas_std(args.meas_std)
-    if meas_std is not None:
-        changes["meas_std"] = meas_std
+    if args.meas_std not in (None, "auto"):
+        changes["meas_std"] = args.meas_std
     params = parse_params(args.params)
-    final_moves = parse_final_moves(args.final_moves)
+    final_moves = args.final_moves
     if args.mode != "default":
         if args.v_des_prior is not None or args.params is not None:
             raise InputError("--params and --v-des-prior apply to --mode default only")
@@ -103,8 +66,7 @@ def filter_config(args: argparse.Namespace) -> FilterConfig:
             raise InputError("--final-moves applies to --mode default only")
         return default_config(args.mode, **changes)
     if args.v_des_prior is not None:
-        flat = args.v_des_prior.strip().lower() == "none"
-        changes["v_des_prior"] = None if flat else parse_window(args.v_des_prior, allow_negative=True)
+        changes["v_des_prior"] = None if args.v_des_prior == "none" else args.v_des_prior
     changes["move"] = args.move
     if final_moves is not None:
         changes["final_moves"] = final_moves
@@ -128,8 +90,8 @@ def drivers_with_context(est: DriverEstimates, tracks: Tracks) -> None:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     lo, hi = DEFAULTS.v_des_prior or (None, None)
     p.add_argument("--scenario", required=True, type=Path, help="scenario directory (sumo-pf convert)")
-    p.add_argument("--window", default=None, help="START:END in seconds from the scenario start (default: all)")
-    p.add_argument("--vehicles", default=None, help="comma-separated vehicle ids (default: all in the window)")
+    p.add_argument("--window", default=None, type=interval, metavar="START:END", help="START:END in seconds from the scenario start (default: all)")
+    p.add_argument("--vehicles", default=None, type=id_list, help="comma-separated vehicle ids (default: all in the window)")
     p.add_argument("--mode", choices=MODES, default=DEFAULTS.mode,
                    help="default: measurement-noise-aware filter; paper: the seed paper's filter "
                         "(default: %(default)s)")
@@ -141,7 +103,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                     if k not in (DEFAULTS.params or ()))
                         + " (textbook values) and a v_des prior relative to the driver's speed "
                         "(see sumo_pf/estimation/config.py)")
-    p.add_argument("--v-des-prior", default=None, metavar="LO:HI",
+    p.add_argument("--v-des-prior", default=None, metavar="LO:HI", type=v_des_prior,
                    help="default mode: v_des prior uniform on [v_obs+LO, v_obs+HI] m/s "
                         f"(default {lo:g}:{hi:g} with the default --params; 'none' for flat "
                         "5-45 m/s)")
@@ -149,15 +111,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="default mode rejuvenation: model = Liu-West shrinkage (fast, online), "
                         f"mh = {DEFAULTS.n_moves} Metropolis moves after each resampling (~10x "
                         "slower, better calibrated intervals); default %(default)s")
-    p.add_argument("--final-moves", default=None, metavar="K",
+    p.add_argument("--final-moves", default=None, metavar="K", type=nonnegative_int,
                    help="default mode: Metropolis moves over the whole window after the last "
                         "step; they calibrate the 90%% intervals (0 = filter only, fastest; "
                         f"default {DEFAULTS.final_moves})")
-    p.add_argument("--particles", type=int, default=DEFAULTS.n_particles,
+    p.add_argument("--particles", type=positive_int, default=DEFAULTS.n_particles,
                    help="particles per driver (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="seed of the filter's random numbers: same seed, same bytes (default %(default)s)")
-    p.add_argument("--meas-std", default=None,
+    p.add_argument("--meas-std", default=None, type=meas_std,
                    help="default mode: position noise std in m, or 'auto' (per driver from the "
                         f"data; default {DEFAULTS.meas_std})")
     p.add_argument("--out", required=True, type=Path, help="drivers table (CSV)")
@@ -165,28 +127,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="final particles (parquet; default: not written)")
     p.add_argument("--history-out", type=Path, default=None,
                    help="convergence history (CSV; default: not written)")
+    p.add_argument("--force", action="store_true",
+                   help="replace existing outputs (default: refuse)")
 
 
 def main(args: argparse.Namespace) -> int:
-    from sumo_pf.atomic import atomic_file
+    from sumo_pf.atomic import Outputs
     from sumo_pf.estimation.pf.estimate import FLOAT_FORMAT, estimate
+    from sumo_pf.paths import check_new, check_outputs
     from sumo_pf.scenario.folder import Scenario  # the scenario module owns the on-disk layout
 
-    window = parse_window(args.window) if args.window else None
+    outs = {"--out": args.out, "--particles-out": args.particles_out,
+            "--history-out": args.history_out}
+    check_outputs(outs, {"--scenario": args.scenario})
+    for flag, path in outs.items():
+        check_new(path, flag, args.force)
     config = filter_config(args)
     scenario = Scenario.load(args.scenario)
-    est = estimate(scenario.tracks, window=window, vehicles=parse_ids(args.vehicles),
+    est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,
                    keep_history=args.history_out is not None)
     drivers_with_context(est, scenario.tracks)
-    # write everything to temporaries first: either all outputs appear or none changes
-    if args.particles_out is not None:
-        with atomic_file(args.particles_out) as tmp:
-            est.particles.to_parquet(tmp, index=False)
-    if args.history_out is not None:
-        with atomic_file(args.history_out) as tmp:
-            est.history.to_csv(tmp, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
-    est.write_csv(args.out)
+    with Outputs(args.force) as out:  # all outputs appear together, or none changes
+        if args.particles_out is not None:
+            est.particles.to_parquet(out.file(args.particles_out), index=False)
+        if args.history_out is not None:
+            est.history.to_csv(out.file(args.history_out), index=False, float_format=FLOAT_FORMAT,
+                               lineterminator="\n")
+        est.write_csv(out.file(args.out))
     n_ok = int(est.drivers["estimable"].sum())
     print(f"estimated {len(est.drivers)} driver(s) ({n_ok} estimable) -> {args.out}")
     return 0

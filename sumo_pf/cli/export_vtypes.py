@@ -4,25 +4,34 @@ from __future__ import annotations
 import argparse
 import sys
 
+from sumo_pf.cli.args import positive_float
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("drivers", help="drivers table (sumo-pf estimate, or fit --per-driver)")
     parser.add_argument("--out", required=True, help="additional file to write (drivers.add.xml)")
-    parser.add_argument("--length", type=float, default=4.5, help="vehicle length, m (default 4.5)")
-    parser.add_argument("--width", type=float, default=1.8, help="vehicle width, m (default 1.8)")
-    parser.add_argument("--step-length", type=float, default=0.1,
+    parser.add_argument("--length", type=positive_float, default=4.5, help="vehicle length, m (default 4.5)")
+    parser.add_argument("--width", type=positive_float, default=1.8, help="vehicle width, m (default 1.8)")
+    parser.add_argument("--step-length", type=positive_float, default=0.1,
                         help="simulation step the types are for: stepping and actionStepLength (default 0.1)")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
     parser.add_argument("--source", default="",
                         help="text naming the source data, put in the comment (default: none)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing --out (default: refuse)")
 
 
 def main(args: argparse.Namespace) -> int:
+    from sumo_pf.atomic import atomic_file
+    from sumo_pf.paths import check_new, check_outputs
     from sumo_pf.sumo.vtypes import export_vtypes
 
-    info = export_vtypes(args.drivers, args.out, step_length=args.step_length, length=args.length,
-                         width=args.width, weights=args.weights, source=args.source)
+    check_outputs({"--out": args.out}, {"file": args.drivers})
+    check_new(args.out, "--out", args.force)
+    with atomic_file(args.out, force=args.force) as tmp:  # refuses a writer that came first
+        info = export_vtypes(args.drivers, tmp, step_length=args.step_length, length=args.length,
+                             width=args.width, weights=args.weights, source=args.source)
     print(f"{len(info.type_ids)} driver type(s) -> {args.out}")
     if info.skipped:
         ids = ", ".join(v for v, _ in info.skipped[:10]) + (" ..." if len(info.skipped) > 10 else "")

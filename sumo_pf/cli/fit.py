@@ -11,6 +11,8 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
+from sumo_pf.cli.args import positive_int, seed
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -26,11 +28,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="population JSON to write")
     parser.add_argument("--per-driver", metavar="CSV",
                         help="also fit each driver; write this table (default: population only)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the multi-start grid (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the multi-start grid (default 0)")
     parser.add_argument("--split", choices=("first-half", "all"), default="first-half",
                         help="fit on each pair's first half (default; the second half is for "
                              "validation) or on all of it")
-    parser.add_argument("--starts", type=int, default=3, help="least-squares starts (default 3)")
+    parser.add_argument("--starts", type=positive_int, default=3,
+                        help="least-squares starts (default 3)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace existing outputs (default: refuse)")
 
 
 def _window(pair: Pair, split: str) -> Pair:
@@ -71,10 +76,15 @@ def driver_rows(pairs: list[Pair], results: list[FitResult]) -> pd.DataFrame:
 def main(args: argparse.Namespace) -> int:
     import json
 
-    from sumo_pf.atomic import atomic_file, write_text
+    from sumo_pf.atomic import Outputs
     from sumo_pf.estimation import calibration as fit
     from sumo_pf.data.pairs import load_pairs
+    from sumo_pf.paths import check_new, check_outputs
 
+    outs = {"--out": args.out, "--per-driver": args.per_driver}
+    check_outputs(outs, {"--pairs": args.pairs})
+    for flag, path in outs.items():
+        check_new(path, flag, args.force)
     missing: list = []
     pairs = load_pairs(args.pairs, missing)
     if missing:
@@ -92,10 +102,11 @@ def main(args: argparse.Namespace) -> int:
     if args.per_driver:
         results = [fit.fit_driver(w, seed=args.seed, n_starts=args.starts) for w in windows]
         per = driver_rows(pairs, results)
-    write_text(args.out, json.dumps(doc, indent=2, sort_keys=True) + "\n")
-    if per is not None:
-        with atomic_file(args.per_driver) as tmp:
-            per.to_csv(tmp, index=False, float_format="%.17g")
+    with Outputs(args.force) as out:  # the population and the table appear together
+        out.file(args.out).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n",
+                                      encoding="utf-8")
+        if per is not None:
+            per.to_csv(out.file(args.per_driver), index=False, float_format="%.17g")
     print(f"population of {pop.n_drivers} drivers: spacing RMSE {pop.rmse:.3f} m "
           f"({100 * pop.rmspe:.1f} % of the mean gap) -> {args.out}")
     return 0

@@ -4,23 +4,25 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from sumo_pf.cli.args import finite_float
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", type=Path, required=True, help="scenario folder (sumo-pf convert)")
-    p.add_argument("--t0", type=float, help="start time (s, Tracks time; default: first frame)")
-    p.add_argument("--t1", type=float, help="end time (s; default: last frame)")
+    p.add_argument("--t0", type=finite_float, help="start time (s, Tracks time; default: first frame)")
+    p.add_argument("--t1", type=finite_float, help="end time (s; default: last frame)")
     p.add_argument("--out", type=Path, help="write per (vehicle, frame) recorded vs SUMO values as CSV (default: not written)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.atomic import atomic_file
-    from sumo_pf.errors import InputError
+    from sumo_pf.paths import check_new, check_outputs
     from sumo_pf.sumo.replay import replay
     from sumo_pf.scenario.folder import Scenario
 
-    if args.out is not None and args.out.exists() and not args.force:
-        raise InputError(f"{args.out} exists; pass --force to replace it")
+    check_outputs({"--out": args.out}, {"--scenario": args.scenario})
+    check_new(args.out, "--out", args.force)
     sc = Scenario.load(args.scenario)
     res = replay(sc, t0=args.t0, t1=args.t1)
     a = res.attrs
@@ -31,6 +33,6 @@ def main(args: argparse.Namespace) -> int:
           f"lane-change artefacts, {a['collisions_not_in_data']} unexplained), "
           f"rows where SUMO's lane differs from the data's {a['lane_mismatch']}")
     if args.out is not None:
-        with atomic_file(args.out) as tmp:
+        with atomic_file(args.out, force=args.force) as tmp:
             res.to_csv(tmp, index=False, float_format="%.6f")
     return 0

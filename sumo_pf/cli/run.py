@@ -5,6 +5,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from sumo_pf.cli.args import (finite_float, id_list, negative_float, nonnegative_float,
+                              positive_float, positive_int, seed)
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import default_config
 from sumo_pf.evaluation.results import MODELS
@@ -22,13 +24,6 @@ def _targets(text: str) -> int | str:
     return n
 
 
-def _ids(text: str) -> list[int]:
-    try:
-        return [int(t) for t in text.replace(",", " ").split()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"vehicle ids must be integers: {text!r}")
-
-
 #: the real NGSIM sample shipped in the repository (tests/fixtures/ngsim, converted).
 BUNDLED_SAMPLE = Path(__file__).resolve().parents[2] / "scenarios" / "i80-sample"
 
@@ -42,17 +37,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "error), or package.module:Class (default %(default)s)")
     p.add_argument("--targets", type=_targets, default=20,
                    help="number of target vehicles drawn with the seed, or 'all' (default 20)")
-    p.add_argument("--target-ids", type=_ids, default=None,
+    p.add_argument("--target-ids", type=id_list, default=None,
                    help="explicit target vehicle ids (comma separated) instead of --targets "
                         "(default: drawn)")
-    p.add_argument("--history", type=float, default=3.0,
+    p.add_argument("--history", type=positive_float, default=3.0,
                    help="estimation window before t0 (s, default %(default)g)")
-    p.add_argument("--horizon", type=float, default=5.0,
+    p.add_argument("--horizon", type=positive_float, default=5.0,
                    help="prediction horizon after t0 (s, default %(default)g)")
-    p.add_argument("--t0", type=float, default=None,
+    p.add_argument("--t0", type=finite_float, default=None,
                    help="prediction start in s from the scenario's first frame (default: drawn "
                         "with the seed among feasible frames)")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="seed of t0, the targets and every random draw: same seed, same bytes "
                         "(default %(default)s)")
     p.add_argument("--others", choices=("replay", "idm"), default="replay",
@@ -66,13 +61,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sample", action="store_true",
                    help="idm-pf: draw one particle per driver and the noise term every step "
                         "(default: the posterior mean, no noise)")
-    p.add_argument("--particles", type=int, default=default_config().n_particles,
+    p.add_argument("--particles", type=positive_int, default=default_config().n_particles,
                    help="particles per driver (idm-pf; default %(default)s)")
     p.add_argument("--population", type=Path, default=None,
                    help="population fit for idm-fit (default: the committed I-80 fit)")
-    p.add_argument("--hard-brake", type=float, default=-3.0,
+    p.add_argument("--hard-brake", type=negative_float, default=-3.0,
                    help="hard-braking threshold (m/s^2, default -3)")
-    p.add_argument("--offroad-tol", type=float, default=0.5,
+    p.add_argument("--offroad-tol", type=nonnegative_float, default=0.5,
                    help="how far (m) a footprint may overhang the outer lane border before it "
                         "counts as off-road (default 0.5: lane borders from data are good to "
                         "a few decimetres)")
@@ -111,23 +106,25 @@ def summary(m: dict) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sumo_pf.scenario.folder import Scenario
+    from sumo_pf.cli import plugin
     from sumo_pf.evaluation.prediction import predict
+    from sumo_pf.paths import check_new, check_outputs
+    from sumo_pf.scenario.folder import Scenario
 
-    if args.out.exists() and not args.force:  # fail before the slow part
-        raise InputError(f"{args.out} exists; pass --force to replace it")
-    if args.particles < 1:
-        raise InputError("--particles must be positive")
     if args.scenario is None:
         args.scenario = BUNDLED_SAMPLE
         if not BUNDLED_SAMPLE.exists():
             raise InputError("no --scenario given and the bundled sample scenarios/i80-sample "
                              "is not there (it ships with a source checkout)")
+    check_outputs({"--out": args.out}, {"--scenario": args.scenario,
+                                        "--population": args.population})
+    check_new(args.out, "--out", args.force)  # fail before the slow part
     scenario = Scenario.load(args.scenario)
     options = {"n_particles": args.particles}
     if args.population is not None:
         options["population"] = args.population
-    result = predict(scenario, args.model, t0=args.t0, horizon=args.horizon, history=args.history,
+    model = plugin.load(args.model, sample=args.sample, **options)
+    result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
                      targets=args.targets, seed=args.seed, others=args.others,
                      others_preset=args.others_preset, out=args.out, sample=args.sample,
                      progress=True, target_ids=args.target_ids, force=args.force,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -269,20 +270,58 @@ def execute(units: Sequence[Unit], workers: int = 1, dask: str | None = None,
                 bar.update(1) if bar else None
         else:
             ctx = get_context("spawn")  # libsumo must never be inherited across a fork
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                     initializer=_worker_init) as pool:
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                       initializer=_worker_init, initargs=(os.getpid(),))
+            try:
                 futs = {pool.submit(fn, u): i for i, u in enumerate(units)}
                 for f in as_completed(futs):
                     results[futs[f]] = f.result()
                     bar.update(1) if bar else None
+            except BaseException:  # Ctrl-C, SIGTERM, a failed unit: no worker outlives us
+                _kill_workers(pool)
+                raise
+            pool.shutdown()
     finally:
         if bar:
             bar.close()
     return [r for r in results if r is not None]
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int) -> None:
+    """A worker dies with the bench process: on Linux the kernel sends it SIGKILL when the
+    parent dies (PR_SET_PDEATHSIG); everywhere a watchdog thread exits when the parent is
+    gone (the worker is re-parented), so killing bench never leaves orphans."""
+    import threading
+
     os.environ["OMP_NUM_THREADS"] = "1"
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
+
+
+def _kill_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop ``pool`` now: cancel what has not started and kill the running workers (a
+    libsumo step cannot be interrupted any other way)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.kill()
+    for proc in procs:
+        proc.join(timeout=5)
 
 
 def _execute_dask(units: Sequence[Unit], address: Any, bar: Any, fn: Callable) -> list[dict[str, Any]]:
@@ -322,16 +361,24 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
           dask: str | None = None, models: Sequence[str] = MODELS,
           others: Sequence[str] = ("replay", "idm"), cf_pairs: Path | None = None,
           cache: Path | None = None, progress: bool = True, command: str = "",
-          others_preset: str = "estimated") -> BenchResult:
-    """Everything ``sumo-pf bench`` does; writes the report into ``out`` atomically."""
+          others_preset: str = "estimated", force: bool = True) -> BenchResult:
+    """Everything ``sumo-pf bench`` does; writes the report into ``out`` atomically
+    (an existing ``out`` is replaced only with ``force``). A cache folder this call
+    created is removed again if the data or the settings are refused."""
     timings: dict[str, float] = {}
     t = time.perf_counter()
     cache = Path(cache) if cache else Path(out).with_name(Path(out).name + ".cache")
-    scenarios = convert_sources(datasets, cache, progress)
-    timings["convert"] = time.perf_counter() - t
-    t = time.perf_counter()
-    units, notes = draw_units(scenarios, n_scenarios, n_targets, history, horizon, seed,
-                              models, others, others_preset=others_preset)
+    new_cache = not cache.exists()
+    try:
+        scenarios = convert_sources(datasets, cache, progress)
+        timings["convert"] = time.perf_counter() - t
+        t = time.perf_counter()
+        units, notes = draw_units(scenarios, n_scenarios, n_targets, history, horizon, seed,
+                                  models, others, others_preset=others_preset)
+    except InputError:
+        if new_cache:
+            shutil.rmtree(cache, ignore_errors=True)
+        raise
     timings["draw"] = time.perf_counter() - t
     t = time.perf_counter()
     results = execute(units, workers=workers, dask=dask, progress=progress)
@@ -350,7 +397,7 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
         cf = calibration_benchmark(cf_pairs, seed=seed, workers=workers)
         timings["cf_pairs"] = time.perf_counter() - t
     t = time.perf_counter()
-    write_report(res, out, cf=cf, command=command, settings={
+    write_report(res, out, cf=cf, command=command, force=force, settings={
         "scenarios": n_scenarios, "targets": n_targets, "history": history, "horizon": horizon,
         "seed": seed, "workers": workers, "dask": bool(dask), "models": list(models),
         "others": list(others), "others_preset": others_preset,

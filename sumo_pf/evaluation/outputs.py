@@ -3,7 +3,9 @@ the plots and others.add.xml, written atomically into one folder.
 
 Why the care with bytes: the same run must give the same files (the benchmark and the
 determinism tests compare them), so metrics.json has a fixed key order and no NaN, and
-SUMO's FCD loses its "generated on <date>" comment.
+SUMO's FCD loses its "generated on <date>" comment. The run's timings (``runtime_s``, which
+differ between identical runs) go to timings.json beside it, so metrics.json is the same
+bytes for the same run.
 """
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ from sumo_pf.evaluation.targets import Selection
 if TYPE_CHECKING:
     from sumo_pf.evaluation.closed_loop import Simulated
 
+#: the keys of the metrics that hold wall-clock times: timings.json, not metrics.json
+TIMING_KEYS = ("runtime_s",)
 #: the keys metrics.json starts with, in this order; the others follow as computed
 _FIRST = ("model", "scenario", "seed", "dt", "t0", "t0_frame", "t0_time", "history", "horizon",
           "steps", "targets")
@@ -106,13 +110,16 @@ def metrics_json(m: dict[str, Any]) -> str:
 
 
 def write_outputs(result: Prediction, out: str | Path, force: bool = False) -> Path:
-    """Write metrics.json, trajectories.parquet, fcd.xml, run.log, the plots and (with
-    --others idm) others.add.xml into ``out`` atomically (a failure leaves no partial
-    directory)."""
+    """Write metrics.json, timings.json, trajectories.parquet, fcd.xml, run.log, the plots
+    and (with --others idm) others.add.xml into ``out`` atomically (a failure leaves no
+    partial directory)."""
     from sumo_pf.evaluation import plots  # lazy: matplotlib is slow to import
 
+    results = {k: v for k, v in result.metrics.items() if k not in TIMING_KEYS}
+    timings = {k: v for k, v in result.metrics.items() if k in TIMING_KEYS}
     with atomic_dir(out, force=force) as tmp:
-        (tmp / "metrics.json").write_text(metrics_json(result.metrics), encoding="utf-8")
+        (tmp / "metrics.json").write_text(metrics_json(results), encoding="utf-8")
+        (tmp / "timings.json").write_text(metrics_json(timings), encoding="utf-8")
         result.trajectories.to_parquet(tmp / "trajectories.parquet", index=False)
         if result.fcd is not None:
             (tmp / "fcd.xml").write_bytes(result.fcd)

@@ -266,13 +266,18 @@ def _models(curves: list[dict[str, Any]], ds: str) -> list[str]:
 
 # --------------------------------------------------------------------------- the report
 def write_report(res: BenchResult, out: str | Path, cf: pd.DataFrame | None = None,
-                 command: str = "", settings: dict[str, Any] | None = None) -> Path:
-    """Write results.csv, summary.csv, REPORT.md and the figures into ``out`` atomically."""
+                 command: str = "", settings: dict[str, Any] | None = None,
+                 force: bool = True) -> Path:
+    """Write results.csv, summary.csv, REPORT.md, the figures and timings.json into ``out``
+    atomically. The timings stand apart so that REPORT.md is the same bytes for the same run."""
     from sumo_pf._version import __version__
 
     df = results_frame(res)
     table = summary_table(df)
-    with atomic_dir(out, force=True) as tmp:
+    with atomic_dir(out, force=force) as tmp:
+        (tmp / "timings.json").write_text(
+            json.dumps({k: float(v) for k, v in res.timings.items()}, indent=1) + "\n",
+            encoding="utf-8")
         df.to_csv(tmp / "results.csv", index=False, float_format="%.6g", lineterminator="\n")
         table.to_csv(tmp / "summary.csv", index=False, float_format="%.6g", lineterminator="\n")
         units = pd.DataFrame([{"dataset": u.dataset, "scenario": u.index,
@@ -308,7 +313,6 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
         sumo_version = str(libsumo.getVersion()[1]).replace("SUMO ", "")
     except Exception:  # pragma: no cover - reporting only
         sumo_version = "?"
-    tm = res.timings
     parts = [
         "# sumo-pf benchmark report",
         "",
@@ -320,7 +324,8 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
         f"{numpy.__version__}, pandas {pandas.__version__}; {platform.machine()}, "
         f"{_cpus()} CPUs. Settings: `{json.dumps(settings, sort_keys=True)}`.",
         "",
-        "Runtime (s): " + ", ".join(f"{k} {v:.1f}" for k, v in tm.items()),
+        "Runtimes (s) are in timings.json beside this report (they differ between runs; "
+        "everything here does not).",
         "",
         "## Prediction accuracy and safety (5 s horizon)",
         "",

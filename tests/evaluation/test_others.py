@@ -156,7 +156,7 @@ def test_same_seed_same_outputs_and_targets_unchanged_by_the_others(sample, tmp_
     for name in ("a", "b"):
         predict(sample, "idm-pf", out=tmp_path / name, **kw)
         m = json.loads((tmp_path / name / "metrics.json").read_text())
-        m.pop("runtime_s")
+        m.pop("runtime_s", None)  # in timings.json since issue 12
         outs.append(m)
     assert outs[0] == outs[1]
     for f in ("others.add.xml", "fcd.xml"):

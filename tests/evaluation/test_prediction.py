@@ -187,7 +187,7 @@ def test_same_seed_same_outputs_except_runtime(us101, tmp_path):
         predict(us101, "idm-pf", targets=4, history=3, horizon=2, seed=7, sample=True,
                 model_options={"n_particles": 64}, out=tmp_path / name, progress=False)
         m = json.loads((tmp_path / name / "metrics.json").read_text())
-        m.pop("runtime_s")
+        m.pop("runtime_s", None)  # in timings.json since issue 12
         outs.append(m)
         assert {p.name for p in (tmp_path / name).iterdir()} >= {
             "metrics.json", "trajectories.parquet", "fcd.xml", "run.log", "rmse.png", "events.png"}

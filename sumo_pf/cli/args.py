@@ -1,0 +1,137 @@
+"""The argument types every command shares (argparse ``type=`` functions).
+
+Why one module: "a number" means the same for every option of every command - finite (no
+nan, no inf), in its range, shown back to the user as typed - so a value that makes no
+sense is refused by argparse as one line, exit 2, before any work starts.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import re
+from typing import Sequence
+
+#: SUMO takes a signed 32-bit seed; larger ones reach its option parser as an error
+SEED_MAX = 2**31 - 1
+#: options whose value may start with '-' (``--window -1:2``): see :func:`join_negative`
+RANGE_OPTIONS = ("--window", "--time-range", "--v-des-prior")
+_NUMBERISH = re.compile(r"^-[0-9.]*(?:[eE][-+]?[0-9]+)?:")
+
+
+def _float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """Any finite number."""
+    return _float(text)
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (a duration, a length, a noise level)."""
+    value = _float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite number >= 0 (a start time, a tolerance)."""
+    value = _float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be zero or positive, got {text!r}")
+    return value
+
+
+def negative_float(text: str) -> float:
+    """A finite number < 0 (a deceleration threshold)."""
+    value = _float(text)
+    if not value < 0:
+        raise argparse.ArgumentTypeError(f"must be negative, got {text!r}")
+    return value
+
+
+def _int(text: str, low: int, what: str) -> int:
+    try:
+        value = int(str(text).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (a count of particles, starts, workers)."""
+    return _int(text, 1, "a positive integer")
+
+
+def nonnegative_int(text: str) -> int:
+    """An integer >= 0."""
+    return _int(text, 0, "a non-negative integer")
+
+
+def seed(text: str) -> int:
+    """A seed in 0 .. 2^31-1: the range SUMO's ``--seed`` accepts, so the same seed means
+    the same draw in numpy and in SUMO."""
+    value = _int(text, 0, f"an integer from 0 to {SEED_MAX}")
+    if value > SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be an integer from 0 to {SEED_MAX}, got {text!r}")
+    return value
+
+
+def id_list(text: str) -> list[int]:
+    """Comma- or space-separated integer vehicle ids, at least one."""
+    try:
+        ids = [int(t) for t in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"vehicle ids must be integers, got {text!r}") from None
+    if not ids:
+        raise argparse.ArgumentTypeError("needs at least one vehicle id")
+    return ids
+
+
+def interval(text: str, open_ends: bool = False) -> tuple[float, float]:
+    """``A:B`` with A < B, both finite; with ``open_ends`` an empty side is -inf / inf."""
+    parts = text.split(":")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"must be A:B, got {text!r}")
+    ends = []
+    for part, missing in zip(parts, (-math.inf, math.inf)):
+        if open_ends and not part.strip():
+            ends.append(missing)
+            continue
+        try:
+            ends.append(_float(part))
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(f"must be A:B with finite numbers, got {text!r}") from None
+    if not ends[1] > ends[0]:
+        raise argparse.ArgumentTypeError(f"{text!r} is empty: the end must be after the start")
+    return ends[0], ends[1]
+
+
+def time_range(text: str) -> tuple[float, float]:
+    """``T0:T1`` seconds, either side may be empty."""
+    return interval(text, open_ends=True)
+
+
+def join_negative(argv: Sequence[str], options: Sequence[str] = RANGE_OPTIONS) -> list[str]:
+    """``--window -1:2`` -> ``--window=-1:2``: argparse takes a value starting with '-'
+    for an option name; a range that starts below zero is a value."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in options and i + 1 < len(argv) and _NUMBERISH.match(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(a)
+            i += 1
+    return out

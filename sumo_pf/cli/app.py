@@ -108,7 +108,10 @@ def _run(argv: list[str], label: str) -> int:
     from sumo_pf.paths import process_tempdir
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, a refused argument: already printed
+        return exc.code if isinstance(exc.code, int) else 2
     args.argv = argv  # what was typed, for the records (bench writes it into its report)
     if not getattr(args, "_main", None):
         parser.print_help()

@@ -1,0 +1,57 @@
+"""Nonsense arguments end in one line and exit 2, before any work (issue 12, items 8, 10)."""
+from __future__ import annotations
+
+import pytest
+
+from sumo_pf.cli import main
+from sumo_pf.cli.app import plain
+from sumo_pf.cli.args import join_negative
+
+S = "tests/fixtures/none"  # never reached: the arguments are refused first
+
+BAD = [
+    ["run", "--horizon", "nan"], ["run", "--horizon", "inf"], ["run", "--horizon", "0"],
+    ["run", "--history", "nan"], ["run", "--history", "-1"], ["run", "--t0", "nan"],
+    ["run", "--t0", "inf"], ["run", "--seed", "-1"], ["run", "--seed", "2147483648"],
+    ["run", "--hard-brake", "nan"], ["run", "--hard-brake", "1"], ["run", "--target-ids", ""],
+    ["run", "--target-ids", "1,x"], ["run", "--offroad-tol", "-1"], ["run", "--particles", "0"],
+    ["estimate", "--meas-std", "inf"], ["estimate", "--meas-std", "-1"],
+    ["estimate", "--window", "nan:3"], ["estimate", "--window", "0:inf"],
+    ["estimate", "--window", "3:1"], ["estimate", "--seed", "-5"], ["estimate", "--particles", "-1"],
+    ["estimate", "--final-moves", "-1"], ["estimate", "--v-des-prior", "3:1"],
+    ["estimate", "--vehicles", ""],
+    ["fit", "--starts", "0"], ["fit", "--starts", "-1"], ["fit", "--seed", "-1"],
+    ["convert", "--time-range", "nan:3"], ["convert", "--time-range", "3:1"],
+    ["replay", "--t0", "nan"], ["replay", "--t1", "inf"],
+    ["bench", "--history", "nan"], ["bench", "--seed", "-1"], ["bench", "--workers", "0"],
+    ["export-vtypes", "--step-length", "nan"], ["export-vtypes", "--width", "-1"],
+]
+REQUIRED = {"run": ["--scenario", S, "--out", "x"], "estimate": ["--scenario", S, "--out", "x"],
+            "fit": ["--pairs", S, "--out", "x"], "convert": [S], "replay": ["--scenario", S],
+            "bench": ["--dataset", f"a={S}"], "export-vtypes": [S, "--out", "x"]}
+
+
+@pytest.mark.parametrize("argv", BAD, ids=[" ".join(a) for a in BAD])
+def test_a_nonsense_value_is_one_line_exit_2(argv, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc = main([argv[0], *REQUIRED[argv[0]], *argv[1:]])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert len(err.strip().splitlines()) == 1 and argv[1] in err, err
+    assert "internal error" not in err and "np.float" not in err
+    assert list(tmp_path.iterdir()) == []  # nothing written, no cache
+
+
+def test_a_range_starting_below_zero_can_be_passed():
+    assert join_negative(["estimate", "--window", "-1:2", "--v-des-prior", "-2:8", "--seed", "-1"]) \
+        == ["estimate", "--window=-1:2", "--v-des-prior=-2:8", "--seed", "-1"]
+
+
+def test_messages_show_plain_numbers():
+    assert plain("t0 np.float64(1.5) s, id np.int64(3)") == "t0 1.5 s, id 3"
+
+
+def test_help_and_version_return_their_code(capsys):
+    assert main(["--version"]) == 0
+    assert main(["run", "--help"]) == 0
+    assert main(["nonsense"]) == 2

@@ -31,8 +31,10 @@ def test_run_writes_every_output_and_a_summary(scenario, tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     for key in ("model", "scenario", "seed", "dt", "t0", "horizon", "targets", "rmse_position_m",
                 "rmse_speed_mps", "mean_error_position_m", "collisions", "collision_vehicle_steps",
-                "offroad", "hard_brakes", "emergency_braking", "events_per_step", "runtime_s"):
+                "offroad", "hard_brakes", "emergency_braking", "events_per_step"):
         assert key in m
+    assert "runtime_s" not in m  # wall-clock times live apart: timings.json
+    assert json.loads((out / "timings.json").read_text())["runtime_s"]["total"] > 0
     assert m["model"] == "const-speed" and len(m["targets"]) == 5
     assert len(m["rmse_position_m"]) == 50
     for f in ("trajectories.parquet", "fcd.xml", "run.log", "rmse.png", "events.png"):

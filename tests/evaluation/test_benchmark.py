@@ -185,7 +185,7 @@ def test_too_many_targets_takes_all_present_with_a_note(run_a):
     (["--dataset", "i80"], "expected NAME=PATH"),
     (["--dataset", "i80={tmp}/nowhere.csv"], "no such file"),
     (["--dataset", f"i80={CSV}", "--models", "const-speed,no-such-model"], "unknown"),
-    (["--dataset", f"i80={CSV}", "--scenarios", "0"], "--scenarios must be at least 1"),
+    (["--dataset", f"i80={CSV}", "--scenarios", "0"], "argument --scenarios: must be a positive integer"),
     (["--dataset", "i80={tmp}/bad.csv"], "bad.csv"),
 ])
 def test_cli_bad_input_is_one_line_exit_2_and_no_output(tmp_path, capsys, args, message):

@@ -102,14 +102,9 @@ def simulate(scenario: Any, sel: Selection, ctrl: Any, seed: int, others: str,
                            log_file=tmpdir / "sumo.log")
                 rec, counter, relinked = _loop(sess, scenario, sel, ctrl, others,
                                                others_types, bar, on_step)
-        except ReplayError as exc:
-            raise InputError(f"SUMO lost a vehicle during the run ({exc}); a vehicle may have "
-                             "left the network: try a shorter --horizon") from None
-        except Exception as exc:
-            if type(exc).__name__ == "TraCIException":
-                raise InputError(f"SUMO refused the run: {exc} (a target may have left the "
-                                 "network; try a shorter --horizon)") from None
-            raise
+        except ReplayError as exc:  # libsumo's own errors arrive as SumoError (InputError)
+            hint = "; try a shorter --horizon" if exc.left_network else ""
+            raise InputError(f"SUMO lost a vehicle during the run ({exc}){hint}") from None
         finally:
             if bar is not None:
                 bar.close()

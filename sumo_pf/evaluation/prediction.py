@@ -19,6 +19,18 @@ from sumo_pf.evaluation.closed_loop import simulate
 from sumo_pf.evaluation.outputs import Prediction
 from sumo_pf.evaluation.controllers import make
 from sumo_pf.evaluation.targets import choose
+from sumo_pf.sumo.isolation import run_isolated, should_isolate
+from sumo_pf.sumo.window import data_off_network
+
+
+def _simulate(scenario: Any, sel: Any, ctrl: Any, seed: int, others: str, types: Any,
+              fcd_output: bool, progress: bool,
+              on_step: Callable[[Any, int], None] | None) -> tuple[Any, Any]:
+    """The libsumo part of :func:`predict` (what runs in the child): the closed loop and
+    the controller's info as it stands after it (the child's controller is a copy)."""
+    sim = simulate(scenario, sel, ctrl, seed, others, types, fcd_output=fcd_output,
+                   progress=progress, on_step=on_step)
+    return sim, outputs.jsonable(getattr(ctrl, "info", {}))
 
 
 def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: float = 5.0,
@@ -29,7 +41,8 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
             hard_brake: float = metrics.HARD_BRAKE, offroad_tol: float = metrics.OFFROAD_TOL,
             fcd_output: bool = True, model_options: dict[str, Any] | None = None,
             others_particles: int | None = None,
-            on_step: Callable[[Any, int], None] | None = None) -> Prediction:
+            on_step: Callable[[Any, int], None] | None = None,
+            isolate: bool | None = None) -> Prediction:
     """Predict the targets of ``scenario`` for ``horizon`` s after ``t0`` with ``model``.
 
     ``model`` is a name known to :func:`sumo_pf.evaluation.controllers.make` (or a
@@ -40,6 +53,9 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
     the same history window (``others_particles`` particles each, default: the model's
     ``n_particles`` or 500). ``on_step(libsumo, k)`` is called at t0 (k = 0) and after
     every step k (a probe for tests and diagnostics; it must not change the simulation).
+    ``isolate``: run SUMO in a child process, so a SUMO crash is an error and not the end
+    of the caller (default: yes, unless this process already is a child, e.g. a benchmark
+    worker, or ``on_step`` is given: a probe reads libsumo in this process).
     """
     others_mod.check(others, others_preset)
     tracks = scenario.tracks
@@ -58,8 +74,14 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
         types = others_mod.others_types(tracks, history_tracks, sel, others_preset, seed, n_p)
     t_prepared = time.perf_counter()
 
-    sim = simulate(scenario, sel, ctrl, seed, others, types,
-                   fcd_output=fcd_output and out is not None, progress=progress, on_step=on_step)
+    sim_args = (scenario, sel, ctrl, seed, others, types, fcd_output and out is not None,
+                progress, on_step)
+    if on_step is None and should_isolate(isolate):
+        net = scenario.network
+        sim, info = run_isolated(_simulate, *sim_args,
+                                 diagnose=lambda: data_off_network(tracks, net))
+    else:
+        sim, info = _simulate(*sim_args)
     rec = metrics.recorded(tracks, sel)
     err_pos, err_v = metrics.errors(sim, rec)
     m = metrics.summarise(sim, rec, err_pos, err_v, tracks, sel, hard_brake, offroad_tol)
@@ -70,7 +92,7 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
              others_preset=others_preset if others == "idm" else None, sample=bool(sample))
     if types is not None and types.info is not None:
         m["others_types"] = types.info
-    m["model_info"] = outputs.jsonable(getattr(ctrl, "info", {}))
+    m["model_info"] = info
     m["runtime_s"] = {"prepare": t_prepared - t_start, "simulate": t_end - t_prepared,
                       "total": t_end - t_start,
                       "per_step_ms": 1e3 * (t_end - t_prepared) / max(1, sel.horizon_steps)}

@@ -17,14 +17,21 @@ import numpy as np
 import pandas as pd
 
 from sumo_pf.errors import InputError
+from sumo_pf.sumo.isolation import run_isolated, should_isolate
 from sumo_pf.sumo.network import NetworkInfo
 from sumo_pf.sumo.files import sumo_vclass, type_id
-from sumo_pf.sumo.session import SumoSession
+from sumo_pf.sumo.session import InsertionError, SumoSession
+from sumo_pf.sumo.window import check_steps, data_off_network, off_network, window_frames
 from sumo_pf.data.tracks import Tracks
 
 
 class ReplayError(RuntimeError):
-    """SUMO lost or misplaced a replayed vehicle (never silently)."""
+    """SUMO lost or misplaced a replayed vehicle (never silently). ``left_network``: every
+    lost vehicle drove past the end of the network (SUMO's arrival), a known cause."""
+
+    def __init__(self, message: str, left_network: bool = False) -> None:
+        super().__init__(message)
+        self.left_network = left_network
 
 
 def frame_of(tracks: Tracks, t: float | None, default: int) -> int:
@@ -58,6 +65,8 @@ class ReplayEngine:
         df = df[keep].sort_values(["frame", "vehicle_id"], kind="stable")
         if df.empty:
             raise InputError(f"no recorded vehicle in frames {self.frame0}..{self.frame1}")
+        check_steps(self.frame0, self.frame1, len(df))  # before allocating per frame
+        self._tracks = tracks
         self.ids, vidx = np.unique(df["vehicle_id"].to_numpy(), return_inverse=True)
         self.sids = [str(int(v)) for v in self.ids]
         self._vidx = vidx
@@ -127,15 +136,38 @@ class ReplayEngine:
         move = ~entering & ~self.is_target[idx]
         rows = np.flatnonzero(move) + r.start
         s.move_to([self.sids[i] for i in idx[move]], self._s[rows], self._d[rows], self._v[rows])
-        s.step()
+        try:
+            s.step()
+        except InsertionError as exc:
+            self._lost(frame, exc.missing, what="did not insert")
         self.frame = frame
         for a, b in s.collisions():
             self.collisions.append((frame, a, b))
         n_sumo = len(s.vehicle_ids())
         if n_sumo != int(self.in_sim.sum()):
-            lost = set(self.present) - set(s.vehicle_ids())
-            raise ReplayError(f"frame {frame}: SUMO lost vehicle(s) {sorted(lost)[:10]} "
-                              "(placed off every lane?)")
+            self._lost(frame, sorted(set(self.present) - set(s.vehicle_ids())))
+
+    def _lost(self, frame: int, lost: list[str], what: str = "lost") -> None:
+        """Raise the ReplayError for ``lost``, with the cause only where it is checked:
+        SUMO's arrival list (drove past the network's end) or a recorded position off
+        the network's lanes."""
+        arrived = set(self.session.libsumo.simulation.getArrivedIDList())
+        if lost and what == "lost" and set(lost) <= arrived:
+            raise ReplayError(f"frame {frame}: vehicle(s) {lost[:10]} drove past the end of the "
+                              f"network (x = {self.network.x_end:g} m) and left it",
+                              left_network=True)
+        r = self.rows(frame)
+        rec = {self.sids[i]: (s_, d_) for i, s_, d_ in
+               zip(self._vidx[r], self._s[r], self._d[r])}
+        off = [(v, rec[v]) for v in lost if v in rec and
+               off_network(self._tracks.road, self.network, *rec[v]) is not None]
+        if off:
+            v, (s_, d_) = off[0]
+            why = (f"; vehicle {v}'s recorded position (s={s_:.6g} m, d={d_:.6g} m) is off the "
+                   f"network's lanes ({off_network(self._tracks.road, self.network, s_, d_)})")
+        else:
+            why = "; SUMO gave no reason"
+        raise ReplayError(f"frame {frame}: SUMO {what} vehicle(s) {lost[:10]}{why}")
 
     def start(self) -> None:
         """Insert the vehicles present at ``frame0``; after this SUMO is at ``frame0``."""
@@ -204,33 +236,55 @@ def classify_collisions(tracks: Tracks, collisions: list[tuple[int, str, str]]) 
 
 
 def replay(scenario, t0: float | None = None, t1: float | None = None,
-           vehicles: Iterable[int] | None = None, seed: int = 42) -> pd.DataFrame:
+           vehicles: Iterable[int] | None = None, seed: int = 42,
+           isolate: bool | None = None) -> pd.DataFrame:
     """Replay ``scenario`` exactly from ``t0`` to ``t1`` (Tracks time, s) and return per
     (vehicle, frame) the recorded and the SUMO-side s, d, v, lane and the position error.
     ``df.attrs`` holds the counters: teleports, pending, emergency_braking, max_error,
     lane_mismatch (rows where SUMO's lane differs from the data's label) and the collision
-    counts of :func:`classify_collisions`."""
+    counts of :func:`classify_collisions`; ``notes`` says when the window was clipped to
+    the data. ``isolate``: run SUMO in a child process (default: yes, unless this process
+    already is one, see :func:`sumo_pf.sumo.isolation.should_isolate`)."""
     tracks = scenario.tracks
-    f_min, f_max = tracks.frames
-    frame0, frame1 = frame_of(tracks, t0, f_min), frame_of(tracks, t1, f_max)
-    out = []
-    with SumoSession() as session:
-        session.start(scenario.net_file, tracks.dt, seed=seed)
-        eng = ReplayEngine(session, tracks, scenario.network, frame0, frame1, vehicles)
-        eng.start()
-        out.append(eng.sumo_state())
-        while not eng.done:
-            eng.step()
-            out.append(eng.sumo_state())
-        attrs = {"teleports": session.teleports(), "pending": len(session.pending())}
-        session.close()  # flushes the warning log
-        attrs["emergency_braking"] = session.emergency_braking_count()
-        collisions = list(eng.collisions)
-    sim = pd.concat(out, ignore_index=True)
+    frame0, frame1, notes = window_frames(tracks, t0, t1)
+    vehicles = None if vehicles is None else [int(v) for v in vehicles]
+    args = (scenario.net_file, tracks, scenario.network, frame0, frame1, vehicles, seed)
+    if should_isolate(isolate):
+        net = scenario.network
+        sim, attrs, collisions = run_isolated(_run_replay, *args,
+                                              diagnose=lambda: data_off_network(tracks, net))
+    else:
+        sim, attrs, collisions = _run_replay(*args)
     rec = tracks.df[["vehicle_id", "frame", "s", "d", "v", "lane"]]
     res = sim.merge(rec, on=["vehicle_id", "frame"], how="left", validate="one_to_one")
     res["error"] = np.hypot(res["s_sumo"] - res["s"], res["d_sumo"] - res["d"])
     res.attrs.update(attrs, **classify_collisions(tracks, collisions),
                      max_error=float(res["error"].max()) if len(res) else 0.0,
                      lane_mismatch=int((res["lane_sumo"] != res["lane"]).sum()))
+    if notes:
+        res.attrs["notes"] = notes
     return res
+
+
+def _run_replay(net_file, tracks: Tracks, network: NetworkInfo, frame0: int, frame1: int,
+                vehicles: list[int] | None,
+                seed: int) -> tuple[pd.DataFrame, dict, list[tuple[int, str, str]]]:
+    """The libsumo part of :func:`replay` (what runs in the child): SUMO's states per
+    frame, its counters and the collisions."""
+    out = []
+    with SumoSession() as session:
+        session.start(net_file, tracks.dt, seed=seed)
+        eng = ReplayEngine(session, tracks, network, frame0, frame1, vehicles)
+        try:
+            eng.start()
+            out.append(eng.sumo_state())
+            while not eng.done:
+                eng.step()
+                out.append(eng.sumo_state())
+        except ReplayError as exc:
+            raise InputError(f"the replay failed: {exc}") from None
+        attrs = {"teleports": session.teleports(), "pending": len(session.pending())}
+        session.close()  # flushes the warning log
+        attrs["emergency_braking"] = session.emergency_braking_count()
+        collisions = list(eng.collisions)
+    return pd.concat(out, ignore_index=True), attrs, collisions

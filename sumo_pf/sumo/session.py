@@ -12,12 +12,17 @@ and the targets' state are read by :mod:`sumo_pf.sumo.state`.
 """
 from __future__ import annotations
 
+import os
+import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
+from sumo_pf.sumo import isolation
+from sumo_pf.sumo.errors import is_libsumo_error, run_error, start_error
 from sumo_pf.sumo.network import EDGE_ID
 
 #: one route over the single edge; every vehicle uses it.
@@ -32,8 +37,36 @@ NO_CHECKS = 0
 _ACTIVE: "SumoSession | None" = None
 
 
+def active() -> "SumoSession | None":
+    """The session open in this process, if any (a fork must not copy it)."""
+    return _ACTIVE
+
+
+@contextmanager
+def _captured_fd2() -> Iterator[list[str]]:
+    """SUMO's C++ side writes its start errors to file descriptor 2, not to the error log:
+    catch them there (yields a list that holds the text afterwards)."""
+    out: list[str] = []
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as f:
+        saved = os.dup(2)
+        os.dup2(f.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            f.seek(0)
+            out.append(f.read().decode(errors="replace"))
+
+
 class InsertionError(RuntimeError):
-    """A vehicle that should be in the simulation is not (never a silent drop)."""
+    """A vehicle that should be in the simulation is not (never a silent drop); ``missing``
+    holds their ids."""
+
+    def __init__(self, message: str, missing: Sequence[str] = ()) -> None:
+        super().__init__(message)
+        self.missing = list(missing)
 
 
 def base_options(dt: float, seed: int = 42, lateral_resolution: float | None = None) -> list[str]:
@@ -94,9 +127,20 @@ class SumoSession:
         if additional_files:
             cmd += ["-a", ",".join(str(p) for p in additional_files)]
         cmd += list(extra_options)
-        libsumo.start(cmd)
+        with _captured_fd2() as captured:
+            try:
+                libsumo.start(cmd)
+                failed = None
+            except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+                failed = exc
+        if failed is not None:
+            _close_quietly(libsumo)
+            raise start_error(captured[0], failed) from None
+        if captured[0]:  # warnings while loading: pass them on as before
+            sys.stderr.write(captured[0])
         _ACTIVE = self
         self._ls = libsumo
+        isolation.note_time(float(begin))
         libsumo.route.add(ROUTE_ID, [EDGE_ID])
         self._types = set(libsumo.vehicletype.getIDList())
         self._pending = set()
@@ -112,11 +156,30 @@ class SumoSession:
     def __enter__(self) -> "SumoSession":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, exc, tb) -> None:
+        """Closes SUMO; a libsumo exception leaving the block becomes a
+        :class:`~sumo_pf.sumo.errors.SumoError` with SUMO's own text and time."""
+        translated = None
+        if exc is not None and is_libsumo_error(exc):
+            try:
+                t = self.time
+            except Exception:  # the simulation may be gone already
+                t = None
+            self._close_after_error()
+            translated = run_error(exc, "\n".join(self.warnings()), t)
         self.close()
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
+        if translated is not None:
+            raise translated from None
+
+    def _close_after_error(self) -> None:
+        global _ACTIVE
+        if _ACTIVE is self and self._ls is not None:
+            _close_quietly(self._ls)
+            _ACTIVE = None
+        self._ls = None
 
     @property
     def libsumo(self):
@@ -184,6 +247,8 @@ class SumoSession:
         last step is not in the network now (SUMO would otherwise drop it silently)."""
         ls = self.libsumo
         ls.simulationStep()
+        if isolation._CLOCK is not None:  # inside an isolated child: tell the parent the time
+            isolation.note_time(ls.simulation.getTime())
         if self._pending:
             present = set(ls.vehicle.getIDList())
             missing = self._pending - present
@@ -194,7 +259,7 @@ class SumoSession:
             self._pending = set()
             if missing:
                 raise InsertionError(f"vehicle(s) not inserted at t={ls.simulation.getTime():g}: "
-                                     f"{sorted(missing)[:10]}")
+                                     f"{sorted(missing)[:10]}", sorted(missing))
 
     # -- control -------------------------------------------------------------------------
     def set_accelerations(self, vids: Sequence[str], accel: np.ndarray) -> None:
@@ -255,3 +320,11 @@ class SumoSession:
 
     def emergency_braking_count(self) -> int:
         return sum("performs emergency braking" in l for l in self.warnings())
+
+
+def _close_quietly(libsumo) -> None:
+    """Close libsumo after an error, when closing may raise too (nothing was started)."""
+    try:
+        libsumo.close()
+    except Exception:
+        pass

@@ -24,6 +24,7 @@ parent can say when SUMO crashed.
 """
 from __future__ import annotations
 
+import faulthandler
 import os
 import pickle
 import shutil
@@ -89,7 +90,12 @@ def run_isolated(fn: Callable[..., T], *args: Any,
     the input, or None when nothing explains the crash)."""
     import multiprocessing as mp
 
-    ctx = mp.get_context(_start_method())
+    method = _start_method()
+    if method == "fork":
+        # loaded once here and inherited, not once per child (0.3 s each); loading it starts
+        # no SUMO (it sets SUMO_HOME, as an in-process run always did)
+        import libsumo  # noqa: F401
+    ctx = mp.get_context(method)
     scratch = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX))
     clock = ctx.RawValue("d", float("nan"))
     recv, send = ctx.Pipe(duplex=False)
@@ -102,10 +108,12 @@ def run_isolated(fn: Callable[..., T], *args: Any,
             data = recv.recv_bytes()
         except EOFError:
             data = None
-        proc.join()
-        captured = _read(scratch / _STDERR)
         if data is None:
-            raise _crash(proc.exitcode, clock.value, captured, diagnose)
+            proc.join()
+            raise _crash(proc.exitcode, clock.value, _read(scratch / _STDERR), diagnose)
+        # with a result the child only exits: not waited for (saves ~6 ms a call here);
+        # multiprocessing reaps it at the next start or at exit
+        captured = _read(scratch / _STDERR)
         status, value, tb_text = pickle.loads(data)
         if status == "ok":
             if captured:
@@ -165,6 +173,7 @@ def _child(send: Any, clock: Any, scratch: str, fn: Callable[..., Any], args: tu
     fd = os.open(os.path.join(scratch, _STDERR), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     os.dup2(fd, 2)
     os.close(fd)
+    faulthandler.enable(file=2)  # a crash's Python stack goes to the capture, not the user
     sys.stderr = open(terminal, "w", buffering=1, encoding=getattr(sys.stderr, "encoding", None)
                       or "utf-8", errors="backslashreplace")
     try:
@@ -179,6 +188,9 @@ def _child(send: Any, clock: Any, scratch: str, fn: Callable[..., Any], args: tu
         data = pickle.dumps(("err", err, payload[2]), protocol=pickle.HIGHEST_PROTOCOL)
     send.send_bytes(data)
     send.close()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)  # nothing of the parent's (atexit, finalizers) runs twice
 
 
 def _die_with_parent() -> None:

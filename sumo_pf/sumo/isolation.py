@@ -19,7 +19,7 @@ descriptor 2 goes into a file there, so SUMO's raw multi-line messages never rea
 user's terminal: on success they are passed on to the parent's stderr unchanged, on
 failure they are condensed into the error (``sys.stderr`` of the child still is the real
 terminal, for progress bars). The child records SUMO's clock in shared memory after every
-step (:func:`note_time`, called by :class:`~sumo_pf.sumo.session.SumoSession`), so the
+step (:func:`sumo_pf.sumo.clock.note_time`, called by :class:`~sumo_pf.sumo.session.SumoSession`), so the
 parent can say when SUMO crashed.
 """
 from __future__ import annotations
@@ -36,12 +36,12 @@ from pathlib import Path
 from typing import Any, Callable, TypeVar
 
 from sumo_pf.errors import InputError
+from sumo_pf.sumo import clock as _clock
+from sumo_pf.sumo.clock import in_child, note_time  # noqa: F401  (the child's side)
 from sumo_pf.sumo.errors import condense
 
 T = TypeVar("T")
 
-#: the child's shared clock (a multiprocessing RawValue('d')); None in any other process
-_CLOCK: Any = None
 #: name of the child's captured file descriptor 2 inside the scratch folder
 _STDERR = "stderr.txt"
 #: prefix of the scratch folders (one per isolated call, removed by the parent)
@@ -50,17 +50,6 @@ SCRATCH_PREFIX = "sumo-pf-child-"
 
 class SumoCrash(InputError):
     """SUMO killed the process that ran it (a signal, or an exit without a result)."""
-
-
-def note_time(t: float) -> None:
-    """Record SUMO's time for the parent (a no-op outside an isolated child)."""
-    if _CLOCK is not None:
-        _CLOCK.value = t
-
-
-def in_child() -> bool:
-    """True inside a :func:`run_isolated` child (nested isolation is pointless)."""
-    return _CLOCK is not None
 
 
 def should_isolate(isolate: bool | None) -> bool:
@@ -164,9 +153,8 @@ def _read(path: Path) -> str:
 def _child(send: Any, clock: Any, scratch: str, fn: Callable[..., Any], args: tuple,
            kwargs: dict) -> None:
     """The child's side: isolate temp files and fd 2, run ``fn``, send the outcome."""
-    global _CLOCK
     _die_with_parent()
-    _CLOCK = clock
+    _clock.CLOCK = clock
     tempfile.tempdir = scratch
     sys.stderr.flush()
     terminal = os.dup(2)

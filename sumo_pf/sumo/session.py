@@ -21,7 +21,7 @@ from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
-from sumo_pf.sumo import isolation
+from sumo_pf.sumo import clock
 from sumo_pf.sumo.errors import is_libsumo_error, run_error, start_error
 from sumo_pf.sumo.network import EDGE_ID
 
@@ -140,7 +140,7 @@ class SumoSession:
             sys.stderr.write(captured[0])
         _ACTIVE = self
         self._ls = libsumo
-        isolation.note_time(float(begin))
+        clock.note_time(float(begin))
         libsumo.route.add(ROUTE_ID, [EDGE_ID])
         self._types = set(libsumo.vehicletype.getIDList())
         self._pending = set()
@@ -247,8 +247,8 @@ class SumoSession:
         last step is not in the network now (SUMO would otherwise drop it silently)."""
         ls = self.libsumo
         ls.simulationStep()
-        if isolation._CLOCK is not None:  # inside an isolated child: tell the parent the time
-            isolation.note_time(ls.simulation.getTime())
+        if clock.CLOCK is not None:  # inside an isolated child: tell the parent the time
+            clock.note_time(ls.simulation.getTime())
         if self._pending:
             present = set(ls.vehicle.getIDList())
             missing = self._pending - present

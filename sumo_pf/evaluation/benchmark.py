@@ -195,7 +195,7 @@ def run_unit(unit: Unit) -> dict[str, Any]:
                           targets=len(unit.targets), target_ids=list(unit.targets), seed=unit.seed,
                           others=others, progress=False,
                           others_preset=unit.others_preset if others == "idm" else "default",
-                          fcd_output=False, sample=unit.sample)
+                          fcd_output=False, sample=unit.sample, isolate=False)
             m = res.metrics
             label = model + OTHERS_LABEL[others]
             values = scalar_metrics(m)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from sumo_pf.cli.args import finite_float
@@ -25,6 +26,8 @@ def main(args: argparse.Namespace) -> int:
     check_new(args.out, "--out", args.force)
     sc = Scenario.load(args.scenario)
     res = replay(sc, t0=args.t0, t1=args.t1)
+    for note in res.attrs.get("notes", ()):  # e.g. a window clipped to the data
+        print(f"sumo-pf replay: note: {note}", file=sys.stderr)
     a = res.attrs
     print(f"replayed {res['vehicle_id'].nunique()} vehicles, {len(res)} vehicle-frames of {sc.name}: "
           f"max position error {a['max_error']:.3g} m; teleports {a['teleports']}, "

@@ -72,7 +72,8 @@ def test_cli_writes_population_and_drivers_table_identically(tmp_path, files):
     assert {"vehicle_id", "n_obs", "ess", "log_evidence", "estimable"} <= set(table.columns)
     assert {"tau_mean", "tau_std", "tau_q05", "tau_q95"} <= set(table.columns)
     assert (table["tau_q05"] <= table["tau_mean"]).all() and (table["tau_mean"] <= table["tau_q95"]).all()
-    assert cli.main(args) == 0
+    assert cli.main(args) == 2  # existing outputs are never overwritten without --force
+    assert cli.main([*args, "--force"]) == 0
     assert ((tmp_path / "pop.json").read_bytes(), (tmp_path / "d.csv").read_bytes()) == first
 
 

@@ -23,32 +23,13 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
+from sumo_pf.data.schema import (COLUMNS, NO_LEADER, check_dt, check_road, enforce,
+                                 row_violations, table_violations)
 from sumo_pf.errors import InputError
 
-NO_LEADER = -1
-
-#: column -> dtype of the normalised table, in this order.
-COLUMNS: dict[str, str] = {
-    "vehicle_id": "int64",
-    "frame": "int64",
-    "time": "float64",
-    "s": "float64",
-    "d": "float64",
-    "lane": "int64",
-    "v": "float64",
-    "a": "float64",
-    "length": "float64",
-    "width": "float64",
-    "vclass": "object",
-    "leader_id": "int64",
-    "source_id": "int64",
-    "source_lane": "int64",
-}
-
-#: plausibility limits; a value outside them is bad input, not a fast car.
-MAX_SPEED = 70.0  # m/s (252 km/h)
-MAX_ABS_ACCEL = 30.0  # m/s^2
-MAX_LENGTH = 40.0  # m
+#: SUMO's lane speed in the networks sumo.network builds (kept at 70 m/s so networks stay
+#: byte-identical); NOT the plausibility bound, which is ``schema.BOUNDS["v"]``.
+MAX_SPEED = 70.0  # m/s
 
 
 @dataclass(frozen=True)
@@ -170,35 +151,43 @@ def normalise(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def validate(df: pd.DataFrame, file: str | Path, rows: pd.Series | np.ndarray | None = None,
-             source_columns: dict[str, str] | None = None) -> None:
-    """Raise :class:`InputError` naming file/row/column for the first implausible value.
-
-    ``rows`` gives, for each row of ``df``, its 1-based line in ``file`` (so the user can
-    find it); ``source_columns`` maps a Tracks column to the file's column name.
+             source_columns: dict[str, str] | None = None, allow_implausible: bool = False) -> None:
+    """Raise :class:`InputError` naming file/row/column for the first value that breaks a
+    rule of :mod:`sumo_pf.data.schema` that one row can be judged by, before anything is
+    derived from it. ``rows`` gives, for each row of ``df``, its 1-based line in ``file``;
+    ``source_columns`` maps a Tracks column to the file's column name. With
+    ``allow_implausible`` only the hard rules apply here; :func:`check_tracks` then counts
+    the implausible rows in the notes.
     """
-    names = source_columns or {}
-    row_of = (lambda i: int(np.asarray(rows)[i])) if rows is not None else (lambda i: None)
-    checks: list[tuple[str, np.ndarray, str]] = []
-    for col in ("s", "d", "v", "a", "length", "width", "time"):
-        x = df[col].to_numpy(dtype=float)
-        checks.append((col, ~np.isfinite(x), "is not a finite number"))
-    v = df["v"].to_numpy(dtype=float)
-    checks.append(("v", v < -0.5, "is a negative speed"))
-    checks.append(("v", v > MAX_SPEED, f"is an absurd speed (> {MAX_SPEED:g} m/s)"))
-    a = df["a"].to_numpy(dtype=float)
-    checks.append(("a", np.abs(a) > MAX_ABS_ACCEL, f"is an absurd acceleration (> {MAX_ABS_ACCEL:g} m/s^2)"))
-    length = df["length"].to_numpy(dtype=float)
-    checks.append(("length", (length <= 0) | (length > MAX_LENGTH), "is not a plausible vehicle length"))
-    for col, bad, why in checks:
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise InputError(f"value {df[col].iloc[i]!r} {why}", file=file, row=row_of(i),
-                             column=names.get(col, col))
-    dup = df.duplicated(["vehicle_id", "frame"], keep="first").to_numpy()
-    if dup.any():
-        i = int(np.flatnonzero(dup)[0])
-        raise InputError(f"duplicated row for vehicle {df['source_id'].iloc[i]} at frame "
-                         f"{df['frame'].iloc[i]}", file=file, row=row_of(i))
+    found = row_violations(df)
+    if {"vehicle_id", "frame"} <= set(df.columns):
+        dup = df.duplicated(["vehicle_id", "frame"], keep="first").to_numpy()
+        if dup.any():
+            i = int(np.flatnonzero(dup)[0])
+            sid = df["source_id"].iloc[i] if "source_id" in df else df["vehicle_id"].iloc[i]
+            raise InputError(f"duplicated row for vehicle {sid} at frame {df['frame'].iloc[i]}",
+                             file=file, row=None if rows is None else int(np.asarray(rows)[i]))
+    if allow_implausible:
+        found = [v for v in found if v.kind == "hard"]
+    enforce(found, df, file, False, rows=None if rows is None else np.asarray(rows),
+            source_columns=source_columns)
+
+
+def check_tracks(tracks: "Tracks", file: str | Path | None,
+                 allow_implausible: bool = False) -> "Tracks":
+    """The whole table against every rule of :mod:`sumo_pf.data.schema` (dt, road, rows,
+    leaders); errors name ``file``, the column and the vehicle/frame. Returns ``tracks``
+    itself, or with ``allow_implausible`` a copy whose notes count the implausible rows."""
+    check_dt(tracks.meta.dt, file)
+    check_road(tracks.road, file)
+    missing = [c for c in COLUMNS if c not in tracks.df.columns]
+    if missing:
+        raise InputError(f"tracks table lacks columns {missing}", file=file)
+    notes = enforce(table_violations(tracks.df, tracks.road, float(tracks.meta.dt)), tracks.df,
+                    file, allow_implausible)
+    if not notes:
+        return tracks
+    return replace(tracks, meta=replace(tracks.meta, notes=tracks.meta.notes + tuple(notes)))
 
 
 def drop_short_vehicles(df: pd.DataFrame, min_frames: int = 2) -> tuple[pd.DataFrame, list[str]]:

@@ -14,7 +14,7 @@ from types import ModuleType
 from typing import Any
 
 from sumo_pf.data.readers.csvtable import head_text
-from sumo_pf.data.tracks import Tracks
+from sumo_pf.data.tracks import Tracks, check_tracks
 from sumo_pf.errors import InputError
 
 #: format name -> module in sumo_pf.data.readers. Order matters for ``auto`` (most specific
@@ -65,14 +65,18 @@ def read(path: str | Path, format: str = "auto", **options: Any) -> Tracks:
 
     ``options`` are passed to the reader: e.g. ``location`` (NGSIM CSV export),
     ``smooth`` (``None``, ``"savgol"``, ``"ema"``), ``time_range`` ((t0, t1) in s),
-    ``direction`` (highD: 1 or 2), ``recording`` (highD folder: which NN).
+    ``direction`` (highD: 1 or 2), ``recording`` (highD folder: which NN),
+    ``allow_implausible`` (keep rows outside the plausible ranges of
+    :data:`sumo_pf.data.schema.BOUNDS`, counted in the notes, instead of refusing the file).
+    Every table is checked against the Tracks schema before it is returned.
     """
     path = Path(path)
+    allow = bool(options.get("allow_implausible"))
     if path.is_dir() and format in ("auto", "highd") and any(path.glob("*_tracks.csv")):
         # a highD folder: the reader picks the recording (option ``recording=``)
-        return _module("highd").read(path, fmt="highd", **options)
+        return check_tracks(_module("highd").read(path, fmt="highd", **options), path, allow)
     _check_file(path)
     fmt = detect(path) if format == "auto" else format
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r}; known: auto, {', '.join(FORMATS)}")
-    return _module(fmt).read(path, fmt=fmt, **options)
+    return check_tracks(_module(fmt).read(path, fmt=fmt, **options), path, allow)

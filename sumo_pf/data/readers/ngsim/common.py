@@ -45,7 +45,8 @@ _LOCATION_ALIASES = {"us101": "us-101", "us-101": "us-101", "101": "us-101",
                      "lankershim": "lankershim", "peachtree": "peachtree"}
 
 _KNOWN_OPTIONS = {"location", "direction", "time_range", "smooth", "smooth_window_s",
-                  "resample", "clock", "max_gap_s", "chunksize", "min_frames"}
+                  "resample", "clock", "max_gap_s", "chunksize", "min_frames",
+                  "allow_implausible"}
 
 
 def header_names(head: str) -> list[str]:

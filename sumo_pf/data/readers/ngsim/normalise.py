@@ -164,7 +164,8 @@ def to_tracks(raw: pd.DataFrame, rec: Recording, options: dict[str, Any]) -> Tra
     dt = _on_clock(df, raw, rec.clock, notes)
     # validation of the values as read, before anything is derived from them
     validate(df.assign(vehicle_id=df["_src"], source_id=df["_src"], time=df["frame"] * dt),
-             rec.path, rows=df["_row"].to_numpy(), source_columns=rec.source_columns)
+             rec.path, rows=df["_row"].to_numpy(), source_columns=rec.source_columns,
+             allow_implausible=bool(options.get("allow_implausible")))
     df, dt = _regrid(df, dt, rec.clock, options, notes)
     max_gap = max(1, int(round(float(options.get("max_gap_s") or 1.0) / dt)))
     df, split_notes = _split_reused_ids(df, max_gap)

@@ -46,18 +46,19 @@ class Bound:
     lo: float
     hi: float
     unit: str
+    what: str  # the quantity, for messages
     why: str
 
 
 #: plausible per-row ranges; a value outside one is bad input, not an unusual vehicle.
 BOUNDS: dict[str, Bound] = {
-    "v": Bound(0.0, 90.0, "m/s", "324 km/h is above any road vehicle; trajectories never "
+    "v": Bound(0.0, 90.0, "m/s", "speed", "324 km/h is above any road vehicle; trajectories never "
                "reverse (the real data's minimum is 0)"),
-    "a": Bound(-15.24, 15.24, "m/s^2", "50 ft/s^2 = 1.55 g, beyond tyre grip; it is the value "
+    "a": Bound(-15.24, 15.24, "m/s^2", "acceleration", "50 ft/s^2 = 1.55 g, beyond tyre grip; it is the value "
                "NGSIM's v_Acc saturates at (4 rows of the real McCarthy pairs hold it)"),
-    "length": Bound(0.5, 30.0, "m", "a small motorcycle to a long truck-trailer (real data: "
+    "length": Bound(0.5, 30.0, "m", "vehicle length", "a small motorcycle to a long truck-trailer (real data: "
                     "2.3-22.6 m)"),
-    "width": Bound(0.5, 4.0, "m", "a motorcycle to an oversize load (real data: 1.2-2.6 m)"),
+    "width": Bound(0.5, 4.0, "m", "vehicle width", "a motorcycle to an oversize load (real data: 1.2-2.6 m)"),
 }
 #: |s| and |d| beyond this are never a position on one straight SUMO edge (hard).
 MAX_COORD = 1.0e6  # m
@@ -91,12 +92,14 @@ class Violation:
         return self.kind == "hard"
 
 
-def _range(col: str, x: np.ndarray) -> Violation:
+def _range(col: str, x: np.ndarray) -> list[Violation]:
     b = BOUNDS[col]
+    low = "a negative" if b.lo == 0 else "an absurd" if b.lo < 0 else "an implausibly small"
     with np.errstate(invalid="ignore"):
-        bad = (x < b.lo - 1e-9) | (x > b.hi + 1e-9)
-    return Violation(col, bad, f"is outside the plausible range {b.lo:g}..{b.hi:g} {b.unit}",
-                     "implausible")
+        return [Violation(col, x < b.lo - 1e-9, f"is {low} {b.what} (plausible: {b.lo:g}.."
+                          f"{b.hi:g} {b.unit})", "implausible"),
+                Violation(col, x > b.hi + 1e-9, f"is an absurd {b.what} (plausible: {b.lo:g}.."
+                          f"{b.hi:g} {b.unit})", "implausible")]
 
 
 def row_violations(df: pd.DataFrame) -> list[Violation]:
@@ -115,7 +118,7 @@ def row_violations(df: pd.DataFrame) -> list[Violation]:
         out.append(Violation("frame", f - f.min() > MAX_FRAME_SPAN,
                              f"lies more than {MAX_FRAME_SPAN} frames after the first row's frame "
                              f"{int(f.min())} (the time step or the time column is wrong)", "hard"))
-    out += [_range(c, df[c].to_numpy(dtype=float)) for c in BOUNDS if c in df]
+    out += [v for c in BOUNDS if c in df for v in _range(c, df[c].to_numpy(dtype=float))]
     return out
 
 

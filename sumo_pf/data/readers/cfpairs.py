@@ -29,7 +29,7 @@ from sumo_pf.data.readers.ngsim.common import FT
 from sumo_pf.data.readers.openacc import read_platoon, split_platoon
 from sumo_pf.data.readers.single_lane import (IMPUTED_LENGTH, frames_from_time, one_lane_road,
                                               vehicle_rows)
-from sumo_pf.data.tracks import Tracks, TracksMeta, normalise, validate
+from sumo_pf.data.tracks import Tracks, TracksMeta, check_tracks, normalise, validate
 from sumo_pf.errors import InputError
 
 #: s offset (m) between successive pairs of a metric pair file read as one Tracks.
@@ -65,7 +65,7 @@ def read(path: Path, fmt: str = "cf-pairs", **options: Any) -> Tracks:
     if fmt == "cf-pairs":
         return _read_i80(path, **options)
     if fmt == "cf-pairs-metric":
-        return _join_pairs(_read_metric(path), path)
+        return _join_pairs(_read_metric(path, bool(options.get("allow_implausible"))), path)
     raise InputError(f"format {fmt!r} is not read by the car-following reader", file=path)
 
 
@@ -76,7 +76,7 @@ def _ids_from_name(path: Path) -> tuple[int, int]:
     return (int(m.group(1)), int(m.group(2))) if m else (2, 1)
 
 
-def _read_i80(path: Path, lane: int = 0, **_: Any) -> Tracks:
+def _read_i80(path: Path, lane: int = 0, allow_implausible: bool = False, **_: Any) -> Tracks:
     df, lines = read_numeric_csv(path, I80_COLUMNS)
     if df.empty:
         raise InputError("no data rows", file=path, row=2)
@@ -90,9 +90,11 @@ def _read_i80(path: Path, lane: int = 0, **_: Any) -> Tracks:
                    df["a_follower"].to_numpy() * FT, IMPUTED_LENGTH, lid, source_lane=lane)
     lea = vehicle_rows(lid, lid, frame, dt, df["x_leader"].to_numpy() * FT, df["v_leader"].to_numpy() * FT,
                    df["a_leader"].to_numpy() * FT, L, -1, leader_vclass, source_lane=lane)
-    validate(fol, path, rows=lines, source_columns={"s": "x_follower", "v": "v_follower", "a": "a_follower", "time": "t"})
+    validate(fol, path, rows=lines, source_columns={"s": "x_follower", "v": "v_follower", "a": "a_follower", "time": "t"},
+                 allow_implausible=allow_implausible)
     validate(lea, path, rows=lines, source_columns={"s": "x_leader", "v": "v_leader", "a": "a_leader",
-                                                    "length": "leader_length", "time": "t"})
+                                                    "length": "leader_length", "time": "t"},
+                 allow_implausible=allow_implausible)
     gap = df["x_leader"] - df["x_follower"] - df["leader_length"]
     err = np.abs(gap - df["spacing"]).to_numpy()
     notes = [f"follower {fid}, leader {lid} (from the file name); feet -> m",
@@ -156,6 +158,12 @@ def read_pairs(path: str | Path | Iterable[str | Path]) -> list[Tracks]:
     if not isinstance(path, (str, Path)):
         return [t for p in path for t in read_pairs(p)]
     path = Path(path)
+    return [check_tracks(t, t.meta.source_files[0] if t.meta.source_files else path)
+            for t in _pairs_of(path)]
+
+
+def _pairs_of(path: Path) -> list[Tracks]:
+    """:func:`read_pairs` of one path, before the schema check."""
     if path.is_dir():
         listing = list_pair_files(path)
         note = (f"manifest: {len(listing.files)} file(s) kept, {len(listing.ignored)} unlisted "
@@ -177,7 +185,7 @@ def read_pairs(path: str | Path | Iterable[str | Path]) -> list[Tracks]:
 
 # --------------------------------------------------------------------------- metric pairs
 
-def _read_metric(path: Path) -> list[Tracks]:
+def _read_metric(path: Path, allow_implausible: bool = False) -> list[Tracks]:
     df, lines = read_numeric_csv(path, METRIC_COLUMNS)
     if df.empty:
         raise InputError("no data rows", file=path, row=2)
@@ -202,9 +210,11 @@ def _read_metric(path: Path) -> list[Tracks]:
                        sub["leader_speed(m/s)"].to_numpy(), sub["leader_acc(m/s^2)"].to_numpy(),
                        IMPUTED_LENGTH, -1)
         validate(fol, path, rows=ln, source_columns={"s": "follower_position(m)", "v": "follower_speed(m/s)",
-                                                     "a": "follower_acc(m/s^2)", "time": "Time"})
+                                                     "a": "follower_acc(m/s^2)", "time": "Time"},
+                 allow_implausible=allow_implausible)
         validate(lea, path, rows=ln, source_columns={"s": "leader_position(m)", "v": "leader_speed(m/s)",
-                                                     "a": "leader_acc(m/s^2)", "time": "Time"})
+                                                     "a": "leader_acc(m/s^2)", "time": "Time"},
+                 allow_implausible=allow_implausible)
         both = pd.concat([fol, lea], ignore_index=True)
         spacing = sub["leader_position(m)"] - sub["follower_position(m)"]
         notes = (f"trajectory_number {k}: follower id {fid}, leader id {lid}",

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 from lxml import etree
 
+from sumo_pf.data.schema import MAX_FRAME_SPAN, MAX_ID, check_dt
 from sumo_pf.data.tracks import (Tracks, TracksMeta, drop_short_vehicles, infer_leaders,
                                  lane_road, normalise, validate)
 from sumo_pf.errors import InputError
@@ -115,10 +116,14 @@ def _num(el: etree._Element, path: str, file: Path, what: str) -> float:
     if node is None or node.text is None:
         raise InputError(f"missing <{path}>", file=file, row=el.sourceline, column=what)
     try:
-        return float(node.text)
+        value = float(node.text)
     except ValueError:
         raise InputError(f"{node.text.strip()!r} is not a number", file=file,
                          row=node.sourceline, column=what) from None
+    if not np.isfinite(value):  # a NaN border point breaks the reference-line fit
+        raise InputError(f"{node.text.strip()!r} is not a finite number", file=file,
+                         row=node.sourceline, column=what)
+    return value
 
 
 def _points(bound: etree._Element | None, file: Path, where: etree._Element, name: str) -> np.ndarray:
@@ -136,10 +141,14 @@ def _points(bound: etree._Element | None, file: Path, where: etree._Element, nam
 def _int_attr(el: etree._Element, name: str, file: Path) -> int:
     raw = el.get(name)
     try:
-        return int(raw)  # type: ignore[arg-type]
+        value = int(raw)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise InputError(f"<{el.tag}> attribute {name}={raw!r} is not an integer", file=file,
                          row=el.sourceline, column=name) from None
+    if not -MAX_ID - 1 <= value <= MAX_ID:  # ids are int64 in the Tracks table
+        raise InputError(f"<{el.tag}> attribute {name}={raw} does not fit in 64 bits (>= 2^63)",
+                         file=file, row=el.sourceline, column=name)
+    return value
 
 
 def _parse(path: Path) -> tuple[etree._Element, dict[int, dict[str, Any]], pd.DataFrame]:
@@ -148,6 +157,8 @@ def _parse(path: Path) -> tuple[etree._Element, dict[int, dict[str, Any]], pd.Da
     except etree.XMLSyntaxError as exc:
         raise InputError(f"not well-formed XML: {exc.msg}", file=path,
                          row=exc.position[0] if exc.position else None) from None
+    except (UnicodeDecodeError, ValueError) as exc:  # bad bytes lxml reports as decoding errors
+        raise InputError(f"not a readable XML file ({exc})", file=path) from None
     if root.tag != "commonRoad":
         raise InputError(f"root element is <{root.tag}>, not <commonRoad>", file=path, row=root.sourceline)
     lanelets: dict[int, dict[str, Any]] = {}
@@ -174,11 +185,20 @@ def _parse(path: Path) -> tuple[etree._Element, dict[int, dict[str, Any]], pd.Da
         length = _num(rect, "length", path, "shape/rectangle/length")
         width = _num(rect, "width", path, "shape/rectangle/width")
         states = ob.findall("initialState") + ob.findall("trajectory/state")
+        previous = None
         for st in states:
             cols["vehicle_id"].append(oid)
             t = _num(st, "time/exact", path, "time")
             if t != int(t):
                 raise InputError(f"time step {t} is not an integer", file=path, row=st.sourceline, column="time")
+            if abs(t) > MAX_FRAME_SPAN:
+                raise InputError(f"time step {t:g} is beyond {MAX_FRAME_SPAN} steps", file=path,
+                                 row=st.sourceline, column="time")
+            if previous is not None and not t > previous:  # document order is time order
+                raise InputError(f"time step {int(t)} of obstacle {oid} does not follow its "
+                                 f"previous state's {int(previous)}", file=path,
+                                 row=st.sourceline, column="time")
+            previous = t
             cols["frame"].append(int(t))
             cols["x"].append(_num(st, "position/point/x", path, "position/point/x"))
             cols["y"].append(_num(st, "position/point/y", path, "position/point/y"))
@@ -232,7 +252,10 @@ def _time_step(root: etree._Element, path: Path) -> float:
     if not dt > 0:
         raise InputError(f"timeStepSize {dt} is not positive", file=path, row=root.sourceline,
                          column="timeStepSize")
-    return dt
+    try:
+        return check_dt(dt, path, "timeStepSize")
+    except InputError as exc:
+        raise InputError(exc.message, file=path, row=root.sourceline, column="timeStepSize") from None
 
 
 def _reference_line(lanelets: dict[int, dict[str, Any]], chains: list[list[int]],
@@ -331,7 +354,7 @@ def _accelerations(st: pd.DataFrame, ref: ReferenceLine, dt: float,
 
 
 def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | None = None,
-         **_: Any) -> Tracks:
+         allow_implausible: bool = False, **_: Any) -> Tracks:
     """Read one CommonRoad scenario (all dynamic obstacles) into Tracks."""
     path = Path(path)
     root, lanelets, st = _parse(path)
@@ -355,7 +378,8 @@ def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | 
     })
     validate(df, path, rows=st["row"].to_numpy(), source_columns={
         "s": "position", "d": "position", "v": "velocity", "a": "acceleration",
-        "length": "shape/rectangle/length", "width": "shape/rectangle/width", "time": "time"})
+        "length": "shape/rectangle/length", "width": "shape/rectangle/width", "time": "time"},
+        allow_implausible=allow_implausible)
     if time_range is not None:
         t0, t1 = time_range
         df = df[(df["time"] >= t0) & (df["time"] <= t1)]

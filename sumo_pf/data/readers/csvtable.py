@@ -187,6 +187,30 @@ def read_chunked(path: Path, *, sep: str, header: bool, n_fields: int,
     return pd.concat(kept, ignore_index=True)
 
 
+_INT_TEXT = re.compile(r"([+-]?\d+)(?:\.0*)?")
+
+
+def int64_column(path: Path, text: pd.Series, rows: np.ndarray, column: str) -> np.ndarray:
+    """Integer ids from their TEXT, never through float64 (which merges ids above 2^53):
+    ``"12"`` or ``"12.0"`` -> 12; anything else, or a value outside int64, is an InputError
+    naming the file's line and column. Parsed once per distinct value (ids repeat)."""
+    codes, uniq = pd.factorize(text.astype(str).str.strip(), sort=False)
+    values = np.empty(len(uniq), dtype=np.int64)
+    for k, u in enumerate(uniq):
+        m = _INT_TEXT.fullmatch(u)
+        n = int(m.group(1)) if m else None
+        if n is None or not -2 ** 63 <= n < 2 ** 63:
+            why = (f"id {u} does not fit in 64 bits (|id| >= 2^63)" if n is not None
+                   else f"value {u!r} is not an integer")
+            raise InputError(why, file=path, row=int(rows[int(np.argmax(codes == k))]),
+                             column=column)
+        values[k] = n
+    if (codes < 0).any():
+        raise InputError("value is missing", file=path, row=int(rows[int(np.argmax(codes < 0))]),
+                         column=column)
+    return values[codes]
+
+
 def require_integers(path: Path, df: pd.DataFrame, cols: Iterable[Any],
                      colname: Callable[[Any], str]) -> None:
     """Columns read as floats that must hold whole numbers (ids, frames, lane labels)."""
@@ -201,11 +225,13 @@ def require_integers(path: Path, df: pd.DataFrame, cols: Iterable[Any],
 
 # --------------------------------------------------------------------------- small files
 def read_numeric_csv(path: Path, required: Sequence[str], skiprows: int = 0,
-                     allow_missing: bool = False,
-                     encoding: str = "utf-8-sig") -> tuple[pd.DataFrame, np.ndarray]:
-    """Read a CSV whose ``required`` columns must all be numbers; return the frame (floats)
-    and the 1-based physical line of each row. Bad cells raise :class:`InputError` naming
-    file, line and column; ``allow_missing`` lets empty cells through as NaN."""
+                     allow_missing: bool = False, encoding: str = "utf-8-sig",
+                     integers: Sequence[str] = ()) -> tuple[pd.DataFrame, np.ndarray]:
+    """Read a CSV whose ``required`` columns must all be finite numbers; return the frame
+    (floats; the ``integers`` columns int64, parsed from their text) and the 1-based
+    physical line of each row. Bad cells raise :class:`InputError` naming file, line and
+    column; ``allow_missing`` lets EMPTY cells through as NaN (never a short row, ``inf``
+    or ``nan``: those are damage, not a missing sample)."""
     try:
         raw = pd.read_csv(path, skiprows=skiprows, dtype=str, keep_default_na=False,
                           skip_blank_lines=False, encoding=encoding)
@@ -225,8 +251,17 @@ def read_numeric_csv(path: Path, required: Sequence[str], skiprows: int = 0,
     blank = (raw == "").all(axis=1).to_numpy()
     if blank.any():
         raise InputError("empty line", file=path, row=int(lines[np.flatnonzero(blank)[0]]))
+    short = raw.isna().any(axis=1).to_numpy()  # fewer fields than the header
+    if short.any():
+        i = int(np.flatnonzero(short)[0])
+        got = int(raw.iloc[i].notna().sum())
+        raise InputError(f"line has {got} fields, expected {raw.shape[1]} (truncated row?)",
+                         file=path, row=int(lines[i]))
     out = pd.DataFrame(index=raw.index)
     for col in required:
+        if col in integers:
+            out[col] = int64_column(path, raw[col], lines, col)
+            continue
         text = raw[col].str.strip()
         num = pd.to_numeric(text, errors="coerce")
         bad = num.isna() & ((text != "") | (not allow_missing))
@@ -235,6 +270,11 @@ def read_numeric_csv(path: Path, required: Sequence[str], skiprows: int = 0,
             what = ("empty (missing value or truncated row)" if text.iloc[i] == ""
                     else f"{text.iloc[i]!r} is not a number")
             raise InputError(what, file=path, row=int(lines[i]), column=col)
+        odd = ~np.isfinite(num.to_numpy(dtype=float)) & (text != "").to_numpy()
+        if odd.any():
+            i = int(np.flatnonzero(odd)[0])
+            raise InputError(f"{text.iloc[i]!r} is not a finite number", file=path,
+                             row=int(lines[i]), column=col)
         out[col] = num.astype(float)
     return out, lines
 

@@ -102,7 +102,7 @@ def _recording(files: dict[str, Path], direction: int) -> tuple[float, np.ndarra
 
 def _vehicles(file: Path) -> tuple[pd.Series, pd.Series]:
     """Per vehicle id: its drivingDirection and its class, from NN_tracksMeta.csv."""
-    meta_df, meta_lines = read_numeric_csv(file, META_COLUMNS)
+    meta_df, meta_lines = read_numeric_csv(file, META_COLUMNS, integers=("id",))
     meta_raw = read_text_columns(file)
     cls = meta_raw["class"].str.strip().str.lower() if "class" in meta_raw else pd.Series("car", index=meta_raw.index)
     if meta_df["id"].duplicated().any():
@@ -121,7 +121,7 @@ def _vehicles(file: Path) -> tuple[pd.Series, pd.Series]:
 def _rows_of_direction(files: dict[str, Path], dir_of: pd.Series, direction: int
                        ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
     """NN_tracks.csv rows of the vehicles driving in ``direction``: (rows, lines, ids)."""
-    tr, lines = read_numeric_csv(files["tracks"], TRACKS_COLUMNS)
+    tr, lines = read_numeric_csv(files["tracks"], TRACKS_COLUMNS, integers=("id", "precedingId"))
     if tr.empty:
         raise InputError("no data rows", file=files["tracks"], row=2)
     for col in ("frame", "id", "precedingId", "laneId"):
@@ -157,7 +157,8 @@ def _in_road_frame(tr: pd.DataFrame, marks: np.ndarray, direction: int
 
 
 def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | str | None = None,
-         time_range: tuple[float, float] | None = None, **_: Any) -> Tracks:
+         time_range: tuple[float, float] | None = None, allow_implausible: bool = False,
+         **_: Any) -> Tracks:
     """Read one driving direction (1 = toward -x, 2 = toward +x; default 2) of a recording."""
     if isinstance(direction, str) and direction.strip() in ("1", "2"):
         direction = int(direction.strip())
@@ -181,7 +182,7 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
         "leader_id": -1, "source_id": ids, "source_lane": tr["laneId"].to_numpy().astype(np.int64)})
     validate(df, files["tracks"], rows=lines, source_columns={
         "s": "x", "d": "y", "v": "xVelocity", "a": "xAcceleration", "length": "width",
-        "width": "height", "time": "frame"})
+        "width": "height", "time": "frame"}, allow_implausible=allow_implausible)
     notes = [f"direction {direction} ({'toward +x, lower half' if direction == 2 else 'toward -x, upper half; s = -x'}) "
              "of the recording; option direction=1|2 (default 2)"]
     if outside.any():

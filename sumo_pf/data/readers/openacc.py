@@ -35,7 +35,7 @@ def sniff(path: Path, head: str, fmt: str) -> bool:
 
 def read(path: Path, fmt: str = "openacc", **options: Any) -> Tracks:
     """The whole platoon as one Tracks; ``extra["pairs"]`` lists (follower, leader)."""
-    return read_platoon(Path(path))
+    return read_platoon(Path(path), allow_implausible=bool(options.get("allow_implausible")))
 
 
 def _project_on_path(path_xy: np.ndarray, cum: np.ndarray, pts: np.ndarray, lead_s: np.ndarray,
@@ -115,7 +115,7 @@ def _lengths(df: pd.DataFrame, nums: list[int], ivs: list[str]) -> dict[int, flo
     return lengths
 
 
-def read_platoon(path: Path) -> Tracks:
+def read_platoon(path: Path, allow_implausible: bool = False) -> Tracks:
     """One OpenACC file -> one Tracks of the whole platoon."""
     info = _metadata(path)
     order = info["Vehicle_order"]
@@ -150,7 +150,8 @@ def read_platoon(path: Path) -> Tracks:
         veh = vehicle_rows(n, n, frame[have], dt, s + 0.0, v[have], a,
                            lengths.get(n, IMPUTED_LENGTH), leader)
         validate(veh, path, rows=lines[have],
-                 source_columns={"s": f"E{n}", "v": f"Speed{n}", "time": "Time"})
+                 source_columns={"s": f"E{n}", "v": f"Speed{n}", "time": "Time"},
+                 allow_implausible=allow_implausible)
         vehicles.append(veh)
     notes.append(f"rows with a missing position or speed dropped per vehicle: {dropped}; "
                  "acceleration = gradient of speed")

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sumo_pf.data.schema import MAX_FRAME_SPAN, check_dt
 from sumo_pf.data.tracks import Road, lane_road
 from sumo_pf.errors import InputError
 
@@ -23,12 +24,25 @@ LANE_WIDTH = 3.66
 
 def frames_from_time(t: np.ndarray, path: Path, lines: np.ndarray,
                      column: str) -> tuple[np.ndarray, float]:
-    """Shared integer clock from a time column sampled at a constant step."""
+    """Shared integer clock from a time column sampled at a constant step. The times must
+    strictly increase row by row (a jump back is two recordings pasted together, not one
+    trajectory) and there must be at least two rows (one row has no time step)."""
+    if len(t) < 2:
+        raise InputError(f"{len(t)} data row(s): a trajectory needs at least 2 (one row has "
+                         "no time step)", file=path, row=int(lines[0]) if len(lines) else None,
+                         column=column)
     steps = np.diff(t)
-    dt = float(np.median(steps)) if len(steps) else 0.1
-    if not dt > 0:
-        raise InputError("time does not increase", file=path,
-                         row=int(lines[1]) if len(lines) > 1 else None, column=column)
+    back = ~(steps > 0)
+    if back.any():
+        i = int(np.flatnonzero(back)[0]) + 1
+        raise InputError(f"time {t[i]:g} does not increase on the previous row's {t[i - 1]:g}",
+                         file=path, row=int(lines[i]), column=column)
+    dt = float(np.median(steps))
+    check_dt(round(dt, 6), path, column)
+    if (t[-1] - t[0]) / dt > MAX_FRAME_SPAN or abs(t[0] / dt) > 2.0 ** 62:
+        raise InputError(f"times {t[0]:g}..{t[-1]:g} span more than {MAX_FRAME_SPAN} steps of "
+                         f"{dt:g} s (or lie beyond 2^62 steps)", file=path, row=int(lines[-1]),
+                         column=column)
     frame = np.rint(t / dt).astype(np.int64)
     off = np.abs(t / dt - frame) > 0.01
     if off.any():

@@ -15,7 +15,7 @@ import pandas as pd
 from sumo_pf.data.readers.csvtable import csv_header, read_chunked, require_integers
 from sumo_pf.data.readers.ngsim.clock import FrameFilter
 from sumo_pf.data.readers.ngsim.common import (HEADER_SOURCE_COLUMNS, checked_options, chunk_rows,
-                                               header_names, require_rows)
+                                               header_names, ids_from_text, require_rows)
 from sumo_pf.data.readers.ngsim.normalise import Recording, to_tracks
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
@@ -34,16 +34,17 @@ def _read_rows(path: Path, options: dict[str, Any]) -> pd.DataFrame:
     if len(cols) != len(COLUMNS):
         raise InputError(f"header has {len(cols)} columns, expected {len(COLUMNS)}",
                          file=path, row=1)
-    numeric = [sp[c] for c in COLUMNS]
+    ids = [sp[c] for c in ("Vehicle_ID", "Preceding", "Following")]  # int64 from the text
+    numeric = [sp[c] for c in COLUMNS if sp[c] not in ids]
     df = read_chunked(path, sep=",", header=True, n_fields=len(cols),
-                      numeric=numeric, text_cols=[], colname=str,
+                      numeric=numeric, text_cols=ids, colname=str,
                       keep=FrameFilter(options.get("time_range"),
                                        (sp["Vehicle_ID"], sp["Frame_ID"], None), "frame"),
                       chunksize=chunk_rows(options))
     if df.empty:
         return df
-    require_integers(path, df, [sp[c] for c in ("Vehicle_ID", "Frame_ID", "Lane_ID",
-                                                "Preceding")], str)
+    require_integers(path, df, [sp[c] for c in ("Frame_ID", "Lane_ID")], str)
+    df = ids_from_text(path, df, ids, str)
     return df.rename(columns={v: k for k, v in sp.items()})
 
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import pandas as pd
 
-from sumo_pf.data.readers.csvtable import first_lines
+from sumo_pf.data.readers.csvtable import first_lines, int64_column
 from sumo_pf.data.smoothing import METHODS as SMOOTH_METHODS
 from sumo_pf.errors import InputError
 
@@ -98,6 +98,16 @@ def checked_options(path: Path, options: dict[str, Any]) -> dict[str, Any]:
 
 def chunk_rows(options: dict[str, Any]) -> int:
     return int(options.get("chunksize") or CHUNK_ROWS)
+
+
+def ids_from_text(path: Path, df: pd.DataFrame, cols: list[Any], colname: Any) -> pd.DataFrame:
+    """Id columns (read as text) -> int64 parsed from the text, never through float64:
+    ids above 2^53 stay distinct, ids beyond int64 are refused naming row and column."""
+    rows = df["_row"].to_numpy()
+    out = df.copy()
+    for c in cols:
+        out[c] = int64_column(path, df[c], rows, colname(c))
+    return out
 
 
 def require_rows(raw: pd.DataFrame, path: Path) -> None:

@@ -13,7 +13,7 @@ from sumo_pf.data.readers.csvtable import csv_header, read_chunked, require_inte
 from sumo_pf.data.readers.ngsim.clock import FrameFilter, load_on_clock
 from sumo_pf.data.readers.ngsim.common import (HEADER_SOURCE_COLUMNS, canonical_location,
                                                checked_options, chunk_rows, header_names,
-                                               require_rows)
+                                               ids_from_text, require_rows)
 from sumo_pf.data.readers.ngsim.normalise import Recording, to_tracks
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
@@ -61,7 +61,8 @@ class _LocationFilter:
 def _read_rows(path: Path, options: dict[str, Any], clock: str
                ) -> tuple[pd.DataFrame, list[str], bool]:
     cols, sp = csv_header(path, NEEDED)
-    numeric = [sp[c] for c in NEEDED if c != "Location"]
+    ids = [sp["Vehicle_ID"], sp["Preceding"]]  # int64 from the text, never through float
+    numeric = [sp[c] for c in NEEDED if c != "Location" and sp[c] not in ids]
     # every column is parsed (pandas ignores extra fields on a line when usecols is a
     # subset); those not used are kept as text, so they may hold anything, even nothing
     loc_col = sp["Location"]
@@ -69,15 +70,16 @@ def _read_rows(path: Path, options: dict[str, Any], clock: str
                             (sp["Vehicle_ID"], sp["Frame_ID"], sp["Global_Time"]), clock)
     keep = _LocationFilter(loc_col, canonical_location(options.get("location")), time_keep)
     text_cols = [c for c in cols if c not in numeric]
-    checked = numeric + [loc_col, cols[-1]] if cols[-1] not in numeric else numeric + [loc_col]
+    checked = numeric + ids + ([loc_col, cols[-1]] if cols[-1] not in numeric else [loc_col])
     df = read_chunked(path, sep=",", header=True, n_fields=len(cols),
                       numeric=numeric, text_cols=text_cols, colname=str, keep=keep,
                       checked=list(dict.fromkeys(checked)), chunksize=chunk_rows(options))
     keep.check(path)
     if df.empty:
         return df, [], time_keep.applied
-    require_integers(path, df, [sp[c] for c in ("Vehicle_ID", "Frame_ID", "v_Class",
-                                                "Lane_ID", "Preceding", "Direction")], str)
+    require_integers(path, df, [sp[c] for c in ("Frame_ID", "v_Class", "Lane_ID", "Direction")],
+                     str)
+    df = ids_from_text(path, df, ids, str)
     df = df.rename(columns={v: k for k, v in sp.items()}).rename(columns={"v_length": "v_Length"})
     df, notes = _select_direction(path, df, options.get("direction"))
     return df, notes, time_keep.applied

@@ -30,6 +30,7 @@ IMPUTED_LENGTH = 4.6  # m, cap of the imputed Coifman-Li vehicle length
 IMPUTED_WIDTH = 1.8  # m
 #: stated leader that is named but cannot be used: forces the same-lane fallback
 _ABSENT = -2
+_ID_COLUMN = "Vehicle_ID"
 
 
 @dataclass(frozen=True)
@@ -111,12 +112,28 @@ def _on_clock(df: pd.DataFrame, raw: pd.DataFrame, clock: str, notes: list[str])
     return dt
 
 
+def _refuse_shared_ids(df: pd.DataFrame, k: int, path: Path) -> None:
+    """Every vehicle is sampled every ``k`` frames; two samples of one id closer than that
+    are two vehicles sharing the id at overlapping times. Interpolating them onto one grid
+    would merge them into one zig-zag vehicle (the other silently gone): refuse instead."""
+    r = df.sort_values(["_src", "frame"], kind="stable")
+    src, f, rows = (r[c].to_numpy() for c in ("_src", "frame", "_row"))
+    close = (src[1:] == src[:-1]) & (np.diff(f) < k)
+    if close.any():
+        i = int(np.flatnonzero(close)[0])
+        raise InputError(f"vehicle id {src[i]} is used by two vehicles at overlapping times: "
+                         f"its samples are {k} frames apart, but those on lines {rows[i]} and "
+                         f"{rows[i + 1]} are {f[i + 1] - f[i]} frame(s) apart", file=path, row=int(rows[i + 1]),
+                         column=_ID_COLUMN)
+
+
 def _regrid(df: pd.DataFrame, dt: float, clock: str, options: dict[str, Any],
-            notes: list[str]) -> tuple[pd.DataFrame, float]:
+            notes: list[str], path: Path) -> tuple[pd.DataFrame, float]:
     """Vehicles sampled with their own phase put onto one grid (unless ``resample=False``)."""
     k = common_step(df) if clock != "frame" and options.get("resample", True) else None
     if k is None:
         return df, dt
+    _refuse_shared_ids(df, k, path)
     df = resample_to_grid(df, k)
     dt *= k
     notes.append(f"each vehicle was sampled every {k} frames with its own phase; positions, "
@@ -166,9 +183,9 @@ def to_tracks(raw: pd.DataFrame, rec: Recording, options: dict[str, Any]) -> Tra
     validate(df.assign(vehicle_id=df["_src"], source_id=df["_src"], time=df["frame"] * dt),
              rec.path, rows=df["_row"].to_numpy(), source_columns=rec.source_columns,
              allow_implausible=bool(options.get("allow_implausible")))
-    df, dt = _regrid(df, dt, rec.clock, options, notes)
+    df, dt = _regrid(df, dt, rec.clock, options, notes, rec.path)
     max_gap = max(1, int(round(float(options.get("max_gap_s") or 1.0) / dt)))
-    df, split_notes = _split_reused_ids(df, max_gap)
+    df, split_notes = _split_reused_ids(df, max_gap, rec.path)
     notes += split_notes
     df["time"] = df["frame"] * dt
     df["source_id"] = df["_src"]
@@ -205,7 +222,8 @@ def to_tracks(raw: pd.DataFrame, rec: Recording, options: dict[str, Any]) -> Tra
     return Tracks(df=normalise(df), meta=meta, road=road, extra={"format": rec.fmt})
 
 
-def _split_reused_ids(df: pd.DataFrame, max_gap_frames: int) -> tuple[pd.DataFrame, list[str]]:
+def _split_reused_ids(df: pd.DataFrame, max_gap_frames: int, path: Path
+                      ) -> tuple[pd.DataFrame, list[str]]:
     """One Tracks vehicle per run of a source id without a gap > ``max_gap_frames``: NGSIM
     reuses ids within a file. The first run keeps the source id; later runs get
     ``source_id + k * stride`` (stride a power of ten above every id)."""
@@ -220,6 +238,11 @@ def _split_reused_ids(df: pd.DataFrame, max_gap_frames: int) -> tuple[pd.DataFra
     run_of_src_start = np.maximum.accumulate(np.where(first_of_src, run, 0))
     k = run - run_of_src_start  # 0 for the first run of each source id
     stride = 10 ** max(6, len(str(int(src.max()))) + 1)
+    if int(k.max()) and int(src.max()) + int(k.max()) * stride > 2 ** 63 - 1:
+        i = int(np.argmax(k))
+        raise InputError(f"vehicle id {src[i]} is reused within the file, and the split ids "
+                         f"(id + k*{stride}) would not fit in 64 bits", file=path,
+                         row=int(df["_row"].iloc[i]), column=_ID_COLUMN)
     df["vehicle_id"] = src + k * stride
     notes = []
     n_split = int(np.unique(src[k > 0]).size)

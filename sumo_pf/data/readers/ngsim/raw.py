@@ -12,7 +12,7 @@ from sumo_pf.data.readers.csvtable import (field_count, first_data_line, first_l
                                            read_chunked, require_integers)
 from sumo_pf.data.readers.ngsim.clock import FrameFilter, load_on_clock
 from sumo_pf.data.readers.ngsim.common import (RAW_COLUMNS, canonical_location, checked_options,
-                                               chunk_rows, require_rows)
+                                               chunk_rows, ids_from_text, require_rows)
 from sumo_pf.data.readers.ngsim.normalise import Recording, to_tracks
 from sumo_pf.data.readers.ngsim.road import detect_location
 from sumo_pf.data.tracks import Tracks
@@ -68,13 +68,15 @@ def _read_rows(path: Path, options: dict[str, Any], clock: str
         raise InputError(f"line has {field_count(first, sep)} fields, expected the 18 of "
                          "raw NGSIM (no header)", file=path, row=first_data_line(path))
     cols = list(range(18))
+    ids = [0, 14, 15]  # Vehicle_ID, Preceding, Following: int64 from the text
     time_filter = FrameFilter(options.get("time_range"), (0, 1, 3), clock)
-    df = read_chunked(path, sep=sep, header=False, n_fields=18, numeric=cols,
-                      text_cols=[], colname=_colname, keep=time_filter,
-                      chunksize=chunk_rows(options))
+    df = read_chunked(path, sep=sep, header=False, n_fields=18,
+                      numeric=[c for c in cols if c not in ids], text_cols=ids,
+                      colname=_colname, keep=time_filter, chunksize=chunk_rows(options))
     if df.empty:
         return df, [], time_filter.applied
-    require_integers(path, df, [0, 1, 10, 13, 14], _colname)
+    require_integers(path, df, [1, 10, 13], _colname)
+    df = ids_from_text(path, df, ids, _colname)
     names = {i: RAW_COLUMNS[i] for i in cols}
     return df.rename(columns=names), [], time_filter.applied
 

@@ -10,7 +10,6 @@ Layout: ``scenario.json`` (manifest), ``tracks.parquet``, ``<name>.net.xml``,
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import shutil
@@ -25,21 +24,16 @@ from sumo_pf.atomic import atomic_dir
 from sumo_pf.errors import InputError
 from sumo_pf.sumo.network import NetworkInfo, border_mismatch, fit_network, write_network
 from sumo_pf.sumo.files import write_all
-from sumo_pf.data.tracks import COLUMNS, NO_LEADER, Road, Tracks, TracksMeta, normalise
+from sumo_pf.data.tracks import (COLUMNS, NO_LEADER, Road, Tracks, TracksMeta, check_tracks,
+                                 normalise)
+from sumo_pf.scenario.manifest import (ROLES, check_fields, checksums, member, read_table,
+                                       sha256_file, verify)
 
 MANIFEST = "scenario.json"
 TRACKS_FILE = "tracks.parquet"
 FORMAT_VERSION = 1
-_REQUIRED = ("format_version", "name", "dataset", "dt", "frames", "vehicles", "road", "meta",
-             "network", "files")
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+_REQUIRED = ("format_version", "name", "dataset", "dt", "frames", "vehicles", "rows", "road",
+             "meta", "network", "files")
 
 
 def safe_name(text: str) -> str:
@@ -136,57 +130,86 @@ class Scenario:
 
     @classmethod
     def load(cls, directory: str | Path) -> "Scenario":
-        """Open a scenario folder; a missing or corrupt manifest or file is an InputError
-        naming the file."""
+        """Open a scenario folder: every field, path and checksum of the manifest checked,
+        the table read as one file and held to the Tracks schema. Anything wrong is an
+        InputError naming the file. A folder from before checksums loads with a note."""
         directory = Path(directory)
         mpath = directory / MANIFEST
-        if not directory.is_dir():
-            raise InputError("no such scenario directory", file=directory)
-        if not mpath.exists():
-            raise InputError("not a scenario: scenario.json is missing (make one with sumo-pf convert)",
-                             file=mpath)
-        try:
-            manifest = json.loads(mpath.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"corrupt manifest: {exc}", file=mpath) from None
-        if not isinstance(manifest, dict):
-            raise InputError("corrupt manifest: not a JSON object", file=mpath)
-        missing = [k for k in _REQUIRED if k not in manifest]
-        if missing:
-            raise InputError(f"corrupt manifest: missing {missing}", file=mpath)
-        if manifest["format_version"] != FORMAT_VERSION:
-            raise InputError(f"scenario format {manifest['format_version']}, this sumo-pf reads "
-                             f"{FORMAT_VERSION}; re-run sumo-pf convert", file=mpath)
+        manifest = _read_manifest(directory, mpath)
         files = dict(manifest["files"])
-        for role in ("tracks", "net", "vtypes", "rou", "fcd", "cfg"):
+        for role in ROLES:
             if role not in files:
                 raise InputError(f"corrupt manifest: no {role!r} file", file=mpath)
-            if not (directory / files[role]).exists():
+            if not member(directory, files[role], mpath).is_file():
                 raise InputError("missing scenario file", file=directory / files[role])
+        verified = verify(directory, manifest, mpath)
         tpath = directory / files["tracks"]
-        try:
-            df = pd.read_parquet(tpath)
-        except Exception as exc:  # pyarrow raises several types for a damaged file
-            raise InputError(f"cannot read tracks table: {exc}", file=tpath) from None
+        df = read_table(tpath)
         if list(df.columns) != list(COLUMNS):
             raise InputError(f"tracks table has columns {list(df.columns)}, expected {list(COLUMNS)}",
                              file=tpath)
-        df = df.astype(COLUMNS)  # parquet round-trips strings as a string dtype
         try:
+            df = df.astype(COLUMNS)  # parquet round-trips strings as a string dtype
             meta = TracksMeta.from_dict(manifest["meta"])
             road = Road.from_dict(manifest["road"])
-            NetworkInfo.from_dict(manifest["network"])
-        except (TypeError, KeyError, ValueError) as exc:
-            raise InputError(f"corrupt manifest: {exc}", file=mpath) from None
-        if len(df) != manifest["rows"]:
-            raise InputError(f"tracks table has {len(df)} rows, the manifest says {manifest['rows']}",
-                             file=tpath)
-        return cls(dir=directory, manifest=manifest, tracks=Tracks(df=df, meta=meta, road=road))
+        except (TypeError, KeyError, ValueError, OverflowError) as exc:
+            raise InputError(f"corrupt manifest or table: {exc}", file=mpath) from None
+        tracks = Tracks(df=df, meta=meta, road=road)
+        check_tracks(tracks, tpath, bool(manifest.get("allow_implausible", False)))
+        _check_counts(manifest, tracks, mpath, tpath)
+        if not verified:
+            tracks = _with_note(tracks, UNVERIFIED_NOTE)
+        return cls(dir=directory, manifest=manifest, tracks=tracks)
+
+
+#: said once per load of a folder whose manifest records no checksums
+UNVERIFIED_NOTE = ("scenario.json records no checksums (written by an older sumo-pf): its files "
+                   "were not verified; re-run sumo-pf convert to add them")
+
+
+def _read_manifest(directory: Path, mpath: Path) -> dict[str, Any]:
+    if not directory.is_dir():
+        raise InputError("no such scenario directory", file=directory)
+    if not mpath.exists():
+        raise InputError("not a scenario: scenario.json is missing (make one with sumo-pf convert)",
+                         file=mpath)
+    try:
+        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise InputError(f"corrupt manifest: {exc}", file=mpath) from None
+    if not isinstance(manifest, dict):
+        raise InputError("corrupt manifest: not a JSON object", file=mpath)
+    missing = [k for k in _REQUIRED if k not in manifest]
+    if missing:
+        raise InputError(f"corrupt manifest: missing {missing}", file=mpath)
+    if manifest["format_version"] != FORMAT_VERSION:
+        raise InputError(f"scenario format {manifest['format_version']!r}, this sumo-pf reads "
+                         f"{FORMAT_VERSION}; re-run sumo-pf convert", file=mpath)
+    check_fields(manifest, mpath)
+    return manifest
+
+
+def _check_counts(manifest: dict[str, Any], tracks: Tracks, mpath: Path, tpath: Path) -> None:
+    """The manifest's summary fields agree with the table it names."""
+    df = tracks.df
+    if len(df) != manifest["rows"]:
+        raise InputError(f"tracks table has {len(df)} rows, the manifest says {manifest['rows']}",
+                         file=tpath)
+    if not np.isclose(float(manifest["dt"]), tracks.meta.dt, rtol=1e-12, atol=0):
+        raise InputError(f"corrupt manifest: dt {manifest['dt']} differs from meta.dt "
+                         f"{tracks.meta.dt}", file=mpath)
+    found = {"frames": list(tracks.frames), "vehicles": tracks.n_vehicles}
+    for key, value in found.items():
+        if manifest[key] != value:
+            raise InputError(f"corrupt manifest: {key} {manifest[key]} but the table has {value}",
+                             file=mpath)
 
 
 def build_manifest(name: str, tracks: Tracks, inputs: Sequence[Path], fmt: str,
-                   info: NetworkInfo, files: dict[str, str], mismatch: float) -> dict[str, Any]:
-    """The scenario.json content; ``mismatch``: largest data vs SUMO lane border distance."""
+                   info: NetworkInfo, files: dict[str, str], mismatch: float,
+                   folder: Path | None = None, allow_implausible: bool = False) -> dict[str, Any]:
+    """The scenario.json content; ``mismatch``: largest data vs SUMO lane border distance;
+    ``folder``: where the named files already are, to record their sha256 (``checksums``)."""
     from sumo_pf._version import __version__
 
     df = tracks.df
@@ -214,13 +237,16 @@ def build_manifest(name: str, tracks: Tracks, inputs: Sequence[Path], fmt: str,
         "network": info.to_dict(),
         "meta": tracks.meta.to_dict(),
         "files": {"tracks": TRACKS_FILE, **files},
+        **({"checksums": checksums(folder, {"tracks": TRACKS_FILE, **files})} if folder else {}),
+        **({"allow_implausible": True} if allow_implausible else {}),
     }
 
 
 def read_recording(inputs: Sequence[Path], format: str = "auto", **reader_options: Any) -> Tracks:
     """The Tracks a scenario is made of: every input read (``None`` options dropped),
-    concatenated, normalised, each lane a lane of the road. tools/make_networks.py reads
-    the study areas' roads through here too, so networks/ is what convert would build."""
+    concatenated, normalised, each lane a lane of the road, held to the Tracks schema.
+    tools/make_networks.py reads the study areas' roads through here too, so networks/ is
+    what convert would build."""
     opts = {k: v for k, v in reader_options.items() if v is not None}
     parts = [_read_one(p, format, opts) for p in inputs]
     for tr, p in zip(parts, inputs):
@@ -233,6 +259,8 @@ def read_recording(inputs: Sequence[Path], format: str = "auto", **reader_option
         i = int(np.flatnonzero(bad_lane.to_numpy())[0])
         raise InputError(f"lane {tracks.df['lane'].iloc[i]} of vehicle {tracks.df['source_id'].iloc[i]} "
                          f"is not a lane of the road (0..{tracks.road.n_lanes - 1})", file=inputs[0])
+    # the concatenation too (each part was checked by its reader; its notes are kept)
+    check_tracks(tracks, inputs[0], bool(opts.get("allow_implausible")))
     return tracks
 
 
@@ -242,20 +270,24 @@ def _with_note(tracks: Tracks, note: str) -> Tracks:
 
 def convert(inputs: Sequence[str | Path], out: str | Path, format: str = "auto", force: bool = False,
             name: str | None = None, network: str | Path | None = None,
-            **reader_options: Any) -> Scenario:
+            allow_implausible: bool = False, **reader_options: Any) -> Scenario:
     """Read ``inputs`` (one recording; several files are concatenated) and write the
     scenario folder ``out`` atomically. ``reader_options`` (``location``, ``smooth``,
     ``time_range``, ``direction`` ...) go to the reader; ``None`` values are dropped.
 
     ``network``: an existing sumo-pf network (e.g. networks/i-80.net.xml) to copy instead
     of building one from the recording's road; refused unless its lanes fit that road
-    (:func:`~sumo_pf.sumo.network.fit_network`)."""
+    (:func:`~sumo_pf.sumo.network.fit_network`). ``allow_implausible``: keep rows outside
+    the plausible ranges (counted in the notes; recorded in the manifest so load accepts
+    them) instead of refusing the input."""
     inputs = [Path(p) for p in inputs]
     if not inputs:
         raise InputError("no input files given")
     out = Path(out)
     if out.exists() and not force:  # fail before the (possibly slow) reading
         raise InputError(f"{out} exists; pass --force to replace it")
+    if allow_implausible:
+        reader_options = {**reader_options, "allow_implausible": True}
     tracks = read_recording(inputs, format, **reader_options)
     name = safe_name(name or inputs[0].stem)
     fitted = None
@@ -280,7 +312,8 @@ def convert(inputs: Sequence[str | Path], out: str | Path, format: str = "auto",
         files = {"net": net_file.name}
         files.update(write_all(tmp, name, tracks.df, tracks.road, info, f0, f1, tracks.dt))
         tracks.df.to_parquet(tmp / TRACKS_FILE, index=False)
-        manifest = build_manifest(name, tracks, inputs, format, info, files, mismatch)
+        manifest = build_manifest(name, tracks, inputs, format, info, files, mismatch,
+                                  folder=tmp, allow_implausible=allow_implausible)
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n",
                                     encoding="utf-8")
     return Scenario(dir=out, manifest=manifest, tracks=tracks)

@@ -251,12 +251,8 @@ def read_numeric_csv(path: Path, required: Sequence[str], skiprows: int = 0,
     blank = (raw == "").all(axis=1).to_numpy()
     if blank.any():
         raise InputError("empty line", file=path, row=int(lines[np.flatnonzero(blank)[0]]))
-    short = raw.isna().any(axis=1).to_numpy()  # fewer fields than the header
-    if short.any():
-        i = int(np.flatnonzero(short)[0])
-        got = int(raw.iloc[i].notna().sum())
-        raise InputError(f"line has {got} fields, expected {raw.shape[1]} (truncated row?)",
-                         file=path, row=int(lines[i]))
+    if allow_missing:  # empty cells pass: a line with too few fields must not (truncated)
+        _refuse_short_lines(path, lines, raw.shape[1], encoding)
     out = pd.DataFrame(index=raw.index)
     for col in required:
         if col in integers:
@@ -277,6 +273,17 @@ def read_numeric_csv(path: Path, required: Sequence[str], skiprows: int = 0,
                              row=int(lines[i]), column=col)
         out[col] = num.astype(float)
     return out, lines
+
+
+def _refuse_short_lines(path: Path, lines: np.ndarray, n_fields: int, encoding: str) -> None:
+    """pandas pads a short line with empty cells; count the fields of the line itself."""
+    with open(path, encoding=encoding, newline="") as fh:
+        text = fh.read().splitlines()
+    for row in lines:
+        got = text[int(row) - 1].count(",") + 1
+        if got < n_fields:
+            raise InputError(f"line has {got} fields, expected {n_fields} (truncated row?)",
+                             file=path, row=int(row))
 
 
 def read_text_columns(path: Path) -> pd.DataFrame:

@@ -257,20 +257,19 @@ def _stated_leaders(df: pd.DataFrame) -> tuple[np.ndarray, list[str]]:
     """Preceding (a source id) -> Tracks vehicle id at that frame; named but absent, or in
     another lane, becomes a marker that :func:`reconcile_leaders` replaces."""
     key = pd.MultiIndex.from_arrays([df["_src"].to_numpy(), df["frame"].to_numpy()])
-    table = pd.DataFrame({"vid": df["vehicle_id"].to_numpy(), "lane": df["lane"].to_numpy()},
-                         index=key)
-    table = table[~table.index.duplicated()]
+    first = ~key.duplicated()
+    # positions, not a reindex: a reindex with misses turns the ids into float64
     pre = df["_pre"].to_numpy()
-    probe = pd.MultiIndex.from_arrays([pre, df["frame"].to_numpy()])
-    hit = table.reindex(probe)
-    vid = hit["vid"].to_numpy()
-    lane = hit["lane"].to_numpy()
+    pos = key[first].get_indexer(pd.MultiIndex.from_arrays([pre, df["frame"].to_numpy()]))
+    hit = np.maximum(pos, 0)
+    vid = df["vehicle_id"].to_numpy()[first][hit]
+    lane = df["lane"].to_numpy()[first][hit]
     named = pre > 0
-    found = named & ~np.isnan(vid)
+    found = named & (pos >= 0)
     same_lane = found & (lane == df["lane"].to_numpy())
     out = np.full(len(df), NO_LEADER, dtype=np.int64)
     out[named] = _ABSENT
-    out[same_lane] = vid[same_lane].astype(np.int64)
+    out[same_lane] = vid[same_lane]
     notes = []
     other = int((found & ~same_lane).sum())
     if other:

@@ -157,7 +157,7 @@ def _parse(path: Path) -> tuple[etree._Element, dict[int, dict[str, Any]], pd.Da
     except etree.XMLSyntaxError as exc:
         raise InputError(f"not well-formed XML: {exc.msg}", file=path,
                          row=exc.position[0] if exc.position else None) from None
-    except (UnicodeDecodeError, ValueError) as exc:  # bad bytes lxml reports as decoding errors
+    except (UnicodeDecodeError, ValueError, OSError) as exc:  # lxml: bad bytes, unreadable
         raise InputError(f"not a readable XML file ({exc})", file=path) from None
     if root.tag != "commonRoad":
         raise InputError(f"root element is <{root.tag}>, not <commonRoad>", file=path, row=root.sourceline)

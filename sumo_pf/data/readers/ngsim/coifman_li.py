@@ -36,15 +36,14 @@ def _read_rows(path: Path, options: dict[str, Any]) -> pd.DataFrame:
                          file=path, row=1)
     ids = [sp[c] for c in ("Vehicle_ID", "Preceding", "Following")]  # int64 from the text
     numeric = [sp[c] for c in COLUMNS if sp[c] not in ids]
+    frames = FrameFilter(options.get("time_range"), (sp["Vehicle_ID"], sp["Frame_ID"], None), "frame")
     df = read_chunked(path, sep=",", header=True, n_fields=len(cols),
                       numeric=numeric, text_cols=ids, colname=str,
-                      keep=FrameFilter(options.get("time_range"),
-                                       (sp["Vehicle_ID"], sp["Frame_ID"], None), "frame"),
+                      keep=lambda c: ids_from_text(path, frames(c), ids, str),
                       chunksize=chunk_rows(options))
     if df.empty:
         return df
     require_integers(path, df, [sp[c] for c in ("Frame_ID", "Lane_ID")], str)
-    df = ids_from_text(path, df, ids, str)
     return df.rename(columns={v: k for k, v in sp.items()})
 
 

@@ -72,14 +72,14 @@ def _read_rows(path: Path, options: dict[str, Any], clock: str
     text_cols = [c for c in cols if c not in numeric]
     checked = numeric + ids + ([loc_col, cols[-1]] if cols[-1] not in numeric else [loc_col])
     df = read_chunked(path, sep=",", header=True, n_fields=len(cols),
-                      numeric=numeric, text_cols=text_cols, colname=str, keep=keep,
+                      numeric=numeric, text_cols=text_cols, colname=str,
+                      keep=lambda c: ids_from_text(path, keep(c), ids, str),
                       checked=list(dict.fromkeys(checked)), chunksize=chunk_rows(options))
     keep.check(path)
     if df.empty:
         return df, [], time_keep.applied
     require_integers(path, df, [sp[c] for c in ("Frame_ID", "v_Class", "Lane_ID", "Direction")],
                      str)
-    df = ids_from_text(path, df, ids, str)
     df = df.rename(columns={v: k for k, v in sp.items()}).rename(columns={"v_length": "v_Length"})
     df, notes = _select_direction(path, df, options.get("direction"))
     return df, notes, time_keep.applied

@@ -72,11 +72,11 @@ def _read_rows(path: Path, options: dict[str, Any], clock: str
     time_filter = FrameFilter(options.get("time_range"), (0, 1, 3), clock)
     df = read_chunked(path, sep=sep, header=False, n_fields=18,
                       numeric=[c for c in cols if c not in ids], text_cols=ids,
-                      colname=_colname, keep=time_filter, chunksize=chunk_rows(options))
+                      colname=_colname, chunksize=chunk_rows(options),
+                      keep=lambda c: ids_from_text(path, time_filter(c), ids, _colname))
     if df.empty:
         return df, [], time_filter.applied
     require_integers(path, df, [1, 10, 13], _colname)
-    df = ids_from_text(path, df, ids, _colname)
     names = {i: RAW_COLUMNS[i] for i in cols}
     return df.rename(columns=names), [], time_filter.applied
 

@@ -13,6 +13,9 @@ downstream knows a file format. Conventions (SI units throughout):
   own label (NGSIM lane 1 is the leftmost);
 * ``leader_id`` is the vehicle ahead in the same lane at that frame, ``-1`` for none;
 * ``vclass`` is SUMO's vClass name (``passenger``, ``truck``, ``bus``, ``motorcycle``).
+
+The columns, dtypes and plausible ranges live in :mod:`sumo_pf.data.schema` (one table of
+bounds); :func:`validate` holds a reader's rows to it, :func:`check_tracks` a whole table.
 """
 from __future__ import annotations
 

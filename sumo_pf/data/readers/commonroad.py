@@ -249,10 +249,7 @@ def _time_step(root: etree._Element, path: Path) -> float:
     except ValueError:
         raise InputError("missing or non-numeric timeStepSize", file=path, row=root.sourceline,
                          column="timeStepSize") from None
-    if not dt > 0:
-        raise InputError(f"timeStepSize {dt} is not positive", file=path, row=root.sourceline,
-                         column="timeStepSize")
-    try:
+    try:  # positive, finite and within the schema's range (a 1e12 s step is not a recording)
         return check_dt(dt, path, "timeStepSize")
     except InputError as exc:
         raise InputError(exc.message, file=path, row=root.sourceline, column="timeStepSize") from None

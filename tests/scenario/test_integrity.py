@@ -139,3 +139,23 @@ def test_a_rewritten_table_is_held_to_the_schema(sc, column, value, match):
     _rewrite_table(sc, lambda df: df.__setitem__(column, df[column].where(df.index != 7, value)))
     e = _refused(sc, match, "tracks.parquet")
     assert "vehicle" in e.message and e.column == column
+
+
+def test_convert_allow_implausible_is_recorded_and_load_accepts(fixtures, tmp_path):
+    lines = (fixtures / "ngsim" / "i80_18col_40-46s.txt").read_text().splitlines()
+    f = lines[2].split(",")
+    f[9] = "-3.28"  # a negative width
+    lines[2] = ",".join(f)
+    src = tmp_path / "negw.txt"
+    src.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match="vehicle width"):
+        convert([src], tmp_path / "refused")
+    assert not (tmp_path / "refused").exists()
+    convert([src], tmp_path / "kept", allow_implausible=True)
+    assert _manifest(tmp_path / "kept")["allow_implausible"] is True
+    loaded = Scenario.load(tmp_path / "kept")
+    assert sum("implausible row(s) kept" in n for n in loaded.tracks.meta.notes) == 1
+
+
+def test_plausible_convert_records_no_allow_flag(made):
+    assert "allow_implausible" not in _manifest(made)

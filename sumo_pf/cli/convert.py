@@ -26,6 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--network", type=Path, metavar="FILE",
                    help="reuse this sumo-pf network (e.g. networks/i-80.net.xml) if its lanes "
                         "fit the recording's road, instead of building one (default: build one)")
+    p.add_argument("--allow-implausible", action="store_true",
+                   help="keep rows outside the plausible physical ranges (marked and counted in "
+                        "the scenario's notes) instead of refusing them (default: refuse)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -42,6 +45,6 @@ def main(args: argparse.Namespace) -> int:
     smooth = None if args.smooth in (None, "none") else args.smooth
     sc = convert(args.inputs, out, format=args.format, force=args.force, name=name,
                  network=args.network, location=args.location, direction=direction, smooth=smooth,
-                 time_range=args.time_range)
+                 time_range=args.time_range, allow_implausible=args.allow_implausible)
     print(summary(sc))
     return 0

@@ -71,6 +71,9 @@ def _child(plan: Plan, work: Path, tmp: Path, log: Path, n: int) -> None:
             f = os.open(log / f"{name}.{n}", os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
             os.dup2(f, fd)
             os.close(f)
+        # the parent's sys.stdout may not be fd 1 (pytest's capture): bind both to the files
+        sys.stdout = open(1, "w", closefd=False, buffering=1, errors="backslashreplace")
+        sys.stderr = open(2, "w", closefd=False, buffering=1, errors="backslashreplace")
         resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
         os.environ["TMPDIR"] = str(tmp)
         tempfile.tempdir = None
@@ -223,7 +226,7 @@ def judge(case: Case, plan: Plan, rcs: list[int], hung: bool, errs: list[str], v
     err = "".join(errs)
     if hung:
         kinds.append("hang")
-    if any(rc < 0 and -rc != sent for rc in rcs):
+    if any(rc < 0 and -rc != sent for rc in rcs) and not hung:  # our SIGKILL is no crash
         kinds.append("crash")
     if "Traceback (most recent call last)" in err:
         kinds.append("traceback")

@@ -81,7 +81,7 @@ def _big_ids(base: int) -> Mutation:
 
 def _reuse_overlap(rows: Rows, t: Table, start: int) -> Rows:
     """The middle row's vehicle takes the id of another vehicle seen at the same times."""
-    c, tc = t.cols["id"], t.cols["time"]
+    c, tc = t.cols["id"], t.cols.get("frame", t.cols["time"])
     mine = _vehicle_rows(rows, t, start)
     times = {rows[k][tc] for k in mine}
     other = next(r[c] for r in rows[start:] if r[c] != rows[mine[0]][c] and r[tc] in times)

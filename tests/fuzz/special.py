@@ -8,26 +8,22 @@ from pathlib import Path
 
 from tests.fuzz.case import REFUSE, STOP, Case, Plan, copy_in
 from tests.fuzz.commands import DRIVERS, NGSIM, base
-from tests.fuzz.scenario import scenario_copy
 
 
 def _outputs(work: Path, name: str) -> Plan:
     """One output-safety case; the whole work/in tree must be untouched afterwards."""
-    s = lambda: scenario_copy(work)  # noqa: E731
     x = lambda: copy_in(NGSIM, work)  # noqa: E731
     names: tuple[str, ...] = ("--out",)
     if name == "estimate_out_is_manifest":
-        sc = s()
-        argv = base("estimate", work)[0][:-2] + ["--out", str(sc / "scenario.json")]
+        argv = base("estimate", work)[0][:-2]
+        sc = Path(argv[argv.index("--scenario") + 1])
+        argv += ["--out", str(sc / "scenario.json")]
         outs = [sc / "scenario.json"]
-    elif name == "run_out_is_scenario":
-        sc = s()
-        argv = base("run", work)[0][:-2] + ["--out", str(sc), "--force"]
-        outs = [sc]
-    elif name == "run_out_is_parent_of_scenario":
-        sc = s()
-        argv = base("run", work)[0][:-2] + ["--out", str(sc.parent), "--force"]
-        outs = [sc.parent]
+    elif name in ("run_out_is_scenario", "run_out_is_parent_of_scenario"):
+        argv = base("run", work)[0][:-2]
+        sc = Path(argv[argv.index("--scenario") + 1])
+        outs = [sc if name == "run_out_is_scenario" else sc.parent]
+        argv += ["--out", str(outs[0]), "--force"]
     elif name == "convert_out_is_input_folder":
         argv = ["convert", str(x()), "--out", str(work / "in"), "--force"]
         outs = [work / "in"]
@@ -75,6 +71,7 @@ def _outputs(work: Path, name: str) -> Plan:
         return Plan(argv, inputs=[work / "in", blocker], outputs=outs + [blocker / "per.csv"])
     else:
         raise KeyError(name)
+    names += tuple(o.name for o in outs)
     return Plan(argv, inputs=[work / "in"], outputs=[o for o in outs if not o.exists()], names=names)
 
 
@@ -136,11 +133,14 @@ def _interrupt(work: Path, command: str, sig: int, at: float, group: bool = Fals
                 signal=(sig, at, group), timeout=120)
 
 
-INTERRUPTS = [("convert", signal.SIGTERM, 1.0), ("convert", signal.SIGTERM, 2.0),
-              ("convert", signal.SIGINT, 0.3), ("convert", signal.SIGINT, 2.0),
-              ("run", signal.SIGTERM, 3.0), ("run", signal.SIGTERM, 4.5), ("run", signal.SIGINT, 0.5),
-              ("run", signal.SIGINT, 3.5), ("estimate", signal.SIGTERM, 5.0),
-              ("bench", signal.SIGTERM, 6.0), ("bench", signal.SIGINT, 6.0)]
+#: (command, signal, seconds after start): during the imports (~1 s), the reading, the
+#: SUMO run, the writing; a fresh interpreter on this machine finishes convert in ~1.5 s,
+#: run in ~3 s, estimate in ~4 s
+INTERRUPTS = [("convert", signal.SIGTERM, 0.8), ("convert", signal.SIGTERM, 1.2),
+              ("convert", signal.SIGINT, 0.3), ("convert", signal.SIGINT, 1.2),
+              ("run", signal.SIGTERM, 1.8), ("run", signal.SIGTERM, 2.4), ("run", signal.SIGINT, 0.5),
+              ("run", signal.SIGINT, 2.2), ("estimate", signal.SIGTERM, 2.5),
+              ("bench", signal.SIGTERM, 4.0), ("bench", signal.SIGTERM, 6.0), ("bench", signal.SIGINT, 5.0)]
 
 
 def cases() -> dict[str, list[Case]]:

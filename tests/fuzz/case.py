@@ -34,6 +34,9 @@ class Plan:
     parallel: int = 1
     #: (signal number, seconds after the start, whole process group?) or None
     signal: tuple[int, float, bool] | None = None
+    #: send the signal as soon as this glob (relative to the case folder) matches, e.g. the
+    #: temporary folder beside --out: a phase, not a time, so load cannot move the moment
+    when: str | None = None
     #: folder put on sys.path / PYTHONPATH (plug-in models)
     path: Path | None = None
     timeout: float = 120.0

@@ -120,7 +120,7 @@ def _start(plan: Plan, work: Path, tmp: Path, log: Path, n: int) -> int:
     return pid
 
 
-def _wait(pids: list[int], plan: Plan, t0: float) -> tuple[list[int], bool]:
+def _wait(pids: list[int], plan: Plan, t0: float, work: Path) -> tuple[list[int], bool]:
     """Exit codes (negative = killed by that signal); whether the timeout hit."""
     rcs: dict[int, int] = {}
     sent, hung = False, False
@@ -132,7 +132,8 @@ def _wait(pids: list[int], plan: Plan, t0: float) -> tuple[list[int], bool]:
             if done:
                 rcs[pid] = -os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status)
         elapsed = time.monotonic() - t0
-        if plan.signal and not sent and elapsed >= plan.signal[1]:
+        due = (next(work.glob(plan.when), None) is not None) if plan.when else elapsed >= plan.signal[1] if plan.signal else False
+        if plan.signal and not sent and due:
             sent = True
             for pid in pids:
                 if pid not in rcs:
@@ -143,7 +144,7 @@ def _wait(pids: list[int], plan: Plan, t0: float) -> tuple[list[int], bool]:
             for pid in pids:
                 with _quiet():
                     os.killpg(pid, signal.SIGKILL)
-        time.sleep(0.01)
+        time.sleep(0.002 if plan.when else 0.01)
     return [rcs[p] for p in pids], hung
 
 
@@ -185,7 +186,7 @@ def run_case(case: Case, root: Path) -> Outcome:
     protected = snapshot(plan.inputs)
     before = _listing(work)
     pids = [_start(plan, work, tmp, log, n) for n in range(plan.parallel)]
-    rcs, hung = _wait(pids, plan, time.monotonic())
+    rcs, hung = _wait(pids, plan, time.monotonic(), work)
     if plan.signal or any(a == "bench" for a in plan.argv[:1]):
         time.sleep(1.0)  # let leaked workers show
     left = orphans(pids)

@@ -80,13 +80,17 @@ def _big_ids(base: int) -> Mutation:
 
 
 def _reuse_overlap(rows: Rows, t: Table, start: int) -> Rows:
-    """The middle row's vehicle takes the id of another vehicle seen at the same times."""
+    """A vehicle takes the id of another vehicle seen at the same frames (the first such pair)."""
     c, tc = t.cols["id"], t.cols.get("frame", t.cols["time"])
-    mine = _vehicle_rows(rows, t, start)
-    times = {rows[k][tc] for k in mine}
-    other = next(r[c] for r in rows[start:] if r[c] != rows[mine[0]][c] and r[tc] in times)
-    for k in mine:
-        rows[k][c] = other
+    seen: dict[str, str] = {}
+    for r in rows[start:]:
+        if r[tc] in seen and seen[r[tc]] != r[c]:
+            a, b = seen[r[tc]], r[c]
+            break
+        seen.setdefault(r[tc], r[c])
+    for r in rows[start:]:
+        if r[c] == b:
+            r[c] = a
     return rows
 
 

@@ -124,13 +124,13 @@ def _two_writers(work: Path) -> Plan:
     return Plan(argv, inputs=[work / "in"], outputs=outs, names=("exists", "--force"), parallel=2)
 
 
-def _interrupt(work: Path, command: str, sig: int, at: float, group: bool = False) -> Plan:
+def _interrupt(work: Path, command: str, sig: int, at: float, when: str | None = None) -> Plan:
     argv, outs = base(command, work)
     if command == "bench":
         argv[argv.index("--scenarios") + 1] = "2"
         argv += ["--workers", "2"]
     return Plan(argv, inputs=[work / "in"], outputs=outs, mode="subprocess",
-                signal=(sig, at, group), timeout=120)
+                signal=(sig, at, False), when=when, timeout=120)
 
 
 #: (command, signal, seconds after start): during the imports (~1 s), the reading, the
@@ -143,6 +143,12 @@ INTERRUPTS = [("convert", signal.SIGTERM, 0.8), ("convert", signal.SIGTERM, 1.2)
               ("bench", signal.SIGTERM, 4.0), ("bench", signal.SIGTERM, 6.0), ("bench", signal.SIGINT, 5.0)]
 
 
+#: (command, signal, glob): the signal is sent when the temporary output beside --out appears
+WHILE_WRITING = [("convert", signal.SIGTERM, "out/.s.*.tmp"), ("run", signal.SIGTERM, "out/.r.*.tmp"),
+                 ("run", signal.SIGINT, "out/.r.*.tmp"), ("estimate", signal.SIGTERM, "out/.d.csv.*.tmp"),
+                 ("bench", signal.SIGTERM, "out/.b.*.tmp")]
+
+
 def cases() -> dict[str, list[Case]]:
     return {
         "outputs": [Case("outputs", n, REFUSE, lambda w, n=n: _outputs(w, n)) for n in OUTPUTS],
@@ -150,5 +156,7 @@ def cases() -> dict[str, list[Case]]:
         "concurrency": [Case("concurrency", f"two_converts_same_out_{k}", REFUSE, _two_writers) for k in range(3)],
         "interrupt": [Case("interrupt", f"{cmd}_{signal.Signals(sig).name}_at_{at:g}s", STOP,
                            lambda w, c=cmd, s=sig, a=at: _interrupt(w, c, s, a))
-                      for cmd, sig, at in INTERRUPTS],
+                      for cmd, sig, at in INTERRUPTS]
+        + [Case("interrupt", f"{cmd}_{signal.Signals(sig).name}_while_writing", STOP,
+                lambda w, c=cmd, s=sig, g=g: _interrupt(w, c, s, 0.0, g)) for cmd, sig, g in WHILE_WRITING],
     }

@@ -73,7 +73,7 @@ FAST: dict[str, list[str]] = {
                 "convert_out_under_file"],
     "plugin": ["RaisesPrepare", "ExitsPrepare", "Missing"],
     "concurrency": ["two_converts_same_out_0"],
-    "interrupt": ["convert_SIGINT_at_0.3s", "run_SIGTERM_at_2.4s"],
+    "interrupt": ["convert_SIGINT_at_0.3s", "convert_SIGTERM_while_writing"],
 }
 
 

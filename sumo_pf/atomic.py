@@ -14,13 +14,12 @@ import ctypes
 import errno
 import functools
 import os
-import shutil
 import tempfile
 from pathlib import Path
 from typing import Callable, Iterator
 
 from sumo_pf.errors import InputError
-from sumo_pf.paths import remove_stale_beside
+from sumo_pf.paths import remove_path, remove_stale_beside
 
 _RENAME_NOREPLACE = 1
 _AT_FDCWD = -100
@@ -145,7 +144,7 @@ class Outputs:
                 raise _cannot_write(self._items[0][0], exc, self._items[0][1]) from None
         finally:
             for _, tmp, _ in self._items:
-                _discard(tmp)
+                remove_path(tmp)
 
     def _commit(self) -> None:
         for target, _, _ in self._items:  # nothing is renamed if one target is taken
@@ -158,7 +157,7 @@ class Outputs:
                 done.append((target, _commit_one(target, tmp, self.force)))
         except BaseException as exc:
             for target, old in reversed(done):  # undo: the earlier outputs as they were
-                _discard(target)
+                remove_path(target)
                 if old is not None:
                     with contextlib.suppress(OSError):
                         os.rename(old, target)
@@ -170,7 +169,7 @@ class Outputs:
             raise
         for _, old in done:  # the old versions go only once every new one is in place
             if old is not None:
-                _discard(old)
+                remove_path(old)
 
 
 def _commit_one(target: Path, tmp: Path, force: bool) -> Path | None:
@@ -186,14 +185,6 @@ def _commit_one(target: Path, tmp: Path, force: bool) -> Path | None:
             os.rename(old, target)
         raise
     return old
-
-
-def _discard(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path, ignore_errors=True)
-    else:
-        with contextlib.suppress(OSError):
-            path.unlink()
 
 
 @contextlib.contextmanager

@@ -84,7 +84,8 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def _remove(path: Path) -> None:
+def remove_path(path: Path) -> None:
+    """Remove a file or a folder tree; what is already gone is fine."""
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path, ignore_errors=True)
     else:
@@ -114,7 +115,7 @@ def remove_stale_beside(target: Path) -> int:
             with contextlib.suppress(OSError):
                 os.rename(e.path, target)
                 continue
-        _remove(Path(e.path))
+        remove_path(Path(e.path))
         n += 1
     return n
 
@@ -130,7 +131,7 @@ def remove_stale_tempdirs(root: str | Path | None = None) -> int:
     for e in entries:
         m = _PROC_RE.match(e.name)
         if m and int(m["pid"]) != os.getpid() and not pid_alive(int(m["pid"])):
-            _remove(Path(e.path))
+            remove_path(Path(e.path))
             n += 1
     return n
 

@@ -80,7 +80,7 @@ WORKER_PARENT = textwrap.dedent("""
     import os, sys, time
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
-    from sumo_pf.evaluation.benchmark import _worker_init
+    from sumo_pf.evaluation.executors import _worker_init
 
     def task(path):
         open(path, "w").write(str(os.getpid()))

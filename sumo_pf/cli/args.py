@@ -57,6 +57,41 @@ def negative_float(text: str) -> float:
     return value
 
 
+def _ranges() -> dict[str, tuple[float, float, str, str]]:
+    """kind -> (lo, hi, unit, why): the plausible range of an option that is a physical
+    quantity the data also holds. The numbers are the Tracks schema's (one table of
+    plausible ranges, :mod:`sumo_pf.data.schema`), so an option can never ask for what the
+    data itself would refuse. Imported here, not at module level: the schema imports pandas
+    and building the parser (``sumo-pf --help``) must stay fast."""
+    from sumo_pf.data.schema import BOUNDS, DT_RANGE
+
+    return {
+        "vehicle length": (BOUNDS["length"].lo, BOUNDS["length"].hi, "m", BOUNDS["length"].why),
+        "vehicle width": (BOUNDS["width"].lo, BOUNDS["width"].hi, "m", BOUNDS["width"].why),
+        # the types are run at the step they were estimated at: the data's own time step range
+        "step length": (DT_RANGE[0], DT_RANGE[1], "s", "the data's time step range"),
+    }
+
+
+def plausible(kind: str):
+    """An argparse type: a finite number within the plausible range of ``kind`` (a key of
+    :func:`_ranges`), refused as one line naming the range."""
+    def check(text: str) -> float:
+        value = _float(text)
+        lo, hi, unit, _why = _ranges()[kind]
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be a {kind} from {lo:g} to {hi:g} {unit}, got {text!r}")
+        return value
+    check.__name__ = kind.replace(" ", "_")
+    return check
+
+
+#: vehicle size and simulation step options (export-vtypes)
+vehicle_length = plausible("vehicle length")
+vehicle_width = plausible("vehicle width")
+step_length = plausible("step length")
+
+
 def _int(text: str, low: int, what: str) -> int:
     try:
         value = int(str(text).strip())

@@ -4,16 +4,22 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sumo_pf.cli.args import positive_float
+from sumo_pf.cli.args import step_length, vehicle_length, vehicle_width
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("drivers", help="drivers table (sumo-pf estimate, or fit --per-driver)")
     parser.add_argument("--out", required=True, help="additional file to write (drivers.add.xml)")
-    parser.add_argument("--length", type=positive_float, default=4.5, help="vehicle length, m (default 4.5)")
-    parser.add_argument("--width", type=positive_float, default=1.8, help="vehicle width, m (default 1.8)")
-    parser.add_argument("--step-length", type=positive_float, default=0.1,
-                        help="simulation step the types are for: stepping and actionStepLength (default 0.1)")
+    # ranges: sumo_pf.cli.args._ranges (the Tracks schema's bounds); shown when refused
+    parser.add_argument("--length", type=vehicle_length, default=4.5,
+                        help="vehicle length, m, for drivers without their own; a length the data "
+                        "may hold (default 4.5)")
+    parser.add_argument("--width", type=vehicle_width, default=1.8,
+                        help="vehicle width, m, for drivers without their own; a width the data "
+                        "may hold (default 1.8)")
+    parser.add_argument("--step-length", type=step_length, default=0.1,
+                        help="simulation step the types are for, s: stepping and actionStepLength; "
+                        "a time step the data may have (default 0.1)")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
     parser.add_argument("--source", default="",

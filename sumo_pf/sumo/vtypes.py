@@ -10,6 +10,10 @@ Input: the drivers table of ``sumo-pf estimate`` / ``sumo-pf fit --per-driver``:
 ``v_des, sigma, tau, d_min, a_max, b_pref``, ``P_mean, P_std, P_q05, P_q95``. A parameter
 whose columns are absent takes the default in :data:`DEFAULTS` (IDMParams' defaults =
 the ``default`` preset; sigma 0). Non-estimable drivers are skipped and reported.
+Every value of an estimable row is checked before anything is written (one line naming
+file, row and column): parameters finite and > 0 (sigma >= 0), v_des at most the Tracks
+schema's top speed, ``length``/``width`` (when the columns exist) within the schema's
+bounds; step length, default length and width within the ranges of ``sumo_pf.cli.args``.
 Every vType is written with the attributes under which SUMO's IDM equals
 ``sumo_pf.models.idm``; ``sigma`` (SUMO's IDM has no noise term) and the posterior spread
 go into ``<param>`` children. The ``<vTypeDistribution>`` weights members equally by default
@@ -26,6 +30,7 @@ import pandas as pd
 from lxml import etree
 
 from sumo_pf.atomic import atomic_file
+from sumo_pf.data.schema import BOUNDS, DT_RANGE
 from sumo_pf.errors import InputError
 from sumo_pf.models.idm import EMERGENCY_DECEL, IDMParams
 
@@ -40,6 +45,8 @@ SUMO_ATTR = {"a_max": "accel", "b_pref": "decel", "tau": "tau", "d_min": "minGap
 #: physical top speed written as maxSpeed: above any desired speed, so that SUMO accepts a
 #: departSpeed up to it and the desired speed alone (desiredMaxSpeed) governs the IDM.
 MAX_SPEED = 70.0
+#: a desired speed above the Tracks schema's top speed is no driver (and would raise maxSpeed)
+V_DES_MAX = BOUNDS["v"].hi
 
 
 @dataclass(frozen=True)
@@ -90,7 +97,10 @@ def read_drivers(path: str | Path) -> pd.DataFrame:
     return df
 
 
-def _check_value(x, file, row, column, positive: bool = True) -> float:
+def _check_value(x, file, row, column, positive: bool = True,
+                 bounds: tuple[float, float] | None = None, unit: str = "") -> float:
+    """One cell of the table as a finite float, > 0 (``positive``) or >= 0, and with
+    ``bounds`` within ``lo <= v <= hi``; else a one-line error naming file, row and column."""
     try:
         v = float(x)
     except (TypeError, ValueError):
@@ -101,6 +111,9 @@ def _check_value(x, file, row, column, positive: bool = True) -> float:
         raise InputError(f"{v!r} must be positive", file=file, row=row, column=column)
     if not positive and v < 0:
         raise InputError(f"{v!r} must not be negative", file=file, row=row, column=column)
+    if bounds is not None and not bounds[0] <= v <= bounds[1]:
+        raise InputError(f"{v!r} is outside the plausible {bounds[0]:g}..{bounds[1]:g}{' ' + unit if unit else ''}",
+                         file=file, row=row, column=column)
     return v
 
 
@@ -110,7 +123,8 @@ def driver_params(row: pd.Series, file: str | Path, line: int) -> dict[str, floa
     out = {}
     for p in ESTIMATED:
         col = next((c for c in (f"{p}_mean", f"{p}_fixed") if c in row.index), None)
-        out[p] = (_check_value(row[col], file, line, col, positive=(p != "sigma"))
+        out[p] = (_check_value(row[col], file, line, col, positive=(p != "sigma"),
+                               bounds=(0.0, V_DES_MAX) if p == "v_des" else None, unit="m/s")
                   if col is not None else DEFAULTS[p])
     return out
 
@@ -154,9 +168,11 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,
     """Build the additional-file tree (see the module doc)."""
     if weights not in ("equal", "n_obs"):
         raise InputError(f"unknown weights {weights!r} (equal or n_obs)")
-    for name, v in (("--step-length", step_length), ("--length", length), ("--width", width)):
-        if not (np.isfinite(v) and v > 0):
-            raise InputError(f"{name} must be positive, got {v}")
+    for name, v, (lo, hi), unit in (("--step-length", step_length, DT_RANGE, "s"),
+                                    ("--length", length, (BOUNDS["length"].lo, BOUNDS["length"].hi), "m"),
+                                    ("--width", width, (BOUNDS["width"].lo, BOUNDS["width"].hi), "m")):
+        if not (np.isfinite(v) and lo <= v <= hi):  # the ranges of sumo_pf.cli.args (same source)
+            raise InputError(f"{name} must be from {lo:g} to {hi:g} {unit}, got {v!r}")
     root = etree.Element("additional")
     text = (f" IDM drivers from {Path(str(file)).name}{': ' + source if source else ''}. Written "
             f"by sumo-pf export-vtypes: one vType per estimable driver (point estimate = "
@@ -174,10 +190,14 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,
         p = driver_params(row, file, line)
         n_obs = _check_value(row["n_obs"], file, line, "n_obs")
         # the vehicle's own recorded size when the table has it (sumo-pf estimate writes it)
-        v_len = (_check_value(row["length"], file, line, "length")
-                 if "length" in row.index and pd.notna(row["length"]) else length)
-        v_wid = (_check_value(row["width"], file, line, "width")
-                 if "width" in row.index and pd.notna(row["width"]) else width)
+        # (a column present must hold a size within the Tracks schema's bounds in every row:
+        # an empty or NaN cell is refused, never replaced by --length/--width)
+        v_len = (_check_value(row["length"], file, line, "length", unit="m",
+                              bounds=(BOUNDS["length"].lo, BOUNDS["length"].hi))
+                 if "length" in row.index else length)
+        v_wid = (_check_value(row["width"], file, line, "width", unit="m",
+                              bounds=(BOUNDS["width"].lo, BOUNDS["width"].hi))
+                 if "width" in row.index else width)
         tid = f"{prefix}{vid}"
         vt = vtype_element(root, tid, p, step_length, v_len, v_wid)
         etree.SubElement(vt, "param", key="sigma_idm", value=_num(p["sigma"]))

@@ -1,11 +1,14 @@
 """Nonsense arguments end in one line and exit 2, before any work (issue 12, items 8, 10)."""
 from __future__ import annotations
 
+import argparse
+
 import pytest
 
 from sumo_pf.cli import main
 from sumo_pf.cli.app import plain
-from sumo_pf.cli.args import join_negative
+from sumo_pf.cli.args import join_negative, step_length, vehicle_length, vehicle_width
+from sumo_pf.data.schema import BOUNDS, DT_RANGE
 
 S = "tests/fixtures/none"  # never reached: the arguments are refused first
 
@@ -25,6 +28,12 @@ BAD = [
     ["replay", "--t0", "nan"], ["replay", "--t1", "inf"],
     ["bench", "--history", "nan"], ["bench", "--seed", "-1"], ["bench", "--workers", "0"],
     ["export-vtypes", "--step-length", "nan"], ["export-vtypes", "--width", "-1"],
+    # sizes and step outside the data's own plausible ranges (schema.BOUNDS, schema.DT_RANGE)
+    ["export-vtypes", "--length", "1e12"], ["export-vtypes", "--length", "0.49"],
+    ["export-vtypes", "--length", "30.01"], ["export-vtypes", "--width", "1e302"],
+    ["export-vtypes", "--width", "4.01"], ["export-vtypes", "--width", "0.1"],
+    ["export-vtypes", "--step-length", "9223372036854775808"], ["export-vtypes", "--step-length", "1e-4"],
+    ["export-vtypes", "--step-length", "10.5"], ["export-vtypes", "--step-length", "-0.1"],
 ]
 REQUIRED = {"run": ["--scenario", S, "--out", "x"], "estimate": ["--scenario", S, "--out", "x"],
             "fit": ["--pairs", S, "--out", "x"], "convert": [S], "replay": ["--scenario", S],
@@ -55,3 +64,24 @@ def test_help_and_version_return_their_code(capsys):
     assert main(["--version"]) == 0
     assert main(["run", "--help"]) == 0
     assert main(["nonsense"]) == 2
+
+
+def test_size_and_step_ranges_are_the_schemas_ends_included():
+    """One place: the option ranges are the Tracks schema's, both ends accepted."""
+    for check, (lo, hi) in ((vehicle_length, (BOUNDS["length"].lo, BOUNDS["length"].hi)),
+                            (vehicle_width, (BOUNDS["width"].lo, BOUNDS["width"].hi)),
+                            (step_length, DT_RANGE)):
+        assert check(repr(lo)) == lo and check(repr(hi)) == hi
+        for bad in (lo * 0.999, hi * 1.001):
+            with pytest.raises(argparse.ArgumentTypeError, match=f"from {lo:g} to {hi:g}"):
+                check(repr(bad))
+
+
+def test_building_the_parser_does_not_import_pandas():
+    """The ranges come from the schema lazily: ``sumo-pf --help`` stays fast."""
+    import subprocess
+    import sys
+    code = ("import sys; from sumo_pf.cli.app import build_parser; build_parser(); "
+            "print('pandas' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -63,7 +63,9 @@ OPTIONS: dict[str, dict[str, Callable[[float], bool]]] = {
                  "--meas-std": lambda x: 0 < x < 100, "--final-moves": lambda x: x.is_integer() and 0 <= x <= 100},
     "fit": {"--starts": lambda x: x.is_integer() and 1 <= x <= 5, "--seed": lambda x: x.is_integer() and 0 <= x < 2**32},
     "export-vtypes": {"--length": lambda x: 0.5 <= x <= 30, "--width": lambda x: 0.5 <= x <= 4,
-                      "--step-length": lambda x: 0.001 <= x <= 1},
+                      # the data's time step range (schema.DT_RANGE): the types run at the step
+                      # they were estimated at, and the schema accepts a dt up to 10 s
+                      "--step-length": lambda x: 0.001 <= x <= 10},
     "run": {"--history": lambda x: 0.1 <= x <= 20, "--horizon": lambda x: 0.1 <= x <= 8,
             "--t0": lambda x: 101 <= x <= 127, "--seed": lambda x: x.is_integer() and 0 <= x < 2**31,
             "--hard-brake": lambda x: -15 <= x < 0, "--offroad-tol": lambda x: 0 <= x <= 10,

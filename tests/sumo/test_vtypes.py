@@ -76,9 +76,26 @@ def test_document_content_skips_and_defaults(tmp_path):
     ({"tau_mean": float("nan")}, "tau_mean"),
     ({"b_pref_mean": -1.0}, "b_pref_mean"),
     ({"estimable": "maybe"}, "estimable"),
+    # values SUMO would load with other behaviour than the table's drivers (issue 12)
+    ({"tau_mean": -0.5}, "tau_mean"),
+    ({"v_des_mean": 0.0}, "v_des_mean"),
+    ({"v_des_mean": -3.0}, "v_des_mean"),
+    ({"v_des_mean": 1e12}, "v_des_mean"),  # above the schema's top speed (would raise maxSpeed)
+    ({"v_des_mean": float("nan")}, "v_des_mean"),
+    ({"d_min_mean": float("inf")}, "d_min_mean"),
+    ({"sigma_mean": -0.1}, "sigma_mean"),
+    ({"n_obs": 0}, "n_obs"),
+    ({"width": 5.0}, "width"),  # outside the schema's 0.5-4 m
+    ({"width": -1.0}, "width"),
+    ({"width": float("nan")}, "width"),  # never silently replaced by --width
+    ({"length": 0.1}, "length"),
+    ({"length": 1e302}, "length"),
 ])
 def test_bad_values_name_row_and_column(tmp_path, change, column):
-    rows = [_row(1, v_des=25.0, tau=1.0, b_pref=2.0), _row(2, v_des=25.0, tau=1.0, b_pref=2.0)]
+    rows = [_row(1, v_des=25.0, tau=1.0, b_pref=2.0, sigma=0.3, d_min=2.0),
+            _row(2, v_des=25.0, tau=1.0, b_pref=2.0, sigma=0.3, d_min=2.0)]
+    for r in rows:
+        r.update(length=4.5, width=1.8)
     rows[1].update(change)
     csv = tmp_path / "d.csv"
     _table(rows).to_csv(csv, index=False)
@@ -86,6 +103,28 @@ def test_bad_values_name_row_and_column(tmp_path, change, column):
     with pytest.raises(InputError) as e:
         export_vtypes(csv, out)
     assert e.value.row == 3 and e.value.column == column and not out.exists()
+
+
+def test_bad_table_value_is_one_line_exit_2_naming_file_row_column(tmp_path, capsys):
+    rows = [_row(1, v_des=25.0, tau=1.0), _row(2, v_des=25.0, tau=-1.0)]
+    csv = tmp_path / "d.csv"
+    _table(rows).to_csv(csv, index=False)
+    out = tmp_path / "o.add.xml"
+    assert cli.main(["export-vtypes", str(csv), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "d.csv" in err and "3" in err and "tau_mean" in err, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("kw", [{"step_length": 1e12}, {"step_length": 1e-4}, {"length": 1e12},
+                                {"length": 0.2}, {"width": 4.5}, {"width": float("nan")}])
+def test_api_refuses_sizes_and_step_outside_the_schemas_ranges(tmp_path, kw):
+    csv = tmp_path / "d.csv"
+    _table([_row(1, v_des=25.0)]).to_csv(csv, index=False)
+    out = tmp_path / "o.add.xml"
+    with pytest.raises(InputError, match="must be from"):
+        export_vtypes(csv, out, **kw)
+    assert not out.exists()
 
 
 def test_missing_columns_and_cli_exit_code(tmp_path, capsys):

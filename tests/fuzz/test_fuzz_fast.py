@@ -25,8 +25,6 @@ XFAIL: dict[str, str] = {
     "highd:syntax": "issue 12: fixed by the readers (NUL bytes accepted)",
     "cf-pairs:syntax": "issue 12: fixed by the readers (a truncated last row accepted)",
     "openacc:syntax": "issue 12: fixed by the readers (truncated rows, a missing column accepted)",
-    "args-export-vtypes": "issue 12: fixed by argument checks in the CLI",
-    "concurrency": "issue 12: fixed by output safety in the CLI (no-replace rename)",
 }
 
 _SEM = ["pos_1e12", "speed_1e12", "time_backwards_290s"]

@@ -5,8 +5,11 @@ downstream opens one with :meth:`Scenario.load` and never touches the data files
 The folder is written atomically (no half-written scenario on error) and deterministically
 (same inputs -> same bytes; no timestamps in the manifest).
 
-Layout: ``scenario.json`` (manifest), ``tracks.parquet``, ``<name>.net.xml``,
-``<name>.vtypes.xml``, ``<name>.rou.xml``, ``<name>.fcd.xml``, ``<name>.sumocfg``.
+Layout: ``scenario.json`` (manifest), ``tracks.parquet``, ``scenario.net.xml``,
+``scenario.vtypes.xml``, ``scenario.rou.xml``, ``scenario.fcd.xml``, ``scenario.sumocfg``
+(one fixed stem, :data:`sumo_pf.sumo.files.FILE_STEM`, whatever the folder or the scenario
+is called). Older folders named their files ``<name>.*``: ``load`` reads every file name
+from the manifest, so they still load.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ import pandas as pd
 from sumo_pf.atomic import atomic_dir
 from sumo_pf.errors import InputError
 from sumo_pf.sumo.network import NetworkInfo, border_mismatch, fit_network, write_network
-from sumo_pf.sumo.files import write_all
+from sumo_pf.sumo.files import file_names, write_all
 from sumo_pf.data.tracks import (COLUMNS, NO_LEADER, Road, Tracks, TracksMeta, check_tracks,
                                  normalise)
 from sumo_pf.scenario.manifest import (ROLES, check_fields, checksums, member, read_table,
@@ -303,7 +306,7 @@ def convert(inputs: Sequence[str | Path], out: str | Path, format: str = "auto",
                                     "(gaps between lanes split in the middle; positions are exact)")
     f0, f1 = tracks.frames
     with atomic_dir(out, force=force) as tmp:
-        net_file = tmp / f"{name}.net.xml"
+        net_file = tmp / file_names()["net"]
         if fitted is None:
             info = write_network(tracks.road, net_file)
         else:

@@ -11,6 +11,7 @@ scenario, and no tree of every recorded row in memory). The output is determinis
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -103,9 +104,34 @@ def routes_xml(df: pd.DataFrame, road: Road, info: NetworkInfo, frame0: int, dt:
             + "".join(l + "\n" for l in lines) + "</routes>\n")
 
 
-def fcd_xml(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float) -> str:
+#: y of the one FCD entry that takes a vehicle off the network after its last recorded frame:
+#: farther from every lane than SUMO's ``--mapmatch.distance`` (100 m), so SUMO 1.28's
+#: fcd-replay device (moveToXY, keepRoute 7: may leave the network) removes the vehicle.
+OFF_NETWORK_Y = -5000.0
+
+
+def leave_rows(df: pd.DataFrame, frame1: int) -> pd.DataFrame:
+    """One row per vehicle whose data ends before ``frame1``: its last row one frame later,
+    at ``y = OFF_NETWORK_Y``. SUMO's fcd-replay device has no end of trajectory (after the
+    last entry the vehicle drives on with its car-following model, into the traffic ahead,
+    SUMO 1.28 MSDevice_FCDReplay::move); this entry removes it instead, so in plain
+    ``sumo`` every vehicle is on the road exactly at its recorded frames."""
+    last = df.sort_values(["vehicle_id", "frame"], kind="stable").drop_duplicates(
+        "vehicle_id", keep="last")
+    last = last[last["frame"] < frame1].copy()
+    last["frame"] += 1
+    last["d"] = OFF_NETWORK_Y
+    return last
+
+
+def fcd_xml(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
+            frame1: int | None = None) -> str:
     """The recording in SUMO's FCD format (x, y = Tracks s, d; time relative to
-    ``frame0``), for ``--device.fcd-replay.files``."""
+    ``frame0``), for ``--device.fcd-replay.files``. With ``frame1`` (the scenario's last
+    frame) each vehicle whose data ends earlier gets one more entry that takes it off the
+    network (:func:`leave_rows`)."""
+    if frame1 is not None and not df.empty:
+        df = pd.concat([df, leave_rows(df, frame1)], ignore_index=True)
     d = df.sort_values(["frame", "vehicle_id"], kind="stable")
     if d.empty:
         return "<fcd-export>\n</fcd-export>\n"
@@ -127,13 +153,19 @@ def fcd_xml(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float) -> str:
 
 
 def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
-    """A configuration that replays the recording in plain ``sumo`` / ``sumo-gui``. After a
-    vehicle's last recorded frame SUMO keeps driving it (the device has no 'arrive here');
-    the simulation ends with the recording."""
+    """A configuration that replays the recording in plain ``sumo`` / ``sumo-gui``: each
+    vehicle departs at its first recorded frame and leaves at its last (the FCD's leave
+    entries, :func:`leave_rows`); the simulation ends with the recording.
+
+    ``route-steps`` longer than the recording: the fcd-replay device then reads the whole
+    FCD file at the start. With SUMO's default (200 s), a run stopped (``--end T``) while
+    the device's XML reader is still open crashes at exit (status 245, SIGSEGV, no message;
+    measured with SUMO 1.28 on a 501 s recording, any T < 200 s)."""
     return (f'<configuration>\n'
             f'    <input>\n'
             f'        <net-file value={quoteattr(files["net"])}/>\n'
             f'        <additional-files value={quoteattr(files["vtypes"])}/>\n'
+            f'        <route-steps value="{math.ceil(end) + 1:d}"/>\n'
             f'    </input>\n'
             f'    <time>\n'
             f'        <begin value="0"/>\n'
@@ -158,14 +190,26 @@ def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
             f'</configuration>\n')
 
 
+#: the stem of every SUMO file of a scenario folder (``scenario.sumocfg``, ...): one fixed
+#: name, beside ``scenario.json``, so ``sumo-gui -c FOLDER/scenario.sumocfg`` works for any
+#: folder, also after it was renamed or copied; the scenario's name stays in the manifest.
+FILE_STEM = "scenario"
+
+
+def file_names(stem: str = FILE_STEM) -> dict[str, str]:
+    """Role -> file name of a scenario's SUMO files."""
+    return {"net": f"{stem}.net.xml", "vtypes": f"{stem}.vtypes.xml", "rou": f"{stem}.rou.xml",
+            "fcd": f"{stem}.fcd.xml", "cfg": f"{stem}.sumocfg"}
+
+
 def write_all(out: Path, name: str, df: pd.DataFrame, road: Road, info: NetworkInfo,
               frame0: int, frame1: int, dt: float) -> dict[str, str]:
-    """Write vtypes, rou, fcd and sumocfg into ``out``; return role -> file name."""
-    files = {"net": f"{name}.net.xml", "vtypes": f"{name}.vtypes.xml", "rou": f"{name}.rou.xml",
-             "fcd": f"{name}.fcd.xml", "cfg": f"{name}.sumocfg"}
+    """Write vtypes, rou, fcd and sumocfg into ``out``; return role -> file name
+    (:func:`file_names`)."""
+    files = file_names()
     (out / files["vtypes"]).write_text(vtypes_xml(df, dt), encoding="utf-8")
     (out / files["rou"]).write_text(routes_xml(df, road, info, frame0, dt), encoding="utf-8")
-    (out / files["fcd"]).write_text(fcd_xml(df, info, frame0, dt), encoding="utf-8")
+    (out / files["fcd"]).write_text(fcd_xml(df, info, frame0, dt, frame1), encoding="utf-8")
     (out / files["cfg"]).write_text(sumocfg_xml(name, files, dt, (frame1 - frame0 + 1) * dt),
                                     encoding="utf-8")
     return files

@@ -45,13 +45,16 @@ def test_convert_writes_a_complete_consistent_folder(ngsim, tmp_path):
     pd.testing.assert_frame_equal(loaded.tracks.df, sc.tracks.df)
     assert loaded.tracks.road == sc.tracks.road and loaded.tracks.meta == sc.tracks.meta
     for f in (loaded.net_file, loaded.rou_file, loaded.vtypes_file, loaded.fcd_file, loaded.cfg_file):
-        assert f.exists() and f.name.startswith(loaded.name)
+        assert f.exists() and f.name.startswith("scenario.")
     # the rou.xml holds every vehicle once, sorted by depart; the FCD every recorded row
     rou = loaded.rou_file.read_text()
     assert rou.count("<vehicle ") == loaded.tracks.n_vehicles
     departs = [float(x.split('"')[0]) for x in rou.split('depart="')[1:]]
     assert departs == sorted(departs)
-    assert loaded.fcd_file.read_text().count("<vehicle ") == len(loaded.tracks.df)
+    # the FCD: every recorded row, and one leave entry per vehicle ending before the last frame
+    last = loaded.tracks.df.groupby("vehicle_id")["frame"].max()
+    n_leave = int((last < loaded.tracks.frames[1]).sum())
+    assert loaded.fcd_file.read_text().count("<vehicle ") == len(loaded.tracks.df) + n_leave
 
 
 def test_same_input_same_bytes(ngsim, tmp_path):

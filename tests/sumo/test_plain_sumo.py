@@ -1,0 +1,57 @@
+"""Plain ``sumo -c scenario.sumocfg`` (fcd-replay) reports the collisions ``sumo-pf replay``
+reports, and ends cleanly when stopped early (``--end T``)."""
+from __future__ import annotations
+
+import re
+import subprocess
+
+import pytest
+
+from sumo_pf.scenario.folder import convert
+from sumo_pf.sumo.network import sumo_binary
+from sumo_pf.sumo.replay import replay
+
+pytestmark = pytest.mark.usefixtures("sumo")
+
+
+def _sumo_collisions(sc, tmp_path, *extra):
+    out = tmp_path / "collisions.xml"
+    res = subprocess.run([sumo_binary("sumo"), "-c", str(sc.cfg_file), "--collision-output",
+                          str(out), *extra], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr[-2000:]
+    pairs = set(re.findall(r'<collision [^>]*collider="([^"]+)" victim="([^"]+)"', out.read_text()))
+    return {frozenset(p) for p in pairs}
+
+
+def _check(sc, tmp_path):
+    rep = replay(sc)
+    pairs = _sumo_collisions(sc, tmp_path)
+    assert len(pairs) == rep.attrs["collisions"]
+    end = round(sc.manifest["duration"] / 2, 1)  # stopped before the configured end
+    _sumo_collisions(sc, tmp_path, "--end", str(end))
+
+
+@pytest.mark.parametrize("name", ["i80_18col_40-46s.txt", "i80_coifman-li_frames1000-1299.csv"])
+def test_plain_sumo_ngsim(fixtures, tmp_path, name):
+    _check(convert([fixtures / "ngsim" / name], tmp_path / "sc"), tmp_path)
+
+
+def test_plain_sumo_highd(tmp_path):
+    from tests.helpers import write_highd_recording
+    _check(convert([write_highd_recording(tmp_path / "raw")], tmp_path / "sc", direction=1), tmp_path)
+
+
+@pytest.mark.shared
+@pytest.mark.xfail(reason="the recorded overlap at the first frame is counted by sumo-pf replay "
+                          "(1) but not reported by plain SUMO's fcd-replay (0)", strict=True)
+def test_plain_sumo_commonroad_recorded_overlap(shared_data, tmp_path):
+    _check(convert([shared_data / "commonroad" / "us101" / "USA_US101-10_1_T-1.xml"],
+                   tmp_path / "sc"), tmp_path)
+
+
+@pytest.mark.shared
+@pytest.mark.xfail(reason="measured: plain SUMO reports 4 collision pairs where sumo-pf replay "
+                          "reports 0 (not yet explained; open)", strict=True)
+def test_plain_sumo_commonroad(shared_data, tmp_path):
+    _check(convert([shared_data / "commonroad" / "us101" / "USA_US101-22_1_T-1.xml"],
+                   tmp_path / "sc"), tmp_path)

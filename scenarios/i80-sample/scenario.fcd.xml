@@ -93,6 +93,7 @@
     </timestep>
     <timestep time="0.400">
         <vehicle id="50" x="431.4840" y="-16.4700" angle="90.00" type="t50" speed="6.9497" pos="507.4840" lane="road_1"/>
+        <vehicle id="61" x="457.5109" y="-5000.0000" angle="90.00" type="t61" speed="4.5811" pos="533.5109" lane="road_1"/>
         <vehicle id="66" x="429.1218" y="-12.8100" angle="90.00" type="t66" speed="7.7452" pos="505.1218" lane="road_2"/>
         <vehicle id="67" x="447.8762" y="-9.1500" angle="90.00" type="t67" speed="7.8251" pos="523.8762" lane="road_3"/>
         <vehicle id="72" x="456.4929" y="-20.1300" angle="90.00" type="t72" speed="5.6599" pos="532.4929" lane="road_0"/>
@@ -139,6 +140,7 @@
         <vehicle id="50" x="432.8312" y="-16.4700" angle="90.00" type="t50" speed="6.6442" pos="508.8312" lane="road_1"/>
         <vehicle id="66" x="430.6794" y="-12.8100" angle="90.00" type="t66" speed="7.8049" pos="506.6794" lane="road_2"/>
         <vehicle id="67" x="449.5465" y="-9.1500" angle="90.00" type="t67" speed="7.9203" pos="525.5465" lane="road_3"/>
+        <vehicle id="72" x="457.0567" y="-5000.0000" angle="90.00" type="t72" speed="5.5870" pos="533.0567" lane="road_0"/>
         <vehicle id="74" x="409.5659" y="-12.8100" angle="90.00" type="t74" speed="8.1520" pos="485.5659" lane="road_2"/>
         <vehicle id="77" x="410.8430" y="-16.4700" angle="90.00" type="t77" speed="8.1619" pos="486.8430" lane="road_1"/>
         <vehicle id="79" x="446.7911" y="-5.4900" angle="90.00" type="t79" speed="8.1665" pos="522.7911" lane="road_4"/>
@@ -412,6 +414,7 @@
         <vehicle id="102" x="384.9441" y="-16.4700" angle="90.00" type="t102" speed="8.3096" pos="460.9441" lane="road_1"/>
         <vehicle id="103" x="404.7561" y="-20.1300" angle="90.00" type="t103" speed="8.2202" pos="480.7561" lane="road_0"/>
         <vehicle id="107" x="383.5756" y="-12.8100" angle="90.00" type="t107" speed="9.0124" pos="459.5756" lane="road_2"/>
+        <vehicle id="113" x="450.0159" y="-5000.0000" angle="90.00" type="t113" speed="15.9390" pos="526.0159" lane="road_5"/>
         <vehicle id="115" x="381.1646" y="-20.1300" angle="90.00" type="t115" speed="9.5038" pos="457.1646" lane="road_0"/>
         <vehicle id="120" x="417.8899" y="-1.8300" angle="90.00" type="t120" speed="17.1560" pos="493.8899" lane="road_5"/>
         <vehicle id="125" x="389.1717" y="-1.8300" angle="90.00" type="t125" speed="17.0953" pos="465.1717" lane="road_5"/>
@@ -420,8 +423,10 @@
     <timestep time="1.800">
         <vehicle id="50" x="439.5551" y="-16.4700" angle="90.00" type="t50" speed="4.8741" pos="515.5551" lane="road_1"/>
         <vehicle id="66" x="440.4238" y="-12.8100" angle="90.00" type="t66" speed="8.4877" pos="516.4238" lane="road_2"/>
+        <vehicle id="67" x="458.6783" y="-5000.0000" angle="90.00" type="t67" speed="8.0542" pos="534.6783" lane="road_3"/>
         <vehicle id="74" x="419.2951" y="-12.8100" angle="90.00" type="t74" speed="8.0546" pos="495.2951" lane="road_2"/>
         <vehicle id="77" x="420.4807" y="-16.4700" angle="90.00" type="t77" speed="7.8426" pos="496.4807" lane="road_1"/>
+        <vehicle id="79" x="455.1670" y="-5000.0000" angle="90.00" type="t79" speed="7.2607" pos="531.1670" lane="road_4"/>
         <vehicle id="81" x="451.6496" y="-16.4700" angle="90.00" type="t81" speed="5.2991" pos="527.6496" lane="road_1"/>
         <vehicle id="84" x="403.3327" y="-12.8100" angle="90.00" type="t84" speed="8.0119" pos="479.3327" lane="road_2"/>
         <vehicle id="86" x="403.2748" y="-9.1500" angle="90.00" type="t86" speed="8.5717" pos="479.2748" lane="road_3"/>
@@ -805,6 +810,7 @@
     </timestep>
     <timestep time="3.400">
         <vehicle id="50" x="446.5015" y="-16.4700" angle="90.00" type="t50" speed="3.9689" pos="522.5015" lane="road_1"/>
+        <vehicle id="66" x="453.7801" y="-5000.0000" angle="90.00" type="t66" speed="9.1618" pos="529.7801" lane="road_2"/>
         <vehicle id="74" x="432.4137" y="-12.8100" angle="90.00" type="t74" speed="8.5721" pos="508.4137" lane="road_2"/>
         <vehicle id="77" x="431.8803" y="-16.4700" angle="90.00" type="t77" speed="6.5485" pos="507.8803" lane="road_1"/>
         <vehicle id="81" x="457.7791" y="-16.4700" angle="90.00" type="t81" speed="2.4376" pos="533.7791" lane="road_1"/>
@@ -873,6 +879,7 @@
         <vehicle id="109" x="380.7501" y="-16.4700" angle="90.00" type="t109" speed="7.7398" pos="456.7501" lane="road_1"/>
         <vehicle id="112" x="390.7627" y="-5.4900" angle="90.00" type="t112" speed="7.5885" pos="466.7627" lane="road_4"/>
         <vehicle id="115" x="398.4864" y="-20.1300" angle="90.00" type="t115" speed="8.3451" pos="474.4864" lane="road_0"/>
+        <vehicle id="120" x="449.1076" y="-5000.0000" angle="90.00" type="t120" speed="17.3296" pos="525.1076" lane="road_5"/>
         <vehicle id="124" x="384.3284" y="-20.1300" angle="90.00" type="t124" speed="9.0843" pos="460.3284" lane="road_0"/>
         <vehicle id="125" x="422.6052" y="-1.8300" angle="90.00" type="t125" speed="17.6877" pos="498.6052" lane="road_5"/>
         <vehicle id="3333" x="408.6545" y="-20.1300" angle="90.00" type="t3333" speed="7.0459" pos="484.6545" lane="road_0"/>
@@ -884,6 +891,7 @@
         <vehicle id="81" x="458.4131" y="-16.4700" angle="90.00" type="t81" speed="1.9677" pos="534.4131" lane="road_1"/>
         <vehicle id="84" x="418.0393" y="-12.8100" angle="90.00" type="t84" speed="7.5297" pos="494.0393" lane="road_2"/>
         <vehicle id="86" x="419.4018" y="-9.1500" angle="90.00" type="t86" speed="8.1965" pos="495.4018" lane="road_3"/>
+        <vehicle id="87" x="453.9417" y="-5000.0000" angle="90.00" type="t87" speed="8.2734" pos="529.9417" lane="road_4"/>
         <vehicle id="89" x="452.4726" y="-20.1300" angle="90.00" type="t89" speed="5.9649" pos="528.4726" lane="road_0"/>
         <vehicle id="90" x="439.6466" y="-5.4900" angle="90.00" type="t90" speed="8.0118" pos="515.6466" lane="road_4"/>
         <vehicle id="93" x="425.1411" y="-5.4900" angle="90.00" type="t93" speed="9.2008" pos="501.1411" lane="road_4"/>
@@ -1079,6 +1087,7 @@
         <vehicle id="81" x="459.5195" y="-16.4700" angle="90.00" type="t81" speed="0.9988" pos="535.5195" lane="road_1"/>
         <vehicle id="84" x="423.9829" y="-12.8100" angle="90.00" type="t84" speed="7.3686" pos="499.9829" lane="road_2"/>
         <vehicle id="86" x="425.8391" y="-9.1500" angle="90.00" type="t86" speed="7.9961" pos="501.8391" lane="road_3"/>
+        <vehicle id="89" x="456.4106" y="-5000.0000" angle="90.00" type="t89" speed="5.4055" pos="532.4106" lane="road_0"/>
         <vehicle id="90" x="445.8614" y="-5.4900" angle="90.00" type="t90" speed="7.5877" pos="521.8614" lane="road_4"/>
         <vehicle id="93" x="432.2613" y="-5.4900" angle="90.00" type="t93" speed="8.6116" pos="508.2613" lane="road_4"/>
         <vehicle id="94" x="422.4680" y="-16.4700" angle="90.00" type="t94" speed="7.1622" pos="498.4680" lane="road_1"/>
@@ -1100,6 +1109,7 @@
         <vehicle id="50" x="450.9425" y="-16.4700" angle="90.00" type="t50" speed="3.5602" pos="526.9425" lane="road_1"/>
         <vehicle id="74" x="443.1060" y="-12.8100" angle="90.00" type="t74" speed="9.1532" pos="519.1060" lane="road_2"/>
         <vehicle id="77" x="438.9059" y="-16.4700" angle="90.00" type="t77" speed="5.2518" pos="514.9059" lane="road_1"/>
+        <vehicle id="81" x="459.5195" y="-5000.0000" angle="90.00" type="t81" speed="0.9988" pos="535.5195" lane="road_1"/>
         <vehicle id="84" x="424.7175" y="-12.8100" angle="90.00" type="t84" speed="7.3568" pos="500.7175" lane="road_2"/>
         <vehicle id="86" x="426.6377" y="-9.1500" angle="90.00" type="t86" speed="7.9903" pos="502.6377" lane="road_3"/>
         <vehicle id="90" x="446.6143" y="-5.4900" angle="90.00" type="t90" speed="7.5357" pos="522.6143" lane="road_4"/>
@@ -1231,6 +1241,7 @@
         <vehicle id="115" x="409.1361" y="-20.1300" angle="90.00" type="t115" speed="6.0342" pos="485.1361" lane="road_0"/>
         <vehicle id="116" x="386.6053" y="-5.4900" angle="90.00" type="t116" speed="7.3955" pos="462.6053" lane="road_4"/>
         <vehicle id="124" x="397.1483" y="-20.1300" angle="90.00" type="t124" speed="7.5937" pos="473.1483" lane="road_0"/>
+        <vehicle id="125" x="447.3611" y="-5000.0000" angle="90.00" type="t125" speed="17.6414" pos="523.3611" lane="road_5"/>
         <vehicle id="3333" x="418.0942" y="-20.1300" angle="90.00" type="t3333" speed="5.6302" pos="494.0942" lane="road_0"/>
     </timestep>
     <timestep time="5.200">
@@ -1372,6 +1383,7 @@
     </timestep>
     <timestep time="5.800">
         <vehicle id="50" x="454.3379" y="-20.1300" angle="90.00" type="t50" speed="2.2723" pos="530.3379" lane="road_0"/>
+        <vehicle id="74" x="453.4814" y="-5000.0000" angle="90.00" type="t74" speed="9.6348" pos="529.4814" lane="road_2"/>
         <vehicle id="77" x="444.4136" y="-16.4700" angle="90.00" type="t77" speed="4.0716" pos="520.4136" lane="road_1"/>
         <vehicle id="84" x="433.5231" y="-12.8100" angle="90.00" type="t84" speed="7.3458" pos="509.5231" lane="road_2"/>
         <vehicle id="86" x="436.1658" y="-9.1500" angle="90.00" type="t86" speed="7.8801" pos="512.1658" lane="road_3"/>
@@ -1398,6 +1410,7 @@
         <vehicle id="77" x="444.8129" y="-16.4700" angle="90.00" type="t77" speed="3.9923" pos="520.8129" lane="road_1"/>
         <vehicle id="84" x="434.2577" y="-12.8100" angle="90.00" type="t84" speed="7.3462" pos="510.2577" lane="road_2"/>
         <vehicle id="86" x="436.9521" y="-9.1500" angle="90.00" type="t86" speed="7.8611" pos="512.9521" lane="road_3"/>
+        <vehicle id="90" x="455.3773" y="-5000.0000" angle="90.00" type="t90" speed="7.1850" pos="531.3773" lane="road_4"/>
         <vehicle id="93" x="443.5267" y="-5.4900" angle="90.00" type="t93" speed="7.6910" pos="519.5267" lane="road_4"/>
         <vehicle id="94" x="431.0604" y="-16.4700" angle="90.00" type="t94" speed="5.1587" pos="507.0604" lane="road_1"/>
         <vehicle id="97" x="425.1137" y="-5.4900" angle="90.00" type="t97" speed="7.8001" pos="501.1137" lane="road_4"/>
@@ -1781,6 +1794,7 @@
         <vehicle id="3333" x="427.8051" y="-20.1300" angle="90.00" type="t3333" speed="3.8915" pos="503.8051" lane="road_0"/>
     </timestep>
     <timestep time="7.400">
+        <vehicle id="50" x="459.3946" y="-5000.0000" angle="90.00" type="t50" speed="4.5485" pos="535.3946" lane="road_0"/>
         <vehicle id="77" x="450.1561" y="-16.4700" angle="90.00" type="t77" speed="3.3512" pos="526.1561" lane="road_1"/>
         <vehicle id="84" x="445.5810" y="-12.8100" angle="90.00" type="t84" speed="7.8698" pos="521.5810" lane="road_2"/>
         <vehicle id="86" x="448.6930" y="-9.1500" angle="90.00" type="t86" speed="7.9078" pos="524.6930" lane="road_3"/>
@@ -1838,6 +1852,7 @@
         <vehicle id="77" x="450.8297" y="-16.4700" angle="90.00" type="t77" speed="3.3694" pos="526.8297" lane="road_1"/>
         <vehicle id="84" x="447.1721" y="-12.8100" angle="90.00" type="t84" speed="7.9779" pos="523.1721" lane="road_2"/>
         <vehicle id="86" x="450.2780" y="-9.1500" angle="90.00" type="t86" speed="7.9169" pos="526.2780" lane="road_3"/>
+        <vehicle id="93" x="455.4809" y="-5000.0000" angle="90.00" type="t93" speed="7.3026" pos="531.4809" lane="road_4"/>
         <vehicle id="94" x="437.9885" y="-16.4700" angle="90.00" type="t94" speed="3.4603" pos="513.9885" lane="road_1"/>
         <vehicle id="97" x="438.2171" y="-5.4900" angle="90.00" type="t97" speed="7.6410" pos="514.2171" lane="road_4"/>
         <vehicle id="100" x="431.8254" y="-9.1500" angle="90.00" type="t100" speed="7.8885" pos="507.8254" lane="road_3"/>
@@ -1998,6 +2013,7 @@
     <timestep time="8.200">
         <vehicle id="77" x="452.9084" y="-16.4700" angle="90.00" type="t77" speed="3.5688" pos="528.9084" lane="road_1"/>
         <vehicle id="84" x="452.0702" y="-12.8100" angle="90.00" type="t84" speed="8.2927" pos="528.0702" lane="road_2"/>
+        <vehicle id="86" x="454.2191" y="-5000.0000" angle="90.00" type="t86" speed="7.8347" pos="530.2191" lane="road_3"/>
         <vehicle id="94" x="439.9940" y="-16.4700" angle="90.00" type="t94" speed="3.2901" pos="515.9940" lane="road_1"/>
         <vehicle id="97" x="442.7738" y="-5.4900" angle="90.00" type="t97" speed="7.5772" pos="518.7738" lane="road_4"/>
         <vehicle id="100" x="436.5376" y="-9.1500" angle="90.00" type="t100" speed="7.8448" pos="512.5376" lane="road_3"/>
@@ -2111,6 +2127,7 @@
     </timestep>
     <timestep time="8.600">
         <vehicle id="77" x="454.4111" y="-16.4700" angle="90.00" type="t77" speed="3.8949" pos="530.4111" lane="road_1"/>
+        <vehicle id="84" x="454.5787" y="-5000.0000" angle="90.00" type="t84" speed="8.4331" pos="530.5787" lane="road_2"/>
         <vehicle id="94" x="441.2986" y="-16.4700" angle="90.00" type="t94" speed="3.2452" pos="517.2986" lane="road_1"/>
         <vehicle id="97" x="445.8096" y="-5.4900" angle="90.00" type="t97" speed="7.5896" pos="521.8096" lane="road_4"/>
         <vehicle id="100" x="439.6710" y="-9.1500" angle="90.00" type="t100" speed="7.8260" pos="515.6710" lane="road_3"/>
@@ -2289,6 +2306,7 @@
         <vehicle id="3340" x="385.6421" y="-5.4900" angle="90.00" type="t3340" speed="8.5462" pos="461.6421" lane="road_4"/>
     </timestep>
     <timestep time="9.200">
+        <vehicle id="77" x="456.4654" y="-5000.0000" angle="90.00" type="t77" speed="4.1783" pos="532.4654" lane="road_1"/>
         <vehicle id="94" x="443.1975" y="-16.4700" angle="90.00" type="t94" speed="3.0819" pos="519.1975" lane="road_1"/>
         <vehicle id="97" x="450.3481" y="-5.4900" angle="90.00" type="t97" speed="7.5177" pos="526.3481" lane="road_4"/>
         <vehicle id="100" x="444.3283" y="-9.1500" angle="90.00" type="t100" speed="7.7080" pos="520.3283" lane="road_3"/>
@@ -2512,6 +2530,7 @@
         <vehicle id="136" x="405.9235" y="-20.1300" angle="90.00" type="t136" speed="3.0548" pos="481.9235" lane="road_0"/>
         <vehicle id="137" x="389.1808" y="-12.8100" angle="90.00" type="t137" speed="7.1515" pos="465.1808" lane="road_2"/>
         <vehicle id="140" x="399.0685" y="-20.1300" angle="90.00" type="t140" speed="3.7537" pos="475.0685" lane="road_0"/>
+        <vehicle id="143" x="449.0009" y="-5000.0000" angle="90.00" type="t143" speed="15.6977" pos="525.0009" lane="road_5"/>
         <vehicle id="144" x="395.8346" y="-9.1500" angle="90.00" type="t144" speed="8.7326" pos="471.8346" lane="road_3"/>
         <vehicle id="146" x="388.0256" y="-20.1300" angle="90.00" type="t146" speed="5.7685" pos="464.0256" lane="road_0"/>
         <vehicle id="156" x="429.6004" y="-1.8300" angle="90.00" type="t156" speed="15.7290" pos="505.6004" lane="road_5"/>
@@ -2521,6 +2540,7 @@
     </timestep>
     <timestep time="10.000">
         <vehicle id="94" x="445.6176" y="-16.4700" angle="90.00" type="t94" speed="3.0704" pos="521.6176" lane="road_1"/>
+        <vehicle id="97" x="455.5236" y="-5000.0000" angle="90.00" type="t97" speed="7.3074" pos="531.5236" lane="road_4"/>
         <vehicle id="100" x="450.4731" y="-9.1500" angle="90.00" type="t100" speed="7.6855" pos="526.4731" lane="road_3"/>
         <vehicle id="102" x="436.9460" y="-16.4700" angle="90.00" type="t102" speed="3.9025" pos="512.9460" lane="road_1"/>
         <vehicle id="103" x="452.6250" y="-20.1300" angle="90.00" type="t103" speed="5.6401" pos="528.6250" lane="road_0"/>
@@ -2730,6 +2750,7 @@
     </timestep>
     <timestep time="10.700">
         <vehicle id="94" x="447.8609" y="-16.4700" angle="90.00" type="t94" speed="3.3078" pos="523.8609" lane="road_1"/>
+        <vehicle id="100" x="455.0542" y="-5000.0000" angle="90.00" type="t100" speed="7.5573" pos="531.0542" lane="road_3"/>
         <vehicle id="102" x="439.7441" y="-16.4700" angle="90.00" type="t102" speed="4.1843" pos="515.7441" lane="road_1"/>
         <vehicle id="103" x="456.4807" y="-20.1300" angle="90.00" type="t103" speed="5.3349" pos="532.4807" lane="road_0"/>
         <vehicle id="107" x="453.4632" y="-12.8100" angle="90.00" type="t107" speed="7.6515" pos="529.4632" lane="road_2"/>
@@ -2761,6 +2782,7 @@
     <timestep time="10.800">
         <vehicle id="94" x="448.1962" y="-16.4700" angle="90.00" type="t94" speed="3.3521" pos="524.1962" lane="road_1"/>
         <vehicle id="102" x="440.1739" y="-16.4700" angle="90.00" type="t102" speed="4.2969" pos="516.1739" lane="road_1"/>
+        <vehicle id="103" x="456.4807" y="-5000.0000" angle="90.00" type="t103" speed="5.3349" pos="532.4807" lane="road_0"/>
         <vehicle id="107" x="454.2282" y="-12.8100" angle="90.00" type="t107" speed="7.6903" pos="530.2282" lane="road_2"/>
         <vehicle id="108" x="435.8030" y="-9.1500" angle="90.00" type="t108" speed="7.8763" pos="511.8030" lane="road_3"/>
         <vehicle id="109" x="425.4520" y="-16.4700" angle="90.00" type="t109" speed="3.3754" pos="501.4520" lane="road_1"/>
@@ -2819,6 +2841,7 @@
     <timestep time="11.000">
         <vehicle id="94" x="448.8851" y="-16.4700" angle="90.00" type="t94" speed="3.4718" pos="524.8851" lane="road_1"/>
         <vehicle id="102" x="441.0730" y="-16.4700" angle="90.00" type="t102" speed="4.5697" pos="517.0730" lane="road_1"/>
+        <vehicle id="107" x="454.9993" y="-5000.0000" angle="90.00" type="t107" speed="7.7375" pos="530.9993" lane="road_2"/>
         <vehicle id="108" x="437.3728" y="-9.1500" angle="90.00" type="t108" speed="7.8423" pos="513.3728" lane="road_3"/>
         <vehicle id="109" x="426.1378" y="-16.4700" angle="90.00" type="t109" speed="3.4490" pos="502.1378" lane="road_1"/>
         <vehicle id="112" x="447.9981" y="-5.4900" angle="90.00" type="t112" speed="7.4560" pos="523.9981" lane="road_4"/>
@@ -2923,6 +2946,7 @@
         <vehicle id="144" x="407.8041" y="-9.1500" angle="90.00" type="t144" speed="8.4193" pos="483.8041" lane="road_3"/>
         <vehicle id="146" x="393.5578" y="-20.1300" angle="90.00" type="t146" speed="3.0594" pos="469.5578" lane="road_0"/>
         <vehicle id="149" x="392.6616" y="-9.1500" angle="90.00" type="t149" speed="9.7518" pos="468.6616" lane="road_3"/>
+        <vehicle id="156" x="449.9366" y="-5000.0000" angle="90.00" type="t156" speed="15.5252" pos="525.9366" lane="road_5"/>
         <vehicle id="158" x="423.5074" y="-1.8300" angle="90.00" type="t158" speed="15.1469" pos="499.5074" lane="road_5"/>
         <vehicle id="162" x="380.1679" y="-20.1300" angle="90.00" type="t162" speed="6.3327" pos="456.1679" lane="road_0"/>
         <vehicle id="166" x="390.3269" y="-1.8300" angle="90.00" type="t166" speed="13.9032" pos="466.3269" lane="road_5"/>
@@ -3016,6 +3040,7 @@
     </timestep>
     <timestep time="11.700">
         <vehicle id="94" x="451.5795" y="-16.4700" angle="90.00" type="t94" speed="4.1672" pos="527.5795" lane="road_1"/>
+        <vehicle id="102" x="444.1271" y="-5000.0000" angle="90.00" type="t102" speed="5.4672" pos="520.1271" lane="road_1"/>
         <vehicle id="108" x="442.8287" y="-9.1500" angle="90.00" type="t108" speed="7.7549" pos="518.8287" lane="road_3"/>
         <vehicle id="109" x="428.7195" y="-16.4700" angle="90.00" type="t109" speed="3.8963" pos="504.7195" lane="road_1"/>
         <vehicle id="112" x="453.2315" y="-5.4900" angle="90.00" type="t112" speed="7.4892" pos="529.2315" lane="road_4"/>
@@ -3130,6 +3155,7 @@
         <vehicle id="94" x="453.3412" y="-16.4700" angle="90.00" type="t94" speed="4.5419" pos="529.3412" lane="road_1"/>
         <vehicle id="108" x="445.9102" y="-9.1500" angle="90.00" type="t108" speed="7.6630" pos="521.9102" lane="road_3"/>
         <vehicle id="109" x="430.3410" y="-16.4700" angle="90.00" type="t109" speed="4.1420" pos="506.3410" lane="road_1"/>
+        <vehicle id="112" x="455.4687" y="-5000.0000" angle="90.00" type="t112" speed="7.4079" pos="531.4687" lane="road_4"/>
         <vehicle id="115" x="434.8734" y="-20.1300" angle="90.00" type="t115" speed="3.6814" pos="510.8734" lane="road_0"/>
         <vehicle id="116" x="440.4482" y="-5.4900" angle="90.00" type="t116" speed="8.3204" pos="516.4482" lane="road_4"/>
         <vehicle id="117" x="425.6410" y="-5.4900" angle="90.00" type="t117" speed="7.3994" pos="501.6410" lane="road_4"/>
@@ -3351,6 +3377,7 @@
         <vehicle id="3340" x="417.0274" y="-5.4900" angle="90.00" type="t3340" speed="7.9132" pos="493.0274" lane="road_4"/>
     </timestep>
     <timestep time="12.900">
+        <vehicle id="94" x="456.7093" y="-5000.0000" angle="90.00" type="t94" speed="4.9701" pos="532.7093" lane="road_1"/>
         <vehicle id="108" x="452.0275" y="-9.1500" angle="90.00" type="t108" speed="7.7266" pos="528.0275" lane="road_3"/>
         <vehicle id="109" x="433.8584" y="-16.4700" angle="90.00" type="t109" speed="4.6089" pos="509.8584" lane="road_1"/>
         <vehicle id="115" x="438.1957" y="-20.1300" angle="90.00" type="t115" speed="4.5425" pos="514.1957" lane="road_0"/>
@@ -3401,6 +3428,7 @@
         <vehicle id="159" x="393.3840" y="-5.4900" angle="90.00" type="t159" speed="8.8888" pos="469.3840" lane="road_4"/>
         <vehicle id="162" x="386.9710" y="-20.1300" angle="90.00" type="t162" speed="2.4812" pos="462.9710" lane="road_0"/>
         <vehicle id="166" x="413.9763" y="-1.8300" angle="90.00" type="t166" speed="13.9004" pos="489.9763" lane="road_5"/>
+        <vehicle id="3333" x="457.0049" y="-5000.0000" angle="90.00" type="t3333" speed="4.8807" pos="533.0049" lane="road_0"/>
         <vehicle id="3340" x="418.6001" y="-5.4900" angle="90.00" type="t3340" speed="7.8398" pos="494.6001" lane="road_4"/>
     </timestep>
     <timestep time="13.100">
@@ -3423,6 +3451,7 @@
         <vehicle id="146" x="398.0962" y="-20.1300" angle="90.00" type="t146" speed="2.3272" pos="474.0962" lane="road_0"/>
         <vehicle id="149" x="409.1757" y="-9.1500" angle="90.00" type="t149" speed="8.7244" pos="485.1757" lane="road_3"/>
         <vehicle id="151" x="385.5659" y="-12.8100" angle="90.00" type="t151" speed="6.5610" pos="461.5659" lane="road_2"/>
+        <vehicle id="158" x="449.3697" y="-5000.0000" angle="90.00" type="t158" speed="15.2412" pos="525.3697" lane="road_5"/>
         <vehicle id="159" x="394.2558" y="-5.4900" angle="90.00" type="t159" speed="8.7302" pos="470.2558" lane="road_4"/>
         <vehicle id="162" x="387.1661" y="-20.1300" angle="90.00" type="t162" speed="2.3162" pos="463.1661" lane="road_0"/>
         <vehicle id="166" x="415.3662" y="-1.8300" angle="90.00" type="t166" speed="13.8812" pos="491.3662" lane="road_5"/>
@@ -3454,6 +3483,7 @@
         <vehicle id="3340" x="420.1577" y="-5.4900" angle="90.00" type="t3340" speed="7.7752" pos="496.1577" lane="road_4"/>
     </timestep>
     <timestep time="13.300">
+        <vehicle id="108" x="454.3715" y="-5000.0000" angle="90.00" type="t108" speed="7.9003" pos="530.3715" lane="road_3"/>
         <vehicle id="109" x="435.7726" y="-16.4700" angle="90.00" type="t109" speed="4.9057" pos="511.7726" lane="road_1"/>
         <vehicle id="115" x="440.1190" y="-20.1300" angle="90.00" type="t115" speed="4.9707" pos="516.1190" lane="road_0"/>
         <vehicle id="116" x="450.4822" y="-5.4900" angle="90.00" type="t116" speed="8.4217" pos="526.4822" lane="road_4"/>
@@ -3607,6 +3637,7 @@
     <timestep time="13.900">
         <vehicle id="109" x="438.8907" y="-16.4700" angle="90.00" type="t109" speed="5.4125" pos="514.8907" lane="road_1"/>
         <vehicle id="115" x="443.3042" y="-20.1300" angle="90.00" type="t115" speed="5.5375" pos="519.3042" lane="road_0"/>
+        <vehicle id="116" x="454.6458" y="-5000.0000" angle="90.00" type="t116" speed="8.1967" pos="530.6458" lane="road_4"/>
         <vehicle id="117" x="439.1985" y="-5.4900" angle="90.00" type="t117" speed="7.5490" pos="515.1985" lane="road_4"/>
         <vehicle id="121" x="443.6181" y="-9.1500" angle="90.00" type="t121" speed="7.9678" pos="519.6181" lane="road_3"/>
         <vehicle id="122" x="426.8815" y="-12.8100" angle="90.00" type="t122" speed="6.3036" pos="502.8815" lane="road_2"/>
@@ -3948,6 +3979,7 @@
         <vehicle id="109" x="446.8368" y="-16.4700" angle="90.00" type="t109" speed="6.6553" pos="522.8368" lane="road_1"/>
         <vehicle id="115" x="450.8937" y="-20.1300" angle="90.00" type="t115" speed="5.8522" pos="526.8937" lane="road_0"/>
         <vehicle id="117" x="448.9338" y="-5.4900" angle="90.00" type="t117" speed="7.5788" pos="524.9338" lane="road_4"/>
+        <vehicle id="121" x="453.5272" y="-5000.0000" angle="90.00" type="t121" speed="8.6126" pos="529.5272" lane="road_3"/>
         <vehicle id="122" x="435.4220" y="-12.8100" angle="90.00" type="t122" speed="6.8460" pos="511.4220" lane="road_2"/>
         <vehicle id="123" x="431.8986" y="-16.4700" angle="90.00" type="t123" speed="4.9696" pos="507.8986" lane="road_1"/>
         <vehicle id="124" x="438.0067" y="-20.1300" angle="90.00" type="t124" speed="5.3662" pos="514.0067" lane="road_0"/>
@@ -4104,6 +4136,7 @@
         <vehicle id="163" x="384.3406" y="-5.4900" angle="90.00" type="t163" speed="8.3006" pos="460.3406" lane="road_4"/>
         <vehicle id="164" x="384.6576" y="-20.1300" angle="90.00" type="t164" speed="2.2146" pos="460.6576" lane="road_0"/>
         <vehicle id="165" x="382.2192" y="-12.8100" angle="90.00" type="t165" speed="5.4537" pos="458.2192" lane="road_2"/>
+        <vehicle id="166" x="450.5797" y="-5000.0000" angle="90.00" type="t166" speed="14.1969" pos="526.5797" lane="road_5"/>
         <vehicle id="182" x="405.5730" y="-1.8300" angle="90.00" type="t182" speed="14.3753" pos="481.5730" lane="road_5"/>
         <vehicle id="3340" x="438.8602" y="-5.4900" angle="90.00" type="t3340" speed="7.2692" pos="514.8602" lane="road_4"/>
     </timestep>
@@ -4164,6 +4197,7 @@
     <timestep time="16.000">
         <vehicle id="109" x="452.3354" y="-16.4700" angle="90.00" type="t109" speed="6.9563" pos="528.3354" lane="road_1"/>
         <vehicle id="115" x="455.6394" y="-20.1300" angle="90.00" type="t115" speed="6.1334" pos="531.6394" lane="road_0"/>
+        <vehicle id="117" x="454.5025" y="-5000.0000" angle="90.00" type="t117" speed="8.3507" pos="530.5025" lane="road_4"/>
         <vehicle id="122" x="440.9938" y="-12.8100" angle="90.00" type="t122" speed="7.0181" pos="516.9938" lane="road_2"/>
         <vehicle id="123" x="435.9676" y="-16.4700" angle="90.00" type="t123" speed="5.2361" pos="511.9676" lane="road_1"/>
         <vehicle id="124" x="442.6336" y="-20.1300" angle="90.00" type="t124" speed="6.1025" pos="518.6336" lane="road_0"/>
@@ -4189,6 +4223,7 @@
     </timestep>
     <timestep time="16.100">
         <vehicle id="109" x="453.0303" y="-16.4700" angle="90.00" type="t109" speed="6.9394" pos="529.0303" lane="road_1"/>
+        <vehicle id="115" x="455.6394" y="-5000.0000" angle="90.00" type="t115" speed="6.1334" pos="531.6394" lane="road_0"/>
         <vehicle id="122" x="441.6948" y="-12.8100" angle="90.00" type="t122" speed="7.0255" pos="517.6948" lane="road_2"/>
         <vehicle id="123" x="436.4949" y="-16.4700" angle="90.00" type="t123" speed="5.2943" pos="512.4949" lane="road_1"/>
         <vehicle id="124" x="443.2524" y="-20.1300" angle="90.00" type="t124" speed="6.1884" pos="519.2524" lane="road_0"/>
@@ -4317,6 +4352,7 @@
         <vehicle id="3340" x="444.6392" y="-5.4900" angle="90.00" type="t3340" speed="7.1991" pos="520.6392" lane="road_4"/>
     </timestep>
     <timestep time="16.600">
+        <vehicle id="109" x="455.7613" y="-5000.0000" angle="90.00" type="t109" speed="6.6989" pos="531.7613" lane="road_1"/>
         <vehicle id="122" x="445.2183" y="-12.8100" angle="90.00" type="t122" speed="7.0601" pos="521.2183" lane="road_2"/>
         <vehicle id="123" x="439.2351" y="-16.4700" angle="90.00" type="t123" speed="5.6011" pos="515.2351" lane="road_1"/>
         <vehicle id="124" x="446.4649" y="-20.1300" angle="90.00" type="t124" speed="6.5724" pos="522.4649" lane="road_0"/>
@@ -4401,6 +4437,7 @@
         <vehicle id="140" x="418.6794" y="-20.1300" angle="90.00" type="t140" speed="4.1675" pos="494.6794" lane="road_0"/>
         <vehicle id="141" x="421.0050" y="-12.8100" angle="90.00" type="t141" speed="5.5729" pos="497.0050" lane="road_2"/>
         <vehicle id="142" x="434.8368" y="-5.4900" angle="90.00" type="t142" speed="7.4333" pos="510.8368" lane="road_4"/>
+        <vehicle id="144" x="454.1154" y="-5000.0000" angle="90.00" type="t144" speed="8.5720" pos="530.1154" lane="road_3"/>
         <vehicle id="146" x="408.0205" y="-20.1300" angle="90.00" type="t146" speed="3.1861" pos="484.0205" lane="road_0"/>
         <vehicle id="149" x="442.9963" y="-9.1500" angle="90.00" type="t149" speed="9.3102" pos="518.9963" lane="road_3"/>
         <vehicle id="150" x="398.4925" y="-12.8100" angle="90.00" type="t150" speed="5.1978" pos="474.4925" lane="road_2"/>
@@ -4672,7 +4709,9 @@
         <vehicle id="3340" x="455.0664" y="-5.4900" angle="90.00" type="t3340" speed="7.6343" pos="531.0664" lane="road_4"/>
     </timestep>
     <timestep time="18.000">
+        <vehicle id="122" x="454.5482" y="-5000.0000" angle="90.00" type="t122" speed="7.4458" pos="530.5482" lane="road_2"/>
         <vehicle id="123" x="447.6750" y="-16.4700" angle="90.00" type="t123" speed="6.2746" pos="523.6750" lane="road_1"/>
+        <vehicle id="124" x="455.4139" y="-5000.0000" angle="90.00" type="t124" speed="7.1177" pos="531.4139" lane="road_0"/>
         <vehicle id="126" x="435.5348" y="-16.4700" angle="90.00" type="t126" speed="5.6701" pos="511.5348" lane="road_1"/>
         <vehicle id="136" x="437.0954" y="-20.1300" angle="90.00" type="t136" speed="6.4609" pos="513.0954" lane="road_0"/>
         <vehicle id="137" x="438.2963" y="-12.8100" angle="90.00" type="t137" speed="6.1865" pos="514.2963" lane="road_2"/>
@@ -4694,6 +4733,7 @@
         <vehicle id="174" x="382.5362" y="-9.1500" angle="90.00" type="t174" speed="8.3321" pos="458.5362" lane="road_3"/>
         <vehicle id="182" x="437.9092" y="-1.8300" angle="90.00" type="t182" speed="14.0310" pos="513.9092" lane="road_5"/>
         <vehicle id="191" x="408.5478" y="-1.8300" angle="90.00" type="t191" speed="15.4754" pos="484.5478" lane="road_5"/>
+        <vehicle id="3340" x="455.0664" y="-5000.0000" angle="90.00" type="t3340" speed="7.6343" pos="531.0664" lane="road_4"/>
     </timestep>
     <timestep time="18.100">
         <vehicle id="123" x="448.3029" y="-16.4700" angle="90.00" type="t123" speed="6.2763" pos="524.3029" lane="road_1"/>
@@ -4754,6 +4794,7 @@
         <vehicle id="141" x="428.8902" y="-12.8100" angle="90.00" type="t141" speed="5.8717" pos="504.8902" lane="road_2"/>
         <vehicle id="142" x="445.2762" y="-5.4900" angle="90.00" type="t142" speed="7.3997" pos="521.2762" lane="road_4"/>
         <vehicle id="146" x="413.4368" y="-20.1300" angle="90.00" type="t146" speed="4.5205" pos="489.4368" lane="road_0"/>
+        <vehicle id="149" x="454.5360" y="-5000.0000" angle="90.00" type="t149" speed="8.4053" pos="530.5360" lane="road_3"/>
         <vehicle id="150" x="405.7376" y="-12.8100" angle="90.00" type="t150" speed="5.2166" pos="481.7376" lane="road_2"/>
         <vehicle id="151" x="416.6159" y="-12.8100" angle="90.00" type="t151" speed="5.5437" pos="492.6159" lane="road_2"/>
         <vehicle id="159" x="433.5292" y="-5.4900" angle="90.00" type="t159" speed="7.6672" pos="509.5292" lane="road_4"/>
@@ -4942,6 +4983,7 @@
         <vehicle id="173" x="382.7160" y="-12.8100" angle="90.00" type="t173" speed="5.4824" pos="458.7160" lane="road_2"/>
         <vehicle id="174" x="391.0462" y="-9.1500" angle="90.00" type="t174" speed="8.6108" pos="467.0462" lane="road_3"/>
         <vehicle id="175" x="387.6294" y="-16.4700" angle="90.00" type="t175" speed="8.9977" pos="463.6294" lane="road_1"/>
+        <vehicle id="182" x="450.4853" y="-5000.0000" angle="90.00" type="t182" speed="13.9196" pos="526.4853" lane="road_5"/>
         <vehicle id="191" x="423.9097" y="-1.8300" angle="90.00" type="t191" speed="15.2440" pos="499.9097" lane="road_5"/>
     </timestep>
     <timestep time="19.100">
@@ -5018,6 +5060,7 @@
         <vehicle id="194" x="379.6894" y="-1.8300" angle="90.00" type="t194" speed="15.2161" pos="455.6894" lane="road_5"/>
     </timestep>
     <timestep time="19.400">
+        <vehicle id="123" x="455.9351" y="-5000.0000" angle="90.00" type="t123" speed="6.4567" pos="531.9351" lane="road_1"/>
         <vehicle id="126" x="443.9138" y="-16.4700" angle="90.00" type="t126" speed="6.2080" pos="519.9138" lane="road_1"/>
         <vehicle id="136" x="446.8917" y="-20.1300" angle="90.00" type="t136" speed="7.3335" pos="522.8917" lane="road_0"/>
         <vehicle id="137" x="447.0745" y="-12.8100" angle="90.00" type="t137" speed="6.2073" pos="523.0745" lane="road_2"/>
@@ -5071,6 +5114,7 @@
         <vehicle id="137" x="448.2998" y="-12.8100" angle="90.00" type="t137" speed="6.0933" pos="524.2998" lane="road_2"/>
         <vehicle id="140" x="432.5691" y="-20.1300" angle="90.00" type="t140" speed="5.9383" pos="508.5691" lane="road_0"/>
         <vehicle id="141" x="436.8790" y="-12.8100" angle="90.00" type="t141" speed="6.2194" pos="512.8790" lane="road_2"/>
+        <vehicle id="142" x="454.4629" y="-5000.0000" angle="90.00" type="t142" speed="7.9040" pos="530.4629" lane="road_4"/>
         <vehicle id="146" x="420.4350" y="-20.1300" angle="90.00" type="t146" speed="5.9533" pos="496.4350" lane="road_0"/>
         <vehicle id="150" x="412.7053" y="-12.8100" angle="90.00" type="t150" speed="5.5245" pos="488.7053" lane="road_2"/>
         <vehicle id="151" x="424.1749" y="-12.8100" angle="90.00" type="t151" speed="6.0351" pos="500.1749" lane="road_2"/>
@@ -5310,6 +5354,7 @@
     </timestep>
     <timestep time="20.600">
         <vehicle id="126" x="451.7563" y="-16.4700" angle="90.00" type="t126" speed="7.0005" pos="527.7563" lane="road_1"/>
+        <vehicle id="136" x="455.0176" y="-5000.0000" angle="90.00" type="t136" speed="7.4825" pos="531.0176" lane="road_0"/>
         <vehicle id="137" x="454.3897" y="-12.8100" angle="90.00" type="t137" speed="6.4496" pos="530.3897" lane="road_2"/>
         <vehicle id="140" x="439.0278" y="-20.1300" angle="90.00" type="t140" speed="6.9249" pos="515.0278" lane="road_0"/>
         <vehicle id="141" x="443.0634" y="-12.8100" angle="90.00" type="t141" speed="6.1516" pos="519.0634" lane="road_2"/>
@@ -5360,6 +5405,7 @@
     </timestep>
     <timestep time="20.800">
         <vehicle id="126" x="453.1736" y="-16.4700" angle="90.00" type="t126" speed="7.1277" pos="529.1736" lane="road_1"/>
+        <vehicle id="137" x="455.0451" y="-5000.0000" angle="90.00" type="t137" speed="6.6082" pos="531.0451" lane="road_2"/>
         <vehicle id="140" x="440.4390" y="-20.1300" angle="90.00" type="t140" speed="7.1021" pos="516.4390" lane="road_0"/>
         <vehicle id="141" x="444.2887" y="-12.8100" angle="90.00" type="t141" speed="6.1148" pos="520.2887" lane="road_2"/>
         <vehicle id="146" x="428.1221" y="-20.1300" angle="90.00" type="t146" speed="6.5296" pos="504.1221" lane="road_0"/>
@@ -5403,6 +5449,7 @@
         <vehicle id="176" x="382.8837" y="-12.8100" angle="90.00" type="t176" speed="5.9506" pos="458.8837" lane="road_2"/>
         <vehicle id="186" x="385.9012" y="-16.4700" angle="90.00" type="t186" speed="8.5519" pos="461.9012" lane="road_1"/>
         <vehicle id="188" x="386.4376" y="-9.1500" angle="90.00" type="t188" speed="8.7899" pos="462.4376" lane="road_3"/>
+        <vehicle id="191" x="450.7169" y="-5000.0000" angle="90.00" type="t191" speed="14.6737" pos="526.7169" lane="road_5"/>
         <vehicle id="194" x="404.5793" y="-1.8300" angle="90.00" type="t194" speed="15.5897" pos="480.5793" lane="road_5"/>
     </timestep>
     <timestep time="21.000">
@@ -5412,6 +5459,7 @@
         <vehicle id="146" x="429.4327" y="-20.1300" angle="90.00" type="t146" speed="6.5614" pos="505.4327" lane="road_0"/>
         <vehicle id="150" x="420.7886" y="-12.8100" angle="90.00" type="t150" speed="5.9281" pos="496.7886" lane="road_2"/>
         <vehicle id="151" x="432.8434" y="-12.8100" angle="90.00" type="t151" speed="6.2320" pos="508.8434" lane="road_2"/>
+        <vehicle id="159" x="453.9417" y="-5000.0000" angle="90.00" type="t159" speed="8.4031" pos="529.9417" lane="road_4"/>
         <vehicle id="161" x="424.7876" y="-16.4700" angle="90.00" type="t161" speed="8.5757" pos="500.7876" lane="road_1"/>
         <vehicle id="162" x="409.0386" y="-20.1300" angle="90.00" type="t162" speed="6.0848" pos="485.0386" lane="road_0"/>
         <vehicle id="163" x="433.1452" y="-5.4900" angle="90.00" type="t163" speed="9.0657" pos="509.1452" lane="road_4"/>
@@ -5451,6 +5499,7 @@
         <vehicle id="194" x="407.6974" y="-1.8300" angle="90.00" type="t194" speed="15.5585" pos="483.6974" lane="road_5"/>
     </timestep>
     <timestep time="21.200">
+        <vehicle id="126" x="455.3285" y="-5000.0000" angle="90.00" type="t126" speed="7.1878" pos="531.3285" lane="road_1"/>
         <vehicle id="140" x="443.3560" y="-20.1300" angle="90.00" type="t140" speed="7.4118" pos="519.3560" lane="road_0"/>
         <vehicle id="141" x="446.7179" y="-12.8100" angle="90.00" type="t141" speed="6.0584" pos="522.7179" lane="road_2"/>
         <vehicle id="146" x="430.7525" y="-20.1300" angle="90.00" type="t146" speed="6.6002" pos="506.7525" lane="road_0"/>
@@ -5782,6 +5831,7 @@
     </timestep>
     <timestep time="22.600">
         <vehicle id="140" x="453.9813" y="-20.1300" angle="90.00" type="t140" speed="7.6154" pos="529.9813" lane="road_0"/>
+        <vehicle id="141" x="455.0085" y="-5000.0000" angle="90.00" type="t141" speed="6.8629" pos="531.0085" lane="road_2"/>
         <vehicle id="146" x="440.6737" y="-20.1300" angle="90.00" type="t146" speed="7.5807" pos="516.6737" lane="road_0"/>
         <vehicle id="150" x="430.2770" y="-12.8100" angle="90.00" type="t150" speed="5.8975" pos="506.2770" lane="road_2"/>
         <vehicle id="151" x="442.8774" y="-12.8100" angle="90.00" type="t151" speed="6.5044" pos="518.8774" lane="road_2"/>
@@ -5827,6 +5877,7 @@
         <vehicle id="194" x="432.6606" y="-1.8300" angle="90.00" type="t194" speed="15.5884" pos="508.6606" lane="road_5"/>
     </timestep>
     <timestep time="22.800">
+        <vehicle id="140" x="454.7433" y="-5000.0000" angle="90.00" type="t140" speed="7.6349" pos="530.7433" lane="road_0"/>
         <vehicle id="146" x="442.2069" y="-20.1300" angle="90.00" type="t146" speed="7.7141" pos="518.2069" lane="road_0"/>
         <vehicle id="150" x="431.4535" y="-12.8100" angle="90.00" type="t150" speed="5.8820" pos="507.4535" lane="road_2"/>
         <vehicle id="151" x="444.1942" y="-12.8100" angle="90.00" type="t151" speed="6.6135" pos="520.1942" lane="road_2"/>
@@ -5969,6 +6020,7 @@
         <vehicle id="151" x="448.2419" y="-12.8100" angle="90.00" type="t151" speed="6.8327" pos="524.2419" lane="road_2"/>
         <vehicle id="161" x="445.1909" y="-16.4700" angle="90.00" type="t161" speed="8.4020" pos="521.1909" lane="road_1"/>
         <vehicle id="162" x="425.4612" y="-20.1300" angle="90.00" type="t162" speed="7.0961" pos="501.4612" lane="road_0"/>
+        <vehicle id="163" x="453.5607" y="-5000.0000" angle="90.00" type="t163" speed="8.8022" pos="529.5607" lane="road_4"/>
         <vehicle id="164" x="412.5498" y="-20.1300" angle="90.00" type="t164" speed="5.9671" pos="488.5498" lane="road_0"/>
         <vehicle id="165" x="421.4012" y="-12.8100" angle="90.00" type="t165" speed="5.5607" pos="497.4012" lane="road_2"/>
         <vehicle id="168" x="398.3004" y="-20.1300" angle="90.00" type="t168" speed="5.3414" pos="474.3004" lane="road_0"/>
@@ -6101,6 +6153,7 @@
         <vehicle id="188" x="412.8943" y="-9.1500" angle="90.00" type="t188" speed="8.9740" pos="488.8943" lane="road_3"/>
         <vehicle id="190" x="387.3185" y="-5.4900" angle="90.00" type="t190" speed="8.4077" pos="463.3185" lane="road_4"/>
         <vehicle id="192" x="381.8595" y="-12.8100" angle="90.00" type="t192" speed="6.3938" pos="457.8595" lane="road_2"/>
+        <vehicle id="194" x="449.6501" y="-5000.0000" angle="90.00" type="t194" speed="15.2458" pos="525.6501" lane="road_5"/>
         <vehicle id="201" x="380.4087" y="-16.4700" angle="90.00" type="t201" speed="8.3045" pos="456.4087" lane="road_1"/>
         <vehicle id="204" x="382.8471" y="-1.8300" angle="90.00" type="t204" speed="13.6503" pos="458.8471" lane="road_5"/>
     </timestep>
@@ -6155,6 +6208,7 @@
     <timestep time="24.200">
         <vehicle id="146" x="453.2864" y="-20.1300" angle="90.00" type="t146" speed="7.9031" pos="529.2864" lane="road_0"/>
         <vehicle id="150" x="439.6374" y="-12.8100" angle="90.00" type="t150" speed="5.9103" pos="515.6374" lane="road_2"/>
+        <vehicle id="151" x="453.1797" y="-5000.0000" angle="90.00" type="t151" speed="7.2848" pos="529.1797" lane="road_2"/>
         <vehicle id="161" x="451.8416" y="-16.4700" angle="90.00" type="t161" speed="8.2452" pos="527.8416" lane="road_1"/>
         <vehicle id="162" x="431.1701" y="-20.1300" angle="90.00" type="t162" speed="7.2224" pos="507.1701" lane="road_0"/>
         <vehicle id="164" x="417.3322" y="-20.1300" angle="90.00" type="t164" speed="6.0016" pos="493.3322" lane="road_0"/>
@@ -6224,6 +6278,7 @@
         <vehicle id="204" x="389.8148" y="-1.8300" angle="90.00" type="t204" speed="14.1272" pos="465.8148" lane="road_5"/>
     </timestep>
     <timestep time="24.500">
+        <vehicle id="146" x="454.8652" y="-5000.0000" angle="90.00" type="t146" speed="7.8485" pos="530.8652" lane="road_0"/>
         <vehicle id="150" x="441.4296" y="-12.8100" angle="90.00" type="t150" speed="6.0192" pos="517.4296" lane="road_2"/>
         <vehicle id="161" x="454.3105" y="-16.4700" angle="90.00" type="t161" speed="8.2077" pos="530.3105" lane="road_1"/>
         <vehicle id="162" x="433.4439" y="-20.1300" angle="90.00" type="t162" speed="7.6156" pos="509.4439" lane="road_0"/>
@@ -6271,6 +6326,7 @@
     </timestep>
     <timestep time="24.700">
         <vehicle id="150" x="442.6458" y="-12.8100" angle="90.00" type="t150" speed="6.1094" pos="518.6458" lane="road_2"/>
+        <vehicle id="161" x="455.1274" y="-5000.0000" angle="90.00" type="t161" speed="8.1829" pos="531.1274" lane="road_1"/>
         <vehicle id="162" x="435.0593" y="-20.1300" angle="90.00" type="t162" speed="7.9549" pos="511.0593" lane="road_0"/>
         <vehicle id="164" x="420.4320" y="-20.1300" angle="90.00" type="t164" speed="6.3458" pos="496.4320" lane="road_0"/>
         <vehicle id="165" x="428.9999" y="-12.8100" angle="90.00" type="t165" speed="6.1868" pos="504.9999" lane="road_2"/>
@@ -6433,6 +6489,7 @@
         <vehicle id="164" x="425.1015" y="-20.1300" angle="90.00" type="t164" speed="6.8861" pos="501.1015" lane="road_0"/>
         <vehicle id="165" x="433.4195" y="-12.8100" angle="90.00" type="t165" speed="6.3814" pos="509.4195" lane="road_2"/>
         <vehicle id="168" x="410.3522" y="-20.1300" angle="90.00" type="t168" speed="6.5040" pos="486.3522" lane="road_0"/>
+        <vehicle id="169" x="454.2617" y="-5000.0000" angle="90.00" type="t169" speed="9.1753" pos="530.2617" lane="road_4"/>
         <vehicle id="173" x="418.9232" y="-12.8100" angle="90.00" type="t173" speed="6.0085" pos="494.9232" lane="road_2"/>
         <vehicle id="174" x="448.1932" y="-9.1500" angle="90.00" type="t174" speed="9.0984" pos="524.1932" lane="road_3"/>
         <vehicle id="175" x="445.6054" y="-16.4700" angle="90.00" type="t175" speed="8.7837" pos="521.6054" lane="road_1"/>
@@ -6599,6 +6656,7 @@
         <vehicle id="165" x="437.8970" y="-12.8100" angle="90.00" type="t165" speed="6.3961" pos="513.8970" lane="road_2"/>
         <vehicle id="168" x="414.9761" y="-20.1300" angle="90.00" type="t168" speed="6.6940" pos="490.9761" lane="road_0"/>
         <vehicle id="173" x="423.2422" y="-12.8100" angle="90.00" type="t173" speed="6.2866" pos="499.2422" lane="road_2"/>
+        <vehicle id="174" x="453.6095" y="-5000.0000" angle="90.00" type="t174" speed="8.9739" pos="529.6095" lane="road_3"/>
         <vehicle id="175" x="451.7837" y="-16.4700" angle="90.00" type="t175" speed="8.8183" pos="527.7837" lane="road_1"/>
         <vehicle id="176" x="413.8148" y="-12.8100" angle="90.00" type="t176" speed="5.5494" pos="489.8148" lane="road_2"/>
         <vehicle id="179" x="403.7076" y="-20.1300" angle="90.00" type="t179" speed="6.6114" pos="479.7076" lane="road_0"/>
@@ -6696,6 +6754,7 @@
         <vehicle id="165" x="440.4482" y="-12.8100" angle="90.00" type="t165" speed="6.3641" pos="516.4482" lane="road_2"/>
         <vehicle id="168" x="417.6705" y="-20.1300" angle="90.00" type="t168" speed="6.7656" pos="493.6705" lane="road_0"/>
         <vehicle id="173" x="425.7934" y="-12.8100" angle="90.00" type="t173" speed="6.4354" pos="501.7934" lane="road_2"/>
+        <vehicle id="175" x="454.4141" y="-5000.0000" angle="90.00" type="t175" speed="8.7000" pos="530.4141" lane="road_1"/>
         <vehicle id="176" x="416.0307" y="-12.8100" angle="90.00" type="t176" speed="5.5369" pos="492.0307" lane="road_2"/>
         <vehicle id="179" x="406.3959" y="-20.1300" angle="90.00" type="t179" speed="6.7812" pos="482.3959" lane="road_0"/>
         <vehicle id="183" x="406.2496" y="-12.8100" angle="90.00" type="t183" speed="5.3798" pos="482.2496" lane="road_2"/>
@@ -6714,6 +6773,7 @@
         <vehicle id="206" x="397.7792" y="-1.8300" angle="90.00" type="t206" speed="13.9373" pos="473.7792" lane="road_5"/>
     </timestep>
     <timestep time="26.600">
+        <vehicle id="150" x="454.4355" y="-5000.0000" angle="90.00" type="t150" speed="6.8698" pos="530.4355" lane="road_2"/>
         <vehicle id="162" x="452.1129" y="-20.1300" angle="90.00" type="t162" speed="9.4060" pos="528.1129" lane="road_0"/>
         <vehicle id="164" x="433.7761" y="-20.1300" angle="90.00" type="t164" speed="7.5483" pos="509.7761" lane="road_0"/>
         <vehicle id="165" x="441.0822" y="-12.8100" angle="90.00" type="t165" speed="6.3488" pos="517.0822" lane="road_2"/>
@@ -6785,6 +6845,7 @@
         <vehicle id="218" x="380.2807" y="-1.8300" angle="90.00" type="t218" speed="13.2298" pos="456.2807" lane="road_5"/>
     </timestep>
     <timestep time="26.900">
+        <vehicle id="162" x="453.9905" y="-5000.0000" angle="90.00" type="t162" speed="9.3685" pos="529.9905" lane="road_0"/>
         <vehicle id="164" x="436.0743" y="-20.1300" angle="90.00" type="t164" speed="7.7169" pos="512.0743" lane="road_0"/>
         <vehicle id="165" x="442.9780" y="-12.8100" angle="90.00" type="t165" speed="6.2963" pos="518.9780" lane="road_2"/>
         <vehicle id="168" x="420.3863" y="-20.1300" angle="90.00" type="t168" speed="6.7967" pos="496.3863" lane="road_0"/>
@@ -7189,7 +7250,9 @@
         <vehicle id="179" x="420.5478" y="-20.1300" angle="90.00" type="t179" speed="7.0933" pos="496.5478" lane="road_0"/>
         <vehicle id="183" x="417.7833" y="-12.8100" angle="90.00" type="t183" speed="5.9877" pos="493.7833" lane="road_2"/>
         <vehicle id="185" x="406.3624" y="-20.1300" angle="90.00" type="t185" speed="7.1603" pos="482.3624" lane="road_0"/>
+        <vehicle id="186" x="454.0148" y="-5000.0000" angle="90.00" type="t186" speed="9.5045" pos="530.0148" lane="road_1"/>
         <vehicle id="187" x="441.4418" y="-5.4900" angle="90.00" type="t187" speed="9.2349" pos="517.4418" lane="road_4"/>
+        <vehicle id="188" x="453.6552" y="-5000.0000" angle="90.00" type="t188" speed="8.9286" pos="529.6552" lane="road_3"/>
         <vehicle id="189" x="383.3165" y="-20.1300" angle="90.00" type="t189" speed="6.3836" pos="459.3165" lane="road_0"/>
         <vehicle id="190" x="431.3225" y="-5.4900" angle="90.00" type="t190" speed="11.7655" pos="507.3225" lane="road_4"/>
         <vehicle id="192" x="407.6029" y="-12.8100" angle="90.00" type="t192" speed="5.4183" pos="483.6029" lane="road_2"/>
@@ -7198,6 +7261,7 @@
         <vehicle id="200" x="402.1714" y="-5.4900" angle="90.00" type="t200" speed="9.5229" pos="478.1714" lane="road_4"/>
         <vehicle id="201" x="419.3774" y="-16.4700" angle="90.00" type="t201" speed="8.7667" pos="495.3774" lane="road_1"/>
         <vehicle id="203" x="401.3698" y="-16.4700" angle="90.00" type="t203" speed="8.5033" pos="477.3698" lane="road_1"/>
+        <vehicle id="204" x="449.5648" y="-5000.0000" angle="90.00" type="t204" speed="15.5985" pos="525.5648" lane="road_5"/>
         <vehicle id="205" x="382.7770" y="-9.1500" angle="90.00" type="t205" speed="7.1280" pos="458.7770" lane="road_3"/>
         <vehicle id="206" x="426.8937" y="-1.8300" angle="90.00" type="t206" speed="14.7221" pos="502.8937" lane="road_5"/>
         <vehicle id="212" x="385.3739" y="-5.4900" angle="90.00" type="t212" speed="9.4816" pos="461.3739" lane="road_4"/>
@@ -7302,6 +7366,7 @@
     </timestep>
     <timestep time="29.000">
         <vehicle id="164" x="453.9447" y="-20.1300" angle="90.00" type="t164" speed="9.0513" pos="529.9447" lane="road_0"/>
+        <vehicle id="165" x="455.5510" y="-5000.0000" angle="90.00" type="t165" speed="6.4102" pos="531.5510" lane="road_2"/>
         <vehicle id="168" x="435.5531" y="-20.1300" angle="90.00" type="t168" speed="7.6164" pos="511.5531" lane="road_0"/>
         <vehicle id="173" x="442.8287" y="-12.8100" angle="90.00" type="t173" speed="6.8488" pos="518.8287" lane="road_2"/>
         <vehicle id="176" x="430.2862" y="-12.8100" angle="90.00" type="t176" speed="6.1556" pos="506.2862" lane="road_2"/>
@@ -7325,6 +7390,7 @@
         <vehicle id="3342" x="387.8336" y="-12.8100" angle="90.00" type="t3342" speed="4.4789" pos="463.8336" lane="road_2"/>
     </timestep>
     <timestep time="29.100">
+        <vehicle id="164" x="453.9447" y="-5000.0000" angle="90.00" type="t164" speed="9.0513" pos="529.9447" lane="road_0"/>
         <vehicle id="168" x="436.3182" y="-20.1300" angle="90.00" type="t168" speed="7.6472" pos="512.3182" lane="road_0"/>
         <vehicle id="173" x="443.5114" y="-12.8100" angle="90.00" type="t173" speed="6.8289" pos="519.5114" lane="road_2"/>
         <vehicle id="176" x="430.9140" y="-12.8100" angle="90.00" type="t176" speed="6.2584" pos="506.9140" lane="road_2"/>
@@ -7522,6 +7588,7 @@
         <vehicle id="179" x="430.6733" y="-20.1300" angle="90.00" type="t179" speed="7.4323" pos="506.6733" lane="road_0"/>
         <vehicle id="183" x="426.0677" y="-12.8100" angle="90.00" type="t183" speed="5.9121" pos="502.0677" lane="road_2"/>
         <vehicle id="185" x="416.8628" y="-20.1300" angle="90.00" type="t185" speed="7.7478" pos="492.8628" lane="road_0"/>
+        <vehicle id="187" x="453.5241" y="-5000.0000" angle="90.00" type="t187" speed="9.2460" pos="529.5241" lane="road_4"/>
         <vehicle id="189" x="392.6830" y="-20.1300" angle="90.00" type="t189" speed="6.7239" pos="468.6830" lane="road_0"/>
         <vehicle id="190" x="448.3669" y="-9.1500" angle="90.00" type="t190" speed="11.5937" pos="524.3669" lane="road_3"/>
         <vehicle id="192" x="416.2014" y="-12.8100" angle="90.00" type="t192" speed="6.5600" pos="492.2014" lane="road_2"/>

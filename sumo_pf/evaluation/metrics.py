@@ -9,7 +9,12 @@ metrics dict of metrics.json in one pass; every formula can be unit-tested on it
   Euclidean distance (no square, no root; see ../shared/notes/paper-vs-code.md).
 * Collisions: SUMO reports a persistent overlap every step, so an *event* is a distinct
   unordered pair over the whole run (a pair counts once); *vehicle-steps in collision* (the
-  paper's unit) counts each vehicle once per step in which it is in any collision.
+  paper's unit) counts each vehicle once per step in which it is in any collision. Events
+  with a target (``collisions_target``, split into collider / victim) are the model's;
+  events between two non-targets (``collisions_other``) are the traffic's and are kept
+  apart, as are their vehicle-steps (``collision_vehicle_steps_target`` /
+  ``collision_vehicle_steps_other_other``). ``collisions`` / ``collision_vehicle_steps``
+  stay the totals over every vehicle.
 * Off-road: a vehicle's footprint (centre +- width/2) must lie within the lanes that exist
   at its longitudinal position (partial lanes only exist over [s_start, s_end]).
 * Hard braking: acceleration <= threshold (default -3 m/s^2, the paper's).
@@ -34,7 +39,8 @@ HARD_BRAKE = -3.0  # m/s^2, the paper's threshold
 #: few decimetres, and a bounding box over the edge line is not yet driving off the road.
 OFFROAD_TOL = 0.5
 
-#: the counters every run reports, in this order (metrics.json, plots, summary).
+#: the counters every run reports, in this order (metrics.json, plots). The benchmark's
+#: table reads the target / other-other split and the recorded baselines instead.
 COUNTERS: tuple[str, ...] = ("collisions", "collision_vehicle_steps", "offroad", "hard_brakes",
                              "emergency_braking")
 
@@ -185,6 +191,8 @@ def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
         "collision_vehicle_steps": counter.vehicle_steps,
         "collision_vehicle_steps_target": counter.target_vehicle_steps,
         "collision_vehicle_steps_other": counter.other_vehicle_steps,
+        # non-target vehicle-steps in collisions between two non-targets (not the model's)
+        "collision_vehicle_steps_other_other": counter.other_other_vehicle_steps,
         "collision_pairs": sorted(sorted(p) for p in counter.pairs),
         "offroad": int(off.sum()),
         "offroad_vehicles": int(off.any(axis=0).sum()),
@@ -197,6 +205,8 @@ def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
         "events_per_step": {
             "collisions": sim.collision_events_per_step.tolist(),
             "collision_vehicle_steps": sim.collision_vehicle_steps_per_step.tolist(),
+            "collisions_target": [int(e) for e, _ in counter.per_step],
+            "collision_vehicle_steps_target": [int(n) for _, n in counter.per_step],
             "offroad": np.cumsum(off.sum(axis=1)).tolist(),
             "hard_brakes": np.cumsum(hard.sum(axis=1)).tolist(),
             "emergency_braking": np.cumsum(eb_steps).tolist(),

@@ -158,7 +158,13 @@ class CollisionCounter:
     """Accumulates SUMO's per-step collision pairs into events and vehicle-steps.
 
     ``targets`` are SUMO ids of the controlled vehicles: an event involving at least one
-    target is a *target* event; vehicle-steps are split by the vehicle's own role.
+    target is a *target* event (the model's), an event between two non-targets an *other*
+    event (the replayed / simulated traffic's, not the model's). Vehicle-steps are split by
+    the vehicle's own role: ``target_vehicle_steps`` counts targets only,
+    ``other_vehicle_steps`` every non-target in any collision, and
+    ``other_other_vehicle_steps`` non-targets in a collision between two non-targets.
+    ``per_step`` holds, after each :meth:`add_step`, the cumulative (target events, target
+    vehicle-steps) so the model's own collisions can be drawn over time.
     """
 
     targets: frozenset[str]
@@ -167,21 +173,27 @@ class CollisionCounter:
     other_events: int = 0
     target_vehicle_steps: int = 0
     other_vehicle_steps: int = 0
+    other_other_vehicle_steps: int = 0
     #: target events in which SUMO names a target the collider (it ran into something) vs
     #: only the victim (something ran into it: with replayed others, a recorded follower
     #: cannot react to a target that drives slower than the recording)
     target_collider_events: int = 0
     target_victim_events: int = 0
+    per_step: list[tuple[int, int]] = field(default_factory=list)
 
     def add_step(self, pairs: Iterable[tuple[str, str]]) -> None:
         """``pairs`` are SUMO's (collider, victim) pairs of one step."""
         in_collision: set[str] = set()
+        in_other_other: set[str] = set()
         for a, b in pairs:
             key = frozenset((a, b))
             in_collision.update(key)
+            with_target = bool(key & self.targets)
+            if not with_target:
+                in_other_other.update(key)
             if key not in self.pairs:
                 self.pairs.add(key)
-                if key & self.targets:
+                if with_target:
                     self.target_events += 1
                     if a in self.targets:
                         self.target_collider_events += 1
@@ -192,6 +204,8 @@ class CollisionCounter:
         n_t = len(in_collision & self.targets)
         self.target_vehicle_steps += n_t
         self.other_vehicle_steps += len(in_collision) - n_t
+        self.other_other_vehicle_steps += len(in_other_other)
+        self.per_step.append((self.target_events, self.target_vehicle_steps))
 
     @property
     def events(self) -> int:

@@ -86,6 +86,50 @@ def test_a_persistent_collision_is_one_event_but_counts_every_vehicle_step():
     assert c.vehicle_steps == 8
 
 
+def test_counter_splits_constructed_pairs_by_who_takes_part():
+    """target-target, target-other (target collider, target victim) and other-other pairs:
+    the first three are the model's events, the last is the traffic's; vehicle-steps are
+    counted per vehicle role, and other-other vehicle-steps only from other-other pairs."""
+    c = CollisionCounter(targets=frozenset({"t1", "t2", "t3"}))
+    c.add_step([("t1", "t2")])                   # target-target: collider is a target
+    c.add_step([("t3", "o1"), ("o2", "t1")])     # target ran into o1; o2 ran into target t1
+    c.add_step([("o3", "o4"), ("t3", "o1")])     # other-other; t3-o1 persists (no new event)
+    c.add_step([])
+    assert (c.target_events, c.other_events, c.events) == (3, 1, 4)
+    assert (c.target_collider_events, c.target_victim_events) == (2, 1)
+    # targets: t1,t2 | t3,t1 | t3  -> 5; non-targets: o1,o2 | o3,o4,o1 -> 5
+    assert c.target_vehicle_steps == 5
+    assert c.other_vehicle_steps == 5
+    assert c.other_other_vehicle_steps == 2     # o3 and o4 once; o1/o2 met only targets
+    assert c.vehicle_steps == 10
+    # cumulative (target events, target vehicle-steps) after each step, for the figures
+    assert c.per_step == [(1, 2), (3, 4), (3, 5), (3, 5)]
+
+
+def test_metrics_json_and_scalars_carry_the_split_and_the_recorded_baselines():
+    from sumo_pf.evaluation.benchmark import scalar_metrics
+    from sumo_pf.evaluation.results import SCALARS
+
+    c = CollisionCounter(targets=frozenset({"t1"}))
+    c.add_step([("o1", "t1"), ("o2", "o3")])
+    m = {"rmse_position_m": [1.0], "rmse_speed_mps": [1.0], "mean_error_position_m": [1.0],
+         "mean_error_speed_mps": [1.0], "collisions": c.events,
+         "collisions_target": c.target_events, "collisions_other": c.other_events,
+         "collisions_target_collider": c.target_collider_events,
+         "collisions_target_victim": c.target_victim_events,
+         "collision_vehicle_steps": c.vehicle_steps,
+         "collision_vehicle_steps_target": c.target_vehicle_steps,
+         "collision_vehicle_steps_other_other": c.other_other_vehicle_steps,
+         "offroad": 3, "hard_brakes": 2, "emergency_braking": 0, "targets": [1],
+         "recorded": {"offroad": 9, "hard_brakes": 11}}
+    v = scalar_metrics(m)
+    assert set(v) == set(SCALARS)
+    assert (v["collisions_target"], v["collisions_target_collider"],
+            v["collisions_target_victim"], v["collision_vehicle_steps_target"]) == (1, 0, 1, 1)
+    assert (v["collisions_other_other"], v["collision_vehicle_steps_other_other"]) == (1, 2)
+    assert (v["offroad"], v["offroad_recorded"], v["hard_brakes"], v["hard_brakes_recorded"]) == (3, 9, 2, 11)
+
+
 def test_emergency_braking_lines_are_parsed_from_sumos_log():
     log = ("Warning: Vehicle 'f' performs emergency braking on lane 'road_0' with decel=9.00, "
            "wished=2.00, severity=1.00, time=0.10.\n"

@@ -36,7 +36,16 @@ WHY_DIFFERENT = (
     "Here scenarios and targets are drawn from a declared seed, estimation uses only the 3 s "
     "before t0, the other vehicles are replayed from the data (or all simulated, the "
     "'@all-sim' rows), and every counter is read from SUMO's state.")
-EVENTS = ("collisions", "collision_vehicle_steps", "offroad", "hard_brakes")
+#: the event totals of the summary (results.csv's names): collisions with a target (the
+#: model's, collider / victim) apart from collisions between two non-targets, off-road and
+#: hard brakes beside the recorded baseline of the same targets.
+EVENTS = ("collisions_target", "collisions_target_collider", "collisions_target_victim",
+          "collision_vehicle_steps_target", "collisions_other_other",
+          "collision_vehicle_steps_other_other", "offroad", "offroad_recorded", "hard_brakes",
+          "hard_brakes_recorded", "emergency_braking")
+#: under each table: why off-road is not a comparison column.
+OFFROAD_NOTE = ("Off-road is left out of the model comparison until targets move sideways: "
+                "targets keep their t0 lateral offset, so off-road cannot differ between models")
 
 
 def results_frame(res: BenchResult) -> pd.DataFrame:
@@ -64,7 +73,7 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
             x = g[m].to_numpy()
             row[f"{m}_mean"] = float(np.mean(x))
             row[f"{m}_halfrange"] = float((x.max() - x.min()) / 2)
-        for m in EVENTS + ("emergency_braking", "collisions_target_collider", "collisions_target_victim"):
+        for m in EVENTS:
             if m in g:
                 row[m] = int(g[m].sum())
         out.append(row)
@@ -101,8 +110,9 @@ def markdown_tables(t: pd.DataFrame) -> str:
     for ds, g in t.groupby("dataset", sort=True):
         lines += [f"### {ds}", "",
                   "| model | scen. | targets | pos. RMSE 5 s (m) mean +- std | pooled | x const-speed "
-                  "| speed RMSE 5 s (m/s) mean +- std | pooled | x const-speed | collisions: events "
-                  "(target ran into / was hit) / veh-steps | off-road | hard brakes |",
+                  "| speed RMSE 5 s (m/s) mean +- std | pooled | x const-speed | collisions with a "
+                  "target: events (target ran into / was hit) / target-steps | hard brakes: model "
+                  "/ recorded | other-other collisions: events / veh-steps |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for _, r in g.iterrows():
             lines.append(
@@ -111,11 +121,24 @@ def markdown_tables(t: pd.DataFrame) -> str:
                 f"{r['rmse_position_5s_pooled']:.2f} | {_fmt(r.get('rmse_position_5s_vs_cs'))} | "
                 f"{r['rmse_speed_5s_mean']:.2f} +- {r['rmse_speed_5s_std']:.2f} | "
                 f"{r['rmse_speed_5s_pooled']:.2f} | {_fmt(r.get('rmse_speed_5s_vs_cs'))} | "
-                f"{r['collisions']} ({r.get('collisions_target_collider', '-')} / "
-                f"{r.get('collisions_target_victim', '-')}) / {r['collision_vehicle_steps']} | "
-                f"{r['offroad']} | {r['hard_brakes']} |")
-        lines.append("")
+                f"{r['collisions_target']} ({r['collisions_target_collider']} / "
+                f"{r['collisions_target_victim']}) / {r['collision_vehicle_steps_target']} | "
+                f"{r['hard_brakes']} / {r['hard_brakes_recorded']} | "
+                f"{r['collisions_other_other']} / {r['collision_vehicle_steps_other_other']} |")
+        lines += ["", _offroad_sentence(g), ""]
     return "\n".join(lines)
+
+
+def _span(x: pd.Series) -> str:
+    lo, hi = int(x.min()), int(x.max())
+    return str(lo) if lo == hi else f"{lo}-{hi}"
+
+
+def _offroad_sentence(g: pd.DataFrame) -> str:
+    """One sentence under a dataset's table: off-road of the models beside the recording's."""
+    return (f"{OFFROAD_NOTE} (here {_span(g['offroad'])} target-steps per model against "
+            f"{_span(g['offroad_recorded'])} for the recorded targets; per model in "
+            f"results.csv and metrics.json).")
 
 
 def paper_metric_tables(t: pd.DataFrame) -> str:
@@ -163,8 +186,9 @@ def fig_rmse(curves: list[dict[str, Any]], path: Path) -> None:
 
 
 def fig_events(curves: list[dict[str, Any]], path: Path) -> None:
-    """Paper's Fig. 5: cumulative undesirable events (collision vehicle-steps + off-road +
-    hard brakes), summed over scenarios."""
+    """Paper's Fig. 5: cumulative undesirable events, summed over scenarios: the targets'
+    collision vehicle-steps + hard brakes (off-road is left out, as in the table: targets
+    keep their t0 lateral offset, so it cannot differ between models)."""
     from sumo_pf.evaluation.plots import new_figure  # matplotlib only when drawing
 
     datasets = sorted({c["dataset"] for c in curves})
@@ -174,8 +198,8 @@ def fig_events(curves: list[dict[str, Any]], path: Path) -> None:
         ax = axes[0][i]
         for model in _models(curves, ds):
             cs = [c for c in curves if c["dataset"] == ds and c["model"] == model]
-            total = sum(np.asarray(c["events"]["collision_vehicle_steps"], float)
-                        + np.asarray(c["events"]["offroad"], float)
+            total = sum(np.asarray(c["events"].get("collision_vehicle_steps_target",
+                                                   c["events"]["collision_vehicle_steps"]), float)
                         + np.asarray(c["events"]["hard_brakes"], float) for c in cs)
             ax.plot(cs[0]["time_s"], total, label=model, **_style(model))
         ax.set_xlabel("time after t0 (s)")
@@ -337,12 +361,16 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
         "'@all-sim' rows simulate every other vehicle with SUMO's deterministic IDM (settings "
         "`others_preset`: `estimated` gives each other vehicle its own particle-filter estimate "
         "from the same history window, the same for every model). Collisions, off-road and hard brakes (a <= -3 m/s^2) are totals over all "
-        "scenarios, read from SUMO's state; collision events count a colliding pair once, and "
-        "say whether SUMO named the target the collider (it ran into something) or only the "
-        "victim (a replayed vehicle, which cannot react, ran into it). Off-road counts "
-        "target vehicle-steps whose footprint overhangs the outer border of the lanes that "
-        "exist there by more than 0.5 m (lane borders from data are good to a few "
-        "decimetres).",
+        "scenarios, read from SUMO's state. A collision event counts a colliding pair once; "
+        "'collisions with a target' are the events in which at least one target takes part "
+        "(the model's), say whether SUMO named the target the collider (it ran into "
+        "something) or only the victim (a replayed vehicle, which cannot react, ran into it), "
+        "and count target vehicle-steps only; 'other-other collisions' are events between two "
+        "non-target vehicles and the non-targets' vehicle-steps in them (the traffic's, not "
+        "the model's). Hard brakes are target vehicle-steps, beside the same count on the "
+        "recorded trajectories of the same targets. Off-road counts target vehicle-steps "
+        "whose footprint overhangs the outer border of the lanes that exist there by more "
+        "than 0.5 m (lane borders from data are good to a few decimetres).",
         "",
         markdown_tables(table),
         "## The paper's metric, beside its published numbers",

@@ -13,11 +13,20 @@ from typing import Any
 #: all models of the table, in the table's order.
 MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
                            "const-speed", "const-accel", "blackbox")
-#: the per-scenario scalar metrics written to results.csv (one row each).
+#: the per-scenario scalar metrics written to results.csv (one row each). Collisions are
+#: split by who is involved: ``collisions_target`` are events with at least one target (the
+#: model's; ``_collider`` / ``_victim`` say whether SUMO named the target the one that ran
+#: into the other), ``collision_vehicle_steps_target`` counts target vehicles only;
+#: ``collisions_other_other`` / ``collision_vehicle_steps_other_other`` are collisions
+#: between two non-target vehicles. ``*_recorded`` are the same counters on the recorded
+#: trajectories of the same targets (the baseline).
 SCALARS: tuple[str, ...] = ("rmse_position_5s", "rmse_speed_5s", "mean_error_position_5s",
-                            "mean_error_speed_5s", "collisions", "collisions_target_collider",
-                            "collisions_target_victim", "collision_vehicle_steps",
-                            "offroad", "hard_brakes", "emergency_braking", "n_targets")
+                            "mean_error_speed_5s", "collisions_target",
+                            "collisions_target_collider", "collisions_target_victim",
+                            "collision_vehicle_steps_target", "collisions_other_other",
+                            "collision_vehicle_steps_other_other", "offroad",
+                            "offroad_recorded", "hard_brakes", "hard_brakes_recorded",
+                            "emergency_braking", "n_targets")
 #: the suffix of a model's label under each condition of the other vehicles.
 OTHERS_LABEL: dict[str, str] = {"replay": "", "idm": "@all-sim"}
 

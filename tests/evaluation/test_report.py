@@ -29,7 +29,10 @@ def _rows() -> list[dict]:
         vals = dict.fromkeys(SCALARS, 0.0)
         vals.update(n_targets=float(n), rmse_position_5s=pos, rmse_speed_5s=spd,
                     mean_error_position_5s=pos / 2, mean_error_speed_5s=spd / 2,
-                    collisions=float(scn), hard_brakes=1.0)
+                    collisions_target=float(scn), collisions_target_collider=float(scn),
+                    collision_vehicle_steps_target=2.0 * scn, collisions_other_other=1.0,
+                    collision_vehicle_steps_other_other=4.0, offroad=2.0, offroad_recorded=5.0,
+                    hard_brakes=1.0, hard_brakes_recorded=7.0)
         rows += [{"dataset": "ngsim-x", "scenario": scn, "model": model, "metric": k, "value": v}
                  for k, v in vals.items()]
     return rows
@@ -63,7 +66,11 @@ def test_summary_mean_std_pooled_and_ratio(table):
         # pooled: the root of the mean square over every target of every scenario
         assert r["rmse_position_5s_pooled"] == pytest.approx(_pooled(model, 0))
         assert r["rmse_speed_5s_pooled"] == pytest.approx(_pooled(model, 1))
-        assert r["collisions"] == 0 + 1 + 2 and r["hard_brakes"] == 3
+        assert r["collisions_target"] == 0 + 1 + 2 and r["hard_brakes"] == 3
+        assert r["collisions_target_collider"] == 3 and r["collisions_target_victim"] == 0
+        assert r["collision_vehicle_steps_target"] == 6
+        assert (r["collisions_other_other"], r["collision_vehicle_steps_other_other"]) == (3, 12)
+        assert (r["offroad"], r["offroad_recorded"], r["hard_brakes_recorded"]) == (6, 15, 21)
         assert r["mean_error_position_5s_halfrange"] == pytest.approx((max(pos) - min(pos)) / 4)
     # each condition is divided by constant speed in the SAME condition
     assert t.loc["idm-pf", "rmse_position_5s_vs_cs"] == pytest.approx(
@@ -153,3 +160,32 @@ def test_figures_leave_the_callers_matplotlib_backend_alone(tmp_path):
     plots.cumulative_events(m, tmp_path / "events.png")
     assert (tmp_path / "rmse.png").read_bytes()[:8] == PNG
     assert backend() == before
+
+
+def test_report_tables_split_collisions_put_recorded_baselines_and_leave_off_road_out(tmp_path):
+    """Collisions with a target (collider / victim, target-steps) stand apart from
+    collisions between two non-targets; hard brakes stand beside the recorded baseline;
+    off-road is no comparison column, and one sentence under the table says why."""
+    write_report(_result(), tmp_path / "report")
+    text = (tmp_path / "report" / "REPORT.md").read_text()
+    header = [ln for ln in text.splitlines() if ln.startswith("| model | scen. |")]
+    assert len(header) == 1
+    cols = [c.strip() for c in header[0].strip("|").split("|")]
+    assert cols[-3:] == ["collisions with a target: events (target ran into / was hit) / target-steps",
+                         "hard brakes: model / recorded", "other-other collisions: events / veh-steps"]
+    assert not any("off-road" in c for c in cols)
+    row = [ln for ln in text.splitlines() if ln.startswith("| idm-pf | 3 | 10 |")]
+    assert len(row) == 1
+    cells = [c.strip() for c in row[0].strip("|").split("|")]
+    assert len(cells) == len(cols)
+    assert cells[-3:] == ["3 (3 / 0) / 6", "3 / 21", "3 / 12"]
+    assert ("Off-road is left out of the model comparison until targets move sideways: targets "
+            "keep their t0 lateral offset, so off-road cannot differ between models (here 6 "
+            "target-steps per model against 15 for the recorded targets") in text
+    # off-road and the baselines stay in results.csv / summary.csv
+    res = pd.read_csv(tmp_path / "report" / "results.csv")
+    assert {"offroad", "offroad_recorded", "hard_brakes_recorded", "collisions_other_other",
+            "collision_vehicle_steps_other_other"} <= set(res["metric"])
+    assert "collisions" not in set(res["metric"])  # no ambiguous total
+    summ = pd.read_csv(tmp_path / "report" / "summary.csv")
+    assert {"offroad", "offroad_recorded", "hard_brakes_recorded"} <= set(summ.columns)

@@ -85,7 +85,8 @@ def main(args: argparse.Namespace) -> int:
                 command=command, others_preset=args.others_preset, force=args.force)
     table = summary_table(results_frame(res))
     cols = ["dataset", "model", "rmse_position_5s_pooled", "rmse_position_5s_vs_cs",
-            "rmse_speed_5s_pooled", "rmse_speed_5s_vs_cs", "collisions", "offroad", "hard_brakes"]
+            "rmse_speed_5s_pooled", "rmse_speed_5s_vs_cs", "collisions_target",
+            "collisions_other_other", "hard_brakes", "hard_brakes_recorded"]
     cols = [c for c in cols if c in table]
     print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.2f}"))
     print("timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in res.timings.items())

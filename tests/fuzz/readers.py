@@ -122,6 +122,14 @@ SEMANTIC: dict[str, tuple[str, Mutation]] = {
 }
 
 
+#: semantic-looking changes that are valid data: name -> verify(work, table). Ids 2^53 and
+#: 2^53 + 1 fit int64 and are read from the text, so they must be kept exact and distinct
+#: (the issue's complaint was that float64 merged them), not refused.
+VALID: dict[str, Callable[[Path, Table], str | None]] = {
+    "ids_above_2p53": lambda w, t: same_but_big_ids(w, t, 2**53),
+}
+
+
 def _text(fn: Callable[[str], str | bytes]) -> Callable[[Path], None]:
     def apply(path: Path) -> None:
         out = fn(path.read_text(encoding="utf-8"))
@@ -204,13 +212,54 @@ def same_table(work: Path, t: Table) -> str | None:
     return None
 
 
-def _plan(t: Table, work: Path, damage: Callable[[Path], None], expect: str) -> Plan:
+def same_but_big_ids(work: Path, t: Table, base: int) -> str | None:
+    """Verify an accepted ``ids_above_2p53``: ids 2^53 and 2^53 + 1 are valid int64 ids, so
+    the table must be the pristine one's with the two vehicles' source ids replaced exactly
+    (distinct, not merged through float64)."""
+    import numpy as np
+    import pandas as pd
+
+    import sumo_pf
+    from sumo_pf.scenario.folder import Scenario
+
+    pristine = t.make(work / "ref")
+    ref = sumo_pf.read(pristine, **t.options).df.reset_index(drop=True)
+    got = Scenario.load(work / "out" / "s").tracks.df.reset_index(drop=True)
+    c = t.cols["id"]
+    old = list(dict.fromkeys(int(r[c]) for r in _split(pristine)[t.head:]))[:2]  # as _big_ids
+    want = ref.copy()
+    for o, n in zip(old, (base, base + 1)):
+        want.loc[ref["source_id"] == o, "source_id"] = np.int64(n)
+    kept = {n for o, n in zip(old, (base, base + 1)) if (ref["source_id"] == o).any()}
+    if not kept or not kept <= set(got["source_id"].tolist()):
+        return f"source ids {sorted(kept)} (exact) are not all in the table"
+
+    def by_source(df: pd.DataFrame) -> pd.DataFrame:
+        # vehicle_id is the reader's numbering (it may follow the ids' order): compare
+        # vehicles and leaders by their source ids instead
+        src = dict(zip(df["vehicle_id"], df["source_id"]))
+        out = df.assign(leader_id=df["leader_id"].map(lambda x: src.get(x, -1)).astype(np.int64))
+        return out.drop(columns="vehicle_id").sort_values(["frame", "source_id"]).reset_index(drop=True)
+
+    got, want = by_source(got), by_source(want)
+    try:
+        pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-9)
+    except AssertionError as exc:
+        return "table differs from the pristine file's with the two ids replaced: " + \
+            " ".join(str(exc).split())[:200]
+    return None
+
+
+def _plan(t: Table, work: Path, damage: Callable[[Path], None], expect: str,
+          verify: Callable[[Path], str | None] | None = None) -> Plan:
     src = t.make(work / "in")
     damage(src)
     extra = [p for p in src.parent.iterdir() if p != src]  # highD metas
+    if verify is None and expect == ACCEPT:
+        verify = lambda w: same_table(w, t)  # noqa: E731
     return Plan(["convert", str(src), "--out", str(work / "out" / "s"), *t.argv],
                 inputs=[src, *extra], outputs=[work / "out" / "s"], names=(src.name,),
-                verify=(lambda w: same_table(w, t)) if expect == ACCEPT else None)
+                verify=verify)
 
 
 def _semantic(t: Table, mutation: Mutation) -> Callable[[Path], None]:
@@ -233,7 +282,15 @@ def table_cases(cls: str, seed: int, n_random: int) -> tuple[list[Case], list[Ca
     syntax += [Case(f"{cls}:syntax", name, ACCEPT, lambda w, f=f: _plan(t, w, lambda p: f(p, t), ACCEPT))
                for name, f in BENIGN.items()]
     semantic = [Case(f"{cls}:semantic", name, REFUSE, lambda w, m=m: _plan(t, w, _semantic(t, m), REFUSE))
-                for name, (need, m) in SEMANTIC.items() if need in t.cols]
+                for name, (need, m) in SEMANTIC.items() if need in t.cols and name not in VALID]
+    semantic += [Case(f"{cls}:semantic", name, ACCEPT,
+                      lambda w, m=SEMANTIC[name][1], v=v: _plan(t, w, _semantic(t, m), ACCEPT,
+                                                                lambda x: v(x, t)))
+                 for name, v in VALID.items() if SEMANTIC[name][0] in t.cols and cls != "highd"]
+    # highD: the mutation changes the ids in NN_tracks.csv only, so they no longer match
+    # NN_tracksMeta.csv and a refusal IS right there
+    semantic += [Case(f"{cls}:semantic", name, REFUSE, lambda w, m=SEMANTIC[name][1]: _plan(t, w, _semantic(t, m), REFUSE))
+                 for name in VALID if SEMANTIC[name][0] in t.cols and cls == "highd"]
     quantities = [q for q in ("pos", "lat", "speed", "accel", "length", "width") if q in t.cols]
     rng = random.Random(seed)
     pools = {q: implausible(q, n_random, seed) for q in quantities} if n_random else {}

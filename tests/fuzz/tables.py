@@ -56,7 +56,10 @@ def _head(src: Path, lines: int, name: str) -> Callable[[Path], Path]:
 def _highd(folder: Path) -> Path:
     from tests.helpers import write_highd_recording
 
-    return write_highd_recording(folder, n_vehicles=6, seed=0)
+    # 7 vehicles: the middle row that the mutations damage belongs to vehicle 4, which
+    # drives in direction 2, the direction convert keeps by default (with 6, it was a
+    # direction-1 vehicle: its damaged row was dropped with its direction, unseen)
+    return write_highd_recording(folder, n_vehicles=7, seed=0)
 
 
 def _pair(folder: Path) -> Path:

@@ -56,6 +56,27 @@ def line_text(path: Path, row: int) -> str:
     return ""
 
 
+def refuse_nul(path: Path, block: int = 1 << 20) -> None:
+    """A NUL byte is never text: refuse it naming its line and field (pandas' C parser
+    reads it as the end of a cell and would silently accept the damaged line)."""
+    line, tail = 1, b""
+    with open(path, "rb") as fh:
+        while True:
+            data = fh.read(block)
+            if not data:
+                return
+            k = data.find(b"\x00")
+            if k < 0:
+                line += data.count(b"\n")
+                tail = data[data.rfind(b"\n") + 1:] if b"\n" in data else tail + data
+                continue
+            before = data[:k]
+            line += before.count(b"\n")
+            start = tail + before if b"\n" not in before else before[before.rfind(b"\n") + 1:]
+            raise InputError("holds a NUL byte (binary damage, not text)", file=path, row=line,
+                             column=f"field {start.count(b',') + 1}")
+
+
 def field_count(line: str, sep: str) -> int:
     """Fields on ``line``: split on commas, or on runs of whitespace for ``sep=" "``."""
     if not line.strip():
@@ -152,6 +173,7 @@ def read_chunked(path: Path, *, sep: str, header: bool, n_fields: int,
     skipped; every parser failure becomes an :class:`InputError` naming file, row, column.
     ``checked`` are the columns that must not be empty (default: all of them).
     """
+    refuse_nul(path)
     dtype = {c: "float64" for c in numeric}
     dtype.update({c: str for c in text_cols})
     # no usecols ever: with any usecols, pandas silently ignores extra fields on a line
@@ -232,6 +254,7 @@ def read_numeric_csv(path: Path, required: Sequence[str], skiprows: int = 0,
     physical line of each row. Bad cells raise :class:`InputError` naming file, line and
     column; ``allow_missing`` lets EMPTY cells through as NaN (never a short row, ``inf``
     or ``nan``: those are damage, not a missing sample)."""
+    refuse_nul(path)
     try:
         raw = pd.read_csv(path, skiprows=skiprows, dtype=str, keep_default_na=False,
                           skip_blank_lines=False, encoding=encoding)
@@ -248,6 +271,7 @@ def read_numeric_csv(path: Path, required: Sequence[str], skiprows: int = 0,
         raise InputError(f"missing column(s) {', '.join(missing)}; found {', '.join(raw.columns)}",
                          file=path, row=skiprows + 1)
     lines = np.arange(len(raw)) + skiprows + 2
+    _refuse_cut_tail(path, raw, lines)
     blank = (raw == "").all(axis=1).to_numpy()
     if blank.any():
         raise InputError("empty line", file=path, row=int(lines[np.flatnonzero(blank)[0]]))
@@ -273,6 +297,25 @@ def read_numeric_csv(path: Path, required: Sequence[str], skiprows: int = 0,
                              row=int(lines[i]), column=col)
         out[col] = num.astype(float)
     return out, lines
+
+
+def _refuse_cut_tail(path: Path, raw: pd.DataFrame, lines: np.ndarray) -> None:
+    """A file cut inside its last value: no final newline, and the last line's last cell is
+    shorter than 90 % of the other (non-empty) cells of its column (numbers written by a
+    program keep their width; a missing final newline alone is harmless and passes)."""
+    if len(raw) < 3 or raw.shape[1] == 0:
+        return
+    with open(path, "rb") as fh:
+        fh.seek(-1, 2)
+        if fh.read(1) in (b"\n", b"\r"):
+            return
+    col = raw.iloc[:, -1].astype(str).str.strip()
+    last, others = col.iloc[-1], col.iloc[:-1]
+    others = others[others != ""]
+    if last != "" and len(others) and len(last) < float(others.str.len().quantile(0.1)):
+        raise InputError(f"the file ends without a newline inside {last!r}, shorter than the "
+                         "other values of its column: a truncated last row", file=path,
+                         row=int(lines[-1]), column=str(raw.columns[-1]))
 
 
 def _refuse_short_lines(path: Path, lines: np.ndarray, n_fields: int, encoding: str) -> None:

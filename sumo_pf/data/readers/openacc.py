@@ -123,6 +123,11 @@ def read_platoon(path: Path, allow_implausible: bool = False) -> Tracks:
     nums = sorted(int(c[5:]) for c in header if re.fullmatch(r"Speed\d+", c))
     if not nums:
         raise InputError("no SpeedN columns", file=path, row=6)
+    for n in sorted({int(m.group(2)) for c in header if (m := re.fullmatch(r"(Speed|E|N)(\d+)", c))}):
+        lacking = [f"{k}{n}" for k in ("Speed", "E", "N") if f"{k}{n}" not in header]
+        if lacking:  # a vehicle's column lost (a dropped column shifts no error elsewhere)
+            raise InputError(f"missing column {', '.join(lacking)} of vehicle {n} (its other "
+                             "columns are there)", file=path, row=6, column=lacking[0])
     ivs = [c for c in header if re.fullmatch(r"IVS\d+", c)]
     cols = ["Time"] + [f"{k}{n}" for n in nums for k in ("Speed", "E", "N")] + ivs
     df, lines = read_numeric_csv(path, cols, skiprows=5, allow_missing=True)

@@ -83,8 +83,9 @@ def _markings(raw: pd.DataFrame, key: str, file: Path) -> np.ndarray:
     return m
 
 
-def _recording(files: dict[str, Path], direction: int) -> tuple[float, np.ndarray, float]:
-    """(dt, the lane markings of ``direction``, speed limit) from NN_recordingMeta.csv."""
+def _recording(files: dict[str, Path], direction: int) -> tuple[float, np.ndarray, float, int]:
+    """(dt, the lane markings of ``direction``, speed limit, number of markings of both
+    directions) from NN_recordingMeta.csv."""
     rec, _ = read_numeric_csv(files["recordingMeta"], RECORDING_COLUMNS)
     rec_raw = read_text_columns(files["recordingMeta"])
     for key in ("upperLaneMarkings", "lowerLaneMarkings"):
@@ -97,7 +98,9 @@ def _recording(files: dict[str, Path], direction: int) -> tuple[float, np.ndarra
         raise InputError(f"frameRate {rate} is not positive", file=files["recordingMeta"], row=2, column="frameRate")
     key = "lowerLaneMarkings" if direction == 2 else "upperLaneMarkings"
     marks = _markings(rec_raw, key, files["recordingMeta"])
-    return 1.0 / rate, marks, float(rec["speedLimit"].iloc[0])
+    n_marks = sum(len(_markings(rec_raw, k, files["recordingMeta"]))
+                  for k in ("upperLaneMarkings", "lowerLaneMarkings"))
+    return 1.0 / rate, marks, float(rec["speedLimit"].iloc[0]), n_marks
 
 
 def _vehicles(file: Path) -> tuple[pd.Series, pd.Series]:
@@ -115,10 +118,40 @@ def _vehicles(file: Path) -> tuple[pd.Series, pd.Series]:
                          row=int(meta_lines[i]), column="drivingDirection")
     dir_of = pd.Series(meta_df["drivingDirection"].to_numpy(), index=meta_df["id"].astype(np.int64))
     class_of = pd.Series(cls.to_numpy(), index=meta_df["id"].astype(np.int64))
-    return dir_of, class_of
+    span_of = meta_df[["initialFrame", "finalFrame"]].set_axis(meta_df["id"].astype(np.int64))
+    return dir_of, class_of, span_of
 
 
-def _rows_of_direction(files: dict[str, Path], dir_of: pd.Series, direction: int
+def _check_rows(files: dict[str, Path], tr: pd.DataFrame, lines: np.ndarray, ids: np.ndarray,
+                span_of: pd.DataFrame, n_marks: int) -> None:
+    """One row per vehicle and frame; each row's frame within its vehicle's initialFrame..finalFrame (NN_tracksMeta.csv),
+    so one row's frame jumping back (or ahead) is refused; laneId one of the recording's
+    lane numbers (highD counts the areas between the markings from the top: 1..markings+1)."""
+    frame = tr["frame"].to_numpy()
+    dup = pd.DataFrame({"id": ids, "frame": frame}).duplicated().to_numpy()
+    if dup.any():
+        i = int(np.flatnonzero(dup)[0])
+        raise InputError(f"a second row of vehicle {ids[i]} at frame {int(frame[i])}",
+                         file=files["tracks"], row=int(lines[i]), column="id")
+    lo = span_of["initialFrame"].reindex(ids).to_numpy()
+    hi = span_of["finalFrame"].reindex(ids).to_numpy()
+    bad = (frame < lo) | (frame > hi)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"frame {int(frame[i])} lies outside vehicle {ids[i]}'s frames "
+                         f"{int(lo[i])}..{int(hi[i])} in {files['tracksMeta'].name}",
+                         file=files["tracks"], row=int(lines[i]), column="frame")
+    lane = tr["laneId"].to_numpy()
+    bad = (lane < 1) | (lane > n_marks + 1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"laneId {int(lane[i])} is not a lane of the recording (1..{n_marks + 1} "
+                         f"for its {n_marks} lane markings)", file=files["tracks"],
+                         row=int(lines[i]), column="laneId")
+
+
+def _rows_of_direction(files: dict[str, Path], dir_of: pd.Series, direction: int,
+                       span_of: pd.DataFrame, n_marks: int
                        ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
     """NN_tracks.csv rows of the vehicles driving in ``direction``: (rows, lines, ids)."""
     tr, lines = read_numeric_csv(files["tracks"], TRACKS_COLUMNS, integers=("id", "precedingId"))
@@ -136,6 +169,8 @@ def _rows_of_direction(files: dict[str, Path], dir_of: pd.Series, direction: int
         i = int(np.flatnonzero(unknown)[0])
         raise InputError(f"vehicle {ids[i]} is not in {files['tracksMeta'].name}", file=files["tracks"],
                          row=int(lines[i]), column="id")
+    # every row, whichever direction is kept: a damaged file is refused, never half-read
+    _check_rows(files, tr, lines, ids, span_of, n_marks)
     sel = d_of_row == direction
     if not sel.any():
         raise InputError(f"no vehicle drives in direction {direction}", file=files["tracks"])
@@ -165,9 +200,9 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
     if direction not in (1, 2):
         raise InputError(f"direction must be 1 or 2, not {direction!r}", column="direction")
     files = recording_files(path, recording)
-    dt, marks, limit = _recording(files, direction)
-    dir_of, class_of = _vehicles(files["tracksMeta"])
-    tr, lines, ids = _rows_of_direction(files, dir_of, direction)
+    dt, marks, limit, n_marks = _recording(files, direction)
+    dir_of, class_of, span_of = _vehicles(files["tracksMeta"])
+    tr, lines, ids = _rows_of_direction(files, dir_of, direction, span_of, n_marks)
     s, d, v, a, borders = _in_road_frame(tr, marks, direction)
     n = len(borders) - 1
     # interval k (0 = leftmost) holds borders[k] >= d > borders[k+1]; SUMO index n-1-k

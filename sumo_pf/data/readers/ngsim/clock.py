@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from sumo_pf.data.readers.ngsim.common import NGSIM_DT_MS
+from sumo_pf.errors import InputError
 
 
 def clock_kind(vid: np.ndarray, frame: np.ndarray, gt: np.ndarray) -> str:
@@ -141,3 +142,58 @@ def resample_to_grid(df: pd.DataFrame, step_frames: int) -> pd.DataFrame:
         out[col] = x[k] + w * (x[k1] - x[k])
     out["frame"] = g[k] // step_frames
     return out
+
+
+def refuse_clock_outliers(raw: pd.DataFrame, path: Any, column: str) -> None:
+    """A row whose ``Global_Time`` disagrees with its ``Frame_ID`` unlike the rest of its
+    vehicle (e.g. one row 290 s back) is damage: refused naming its line and column.
+
+    Row ORDER is not required: the export's random-row samples are unordered by design and
+    the reader sorts by vehicle and frame. But ``Global_Time - 100 ms x Frame_ID`` is one
+    constant per vehicle (per recording period); an offset seen on no other vehicle, on a
+    minority of the rows of a vehicle that has another offset, cannot be a clock.
+    """
+    if "Global_Time" not in raw or raw.empty:
+        return
+    off = raw["Global_Time"].to_numpy() - NGSIM_DT_MS * raw["Frame_ID"].to_numpy()
+    t = pd.DataFrame({"v": raw["Vehicle_ID"].to_numpy(), "o": off})
+    n_veh = t.groupby("o")["v"].transform("nunique").to_numpy()
+    n_off = t.groupby("v")["o"].transform("nunique").to_numpy()
+    if not ((n_veh == 1) & (n_off > 1)).any():
+        return
+    rows_with = t.groupby(["v", "o"])["o"].transform("size").to_numpy()
+    most = t.assign(n=rows_with).groupby("v")["n"].transform("max").to_numpy()
+    bad = (n_veh == 1) & (n_off > 1) & (rows_with < most)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        usual = off[(t["v"].to_numpy() == t["v"].iloc[i]) & ~bad][0]
+        raise InputError(f"Global_Time is {(off[i] - usual) / 1000:+g} s off this vehicle's other "
+                         f"rows at their Frame_ID (time jumps; Frame_ID {int(raw['Frame_ID'].iloc[i])})",
+                         file=path, row=int(raw["_row"].iloc[i]), column=column)
+
+
+def refuse_isolated_jumps(raw: pd.DataFrame, path: Any, time_col: str, column: str,
+                          min_jump: float) -> None:
+    """One row of a vehicle whose time jumps back (by more than ``min_jump``, in file
+    units) while the rows before and after it continue in order: damage, refused naming its
+    line and column. Files whose vehicles are in time order (NGSIM's trajectories, the
+    Coifman-Li files) show it as one isolated descent; a file in random row order (the
+    export's samples) has many and is not judged (the reader sorts its rows)."""
+    if raw.empty or time_col not in raw:
+        return
+    t = pd.DataFrame({"v": raw["Vehicle_ID"].to_numpy(), "t": raw[time_col].to_numpy(dtype=float),
+                      "r": raw["_row"].to_numpy()}).sort_values("r", kind="stable")
+    same = t["v"].to_numpy()[1:] == t["v"].to_numpy()[:-1]
+    dt = np.diff(t["t"].to_numpy())
+    if not same.any() or (dt[same] < 0).mean() > 0.01:  # not a file in time order
+        return
+    prev = t.groupby("v")["t"].shift(1).to_numpy()
+    nxt = t.groupby("v")["t"].shift(-1).to_numpy()
+    now = t["t"].to_numpy()
+    with np.errstate(invalid="ignore"):
+        bad = (now < prev - min_jump) & ((nxt > prev) | np.isnan(nxt))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"time goes back {prev[i] - now[i]:g} (file units) for one row of vehicle "
+                         f"{t['v'].iloc[i]}, whose rows before and after continue in order",
+                         file=path, row=int(t["r"].iloc[i]), column=column)

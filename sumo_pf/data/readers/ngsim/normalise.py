@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sumo_pf.data.readers.ngsim.clock import (common_step, global_time_frames, period_frames,
+from sumo_pf.data.readers.ngsim.clock import (refuse_clock_outliers, refuse_isolated_jumps, common_step, global_time_frames, period_frames,
                                               resample_to_grid)
 from sumo_pf.data.readers.ngsim.common import FT, LOCATIONS, NGSIM_DT_MS
-from sumo_pf.data.readers.ngsim.road import build_road, lane_order
+from sumo_pf.data.readers.ngsim.road import build_road, lane_order, refuse_lane_labels
 from sumo_pf.data.smoothing import smooth as smooth_tracks
 from sumo_pf.data.tracks import (NO_LEADER, Tracks, TracksMeta, drop_short_vehicles,
                                  normalise, reconcile_leaders, validate)
@@ -175,6 +175,14 @@ def _smoothed(df: pd.DataFrame, dt: float, options: dict[str, Any],
 
 def to_tracks(raw: pd.DataFrame, rec: Recording, options: dict[str, Any]) -> Tracks:
     """Rows as read (file units, ``_row`` = physical line) -> a validated Tracks."""
+    header = rec.fmt != "ngsim"
+    refuse_clock_outliers(raw, rec.path, "Global_Time" if header else "4 (Global_Time)")
+    refuse_lane_labels(raw, rec.path, rec.location, "Lane_ID" if header else "14 (Lane_ID)")
+    if "Global_Time" in raw:  # ms
+        refuse_isolated_jumps(raw, rec.path, "Global_Time",
+                              "Global_Time" if header else "4 (Global_Time)", 1000.0)
+    else:  # Coifman-Li: Frame_ID (0.1 s) is the time column
+        refuse_isolated_jumps(raw, rec.path, "Frame_ID", "Frame_ID", 10.0)
     notes = rec.notes
     has_x = "Local_X" in raw
     df, reversed_axis = _in_metres(raw, notes)

@@ -7,12 +7,14 @@ has it, else 12 ft lanes are assumed. NGSIM lane 1 (leftmost) becomes the highes
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from sumo_pf.data.readers.ngsim.common import DEFAULT_LANE_WIDTH, LOCATIONS
 from sumo_pf.data.tracks import Lane, Road
+from sumo_pf.errors import InputError
 
 
 def detect_location(df: pd.DataFrame, given: str | None) -> tuple[str, str]:
@@ -35,6 +37,36 @@ def detect_location(df: pd.DataFrame, given: str | None) -> tuple[str, str]:
         if 2.1e6 < gx < 2.35e6 and 1.3e6 < gy < 1.45e6:
             return "peachtree", "Global_X/Global_Y (Georgia State Plane, Atlanta)"
     return "", "unknown (no Location column, option or known coordinates)"
+
+
+def refuse_lane_labels(raw: pd.DataFrame, path: Any, location: str, column: str) -> None:
+    """On a freeway whose lane layout is known (US-101, I-80), a Lane_ID that is not one of
+    its lanes is damage, refused naming its line and column. The real files hold only the
+    layouts' labels (I-80 1-7 and 9 in Coifman & Li's re-extraction, US-101 1-8); the
+    arterials (Lankershim, Peachtree) have no fixed layout: their labels must be of
+    :data:`ARTERIAL_LABELS`."""
+    info = LOCATIONS.get(location)
+    if raw.empty:
+        return
+    lane = raw["Lane_ID"].to_numpy()
+    if info and info["order"]:
+        allowed = np.asarray(info["order"], dtype=float)
+        what = ", ".join(str(l) for l in info["order"])
+    else:  # arterials: through lanes, then turn bays (1x left, 3x right) in NGSIM's coding
+        allowed = np.asarray(ARTERIAL_LABELS, dtype=float)
+        what = "0-9, 11-19, 31-39"
+    bad = ~np.isin(lane, allowed)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        name = info["name"] if info else location
+        raise InputError(f"lane {lane[i]:g} is not a lane of {name} (lanes {what})", file=path,
+                         row=int(raw["_row"].iloc[i]), column=column)
+
+
+#: lane labels an arterial study area may hold: 0 (inside an intersection), through lanes
+#: 1-9 from the left, left-turn bays 11-19 and right-turn bays 31-39 (the real Peachtree
+#: rows hold 1, 2 and 11)
+ARTERIAL_LABELS = tuple(range(0, 10)) + tuple(range(11, 20)) + tuple(range(31, 40))
 
 
 def lane_order(df: pd.DataFrame, location: str) -> tuple[list[int], dict[int, str], list[str]]:

@@ -17,14 +17,6 @@ from tests.fuzz.oracle import GOOD, run_case
 
 #: class -> why it fails today and which part of issue 12 fixes it (remove on merge)
 XFAIL: dict[str, str] = {
-    "ngsim-raw:semantic": "issue 12: fixed by physical bounds in the readers",
-    "ngsim-dot:semantic": "issue 12: fixed by physical bounds in the readers",
-    "coifman-li:semantic": "issue 12: fixed by physical bounds and int64 ids in the readers",
-    "highd:semantic": "issue 12: fixed by physical bounds in the readers",
-    "ngsim-dot:syntax": "issue 12: fixed by the readers (NUL bytes accepted)",
-    "highd:syntax": "issue 12: fixed by the readers (NUL bytes accepted)",
-    "cf-pairs:syntax": "issue 12: fixed by the readers (a truncated last row accepted)",
-    "openacc:syntax": "issue 12: fixed by the readers (truncated rows, a missing column accepted)",
     "args-export-vtypes": "issue 12: fixed by argument checks in the CLI",
     "concurrency": "issue 12: fixed by output safety in the CLI (no-replace rename)",
 }

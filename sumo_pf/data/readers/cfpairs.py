@@ -76,10 +76,27 @@ def _ids_from_name(path: Path) -> tuple[int, int]:
     return (int(m.group(1)), int(m.group(2))) if m else (2, 1)
 
 
+def _check_derived(df: pd.DataFrame, lines: np.ndarray, path: Path) -> None:
+    """``spacing`` and ``dv`` are computed from the other columns of the row (exactly, on
+    every real file: deviation 0); a row where they disagree beyond float rounding was
+    damaged or cut (a truncated last row loses the digits of its last value)."""
+    checks = (("dv", df["v_follower"] - df["v_leader"], df["v_follower"]),
+              ("spacing", df["x_leader"] - df["x_follower"] - df["leader_length"], df["x_leader"]))
+    for col, want, scale in checks:
+        tol = 1e-12 * np.maximum(1.0, np.abs(scale.to_numpy()) + np.abs(want.to_numpy()))
+        bad = np.abs(df[col].to_numpy() - want.to_numpy()) > tol
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"{col} {df[col].iloc[i]!r} disagrees with the row's other columns "
+                             f"({want.iloc[i]!r}): a damaged or truncated row", file=path,
+                             row=int(lines[i]), column=col)
+
+
 def _read_i80(path: Path, lane: int = 0, allow_implausible: bool = False, **_: Any) -> Tracks:
     df, lines = read_numeric_csv(path, I80_COLUMNS)
     if df.empty:
         raise InputError("no data rows", file=path, row=2)
+    _check_derived(df, lines, path)
     frame, dt = frames_from_time(df["t"].to_numpy(), path, lines, "t")
     fid, lid = _ids_from_name(path)
     if fid == lid:

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sumo_pf.data.readers.ngsim.clock import (refuse_clock_outliers, refuse_isolated_jumps, common_step, global_time_frames, period_frames,
+from sumo_pf.data.readers.ngsim.clock import (common_step, global_time_frames, period_frames,
+                                              refuse_clock_outliers, refuse_isolated_jumps,
                                               resample_to_grid)
 from sumo_pf.data.readers.ngsim.common import FT, LOCATIONS, NGSIM_DT_MS
 from sumo_pf.data.readers.ngsim.road import build_road, lane_order, refuse_lane_labels

@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 from pathlib import Path
 from typing import Callable
 
-from tests.fuzz.case import ACCEPT, REFUSE, STOP, Case, Plan, copy_in
+from tests.fuzz.case import ACCEPT, REFUSE, Case, Plan, copy_in
 from tests.fuzz.draw import option_values
 from tests.fuzz.scenario import scenario_copy
 from tests.fuzz.tables import FIXTURES, PAIRS_DIR

@@ -15,17 +15,9 @@ import pytest
 from tests.fuzz import corpus
 from tests.fuzz.oracle import GOOD, run_case
 
-#: class -> why it fails today and which part of issue 12 fixes it (remove on merge)
-XFAIL: dict[str, str] = {
-    "ngsim-raw:semantic": "issue 12: fixed by physical bounds in the readers",
-    "ngsim-dot:semantic": "issue 12: fixed by physical bounds in the readers",
-    "coifman-li:semantic": "issue 12: fixed by physical bounds and int64 ids in the readers",
-    "highd:semantic": "issue 12: fixed by physical bounds in the readers",
-    "ngsim-dot:syntax": "issue 12: fixed by the readers (NUL bytes accepted)",
-    "highd:syntax": "issue 12: fixed by the readers (NUL bytes accepted)",
-    "cf-pairs:syntax": "issue 12: fixed by the readers (a truncated last row accepted)",
-    "openacc:syntax": "issue 12: fixed by the readers (truncated rows, a missing column accepted)",
-}
+#: class -> why it fails today and what will fix it (strict: remove the entry when it passes);
+#: empty since every part of issue 12 landed
+XFAIL: dict[str, str] = {}
 
 _SEM = ["pos_1e12", "speed_1e12", "time_backwards_290s"]
 #: class -> the fixed cases run here (names as in the corpus)

@@ -92,6 +92,11 @@ vehicle_width = plausible("vehicle width")
 step_length = plausible("step length")
 
 
+#: the largest count any option takes (particles, starts, workers, scenarios, targets, moves):
+#: beyond it a run would take days or exhaust memory, so it is a typo, not a study
+COUNT_MAX = 1_000_000
+
+
 def _int(text: str, low: int, what: str) -> int:
     try:
         value = int(str(text).strip())
@@ -99,6 +104,8 @@ def _int(text: str, low: int, what: str) -> int:
         raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
     if value < low:
         raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    if value > COUNT_MAX:
+        raise argparse.ArgumentTypeError(f"must be at most {COUNT_MAX:,}, got {text!r}")
     return value
 
 

@@ -201,8 +201,10 @@ def _command(ctrl: Any, st: TargetState, targets: np.ndarray, lengths: np.ndarra
                        neighbours=st.neighbour_features() if st.neighbours else None)
     acc = np.asarray(ctrl.accelerations(inp), dtype=float)
     if acc.shape != (len(targets),) or not np.isfinite(acc).all():
-        raise RuntimeError(f"model {getattr(ctrl, 'name', ctrl)} returned "
-                           f"accelerations of shape {acc.shape} / non-finite")
+        what = (f"{acc.size} accelerations for {len(targets)} targets" if acc.shape != (len(targets),)
+                else "a non-finite acceleration")
+        raise InputError(f"model {getattr(ctrl, 'name', ctrl)} returned {what} at step {k} "
+                         f"(t = {k * dt:g} s after t0)")
     return np.maximum(acc, -st.v / dt)
 
 

@@ -100,12 +100,17 @@ class InPrepare(InCtor):
     def prepare(self, *a): raise RuntimeError("cannot prepare")
 class Exits(InPrepare):
     def prepare(self, *a): sys.exit(7)
+class NanAccel:
+    def __init__(self, **kw): pass
+    def prepare(self, history, ids, rng): self.n = len(ids)
+    def accelerations(self, inp): return [float("nan")] * self.n
 '''
 
 
 @pytest.mark.parametrize("cls, expect", [("InCtor", "ValueError: bad option"),
                                          ("InPrepare", "RuntimeError: cannot prepare in prepare()"),
-                                         ("Exits", "called exit(7) in prepare()")])
+                                         ("Exits", "called exit(7) in prepare()"),
+                                         ("NanAccel", "returned a non-finite acceleration at step 0")])
 def test_a_plugin_failure_is_one_line_exit_2(scenario, tmp_path, monkeypatch, capsys, cls, expect):
     (tmp_path / "myplug.py").write_text(PLUGIN)
     monkeypatch.syspath_prepend(str(tmp_path))

@@ -243,3 +243,12 @@ def test_pairs_spacing_not_derived_refused(shared_data, tmp_path):
     rows[7][8] = str(float(rows[7][8]) + 1.0)
     _write(p, rows)
     _refused(p, 8, "spacing")
+
+
+def test_huge_time_range_end_is_no_internal_error(ngsim) -> None:
+    """``--time-range 1e308:`` once overflowed the frame arithmetic (OverflowError)."""
+    from sumo_pf.data.readers import read
+    from sumo_pf.errors import InputError
+
+    with pytest.raises(InputError, match="no rows in time_range"):
+        read(ngsim, time_range=(1e308, float("inf")))

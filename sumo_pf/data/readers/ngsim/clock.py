@@ -51,8 +51,10 @@ class FrameFilter:
         self.applied = time_range is not None and clock in ("auto", "frame")
         self.decided = clock == "frame" or cols[2] is None
         if time_range is not None:
-            self.f0 = math.floor(float(time_range[0]) * 10 + 1e-9) - 1  # one frame of slack;
-            self.f1 = math.ceil(float(time_range[1]) * 10 - 1e-9) + 1   # the exact cut is later
+            # clamped to +-1e12 s (beyond any recording) so an open or huge end stays an int
+            lo, hi = (min(max(float(x), -1e12), 1e12) for x in time_range)
+            self.f0 = math.floor(lo * 10 + 1e-9) - 1  # one frame of slack;
+            self.f1 = math.ceil(hi * 10 - 1e-9) + 1   # the exact cut is later
 
     def __call__(self, c: pd.DataFrame) -> pd.DataFrame:
         if not self.applied or c.empty:

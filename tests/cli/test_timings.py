@@ -8,7 +8,7 @@ import pytest
 
 from sumo_pf.cli import main
 
-pytestmark = pytest.mark.usefixtures("sumo")
+pytestmark = [pytest.mark.usefixtures("sumo"), pytest.mark.slow]  # two whole runs per test
 
 
 def test_two_identical_runs_give_the_same_metrics_bytes(ngsim, tmp_path):

@@ -14,7 +14,7 @@ from sumo_pf.evaluation.prediction import predict
 from sumo_pf.scenario.folder import Scenario
 from sumo_pf.sumo.isolation import SumoCrash
 
-pytestmark = pytest.mark.usefixtures("sumo")
+pytestmark = [pytest.mark.usefixtures("sumo"), pytest.mark.slow]  # whole replays in SUMO, one per case
 
 SAMPLE = Path(__file__).resolve().parents[2] / "scenarios" / "i80-sample"
 RUN = dict(targets=3, history=1.0, horizon=2.0, seed=1, progress=False)

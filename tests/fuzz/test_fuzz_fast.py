@@ -15,6 +15,8 @@ import pytest
 from tests.fuzz import corpus
 from tests.fuzz.oracle import GOOD, run_case
 
+pytestmark = pytest.mark.slow  # ~25 s of forked cases: the full suite runs it, the quick loop does not
+
 #: class -> why it fails today and what will fix it (strict: remove the entry when it passes);
 #: empty since every part of issue 12 landed
 XFAIL: dict[str, str] = {}

@@ -11,7 +11,7 @@ from sumo_pf.scenario.folder import convert
 from sumo_pf.sumo.network import sumo_binary
 from sumo_pf.sumo.replay import replay
 
-pytestmark = pytest.mark.usefixtures("sumo")
+pytestmark = [pytest.mark.usefixtures("sumo"), pytest.mark.slow]  # runs the sumo binary per scene
 
 
 def _sumo_collisions(sc, tmp_path, *extra):

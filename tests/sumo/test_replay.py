@@ -11,7 +11,7 @@ from sumo_pf.sumo.replay import ReplayEngine, replay
 from sumo_pf.scenario.folder import convert
 from sumo_pf.sumo.session import SumoSession
 
-pytestmark = pytest.mark.usefixtures("sumo")
+pytestmark = [pytest.mark.usefixtures("sumo"), pytest.mark.slow]  # whole replays in SUMO, one per case
 
 
 TOL = 0.05

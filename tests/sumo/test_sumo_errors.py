@@ -17,7 +17,7 @@ from sumo_pf.sumo.replay import replay
 from sumo_pf.sumo.session import SumoSession, active
 from sumo_pf.sumo.window import check_steps, data_off_network, window_frames
 
-pytestmark = pytest.mark.usefixtures("sumo")
+pytestmark = [pytest.mark.usefixtures("sumo"), pytest.mark.slow]  # whole replays in SUMO, one per case
 
 SAMPLE = Path(__file__).resolve().parents[2] / "scenarios" / "i80-sample"
 

@@ -22,6 +22,8 @@ import scipy.special as sp
 from sumo_pf.jit import njit
 from sumo_pf.estimation.pf import vmath as vm
 
+pytestmark = pytest.mark.slow  # accuracy against 90-digit truths: seconds per test
+
 LD = np.longdouble
 HAVE_LONG_DOUBLE = np.finfo(LD).nmant >= 63  # x86 80-bit: a truth ~2^11 times finer than double
 needs_ld = pytest.mark.skipif(not HAVE_LONG_DOUBLE, reason="long double is not extended precision")

@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import resource
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import describe  # tools/machine.py (tools/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SUMO_PF_SHARED_DATA", ROOT.parent / "shared" / "data"))
@@ -35,18 +36,6 @@ def _cpu() -> float:
     """CPU seconds of this process and of its finished children (the worker pool)."""
     s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
-
-
-def _cpu_name() -> str:
-    """The processor's model name (Linux: /proc/cpuinfo), so numbers from different
-    machines are not compared blindly."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or Path(tmp.name) / "bench"
     cache = out.with_name(out.name + ".cache") if args.warm else Path(tmp.name) / "cold-cache"
     datasets = [Dataset.parse(f"us101={US101}"), Dataset.parse(f"i80={I80}")]
-    print(f"perf_benchmark: {_cpu_name()}, {os.cpu_count()} CPUs", flush=True)
+    print(f"perf_benchmark: {describe()}", flush=True)
     print(f"perf_benchmark: {args.scenarios} scenarios x {args.targets} targets per dataset, "
           f"{len(models)} models x 2 conditions, --workers {args.workers}, "
           f"{'warm' if args.warm else 'cold'} cache; load average before "

@@ -12,7 +12,6 @@ and output writing do not count. Goal: run <= 1.5 x floor.
 from __future__ import annotations
 
 import argparse
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -20,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from machine import describe  # tools/machine.py (tools/ is on sys.path)
 from sumo_pf.data.tracks import COLUMNS, Tracks, TracksMeta, infer_leaders, lane_road, normalise
 from sumo_pf.evaluation.prediction import predict
 from sumo_pf.scenario.folder import Scenario
@@ -90,17 +90,6 @@ def floor_cost(sc: Scenario, n: int, steps: int) -> float:
     return time.perf_counter() - t
 
 
-def cpu_name() -> str:
-    """The processor the timings were taken on (they mean little without it)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vehicles", type=int, nargs="+", default=[20, 500])
@@ -111,7 +100,7 @@ def main() -> None:
     # const-speed commands a = 0 like the floor (same physical scene, same SUMO work);
     # idm-default adds the model's own numpy cost and a different traffic state
     models = ("const-speed", "idm-default")
-    print(f"CPU: {cpu_name()}")
+    print(f"CPU: {describe()}")
     print(f"{'vehicles':>8} {'floor ms/step':>14} " + " ".join(f"{m + ' ms/step':>22} {'ratio':>6}" for m in models))
     for n in args.vehicles:
         with tempfile.TemporaryDirectory() as tmp:

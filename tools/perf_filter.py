@@ -24,7 +24,6 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse
 import contextlib
-import platform
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ import llvmlite.binding as llvm
 import numba
 import numpy as np
 
+from machine import describe  # tools/machine.py (tools/ is on sys.path)
 from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
@@ -47,12 +47,7 @@ PATH = "numba"
 
 def cpu() -> str:
     """The CPU model, numba's target CPU and the feature override, if any."""
-    name = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            name = next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    name = describe()
     feats = os.environ.get("NUMBA_CPU_FEATURES")
     return (f"CPU: {name}; numba {numba.__version__} target {llvm.get_host_cpu_name()}"
             + (f"; NUMBA_CPU_FEATURES={feats}" if feats else ""))

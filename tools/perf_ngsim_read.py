@@ -8,8 +8,6 @@ Usage: python tools/perf_ngsim_read.py [--rows 1200000] [--keep PATH]
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import resource
 import tempfile
 import time
@@ -18,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from machine import describe  # tools/machine.py (tools/ is on sys.path)
 from sumo_pf.data.readers import read
 
 
@@ -41,24 +40,12 @@ def synthetic_raw(path: Path, rows: int, seed: int = 0) -> None:
     df.to_csv(path, sep=" ", header=False, index=False, float_format="%.3f")
 
 
-def cpu_description() -> str:
-    """The CPU model (from /proc/cpuinfo on Linux, else what platform knows) and core count."""
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            model = next((ln.split(":", 1)[1].strip() for ln in fh
-                          if ln.lower().startswith("model name")), model)
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} logical CPUs"
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=1_200_000)
     ap.add_argument("--keep", type=Path, help="write the synthetic file here and keep it")
     args = ap.parse_args()
-    print(f"CPU: {cpu_description()}")
+    print(f"CPU: {describe()}")
     with tempfile.TemporaryDirectory() as tmp:
         path = args.keep or Path(tmp) / "trajectories-synthetic.txt"
         t0 = time.perf_counter()

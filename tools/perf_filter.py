@@ -36,13 +36,16 @@ from machine import describe  # tools/machine.py (tools/ is on sys.path)
 from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
-from sumo_pf.estimation.pf.paper_model import PaperModel
+from sumo_pf.estimation.pf.paper_model import PAPER_FIXED, PaperModel
 from sumo_pf.estimation.pf.observations import from_arrays, from_tracks
 from sumo_pf.scenario.folder import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the path the rows ran on (``numba`` or ``numpy``), set by main()
 PATH = "numba"
+#: the clock of every row: the process's CPU time by default (on a shared machine, time
+#: spent waiting for a core is not the filter's), wall time with --wall
+CLOCK = time.process_time
 
 
 def cpu() -> str:
@@ -80,24 +83,67 @@ def real_workload(scenario: Path, V: int, T: int):
 
 
 def bench(name: str, mdl, V: int, N: int, T: int, repeat: int, reruns: int = 0, obs=None,
-          **kw) -> None:
+          **kw) -> float:
     """Time one configuration; ``reruns``: whole-window re-runs per particle on top of the
     filter pass (the final resample-move's rescore and sweeps), printed as extra work."""
     obs = workload(V, T) if obs is None else obs
-    t0 = time.perf_counter()  # warm-up: numba compiles (or loads its cache) on first use;
+    t0 = CLOCK()  # warm-up: numba compiles (or loads its cache) on first use;
     # resample every step so the move kernels are compiled too
     pf_filter.run(mdl, workload(2, 3), N, np.random.default_rng(0), **{**kw, "resample_every_step": True})
-    warm = time.perf_counter() - t0
+    warm = CLOCK() - t0
     best = np.inf
     for r in range(repeat):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         pf_filter.run(mdl, obs, N, np.random.default_rng(r), **kw)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, CLOCK() - t0)
     ups = int(obs.step_valid.sum()) * N / best  # only valid steps update particles
     extra = (f"; {ups * (1 + reruns) / 1e6:.1f} M particle-steps/s counting the {reruns} window re-runs"
              if reruns else "")
     print(f"[{PATH}] {name:40s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  {ups / 1e6:6.1f} M particle-updates/s"
           f"  (warm-up {warm:.1f} s{extra})")
+    return best
+
+
+def floor_rows(V: int, N: int, T: int, repeat: int, paper_best: float) -> None:
+    """The fused-kernel floor (tools/fused_floor.py) and the normal draws alone on the
+    paper workload, timed like :func:`bench` in this run, and paper mode's ratio to them."""
+    from numba import njit
+
+    from fused_floor import floor_run
+
+    obs = workload(V, T)
+    mdl = PaperModel()
+
+    def run_floor(seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        theta = mdl.initial(obs, N, rng).theta
+        floor_run(theta, obs.s, obs.v, obs.gap, obs.lead_v, obs.step_valid, rng, obs.dt,
+                  PAPER_FIXED["tau"], PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
+                  mdl.dither_frac, np.asarray(mdl.dither_v), np.asarray(mdl.dither_sigma),
+                  mdl.sigma_floor, mdl.v_des_floor, np.empty(V))
+
+    @njit(cache=True)
+    def normals(rng: np.random.Generator, out: np.ndarray) -> None:
+        for i in range(out.size):
+            out.flat[i] = rng.standard_normal()
+
+    buf = np.empty(int(obs.step_valid.sum()) * N)
+    updates = buf.size
+    for name, fn in (("fused floor (tools/fused_floor.py)", run_floor),
+                     ("normal draws alone", lambda seed: normals(np.random.default_rng(seed), buf))):
+        fn(0)
+        best = min(_timed(fn, r) for r in range(repeat))
+        print(f"[{PATH}] {name:40s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  "
+              f"{updates / best / 1e6:6.1f} M particle-updates/s; paper mode = {best / paper_best:.2f}x this")
+        if fn is run_floor and best > paper_best:
+            print("  (this plain fused kernel is slower than the shipped one: it is not a floor, and "
+                  "the goal 'paper mode >= 0.8x the floor' stays unmeasured)")
+
+
+def _timed(fn, seed: int) -> float:  # type: ignore[no-untyped-def]
+    t0 = CLOCK()
+    fn(seed)
+    return CLOCK() - t0
 
 
 def main() -> None:
@@ -107,10 +153,14 @@ def main() -> None:
     ap.add_argument("--large", type=int, default=2000, help="vehicles of the large workload")
     ap.add_argument("--numpy", action="store_true", help="run the numpy oracle of tests/reference instead")
     ap.add_argument("--no-mh", action="store_true", help="skip the slow MH-move rows")
+    ap.add_argument("--wall", action="store_true", help="time wall clock instead of the process's CPU time")
     ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "i80-sample",
                     help="a converted scenario for the real-data rows (default: the bundled I-80 sample)")
     a = ap.parse_args()
+    global CLOCK
+    CLOCK = time.perf_counter if a.wall else time.process_time
     print(cpu())
+    print(f"clock: {'wall' if a.wall else 'process CPU time'}; best of --repeat runs")
     path = contextlib.nullcontext()
     if a.numpy:
         sys.path.insert(0, str(ROOT))  # tests/ is not installed
@@ -127,8 +177,10 @@ def run_all(a: argparse.Namespace) -> None:
     shipped = {"params": cfg.params, "v_des_prior": cfg.v_des_prior, "fixed_values": dict(cfg.fixed_values)}
     for V in (20, a.large):
         rep = a.repeat if V <= 100 else max(1, a.repeat - 1)
-        bench("paper (multinomial every step)", PaperModel(), V, 500, 51, rep,
-              scheme="multinomial", resample_every_step=True)
+        paper_best = bench("paper (multinomial every step)", PaperModel(), V, 500, 51, rep,
+                           scheme="multinomial", resample_every_step=True)
+        if V <= 100 and PATH == "numba":
+            floor_rows(V, 500, 51, rep, paper_best)
         bench("default, Liu-West only", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep)
         bench(f"default as shipped (+{cfg.final_moves} final MH)", pf_model.KalmanIDMModel(**shipped),
               V, 500, 51, rep, reruns=1 + cfg.final_moves, final_moves=cfg.final_moves)

@@ -166,6 +166,13 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
     hv = np.full((max(T - 1, 0), V, P), np.nan) if keep_history else None
     mh = move == "mh"
     cum_ll = np.zeros((V, n_particles)) if mh else None  # only the MH move needs it
+    run_window = getattr(model, "run_window", None)
+    if (run_window is not None and move == "model" and scheme == "multinomial" and not keep_history
+            and final_moves == 0):
+        # the model's whole-window kernel: this loop's arithmetic and draws in one call
+        run_window(state, w, obs, rng, resample_every_step, ess_threshold * n_particles, log_ev, n_res)
+        return FilterResult(state=state, weights=w, log_evidence=log_ev, n_steps=valid.sum(axis=1),
+                            n_resampled=n_res, hist_mean=None, hist_var=None)
     for t in range(T - 1):
         ll = model.loglik(state, obs, t, rng)
         if mh:

@@ -16,6 +16,7 @@ import numpy as np
 from sumo_pf.estimation.pf.kernels import paper
 from sumo_pf.estimation.pf.model import RANK_QUANTUM, State, first_value, rank_key
 from sumo_pf.estimation.pf.observations import Observations
+from sumo_pf.estimation.pf.weights import Weights
 
 #: the seed paper's fixed IDM constants (its code; see shared notes paper-vs-code.md)
 PAPER_FIXED: dict[str, float] = {"tau": 0.2, "d_min": 0.5, "a_max": 3.0, "b_pref": 2.0}
@@ -89,6 +90,26 @@ class PaperModel:
         if ancestor_logw is None and ancestry is None:
             raise ValueError("rejuvenate needs ancestor_logw or ancestry")
         self._dither(state, rows, ancestor_logw, rng, ancestry)
+
+    def run_window(self, state: State, weights: Weights, obs: Observations, rng: np.random.Generator,
+                   every_step: bool, ess_min: float, log_ev: np.ndarray, n_res: np.ndarray) -> None:
+        """filter.run's step loop for this model with multinomial resampling and the model's
+        own move, in one kernel call (:func:`sumo_pf.estimation.pf.kernels.paper.paper_window`):
+        the same kernels and random draws in the same order, so the same bits, without the
+        Python-level calls of every step. Updates ``state``, ``weights``, ``log_ev`` and
+        ``n_res`` in place."""
+        V, N, _ = state.theta.shape
+        if obs.n_frames < 2 or V == 0:
+            return
+        W, ess = np.empty((V, N)), np.empty(V)
+        paper.paper_window(state.theta, obs.s, obs.v, obs.gap, obs.lead_v, obs.step_valid, rng, obs.dt,
+                           PAPER_FIXED["tau"], PAPER_FIXED["d_min"], PAPER_FIXED["a_max"],
+                           PAPER_FIXED["b_pref"], self.free_road == "linear", bool(every_step),
+                           float(ess_min), float(-np.log(N)), int(np.ceil(self.dither_frac * N)),
+                           np.asarray(self.dither_v, dtype=float), np.asarray(self.dither_sigma, dtype=float),
+                           1.0 / RANK_QUANTUM, float(self.sigma_floor), float(self.v_des_floor),
+                           weights.logw, W, ess, log_ev, n_res)
+        weights.adopt_caches(W, ess)
 
     def _dither(self, state: State, rows: np.ndarray, ancestor_logw: np.ndarray | None,
                 rng: np.random.Generator, ancestry: tuple[np.ndarray, np.ndarray] | None) -> None:

@@ -61,6 +61,11 @@ class Weights:
         weights_add(self.logw, np.ascontiguousarray(loglik, dtype=float), inc, self._W, self._ess, todo)
         return inc
 
+    def adopt_caches(self, W: np.ndarray, ess: np.ndarray) -> None:
+        """Take ``W`` and ``ess`` as the caches of the current ``logw`` (a fused kernel
+        that ran :meth:`add` and :meth:`reset` itself computed them)."""
+        self._W, self._ess = W, ess
+
     @property
     def W(self) -> np.ndarray:
         """Normalised weights (V, N) (rows sum to 1)."""

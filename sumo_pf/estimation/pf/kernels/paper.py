@@ -8,6 +8,8 @@ import numpy as np
 
 from sumo_pf.jit import nan_max as _max, njit
 from sumo_pf.estimation.pf.kernels.ekf import LOG_2PI
+from sumo_pf.estimation.pf.kernels.resampling import inverse_cdf, take_rows
+from sumo_pf.estimation.pf.kernels.weights import weights_add
 from sumo_pf.estimation.pf.vmath import vlog
 from sumo_pf.models.idm import EMERGENCY_DECEL, FREE_ROAD_GAP, NUMERICAL_EPS
 
@@ -251,3 +253,79 @@ def paper_dither_ancestry(theta, rows, idx, parent_logw, inv_quantum, k, v_set, 
             c = combo[r, m]
             theta[i, j, 0] = _max(theta[i, j, 0] + v_set[c // ns], v_floor)
             theta[i, j, 1] = _max(theta[i, j, 1] + s_set[c % ns], floor)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def paper_window(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_pref, linear,
+                 every_step, ess_min, neg_log_n, k, v_set, s_set, inv_quantum, floor, v_floor,
+                 logw, W, ess, log_ev, n_res):  # type: ignore[no-untyped-def]
+    """The whole window of the paper's filter in one call (PaperModel.run_window): per step
+    :func:`paper_step`, the weight update (kernels.weights.weights_add), multinomial
+    resampling of the rows that need it (kernels.resampling.inverse_cdf on their
+    normalised weights), the gather and :func:`paper_dither_ancestry` - the same kernels,
+    the same random draws in the same order as filter.run's step loop (numba's Generator
+    runs numpy's algorithms on the same bit generator), so the same bits; without the
+    ~8 Python-level calls and temporaries per step. ``every_step``: resample every valid
+    row (the paper), else those whose ESS fell below ``ess_min``. The first step updates
+    every row, as Weights.add does while its caches are empty."""
+    V, N, _ = theta.shape
+    T = s.shape[1]
+    ll = np.empty((V, N))
+    inc = np.empty(V)
+    rows = np.empty(V, dtype=np.int64)
+    todo = np.ones(V, dtype=np.bool_)
+    s_t = np.empty(V)
+    v_t = np.empty(V)
+    g_t = np.empty(V)
+    l_t = np.empty(V)
+    s_n = np.empty(V)
+    n_combo = v_set.size * s_set.size
+    for t in range(T - 1):
+        for i in range(V):
+            s_t[i] = s[i, t]
+            v_t[i] = v[i, t]
+            g_t[i] = gap[i, t]
+            l_t[i] = lead_v[i, t]
+            s_n[i] = s[i, t + 1]
+        paper_step(theta, s_t, v_t, g_t, l_t, s_n, valid[:, t], rng, dt, tau, d_min, a_max, b_pref,
+                   linear, ll)
+        if t > 0:
+            for i in range(V):
+                todo[i] = valid[i, t]
+        weights_add(logw, ll, inc, W, ess, todo)
+        R = 0
+        for i in range(V):
+            log_ev[i] += inc[i]
+            if valid[i, t] and (every_step or ess[i] < ess_min):
+                rows[R] = i
+                R += 1
+        if R == 0:
+            continue
+        rr = rows[:R].copy()
+        anc = np.empty((R, N))
+        Wr = np.empty((R, N))
+        u = np.empty((R, N))
+        for r in range(R):
+            i = rr[r]
+            for j in range(N):
+                anc[r, j] = logw[i, j]
+                Wr[r, j] = W[i, j]
+        for r in range(R):
+            for j in range(N):
+                u[r, j] = rng.random()
+        idx = np.empty((R, N), dtype=np.int64)
+        inverse_cdf(Wr, u, idx)
+        take_rows(theta, rr, idx)
+        inv_n = 1.0 / N
+        for r in range(R):
+            i = rr[r]
+            for j in range(N):
+                logw[i, j] = neg_log_n
+                W[i, j] = inv_n
+            ess[i] = float(N)
+            n_res[i] += 1
+        combo = np.empty((R, k), dtype=np.int64)
+        for r in range(R):
+            for m in range(k):
+                combo[r, m] = rng.integers(0, n_combo)
+        paper_dither_ancestry(theta, rr, idx, anc, inv_quantum, k, v_set, s_set, combo, floor, v_floor)

@@ -21,7 +21,7 @@ demo: venv
 	$(BIN)/sumo-pf run --model const-speed --targets 10 --history 3 --horizon 5 --seed 1 --out runs/demo-const-speed --force
 
 test: venv
-	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2
 
 # Performance (not the paper's experiment, which is `sumo-pf bench`): the filter's
 # particle-updates per second and the closed loop's cost per step.

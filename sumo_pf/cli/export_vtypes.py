@@ -1,15 +1,38 @@
-"""``sumo-pf export-vtypes``: a drivers table -> SUMO additional file of IDM vTypes."""
+"""``sumo-pf export-vtypes``: a drivers table -> SUMO additional file of IDM vTypes.
+
+The recorded road's speed limit and the data's time step come from ``--scenario`` (the
+scenario's manifest) or from ``--speed-limit`` / ``--data-step``; see docs/sumo-types.md.
+"""
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from sumo_pf.cli.args import step_length, vehicle_length, vehicle_width
+from sumo_pf.cli.args import positive_float, step_length, vehicle_length, vehicle_width
+
+#: the defaults, shared with the Python API (sumo_pf.sumo.vtypes.vtypes_tree)
+SPEED_DEFAULT = "relative"
+DISTRIBUTION_DEFAULT = "drivers"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("drivers", help="drivers table (sumo-pf estimate, or fit --per-driver)")
     parser.add_argument("--out", required=True, help="additional file to write (drivers.add.xml)")
+    parser.add_argument("--scenario", type=Path, default=None,
+                        help="the scenario the drivers were estimated on (sumo-pf convert): its "
+                        "road's speed limit and time step (default: none; then --speed-limit "
+                        "and --data-step)")
+    parser.add_argument("--speed", choices=("relative", "absolute"), default=SPEED_DEFAULT,
+                        help="desired speed: relative = speedFactor v_des / the recorded limit "
+                        "(drivers keep their spread on a road with another limit); absolute = "
+                        "desiredMaxSpeed v_des (capped by any lower limit) (default %(default)s)")
+    parser.add_argument("--speed-limit", type=positive_float, default=None, metavar="M/S",
+                        help="the recorded road's speed limit, m/s, for --speed relative "
+                        "(default: the scenario's; required when it has none)")
+    parser.add_argument("--data-step", type=step_length, default=None, metavar="S",
+                        help="time step the drivers were estimated at, s: the types are exact at "
+                        "it (default: the scenario's dt, else 0.1)")
     # ranges: sumo_pf.cli.args._ranges (the Tracks schema's bounds); shown when refused
     parser.add_argument("--length", type=vehicle_length, default=4.5,
                         help="vehicle length, m, for drivers without their own; a length the data "
@@ -17,9 +40,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=vehicle_width, default=1.8,
                         help="vehicle width, m, for drivers without their own; a width the data "
                         "may hold (default 1.8)")
-    parser.add_argument("--step-length", type=step_length, default=0.1,
-                        help="simulation step the types are for, s: stepping and actionStepLength; "
-                        "a time step the data may have (default 0.1)")
+    parser.add_argument("--step-length", type=step_length, default=None,
+                        help="the study's simulation step, s: actionStepLength (default: the data "
+                        "step; another step warns, one above a driver's tau is refused)")
+    parser.add_argument("--distribution-id", default=DISTRIBUTION_DEFAULT, metavar="ID",
+                        help="id of the <vTypeDistribution> of all drivers, for type=\"ID\" in "
+                        "routes (default %(default)s); each driver's type is driver_<vehicle_id>")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
     parser.add_argument("--source", default="",
@@ -28,17 +54,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replace an existing --out (default: refuse)")
 
 
+def scenario_road(folder: Path) -> tuple[float | None, float]:
+    """(speed limit or None, dt) of a scenario folder (loaded and checked as every command)."""
+    from sumo_pf.scenario.folder import Scenario
+
+    sc = Scenario.load(folder)
+    limit = sc.tracks.road.speed_limit
+    return (float(limit) if limit else None), float(sc.dt)
+
+
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.atomic import atomic_file
+    from sumo_pf.errors import InputError
     from sumo_pf.paths import check_new, check_outputs
-    from sumo_pf.sumo.vtypes import export_vtypes
+    from sumo_pf.sumo.vtypes import DATA_STEP, export_vtypes
 
-    check_outputs({"--out": args.out}, {"file": args.drivers})
+    inputs = {"file": args.drivers} | ({"--scenario": args.scenario} if args.scenario else {})
+    check_outputs({"--out": args.out}, inputs)
     check_new(args.out, "--out", args.force)
+    limit, data_step = args.speed_limit, args.data_step
+    if args.scenario is not None:
+        sc_limit, sc_dt = scenario_road(args.scenario)
+        if data_step is not None and abs(data_step - sc_dt) > 1e-9:
+            raise InputError(f"--data-step {data_step:g} contradicts the scenario's dt {sc_dt:g}")
+        data_step = sc_dt
+        if limit is None:
+            limit = sc_limit
+        if limit is None and args.speed == "relative":
+            raise InputError(f"scenario {args.scenario} has no speed limit: give --speed-limit "
+                             "M/S (the recorded road's), or --speed absolute")
+    data_step = DATA_STEP if data_step is None else data_step
+    step = data_step if args.step_length is None else args.step_length
     with atomic_file(args.out, force=args.force) as tmp:  # refuses a writer that came first
-        info = export_vtypes(args.drivers, tmp, step_length=args.step_length, length=args.length,
-                             width=args.width, weights=args.weights, source=args.source)
-    print(f"{len(info.type_ids)} driver type(s) -> {args.out}")
+        info = export_vtypes(args.drivers, tmp, step_length=step, length=args.length,
+                             width=args.width, weights=args.weights, source=args.source,
+                             speed=args.speed, speed_limit=limit if args.speed == "relative" else None,
+                             data_step=data_step, distribution_id=args.distribution_id)
+    for w in info.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(f"{len(info.type_ids)} driver type(s) -> {args.out} (distribution "
+          f"{args.distribution_id!r}; run SUMO with --step-length {step:g} "
+          f"--step-method.ballistic true --lanechange.overtake-right true)")
     if info.skipped:
         ids = ", ".join(v for v, _ in info.skipped[:10]) + (" ..." if len(info.skipped) > 10 else "")
         print(f"skipped {len(info.skipped)} non-estimable driver(s): {ids}", file=sys.stderr)

@@ -18,6 +18,25 @@ Every vType is written with the attributes under which SUMO's IDM equals
 ``sumo_pf.models.idm``; ``sigma`` (SUMO's IDM has no noise term) and the posterior spread
 go into ``<param>`` children. The ``<vTypeDistribution>`` weights members equally by default
 (``weights="n_obs"``: proportional to the observations behind each estimate).
+
+Desired speed (``speed``): ``relative`` (default) writes ``speedFactor = v_des / L`` with L
+the recorded road's speed limit, so that on a road with another limit L' a driver aims at
+``L' v_des / L`` and the drivers keep their spread (SUMO caps a vehicle at
+``min(maxSpeed, laneSpeed x speedFactor, desiredMaxSpeed x speedFactor)``); ``absolute``
+writes ``desiredMaxSpeed = v_des`` and speedFactor 1 (exact on the recorded road, capped by
+any lower limit). ``speedDev`` is always 0: the spread between drivers is the distribution
+of types; a random per-vehicle factor would add a second, unestimated spread.
+
+Step length: the types are exact (SUMO's IDM = ``sumo_pf.models.idm`` to round-off) at the
+step the drivers were estimated at (``data_step``). Written for another ``step_length``
+they act every ``step_length`` (actionStepLength) and SUMO's IDM sub-steps at
+``stepping = data_step``; that is a different model, reported as a
+:class:`StepLengthWarning`; a step above a driver's tau is refused.
+
+Source of each value (``<param key="ATTR.source">``): ``estimate`` (identified; its 90 %
+interval in ``ATTR.q05``/``ATTR.q95``), ``fixed`` (the value the filter held it at),
+``population`` (not identified or not in the table: the committed ``idm-fit`` population,
+:mod:`sumo_pf.models.population`) or ``default`` (no population value: sigma 0).
 """
 from __future__ import annotations
 
@@ -33,6 +52,7 @@ from sumo_pf.atomic import atomic_file
 from sumo_pf.data.schema import BOUNDS, DT_RANGE
 from sumo_pf.errors import InputError
 from sumo_pf.models.idm import EMERGENCY_DECEL, IDMParams
+from sumo_pf.models.population import load_population
 
 ESTIMATED = ("v_des", "sigma", "tau", "d_min", "a_max", "b_pref")
 STATS = ("mean", "std", "q05", "q95")
@@ -47,6 +67,20 @@ SUMO_ATTR = {"a_max": "accel", "b_pref": "decel", "tau": "tau", "d_min": "minGap
 MAX_SPEED = 70.0
 #: a desired speed above the Tracks schema's top speed is no driver (and would raise maxSpeed)
 V_DES_MAX = BOUNDS["v"].hi
+SPEED_MODES = ("relative", "absolute")
+#: a road speed limit a study may have, m/s (3.6 km/h .. MAX_SPEED)
+SPEED_LIMIT_RANGE = (1.0, MAX_SPEED)
+#: the default id of the ``<vTypeDistribution>`` (``--distribution-id``)
+DISTRIBUTION_ID = "drivers"
+#: the default step the drivers were estimated at when no scenario says it (NGSIM's 0.1 s)
+DATA_STEP = 0.1
+#: keys of the study settings every exported vType carries as ``<param>`` (machine-readable)
+SETTING_KEYS = ("sumo_pf.step_length", "sumo_pf.exact_step_length", "sumo_pf.step_method",
+                "sumo_pf.lanechange.overtake_right", "sumo_pf.speed", "sumo_pf.speed_limit")
+
+
+class StepLengthWarning(UserWarning):
+    """The types were written for a step other than the one the drivers were estimated at."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +89,7 @@ class Export:
 
     type_ids: tuple[str, ...]
     skipped: tuple[tuple[str, str], ...]
+    warnings: tuple[str, ...] = ()
 
 
 def _num(x: float) -> str:
@@ -117,39 +152,75 @@ def _check_value(x, file, row, column, positive: bool = True,
     return v
 
 
-def driver_params(row: pd.Series, file: str | Path, line: int) -> dict[str, float]:
-    """The point estimate of every parameter of one row: ``P_mean`` (estimated), else
-    ``P_fixed`` (the value the filter held it at), else the default."""
-    out = {}
+def population_values(path: str | Path | None = None) -> dict[str, float]:
+    """The value an unidentified parameter takes: the committed ``idm-fit`` population
+    (``path``: another population file), and :data:`DEFAULTS` for what it has not (sigma)."""
+    pop = load_population() if path is None else load_population(path)
+    return {p: float(getattr(pop, p)) if p != "sigma" else DEFAULTS[p] for p in ESTIMATED}
+
+
+def driver_values(row: pd.Series, file: str | Path, line: int,
+                  population: Mapping[str, float]) -> dict[str, tuple[float, str]]:
+    """(value, source) of every parameter of one row (sources: see the module doc):
+    ``P_mean`` when identified (no ``P_identified`` column: a least-squares fit, identified),
+    ``P_fixed`` when the filter held it, else the population's value."""
+    out: dict[str, tuple[float, str]] = {}
     for p in ESTIMATED:
-        col = next((c for c in (f"{p}_mean", f"{p}_fixed") if c in row.index), None)
-        out[p] = (_check_value(row[col], file, line, col, positive=(p != "sigma"),
-                               bounds=(0.0, V_DES_MAX) if p == "v_des" else None, unit="m/s")
-                  if col is not None else DEFAULTS[p])
+        pos = p != "sigma"
+        bounds = (0.0, V_DES_MAX) if p == "v_des" else None
+        if f"{p}_mean" in row.index:
+            v = _check_value(row[f"{p}_mean"], file, line, f"{p}_mean", positive=pos,
+                             bounds=bounds, unit="m/s")
+            ident = (_bool(row[f"{p}_identified"], file, line, f"{p}_identified")
+                     if f"{p}_identified" in row.index else True)
+            if ident:
+                out[p] = (v, "estimate")
+                continue
+        elif f"{p}_fixed" in row.index:
+            out[p] = (_check_value(row[f"{p}_fixed"], file, line, f"{p}_fixed", positive=pos,
+                                   bounds=bounds, unit="m/s"), "fixed")
+            continue
+        out[p] = (float(population[p]), "population" if p != "sigma" else "default")
     return out
+
+
+def driver_params(row: pd.Series, file: str | Path, line: int,
+                  population: Mapping[str, float] | None = None) -> dict[str, float]:
+    """The value of every parameter of one row (:func:`driver_values` without the sources)."""
+    pop = population_values() if population is None else population
+    return {p: v for p, (v, _) in driver_values(row, file, line, pop).items()}
 
 
 def vtype_element(parent: etree._Element, type_id: str, params: Mapping[str, float],
                   step_length: float, length: float, width: float,
                   vclass: str | None = None, gui_shape: str | None = None,
-                  extra: Mapping[str, str] | None = None) -> etree._Element:
+                  extra: Mapping[str, str] | None = None, speed_factor: float | None = None,
+                  stepping: float | None = None) -> etree._Element:
     """One IDM ``<vType>`` under ``parent`` from a params dict (keys of :data:`ESTIMATED`,
     optional ``delta``), with the attributes under which SUMO's IDM equals
     ``sumo_pf.models.idm`` (speedFactor 1, speedDev 0, actionStepLength = stepping = step,
     emergencyDecel as ``idm.clamp_accel`` assumes). The one vType writer: export-vtypes,
     the scenario's vtypes file and the closed loop's other vehicles all build their types
-    here; ``extra`` attributes (already text) come last."""
+    here; ``extra`` attributes (already text) come last.
+
+    ``speed_factor`` (export-vtypes' relative speed): the driver's desired speed as a
+    multiple of the lane's limit; desiredMaxSpeed then equals maxSpeed and binds only on
+    lanes faster than MAX_SPEED. ``stepping``: SUMO's IDM sub-step (default the step)."""
     p = params
     attrs = {"id": type_id, "carFollowModel": "IDM"}
     if vclass is not None:
         attrs["vClass"] = vclass
     if gui_shape is not None:
         attrs["guiShape"] = gui_shape
+    top = max(MAX_SPEED, p["v_des"])
     attrs.update({"accel": _num(p["a_max"]),
                   "decel": _num(p["b_pref"]), "tau": _num(p["tau"]), "minGap": _num(p["d_min"]),
-                  "delta": _num(p.get("delta", 4.0)), "stepping": _num(step_length),
-                  "desiredMaxSpeed": _num(p["v_des"]), "maxSpeed": _num(max(MAX_SPEED, p["v_des"])),
-                  "speedFactor": "1", "speedDev": "0", "actionStepLength": _num(step_length),
+                  "delta": _num(p.get("delta", 4.0)),
+                  "stepping": _num(step_length if stepping is None else stepping),
+                  "desiredMaxSpeed": _num(p["v_des"] if speed_factor is None else top),
+                  "maxSpeed": _num(top),
+                  "speedFactor": "1" if speed_factor is None else _num(speed_factor),
+                  "speedDev": "0", "actionStepLength": _num(step_length),
                   "length": _num(length), "width": _num(width),
                   "emergencyDecel": _num(max(EMERGENCY_DECEL, p["b_pref"]))})
     attrs.update(extra or {})
@@ -161,33 +232,94 @@ def additional_xml(root: etree._Element) -> str:
     return etree.tostring(root, pretty_print=True, encoding="unicode")
 
 
-def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,
+_ID_OK = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_.-:#")
+
+
+def _check_id(text: str, option: str) -> str:
+    """A SUMO id: non-empty, no blanks or characters SUMO's id lists split on."""
+    if not text or not set(text) <= _ID_OK:
+        raise InputError(f"{option} must be a non-empty SUMO id of letters, digits and _.-:#, "
+                         f"got {text!r}")
+    return text
+
+
+def _ranged(name: str, v: float | None, lo: float, hi: float, unit: str) -> float:
+    if v is None or not (np.isfinite(v) and lo <= v <= hi):
+        raise InputError(f"{name} must be from {lo:g} to {hi:g} {unit}, got {v!r}")
+    return float(v)
+
+
+def step_check(step_length: float, data_step: float, taus: Mapping[str, tuple[float, int]],
+               file: str | Path) -> str | None:
+    """The warning text for a step other than ``data_step`` (None when equal); a step
+    longer than a driver's tau (``taus``: type id -> (tau, table row)) is refused: SUMO's
+    IDM would react less often than the driver's desired time gap."""
+    worst = min(taus.items(), key=lambda kv: kv[1][0]) if taus else None
+    if worst is not None and step_length > worst[1][0] + 1e-12:
+        raise InputError(f"--step-length {step_length:g} s is longer than the time gap tau "
+                         f"{worst[1][0]:g} s of {worst[0]}: these types need a step of at most "
+                         f"{worst[1][0]:g} s (exact at {data_step:g} s)", file=file,
+                         row=worst[1][1])
+    if abs(step_length - data_step) <= 1e-9 * data_step:
+        return None
+    return (f"StepLengthWarning: --step-length {step_length:g} s is not the {data_step:g} s "
+            f"the drivers were estimated at: SUMO acts every {step_length:g} s and sub-steps "
+            f"the IDM at stepping={data_step:g}, which is not the estimated model (exact "
+            f"only with --step-length {data_step:g}; see docs/sumo-types.md)")
+
+
+def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_STEP,
                 length: float = 4.5, width: float = 1.8, weights: str = "equal",
-                prefix: str = "driver_", distribution_id: str = "drivers",
-                source: str = "") -> tuple[etree._ElementTree, Export]:
-    """Build the additional-file tree (see the module doc)."""
+                prefix: str = "driver_", distribution_id: str = DISTRIBUTION_ID,
+                source: str = "", speed: str = "relative", speed_limit: float | None = None,
+                data_step: float | None = None, population: str | Path | None = None,
+                ) -> tuple[etree._ElementTree, Export]:
+    """Build the additional-file tree (see the module doc). ``data_step`` (default
+    ``step_length``): the step the drivers were estimated at; ``speed_limit``: the recorded
+    road's limit, needed by ``speed="relative"``."""
     if weights not in ("equal", "n_obs"):
         raise InputError(f"unknown weights {weights!r} (equal or n_obs)")
+    if speed not in SPEED_MODES:
+        raise InputError(f"unknown --speed {speed!r} ({' or '.join(SPEED_MODES)})")
     for name, v, (lo, hi), unit in (("--step-length", step_length, DT_RANGE, "s"),
                                     ("--length", length, (BOUNDS["length"].lo, BOUNDS["length"].hi), "m"),
                                     ("--width", width, (BOUNDS["width"].lo, BOUNDS["width"].hi), "m")):
-        if not (np.isfinite(v) and lo <= v <= hi):  # the ranges of sumo_pf.cli.args (same source)
-            raise InputError(f"{name} must be from {lo:g} to {hi:g} {unit}, got {v!r}")
+        _ranged(name, v, lo, hi, unit)  # the ranges of sumo_pf.cli.args (same source)
+    data_step = step_length if data_step is None else _ranged("--data-step", data_step,
+                                                              *DT_RANGE, "s")
+    if speed == "relative":
+        if speed_limit is None:
+            raise InputError("--speed relative needs the recorded road's speed limit: give "
+                             "--speed-limit M/S (or --scenario with a limit), or --speed absolute")
+        speed_limit = _ranged("--speed-limit", speed_limit, *SPEED_LIMIT_RANGE, "m/s")
+    _check_id(distribution_id, "--distribution-id")
+    _check_id(prefix, "prefix")
+    pop = population_values(population)
     root = etree.Element("additional")
     text = (f" IDM drivers from {Path(str(file)).name}{': ' + source if source else ''}. Written "
             f"by sumo-pf export-vtypes: one vType per estimable driver (point estimate = "
-            f"posterior mean or least-squares fit); distribution weights: {weights}. Load with "
-            f"-a; run with step-length {step_length!r}, step-method.ballistic true, "
-            f"lanechange.overtake-right true. ")
+            f"posterior mean or least-squares fit; ATTR.source params say estimate, fixed, "
+            f"population or default); distribution {distribution_id!r}, weights: {weights}; "
+            f"desired speed {speed}"
+            + (f" to the recorded limit {speed_limit!r} m/s (speedFactor = v_des / limit)"
+               if speed == "relative" else " (desiredMaxSpeed = v_des)")
+            + f". Load with -a; run with step-length {step_length!r}, step-method.ballistic "
+            f"true, lanechange.overtake-right true (exact at step-length {data_step!r}; the "
+            f"sumo_pf.* params say it too). See docs/sumo-types.md. ")
     root.append(etree.Comment(text.replace("--", "- -")))  # XML comments cannot hold '--'
-    ids, skipped, probs = [], [], []
+    settings = {"sumo_pf.step_length": _num(step_length), "sumo_pf.exact_step_length": _num(data_step),
+                "sumo_pf.step_method": "ballistic", "sumo_pf.lanechange.overtake_right": "true",
+                "sumo_pf.speed": speed,
+                "sumo_pf.speed_limit": _num(speed_limit) if speed_limit is not None else ""}
+    ids, skipped, probs, taus = [], [], [], {}
     for i, (_, row) in enumerate(df.iterrows()):
         line = i + 2  # header is line 1
         vid = str(row["vehicle_id"])
         if not _bool(row["estimable"], file, line, "estimable"):
             skipped.append((vid, "not estimable"))
             continue
-        p = driver_params(row, file, line)
+        vals = driver_values(row, file, line, pop)
+        p = {k: v for k, (v, _) in vals.items()}
         n_obs = _check_value(row["n_obs"], file, line, "n_obs")
         # the vehicle's own recorded size when the table has it (sumo-pf estimate writes it)
         # (a column present must hold a size within the Tracks schema's bounds in every row:
@@ -199,7 +331,10 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,
                               bounds=(BOUNDS["width"].lo, BOUNDS["width"].hi))
                  if "width" in row.index else width)
         tid = f"{prefix}{vid}"
-        vt = vtype_element(root, tid, p, step_length, v_len, v_wid)
+        _check_id(tid, f"vehicle_id (row {line})")
+        sf = p["v_des"] / speed_limit if speed == "relative" else None
+        vt = vtype_element(root, tid, p, step_length, v_len, v_wid, speed_factor=sf,
+                           stepping=data_step)
         etree.SubElement(vt, "param", key="sigma_idm", value=_num(p["sigma"]))
         for k in ("n_obs", "ess", "log_evidence"):
             etree.SubElement(vt, "param", key=k, value=str(row[k]))
@@ -208,21 +343,71 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = 0.1,
                 col = f"{par}_{st}"
                 if col in row.index and pd.notna(row[col]):
                     etree.SubElement(vt, "param", key=col, value=_num(row[col]))
+        # per attribute: where its value comes from and, for an estimate, its 90 % interval
+        scale = {"v_des": (("speedFactor", 1.0 / speed_limit) if sf is not None
+                           else ("desiredMaxSpeed", 1.0))}
+        for par, (_, src) in vals.items():
+            attr, k = scale.get(par, (SUMO_ATTR.get(par, "sigma_idm"), 1.0))
+            etree.SubElement(vt, "param", key=f"{attr}.source", value=src)
+            if src == "estimate":
+                for st in ("q05", "q95"):
+                    col = f"{par}_{st}"
+                    if col in row.index and pd.notna(row[col]):
+                        etree.SubElement(vt, "param", key=f"{attr}.{st}",
+                                         value=_num(float(row[col]) * k))
+        for k, v in settings.items():
+            if v:
+                etree.SubElement(vt, "param", key=k, value=v)
         ids.append(tid)
+        taus[tid] = (p["tau"], line)
         probs.append(1.0 if weights == "equal" else n_obs)
     if not ids:
         raise InputError("no estimable driver in the table; nothing to export", file=file)
+    if distribution_id in ids:
+        raise InputError(f"--distribution-id {distribution_id!r} is also a driver's type id")
+    warning = step_check(step_length, data_step, taus, file)
     dist = etree.SubElement(root, "vTypeDistribution", id=distribution_id)
     total = float(sum(probs))
     for tid, pr in zip(ids, probs):
         etree.SubElement(dist, "vType", refId=tid, probability=_num(pr / total))
-    return etree.ElementTree(root), Export(tuple(ids), tuple(skipped))
+    return etree.ElementTree(root), Export(tuple(ids), tuple(skipped),
+                                           (warning,) if warning else ())
 
 
 def export_vtypes(drivers_csv: str | Path, out: str | Path, **kw) -> Export:
-    """Read ``drivers_csv``, write ``out`` atomically (all checks happen before writing)."""
+    """Read ``drivers_csv``, write ``out`` atomically (all checks happen before writing).
+    Warnings (a step other than the estimated one) are in ``Export.warnings``."""
     df = read_drivers(drivers_csv)
     tree, info = vtypes_tree(df, drivers_csv, **kw)
     with atomic_file(out) as tmp:
         tree.write(str(tmp), pretty_print=True, xml_declaration=True, encoding="UTF-8")
     return info
+
+
+class IDMNoise:
+    """The controller hook that gives SUMO's IDM sumo-pf's acceleration noise
+    ``a = a_IDM + sigma eps`` (SUMO's IDM has none): call :meth:`apply` after every
+    ``simulationStep()`` with the ``traci`` or ``libsumo`` module. It adds ``sigma eps dt``
+    to each vehicle's speed (``vehicle.setPreviousSpeed``), so SUMO's next IDM step starts
+    from the perturbed speed; sigma is the type's ``sigma_idm`` param (0 for other types).
+    sigma is per step of ``dt``: at another step use ``sigma sqrt(data_step / dt)`` for the
+    same speed diffusion. The equivalence is measured by tools/vtypes_sumo_check.py."""
+
+    def __init__(self, dt: float, seed: int = 0, scale: float = 1.0) -> None:
+        self.dt = float(dt)
+        self.scale = float(scale)
+        self.rng = np.random.default_rng(seed)
+        self._sigma: dict[str, float] = {}
+
+    def sigma(self, sumo, type_id: str) -> float:
+        if type_id not in self._sigma:
+            text = sumo.vehicletype.getParameter(type_id, "sigma_idm")
+            self._sigma[type_id] = float(text) * self.scale if text else 0.0
+        return self._sigma[type_id]
+
+    def apply(self, sumo) -> None:
+        for vid in sorted(sumo.vehicle.getIDList()):  # sorted: same seed, same draws
+            s = self.sigma(sumo, sumo.vehicle.getTypeID(vid))
+            if s > 0.0:
+                v = sumo.vehicle.getSpeed(vid)
+                sumo.vehicle.setPreviousSpeed(vid, max(0.0, v + s * self.rng.standard_normal() * self.dt))

@@ -50,7 +50,8 @@ def test_export_vtypes(tmp_path, run_process):
     drivers = tmp_path / "d.csv"
     assert main(["estimate", "--scenario", str(SAMPLE), "--window", "0:1", "--particles", "50",
                  "--out", str(drivers)]) == 0
-    _ok(run_process(*CLI, "export-vtypes", str(drivers), "--out", str(tmp_path / "d.add.xml")),
+    _ok(run_process(*CLI, "export-vtypes", str(drivers), "--out", str(tmp_path / "d.add.xml"),
+                    "--scenario", str(SAMPLE), "--speed-limit", "29.06"),
         "driver type(s)")
 
 

@@ -43,7 +43,7 @@ def test_roundtrip_exported_type_in_sumo_matches_numpy(tmp_path, shared_data, dt
     drivers = tmp_path / "drivers.csv"
     driver_rows([first], [res]).to_csv(drivers, index=False, float_format="%.17g")
     add = tmp_path / "drivers.add.xml"
-    info = export_vtypes(drivers, add, step_length=dt, length=4.5)
+    info = export_vtypes(drivers, add, step_length=dt, length=4.5, speed="absolute")
     assert info.type_ids == ("driver_0",)
     p = res.params
     L = float(pair.leader_length[0])
@@ -60,12 +60,16 @@ def test_document_content_skips_and_defaults(tmp_path):
             _row(8, estimable=False, v_des=20.0),
             _row(9, n_obs=300, v_des=28.0, tau=0.9, d_min=1.5, b_pref=1.9, sigma=0.2)]).to_csv(
         csv, index=False)
-    info = export_vtypes(csv, tmp_path / "o.add.xml", weights="n_obs")
+    info = export_vtypes(csv, tmp_path / "o.add.xml", weights="n_obs", speed="absolute")
     assert info.type_ids == ("driver_7", "driver_9") and info.skipped == (("8", "not estimable"),)
     root = etree.parse(str(tmp_path / "o.add.xml")).getroot()
     v9 = root.find("vType[@id='driver_9']")
     assert v9.get("carFollowModel") == "IDM" and float(v9.get("tau")) == 0.9
-    assert float(v9.get("accel")) == idm.IDMParams().a_max  # missing a_max -> default
+    # missing a_max -> the idm-fit population's value, said so in a param
+    from sumo_pf.models.population import load_population
+    assert float(v9.get("accel")) == load_population().a_max
+    assert v9.find("param[@key='accel.source']").get("value") == "population"
+    assert v9.find("param[@key='tau.source']").get("value") == "estimate"
     assert float(root.find("vType[@id='driver_7']/param[@key='sigma_idm']").get("value")) == 0.4
     probs = [float(m.get("probability")) for m in root.find("vTypeDistribution")]
     assert probs == pytest.approx([0.25, 0.75])
@@ -101,7 +105,7 @@ def test_bad_values_name_row_and_column(tmp_path, change, column):
     _table(rows).to_csv(csv, index=False)
     out = tmp_path / "o.add.xml"
     with pytest.raises(InputError) as e:
-        export_vtypes(csv, out)
+        export_vtypes(csv, out, speed_limit=29.06)
     assert e.value.row == 3 and e.value.column == column and not out.exists()
 
 
@@ -110,7 +114,7 @@ def test_bad_table_value_is_one_line_exit_2_naming_file_row_column(tmp_path, cap
     csv = tmp_path / "d.csv"
     _table(rows).to_csv(csv, index=False)
     out = tmp_path / "o.add.xml"
-    assert cli.main(["export-vtypes", str(csv), "--out", str(out)]) == 2
+    assert cli.main(["export-vtypes", str(csv), "--out", str(out), "--speed-limit", "29"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "d.csv" in err and "3" in err and "tau_mean" in err, err
     assert not out.exists()
@@ -123,7 +127,7 @@ def test_api_refuses_sizes_and_step_outside_the_schemas_ranges(tmp_path, kw):
     _table([_row(1, v_des=25.0)]).to_csv(csv, index=False)
     out = tmp_path / "o.add.xml"
     with pytest.raises(InputError, match="must be from"):
-        export_vtypes(csv, out, **kw)
+        export_vtypes(csv, out, speed_limit=29.06, **kw)
     assert not out.exists()
 
 

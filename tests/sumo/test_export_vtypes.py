@@ -1,0 +1,205 @@
+"""Exported driver types in a network sumo-pf did not make (netgenerate), loaded with the
+plain ``sumo -n -r -a`` binary: no warnings, the drivers keep their estimated spread of
+free-flow speeds under a lower and a higher limit than the recorded one, car-following is
+sumo-pf's IDM; the step length and the bad inputs of issue 11. The figures with more
+drivers, seeds and the noise hook are in tools/vtypes_sumo_check.txt."""
+from __future__ import annotations
+
+import importlib.util
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+from lxml import etree
+
+from sumo_pf import cli
+from sumo_pf.errors import InputError
+from sumo_pf.models import idm
+from sumo_pf.models.population import load_population
+from sumo_pf.sumo.vtypes import export_vtypes
+from tests.helpers import ROOT, SAMPLE
+
+_spec = importlib.util.spec_from_file_location("vtypes_sumo_check", ROOT / "tools" / "vtypes_sumo_check.py")
+check = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(check)
+
+LIMIT = check.RECORDED_LIMIT
+needs_sumo = pytest.mark.skipif(shutil.which(check.sumo_bin("sumo")) is None
+                                and not __import__("os").path.exists(check.sumo_bin("sumo")),
+                                reason="the sumo binary is not installed")
+
+
+def _drivers(n: int = 6) -> pd.DataFrame:
+    return check.synthetic_drivers(n=n, seed=check.SEED)
+
+
+@needs_sumo
+@pytest.mark.slow
+@pytest.mark.parametrize("limit", [13.89, 40.0])
+def test_free_flow_keeps_the_estimated_spread_under_another_limit(tmp_path, limit):
+    d = _drivers()
+    add, info = check.export(tmp_path, d, "rel", speed_limit=LIMIT)
+    assert not info.warnings
+    meas, warnings = check.spread_study(tmp_path, d, add, limit)
+    assert warnings == []
+    v_des = d["v_des_mean"].to_numpy()
+    # each driver at limit x v_des / recorded limit (the IDM's free-road equilibrium is a
+    # few 1e-4 below v_des at the gaps of the study; 2e-3 is 10x that)
+    np.testing.assert_allclose(meas, limit * v_des / LIMIT, rtol=2e-3)
+    cv = lambda a: a.std() / a.mean()  # noqa: E731
+    assert abs(cv(meas) / cv(v_des) - 1) < 0.01
+
+
+@needs_sumo
+@pytest.mark.slow
+def test_absolute_speed_loses_the_spread_on_a_lower_limit(tmp_path):
+    """The contrast that makes relative the default (issue 11: all at 13.89 m/s)."""
+    d = _drivers()
+    add, _ = check.export(tmp_path, d, "abs", speed="absolute")
+    meas, _ = check.spread_study(tmp_path, d, add, 13.89)
+    assert meas.max() - meas.min() < 0.05 and np.all(meas <= 13.89 + 1e-6)
+
+
+@needs_sumo
+@pytest.mark.slow
+def test_car_following_in_sumo_is_sumo_pfs_idm(tmp_path):
+    d = _drivers()
+    add, _ = check.export(tmp_path, d, "cf", speed_limit=LIMIT)
+    net = check.netgenerate(tmp_path, 20.0)
+    v = d["v_des_mean"].to_numpy()
+    slow, fast = d.iloc[int(np.argmin(v))], d.iloc[int(np.argmax(v))]
+    rou = check.routes(tmp_path / "cf.rou.xml", [("lead", f"driver_{slow.vehicle_id}", 0.0),
+                                                 ("foll", f"driver_{fast.vehicle_id}", 3.0)])
+    fcd, warnings = check.run(tmp_path, net, rou, add, 0.1, end=100.0)
+    assert warnings == []
+    vt = etree.parse(str(add)).getroot().find(f"vType[@id='driver_{fast.vehicle_id}']")
+    p = idm.IDMParams(v_des=20.0 * float(vt.get("speedFactor")), tau=float(vt.get("tau")),
+                      d_min=float(vt.get("minGap")), a_max=float(vt.get("accel")),
+                      b_pref=float(vt.get("decel")))
+    f = fcd[fcd.id == "foll"].set_index("t")
+    lead = fcd[fcd.id == "lead"].set_index("t").reindex(f.index)
+    gap = (lead["x"] - float(vt.get("length")) - f["x"]).to_numpy()
+    vf, vl = f["v"].to_numpy(), lead["v"].to_numpy()
+    a_model = idm.clamp_accel(idm.idm_accel(vf[:-1], gap[:-1], vl[:-1], p), vf[:-1], 0.1, p)
+    interacting = gap[:-1] < 100.0
+    assert interacting.sum() > 200  # the follower did catch up and follow
+    # tolerance: FCD's 10 significant digits, through (v' - v) / dt: 1e-3 m/s^2
+    assert np.abs(np.diff(vf) / 0.1 - a_model).max() < 1e-3
+
+
+@needs_sumo
+@pytest.mark.slow
+def test_step_length_supported_silent_unsupported_named(tmp_path):
+    d = _drivers()
+    d["tau_mean"] = np.maximum(d["tau_mean"], 1.0)
+    net = check.netgenerate(tmp_path, LIMIT)
+    rou = check.routes(tmp_path / "r.rou.xml", [("a", "driver_1", 0.0)])
+    add01, info01 = check.export(tmp_path, d, "s01", speed_limit=LIMIT)
+    assert info01.warnings == ()
+    assert check.run(tmp_path, net, rou, add01, 0.1, end=20.0)[1] == []
+    # written for 0.1 s, loaded at SUMO's default 1 s: SUMO itself warns (the file says 0.1)
+    assert check.run(tmp_path, net, rou, add01, 1.0, end=20.0)[1]
+    root = etree.parse(str(add01)).getroot()
+    assert root.find("vType/param[@key='sumo_pf.exact_step_length']").get("value") == "0.1"
+    # written for 1 s: loads silently at 1 s, and the export names the step they need
+    add1, info1 = check.export(tmp_path, d, "s1", speed_limit=LIMIT, step_length=1.0, data_step=0.1)
+    assert len(info1.warnings) == 1 and "StepLengthWarning" in info1.warnings[0]
+    assert "--step-length 0.1" in info1.warnings[0]
+    assert check.run(tmp_path, net, rou, add1, 1.0, end=20.0)[1] == []
+    vt = etree.parse(str(add1)).getroot().find("vType")
+    assert (vt.get("actionStepLength"), vt.get("stepping")) == ("1.0", "0.1")
+
+
+def test_step_longer_than_a_drivers_tau_is_refused_naming_the_row(tmp_path):
+    d = _drivers()
+    d.loc[3, "tau_mean"] = 0.7
+    csv = tmp_path / "d.csv"
+    d.to_csv(csv, index=False)
+    with pytest.raises(InputError, match="at most 0.7 s") as e:
+        export_vtypes(csv, tmp_path / "o.add.xml", speed_limit=LIMIT, step_length=1.0)
+    assert e.value.row == 5 and not (tmp_path / "o.add.xml").exists()
+
+
+def test_sources_intervals_and_population_for_unidentified(tmp_path):
+    d = _drivers(3)
+    d.loc[0, "v_des_identified"] = False
+    d.loc[1, "d_min_identified"] = False
+    d = d.drop(columns=[c for c in d.columns if c.startswith("a_max")])
+    d["a_max_fixed"] = 1.0
+    csv = tmp_path / "d.csv"
+    d.to_csv(csv, index=False)
+    out = tmp_path / "o.add.xml"
+    export_vtypes(csv, out, speed_limit=LIMIT, distribution_id="i80_drivers")
+    root = etree.parse(str(out)).getroot()
+    pop = load_population()
+    t1, t2 = root.find("vType[@id='driver_1']"), root.find("vType[@id='driver_2']")
+    par = lambda e, k: e.find(f"param[@key='{k}']").get("value")  # noqa: E731
+    assert float(t1.get("speedFactor")) == pop.v_des / LIMIT  # not the prior mean, not v_des_mean
+    assert par(t1, "speedFactor.source") == "population" and t1.find("param[@key='speedFactor.q05']") is None
+    assert float(t2.get("minGap")) == pop.d_min and par(t2, "minGap.source") == "population"
+    assert float(t2.get("speedFactor")) == d.loc[1, "v_des_mean"] / LIMIT
+    assert par(t2, "speedFactor.source") == "estimate"
+    assert float(par(t2, "speedFactor.q95")) == pytest.approx(d.loc[1, "v_des_q95"] / LIMIT)
+    assert float(t2.get("accel")) == 1.0 and par(t2, "accel.source") == "fixed"
+    assert par(t2, "sumo_pf.speed_limit") == repr(LIMIT) and par(t2, "sumo_pf.speed") == "relative"
+    assert t2.get("speedDev") == "0"
+    assert root.find("vTypeDistribution").get("id") == "i80_drivers"
+
+
+def _csv(tmp_path, **change) -> str:
+    d = _drivers(2)
+    for k, v in change.items():
+        d.loc[1, k] = v
+    p = tmp_path / "d.csv"
+    d.to_csv(p, index=False)
+    return str(p)
+
+
+@pytest.mark.parametrize("argv,needle", [
+    ([], "needs the recorded road's speed limit"),
+    (["--scenario", str(SAMPLE)], "has no speed limit"),
+    (["--speed-limit", "500"], "--speed-limit must be from"),
+    (["--speed-limit", "29", "--distribution-id", "a b"], "--distribution-id"),
+    (["--speed-limit", "29", "--distribution-id", "driver_1"], "also a driver's type id"),
+    (["--scenario", str(SAMPLE), "--speed-limit", "29", "--data-step", "0.04"], "contradicts"),
+])
+def test_cli_bad_options_one_line_exit_2(tmp_path, capsys, argv, needle):
+    out = tmp_path / "o.add.xml"
+    assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("column,value", [("tau_mean", -1.0), ("v_des_mean", 0.0),
+                                          ("a_max_mean", float("nan")), ("v_des_identified", "perhaps")])
+def test_cli_values_sumo_would_reject_one_line_exit_2(tmp_path, capsys, column, value):
+    out = tmp_path / "o.add.xml"
+    if column == "v_des_identified":
+        d = pd.read_csv(_csv(tmp_path)).astype({column: object})
+        d.loc[1, column] = value
+        d.to_csv(tmp_path / "d.csv", index=False)
+        path = str(tmp_path / "d.csv")
+    else:
+        path = _csv(tmp_path, **{column: value})
+    assert cli.main(["export-vtypes", path, "--out", str(out), "--speed-limit", "29"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and column in err and "3" in err, err
+    assert not out.exists()
+
+
+def test_cli_scenario_absolute_and_step_warning(tmp_path, capsys):
+    out = tmp_path / "o.add.xml"
+    assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--scenario", str(SAMPLE),
+                     "--speed", "absolute"]) == 0
+    vt = etree.parse(str(out)).getroot().find("vType")
+    assert vt.get("speedFactor") == "1" and float(vt.get("desiredMaxSpeed")) > 0
+    out2 = tmp_path / "o2.add.xml"
+    d = _drivers(2)
+    d["tau_mean"] = 1.2
+    d.to_csv(tmp_path / "t.csv", index=False)
+    assert cli.main(["export-vtypes", str(tmp_path / "t.csv"), "--out", str(out2),
+                     "--speed-limit", "29", "--step-length", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "StepLengthWarning" in err and "--step-length 0.1" in err

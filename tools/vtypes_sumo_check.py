@@ -132,7 +132,6 @@ def main() -> int:
     from machine import describe
 
     from sumo_pf.models import idm
-    from sumo_pf.sumo.vtypes import IDMNoise
 
     print(f"# tools/vtypes_sumo_check.py (machine: {describe()}; SUMO: "
           f"{subprocess.run([sumo_bin('sumo'), '--version'], capture_output=True, text=True).stdout.splitlines()[0]})")

@@ -15,7 +15,6 @@ from sumo_pf.data.pairs import load_pairs, pair_files
 from sumo_pf.models import follower as cf
 from sumo_pf import cli
 from sumo_pf.estimation import calibration as fit
-from sumo_pf.models import idm
 from sumo_pf.cli.fit import driver_rows
 from sumo_pf.errors import InputError
 from sumo_pf.sumo.vtypes import export_vtypes, read_drivers

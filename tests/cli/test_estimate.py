@@ -27,7 +27,8 @@ def test_estimate_then_export_carries_fixed_values_and_sizes(tmp_path, capsys):
     size = tracks.groupby("vehicle_id")["length"].median()
     assert (d["length"].to_numpy() == size.loc[d["vehicle_id"]].to_numpy()).all()
     out = tmp_path / "drivers.add.xml"
-    assert main(["export-vtypes", str(drivers), "--out", str(out)]) == 0
+    assert main(["export-vtypes", str(drivers), "--out", str(out), "--scenario", str(SAMPLE),
+                 "--speed-limit", "29.06"]) == 0
     vts = etree.parse(str(out)).getroot().findall("vType")
     est = d[d["estimable"]]
     assert len(vts) == len(est) > 0

@@ -216,6 +216,8 @@ def main() -> int:
 
         print("\n## 3. noise: the IDMNoise hook (libsumo) against sigma")
         print(noise_study(folder, drivers))
+        print()
+        print(noise_step_study(folder, drivers))
     return 0
 
 
@@ -280,6 +282,68 @@ def noise_study(folder: Path, drivers: pd.DataFrame, seeds=(0, 1, 2), T: int = 1
             burn = 200
             lines.append(f"| {sigma:g} | {seed} | {res_free[burn:].std():.3f} | {res_cf[burn:].std():.3f} | "
                          f"{vl[burn:].std():.3f} | {vs[burn:].std():.3f} |")
+    return "\n".join(lines)
+
+
+
+def noise_step_study(folder: Path, drivers: pd.DataFrame, sigma: float = 0.6,
+                     seeds=(0, 1, 2, 3, 4), seconds: float = 600.0) -> str:
+    """sigma at another step: SUMO at 0.1 s and 0.5 s with the hook (scale
+    sqrt(0.1 / dt)) against sumo-pf's stochastic IDM at 0.1 s: free-flow speed std."""
+    import libsumo
+
+    from sumo_pf.models import idm
+    from sumo_pf.sumo.vtypes import IDMNoise
+
+    net = netgenerate(folder, RECORDED_LIMIT, length=60000.0)
+    d = drivers.copy()
+    d["sigma_mean"] = sigma
+    tid = f"driver_{int(d.vehicle_id.iloc[0])}"
+    out = {}
+    for dt in (0.1, 0.5):
+        add, _ = export(folder, d, f"nstep{dt:g}", speed_limit=RECORDED_LIMIT, step_length=dt,
+                        data_step=0.1)
+        for scale_name, scale in (("sqrt(0.1/dt)", float(np.sqrt(0.1 / dt))), ("1", 1.0)):
+            if dt == 0.1 and scale_name == "1":
+                continue
+            stds = []
+            for seed in seeds:
+                libsumo.start([sumo_bin("sumo"), "-n", str(net), "-a", str(add), "--step-length", repr(dt),
+                               "--step-method.ballistic", "true", "--no-step-log", "true",
+                               "--no-warnings", "true", "--seed", str(seed)])
+                try:
+                    libsumo.route.add("r", [EDGE])
+                    libsumo.vehicle.add("a", "r", typeID=tid, depart="now", departSpeed="desired")
+                    hook = IDMNoise(dt, seed=seed, scale=scale)
+                    n = int(round(seconds / dt))
+                    v = np.empty(n)
+                    for k in range(n):
+                        libsumo.simulationStep()
+                        hook.apply(libsumo)
+                        v[k] = libsumo.vehicle.getSpeed("a")
+                finally:
+                    libsumo.close()
+                stds.append(v[int(20.0 / dt):].std())
+            out[f"SUMO + hook, step {dt:g} s, scale {scale_name}"] = stds
+    vt = etree.parse(str(folder / "nstep0.1.add.xml")).getroot().find(f"vType[@id='{tid}']")
+    p = idm.IDMParams(v_des=RECORDED_LIMIT * float(vt.get("speedFactor")), tau=float(vt.get("tau")),
+                      d_min=float(vt.get("minGap")), a_max=float(vt.get("accel")),
+                      b_pref=float(vt.get("decel")))
+    stds = []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        v, x = np.full(1, p.v_des), np.zeros(1)
+        n = int(round(seconds / 0.1))
+        vs = np.empty(n)
+        for k in range(n):
+            a = idm.clamp_accel(idm.idm_accel(v, np.inf, 0.0, p) + sigma * rng.standard_normal(1), v, 0.1, p)
+            x, v = idm.step(x, v, a, 0.1)
+            vs[k] = v[0]
+        stds.append(vs[200:].std())
+    out["sumo-pf stochastic IDM (numpy), step 0.1 s"] = stds
+    lines = [f"free-flow speed std, m/s, sigma {sigma:g}, {seconds:g} s, seeds {list(seeds)} "
+             "(mean, min..max over seeds):"]
+    lines += [f"- {k}: {np.mean(s):.3f} ({min(s):.3f}..{max(s):.3f})" for k, s in out.items()]
     return "\n".join(lines)
 
 

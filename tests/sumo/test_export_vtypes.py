@@ -203,3 +203,39 @@ def test_cli_scenario_absolute_and_step_warning(tmp_path, capsys):
                      "--speed-limit", "29", "--step-length", "1"]) == 0
     err = capsys.readouterr().err
     assert "StepLengthWarning" in err and "--step-length 0.1" in err
+
+
+@pytest.mark.slow
+def test_noise_hook_gives_sumos_idm_the_estimated_acceleration_noise(tmp_path, sumo):
+    """IDMNoise: SUMO's acceleration minus the noise-free IDM has std sigma (10 %), and the
+    same seed gives the same speeds."""
+    from sumo_pf.sumo.vtypes import IDMNoise
+
+    d = _drivers(1)
+    d["sigma_mean"] = 0.5
+    add, _ = check.export(tmp_path, d, "n", speed_limit=LIMIT)
+    net = check.netgenerate(tmp_path, LIMIT, length=30000.0)
+    vt = etree.parse(str(add)).getroot().find("vType")
+    p = idm.IDMParams(v_des=LIMIT * float(vt.get("speedFactor")), tau=float(vt.get("tau")),
+                      d_min=float(vt.get("minGap")), a_max=float(vt.get("accel")),
+                      b_pref=float(vt.get("decel")))
+
+    def speeds(seed: int) -> np.ndarray:
+        sumo.start([check.sumo_bin("sumo"), "-n", str(net), "-a", str(add), "--step-length", "0.1",
+                    "--step-method.ballistic", "true", "--no-step-log", "true", "--no-warnings", "true"])
+        try:
+            sumo.route.add("r", [check.EDGE])
+            sumo.vehicle.add("a", "r", typeID="driver_1", depart="now", departSpeed="desired")
+            hook, v = IDMNoise(0.1, seed=seed), np.empty(800)
+            for k in range(800):
+                sumo.simulationStep()
+                hook.apply(sumo)
+                v[k] = sumo.vehicle.getSpeed("a")
+        finally:
+            sumo.close()
+        return v
+
+    v = speeds(3)
+    res = np.diff(v) / 0.1 - idm.clamp_accel(idm.idm_accel(v[:-1], np.inf, 0.0, p), v[:-1], 0.1, p)
+    assert abs(res.std() / 0.5 - 1) < 0.1
+    assert np.array_equal(v, speeds(3)) and not np.array_equal(v, speeds(4))

@@ -7,16 +7,17 @@ loaded from XML (``-a drivers.add.xml``) or ``vehicle.setType`` to such a type.
 
 Input: the drivers table of ``sumo-pf estimate`` / ``sumo-pf fit --per-driver``: columns
 ``vehicle_id, n_obs, ess, log_evidence, estimable`` and, per parameter P of
-``v_des, sigma, tau, d_min, a_max, b_pref``, ``P_mean, P_std, P_q05, P_q95``. A parameter
-whose columns are absent takes the default in :data:`DEFAULTS` (IDMParams' defaults =
-the ``default`` preset; sigma 0). Non-estimable drivers are skipped and reported.
+``v_des, sigma, tau, d_min, a_max, b_pref``, ``P_mean, P_std, P_q05, P_q95`` (optional
+``P_identified``, ``P_fixed``). A parameter not identified or absent takes the population's
+value (see "Source" below; sigma: 0). Non-estimable drivers are skipped and reported.
 Every value of an estimable row is checked before anything is written (one line naming
 file, row and column): parameters finite and > 0 (sigma >= 0), v_des at most the Tracks
 schema's top speed, ``length``/``width`` (when the columns exist) within the schema's
 bounds; step length, default length and width within the ranges of ``sumo_pf.cli.args``.
 Every vType is written with the attributes under which SUMO's IDM equals
-``sumo_pf.models.idm``; ``sigma`` (SUMO's IDM has no noise term) and the posterior spread
-go into ``<param>`` children. The ``<vTypeDistribution>`` weights members equally by default
+``sumo_pf.models.idm``; ``sigma`` (SUMO's IDM has no noise term: :class:`IDMNoise` is the
+hook that adds it), the posterior spread and the study settings go into ``<param>``
+children (docs/sumo-types.md lists them). The ``<vTypeDistribution>`` weights members equally by default
 (``weights="n_obs"``: proportional to the observations behind each estimate).
 
 Desired speed (``speed``): ``relative`` (default) writes ``speedFactor = v_des / L`` with L

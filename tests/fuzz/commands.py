@@ -41,7 +41,8 @@ def base(command: str, work: Path) -> tuple[list[str], list[Path]]:
     if command == "fit":
         return ["fit", "--pairs", str(_pairs(work)), "--starts", "1", "--out", str(out / "p.json")], [out / "p.json"]
     if command == "export-vtypes":
-        return ["export-vtypes", str(copy_in(DRIVERS, work)), "--out", str(out / "v.add.xml")], [out / "v.add.xml"]
+        return ["export-vtypes", str(copy_in(DRIVERS, work)), "--speed-limit", "29.06",
+                "--out", str(out / "v.add.xml")], [out / "v.add.xml"]
     if command == "run":
         return ["run", "--scenario", str(scenario_copy(work)), "--model", "const-speed", "--targets",
                 "2", "--history", "1", "--horizon", "1", "--out", str(out / "r")], [out / "r"]
@@ -62,9 +63,10 @@ OPTIONS: dict[str, dict[str, Callable[[float], bool]]] = {
                  "--meas-std": lambda x: 0 < x < 100, "--final-moves": lambda x: x.is_integer() and 0 <= x <= 100},
     "fit": {"--starts": lambda x: x.is_integer() and 1 <= x <= 5, "--seed": lambda x: x.is_integer() and 0 <= x < 2**32},
     "export-vtypes": {"--length": lambda x: 0.5 <= x <= 30, "--width": lambda x: 0.5 <= x <= 4,
-                      # the data's time step range (schema.DT_RANGE): the types run at the step
-                      # they were estimated at, and the schema accepts a dt up to 10 s
-                      "--step-length": lambda x: 0.001 <= x <= 10},
+                      # the data's time step range (schema.DT_RANGE), and no longer than the
+                      # exported driver's time gap (driver 81 of DRIVERS: tau 0.845219 s,
+                      # identified): a longer step is refused (issue 11)
+                      "--step-length": lambda x: 0.001 <= x <= 0.845219},
     "run": {"--history": lambda x: 0.1 <= x <= 20, "--horizon": lambda x: 0.1 <= x <= 8,
             "--t0": lambda x: 101 <= x <= 127, "--seed": lambda x: x.is_integer() and 0 <= x < 2**31,
             "--hard-brake": lambda x: -15 <= x < 0, "--offroad-tol": lambda x: 0 <= x <= 10,

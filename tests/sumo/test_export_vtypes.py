@@ -239,3 +239,14 @@ def test_noise_hook_gives_sumos_idm_the_estimated_acceleration_noise(tmp_path, s
     res = np.diff(v) / 0.1 - idm.clamp_accel(idm.idm_accel(v[:-1], np.inf, 0.0, p), v[:-1], 0.1, p)
     assert abs(res.std() / 0.5 - 1) < 0.1
     assert np.array_equal(v, speeds(3)) and not np.array_equal(v, speeds(4))
+
+
+def test_cli_and_api_share_the_defaults():
+    import inspect
+
+    from sumo_pf.cli import export_vtypes as cmd
+    from sumo_pf.sumo import vtypes
+
+    sig = inspect.signature(vtypes.vtypes_tree).parameters
+    assert sig["speed"].default == cmd.SPEED_DEFAULT == "relative"
+    assert sig["distribution_id"].default == cmd.DISTRIBUTION_DEFAULT == vtypes.DISTRIBUTION_ID

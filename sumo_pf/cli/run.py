@@ -45,8 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=positive_float, default=5.0,
                    help="prediction horizon after t0 (s, default %(default)g)")
     p.add_argument("--t0", type=finite_float, default=None,
-                   help="prediction start in s from the scenario's first frame (default: drawn "
-                        "with the seed among feasible frames)")
+                   help="prediction start, s from the scenario's start (the clock of every time "
+                        "option; at least --history after it and --horizon before its end; "
+                        "default: drawn with the seed among feasible frames)")
     p.add_argument("--seed", type=seed, default=0,
                    help="seed of t0, the targets and every random draw: same seed, same bytes "
                         "(default %(default)s)")
@@ -82,11 +83,12 @@ def summary(m: dict) -> str:
     marks = sorted({k for k in (9, 19, 29, 39, n - 1) if k < n})
     lines = [f"sumo-pf run: model {m['model']} on {m['scenario']} (seed {m['seed']}, others "
              f"{m['others']})",
-             f"  t0 = {m['t0']:.2f} s (frame {m['t0_frame']}), history {m['history']:g} s, horizon "
-             f"{m['horizon']:g} s, {len(m['targets'])} target(s) of {m['eligible_targets']} eligible",
-             "  t (s)   RMSE pos (m)  RMSE speed (m/s)  mean err pos (paper, m)"]
+             f"  t0 = {m['t0']:.2f} s from the scenario start (recording time {m['t0_time']:.2f} s, "
+             f"frame {m['t0_frame']}), history {m['history']:g} s, horizon {m['horizon']:g} s, "
+             f"{len(m['targets'])} target(s) of {m['eligible_targets']} eligible",
+             "  t-t0 (s) RMSE pos (m)  RMSE speed (m/s)  mean err pos (paper, m)"]
     for k in marks:
-        lines.append(f"  {m['time_s'][k]:5.1f}   {m['rmse_position_m'][k]:12.3f}  "
+        lines.append(f"  {m['time_s'][k]:6.1f}   {m['rmse_position_m'][k]:12.3f}  "
                      f"{m['rmse_speed_mps'][k]:16.3f}  {m['mean_error_position_m'][k]:23.3f}")
     lines.append(f"  collisions {m['collisions']} event(s) ({m['collisions_target']} with a target), "
                  f"{m['collision_vehicle_steps']} vehicle-steps; off-road {m['offroad']} "

@@ -10,6 +10,7 @@ bytes for the same run.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -44,8 +45,11 @@ class Prediction:
 
 
 def trajectories(sel: Selection, sim: "Simulated", rec: dict[str, np.ndarray],
-                 err_pos: np.ndarray, err_v: np.ndarray, dt: float) -> pd.DataFrame:
-    """One row per (step, target): what SUMO showed, the command, the recording, the errors."""
+                 err_pos: np.ndarray, err_v: np.ndarray, dt: float,
+                 first_frame: int = 0) -> pd.DataFrame:
+    """One row per (step, target): what SUMO showed, the command, the recording, the errors.
+    ``time`` is seconds from the scenario's start (``first_frame``), the clock of every
+    time option and of fcd.xml; ``recording_time`` is the recording's own clock."""
     S, L = sim.states, sim.labels
     H1, n = S["x"].shape
     step = np.repeat(np.arange(H1), n)
@@ -54,7 +58,9 @@ def trajectories(sel: Selection, sim: "Simulated", rec: dict[str, np.ndarray],
         cmd[:-1] = sim.accel_cmd
     return pd.DataFrame({
         "vehicle_id": np.tile(np.asarray(sel.targets, dtype=np.int64), H1),
-        "step": step, "frame": step + sel.t0_frame, "time": (step + sel.t0_frame) * dt,
+        "step": step, "frame": step + sel.t0_frame,
+        "time": np.round((step + sel.t0_frame - first_frame) * dt, 9),
+        "recording_time": np.round((step + sel.t0_frame) * dt, 9),
         "s_sim": S["x"].ravel(), "d_sim": S["y"].ravel(), "v_sim": S["v"].ravel(),
         "a_sim": S["a"].ravel(), "lane_sim": L["lane"].ravel(),
         "leader_sim": L["leader"].ravel(), "gap_sim": S["gap"].ravel(),
@@ -73,6 +79,34 @@ def strip_generated(xml: bytes) -> bytes:
         return xml
     end = xml.find(b"-->", start)
     return xml[:start] + xml[end + 3:].lstrip(b"\n")
+
+
+_FCD_TIME = re.compile(rb'<timestep time="([0-9.eE+-]+)"')
+
+
+def fcd_on_scenario_clock(xml: bytes, dt: float, first_frame: int) -> bytes:
+    """SUMO's FCD of a run with each ``<timestep time=...>`` in seconds from the scenario's
+    start, the clock of trajectories.parquet and of the scenario's own FCD.
+
+    Why a relabel: the run's SUMO starts one step before t0 (its first step inserts the
+    recorded states at t0, :mod:`sumo_pf.evaluation.closed_loop`), and SUMO labels a
+    step's output with the time the step started, so its label for frame f is
+    ``(f - 1) * dt``: one step behind the state it shows. The label keeps SUMO's
+    number of decimals (more when dt needs them)."""
+    def relabel(m: re.Match[bytes]) -> bytes:
+        text = m.group(1).decode()
+        frame = int(round(float(text) / dt)) + 1
+        decimals = max(len(text.partition(".")[2]), _decimals(dt))
+        return b'<timestep time="%s"' % f"{(frame - first_frame) * dt:.{decimals}f}".encode()
+    return _FCD_TIME.sub(relabel, xml)
+
+
+def _decimals(dt: float) -> int:
+    """Decimals that write every multiple of ``dt`` exactly (0.1 -> 1, 0.04 -> 2)."""
+    for k in range(10):
+        if abs(round(dt * 10**k) - dt * 10**k) < 1e-9:
+            return k
+    return 10
 
 
 def log_header(scenario: Any, sel: Selection, ctrl: Any, others: str) -> str:

@@ -85,7 +85,8 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
     rec = metrics.recorded(tracks, sel)
     err_pos, err_v = metrics.errors(sim, rec)
     m = metrics.summarise(sim, rec, err_pos, err_v, tracks, sel, hard_brake, offroad_tol)
-    traj = outputs.trajectories(sel, sim, rec, err_pos, err_v, float(tracks.dt))
+    dt, first = float(tracks.dt), int(tracks.frames[0])
+    traj = outputs.trajectories(sel, sim, rec, err_pos, err_v, dt, first)
     t_end = time.perf_counter()
     m.update(model=getattr(ctrl, "name", str(model)), scenario=getattr(scenario, "name", ""),
              seed=int(seed), others=others,
@@ -99,7 +100,8 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
     result = Prediction(metrics=outputs.ordered(m), trajectories=traj, selection=sel,
                         log=outputs.log_header(scenario, sel, ctrl, others) + sim.sumo_log,
                         controller_info=m["model_info"],
-                        fcd=outputs.strip_generated(sim.fcd) if sim.fcd is not None else None,
+                        fcd=None if sim.fcd is None else outputs.fcd_on_scenario_clock(
+                            outputs.strip_generated(sim.fcd), dt, first),
                         others_xml=types.xml if types is not None else None)
     if out is not None:
         outputs.write_outputs(result, out, force=force)

@@ -237,16 +237,19 @@ def classify_collisions(tracks: Tracks, collisions: list[tuple[int, str, str]]) 
 
 def replay(scenario, t0: float | None = None, t1: float | None = None,
            vehicles: Iterable[int] | None = None, seed: int = 42,
-           isolate: bool | None = None) -> pd.DataFrame:
-    """Replay ``scenario`` exactly from ``t0`` to ``t1`` (Tracks time, s) and return per
-    (vehicle, frame) the recorded and the SUMO-side s, d, v, lane and the position error.
+           isolate: bool | None = None, names: tuple[str, str] = ("t0", "t1")) -> pd.DataFrame:
+    """Replay ``scenario`` exactly from ``t0`` to ``t1`` (seconds from the scenario's
+    start, as every time option; None = its first / last frame; outside the scenario:
+    refused, naming ``names``) and return per (vehicle, frame) the recorded and the
+    SUMO-side s, d, v, lane and the position error, with ``time`` (s from the scenario
+    start) and ``recording_time`` (the recording's own clock) of the frame.
     ``df.attrs`` holds the counters: teleports, pending, emergency_braking, max_error,
     lane_mismatch (rows where SUMO's lane differs from the data's label) and the collision
-    counts of :func:`classify_collisions`; ``notes`` says when the window was clipped to
-    the data. ``isolate``: run SUMO in a child process (default: yes, unless this process
-    already is one, see :func:`sumo_pf.sumo.isolation.should_isolate`)."""
+    counts of :func:`classify_collisions`. ``isolate``: run SUMO in a child process
+    (default: yes, unless this process already is one, see
+    :func:`sumo_pf.sumo.isolation.should_isolate`)."""
     tracks = scenario.tracks
-    frame0, frame1, notes = window_frames(tracks, t0, t1)
+    frame0, frame1 = window_frames(tracks, t0, t1, names)
     vehicles = None if vehicles is None else [int(v) for v in vehicles]
     args = (scenario.net_file, tracks, scenario.network, frame0, frame1, vehicles, seed)
     if should_isolate(isolate):
@@ -258,11 +261,12 @@ def replay(scenario, t0: float | None = None, t1: float | None = None,
     rec = tracks.df[["vehicle_id", "frame", "s", "d", "v", "lane"]]
     res = sim.merge(rec, on=["vehicle_id", "frame"], how="left", validate="one_to_one")
     res["error"] = np.hypot(res["s_sumo"] - res["s"], res["d_sumo"] - res["d"])
+    dt, f_min = float(tracks.dt), int(tracks.frames[0])
+    res.insert(2, "time", np.round((res["frame"].to_numpy() - f_min) * dt, 9))
+    res.insert(3, "recording_time", np.round(res["frame"].to_numpy() * dt, 9))
     res.attrs.update(attrs, **classify_collisions(tracks, collisions),
                      max_error=float(res["error"].max()) if len(res) else 0.0,
                      lane_mismatch=int((res["lane_sumo"] != res["lane"]).sum()))
-    if notes:
-        res.attrs["notes"] = notes
     return res
 
 

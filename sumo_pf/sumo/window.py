@@ -1,11 +1,12 @@
 """Bounds on the work a replay does, checked against the data before anything is allocated.
 
 Why: a replay steps SUMO once per frame and keeps per-frame arrays, so the frame range
-is work and memory. It comes from the user (``--t0/--t1``) or from the data's own frame
-numbers (a corrupt time step makes frames 0..1e12 out of a few rows); both are checked
-here, with a one-line message, before the replay allocates (``replay --t1 1e9`` used to ask
-for 74.5 GiB). Also: where recorded positions lie off the network, the one cause of a lost
-vehicle or a SUMO crash that can be checked from the input.
+is work and memory. It comes from the user (``--t0/--t1``, refused outside the scenario)
+or from the data's own frame numbers (a corrupt time step makes frames 0..1e12 out of a
+few rows); both are checked here, with a one-line message, before the replay allocates
+(``replay --t1 1e9`` used to ask for 74.5 GiB). Also: where recorded positions lie off
+the network, the one cause of a lost vehicle or a SUMO crash that can be checked from the
+input.
 """
 from __future__ import annotations
 
@@ -21,37 +22,35 @@ FRAMES_PER_ROW = 10
 SLACK_FRAMES = 10_000
 
 
-def window_frames(tracks: Tracks, t0: float | None, t1: float | None) -> tuple[int, int, list[str]]:
-    """(frame0, frame1, notes) of the replay window ``t0..t1`` (Tracks time, s; None = the
-    data's first / last frame), clipped to the data's extent (each clip is a note). Refuses
-    a non-finite time, ``t1 < t0``, and a window that misses the data entirely."""
+def window_frames(tracks: Tracks, t0: float | None, t1: float | None,
+                  names: tuple[str, str] = ("t0", "t1")) -> tuple[int, int]:
+    """(frame0, frame1) of the replay window ``t0..t1``: seconds from the
+    scenario's start (its first frame; None = the first / last frame), the one clock of
+    every time option (``replay --t0/--t1``, ``estimate --window``, ``run --t0``).
+
+    A time outside the scenario, a non-finite one, and ``t1`` before ``t0`` are refused
+    with a message naming the option (``names``, e.g. ``("--t0", "--t1")``) and the
+    scenario's span in both clocks (they used to be clipped to the data with a note)."""
     dt = float(tracks.dt)
     f_min, f_max = tracks.frames
-    span = f"the data span t = {f_min * dt:g}..{f_max * dt:g} s"
-    for name, t in (("t0", t0), ("t1", t1)):
+    span = (f"the scenario spans 0..{(f_max - f_min) * dt:g} s from its start "
+            f"(recording time {f_min * dt:g}..{f_max * dt:g} s)")
+    n0, n1 = names
+    for name, t in ((n0, t0), (n1, t1)):
         if t is not None and not math.isfinite(float(t)):
             raise InputError(f"{name} must be a finite time in s, not {float(t)!r}")
     if t0 is not None and t1 is not None and float(t1) < float(t0):
-        raise InputError(f"t1 = {float(t1):g} s is before t0 = {float(t0):g} s")
-    if t0 is not None and float(t0) / dt > f_max + 0.5:
-        raise InputError(f"t0 = {float(t0):g} s is after the data's end ({span})")
-    if t1 is not None and float(t1) / dt < f_min - 0.5:
-        raise InputError(f"t1 = {float(t1):g} s is before the data's start ({span})")
-    notes = []
-    frame0, frame1 = f_min, f_max
-    if t0 is not None:
-        frame0 = int(round(float(t0) / dt))
-        if frame0 < f_min:
-            notes.append(f"t0 = {float(t0):g} s is before the data's start; replayed from "
-                         f"t = {f_min * dt:g} s ({span})")
-            frame0 = f_min
-    if t1 is not None:
-        frame1 = int(round(float(t1) / dt))
-        if frame1 > f_max:
-            notes.append(f"t1 = {float(t1):g} s is after the data's end; replayed to "
-                         f"t = {f_max * dt:g} s ({span})")
-            frame1 = f_max
-    return frame0, frame1, notes
+        raise InputError(f"{n1} {float(t1):g} s is before {n0} {float(t0):g} s")
+    frames = []
+    for name, t, default in ((n0, t0, f_min), (n1, t1, f_max)):
+        if t is None:
+            frames.append(default)
+            continue
+        k = float(t) / dt
+        if not -0.5 < k < f_max - f_min + 0.5:  # within half a frame of the scenario
+            raise InputError(f"{name} {float(t):g} s is outside the scenario: {span}")
+        frames.append(f_min + int(round(k)))
+    return frames[0], frames[1]
 
 
 def check_steps(frame0: int, frame1: int, rows: int) -> None:

@@ -34,7 +34,7 @@ def base(command: str, work: Path) -> tuple[list[str], list[Path]]:
     if command == "convert":
         return ["convert", str(copy_in(NGSIM, work)), "--out", str(out / "s")], [out / "s"]
     if command == "replay":
-        return ["replay", "--scenario", str(scenario_copy(work)), "--t0", "101", "--t1", "103"], []
+        return ["replay", "--scenario", str(scenario_copy(work)), "--t0", "1", "--t1", "3"], []
     if command == "estimate":
         return ["estimate", "--scenario", str(scenario_copy(work)), "--window", "0:3",
                 "--vehicles", "61,81", "--particles", "50", "--out", str(out / "d.csv")], [out / "d.csv"]
@@ -56,7 +56,8 @@ def base(command: str, work: Path) -> tuple[list[str], list[Path]]:
 #: must be refused with a message naming the option
 OPTIONS: dict[str, dict[str, Callable[[float], bool]]] = {
     "convert": {"--time-range": lambda x: False},  # values are drawn as broken T0:T1 below
-    "replay": {"--t0": lambda x: 100 <= x <= 129.9, "--t1": lambda x: 100 <= x <= 129.9},
+    # seconds from the scenario start (the sample spans 0..29.9 s; recording time 100..129.9 s)
+    "replay": {"--t0": lambda x: 0 <= x <= 3, "--t1": lambda x: 1 <= x <= 29.9},
     "estimate": {"--particles": lambda x: x.is_integer() and 2 <= x <= 2000,
                  "--seed": lambda x: x.is_integer() and 0 <= x < 2**32,
                  "--meas-std": lambda x: 0 < x < 100, "--final-moves": lambda x: x.is_integer() and 0 <= x <= 100},

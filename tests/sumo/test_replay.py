@@ -74,7 +74,7 @@ def test_replay_from_t0_inserts_vehicles_present_there(ngsim_scenario):
     sc = ngsim_scenario
     f0, f1 = sc.tracks.frames
     mid = (f0 + f1) // 2
-    res = replay(sc, t0=mid * sc.dt)
+    res = replay(sc, t0=(mid - f0) * sc.dt)  # seconds from the scenario start
     assert res["frame"].min() == mid
     _check_exact(sc, res, frames=(mid, f1))
     # the vehicles already on the road at t0 were all inserted at once, at their state

@@ -78,22 +78,30 @@ def test_isolated_replay_equals_in_process_replay(sample):
     assert a.attrs["max_error"] == 0.0
 
 
-def test_replay_window_is_clipped_to_the_data(sample):
-    full = replay(sample, isolate=False)
-    clipped = replay(sample, t1=1e9, isolate=False)
-    pd.testing.assert_frame_equal(full, clipped, check_exact=True)
-    assert "after the data's end" in clipped.attrs["notes"][0]
-    assert "notes" not in full.attrs
+def test_replay_times_are_seconds_from_the_scenario_start(sample):
+    f0, f1 = sample.tracks.frames
+    dt = sample.tracks.dt
+    res = replay(sample, t0=1.0, t1=2.0, isolate=False)
+    assert (res["frame"].min(), res["frame"].max()) == (f0 + round(1 / dt), f0 + round(2 / dt))
+    assert res["time"].min() == pytest.approx(1.0) and res["time"].max() == pytest.approx(2.0)
+    assert res["recording_time"].min() == pytest.approx((f0 + round(1 / dt)) * dt)
+    # the whole scenario, named in the one clock: the same frames as no window at all
+    assert window_frames(sample.tracks, 0.0, (f1 - f0) * dt) == (f0, f1)
+    assert window_frames(sample.tracks, None, None) == (f0, f1)
 
 
-@pytest.mark.parametrize("t0, t1, match", [(float("nan"), None, "finite"),
-                                           (None, float("inf"), "finite"),
-                                           (1e9, None, "after the data's end"),
-                                           (None, -1e9, "before the data's start"),
-                                           (120.0, 110.0, "before t0")])
+@pytest.mark.parametrize("t0, t1, match", [(float("nan"), None, "--t0 must be a finite"),
+                                           (None, float("inf"), "--t1 must be a finite"),
+                                           (1e9, None, "--t0 1e.09 s is outside the scenario"),
+                                           (None, -1.0, "--t1 -1 s is outside the scenario"),
+                                           (-0.2, None, "--t0 -0.2 s is outside"),
+                                           (100.0, None, "--t0 100 s is outside the scenario: the "
+                                                         r"scenario spans 0..29.9 s .*recording time "
+                                                         r"100..129.9 s"),
+                                           (20.0, 10.0, "--t1 10 s is before --t0 20 s")])
 def test_replay_window_refusals(sample, t0, t1, match):
     with pytest.raises(InputError, match=match):
-        window_frames(sample.tracks, t0, t1)
+        window_frames(sample.tracks, t0, t1, ("--t0", "--t1"))
 
 
 def test_sparse_frames_are_refused_before_allocating():

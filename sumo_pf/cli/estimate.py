@@ -87,10 +87,33 @@ def drivers_with_context(est: DriverEstimates, tracks: Tracks) -> None:
     d["width"] = d["vehicle_id"].map(size["width"])
 
 
+def _window_text(tracks: Tracks, window: tuple[float, float] | None) -> str:
+    """The frames the filter saw, in seconds from the scenario start and in recording time,
+    with a word when ``--window`` reached past the scenario (the filter uses what is inside)."""
+    from sumo_pf.cli.replay import time_span
+    from sumo_pf.estimation.pf.estimate import window_frames
+
+    f_min, f_max = tracks.frames
+    dt = float(tracks.dt)
+    end = (f_max - f_min) * dt
+    if window is not None and (window[0] < -dt / 2 or window[0] > end + dt / 2):
+        raise InputError(f"--window {window[0]:g}:{window[1]:g} starts outside the scenario: it "
+                         f"spans 0..{end:g} s from its start (recording time {f_min * dt:g}.."
+                         f"{f_max * dt:g} s)")
+    fa, fb = (f_min, f_max) if window is None else window_frames(tracks, window)
+    text = time_span((fa - f_min) * dt, (fb - f_min) * dt, f_min * dt)
+    if window is not None and window[1] > (f_max - f_min) * dt + dt / 2:
+        text += f" (--window ends after the scenario's {(f_max - f_min) * dt:g} s)"
+    return text
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     lo, hi = DEFAULTS.v_des_prior or (None, None)
     p.add_argument("--scenario", required=True, type=Path, help="scenario directory (sumo-pf convert)")
-    p.add_argument("--window", default=None, type=interval, metavar="START:END", help="START:END in seconds from the scenario start (default: all)")
+    p.add_argument("--window", default=None, type=interval, metavar="START:END",
+                   help="START:END, s from the scenario's start (the clock of every time option; "
+                        "the part inside the scenario is used, and printed with its recording "
+                        "time; default: all)")
     p.add_argument("--vehicles", default=None, type=id_list, help="comma-separated vehicle ids (default: all in the window)")
     p.add_argument("--mode", choices=MODES, default=DEFAULTS.mode,
                    help="default: measurement-noise-aware filter; paper: the seed paper's filter "
@@ -144,6 +167,7 @@ def main(args: argparse.Namespace) -> int:
         check_new(path, flag, args.force)
     config = filter_config(args)
     scenario = Scenario.load(args.scenario)
+    window_text = _window_text(scenario.tracks, args.window)  # refuses a window outside it
     est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,
                    keep_history=args.history_out is not None)
@@ -156,5 +180,6 @@ def main(args: argparse.Namespace) -> int:
                                lineterminator="\n")
         est.write_csv(out.file(args.out))
     n_ok = int(est.drivers["estimable"].sum())
-    print(f"estimated {len(est.drivers)} driver(s) ({n_ok} estimable) -> {args.out}")
+    print(f"estimated {len(est.drivers)} driver(s) ({n_ok} estimable) on "
+          f"{window_text} -> {args.out}")
     return 0

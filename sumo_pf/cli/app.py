@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fit": ("fit", "offline least-squares IDM fit on car-following pairs (per driver and population)"),
     "export-vtypes": ("export_vtypes", "write estimated drivers as SUMO <vType> definitions"),
     "run": ("run", "closed-loop prediction of target vehicles in libsumo with a driver model"),
+    "compare": ("compare", "several runs of the same targets on one figure and one table"),
     "bench": ("bench", "the paper's benchmark: all models on many scenarios, tables and figures"),
 }
 

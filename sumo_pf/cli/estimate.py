@@ -156,6 +156,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.atomic import Outputs
+    from sumo_pf.cli.run import compile_note
     from sumo_pf.estimation.pf.estimate import FLOAT_FORMAT, estimate
     from sumo_pf.paths import check_new, check_outputs
     from sumo_pf.scenario.folder import Scenario  # the scenario module owns the on-disk layout
@@ -168,6 +169,7 @@ def main(args: argparse.Namespace) -> int:
     config = filter_config(args)
     scenario = Scenario.load(args.scenario)
     window_text = _window_text(scenario.tracks, args.window)  # refuses a window outside it
+    compile_note(True, "estimate")
     est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,
                    keep_history=args.history_out is not None)

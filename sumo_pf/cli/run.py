@@ -77,6 +77,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
+#: the models whose first run in a fresh install compiles the filter's numba kernels
+FILTER_MODELS = ("idm-pf", "idm-pf-paper")
+
+
+def kernels_compiled() -> bool:
+    """Does numba's on-disk cache hold the particle filter's kernels, newer than their
+    source? Without it the first filter run compiles them for ~15-25 s, silently, so the
+    caller says so first. A cache elsewhere (``NUMBA_CACHE_DIR``) counts as present."""
+    import os
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return True
+    kernels = Path(__file__).resolve().parents[1] / "estimation" / "pf" / "kernels"
+    for src in ("ekf", "moves", "paper", "resampling", "weights"):
+        py = kernels / f"{src}.py"
+        index = list((kernels / "__pycache__").glob(f"{src}.*.nbi"))
+        if py.exists() and not any(i.stat().st_mtime >= py.stat().st_mtime for i in index):
+            return False
+    return True
+
+
+def compile_note(uses_filter: bool, command: str) -> None:
+    """One line on stderr before a run that will compile the numba kernels (see above)."""
+    if uses_filter and not kernels_compiled():
+        print(f"sumo-pf {command}: compiling the particle filter's numba kernels, once (~20 s; "
+              "cached for every later run)", file=sys.stderr, flush=True)
+
+
 def summary(m: dict) -> str:
     """A one-screen summary of a run's metrics."""
     n = len(m["rmse_position_m"])
@@ -126,6 +154,7 @@ def main(args: argparse.Namespace) -> int:
     if args.population is not None:
         options["population"] = args.population
     model = plugin.load(args.model, sample=args.sample, **options)
+    compile_note(args.model in FILTER_MODELS or args.others_preset == "estimated", "run")
     result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
                      targets=args.targets, seed=args.seed, others=args.others,
                      others_preset=args.others_preset, out=args.out, sample=args.sample,

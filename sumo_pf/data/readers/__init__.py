@@ -74,9 +74,28 @@ def read(path: str | Path, format: str = "auto", **options: Any) -> Tracks:
     allow = bool(options.get("allow_implausible"))
     if path.is_dir() and format in ("auto", "highd") and any(path.glob("*_tracks.csv")):
         # a highD folder: the reader picks the recording (option ``recording=``)
-        return check_tracks(_module("highd").read(path, fmt="highd", **options), path, allow)
+        tracks = check_tracks(_module("highd").read(path, fmt="highd", **options), path, allow)
+        _check_location(tracks, options.get("location"), path)
+        return tracks
     _check_file(path)
     fmt = detect(path) if format == "auto" else format
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r}; known: auto, {', '.join(FORMATS)}")
-    return check_tracks(_module(fmt).read(path, fmt=fmt, **options), path, allow)
+    tracks = check_tracks(_module(fmt).read(path, fmt=fmt, **options), path, allow)
+    _check_location(tracks, options.get("location"), path)
+    return tracks
+
+
+def _check_location(tracks: Tracks, given: Any, path: Path) -> None:
+    """Refuse a ``location=`` (``--location``) that the file does not hold: a reader that
+    has no use for the option (highD, CommonRoad, the I-80-only Coifman-Li files) used to
+    ignore it silently."""
+    if given is None:
+        return
+    from sumo_pf.data.readers.ngsim.common import canonical_location
+
+    held = tracks.meta.location
+    if canonical_location(str(given)) != held:
+        raise InputError(f"--location {given} does not match the file: it holds "
+                         f"{held or 'no named location'} ({tracks.meta.dataset} data); leave "
+                         "--location out", file=path)

@@ -198,7 +198,7 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
     if isinstance(direction, str) and direction.strip() in ("1", "2"):
         direction = int(direction.strip())
     if direction not in (1, 2):
-        raise InputError(f"direction must be 1 or 2, not {direction!r}", column="direction")
+        raise InputError(f"--direction must be 1 or 2, not {direction!r}")
     files = recording_files(path, recording)
     dt, marks, limit, n_marks = _recording(files, direction)
     dir_of, class_of, span_of = _vehicles(files["tracksMeta"])
@@ -219,7 +219,7 @@ def read(path: Path, fmt: str = "highd", direction: int = 2, recording: int | st
         "s": "x", "d": "y", "v": "xVelocity", "a": "xAcceleration", "length": "width",
         "width": "height", "time": "frame"}, allow_implausible=allow_implausible)
     notes = [f"direction {direction} ({'toward +x, lower half' if direction == 2 else 'toward -x, upper half; s = -x'}) "
-             "of the recording; option direction=1|2 (default 2)"]
+             "of the recording; option --direction 1|2 (default 2)"]
     if outside.any():
         notes.append(f"{int(outside.sum())} row(s) lie outside the lane markings; put in the nearest lane")
     stated = tr["precedingId"].to_numpy().astype(np.int64)

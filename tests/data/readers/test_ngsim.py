@@ -452,8 +452,15 @@ def test_time_range_on_global_time_clock(fixtures):
                                   sub[cols].reset_index(drop=True))
 
 
-def test_location_option_overrides_coordinates_and_bad_options(fixtures):
-    t = read(fixtures / RAW_FIX, location="US-101")
+def test_location_option_overrides_coordinates_and_bad_options(fixtures, tmp_path):
+    # an option that contradicts the coordinates is refused (issue 11: it laid US-101's
+    # lanes over I-80 data); without known coordinates the option decides
+    with pytest.raises(InputError, match="--location us-101 contradicts the file"):
+        read(fixtures / RAW_FIX, location="US-101")
+    rows = [line.split(",") for line in (fixtures / RAW_FIX).read_text().splitlines() if line.strip()]
+    nowhere = tmp_path / "nowhere.txt"  # Global_X, Global_Y (columns 7, 8) at 0: no known place
+    nowhere.write_text("".join(",".join(r[:6] + ["0", "0"] + r[8:]) + "\n" for r in rows))
+    t = read(nowhere, location="US-101")
     assert t.meta.location == "us-101"
     kinds = {l.source_lane: l.kind for l in t.road.lanes}
     assert kinds[6] == "aux" and kinds[7] == "ramp" and kinds[5] == "main"

@@ -51,11 +51,11 @@ class _LocationFilter:
     def check(self, path: Path) -> None:
         available = ", ".join(sorted(self.seen)) or "none"
         if self.want is not None and self.want not in self.seen:
-            raise InputError(f"location {self.want!r} is not in the file; it holds: {available}",
+            raise InputError(f"--location {self.want!r} is not in the file; it holds: {available}",
                              file=path, column=self.column)
         if self.want is None and len(self.seen) > 1:
             raise InputError(f"the file holds several locations ({available}); choose one with "
-                             "location=", file=path, column=self.column)
+                             "--location (location= in Python)", file=path, column=self.column)
 
 
 def _read_rows(path: Path, options: dict[str, Any], clock: str
@@ -105,10 +105,10 @@ def _select_direction(path: Path, df: pd.DataFrame, direction: Any
     if code is None:
         if len(present) > 1:
             raise InputError(f"the file holds several directions ({names}); choose one with "
-                             "direction=", file=path, column="Direction")
+                             "--direction (direction= in Python)", file=path, column="Direction")
         return df, []
     if code not in present:
-        raise InputError(f"direction {direction!r} is not in the file; it holds: {names}",
+        raise InputError(f"--direction {direction!r} is not in the file; it holds: {names}",
                          file=path, column="Direction")
     kept = df[df["Direction"].to_numpy() == code].reset_index(drop=True)
     return kept, [f"kept direction {DIRECTIONS.get(code, code)} ({len(kept)} of {len(df)} rows)"]

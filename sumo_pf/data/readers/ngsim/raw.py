@@ -93,7 +93,7 @@ def read(path: Path, fmt: str = "ngsim", **options: Any) -> Tracks:
     raw, notes, clock = load_on_clock(lambda c: _read_rows(path, opts, c),
                                       opts.get("clock", "auto"))
     require_rows(raw, path)
-    location, how = detect_location(raw, canonical_location(opts.get("location")))
+    location, how = detect_location(raw, canonical_location(opts.get("location")), path)
     rec = Recording(path=path, fmt=fmt, source_columns=SOURCE_COLUMNS, location=location,
                     how=how, clock=clock, notes=notes)
     return to_tracks(raw, rec, opts)

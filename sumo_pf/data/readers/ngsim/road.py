@@ -17,13 +17,22 @@ from sumo_pf.data.tracks import Lane, Road
 from sumo_pf.errors import InputError
 
 
-def detect_location(df: pd.DataFrame, given: str | None) -> tuple[str, str]:
-    """(location, how it was decided) from the ``location=`` option, else the State-Plane
-    coordinates: I-80 is in California zone III at ~(6.04e6, 2.13e6) ft, US-101 and
-    Lankershim in zone V at ~(6.45e6, 1.87e6) ft, told apart by the lane labels; Peachtree
-    in Georgia West at ~(2.23e6, 1.37e6) ft."""
+def detect_location(df: pd.DataFrame, given: str | None, path: Any = None) -> tuple[str, str]:
+    """(location, how it was decided) from the ``location=`` option (``--location``), else
+    the State-Plane coordinates: I-80 is in California zone III at ~(6.04e6, 2.13e6) ft,
+    US-101 and Lankershim in zone V at ~(6.45e6, 1.87e6) ft, told apart by the lane labels;
+    Peachtree in Georgia West at ~(2.23e6, 1.37e6) ft. An option that contradicts the
+    coordinates is refused: it would lay the wrong freeway's lanes over the data."""
+    found, how = _from_coordinates(df)
+    if given and found and given != found:
+        raise InputError(f"--location {given} contradicts the file: its coordinates place it on "
+                         f"{found} ({how}); leave --location out", file=path, column="Global_X")
     if given:
         return given, "the location= option"
+    return found, how
+
+
+def _from_coordinates(df: pd.DataFrame) -> tuple[str, str]:
     if "Global_X" in df:
         gx = float(np.median(df["Global_X"].to_numpy()))
         gy = float(np.median(df["Global_Y"].to_numpy()))

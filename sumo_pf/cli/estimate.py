@@ -169,7 +169,7 @@ def main(args: argparse.Namespace) -> int:
     config = filter_config(args)
     scenario = Scenario.load(args.scenario)
     window_text = _window_text(scenario.tracks, args.window)  # refuses a window outside it
-    compile_note(True, "estimate")
+    compile_note(config.mode, "estimate")
     est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,
                    keep_history=args.history_out is not None)

@@ -77,20 +77,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
-#: the models whose first run in a fresh install compiles the filter's numba kernels
-FILTER_MODELS = ("idm-pf", "idm-pf-paper")
+#: filter mode -> the kernel modules (estimation/pf/kernels) its first run compiles
+KERNELS = {"default": ("ekf", "moves", "resampling", "weights"),
+           "paper": ("paper", "resampling", "weights")}
+#: the models that run the filter, and in which mode
+FILTER_MODELS = {"idm-pf": "default", "idm-pf-paper": "paper"}
 
 
-def kernels_compiled() -> bool:
-    """Does numba's on-disk cache hold the particle filter's kernels, newer than their
-    source? Without it the first filter run compiles them for ~15-25 s, silently, so the
-    caller says so first. A cache elsewhere (``NUMBA_CACHE_DIR``) counts as present."""
+def kernels_compiled(mode: str, kernels: Path | None = None) -> bool:
+    """Does numba's on-disk cache hold the filter's kernels for ``mode``, newer than their
+    source? Without it the first filter run compiles them (~20 s on an idle core) in
+    silence, so the caller says so first. A cache elsewhere (``NUMBA_CACHE_DIR``) counts
+    as present: it cannot be told from here."""
     import os
 
     if os.environ.get("NUMBA_CACHE_DIR"):
         return True
-    kernels = Path(__file__).resolve().parents[1] / "estimation" / "pf" / "kernels"
-    for src in ("ekf", "moves", "paper", "resampling", "weights"):
+    kernels = kernels or Path(__file__).resolve().parents[1] / "estimation" / "pf" / "kernels"
+    for src in KERNELS[mode]:
         py = kernels / f"{src}.py"
         index = list((kernels / "__pycache__").glob(f"{src}.*.nbi"))
         if py.exists() and not any(i.stat().st_mtime >= py.stat().st_mtime for i in index):
@@ -98,11 +102,12 @@ def kernels_compiled() -> bool:
     return True
 
 
-def compile_note(uses_filter: bool, command: str) -> None:
+def compile_note(mode: str | None, command: str) -> None:
     """One line on stderr before a run that will compile the numba kernels (see above)."""
-    if uses_filter and not kernels_compiled():
-        print(f"sumo-pf {command}: compiling the particle filter's numba kernels, once (~20 s; "
-              "cached for every later run)", file=sys.stderr, flush=True)
+    if mode is not None and not kernels_compiled(mode):
+        print(f"sumo-pf {command}: compiling the particle filter's numba kernels, once (~20 s on "
+              "an idle core, longer on a busy one; cached for every later run)",
+              file=sys.stderr, flush=True)
 
 
 def summary(m: dict) -> str:
@@ -154,7 +159,8 @@ def main(args: argparse.Namespace) -> int:
     if args.population is not None:
         options["population"] = args.population
     model = plugin.load(args.model, sample=args.sample, **options)
-    compile_note(args.model in FILTER_MODELS or args.others_preset == "estimated", "run")
+    estimated = args.others == "idm" and args.others_preset == "estimated"
+    compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run")
     result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
                      targets=args.targets, seed=args.seed, others=args.others,
                      others_preset=args.others_preset, out=args.out, sample=args.sample,

@@ -79,3 +79,23 @@ def test_events_figure_draws_what_happened_or_says_no_events(tmp_path, monkeypat
     texts, lines = _text(tmp_path / "e.png", monkeypatch, m)
     assert lines == 1 and "hard braking (vehicle-steps): 2" in texts
     assert any("none: collisions, off-road, SUMO emergency braking" in t for t in texts)
+
+
+def test_compile_note_only_when_the_kernels_are_not_cached(tmp_path, monkeypatch, capsys):
+    import os
+
+    from sumo_pf.cli import run
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    for src in run.KERNELS["default"]:
+        (tmp_path / f"{src}.py").write_text("")
+    assert not run.kernels_compiled("default", tmp_path)  # a fresh install: no cache
+    (tmp_path / "__pycache__").mkdir()
+    for src in run.KERNELS["default"]:
+        (tmp_path / "__pycache__" / f"{src}.f-1.py311.nbi").write_text("")
+    assert run.kernels_compiled("default", tmp_path)
+    os.utime(tmp_path / "ekf.py", (2e9, 2e9))  # a source newer than its cache: recompiled
+    assert not run.kernels_compiled("default", tmp_path)
+    assert not run.kernels_compiled("paper", tmp_path)  # the paper kernels were never compiled
+    run.compile_note(None, "run")  # no filter: no note
+    assert capsys.readouterr().err == ""

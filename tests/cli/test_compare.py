@@ -87,7 +87,7 @@ def test_compile_note_only_when_the_kernels_are_not_cached(tmp_path, monkeypatch
     from sumo_pf.cli import run
 
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
-    for src in run.KERNELS["default"]:
+    for src in {*run.KERNELS["default"], *run.KERNELS["paper"]}:
         (tmp_path / f"{src}.py").write_text("")
     assert not run.kernels_compiled("default", tmp_path)  # a fresh install: no cache
     (tmp_path / "__pycache__").mkdir()

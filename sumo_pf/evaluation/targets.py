@@ -139,7 +139,9 @@ def choose(tracks: Tracks, history: float, horizon: float, n_targets: int | str,
         if t0_frame - h < f0 or t0_frame + H > f1:
             span = (f1 - f0) * dt
             raise InputError(f"--t0 {t0:g} s with --history {history:g} s and --horizon "
-                             f"{horizon:g} s is outside the data (0 .. {span:g} s)")
+                             f"{horizon:g} s is outside the data (0 .. {span:g} s from the "
+                             f"scenario start, recording time {f0 * dt:g} .. {f1 * dt:g} s; "
+                             f"--t0 may be {h * dt:g} .. {span - H * dt:g} s)")
     elig = eligible_at(tracks, t0_frame, h, H)
     if target_ids is not None:
         missing = sorted(set(int(v) for v in target_ids) - set(elig.tolist()))

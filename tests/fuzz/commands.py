@@ -67,7 +67,9 @@ OPTIONS: dict[str, dict[str, Callable[[float], bool]]] = {
                       # they were estimated at, and the schema accepts a dt up to 10 s
                       "--step-length": lambda x: 0.001 <= x <= 10},
     "run": {"--history": lambda x: 0.1 <= x <= 20, "--horizon": lambda x: 0.1 <= x <= 8,
-            "--t0": lambda x: 101 <= x <= 127, "--seed": lambda x: x.is_integer() and 0 <= x < 2**31,
+            # s from the scenario start, on the 0.1 s clock, history 1 s and horizon 1 s inside 0..29.9 s
+            "--t0": lambda x: 1 <= x <= 28.9 and abs(x * 10 - round(x * 10)) < 1e-6,
+            "--seed": lambda x: x.is_integer() and 0 <= x < 2**31,
             "--hard-brake": lambda x: -15 <= x < 0, "--offroad-tol": lambda x: 0 <= x <= 10,
             "--particles": lambda x: x.is_integer() and 1 <= x <= 2000},
     "bench": {"--scenarios": lambda x: x.is_integer() and 1 <= x <= 3, "--targets": lambda x: x.is_integer() and 1 <= x <= 5,

@@ -45,8 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=positive_float, default=5.0,
                    help="prediction horizon after t0 (s, default %(default)g)")
     p.add_argument("--t0", type=finite_float, default=None,
-                   help="prediction start in s from the scenario's first frame (default: drawn "
-                        "with the seed among feasible frames)")
+                   help="prediction start, s from the scenario's start (the clock of every time "
+                        "option; at least --history after it and --horizon before its end; "
+                        "default: drawn with the seed among feasible frames)")
     p.add_argument("--seed", type=seed, default=0,
                    help="seed of t0, the targets and every random draw: same seed, same bytes "
                         "(default %(default)s)")
@@ -76,17 +77,51 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
+#: filter mode -> the kernel modules (estimation/pf/kernels) its first run compiles
+KERNELS = {"default": ("ekf", "moves", "resampling", "weights"),
+           "paper": ("paper", "resampling", "weights")}
+#: the models that run the filter, and in which mode
+FILTER_MODELS = {"idm-pf": "default", "idm-pf-paper": "paper"}
+
+
+def kernels_compiled(mode: str, kernels: Path | None = None) -> bool:
+    """Does numba's on-disk cache hold the filter's kernels for ``mode``, newer than their
+    source? Without it the first filter run compiles them (~20 s on an idle core) in
+    silence, so the caller says so first. A cache elsewhere (``NUMBA_CACHE_DIR``) counts
+    as present: it cannot be told from here."""
+    import os
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return True
+    kernels = kernels or Path(__file__).resolve().parents[1] / "estimation" / "pf" / "kernels"
+    for src in KERNELS[mode]:
+        py = kernels / f"{src}.py"
+        index = list((kernels / "__pycache__").glob(f"{src}.*.nbi"))
+        if py.exists() and not any(i.stat().st_mtime >= py.stat().st_mtime for i in index):
+            return False
+    return True
+
+
+def compile_note(mode: str | None, command: str) -> None:
+    """One line on stderr before a run that will compile the numba kernels (see above)."""
+    if mode is not None and not kernels_compiled(mode):
+        print(f"sumo-pf {command}: compiling the particle filter's numba kernels, once (~20 s on "
+              "an idle core, longer on a busy one; cached for every later run)",
+              file=sys.stderr, flush=True)
+
+
 def summary(m: dict) -> str:
     """A one-screen summary of a run's metrics."""
     n = len(m["rmse_position_m"])
     marks = sorted({k for k in (9, 19, 29, 39, n - 1) if k < n})
     lines = [f"sumo-pf run: model {m['model']} on {m['scenario']} (seed {m['seed']}, others "
              f"{m['others']})",
-             f"  t0 = {m['t0']:.2f} s (frame {m['t0_frame']}), history {m['history']:g} s, horizon "
-             f"{m['horizon']:g} s, {len(m['targets'])} target(s) of {m['eligible_targets']} eligible",
-             "  t (s)   RMSE pos (m)  RMSE speed (m/s)  mean err pos (paper, m)"]
+             f"  t0 = {m['t0']:.2f} s from the scenario start (recording time {m['t0_time']:.2f} s, "
+             f"frame {m['t0_frame']}), history {m['history']:g} s, horizon {m['horizon']:g} s, "
+             f"{len(m['targets'])} target(s) of {m['eligible_targets']} eligible",
+             "  t-t0 (s) RMSE pos (m)  RMSE speed (m/s)  mean err pos (paper, m)"]
     for k in marks:
-        lines.append(f"  {m['time_s'][k]:5.1f}   {m['rmse_position_m'][k]:12.3f}  "
+        lines.append(f"  {m['time_s'][k]:6.1f}   {m['rmse_position_m'][k]:12.3f}  "
                      f"{m['rmse_speed_mps'][k]:16.3f}  {m['mean_error_position_m'][k]:23.3f}")
     lines.append(f"  collisions {m['collisions']} event(s) ({m['collisions_target']} with a target), "
                  f"{m['collision_vehicle_steps']} vehicle-steps; off-road {m['offroad']} "
@@ -124,6 +159,8 @@ def main(args: argparse.Namespace) -> int:
     if args.population is not None:
         options["population"] = args.population
     model = plugin.load(args.model, sample=args.sample, **options)
+    estimated = args.others == "idm" and args.others_preset == "estimated"
+    compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run")
     result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
                      targets=args.targets, seed=args.seed, others=args.others,
                      others_preset=args.others_preset, out=args.out, sample=args.sample,

@@ -1,0 +1,496 @@
+"""Does a calibrated SUMO study reproduce the recording? (``sumo-pf validate``)
+
+The study is built the way a SUMO user builds one: a route file in which every recorded
+vehicle departs at its first recorded frame, lane, position and speed
+(``insertionChecks="none"``, so no departure is postponed), the driver-type file loaded as
+an additional file, and SUMO alone drives every vehicle from then on (its own
+car-following and lane-change models; no sublane model). Five studies are run on the
+scenario's network, differing only in the type each vehicle gets (:data:`MODELS`).
+
+Why only the ids of the type file are read: the file belongs to ``sumo-pf export-vtypes``
+(its attributes change as that command gains options) and SUMO is the judge of what they
+mean; a vehicle's type is ``<prefix><vehicle_id>`` when the file has it, else the file's
+``<vTypeDistribution>``, from which SUMO draws with the run's seed.
+
+Every quantity is measured the same way on the recording and on each study, inside the
+recorded section ``[road.s_min, road.s_max]`` and the recorded frames: speeds of all
+vehicle-frames; per lane, the time headway (front-to-front distance / follower speed,
+follower above :data:`MIN_HEADWAY_SPEED`) and the space gap (leader's rear to follower's
+front) to the next vehicle ahead in the lane; flow and density per time bin (Edie's
+definitions over the section, all lanes); travel times over the inner 80 % of the
+section; lane changes per vehicle. Each is compared with the recording as the
+Kolmogorov-Smirnov statistic and the Wasserstein-1 distance of the two samples.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from sumo_pf.errors import InputError
+
+#: the studies, in the order of every table: the type file per driver (the distribution
+#: for drivers it lacks), the distribution for everyone, the committed population IDM,
+#: SUMO's default vType (Krauss, its own speedFactor spread), the textbook default IDM.
+MODELS: tuple[str, ...] = ("per-driver", "distribution", "population", "sumo-default", "idm-default")
+MODEL_TEXT = {
+    "per-driver": "our per-driver types (drivers without one: a draw from our distribution)",
+    "distribution": "a draw from our vTypeDistribution for every vehicle",
+    "population": "the population IDM fit (idm-fit, sumo_pf/models/fitted/population_i80.json)",
+    "sumo-default": "SUMO's default vType (Krauss, sigma 0.5, speedFactor normc(1,0.1,0.2,2))",
+    "idm-default": "the default IDM (v_des 30, T 1 s, s0 2 m, a 3, b 2; the scenario's own types)",
+}
+#: the distributions compared (metric key -> text, unit)
+METRICS: dict[str, tuple[str, str]] = {
+    "speed": ("speed", "m/s"), "headway": ("time headway", "s"), "gap": ("space gap", "m"),
+    "flow": ("flow per time bin", "veh/h"), "density": ("density per time bin", "veh/km"),
+    "travel_time": ("travel time", "s"), "lane_changes": ("lane changes per vehicle", "1"),
+}
+#: the issue's goal: our per-driver types at most this fraction of SUMO default's distance
+GOAL_RATIO = 0.5
+#: the studies' route (sumo_pf.sumo.session adds its own "r0" at every start)
+ROUTE_ID = "study"
+GOAL_METRICS = ("headway", "speed")
+#: time headways are taken only behind followers faster than this (a standing queue's
+#: headway is infinite and says nothing about car following)
+MIN_HEADWAY_SPEED = 1.0
+#: SUMO's default speedFactor for passenger cars, written explicitly on the sumo-default
+#: type because sumo-pf's sessions switch the default spread off (--default.speeddev 0)
+SUMO_DEFAULT_SPEED_FACTOR = "normc(1,0.1,0.2,2)"
+
+
+# ----------------------------------------------------------------------------- type file
+@dataclass(frozen=True)
+class TypeFile:
+    """The ids of a driver-type file: its vTypes and the distribution vehicles draw from."""
+
+    path: Path
+    type_ids: tuple[str, ...]
+    distribution: str | None
+    distributions: tuple[str, ...] = ()
+
+
+def read_type_file(path: str | Path, distribution: str | None = None) -> TypeFile:
+    """Read the vType and vTypeDistribution ids of an additional file (nothing else)."""
+    from lxml import etree
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such type file", file=path)
+    try:
+        root = etree.parse(str(path), etree.XMLParser(resolve_entities=False, no_network=True)).getroot()
+    except (etree.XMLSyntaxError, OSError) as exc:
+        raise InputError(f"not an XML type file: {exc}", file=path) from None
+    if root.tag != "additional":
+        raise InputError(f"root element is <{root.tag}>, expected <additional> (sumo-pf "
+                         "export-vtypes)", file=path)
+    ids = tuple(e.get("id") for e in root.iter("vType") if e.get("id"))
+    dists = tuple(e.get("id") for e in root.iter("vTypeDistribution") if e.get("id"))
+    if not ids:
+        raise InputError("the type file defines no vType", file=path)
+    if distribution is not None and distribution not in dists:
+        raise InputError(f"no vTypeDistribution {distribution!r} (the file has: "
+                         f"{', '.join(dists) or 'none'})", file=path)
+    return TypeFile(path, ids, distribution or (dists[0] if dists else None), dists)
+
+
+def driver_types(tf: TypeFile, vehicle_ids: Sequence[int], prefix: str) -> dict[int, str]:
+    """Recorded vehicle id -> its own type id (``prefix + id``), for those the file has.
+    No match at all is a mismatch (a type file of another recording, or another prefix)."""
+    have = set(tf.type_ids)
+    out = {int(v): f"{prefix}{int(v)}" for v in vehicle_ids if f"{prefix}{int(v)}" in have}
+    if not out:
+        sample = ", ".join(list(tf.type_ids)[:3])
+        vs = ", ".join(str(int(v)) for v in list(vehicle_ids)[:3])
+        raise InputError(f"no vType id names a vehicle of the scenario (expected "
+                         f"{prefix}<vehicle_id>; the file has {sample} ...; the scenario's "
+                         f"vehicles are {vs} ...): a type file of another recording? "
+                         "(--type-prefix sets the prefix)", file=tf.path)
+    return out
+
+
+# ----------------------------------------------------------------------------- the study
+@dataclass
+class Study:
+    """One SUMO study: its files (written to ``dir``) and what it is."""
+
+    model: str
+    rou: Path
+    additional: list[Path]
+    random: bool  # does a seed change it (a distribution draw or Krauss' dawdling)?
+
+
+def _first_rows(df: pd.DataFrame) -> pd.DataFrame:
+    from sumo_pf.sumo.files import first_rows
+
+    return first_rows(df)
+
+
+def routes_text(first: pd.DataFrame, types: Mapping[int, str], x_start: float, frame0: int,
+                dt: float) -> str:
+    """A route file: each vehicle at its recorded entry state with the type ``types[id]``
+    (the scenario's rou.xml states, without the lateral offset: no sublane model here)."""
+    from xml.sax.saxutils import quoteattr
+
+    from sumo_pf.sumo.network import EDGE_ID
+
+    lines = [f'<routes>\n    <route id="{ROUTE_ID}" edges="{EDGE_ID}"/>\n']
+    for r in first[["vehicle_id", "frame", "lane", "s", "v"]].itertuples(index=False):
+        vid = int(r.vehicle_id)
+        lines.append(f'    <vehicle id="{vid}" type={quoteattr(types[vid])} route="{ROUTE_ID}" '
+                     f'depart="{(int(r.frame) - frame0) * dt:.3f}" departLane="{int(r.lane)}" '
+                     f'departPos="{float(r.s) - x_start:.4f}" '
+                     f'departSpeed="{max(float(r.v), 0.0):.4f}" insertionChecks="none"/>\n')
+    lines.append("</routes>\n")
+    return "".join(lines)
+
+
+def _size_types(first: pd.DataFrame, prefix: str, params: Mapping[str, float] | None,
+                dt: float) -> str:
+    """An additional file of one type per vehicle with its recorded size and class: an IDM
+    with ``params`` (the one vType writer), or SUMO's default vType when None."""
+    from lxml import etree
+
+    from sumo_pf.sumo.files import GUI_SHAPE, sumo_vclass
+    from sumo_pf.sumo.vtypes import additional_xml, vtype_element
+
+    root = etree.Element("additional")
+    for vid, length, width, vclass in first[["vehicle_id", "length", "width", "vclass"]].itertuples(index=False):
+        cls = sumo_vclass(vclass)
+        tid, ln, wd = f"{prefix}{int(vid)}", round(float(length), 3), round(float(width), 3)
+        if params is None:
+            etree.SubElement(root, "vType", id=tid, vClass=cls, length=repr(ln), width=repr(wd),
+                             speedFactor=SUMO_DEFAULT_SPEED_FACTOR)
+        else:
+            vtype_element(root, tid, params, dt, ln, wd, vclass=cls,
+                          gui_shape=GUI_SHAPE.get(cls, "passenger"),
+                          extra={"sigma": "0", "lcCooperativeSpeed": "0"})
+    return additional_xml(root)
+
+
+def write_studies(sc: Any, tf: TypeFile, own: Mapping[int, str], out: Path,
+                  models: Sequence[str] = MODELS) -> list[Study]:
+    """The route and additional files of every study, in ``out`` (they run with plain
+    ``sumo`` too: see the page)."""
+    from sumo_pf.models.idm import PRESETS
+    from sumo_pf.models.population import load_population
+
+    out.mkdir(parents=True, exist_ok=True)
+    df, dt = sc.tracks.df, sc.dt
+    first = _first_rows(df)
+    frame0 = int(sc.tracks.frames[0])
+    x0 = sc.network.x_start
+    ids = [int(v) for v in first["vehicle_id"]]
+    extra: list[Path] = []
+    dist = tf.distribution
+    if dist is None:  # a file without a distribution: every type, equally likely
+        dist = "validate_all_types"
+        p = out / "distribution.add.xml"
+        p.write_text(f'<additional>\n    <vTypeDistribution id="{dist}" vTypes="'
+                     f'{" ".join(tf.type_ids)}"/>\n</additional>\n', encoding="utf-8")
+        extra = [p]
+    studies = []
+    for m in models:
+        add = [tf.path.resolve(), *extra]
+        if m == "per-driver":
+            types = {v: own.get(v, dist) for v in ids}
+            random = len(own) < len(ids)
+        elif m == "distribution":
+            types, random = {v: dist for v in ids}, True
+        else:
+            pre = {"population": "pop_", "sumo-default": "krauss_", "idm-default": "idm_"}[m]
+            params = {"population": load_population().to_dict(), "sumo-default": None,
+                      "idm-default": PRESETS["default"].to_dict()}[m]
+            p = out / f"{m}.add.xml"
+            p.write_text(_size_types(first, pre, params, dt), encoding="utf-8")
+            add, types, random = [p], {v: f"{pre}{v}" for v in ids}, m == "sumo-default"
+        rou = out / f"{m}.rou.xml"
+        rou.write_text(routes_text(first, types, x0, frame0, dt), encoding="utf-8")
+        studies.append(Study(m, rou, add, random))
+    return studies
+
+
+@contextmanager
+def _quiet_fd2() -> Iterator[None]:
+    """SUMO prints every warning (hundreds of emergency brakings in a study) to file
+    descriptor 2 as well as to the error log; the log is what is counted, the terminal
+    stays readable. Restored afterwards (the run may be in-process)."""
+    import os
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 2)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+def _simulate(net: str, dt: float, rou: str, additional: list[str], n_steps: int, seed: int,
+              lane_speed: float | None, n_lanes: int) -> dict[str, Any]:
+    """Run one study for ``n_steps`` steps; every vehicle's (step, id, x, lane, v)."""
+    with _quiet_fd2():
+        return _simulate_loud(net, dt, rou, additional, n_steps, seed, lane_speed, n_lanes)
+
+
+def _simulate_loud(net: str, dt: float, rou: str, additional: list[str], n_steps: int, seed: int,
+                   lane_speed: float | None, n_lanes: int) -> dict[str, Any]:
+    from sumo_pf.sumo.network import EDGE_ID
+    from sumo_pf.sumo.session import SumoSession
+
+    rows_k, rows_id, rows_x, rows_l, rows_v = [], [], [], [], []
+    collisions: set[tuple[str, str]] = set()
+    with SumoSession() as s:
+        # --ignore-route-errors: a departure speed above the type's desired speed (a draw from
+        # the distribution slower than the recorded vehicle) is a warning, and the vehicle
+        # departs at its recorded speed all the same (SUMO 1.28); counted below
+        s.start(net, dt, extra_options=["-r", rou, "--ignore-route-errors", "true"], seed=seed, lateral_resolution=None,
+                additional_files=additional)
+        if lane_speed is not None:
+            for i in range(n_lanes):
+                s.libsumo.lane.setMaxSpeed(f"{EDGE_ID}_{i}", float(lane_speed))
+        for k in range(n_steps):
+            s.step()
+            ids = s.vehicle_ids()
+            collisions |= s.collisions()
+            if not ids:
+                continue
+            rows_k.append(np.full(len(ids), k, dtype=np.int64))
+            rows_id.append(np.array(ids, dtype=np.int64))
+            rows_x.append(s.positions(ids)[:, 0])
+            rows_l.append(s.lanes(ids))
+            rows_v.append(s.speeds(ids))
+        braking = s.emergency_braking_count()
+        fast = sum("Departure speed for vehicle" in w for w in s.warnings())
+    cat = (lambda a, t: np.concatenate(a) if a else np.zeros(0, dtype=t))
+    return {"step": cat(rows_k, np.int64), "vehicle_id": cat(rows_id, np.int64),
+            "s": cat(rows_x, float), "lane": cat(rows_l, np.int64), "v": cat(rows_v, float),
+            "collisions": len(collisions), "emergency_braking": int(braking),
+            "departure_above_desired": int(fast)}
+
+
+def run_study(sc: Any, study: Study, seed: int, lane_speed: float | None = None,
+              isolate: bool = True) -> tuple[pd.DataFrame, dict[str, int]]:
+    """A study's trajectories on the recording's frames (frame, vehicle_id, s, lane, v)."""
+    from sumo_pf.sumo.isolation import run_isolated
+
+    f0, f1 = (int(f) for f in sc.tracks.frames)
+    args = (str(sc.net_file), sc.dt, str(study.rou), [str(p) for p in study.additional],
+            f1 - f0 + 1, seed, lane_speed, sc.tracks.road.n_lanes)
+    res = run_isolated(_simulate, *args) if isolate else _simulate(*args)
+    # after step k (SUMO time (k+1) dt) the vehicles that depart at k dt are at their
+    # departure state: step k is recorded frame f0 + k
+    df = pd.DataFrame({"frame": res["step"] + f0, "vehicle_id": res["vehicle_id"], "s": res["s"],
+                       "lane": res["lane"], "v": res["v"]})
+    return df, {k: res[k] for k in ("collisions", "emergency_braking", "departure_above_desired")}
+
+
+# ----------------------------------------------------------------------------- measures
+@dataclass
+class Measures:
+    """The samples of every quantity of one trajectory set (recording or study)."""
+
+    samples: dict[str, np.ndarray]
+    per_lane: dict[str, dict[int, np.ndarray]] = field(default_factory=dict)
+    series: dict[str, np.ndarray] = field(default_factory=dict)  # per time bin
+    lane_change_total: int = 0
+
+
+def section(road: Any) -> tuple[float, float]:
+    return float(road.s_min), float(road.s_max)
+
+
+def measure(df: pd.DataFrame, lengths: Mapping[int, float], road: Any, frames: tuple[int, int],
+            dt: float, bin_s: float) -> Measures:
+    """Every quantity of the module doc from trajectories (frame, vehicle_id, s, lane, v)."""
+    lo, hi = section(road)
+    f0, f1 = frames
+    d = df[(df["s"] >= lo) & (df["s"] <= hi) & (df["frame"] >= f0) & (df["frame"] <= f1)]
+    d = d.sort_values(["frame", "lane", "s"], kind="stable")
+    length = d["vehicle_id"].map(lengths).to_numpy(dtype=float)
+    s, v = d["s"].to_numpy(float), d["v"].to_numpy(float)
+    fr, ln = d["frame"].to_numpy(), d["lane"].to_numpy()
+    same = np.zeros(len(d), dtype=bool)
+    same[:-1] = (fr[1:] == fr[:-1]) & (ln[1:] == ln[:-1])  # row i+1 leads row i
+    i = np.flatnonzero(same)
+    spacing = s[i + 1] - s[i]
+    gap = spacing - length[i + 1]
+    moving = v[i] > MIN_HEADWAY_SPEED
+    headway = spacing[moving] / v[i][moving]
+    lanes_gap, lanes_hw = ln[i], ln[i][moving]
+    per_lane = {"headway": {int(l): headway[lanes_hw == l] for l in np.unique(ln)},
+                "gap": {int(l): gap[lanes_gap == l] for l in np.unique(ln)}}
+    # flow / density per bin over the section (Edie): vehicle-seconds and vehicle-metres
+    n_bins = max(1, int(round((f1 - f0 + 1) * dt / bin_s)))
+    b = np.minimum(((fr - f0) * dt / bin_s).astype(np.int64), n_bins - 1)
+    area = (hi - lo) * bin_s
+    density = np.bincount(b, minlength=n_bins) * dt / area * 1000.0
+    flow = np.bincount(b, weights=v * dt, minlength=n_bins) / area * 3600.0
+    tt = travel_times(df, road, frames, dt)
+    lc, total = lane_changes(d)
+    return Measures(samples={"speed": v, "headway": headway, "gap": gap, "flow": flow,
+                             "density": density, "travel_time": tt, "lane_changes": lc},
+                    per_lane=per_lane, series={"flow": flow, "density": density},
+                    lane_change_total=total)
+
+
+def travel_times(df: pd.DataFrame, road: Any, frames: tuple[int, int], dt: float) -> np.ndarray:
+    """Time to cross the inner 80 % of the section, for vehicles seen at both ends within
+    the frames (crossings interpolated between frames)."""
+    lo, hi = section(road)
+    a, b = lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)
+    d = df[(df["frame"] >= frames[0]) & (df["frame"] <= frames[1])]
+    out = []
+    for _, g in d.sort_values(["vehicle_id", "frame"]).groupby("vehicle_id", sort=True):
+        s, t = g["s"].to_numpy(float), g["frame"].to_numpy() * dt
+        if s[0] > a or s.max() < b:
+            continue
+        ta, tb = (np.interp(x, np.maximum.accumulate(s), t) for x in (a, b))
+        out.append(tb - ta)
+    return np.asarray(out, dtype=float)
+
+
+def lane_changes(d: pd.DataFrame) -> tuple[np.ndarray, int]:
+    """Lane changes per vehicle (over its frames in the section) and their total."""
+    g = d.sort_values(["vehicle_id", "frame"], kind="stable")
+    vid, lane = g["vehicle_id"].to_numpy(), g["lane"].to_numpy()
+    change = (vid[1:] == vid[:-1]) & (lane[1:] != lane[:-1])
+    ids, inv = np.unique(vid, return_inverse=True)
+    counts = np.bincount(inv[1:][change], minlength=len(ids)).astype(float)
+    return counts, int(change.sum())
+
+
+def distances(a: np.ndarray, b: np.ndarray) -> dict[str, float | None]:
+    """KS statistic and Wasserstein-1 distance of two samples (None if one is empty)."""
+    from scipy.stats import ks_2samp, wasserstein_distance
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if len(a) == 0 or len(b) == 0:
+        return {"ks": None, "wasserstein": None, "n_recorded": int(len(a)), "n_simulated": int(len(b))}
+    return {"ks": float(ks_2samp(a, b).statistic), "wasserstein": float(wasserstein_distance(a, b)),
+            "n_recorded": int(len(a)), "n_simulated": int(len(b))}
+
+
+def compare(rec: Measures, sim: Measures) -> dict[str, Any]:
+    """Distances of every quantity, pooled and per lane; the flow/density series' RMSE."""
+    out: dict[str, Any] = {k: distances(rec.samples[k], sim.samples[k]) for k in METRICS}
+    for k in ("headway", "gap"):
+        out[f"{k}_per_lane"] = {str(l): distances(x, sim.per_lane[k].get(l, np.zeros(0)))
+                                for l, x in rec.per_lane[k].items()}
+    for k in ("flow", "density"):
+        out[k]["rmse_series"] = float(np.sqrt(np.mean((rec.series[k] - sim.series[k]) ** 2)))
+    out["lane_changes"]["total_recorded"] = rec.lane_change_total
+    out["lane_changes"]["total_simulated"] = sim.lane_change_total
+    return out
+
+
+# ----------------------------------------------------------------------------- the run
+def default_bin(duration: float) -> float:
+    """About 12 bins over the recording, at least 1 s and at most 30 s."""
+    return float(min(30.0, max(1.0, round(duration / 12.0))))
+
+
+def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int = 0,
+             repeats: int = 3, prefix: str = "driver_", distribution: str | None = None,
+             lane_speed: float | None = None, bin_s: float | None = None, force: bool = False,
+             command: str = "", isolate: bool = True,
+             progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Build and run the five studies, compare them with the recording and write
+    ``out`` (REPORT.md, metrics.json, figures, the studies' files) atomically."""
+    from sumo_pf.atomic import atomic_dir
+    from sumo_pf.scenario.folder import Scenario
+
+    sc = Scenario.load(scenario)
+    tf = read_type_file(types, distribution)
+    vehicle_ids = np.unique(sc.tracks.df["vehicle_id"].to_numpy())
+    own = driver_types(tf, vehicle_ids, prefix)
+    if tf.distribution is None:
+        note_dist = "the type file has no vTypeDistribution: every vType of it, equally likely"
+    else:
+        note_dist = f"vTypeDistribution {tf.distribution!r}"
+    dt, frames = sc.dt, tuple(int(f) for f in sc.tracks.frames)
+    duration = (frames[1] - frames[0] + 1) * dt
+    bin_s = default_bin(duration) if bin_s is None else float(bin_s)
+    rec_df = sc.tracks.df[["frame", "vehicle_id", "s", "lane", "v"]]
+    lengths = sc.tracks.df.groupby("vehicle_id")["length"].first().to_dict()
+    rec = measure(rec_df, lengths, sc.tracks.road, frames, dt, bin_s)
+    seeds = [seed + r for r in range(repeats)]
+    with atomic_dir(out, force=force) as tmp:
+        studies = write_studies(sc, tf, own, tmp / "study")
+        runs: dict[str, list[dict[str, Any]]] = {}
+        cdfs: dict[str, Measures] = {}
+        for st in studies:
+            runs[st.model] = []
+            for sd in (seeds if st.random else seeds[:1]):
+                if progress:
+                    progress(f"{st.model} seed {sd}")
+                traj, events = run_study(sc, st, sd, lane_speed, isolate)
+                m = measure(traj, lengths, sc.tracks.road, frames, dt, bin_s)
+                runs[st.model].append({"seed": sd, **events, "distances": compare(rec, m)})
+                cdfs.setdefault(st.model, m)  # the figures show the first seed
+        metrics = summarise(runs)
+        info = {"scenario": sc.name, "scenario_dir": str(Path(scenario)), "types": str(Path(types)),
+                "distribution": note_dist, "type_prefix": prefix, "vehicles": int(len(vehicle_ids)),
+                "with_own_type": len(own), "from_distribution": int(len(vehicle_ids) - len(own)),
+                "types_in_file": len(tf.type_ids),
+                "types_not_in_scenario": sum(t.startswith(prefix) for t in set(tf.type_ids)) - len(own),
+                "dt": dt, "frames": list(frames), "duration_s": duration,
+                "section_m": list(section(sc.tracks.road)), "bin_s": bin_s, "seeds": seeds,
+                "lane_speed": lane_speed if lane_speed is not None else sc.network.lane_speed,
+                "command": command}
+        result = {"info": info, "models": metrics, "goal": goal(metrics), "runs": runs}
+        (tmp / "metrics.json").write_text(json.dumps(result, indent=1, sort_keys=False) + "\n",
+                                          encoding="utf-8")
+        from sumo_pf.evaluation import validation_report
+
+        validation_report.write_page(tmp, result, rec, cdfs)
+    return result
+
+
+def summarise(runs: Mapping[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Per model and metric: mean, min and max of KS and Wasserstein over its seeds."""
+    out: dict[str, Any] = {}
+    for model, rs in runs.items():
+        out[model] = {"seeds": len(rs), "collisions": [r["collisions"] for r in rs],
+                      "emergency_braking": [r["emergency_braking"] for r in rs],
+                      "departure_above_desired": [r["departure_above_desired"] for r in rs]}
+        for k in METRICS:
+            row = {}
+            for dname in ("ks", "wasserstein"):
+                vals = [r["distances"][k][dname] for r in rs if r["distances"][k][dname] is not None]
+                row[dname] = ({"mean": float(np.mean(vals)), "min": float(np.min(vals)),
+                               "max": float(np.max(vals))} if vals else None)
+            out[model][k] = row
+        lc = [r["distances"]["lane_changes"]["total_simulated"] for r in rs]
+        out[model]["lane_changes_total"] = lc
+    return out
+
+
+def goal(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """The issue's goal, per metric and distance: per-driver <= GOAL_RATIO x sumo-default."""
+    res: dict[str, Any] = {"ratio": GOAL_RATIO, "checks": {}}
+    ok = True
+    for k in GOAL_METRICS:
+        for dname in ("ks", "wasserstein"):
+            ours = (metrics.get("per-driver", {}).get(k) or {}).get(dname)
+            ref = (metrics.get("sumo-default", {}).get(k) or {}).get(dname)
+            if not ours or not ref:
+                res["checks"][f"{k}.{dname}"] = None
+                ok = False
+                continue
+            r = ours["mean"] / ref["mean"] if ref["mean"] > 0 else float("inf")
+            res["checks"][f"{k}.{dname}"] = {"ours": ours["mean"], "sumo_default": ref["mean"],
+                                             "ratio": r, "met": bool(r <= GOAL_RATIO)}
+            ok &= r <= GOAL_RATIO
+    res["met"] = bool(ok)
+    return res

@@ -68,16 +68,41 @@ SUMO_DEFAULT_SPEED_FACTOR = "normc(1,0.1,0.2,2)"
 # ----------------------------------------------------------------------------- type file
 @dataclass(frozen=True)
 class TypeFile:
-    """The ids of a driver-type file: its vTypes and the distribution vehicles draw from."""
+    """The ids of a driver-type file: its vTypes, the distribution vehicles draw from (its
+    members and probabilities) and each type's top speed on a lane (for the draw)."""
 
     path: Path
     type_ids: tuple[str, ...]
     distribution: str | None
-    distributions: tuple[str, ...] = ()
+    members: tuple[str, ...]
+    probabilities: tuple[float, ...]
+    top_speed: Mapping[str, Callable[[float], float]] = field(default_factory=dict)
+
+
+def _number(text: str | None, default: float) -> float:
+    """An attribute's value; a distribution such as ``normc(1,0.1,0.2,2)`` gives its mean."""
+    if text is None:
+        return default
+    s = text.strip()
+    if "(" in s:
+        s = s[s.index("(") + 1:].split(",")[0]
+    try:
+        return float(s)
+    except ValueError:
+        return default
+
+
+def _top_speed(e: Any) -> Callable[[float], float]:
+    """SUMO's top speed of a type on a lane of limit L: min(maxSpeed, desiredMaxSpeed x
+    speedFactor, L x speedFactor), SUMO's defaults for absent attributes (passenger car)."""
+    vmax = _number(e.get("maxSpeed"), 55.55)
+    vdes = _number(e.get("desiredMaxSpeed"), 2778.0)
+    f = _number(e.get("speedFactor"), 1.0)
+    return lambda lane_speed: min(vmax, vdes * f, lane_speed * f)
 
 
 def read_type_file(path: str | Path, distribution: str | None = None) -> TypeFile:
-    """Read the vType and vTypeDistribution ids of an additional file (nothing else)."""
+    """Read a type file's vType and vTypeDistribution ids (and what the draw needs)."""
     from lxml import etree
 
     path = Path(path)
@@ -86,18 +111,58 @@ def read_type_file(path: str | Path, distribution: str | None = None) -> TypeFil
     try:
         root = etree.parse(str(path), etree.XMLParser(resolve_entities=False, no_network=True)).getroot()
     except (etree.XMLSyntaxError, OSError) as exc:
-        raise InputError(f"not an XML type file: {exc}", file=path) from None
+        raise InputError(f"not an XML type file: {' '.join(str(exc).split())}", file=path) from None
     if root.tag != "additional":
         raise InputError(f"root element is <{root.tag}>, expected <additional> (sumo-pf "
                          "export-vtypes)", file=path)
-    ids = tuple(e.get("id") for e in root.iter("vType") if e.get("id"))
-    dists = tuple(e.get("id") for e in root.iter("vTypeDistribution") if e.get("id"))
-    if not ids:
+    types = {e.get("id"): e for e in root.iter("vType") if e.get("id")}
+    if not types:
         raise InputError("the type file defines no vType", file=path)
+    dists = {e.get("id"): e for e in root.iter("vTypeDistribution") if e.get("id")}
     if distribution is not None and distribution not in dists:
         raise InputError(f"no vTypeDistribution {distribution!r} (the file has: "
                          f"{', '.join(dists) or 'none'})", file=path)
-    return TypeFile(path, ids, distribution or (dists[0] if dists else None), dists)
+    name = distribution or next(iter(dists), None)
+    if name is None:  # no distribution: every type, equally likely
+        members, probs = list(types), [1.0] * len(types)
+    else:
+        d = dists[name]
+        members = (d.get("vTypes") or "").split()
+        probs = [_number(p, 1.0) for p in (d.get("probabilities") or "").split()] or [1.0] * len(members)
+        for c in d.iter("vType"):
+            tid = c.get("refId") or c.get("id")
+            if tid:
+                members.append(tid)
+                probs.append(_number(c.get("probability"), 1.0))
+        unknown = [m for m in members if m not in types]
+        if not members or unknown or len(probs) != len(members) or min(probs) < 0 or sum(probs) <= 0:
+            raise InputError(f"vTypeDistribution {name!r} has no usable members "
+                             f"({'unknown ' + unknown[0] if unknown else 'no members or bad probabilities'})",
+                             file=path)
+    return TypeFile(path, tuple(types), name, tuple(members), tuple(probs),
+                    {k: _top_speed(e) for k, e in types.items()})
+
+
+def draw_types(tf: TypeFile, first: pd.DataFrame, lane_speed: float,
+               rng: np.random.Generator) -> tuple[dict[int, str], int]:
+    """One draw from the distribution per vehicle, among the members whose top speed admits
+    its recorded departure speed (what SUMO itself does with a speedFactor draw; a type
+    slower than the vehicle would brake it at once to its desired speed, an emergency brake
+    into its follower); with none, the fastest member. Returns the types and how many had
+    no admissible member."""
+    members = np.array(tf.members)
+    p = np.asarray(tf.probabilities, float)
+    top = np.array([tf.top_speed[m](lane_speed) for m in tf.members])
+    out, none = {}, 0
+    for vid, v in first[["vehicle_id", "v"]].itertuples(index=False):
+        ok = top >= float(v) - 1e-9
+        if not ok.any() or p[ok].sum() <= 0:
+            none += 1
+            out[int(vid)] = str(members[int(np.argmax(top))])
+            continue
+        w = np.where(ok, p, 0.0)
+        out[int(vid)] = str(members[rng.choice(len(members), p=w / w.sum())])
+    return out, none
 
 
 def driver_types(tf: TypeFile, vehicle_ids: Sequence[int], prefix: str) -> dict[int, str]:
@@ -118,12 +183,13 @@ def driver_types(tf: TypeFile, vehicle_ids: Sequence[int], prefix: str) -> dict[
 # ----------------------------------------------------------------------------- the study
 @dataclass
 class Study:
-    """One SUMO study: its files (written to ``dir``) and what it is."""
+    """One SUMO study: its route file per seed and its additional files."""
 
     model: str
-    rou: Path
+    rou: dict[int, Path]  # seed -> route file (one file for a study no seed changes)
     additional: list[Path]
     random: bool  # does a seed change it (a distribution draw or Krauss' dawdling)?
+    no_admissible: dict[int, int] = field(default_factory=dict)  # seed -> vehicles drawn the fastest
 
 
 def _first_rows(df: pd.DataFrame) -> pd.DataFrame:
@@ -174,45 +240,44 @@ def _size_types(first: pd.DataFrame, prefix: str, params: Mapping[str, float] | 
     return additional_xml(root)
 
 
-def write_studies(sc: Any, tf: TypeFile, own: Mapping[int, str], out: Path,
-                  models: Sequence[str] = MODELS) -> list[Study]:
-    """The route and additional files of every study, in ``out`` (they run with plain
-    ``sumo`` too: see the page)."""
+def write_studies(sc: Any, tf: TypeFile, own: Mapping[int, str], out: Path, seeds: Sequence[int],
+                  lane_speed: float | None = None, models: Sequence[str] = MODELS) -> list[Study]:
+    """The route and additional files of every study, in ``out``; they run with plain
+    ``sumo`` too (see the page). The distribution is drawn here, with
+    ``numpy.random.default_rng(seed)``, so a route file names every vehicle's type."""
     from sumo_pf.models.idm import PRESETS
     from sumo_pf.models.population import load_population
 
     out.mkdir(parents=True, exist_ok=True)
-    df, dt = sc.tracks.df, sc.dt
-    first = _first_rows(df)
+    dt = sc.dt
+    first = _first_rows(sc.tracks.df)
     frame0 = int(sc.tracks.frames[0])
     x0 = sc.network.x_start
     ids = [int(v) for v in first["vehicle_id"]]
-    extra: list[Path] = []
-    dist = tf.distribution
-    if dist is None:  # a file without a distribution: every type, equally likely
-        dist = "validate_all_types"
-        p = out / "distribution.add.xml"
-        p.write_text(f'<additional>\n    <vTypeDistribution id="{dist}" vTypes="'
-                     f'{" ".join(tf.type_ids)}"/>\n</additional>\n', encoding="utf-8")
-        extra = [p]
+    limit = sc.network.lane_speed if lane_speed is None else float(lane_speed)
     studies = []
     for m in models:
-        add = [tf.path.resolve(), *extra]
-        if m == "per-driver":
-            types = {v: own.get(v, dist) for v in ids}
-            random = len(own) < len(ids)
-        elif m == "distribution":
-            types, random = {v: dist for v in ids}, True
-        else:
-            pre = {"population": "pop_", "sumo-default": "krauss_", "idm-default": "idm_"}[m]
-            params = {"population": load_population().to_dict(), "sumo-default": None,
-                      "idm-default": PRESETS["default"].to_dict()}[m]
-            p = out / f"{m}.add.xml"
-            p.write_text(_size_types(first, pre, params, dt), encoding="utf-8")
-            add, types, random = [p], {v: f"{pre}{v}" for v in ids}, m == "sumo-default"
+        if m in ("per-driver", "distribution"):
+            drawn_from = first if m == "distribution" else first[~first["vehicle_id"].isin(list(own))]
+            random = len(drawn_from) > 0
+            rous, none = {}, {}
+            for sd in (seeds if random else seeds[:1]):
+                drawn, none[sd] = draw_types(tf, drawn_from, limit, np.random.default_rng(sd))
+                types = {v: own.get(v) or drawn[v] for v in ids} if m == "per-driver" else drawn
+                rous[sd] = out / (f"{m}.seed{sd}.rou.xml" if random else f"{m}.rou.xml")
+                rous[sd].write_text(routes_text(first, types, x0, frame0, dt), encoding="utf-8")
+            studies.append(Study(m, rous, [tf.path.resolve()], random, none))
+            continue
+        pre = {"population": "pop_", "sumo-default": "krauss_", "idm-default": "idm_"}[m]
+        params = {"population": load_population().to_dict(), "sumo-default": None,
+                  "idm-default": PRESETS["default"].to_dict()}[m]
+        add = out / f"{m}.add.xml"
+        add.write_text(_size_types(first, pre, params, dt), encoding="utf-8")
         rou = out / f"{m}.rou.xml"
-        rou.write_text(routes_text(first, types, x0, frame0, dt), encoding="utf-8")
-        studies.append(Study(m, rou, add, random))
+        rou.write_text(routes_text(first, {v: f"{pre}{v}" for v in ids}, x0, frame0, dt),
+                       encoding="utf-8")
+        random = m == "sumo-default"
+        studies.append(Study(m, {sd: rou for sd in (seeds if random else seeds[:1])}, [add], random))
     return studies
 
 
@@ -284,7 +349,10 @@ def run_study(sc: Any, study: Study, seed: int, lane_speed: float | None = None,
     from sumo_pf.sumo.isolation import run_isolated
 
     f0, f1 = (int(f) for f in sc.tracks.frames)
-    args = (str(sc.net_file), sc.dt, str(study.rou), [str(p) for p in study.additional],
+    rou = study.rou.get(seed) if study.random else next(iter(study.rou.values()))
+    if rou is None:
+        raise ValueError(f"study {study.model} has no route file for seed {seed}")
+    args = (str(sc.net_file), sc.dt, str(rou), [str(p) for p in study.additional],
             f1 - f0 + 1, seed, lane_speed, sc.tracks.road.n_lanes)
     res = run_isolated(_simulate, *args) if isolate else _simulate(*args)
     # after step k (SUMO time (k+1) dt) the vehicles that depart at k dt are at their
@@ -417,7 +485,7 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
     if tf.distribution is None:
         note_dist = "the type file has no vTypeDistribution: every vType of it, equally likely"
     else:
-        note_dist = f"vTypeDistribution {tf.distribution!r}"
+        note_dist = f"vTypeDistribution {tf.distribution!r}, {len(tf.members)} members"
     dt, frames = sc.dt, tuple(int(f) for f in sc.tracks.frames)
     duration = (frames[1] - frames[0] + 1) * dt
     bin_s = default_bin(duration) if bin_s is None else float(bin_s)
@@ -426,17 +494,19 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
     rec = measure(rec_df, lengths, sc.tracks.road, frames, dt, bin_s)
     seeds = [seed + r for r in range(repeats)]
     with atomic_dir(out, force=force) as tmp:
-        studies = write_studies(sc, tf, own, tmp / "study")
+        studies = write_studies(sc, tf, own, tmp / "study", seeds, lane_speed)
         runs: dict[str, list[dict[str, Any]]] = {}
         cdfs: dict[str, Measures] = {}
         for st in studies:
             runs[st.model] = []
-            for sd in (seeds if st.random else seeds[:1]):
+            for sd in st.rou:
                 if progress:
                     progress(f"{st.model} seed {sd}")
                 traj, events = run_study(sc, st, sd, lane_speed, isolate)
                 m = measure(traj, lengths, sc.tracks.road, frames, dt, bin_s)
-                runs[st.model].append({"seed": sd, **events, "distances": compare(rec, m)})
+                runs[st.model].append({"seed": sd, **events,
+                                       "no_admissible_type": st.no_admissible.get(sd, 0),
+                                       "distances": compare(rec, m)})
                 cdfs.setdefault(st.model, m)  # the figures show the first seed
         metrics = summarise(runs)
         info = {"scenario": sc.name, "scenario_dir": str(Path(scenario)), "types": str(Path(types)),
@@ -463,7 +533,8 @@ def summarise(runs: Mapping[str, list[dict[str, Any]]]) -> dict[str, Any]:
     for model, rs in runs.items():
         out[model] = {"seeds": len(rs), "collisions": [r["collisions"] for r in rs],
                       "emergency_braking": [r["emergency_braking"] for r in rs],
-                      "departure_above_desired": [r["departure_above_desired"] for r in rs]}
+                      "departure_above_desired": [r["departure_above_desired"] for r in rs],
+                      "no_admissible_type": [r["no_admissible_type"] for r in rs]}
         for k in METRICS:
             row = {}
             for dname in ("ks", "wasserstein"):

@@ -181,19 +181,24 @@ def markdown(result: Mapping[str, Any], figs: list[tuple[str, str]]) -> str:
     out.append(per_lane_table(result, "gap"))
     out.append("## Events in SUMO\n")
     out.append("Per seed. *Fast departures*: vehicles whose recorded speed is above their type's "
-               "desired speed (SUMO warns and departs them at the recorded speed).\n")
-    out.append("| study | collisions (distinct pairs) | emergency braking warnings | fast departures | lane changes |\n|---|---|---|---|---|")
+               "top speed (SUMO warns, departs them at the recorded speed and brakes them to it "
+               "at once); a draw from the distribution only picks types that admit the vehicle's "
+               "recorded speed, *no admissible type*: vehicles for which none did (given the "
+               "fastest).\n")
+    out.append("| study | collisions (distinct pairs) | emergency braking warnings | fast departures | no admissible type | lane changes |\n|---|---|---|---|---|---|")
     for m in models:
         r = result["models"][m]
         out.append(f"| {m} | {', '.join(map(str, r['collisions']))} | "
                    f"{', '.join(map(str, r['emergency_braking']))} | "
                    f"{', '.join(map(str, r['departure_above_desired']))} | "
+                   f"{', '.join(map(str, r['no_admissible_type']))} | "
                    f"{', '.join(map(str, r['lane_changes_total']))} |")
     out.append("")
     for title, name in figs:
         out.append(f"## {title}\n\n![{title}]({name})\n")
     out.append("## Re-running a study in plain SUMO\n")
-    out.append("The studies' files are in `study/`: `sumo -n NET -a TYPES -r study/MODEL.rou.xml "
+    out.append("The studies' files are in `study/` (one route file per seed where the "
+               "distribution is drawn): `sumo -n NET -a TYPES -r study/MODEL.rou.xml "
                f"--step-length {info['dt']:g} --step-method.ballistic true --lanechange.overtake-right "
                "true --default.speeddev 0 --collision.action warn --time-to-teleport -1` with TYPES "
                "the type file (per-driver, distribution) or `study/MODEL.add.xml`.\n")

@@ -312,30 +312,37 @@ def _simulate_loud(net: str, dt: float, rou: str, additional: list[str], n_steps
     from sumo_pf.sumo.network import EDGE_ID
     from sumo_pf.sumo.session import SumoSession
 
+    import tempfile
+
     rows_k, rows_id, rows_x, rows_l, rows_v = [], [], [], [], []
     collisions: set[tuple[str, str]] = set()
-    with SumoSession() as s:
-        # --ignore-route-errors: a departure speed above the type's desired speed (a draw from
-        # the distribution slower than the recorded vehicle) is a warning, and the vehicle
-        # departs at its recorded speed all the same (SUMO 1.28); counted below
-        s.start(net, dt, extra_options=["-r", rou, "--ignore-route-errors", "true"], seed=seed, lateral_resolution=None,
-                additional_files=additional)
-        if lane_speed is not None:
-            for i in range(n_lanes):
-                s.libsumo.lane.setMaxSpeed(f"{EDGE_ID}_{i}", float(lane_speed))
-        for k in range(n_steps):
-            s.step()
-            ids = s.vehicle_ids()
-            collisions |= s.collisions()
-            if not ids:
-                continue
-            rows_k.append(np.full(len(ids), k, dtype=np.int64))
-            rows_id.append(np.array(ids, dtype=np.int64))
-            rows_x.append(s.positions(ids)[:, 0])
-            rows_l.append(s.lanes(ids))
-            rows_v.append(s.speeds(ids))
-        braking = s.emergency_braking_count()
-        fast = sum("Departure speed for vehicle" in w for w in s.warnings())
+    with tempfile.TemporaryDirectory(prefix="sumo-pf-validate-") as scratch:
+        log = Path(scratch) / "sumo.log"
+        with SumoSession() as s:
+            # --ignore-route-errors: a departure speed above the type's top speed is a
+            # warning, and the vehicle departs at its recorded speed all the same (SUMO
+            # 1.28); counted below
+            s.start(net, dt, extra_options=["-r", rou, "--ignore-route-errors", "true"], seed=seed,
+                    lateral_resolution=None, additional_files=additional, log_file=log)
+            if lane_speed is not None:
+                for i in range(n_lanes):
+                    s.libsumo.lane.setMaxSpeed(f"{EDGE_ID}_{i}", float(lane_speed))
+            for k in range(n_steps):
+                s.step()
+                ids = s.vehicle_ids()
+                collisions |= s.collisions()
+                if not ids:
+                    continue
+                rows_k.append(np.full(len(ids), k, dtype=np.int64))
+                rows_id.append(np.array(ids, dtype=np.int64))
+                rows_x.append(s.positions(ids)[:, 0])
+                rows_l.append(s.lanes(ids))
+                rows_v.append(s.speeds(ids))
+        # read after the close: SUMO buffers its error log (a few warnings are not in the
+        # file while it runs)
+        lines = log.read_text(errors="replace").splitlines() if log.exists() else []
+    braking = sum("performs emergency braking" in w for w in lines)
+    fast = sum("Departure speed for vehicle" in w for w in lines)
     cat = (lambda a, t: np.concatenate(a) if a else np.zeros(0, dtype=t))
     return {"step": cat(rows_k, np.int64), "vehicle_id": cat(rows_id, np.int64),
             "s": cat(rows_x, float), "lane": cat(rows_l, np.int64), "v": cat(rows_v, float),

@@ -27,7 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "every vType of the file equally likely)")
     p.add_argument("--lane-speed", type=positive_float, default=None,
                    help="the study's lane speed limit, m/s (for types whose desired speed is "
-                   "relative to the road, speedFactor; default: the scenario network's)")
+                   "relative to the road, speedFactor; default: the recording's speed limit when "
+                   "it has one (highD), else the scenario network's, 70 m/s)")
     p.add_argument("--bin", type=positive_float, default=None,
                    help="flow/density time bin, s (default: about 12 bins, 1 to 30 s)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")

@@ -1,0 +1,27 @@
+#!/bin/sh
+# sumo-pf validate on the evaluation scenes (report only: nothing here chooses a setting).
+# Every command with its defaults; scenes, types and pages go to $OUT (default /tmp/validate).
+# Run from the repository root: sh docs/validate-example/run.sh
+set -e
+OUT=${OUT:-/tmp/validate}
+DATA=${DATA:-../shared/data}
+mkdir -p "$OUT"
+scene() {  # name, input(s) and convert options
+    name=$1; shift
+    [ -d "$OUT/$name" ] || sumo-pf convert "$@" --out "$OUT/$name"
+    [ -f "$OUT/$name.types.xml" ] || {
+        sumo-pf estimate --scenario "$OUT/$name" --out "$OUT/$name.drivers.csv" --force
+        sumo-pf export-vtypes "$OUT/$name.drivers.csv" --out "$OUT/$name.types.xml" --force; }
+    # on the scenario's network (70 m/s lanes) and on the road's real limit (65 mph)
+    sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v-$name" --force
+    sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v65-$name" \
+        --lane-speed 29.06 --force
+}
+# I-80, 16:00-16:15 (Coifman-Li), the first 120 s
+scene i80cl "$DATA/ngsim/i80-0400-0415_camera6_coifman-li_part1.csv" --time-range 0:120
+# the US-101 CommonRoad scenes (USA_US101-1 has no estimable driver: export-vtypes refuses it)
+for f in "$DATA"/commonroad/us101/USA_US101-*_1_T-1.xml; do
+    n=$(basename "$f" _1_T-1.xml | sed 's/USA_US101-/us101-/')
+    [ "$n" = us101-1 ] && continue
+    scene "$n" "$f"
+done

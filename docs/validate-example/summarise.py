@@ -14,6 +14,7 @@ def main(dirs: list[str]) -> None:
     print("| scene | veh (own/drawn) | quantity | " + " | ".join(MODELS) + " | ratio ours/default | goal |")
     print("|---|---|---|" + "---|" * len(MODELS) + "---|---|")
     met = total = 0
+    ratios: dict[str, list[float]] = {}
     for d in dirs:
         m = json.loads((Path(d) / "metrics.json").read_text())
         info = m["info"]
@@ -26,11 +27,17 @@ def main(dirs: list[str]) -> None:
                 c = m["goal"]["checks"][f"{k}.{dn}"]
                 total += 1
                 met += bool(c and c["met"])
+                if c is not None:
+                    ratios.setdefault(f"{k} {dn}", []).append(c["ratio"])
                 ratio = "n/a" if c is None else f"{c['ratio']:.2f}"
                 print(f"| {Path(d).name} | {info['with_own_type']}/{info['from_distribution']} | "
                       f"{k} {dn} | " + " | ".join(cells) + f" | {ratio} | "
                       f"{'yes' if c and c['met'] else 'no'} |")
     print(f"\ngoal checks met: {met} of {total}")
+    for name, r in ratios.items():
+        r = sorted(r)
+        print(f"{name}: ratio ours/default median {r[len(r) // 2]:.2f} (range {r[0]:.2f}-{r[-1]:.2f}), "
+              f"goal met in {sum(x <= 0.5 for x in r)} of {len(r)} scenes")
 
 
 if __name__ == "__main__":

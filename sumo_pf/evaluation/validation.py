@@ -619,7 +619,7 @@ def fig_distributions(rec: Measures, sims: Mapping[str, Measures], path: Path) -
         if not len(rec.samples[key]):
             ax.text(0.5, 0.5, "no vehicle crossed the section", transform=ax.transAxes, ha="center")
     axes[0].legend(fontsize=8)
-    fig.savefig(path, dpi=90, metadata=_plots()._META)
+    fig.savefig(path, dpi=72, metadata=_plots()._META)
 
 
 def fig_per_lane(rec: Measures, sims: Mapping[str, Measures], path: Path) -> None:
@@ -640,7 +640,7 @@ def fig_per_lane(rec: Measures, sims: Mapping[str, Measures], path: Path) -> Non
     for ax in axes[len(lanes):]:
         ax.set_visible(False)
     axes[0].legend(fontsize=7)
-    fig.savefig(path, dpi=90, metadata=_plots()._META)
+    fig.savefig(path, dpi=72, metadata=_plots()._META)
 
 
 def fig_fundamental(rec: Measures, sims: Mapping[str, Measures], bin_s: float, path: Path) -> None:
@@ -661,7 +661,7 @@ def fig_fundamental(rec: Measures, sims: Mapping[str, Measures], bin_s: float, p
     for ax in (ax0, ax1, ax2):
         ax.grid(alpha=0.3)
     ax0.legend(fontsize=7)
-    fig.savefig(path, dpi=90, metadata=_plots()._META)
+    fig.savefig(path, dpi=72, metadata=_plots()._META)
 
 
 def fig_lane_changes(result: Mapping[str, Any], path: Path) -> None:
@@ -677,7 +677,7 @@ def fig_lane_changes(result: Mapping[str, Any], path: Path) -> None:
     ax.set(ylabel="lane changes in the section")
     ax.tick_params(axis="x", labelsize=8, rotation=15)
     ax.grid(alpha=0.3, axis="y")
-    fig.savefig(path, dpi=90, metadata=_plots()._META)
+    fig.savefig(path, dpi=72, metadata=_plots()._META)
 
 
 def _cell(d: Mapping[str, Any] | None, nd: int) -> str:

@@ -485,6 +485,9 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
     from sumo_pf.atomic import atomic_dir
     from sumo_pf.scenario.folder import Scenario
 
+    if repeats < 1 or not 0 <= seed <= 2**31 - repeats:  # SUMO's --seed is a 32-bit int
+        raise InputError(f"--seed {seed} with --repeats {repeats}: seeds must stay within "
+                         f"0..{2**31 - 1}")
     sc = Scenario.load(scenario)
     limit_from = "--lane-speed" if lane_speed is not None else "the scenario network's"
     if lane_speed is None and getattr(sc.tracks.road, "speed_limit", None):
@@ -639,7 +642,11 @@ def fig_per_lane(rec: Measures, sims: Mapping[str, Measures], path: Path) -> Non
         ax.grid(alpha=0.3)
     for ax in axes[len(lanes):]:
         ax.set_visible(False)
-    axes[0].legend(fontsize=7)
+    seen: dict[str, Any] = {}  # one legend for all lanes (a lane may lack a line)
+    for ax in axes[:len(lanes)]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen), fontsize=7, loc="outside lower center", ncol=3)
     fig.savefig(path, dpi=72, metadata=_plots()._META)
 
 

@@ -343,11 +343,13 @@ def _simulate_loud(net: str, dt: float, rou: str, additional: list[str], n_steps
         lines = log.read_text(errors="replace").splitlines() if log.exists() else []
     braking = sum("performs emergency braking" in w for w in lines)
     fast = sum("Departure speed for vehicle" in w for w in lines)
+    # a vehicle inserted at its recorded place into a simulated queue that has grown past it
+    at_insertion = sum("collision with" in w and "stage=insertion" in w for w in lines)
     cat = (lambda a, t: np.concatenate(a) if a else np.zeros(0, dtype=t))
     return {"step": cat(rows_k, np.int64), "vehicle_id": cat(rows_id, np.int64),
             "s": cat(rows_x, float), "lane": cat(rows_l, np.int64), "v": cat(rows_v, float),
             "collisions": len(collisions), "emergency_braking": int(braking),
-            "departure_above_desired": int(fast)}
+            "departure_above_desired": int(fast), "collisions_at_insertion": int(at_insertion)}
 
 
 def run_study(sc: Any, study: Study, seed: int, lane_speed: float | None = None,
@@ -366,7 +368,8 @@ def run_study(sc: Any, study: Study, seed: int, lane_speed: float | None = None,
     # departure state: step k is recorded frame f0 + k
     df = pd.DataFrame({"frame": res["step"] + f0, "vehicle_id": res["vehicle_id"], "s": res["s"],
                        "lane": res["lane"], "v": res["v"]})
-    return df, {k: res[k] for k in ("collisions", "emergency_braking", "departure_above_desired")}
+    return df, {k: res[k] for k in ("collisions", "collisions_at_insertion", "emergency_braking",
+                                    "departure_above_desired")}
 
 
 # ----------------------------------------------------------------------------- measures
@@ -544,6 +547,7 @@ def summarise(runs: Mapping[str, list[dict[str, Any]]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for model, rs in runs.items():
         out[model] = {"seeds": len(rs), "collisions": [r["collisions"] for r in rs],
+                      "collisions_at_insertion": [r["collisions_at_insertion"] for r in rs],
                       "emergency_braking": [r["emergency_braking"] for r in rs],
                       "departure_above_desired": [r["departure_above_desired"] for r in rs],
                       "no_admissible_type": [r["no_admissible_type"] for r in rs]}
@@ -765,10 +769,13 @@ def markdown(result: Mapping[str, Any], figs: list[tuple[str, str]]) -> str:
                "at once); a draw from the distribution only picks types that admit the vehicle's "
                "recorded speed, *no admissible type*: vehicles for which none did (given the "
                "fastest).\n")
-    out.append("| study | collisions (distinct pairs) | emergency braking warnings | fast departures | no admissible type | lane changes |\n|---|---|---|---|---|---|")
+    out.append("*At insertion*: collisions SUMO reports when a vehicle is inserted at its recorded "
+               "place into simulated traffic that has moved over it (a queue grown past it).\n")
+    out.append("| study | collisions (distinct pairs) | of them at insertion | emergency braking warnings | fast departures | no admissible type | lane changes |\n|---|---|---|---|---|---|---|")
     for m in models:
         r = result["models"][m]
         out.append(f"| {m} | {', '.join(map(str, r['collisions']))} | "
+                   f"{', '.join(map(str, r['collisions_at_insertion']))} | "
                    f"{', '.join(map(str, r['emergency_braking']))} | "
                    f"{', '.join(map(str, r['departure_above_desired']))} | "
                    f"{', '.join(map(str, r['no_admissible_type']))} | "

@@ -117,7 +117,8 @@ def test_every_vehicle_departs_at_its_recorded_state(sumo, sample_studies):
     assert (first_sim["lane"] == first_rec["lane"]).all()
     assert np.abs(first_sim["s"] - first_rec["s"]).max() < 1e-3  # rou.xml holds 4 decimals
     assert np.abs(first_sim["v"] - first_rec["v"]).max() < 1e-3
-    assert set(events) == {"collisions", "emergency_braking", "departure_above_desired"}
+    assert set(events) == {"collisions", "collisions_at_insertion", "emergency_braking",
+                           "departure_above_desired"}
 
 
 def test_own_type_is_used_and_a_seed_repeats_bit_for_bit(sumo, sample_studies):

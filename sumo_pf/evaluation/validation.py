@@ -787,7 +787,8 @@ def markdown(result: Mapping[str, Any], figs: list[tuple[str, str]]) -> str:
     out.append("The studies' files are in `study/` (one route file per seed where the "
                "distribution is drawn): `sumo -n NET -a TYPES -r study/MODEL.rou.xml "
                f"--step-length {info['dt']:g} --step-method.ballistic true --lanechange.overtake-right "
-               "true --default.speeddev 0 --collision.action warn --time-to-teleport -1` with TYPES "
+               "true --default.speeddev 0 --collision.action warn --collision.mingap-factor 0 "
+               "--time-to-teleport -1 --ignore-route-errors true` with TYPES "
                "the type file (per-driver, distribution) or `study/MODEL.add.xml`"
                + ("." if info["lane_speed_from"] == "the scenario network's" else
                   f"; the lanes' limit was set to {info['lane_speed']:g} m/s at the start "

@@ -75,10 +75,12 @@ def driver_rows(pairs: list[Pair], results: list[FitResult]) -> pd.DataFrame:
 
 def main(args: argparse.Namespace) -> int:
     import json
+    from pathlib import Path
 
     from sumo_pf.atomic import Outputs
     from sumo_pf.estimation import calibration as fit
-    from sumo_pf.data.pairs import load_pairs
+    from sumo_pf.data.pairs import pair_files, pair_from_tracks
+    from sumo_pf.data.readers.cfpairs import read_pairs
     from sumo_pf.paths import check_new, check_outputs
 
     outs = {"--out": args.out, "--per-driver": args.per_driver}
@@ -86,18 +88,24 @@ def main(args: argparse.Namespace) -> int:
     for flag, path in outs.items():
         check_new(path, flag, args.force)
     missing: list = []
-    pairs = load_pairs(args.pairs, missing)
+    files = pair_files(args.pairs, missing)
+    pairs = [pair_from_tracks(tr) for f in files for tr in read_pairs(f)]
     if missing:
         print(f"sumo-pf fit: skipped {len(missing)} manifest entr{'y' if len(missing) == 1 else 'ies'} "
               f"whose file is absent (e.g. {missing[0].name})", file=sys.stderr)
     windows = [_window(p, args.split) for p in pairs]
     pop = fit.fit_population(windows, seed=args.seed, n_starts=args.starts)
-    source = (f"sumo-pf fit --pairs {' '.join(args.pairs)} --split {args.split} "
+    # the inputs are recorded by name (tests/test_split.py checks them against the declared
+    # split); a long explicit list is named in the command by its count only
+    given = (" ".join(args.pairs) if len(args.pairs) <= 3
+             else f"<{len(args.pairs)} files: see inputs>")
+    source = (f"sumo-pf fit --pairs {given} --split {args.split} "
               f"--seed {args.seed} --starts {args.starts}; data: U.S. DOT FHWA NGSIM via the "
               "pair files (see shared/data/SOURCES.md)")
     doc = fit.population_dict(pop, source=source,
                               method="bounded TRF least squares on spacing, recorded leader "
                                      "replayed, ballistic IDM (SUMO semantics), multi-start")
+    doc["inputs"] = [Path(f).name for f in files]
     per = None
     if args.per_driver:
         results = [fit.fit_driver(w, seed=args.seed, n_starts=args.starts) for w in windows]

@@ -14,6 +14,10 @@ the previous acceleration" (one-step RMSE 0.05 m/s^2) and then drifts in closed 
 on that input during training (a standard behaviour-cloning remedy) makes it use the gap
 and relative speed.
 
+Only the development pairs are used (``--data development``, the default: I-80
+17:00-17:30, :mod:`sumo_pf.data.split`); every file used is recorded by name in the
+model's metadata (``training_data.files_used``), which ``tests/test_split.py`` checks.
+
   python tools/train_blackbox.py --pairs ../shared/data/cf_pairs/i80_teryzh/train \\
       --out sumo_pf/models/fitted/blackbox_mlp.npz --seed 0
 """
@@ -34,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sumo_pf.data import split as data_split
 from sumo_pf.data.pairs import load_pairs
 from sumo_pf.models import blackbox as bb
 from sumo_pf.models import follower as cf
@@ -59,9 +64,10 @@ def pair_csvs(directory: Path) -> list[Path]:
     return files
 
 
-def load_unique_pairs(files: list[Path]) -> tuple[list[cf.Pair], int]:
+def load_unique_pairs(files: list[Path]) -> tuple[list[cf.Pair], int, list[Path]]:
     """Read the pairs, dropping byte-identical copies (the I-80 folder holds repeated
-    extractions of the same pair); returns the pairs and how many copies were dropped."""
+    extractions of the same pair); returns the pairs, how many copies were dropped and
+    the files kept."""
     seen: set[str] = set()
     keep: list[Path] = []
     for f in files:
@@ -69,7 +75,7 @@ def load_unique_pairs(files: list[Path]) -> tuple[list[cf.Pair], int]:
         if digest not in seen:
             seen.add(digest)
             keep.append(f)
-    return load_pairs(keep), len(files) - len(keep)
+    return load_pairs(keep), len(files) - len(keep), keep
 
 
 def split_drivers(pairs: list[cf.Pair], frac: float, seed: int) -> set[str]:
@@ -118,7 +124,11 @@ def train(args: argparse.Namespace) -> dict:
         from sklearn.neural_network import MLPRegressor
     except ImportError:
         raise InputError("training needs scikit-learn: pip install 'sumo-pf[train]'") from None
-    pairs, n_dupes = load_unique_pairs(pair_csvs(Path(args.pairs)))
+    found = pair_csvs(Path(args.pairs))
+    chosen = data_split.development_pair_files(found) if args.data == "development" else found
+    if not chosen:
+        raise InputError(f"no {args.data} pair files", file=Path(args.pairs))
+    pairs, n_dupes, kept = load_unique_pairs(chosen)
     held = split_drivers(pairs, args.holdout, args.seed)
     tr = [p for p in pairs if driver_of(p.name) not in held]
     te = [p for p in pairs if driver_of(p.name) in held]
@@ -164,7 +174,9 @@ def train(args: argparse.Namespace) -> dict:
         "training_data": {
             "source": "NGSIM I-80 car-following pairs (TeRyZh reconstruction), see "
                       "../shared/data/SOURCES.md; feet converted to SI",
-            "pairs_dir": str(args.pairs), "files": len(pairs) + n_dupes,
+            "pairs_dir": str(args.pairs), "data": args.data,
+            "files_in_dir": len(found), "files": len(chosen),
+            "files_used": [f.name for f in kept],
             "duplicate_files_dropped": n_dupes, "train_pairs": len(tr), "heldout_pairs": len(te),
             "train_samples": int(len(y_tr)), "heldout_samples": int(len(y_te)),
             "split": "by driver (run, follower id)",
@@ -204,6 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iter", type=int, default=40, help="epochs (Adam)")
     p.add_argument("--a-prev-noise", type=float, default=0.3,
                    help="std (m/s^2) of noise added to the previous-acceleration input in training")
+    p.add_argument("--data", choices=["development", "all"], default="development",
+                   help="which pair files: the declared development periods (default) or all")
     p.add_argument("--holdout", type=float, default=0.2, help="fraction of drivers held out")
     return p
 

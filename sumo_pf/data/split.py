@@ -19,6 +19,7 @@ imported by tests that must run without ``../shared``.
 from __future__ import annotations
 
 import re
+from fnmatch import fnmatch
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -68,13 +69,13 @@ PERIODS: tuple[Period, ...] = (
             f"{PAIRS_I80}/*0400pm-0415pm*"), pair_tag="0400pm-0415pm",
            note="the benchmark's I-80 dataset (Coifman-Li re-extraction, camera 6)"),
     Period("us101", "US-101 (Los Angeles, southbound)", None, None, EVALUATION,
-           ("commonroad/us101/*.xml",),
+           ("commonroad/us101/USA_US101-*.xml",),
            note="15 CommonRoad scenes of NGSIM US-101 (07:50-08:35; the files do not say "
                 "which quarter hour), the benchmark's US-101 dataset"),
     Period("openacc", "ZalaZONE test track (Hungary), October 2019", None, None, EVALUATION,
-           ("openacc/*.csv",)),
+           ("openacc/zalazone_*.csv",)),
     Period("mccarthy", "NGSIM, site not stated", None, None, EVALUATION,
-           ("cf_pairs/mccarthy/*.csv",)),
+           ("cf_pairs/mccarthy/ngsim_16pairs.csv",)),
     Period("peachtree", "Peachtree Street (Atlanta)", None, None, EVALUATION,
            ("ngsim/peachtree_*.csv",)),
 )
@@ -145,6 +146,18 @@ def check_training_inputs(names: Sequence[str | Path]) -> list[str]:
         if role != DEVELOPMENT:
             bad.append(f"{Path(n).name}: {role or 'not a known development'} file")
     return bad
+
+
+def period_of_source(name: str | Path) -> Period | None:
+    """The period a data file belongs to, by its file name (or a scenario folder named by
+    its source's stem, as ``sumo-pf bench``'s cache names them); None if none declares it."""
+    base = Path(name).name
+    for p in PERIODS:
+        for pattern in p.files:
+            pat = Path(pattern).name
+            if fnmatch(base, pat) or fnmatch(base, pat.rsplit(".", 1)[0]):
+                return p
+    return None
 
 
 def periods_overlap(a: Period, b: Period) -> bool:

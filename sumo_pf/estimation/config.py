@@ -43,7 +43,11 @@ MODEL_FIXED: Mapping[str, float] = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",
-                                      "shrink", "bounds", "move", "n_moves", "final_moves")
+                                      "shrink", "bounds", "move", "n_moves", "final_moves",
+                                      "likelihood")
+#: the default mode's likelihoods (``sumo_pf.estimation.pf.model.LIKELIHOODS``; repeated so
+#: ``--help`` needs no numpy, and a test checks they agree)
+LIKELIHOODS: tuple[str, ...] = ("censored", "gaussian")
 #: fields that only the paper mode reads
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 
@@ -59,8 +63,11 @@ class FilterConfig:
     or ``"auto"``: per driver from the data, at least ``meas_floor``), Liu-West's discount
     ``shrink``, the rejuvenation ``move`` (``"model"``: Liu-West; ``"mh"``: ``n_moves``
     Metropolis moves per resampling) and ``final_moves`` Metropolis moves over the whole
-    window after the last step. Paper mode: ``free_road`` (``"idm"``, or ``"linear"``:
-    the reference code's a = v_des - v).
+    window after the last step, and the ``likelihood`` (``"censored"``: the noisy
+    acceleration clipped at SUMO's clamps a_max / the v_des cap, the EKF using that clipped
+    Gaussian's moments; ``"gaussian"``: the paper's plain a = a_IDM + N(0, sigma^2)).
+    Paper mode: ``free_road`` (``"idm"``, or ``"linear"``: the reference code's
+    a = v_des - v).
     """
 
     mode: str = "default"
@@ -76,6 +83,7 @@ class FilterConfig:
     n_moves: int = 3
     final_moves: int = 3
     free_road: str = "idm"
+    likelihood: str = "censored"
 
     def __post_init__(self) -> None:
         if self.params is not None:  # a list is fine to pass; store the immutable form

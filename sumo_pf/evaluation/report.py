@@ -351,6 +351,10 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
         "Runtimes (s) are in timings.json beside this report (they differ between runs; "
         "everything here does not).",
         "",
+        "## Development and evaluation data",
+        "",
+        split_statement(res),
+        "",
         "## Prediction accuracy and safety (5 s horizon)",
         "",
         "Per scenario, the RMSE is a real root-mean-square over its target vehicles of the "
@@ -391,6 +395,35 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
     for title, f in figs:
         parts += [f"## {title}", "", f"![{title}]({f})", ""]
     return "\n".join(parts)
+
+
+def split_statement(res: BenchResult) -> str:
+    """Which of this run's datasets are development and which evaluation data, from the
+    declared split (:mod:`sumo_pf.data.split`), so a reader knows which rows are in-sample."""
+    from sumo_pf.data import split
+
+    lines = []
+    for ds in sorted({u.dataset for u in res.units}):
+        scenes = sorted({Path(u.scenario_dir).name for u in res.units if u.dataset == ds})
+        periods = {split.period_of_source(s) for s in scenes}
+        if None in periods or len(periods) != 1:
+            role = "not in the declared split (neither development nor evaluation)"
+        else:
+            p = next(iter(periods))
+            clock = f" {p.start}-{p.end}" if p.start else ""
+            role = f"**{p.role}** data ({p.location}{clock})"
+        lines.append(f"- `{ds}`: {role}")
+    lines += ["", "The recommended filter configuration (`tools/tune_config.py`), its likelihood "
+              "(`tools/compare_likelihood.py`), the `idm-fit` population and the black box were "
+              "chosen, fitted and trained on development data only: the I-80 car-following pairs "
+              "of 17:00-17:15 and 17:15-17:30 (and synthetic drivers). Evaluation data (I-80 "
+              "16:00-16:15: the Coifman-Li file, the 18-column file and its pair files; the US-101 "
+              "scenes; OpenACC, McCarthy, Peachtree) were never used to choose anything. The "
+              "car-following calibration table below, when run on the whole I-80 pair folder, "
+              "mixes both: its 17:00-17:30 pairs are development pairs (the population was "
+              "fitted on their first halves), its 16:00-16:15 pairs evaluation pairs. The split: "
+              "`sumo_pf/data/split.py` and docs/method.md."]
+    return "\n".join(lines)
 
 
 def _markdown_frame(df: pd.DataFrame) -> str:

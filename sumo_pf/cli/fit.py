@@ -2,7 +2,8 @@
 
 The population parameters go to a JSON file (``sumo_pf.models.population.load_population``
 reads it; the committed ``sumo_pf/models/fitted/population_i80.json`` is this command's
-output on the I-80 train pairs). ``--per-driver`` also fits each pair alone and writes the drivers-table columns
+output on the I-80 development pairs, made by ``tools/fit_population.py``; every output lists
+its pair files under ``inputs``). ``--per-driver`` also fits each pair alone and writes the drivers-table columns
 that ``sumo-pf export-vtypes`` reads (the particle filter's ``estimate`` writes the same).
 """
 from __future__ import annotations

@@ -11,8 +11,20 @@ rarely identify the IDM's a_max and b_pref (their posterior means then drift wit
 prior), so they are fixed at Treiber and Kesting's textbook values (1.0 and 1.5 m/s^2) and
 v_des, tau, d_min and sigma are estimated. Most drivers never drive freely in a short
 window, so v_des gets a prior relative to the driver's own observed speed (-2 .. +8 m/s)
-instead of a flat 5-45 m/s. Chosen on the I-80 development data (closed-loop prediction on
-the Coifman-Li scenes and spacing error on the I-80 pairs), never on the US-101 scenes.
+instead of a flat 5-45 m/s. The likelihood is the censored one (the noisy acceleration
+clipped at a_max and the v_des cap, as SUMO clips it).
+
+Provenance, honestly: these values were first chosen by hand, with no recorded run, on
+data that is now EVALUATION data (closed-loop prediction on the I-80 Coifman-Li scenes of
+16:00-16:15 and spacing error on pairs of all three I-80 periods). They are now re-checked
+on DEVELOPMENT pairs only (I-80 17:00-17:30, :mod:`sumo_pf.data.split`) by two committed,
+re-runnable tools: ``tools/tune_config.py`` (a flat v_des prior, all six parameters, a_max
+and b_pref at the model's own defaults; particle counts and final moves listed, not
+eligible) and ``tools/compare_likelihood.py`` (censored against the paper's plain
+Gaussian). Neither found an alternative whose paired improvement in second-half spacing
+RMSE has a 90 % interval wholly below zero, so the values stay (``tools/tune_config.txt``,
+``tools/compare_likelihood.txt``; the evaluation numbers there were measured after the
+choice and fed nothing back).
 
 This module imports nothing heavy: the CLI reads its defaults to print them in ``--help``.
 """

@@ -3,7 +3,8 @@ simulate the follower over the second half behind the recorded leader, compare s
 
 Estimators: the online particle filter (each mode), a per-driver offline least-squares
 fit (Punzo et al.'s standard calibration), the population fit committed with the package
-(fitted on the first halves of the I-80 training pairs), and the paper's presets. Pairs
+(fitted on the first halves of the I-80 development pairs, 17:00-17:30:
+:mod:`sumo_pf.data.split`), and the paper's presets. Pairs
 are processed in chunks on worker processes; results are in pair order whatever the
 number of workers.
 """

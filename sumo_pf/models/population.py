@@ -14,7 +14,8 @@ import numpy as np
 from sumo_pf.errors import InputError
 from sumo_pf.models.idm import PARAM_NAMES, IDMParams
 
-#: the committed I-80 population fit (``sumo-pf fit`` on the I-80 pairs)
+#: the committed I-80 population fit (``sumo-pf fit`` on the I-80 development pairs,
+#: 17:00-17:30, via ``tools/fit_population.py``; the file lists them under ``inputs``)
 POPULATION_FILE = Path(__file__).resolve().parent / "fitted" / "population_i80.json"
 
 

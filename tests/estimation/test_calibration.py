@@ -67,6 +67,7 @@ def test_cli_writes_population_and_drivers_table_identically(tmp_path, files):
     first = ((tmp_path / "pop.json").read_bytes(), (tmp_path / "d.csv").read_bytes())
     doc = json.loads(first[0])
     assert doc["n_drivers"] == 2 and set(doc) >= {"params", "source", "rmse", "method"}
+    assert doc["inputs"] == [files[2].name, files[3].name]  # what tests/test_split.py reads
     assert load_population(tmp_path / "pop.json") == idm.IDMParams.from_mapping(doc["params"])
     table = pd.read_csv(tmp_path / "d.csv")
     assert {"vehicle_id", "n_obs", "ess", "log_evidence", "estimable"} <= set(table.columns)

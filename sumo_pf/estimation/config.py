@@ -11,8 +11,8 @@ rarely identify the IDM's a_max and b_pref (their posterior means then drift wit
 prior), so they are fixed at Treiber and Kesting's textbook values (1.0 and 1.5 m/s^2) and
 v_des, tau, d_min and sigma are estimated. Most drivers never drive freely in a short
 window, so v_des gets a prior relative to the driver's own observed speed (-2 .. +8 m/s)
-instead of a flat 5-45 m/s. The likelihood is the censored one (the noisy acceleration
-clipped at a_max and the v_des cap, as SUMO clips it).
+instead of a flat 5-45 m/s. The likelihood is the clamped (censored) one: the noisy
+acceleration is clipped at a_max and the v_des cap, as SUMO clips it.
 
 Provenance, honestly: these values were first chosen by hand, with no recorded run, on
 data that is now EVALUATION data (closed-loop prediction on the I-80 Coifman-Li scenes of
@@ -20,7 +20,7 @@ data that is now EVALUATION data (closed-loop prediction on the I-80 Coifman-Li 
 on DEVELOPMENT pairs only (I-80 17:00-17:30, :mod:`sumo_pf.data.split`) by two committed,
 re-runnable tools: ``tools/tune_config.py`` (a flat v_des prior, all six parameters, a_max
 and b_pref at the model's own defaults; particle counts and final moves listed, not
-eligible) and ``tools/compare_likelihood.py`` (censored against the paper's plain
+eligible) and ``tools/compare_likelihood.py`` (clamped against the paper's plain
 Gaussian). Neither found an alternative whose paired improvement in second-half spacing
 RMSE has a 90 % interval wholly below zero, so the values stay (``tools/tune_config.txt``,
 ``tools/compare_likelihood.txt``; the evaluation numbers there were measured after the
@@ -55,11 +55,7 @@ MODEL_FIXED: Mapping[str, float] = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",
-                                      "shrink", "bounds", "move", "n_moves", "final_moves",
-                                      "likelihood")
-#: the default mode's likelihoods (``sumo_pf.estimation.pf.model.LIKELIHOODS``; repeated so
-#: ``--help`` needs no numpy, and a test checks they agree)
-LIKELIHOODS: tuple[str, ...] = ("censored", "gaussian")
+                                      "shrink", "bounds", "move", "n_moves", "final_moves")
 #: fields that only the paper mode reads
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 
@@ -75,11 +71,8 @@ class FilterConfig:
     or ``"auto"``: per driver from the data, at least ``meas_floor``), Liu-West's discount
     ``shrink``, the rejuvenation ``move`` (``"model"``: Liu-West; ``"mh"``: ``n_moves``
     Metropolis moves per resampling) and ``final_moves`` Metropolis moves over the whole
-    window after the last step, and the ``likelihood`` (``"censored"``: the noisy
-    acceleration clipped at SUMO's clamps a_max / the v_des cap, the EKF using that clipped
-    Gaussian's moments; ``"gaussian"``: the paper's plain a = a_IDM + N(0, sigma^2)).
-    Paper mode: ``free_road`` (``"idm"``, or ``"linear"``: the reference code's
-    a = v_des - v).
+    window after the last step. Paper mode: ``free_road`` (``"idm"``, or ``"linear"``:
+    the reference code's a = v_des - v).
     """
 
     mode: str = "default"
@@ -95,7 +88,6 @@ class FilterConfig:
     n_moves: int = 3
     final_moves: int = 3
     free_road: str = "idm"
-    likelihood: str = "censored"
 
     def __post_init__(self) -> None:
         if self.params is not None:  # a list is fine to pass; store the immutable form

@@ -117,9 +117,6 @@ def test_config_defaults_are_the_models_own():
     from sumo_pf.estimation.pf.estimate import make_model
 
     assert ESTIMABLE == pf_model.ALL_PARAMS
-    from sumo_pf.estimation.config import LIKELIHOODS
-    assert LIKELIHOODS == pf_model.LIKELIHOODS
-    assert make_model(default_config(likelihood="gaussian")).likelihood == "gaussian"
     flat = default_config(params=None, v_des_prior=None, fixed_values=pf_model.FIXED_DEFAULTS)
     assert make_model(flat) == pf_model.KalmanIDMModel()
     assert make_model(default_config("paper")) == PaperModel()

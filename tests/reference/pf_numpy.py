@@ -16,7 +16,7 @@ import numpy as np
 from scipy.special import erfc
 
 from sumo_pf.estimation.pf import resampling
-from sumo_pf.estimation.pf.kernels.ekf import CLIP_TAIL, NO_CLAMP
+from sumo_pf.estimation.pf.kernels.ekf import CLIP_TAIL
 from sumo_pf.estimation.pf.model import KalmanIDMModel, State, rank_key
 from sumo_pf.estimation.pf.paper_model import PAPER_FIXED, PaperModel
 from sumo_pf.estimation.pf.observations import Observations
@@ -200,10 +200,6 @@ def kalman_loglik(self: KalmanIDMModel, state: State, obs: Observations, t: int,
         # clipped Gaussian; its mean moves with mu by P(inside), with the clamps by P(on them)
         lo, hi, dlo, dhi = sumo_accel_limits(mv, dt, _value(self, th, "v_des"),
                                              _value(self, th, "a_max"), _value(self, th, "b_pref"))
-        if getattr(self, "likelihood", "censored") != "censored":
-            # the paper's plain Gaussian: no upper clamps (a_max, the v_des cap)
-            hi = np.full_like(hi, NO_CLAMP)
-            dhi = np.zeros_like(dhi)
         a, q, p_lo, p_in, p_hi = clipped_normal_moments(a, sigma, lo, hi)
         dadv = dadv * p_in + dlo * p_lo + dhi * p_hi
         dadg = dadg * p_in

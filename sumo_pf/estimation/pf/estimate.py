@@ -118,8 +118,7 @@ def make_model(config: FilterConfig) -> pf_model.Model:
             params=tuple(params or pf_model.ALL_PARAMS), meas_std=config.meas_std,
             meas_floor=config.meas_floor, shrink=config.shrink,
             fixed_values=dict(config.fixed_values), bounds=dict(config.bounds),
-            v_des_prior=None if config.v_des_prior is None else tuple(config.v_des_prior),
-            likelihood=config.likelihood)
+            v_des_prior=None if config.v_des_prior is None else tuple(config.v_des_prior))
     except (ValueError, TypeError) as exc:  # a bad value
         raise InputError(str(exc)) from None
 

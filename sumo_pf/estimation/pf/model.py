@@ -51,8 +51,6 @@ PARAM_BOUNDS: dict[str, tuple[float, float]] = {
 FIXED_DEFAULTS: dict[str, float] = {**{k: float(v) for k, v in idm.PRESETS["default"].to_dict().items()
                                        if k != "delta"}, "sigma": 0.5}
 ALL_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "a_max", "b_pref", "sigma")
-#: the default model's likelihoods (``FilterConfig.likelihood``; see KalmanIDMModel)
-LIKELIHOODS: tuple[str, ...] = ("censored", "gaussian")
 
 
 
@@ -177,16 +175,8 @@ class KalmanIDMModel:
     #: informative desired-speed prior (lo, hi): v_des ~ U[v_ref + lo, v_ref + hi] clipped
     #: to the bounds, v_ref = the vehicle's mean observed speed over its first second
     v_des_prior: tuple[float, float] | None = None
-    #: ``"censored"``: the noisy acceleration is clipped at SUMO's clamps (a_max, the v_des
-    #: cap, emergency braking) and the EKF uses that clipped Gaussian's moments;
-    #: ``"gaussian"``: the paper's plain a = a_IDM + N(0, sigma^2), no clamps
-    likelihood: str = "censored"
 
     def __post_init__(self) -> None:
-        if self.likelihood not in LIKELIHOODS:
-            raise ValueError(f"likelihood must be one of {', '.join(LIKELIHOODS)}, got "
-                             f"{self.likelihood!r}")
-        self._clip = self.likelihood == "censored"
         bad = [p for p in self.params if p not in ALL_PARAMS]
         if bad or not self.params or len(set(self.params)) != len(self.params):
             raise ValueError(f"params must be distinct names from {', '.join(ALL_PARAMS)}; got "
@@ -284,8 +274,7 @@ class KalmanIDMModel:
         out = np.empty(mx.shape)
         ekf.kalman_step(state.theta, self._cols, self._fixed_arr, mx, mv, pxx, pxv, pvv,
                         state.const["r2"][:, 0], obs.free[:, t], obs.lead_back[:, t],
-                        obs.lead_v[:, t], obs.s[:, t + 1], obs.step_valid[:, t], dt, out,
-                        self._clip)
+                        obs.lead_v[:, t], obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
         return out
 
     def score(self, theta: np.ndarray, const: dict[str, np.ndarray], obs: Observations,
@@ -304,8 +293,7 @@ class KalmanIDMModel:
                           np.ascontiguousarray(const["pvv0"][:, 0], dtype=float),
                           obs.s, obs.v, obs.present, obs.step_valid, obs.free, obs.lead_back,
                           obs.lead_v, obs.dt, int(t_end), ll,
-                          extra["mx"], extra["mv"], extra["pxx"], extra["pxv"], extra["pvv"],
-                          self._clip)
+                          extra["mx"], extra["mv"], extra["pxx"], extra["pxv"], extra["pvv"])
         return ll, extra
 
     def mh_sweeps(self, state: State, cum_ll: np.ndarray, obs: Observations, rows: np.ndarray,
@@ -325,7 +313,7 @@ class KalmanIDMModel:
                         np.ascontiguousarray(c["hi"][rows], dtype=float), cum_ll,
                         e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"], obs.s, obs.v, obs.present,
                         obs.step_valid, obs.free, obs.lead_back, obs.lead_v, obs.dt, int(t_end),
-                        int(n_moves), float(step), rng, acc, self._clip)
+                        int(n_moves), float(step), rng, acc)
         return acc
 
     # -- the move -----------------------------------------------------------------------

@@ -58,11 +58,10 @@ def _close(a, b, tol: float = 1e-12) -> None:
     assert np.allclose(a[f], b[f], rtol=tol, atol=tol), np.abs(a[f] - b[f]).max()
 
 
-@pytest.mark.parametrize("params,likelihood", [(None, "censored"), (("v_des", "tau", "sigma"), "censored"),
-                                               (None, "gaussian")])
-def test_kalman_step_agrees(params, likelihood) -> None:
+@pytest.mark.parametrize("params", [None, ("v_des", "tau", "sigma")])
+def test_kalman_step_agrees(params) -> None:
     obs = _obs()
-    mdl = KalmanIDMModel(likelihood=likelihood, **({} if params is None else {"params": params}))
+    mdl = KalmanIDMModel(**({} if params is None else {"params": params}))
     st0 = mdl.initial(obs, 64, np.random.default_rng(1))
 
     def run():

@@ -16,10 +16,6 @@ LOG_2PI = float(np.log(2.0 * np.pi))
 #: far for nearly every particle at highway speed, and :func:`_ekf_row` then skips its
 #: normal tail for the whole row
 CLIP_TAIL = 7.5
-#: the upper clamp (m/s^2) with ``clip`` off: far beyond CLIP_TAIL for every sigma in the
-#: bounds, so its tail is exactly 0, yet small enough that its square stays finite (no
-#: 0 * inf in the moments)
-NO_CLAMP = 1e100
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -58,14 +54,11 @@ EKF_BUF = 12
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf, clip):  # type: ignore[no-untyped-def]
+def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  # type: ignore[no-untyped-def]
     """One EKF step of one vehicle's N particles (``pk`` from :func:`ekf_params`, the
     latent (N,) arrays updated in place, log-likelihoods to ``out`` (N,), ``buf``
     (EKF_BUF, N) scratch): the body shared by :func:`kalman_step` (one step, all vehicles)
-    and :func:`window_row` (all steps). ``clip`` False: the paper's plain Gaussian
-    a = a_IDM + N(0, sigma^2) without the upper clamps (a_max, the v_des cap: moved NO_CLAMP
-    away); the lower one (emergency braking, no reversing) stays, a physical limit that is
-    CLIP_TAIL away for nearly every particle and keeps a collapsing gap's IDM finite.
+    and :func:`window_row` (all steps).
 
     The fused form of :func:`sumo_pf.models.idm.idm_accel_grad` (the IDM and its
     gradient) and :func:`sumo_pf.models.idm.sumo_accel_limits` (SUMO's clamps), followed by
@@ -140,8 +133,8 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf, cl
         lo = _max(-EMERGENCY_DECEL, back)
         b_dlo[j] = -inv_dt if back > -EMERGENCY_DECEL else 0.0
         cap = (v_des - v) * inv_dt
-        hi = _min(a_max, _max(cap, b_min)) if clip else NO_CLAMP
-        b_dhi[j] = -inv_dt if (clip and cap < a_max and cap > b_min) else 0.0
+        hi = _min(a_max, _max(cap, b_min))
+        b_dhi[j] = -inv_dt if (cap < a_max and cap > b_min) else 0.0
         inv_s = 1.0 / sig
         al = (lo - acc) * inv_s
         b_al[j] = al
@@ -225,7 +218,7 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf, cl
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, lead_v,
-                s_next, valid, dt, out, clip):  # type: ignore[no-untyped-def]
+                s_next, valid, dt, out):  # type: ignore[no-untyped-def]
     """One EKF step of KalmanIDMModel.loglik for all particles; updates the latent state
     in place and writes the log-likelihoods to ``out``. ``col[k]`` is the theta column of
     parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
@@ -239,12 +232,12 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
             continue
         ekf_params(theta[i], col, fixed, pk)
         _ekf_row(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i],
-                 lead_back[i], lead_v[i], s_next[i], True, dt, out[i], buf, clip)
+                 lead_back[i], lead_v[i], s_next[i], True, dt, out[i], buf)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v, dt, t_end,
-                lr, xr, vr, ar, br, cr, out, buf, clip):  # type: ignore[no-untyped-def]
+                lr, xr, vr, ar, br, cr, out, buf):  # type: ignore[no-untyped-def]
     """Steps 0..t_end of vehicle ``i`` from the start of the data for the N particles of
     ``pk`` (:func:`ekf_params`): ``lr`` = the summed log-likelihoods (in step order),
     ``xr``..``cr`` = the final latent state; ``out`` (N,) and ``buf`` (EKF_BUF, N) are
@@ -271,14 +264,14 @@ def window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v
         if not step_valid[i, t]:
             continue  # weighs nothing, and the latent state restarts at the next valid step
         _ekf_row(pk, xr, vr, ar, br, cr, rr, free[i, t], lead_back[i, t],
-                 lead_v[i, t], s[i, t + 1], True, dt, out, buf, clip)
+                 lead_v[i, t], s[i, t + 1], True, dt, out, buf)
         for j in range(N):
             lr[j] += out[j]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def kalman_window(theta, rows, col, fixed, r2, pvv0, s, v, present, step_valid, free,
-                  lead_back, lead_v, dt, t_end, ll, mx, mv, pxx, pxv, pvv, clip):  # type: ignore[no-untyped-def]
+                  lead_back, lead_v, dt, t_end, ll, mx, mv, pxx, pxv, pvv):  # type: ignore[no-untyped-def]
     """KalmanIDMModel over steps 0..t_end from the start of the data, for particles
     ``theta`` (R, N, P) of vehicles ``rows`` of the (V, T) observation arrays: ``ll``
     (R, N) = the sum of the step log-likelihoods (added in step order, as a Python loop of
@@ -293,4 +286,4 @@ def kalman_window(theta, rows, col, fixed, r2, pvv0, s, v, present, step_valid, 
     for r in range(R):
         ekf_params(theta[r], col, fixed, pk)
         window_row(pk, rows[r], r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,
-                    lead_v, dt, t_end, ll[r], mx[r], mv[r], pxx[r], pxv[r], pvv[r], out, buf, clip)
+                    lead_v, dt, t_end, ll[r], mx[r], mv[r], pxx[r], pxv[r], pvv[r], out, buf)

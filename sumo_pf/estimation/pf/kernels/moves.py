@@ -79,7 +79,7 @@ def _log_prior_logit(z):  # type: ignore[no-untyped-def]
 @njit(cache=True, fastmath=False, error_model="numpy")
 def kalman_mh(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv, pxx, pxv, pvv, s, v,
               present, step_valid, free, lead_back, lead_v, dt, t_end, n_moves, step, rng,
-              acc_rate, clip):  # type: ignore[no-untyped-def]
+              acc_rate):  # type: ignore[no-untyped-def]
     """filter.mh_move for KalmanIDMModel, fused: ``n_moves`` random-walk Metropolis sweeps
     in the logit space of each vehicle's prior box, targeting prior x likelihood of steps
     0..t_end, for the (equally weighted) particles of vehicles ``rows``. The proposal is
@@ -144,7 +144,7 @@ def kalman_mh(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv, pxx, px
                     thp[j, p] = zpT[p, j]
             ekf_params(thp, col, fixed, pk)
             window_row(pk, i, r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,
-                        lead_v, dt, t_end, lr, xr, vr, ar, br, cr, out, buf, clip)
+                        lead_v, dt, t_end, lr, xr, vr, ar, br, cr, out, buf)
             n_acc = 0
             for j in range(N):
                 log_a = lr[j] - cum_ll[i, j] + dlp[j]

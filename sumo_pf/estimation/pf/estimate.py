@@ -210,13 +210,16 @@ def free_steps(obs: Observations) -> np.ndarray:
     return (free & obs.step_valid).sum(axis=1)
 
 
-def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResult, mode: str,
-               keep_particles: bool, keep_history: bool) -> DriverEstimates:
-    names = tuple(mdl.param_names)
-    theta, W = res.state.theta, res.weights.W
-    V = obs.n_vehicles
-    n_obs = obs.n_obs
-    has = (res.n_steps > 0) & np.isfinite(res.log_evidence) & np.all(np.isfinite(theta), axis=(1, 2))
+def drivers_table(names: Sequence[str], prior_std: np.ndarray, mode: str, vehicle_ids: np.ndarray,
+                  theta: np.ndarray, W: np.ndarray, ess: np.ndarray, log_evidence: np.ndarray,
+                  n_steps: np.ndarray, n_obs: np.ndarray, n_free: np.ndarray
+                  ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray, np.ndarray]:
+    """The drivers table of vehicles with final particles ``theta`` (V, N, P) and weights
+    ``W`` (V, N), from per-vehicle counts (valid steps, frames present, free-driving
+    steps: :func:`free_steps`); also ``has`` (a posterior), the means and the stds. The
+    one implementation behind the batch :func:`estimate` and the online estimator."""
+    names = tuple(names)
+    has = (n_steps > 0) & np.isfinite(log_evidence) & np.all(np.isfinite(theta), axis=(1, 2))
     if mode == "paper":  # the paper's point estimate: the plain mean of the final particles
         mean = theta.mean(axis=1)
         std = theta.std(axis=1)
@@ -224,20 +227,20 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
         mean, var = pf_filter.weighted_moments(theta, W)
         std = np.sqrt(var)
     q05, q95 = weighted_quantiles(theta, W, (0.05, 0.95))
-    ratio = std / mdl.prior_std(obs)[None, :]
+    ratio = std / prior_std[None, :]
     ident = (ratio <= IDENT_RATIO) & has[:, None]
     if "v_des" in names:
-        ident[:, names.index("v_des")] &= free_steps(obs) >= MIN_FREE_STEPS
+        ident[:, names.index("v_des")] &= n_free >= MIN_FREE_STEPS
     core = [names.index(p) for p in CORE_PARAMS if p in names]
     core_ok = ident[:, core].any(axis=1) if core else ident.any(axis=1)
     estimable = has & core_ok
     reason = np.where(n_obs < 2, "fewer than 2 frames",
-             np.where(res.n_steps == 0, "no valid step",
+             np.where(n_steps == 0, "no valid step",
              np.where(~has, "degenerate likelihood",
              np.where(~core_ok, "no core parameter identified", ""))))
     cols: dict[str, Any] = {
-        "vehicle_id": obs.vehicle_ids, "n_obs": n_obs, "n_steps": res.n_steps,
-        "ess": res.weights.ess, "log_evidence": res.log_evidence, "estimable": estimable,
+        "vehicle_id": vehicle_ids, "n_obs": n_obs, "n_steps": n_steps,
+        "ess": ess, "log_evidence": log_evidence, "estimable": estimable,
         "reason": reason}
     for k, p in enumerate(names):
         for suffix, arr in (("mean", mean), ("std", std), ("q05", q05), ("q95", q95)):
@@ -245,7 +248,17 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
         cols[f"{p}_identified"] = ident[:, k]
     for c in ("ess", "log_evidence"):
         cols[c] = np.where(has, cols[c], np.nan)
-    drivers = pd.DataFrame(cols)
+    return pd.DataFrame(cols), has, mean, std
+
+
+def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResult, mode: str,
+               keep_particles: bool, keep_history: bool) -> DriverEstimates:
+    names = tuple(mdl.param_names)
+    theta, W = res.state.theta, res.weights.W
+    V = obs.n_vehicles
+    drivers, has, mean, _ = drivers_table(names, mdl.prior_std(obs), mode, obs.vehicle_ids, theta, W,
+                                          res.weights.ess, res.log_evidence, res.n_steps, obs.n_obs,
+                                          free_steps(obs))
     particles = None
     if keep_particles:
         N = theta.shape[1]

@@ -114,13 +114,18 @@ def first_value(x: np.ndarray, present: np.ndarray) -> np.ndarray:
 
 def initial_speed(obs: Observations, seconds: float = 1.0) -> np.ndarray:
     """(V,) mean observed speed over each vehicle's first ``seconds`` in the window (from
-    its first present frame; NaN if never present)."""
+    its first present frame; NaN if never present). Summed over a block of exactly those
+    frames, so the bits do not depend on where in the window the vehicle appears or how
+    long the window is (the online estimator sees only the vehicle's first second)."""
     j0 = np.argmax(obs.present, axis=1)
-    k = np.arange(obs.n_frames)[None, :] - j0[:, None]
     m = int(max(1, round(seconds / obs.dt)))
-    sel = (k >= 0) & (k < m) & obs.present
+    k = j0[:, None] + np.arange(m)[None, :]  # (V, m) frames j0 .. j0 + m - 1
+    inside = k < obs.n_frames
+    kk = np.minimum(k, obs.n_frames - 1)
+    rows = np.arange(obs.n_vehicles)[:, None]
+    sel = inside & obs.present[rows, kk]
     n = sel.sum(axis=1)
-    tot = np.where(sel, obs.v, 0.0).sum(axis=1)
+    tot = np.where(sel, obs.v[rows, kk], 0.0).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0, tot / np.maximum(n, 1), np.nan)
 

@@ -23,6 +23,8 @@ _API: dict[str, str] = {
     "Road": "sumo_pf.data.tracks",
     "Scenario": "sumo_pf.scenario.folder",
     "estimate": "sumo_pf.estimation.pf.estimate",
+    "OnlineEstimator": "sumo_pf.estimation.online",
+    "LiveEstimator": "sumo_pf.evaluation.live",
     "default_config": "sumo_pf.estimation.config",
     "FilterConfig": "sumo_pf.estimation.config",
     "predict": "sumo_pf.evaluation.prediction",

@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "estimate": ("estimate", "estimate each driver's IDM parameters online with a particle filter"),
     "fit": ("fit", "offline least-squares IDM fit on car-following pairs (per driver and population)"),
     "export-vtypes": ("export_vtypes", "write estimated drivers as SUMO <vType> definitions"),
+    "live": ("live", "estimate the drivers of a running SUMO simulation while it runs (libsumo or TraCI)"),
     "run": ("run", "closed-loop prediction of target vehicles in libsumo with a driver model"),
     "bench": ("bench", "the paper's benchmark: all models on many scenarios, tables and figures"),
 }

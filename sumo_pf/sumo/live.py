@@ -1,0 +1,170 @@
+"""Reading a running simulation's watched vehicles, one step at a time (``sumo-pf live``).
+
+Why here: this is the SUMO side of live estimation and knows nothing of the filter. The
+same :class:`FrameReader` serves libsumo (``sumo-pf live`` without ``--port``: SUMO runs in
+an isolated child, :func:`stream_frames`, which sends each frame to the parent) and a
+user's own TraCI connection (``sumo_pf.evaluation.live.LiveEstimator``): both modules
+have the same ``vehicle`` / ``simulation`` API.
+
+A frame holds, per watched vehicle, the observation form the online estimator takes:
+``s`` = distance driven (``vehicle.getDistance``: SUMO's own odometer, continuous over
+edges and lane changes), ``v``, and the leader's position in the same frame,
+``lead_s = s + gap + minGap + leader length``, where ``gap`` is ``vehicle.getLeader``'s
+(front to the leader's back, minus the follower's minGap), so the estimator's bumper gap
+``lead_s - lead_length - s`` is SUMO's front-to-back distance. No leader within
+``lookahead`` metres: NaN (free road).
+"""
+from __future__ import annotations
+
+import math
+import pickle
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+from sumo_pf.errors import InputError
+
+#: how far ahead a leader is looked for, m (beyond it the IDM's interaction is negligible)
+LOOKAHEAD = 250.0
+
+
+@dataclass
+class Frame:
+    """One step of the watched vehicles (see the module doc); ``time`` in s."""
+
+    time: float
+    ids: list[str]
+    s: list[float]
+    v: list[float]
+    lead_s: list[float]
+    lead_v: list[float]
+    lead_length: list[float]
+    length: list[float]
+
+
+@dataclass
+class FrameReader:
+    """Reads :class:`Frame` s through ``traci`` (libsumo or traci). Watched: ``vehicles``
+    (SUMO ids), or vehicles of type ``vtype``, or (both None) every vehicle."""
+
+    traci: Any
+    vehicles: frozenset[str] | None = None
+    vtype: str | None = None
+    lookahead: float = LOOKAHEAD
+    _watch: dict[str, bool] = field(default_factory=dict)
+    _size: dict[str, tuple[float, float]] = field(default_factory=dict)  # length, minGap
+
+    def watched(self, vid: str) -> bool:
+        w = self._watch.get(vid)
+        if w is None:
+            if self.vehicles is not None:
+                w = vid in self.vehicles
+            elif self.vtype is not None:
+                w = self.traci.vehicle.getTypeID(vid) == self.vtype
+            else:
+                w = True
+            self._watch[vid] = w
+        return w
+
+    def _dims(self, vid: str) -> tuple[float, float]:
+        d = self._size.get(vid)
+        if d is None:
+            veh = self.traci.vehicle
+            d = self._size[vid] = (float(veh.getLength(vid)), float(veh.getMinGap(vid)))
+        return d
+
+    def read(self) -> Frame:
+        """The watched vehicles now (after a simulation step)."""
+        veh = self.traci.vehicle
+        ids = [x for x in veh.getIDList() if self.watched(x)]
+        fr = Frame(float(self.traci.simulation.getTime()), ids, [], [], [], [], [], [])
+        nan = math.nan
+        for vid in ids:
+            s = float(veh.getDistance(vid))
+            length, min_gap = self._dims(vid)
+            fr.s.append(s)
+            fr.v.append(float(veh.getSpeed(vid)))
+            fr.length.append(length)
+            lead = veh.getLeader(vid, self.lookahead)
+            if lead and lead[0]:
+                lid, gap = lead
+                llen = self._dims(lid)[0]
+                fr.lead_s.append(s + float(gap) + min_gap + llen)
+                fr.lead_v.append(float(veh.getSpeed(lid)))
+                fr.lead_length.append(llen)
+            else:
+                fr.lead_s.append(nan)
+                fr.lead_v.append(nan)
+                fr.lead_length.append(nan)
+        return fr
+
+    def forget(self, gone: Sequence[str]) -> None:
+        """Drop the cached facts of vehicles that left (memory bounded by those present)."""
+        for vid in gone:
+            self._watch.pop(vid, None)
+            self._size.pop(vid, None)
+
+
+def sumo_command(sumocfg: str, extra: Sequence[str] = ()) -> list[str]:
+    """The SUMO command line of a live run: the user's configuration as it is."""
+    return ["sumo", "-c", str(sumocfg), "--no-step-log", "true", *extra]
+
+
+def stream_frames(send: Any, sumocfg: str, vehicles: Sequence[str] | None, vtype: str | None,
+                  end: float | None, extra: Sequence[str] = ()) -> dict[str, Any]:
+    """The child's side of ``sumo-pf live``: start libsumo on ``sumocfg``, send
+    ``{"dt": step length}``, step until the simulation ends (or ``end`` s), and send each
+    step's :class:`Frame` (pickled) through ``send``. Returns how it ended. Runs in :func:`sumo_pf.sumo.isolation.run_isolated`."""
+    import libsumo
+
+    from sumo_pf.sumo import clock
+    from sumo_pf.sumo.errors import start_error
+    from sumo_pf.sumo.session import _captured_fd2, _close_quietly
+
+    with _captured_fd2() as captured:
+        try:
+            libsumo.start(sumo_command(sumocfg, extra))
+            failed = None
+        except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+            failed = exc
+    if failed is not None:
+        _close_quietly(libsumo)
+        raise start_error(captured[0], failed) from None
+    reader = FrameReader(libsumo, None if vehicles is None else frozenset(vehicles), vtype)
+    try:
+        send.send_bytes(pickle.dumps({"dt": float(libsumo.simulation.getDeltaT())}))
+        steps = run_steps(libsumo, reader, lambda fr: send.send_bytes(pickle.dumps(fr, protocol=5)),
+                          end, on_time=clock.note_time if clock.CLOCK is not None else None)
+    finally:
+        _close_quietly(libsumo)
+    return {"ended": "done", "steps": steps}
+
+
+def run_steps(traci: Any, reader: FrameReader, emit: Callable[[Frame], None],
+              end: float | None, on_time: Callable[[float], None] | None = None) -> int:
+    """Step ``traci`` until no vehicle is expected any more (or past ``end`` s), emitting
+    each step's frame; returns the number of steps. The one loop of libsumo and TraCI runs."""
+    n = 0
+    prev: set[str] = set()
+    while traci.simulation.getMinExpectedNumber() > 0:
+        if end is not None and traci.simulation.getTime() >= end - 1e-9:
+            break
+        traci.simulationStep()
+        fr = reader.read()
+        if on_time is not None:
+            on_time(fr.time)
+        now = set(traci.vehicle.getIDList())
+        reader.forget(list(prev - now))
+        prev = now
+        emit(fr)
+        n += 1
+    return n
+
+
+def check_ids(text: str | None) -> list[str] | None:
+    """``--vehicles a,b,c`` -> the ids (None: not given); an empty list is refused."""
+    if text is None:
+        return None
+    ids = [x.strip() for x in text.split(",") if x.strip()]
+    if not ids:
+        raise InputError("--vehicles names no vehicle id")
+    return ids

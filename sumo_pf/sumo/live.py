@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import pickle
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from sumo_pf.errors import InputError
@@ -168,3 +169,47 @@ def check_ids(text: str | None) -> list[str] | None:
     if not ids:
         raise InputError("--vehicles names no vehicle id")
     return ids
+
+
+def write_demo_study(folder: str | Path, vehicles: int = 15, lanes: int = 2, length: float = 2000.0,
+                     depart_until: float = 30.0, trucks: float = 0.2, seed: int = 0) -> Path:
+    """A small study to try ``sumo-pf live`` on (and its tests and tools/perf_live.py):
+    a straight ``netgenerate`` road of ``lanes`` lanes and ``length`` m, ``vehicles`` IDM
+    cars and trucks (vTypes ``car``, ``truck``) departing over ``depart_until`` s.
+    Returns the ``study.sumocfg``."""
+    import subprocess
+
+    from sumo_pf.sumo.network import sumo_binary
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    net = folder / "road.net.xml"
+    res = subprocess.run([sumo_binary("netgenerate"), "--grid", "--grid.x-number", "2",
+                          "--grid.y-number", "1", "--grid.length", repr(float(length)),
+                          "--default.lanenumber", str(int(lanes)), "--default.speed", "33",
+                          "--no-turnarounds", "true", "--seed", str(int(seed)), "-o", str(net)],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"netgenerate failed: {res.stderr.strip()}")
+    n_truck = int(round(vehicles * trucks))
+    (folder / "study.rou.xml").write_text(
+        "<routes>\n"
+        '  <vType id="car" carFollowModel="IDM" tau="1.2" accel="1.2" decel="2.0" sigma="0.3" '
+        'length="4.5" minGap="2"/>\n'
+        '  <vType id="truck" carFollowModel="IDM" tau="1.8" accel="0.8" decel="1.5" sigma="0.3" '
+        'length="12" minGap="2.5" maxSpeed="25"/>\n'
+        '  <route id="r" edges="A0B0"/>\n'
+        f'  <flow id="c" type="car" route="r" begin="0" end="{depart_until!r}" '
+        f'number="{vehicles - n_truck}" departLane="random" departSpeed="max"/>\n'
+        + (f'  <flow id="t" type="truck" route="r" begin="0" end="{depart_until!r}" '
+           f'number="{n_truck}" departLane="random" departSpeed="max"/>\n' if n_truck else "")
+        + "</routes>\n")
+    cfg = folder / "study.sumocfg"
+    cfg.write_text(
+        "<configuration>\n"
+        '  <input><net-file value="road.net.xml"/><route-files value="study.rou.xml"/></input>\n'
+        '  <time><step-length value="0.1"/></time>\n'
+        '  <processing><step-method.ballistic value="true"/></processing>\n'
+        f'  <random_number><seed value="{int(seed)}"/></random_number>\n'
+        "</configuration>\n")
+    return cfg

@@ -15,6 +15,7 @@ the rows of its return are skipped and counted (``skipped.reappeared`` in live.j
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import threading
 from pathlib import Path
@@ -34,6 +35,12 @@ VTYPES = "drivers.add.xml"
 STATUS = "live.json"
 
 
+def sumo_number(sumo_id: str) -> int:
+    """The estimator's integer id of a SUMO vehicle: a hash of its id, so its random stream
+    (and so its estimate) does not depend on which other vehicles are watched."""
+    return int.from_bytes(hashlib.blake2b(sumo_id.encode(), digest_size=8).digest(), "little") >> 1
+
+
 class LiveEstimator:
     """The drivers of a running simulation, as a hook: call :meth:`step` after each
     ``traci.simulationStep()`` of your loop (``traci``: the ``traci`` or ``libsumo``
@@ -49,7 +56,7 @@ class LiveEstimator:
         self.dt = dt
         self.estimator: OnlineEstimator | None = None
         self._num: dict[str, int] = {}
-        self._name: list[str] = []
+        self._name: dict[int, str] = {}
         self._length: dict[int, float] = {}
         self.time = float("nan")
         self.steps = 0
@@ -72,8 +79,10 @@ class LiveEstimator:
         for k, sid in enumerate(fr.ids):
             n = self._num.get(sid)
             if n is None:
-                n = self._num[sid] = len(self._name)
-                self._name.append(sid)
+                n = self._num[sid] = sumo_number(sid)
+                if n in self._name:
+                    raise InputError(f"SUMO ids {sid!r} and {self._name[n]!r} hash alike; rename one")
+                self._name[n] = sid
                 self._length[n] = fr.length[k]
             nums[k] = n
         self.estimator.update({"vehicle_id": nums, "s": np.asarray(fr.s, dtype=float),

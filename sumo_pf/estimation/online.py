@@ -115,6 +115,16 @@ def estimate_by_vehicle(obs: Observations, config: FilterConfig | None = None,
                                        meta={"mode": cfg.mode, "streams": "vehicle"})
 
 
+class _Drawn:
+    """Numbers drawn beforehand, handed to a resampling scheme as its ``rng``."""
+
+    def __init__(self, u: np.ndarray) -> None:
+        self.u = u
+
+    def random(self, shape: tuple[int, ...]) -> np.ndarray:
+        return self.u.reshape(shape)
+
+
 @dataclass(frozen=True)
 class Posterior:
     """One driver now: its drivers-table row, and its particles while it is present
@@ -316,48 +326,53 @@ class OnlineEstimator:
     def _step(self, rows: np.ndarray, fr: _Frame, k: np.ndarray) -> None:
         """One filter step prev -> this frame for the initialised slots ``rows`` (their
         data at positions ``k`` of ``fr``): the batch loop body of filter.run."""
+        if rows.size == 0:
+            return
         sl = self.slots
-        C = self._cap
-        nxt_s, nxt_v = np.full(C, np.nan), np.full(C, np.nan)
+        lo, hi = int(rows.min()), int(rows.max()) + 1
+        nxt_s, nxt_v = np.full(hi - lo, np.nan), np.full(hi - lo, np.nan)
         consecutive = sl["prev_frame"][rows] == fr.frame - 1
-        nxt_s[rows] = np.where(consecutive, fr.s[k], np.nan)
-        nxt_v[rows] = np.where(consecutive, fr.v[k], np.nan)
-        self._advance(rows, nxt_s, nxt_v)
+        nxt_s[rows - lo] = np.where(consecutive, fr.s[k], np.nan)
+        nxt_v[rows - lo] = np.where(consecutive, fr.v[k], np.nan)
+        self._advance(lo, hi, rows - lo, nxt_s, nxt_v)
         sl["prev_frame"][rows] = fr.frame
         sl["prev_s"][rows], sl["prev_v"][rows] = fr.s[k], fr.v[k]
         sl["prev_lead_s"][rows], sl["prev_lead_v"][rows] = fr.lead_s[k], fr.lead_v[k]
         sl["prev_lead_len"][rows], sl["prev_unknown"][rows] = fr.lead_len[k], fr.unknown[k]
         sl["n_obs"][rows] += np.isfinite(fr.s[k]) & np.isfinite(fr.v[k])
 
-    def _advance(self, rows: np.ndarray, nxt_s: np.ndarray, nxt_v: np.ndarray) -> None:
-        """The step from each slot's previous observation to (``nxt_s``, ``nxt_v``) (C,):
-        the model's loglik on a three-frame window (t-1 stands for "the previous step was
-        valid"), the weight kernel, and per vehicle resampling + rejuvenation from its own
-        stream when its ESS is below half."""
-        if rows.size == 0:
-            return
-        sl, C = self.slots, self._cap
-        part = np.zeros(C, dtype=bool)
+    def _advance(self, lo: int, hi: int, rows: np.ndarray, nxt_s: np.ndarray, nxt_v: np.ndarray) -> None:
+        """The step of slots ``lo + rows`` (of the slot range [lo, hi), worked on as views)
+        from their previous observation to (``nxt_s``, ``nxt_v``) (hi - lo,): the model's
+        loglik on a three-frame window (t-1 stands for "the previous step was valid"),
+        the weight kernel, and per vehicle resampling + rejuvenation from its own stream
+        when its ESS is below half."""
+        sl = {k: v[lo:hi] for k, v in self.slots.items()}
+        st = self.state
+        view = pf_model.State(theta=st.theta[lo:hi], extra={k: v[lo:hi] for k, v in st.extra.items()},
+                              const={k: v[lo:hi] for k, v in st.const.items()})
+        R = hi - lo
+        part = np.zeros(R, dtype=bool)
         part[rows] = True
-        nan = np.full(C, np.nan)
         pv = part & sl["prev_valid"]
-        s1 = np.where(part, sl["prev_s"], np.nan)
-        obs = Observations(
-            vehicle_ids=np.zeros(C, dtype=np.int64), frames=np.arange(3, dtype=np.int64), dt=self.dt,
-            s=np.stack([np.where(pv, 0.0, np.nan), s1, nxt_s], axis=1),
-            v=np.stack([np.where(pv, 0.0, np.nan), np.where(part, sl["prev_v"], np.nan), nxt_v], axis=1),
-            a=np.full((C, 3), np.nan),
-            lead_s=np.stack([nan, sl["prev_lead_s"], nan], axis=1),
-            lead_v=np.stack([nan, sl["prev_lead_v"], nan], axis=1),
-            lead_length=np.stack([nan, sl["prev_lead_len"], nan], axis=1),
-            lead_unknown=np.stack([np.zeros(C, dtype=bool), sl["prev_unknown"], np.zeros(C, dtype=bool)], axis=1))
+        first = np.where(pv, 0.0, np.nan)
+        arr = {k: np.full((R, 3), np.nan) for k in ("s", "v", "lead_s", "lead_v", "lead_length")}
+        arr["s"][:, 0], arr["s"][:, 1], arr["s"][:, 2] = first, np.where(part, sl["prev_s"], np.nan), nxt_s
+        arr["v"][:, 0], arr["v"][:, 1], arr["v"][:, 2] = first, np.where(part, sl["prev_v"], np.nan), nxt_v
+        arr["lead_s"][:, 1], arr["lead_v"][:, 1] = sl["prev_lead_s"], sl["prev_lead_v"]
+        arr["lead_length"][:, 1] = sl["prev_lead_len"]
+        unknown = np.zeros((R, 3), dtype=bool)
+        unknown[:, 1] = sl["prev_unknown"]
+        obs = Observations(vehicle_ids=np.zeros(R, dtype=np.int64), frames=np.arange(3, dtype=np.int64),
+                           dt=self.dt, a=np.full((R, 3), np.nan), lead_unknown=unknown, **arr)
         valid = obs.step_valid[:, 1] & part
-        ll = self.model.loglik(self.state, obs, 1, None)  # type: ignore[arg-type]  # draws nothing
-        inc = np.empty(C)
+        ll = self.model.loglik(view, obs, 1, None)  # type: ignore[arg-type]  # draws nothing
+        inc = np.empty(R)
         # the batch's first step weighs every vehicle (Weights.add without caches): one that
         # has no data there gets that step's zero log-likelihoods (see _weigh_first)
         todo = valid | (part & ~sl["weighed"])
-        weights_add(self.logw, np.ascontiguousarray(ll, dtype=float), inc, self.W, sl["ess"], todo)
+        weights_add(self.logw[lo:hi], np.ascontiguousarray(ll, dtype=float), inc, self.W[lo:hi],
+                    sl["ess"], todo)
         sl["weighed"][rows] = True
         sl["log_ev"] += inc
         sl["n_steps"] += valid
@@ -365,17 +380,26 @@ class OnlineEstimator:
             free = obs.gap[:, 1] > 20.0 + 5.0 * obs.v[:, 1]
         sl["n_free"] += valid & free
         sl["prev_valid"][rows] = valid[rows]
-        for r in np.flatnonzero(valid & (sl["ess"] < 0.5 * self.N)):
-            self._resample_row(int(r))
+        need = np.flatnonzero(valid & (sl["ess"] < 0.5 * self.N))
+        if need.size:
+            self._resample_rows(lo + need)
 
-    def _resample_row(self, r: int) -> None:
-        rng, rr = self._rng[r], np.array([r], dtype=np.int64)
-        anc_logw = self.logw[rr]
-        idx = self._resample(self.W[rr], self.N, rng)
-        self.state.take(rr, idx)
-        self._reset(rr)
-        self.slots["n_res"][r] += 1
-        self.model.rejuvenate(self.state, rr, None, rng, ancestry=(idx, anc_logw))
+    def _resample_rows(self, rows: np.ndarray) -> None:
+        """Systematic resampling and the Liu-West move of slots ``rows``, each from its own
+        stream in the batch's order (its resampling uniform, then its move's normals),
+        drawn here and applied to all the rows in one call each."""
+        N, P = self.N, self.P
+        u = np.empty((rows.size, 1))
+        eps = np.empty((rows.size, N, P))
+        for k, r in enumerate(rows.tolist()):
+            rng = self._rng[r]
+            u[k] = rng.random((1, 1))
+            eps[k] = rng.standard_normal((N, P))
+        idx = self._resample(self.W[rows], N, _Drawn(u))
+        self.state.take(rows, idx)
+        self._reset(rows)
+        self.slots["n_res"][rows] += 1
+        self.model.rejuvenate_given(self.state, rows, eps)
 
     def _reset(self, rows: np.ndarray) -> None:  # Weights.reset
         self.logw[rows] = -np.log(self.N)

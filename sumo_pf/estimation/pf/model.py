@@ -351,13 +351,24 @@ class KalmanIDMModel:
         which keeps the set's mean and covariance and never leaves the bounds."""
         if rows.size == 0:
             return
+        a, lo, hi = self._liu_west_args(state, rows)
+        # the kernel draws rng.standard_normal((R, N, P)) itself
+        moves.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64), lo, hi, a, rng)
+
+    def _liu_west_args(self, state: State, rows: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         a = (3.0 * self.shrink - 1.0) / (2.0 * self.shrink)
         R, P = rows.size, state.theta.shape[2]
         if "lo" in state.const:
             lo, hi = state.const["lo"][rows], state.const["hi"][rows]
         else:  # a bare State (tests): the global bounds
             lo, hi = np.broadcast_to(self._lo, (R, P)), np.broadcast_to(self._hi, (R, P))
-        # the kernel draws rng.standard_normal((R, N, P)) itself
-        moves.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
-                       np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
-                       a, rng)
+        return a, np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float)
+
+    def rejuvenate_given(self, state: State, rows: np.ndarray, eps: np.ndarray) -> None:
+        """:meth:`rejuvenate` with its normals given, ``eps`` (R, N, P): the same move from
+        the same numbers (the online estimator draws each vehicle's from its own stream)."""
+        if rows.size == 0:
+            return
+        a, lo, hi = self._liu_west_args(state, rows)
+        moves.liu_west_given(state.theta, np.ascontiguousarray(rows, dtype=np.int64), lo, hi, a,
+                             np.ascontiguousarray(eps, dtype=float))

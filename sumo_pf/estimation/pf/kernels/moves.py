@@ -168,6 +168,20 @@ def liu_west(theta, rows, lo, hi, a, rng):  # type: ignore[no-untyped-def]
     (the numbers of ``rng.standard_normal((R, N, P))``, in that order)."""
     N = theta.shape[1]
     P = theta.shape[2]
+    eps = np.empty((1, N, P))
+    for r in range(rows.size):
+        for j in range(N):
+            for p in range(P):
+                eps[0, j, p] = rng.standard_normal()
+        liu_west_given(theta, rows[r:r + 1], lo[r:r + 1], hi[r:r + 1], a, eps)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def liu_west_given(theta, rows, lo, hi, a, eps):  # type: ignore[no-untyped-def]
+    """:func:`liu_west` with its normals given: ``eps`` (R, N, P) (the online estimator
+    draws each vehicle's from its own stream, then moves them all in one call)."""
+    N = theta.shape[1]
+    P = theta.shape[2]
     zT = np.empty((P, N))
     dzT = np.empty((P, N))
     zbar = np.empty(P)
@@ -180,7 +194,7 @@ def liu_west(theta, rows, lo, hi, a, rng):  # type: ignore[no-untyped-def]
         i = rows[r]
         for j in range(N):
             for p in range(P):
-                epsT[p, j] = rng.standard_normal()
+                epsT[p, j] = eps[r, j, p]
         _logit_chol(theta[i], lo[r], hi[r], zT, dzT, zbar, cov, L)
         _correlated(L, epsT, 1.0, leT)
         for p in range(P):

@@ -8,9 +8,10 @@ alternating (bare, live, bare, live, ...) so both see the same machine load:
 * ``bare``: ``simulationStep()`` + the FrameReader getters, nothing else;
 * ``live``: the same + ``LiveEstimator.feed`` (the online filter) in the same process;
 * ``live, 2 processes``: ``sumo-pf live``'s own arrangement (SUMO in an isolated child
-  streaming frames, the filter in the parent), whole-run wall time per step.
+  streaming frames, the filter in the parent): wall time of a run to WARM + STEPS steps
+  minus one to WARM steps, per step (one round, after the alternating ones).
 
-Steps 0..WARM-1 (insertion, numba loading) are not timed; the median of REPEAT rounds
+Steps 0..WARM-1 (insertion, numba loading, each vehicle's warm-up) are not timed; the median of REPEAT rounds
 is printed. Run: ``PYTHONPATH=. python tools/perf_live.py [--particles 500,100,20]``.
 """
 from __future__ import annotations
@@ -26,7 +27,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import machine  # noqa: E402
 
-WARM = 30
+WARM = 60  # > a vehicle's 4 s warm-up (its buffered steps are filtered then)
 STEPS = 200
 REPEAT = 3
 
@@ -73,15 +74,18 @@ def timed_run(cfg: Path, n_particles: int | None) -> tuple[float, int]:
 
 
 def child_run(cfg: Path, n_particles: int) -> float:
-    """Whole-run wall seconds per step of run_live (two processes), with its warm-up."""
+    """Wall seconds per step of run_live (two processes): a run to WARM + STEPS steps minus
+    a run to WARM steps, over STEPS (start-up and warm-up cancel)."""
     from sumo_pf.estimation.config import default_config
     from sumo_pf.evaluation.live import run_live
 
-    with tempfile.TemporaryDirectory() as out:
-        t0 = time.perf_counter()
-        st = run_live(cfg, out, every=1e9, end=(WARM + STEPS) * 0.1,
-                      config=default_config(n_particles=n_particles))
-        return (time.perf_counter() - t0) / st["steps"]
+    wall = []
+    for steps in (WARM, WARM + STEPS):
+        with tempfile.TemporaryDirectory() as out:
+            t0 = time.perf_counter()
+            run_live(cfg, out, every=1e9, end=steps * 0.1, config=default_config(n_particles=n_particles))
+            wall.append(time.perf_counter() - t0)
+    return (wall[1] - wall[0]) / STEPS
 
 
 def main() -> int:

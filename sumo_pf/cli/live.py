@@ -17,13 +17,14 @@ DEFAULTS = default_config()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-c", "--sumocfg", help="SUMO configuration to run (libsumo); not with --port")
+    parser.add_argument("-c", "--sumocfg", help="SUMO configuration to run through libsumo (default: none; give it or --port)")
     parser.add_argument("--port", type=positive_int,
-                        help="attach through TraCI to a SUMO started with --remote-port PORT")
+                        help="attach through TraCI to a SUMO started with --remote-port PORT "
+                        "(default: none, start SUMO with -c)")
     parser.add_argument("--host", default="localhost", help="host of --port (default localhost)")
     who = parser.add_mutually_exclusive_group()
     who.add_argument("--vehicles", help="comma-separated SUMO ids to watch (default: every vehicle)")
-    who.add_argument("--vtype", help="watch the vehicles of this vType")
+    who.add_argument("--vtype", help="watch the vehicles of this vType (default: every vehicle)")
     parser.add_argument("--out", required=True, help="folder for drivers.csv, drivers.add.xml, live.json")
     parser.add_argument("--every", type=positive_float, default=10.0,
                         help="write the outputs every this many simulated seconds (default 10)")

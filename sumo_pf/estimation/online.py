@@ -268,7 +268,7 @@ class OnlineEstimator:
         else:  # the Tracks form: the leader looked up in the same frame
             lid = (np.asarray(frame["leader_id"], dtype=np.int64).reshape(-1) if "leader_id" in frame
                    else np.full(n, NO_LEADER, dtype=np.int64))
-            length = _col(frame, "length", n, default=np.nan if "leader_id" in frame else 0.0)
+            length = _col(frame, "length", n, default=None if "leader_id" in frame else 0.0)
             named = lid != NO_LEADER
             pos = np.minimum(np.searchsorted(sv, lid), max(n - 1, 0))
             found = named & (sv[pos] == lid) if n else named

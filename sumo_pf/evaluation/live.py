@@ -95,14 +95,15 @@ class LiveEstimator:
         self.steps += 1
 
     def drivers(self) -> pd.DataFrame:
-        """The drivers table so far, ``vehicle_id`` = SUMO id, with each vehicle's length."""
+        """The drivers table so far, ``vehicle_id`` = SUMO id (sorted), with each vehicle's
+        length."""
         if self.estimator is None:
             return pd.DataFrame({"vehicle_id": pd.Series(dtype=object)})
         df = self.estimator.drivers()
         nums = df["vehicle_id"].to_numpy()
         df["vehicle_id"] = [self._name[int(n)] for n in nums]
         df["length"] = [self._length[int(n)] for n in nums]
-        return df
+        return df.sort_values("vehicle_id", kind="stable").reset_index(drop=True)
 
     def status(self) -> dict[str, Any]:
         est = self.estimator

@@ -140,3 +140,32 @@ def test_bad_invocations_are_one_line_errors(study, tmp_path, capsys):
     assert main(["live", "-c", str(bad), "--out", str(tmp_path / "y")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "SUMO could not start" in err[0], err
+
+
+def test_sumo_crashing_in_the_child_writes_what_it_has(tmp_path, monkeypatch):
+    import os
+    import pickle
+    import signal
+
+    import sumo_pf.sumo.live as sumo_live
+    from sumo_pf.errors import InputError
+    from sumo_pf.estimation.config import default_config
+    from sumo_pf.evaluation.live import run_live
+
+    def crashing(send, *args):  # SUMO's side: 30 steps of two vehicles, then a hard crash
+        send.send_bytes(pickle.dumps({"dt": 0.1}))
+        for k in range(1, 31):
+            t = 0.1 * k
+            send.send_bytes(pickle.dumps(sumo_live.Frame(
+                t, ["a", "b"], [10.0 * t, 40.0 + 10.0 * t], [10.0, 10.0], [40.0 + 10.0 * t, float("nan")],
+                [10.0, float("nan")], [4.5, float("nan")], [4.5, 4.5])))
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    monkeypatch.setattr(sumo_live, "stream_frames", crashing)
+    out = tmp_path / "live"
+    out.mkdir()
+    with pytest.raises(InputError, match=r"SUMO crashed .* after 30 steps; wrote what was estimated"):
+        run_live("unused.sumocfg", out, config=default_config(n_particles=20), every=1.0)
+    st = json.loads((out / "live.json").read_text())
+    assert st["final"] and st["steps"] == 30 and "crashed" in st["ended"]
+    assert list(pd.read_csv(out / "drivers.csv")["vehicle_id"]) == ["a", "b"]

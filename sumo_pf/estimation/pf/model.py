@@ -114,13 +114,18 @@ def first_value(x: np.ndarray, present: np.ndarray) -> np.ndarray:
 
 def initial_speed(obs: Observations, seconds: float = 1.0) -> np.ndarray:
     """(V,) mean observed speed over each vehicle's first ``seconds`` in the window (from
-    its first present frame; NaN if never present)."""
+    its first present frame; NaN if never present). Summed over a block of exactly those
+    frames, so the bits do not depend on where in the window the vehicle appears or how
+    long the window is (the online estimator sees only the vehicle's first second)."""
     j0 = np.argmax(obs.present, axis=1)
-    k = np.arange(obs.n_frames)[None, :] - j0[:, None]
     m = int(max(1, round(seconds / obs.dt)))
-    sel = (k >= 0) & (k < m) & obs.present
+    k = j0[:, None] + np.arange(m)[None, :]  # (V, m) frames j0 .. j0 + m - 1
+    inside = k < obs.n_frames
+    kk = np.minimum(k, obs.n_frames - 1)
+    rows = np.arange(obs.n_vehicles)[:, None]
+    sel = inside & obs.present[rows, kk]
     n = sel.sum(axis=1)
-    tot = np.where(sel, obs.v, 0.0).sum(axis=1)
+    tot = np.where(sel, obs.v[rows, kk], 0.0).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0, tot / np.maximum(n, 1), np.nan)
 
@@ -346,13 +351,24 @@ class KalmanIDMModel:
         which keeps the set's mean and covariance and never leaves the bounds."""
         if rows.size == 0:
             return
+        a, lo, hi = self._liu_west_args(state, rows)
+        # the kernel draws rng.standard_normal((R, N, P)) itself
+        moves.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64), lo, hi, a, rng)
+
+    def _liu_west_args(self, state: State, rows: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         a = (3.0 * self.shrink - 1.0) / (2.0 * self.shrink)
         R, P = rows.size, state.theta.shape[2]
         if "lo" in state.const:
             lo, hi = state.const["lo"][rows], state.const["hi"][rows]
         else:  # a bare State (tests): the global bounds
             lo, hi = np.broadcast_to(self._lo, (R, P)), np.broadcast_to(self._hi, (R, P))
-        # the kernel draws rng.standard_normal((R, N, P)) itself
-        moves.liu_west(state.theta, np.ascontiguousarray(rows, dtype=np.int64),
-                       np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
-                       a, rng)
+        return a, np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float)
+
+    def rejuvenate_given(self, state: State, rows: np.ndarray, eps: np.ndarray) -> None:
+        """:meth:`rejuvenate` with its normals given, ``eps`` (R, N, P): the same move from
+        the same numbers (the online estimator draws each vehicle's from its own stream)."""
+        if rows.size == 0:
+            return
+        a, lo, hi = self._liu_west_args(state, rows)
+        moves.liu_west_given(state.theta, np.ascontiguousarray(rows, dtype=np.int64), lo, hi, a,
+                             np.ascontiguousarray(eps, dtype=float))

@@ -11,7 +11,7 @@ scene() {  # name, input(s) and convert options
     [ -d "$OUT/$name" ] || sumo-pf convert "$@" --out "$OUT/$name"
     [ -f "$OUT/$name.types.xml" ] || {
         sumo-pf estimate --scenario "$OUT/$name" --out "$OUT/$name.drivers.csv" --force
-        sumo-pf export-vtypes "$OUT/$name.drivers.csv" --out "$OUT/$name.types.xml" --force; }
+        sumo-pf export-vtypes "$OUT/$name.drivers.csv" --scenario "$OUT/$name" --out "$OUT/$name.types.xml" --force; }
     # on the scenario's network (70 m/s lanes) and on the road's real limit (65 mph)
     sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v-$name" --force
     sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v65-$name" \

@@ -128,7 +128,8 @@ class LiveEstimator:
             with atomic_file(out / DRIVERS) as tmp:
                 df.to_csv(tmp, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
             if st["estimable"]:
-                info = export_vtypes(out / DRIVERS, out / VTYPES, step_length=float(self.dt or 0.1),
+                # absolute desired speeds: the types are for this study, whose lanes set the limits
+                info = export_vtypes(out / DRIVERS, out / VTYPES, step_length=float(self.dt or 0.1), speed="absolute",
                                      source=f"sumo-pf live at SUMO time {self.time:g} s")
                 st["vtypes"] = len(info.type_ids)
         if note:

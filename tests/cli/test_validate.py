@@ -18,7 +18,7 @@ def type_file(path, vids):
     rows = "".join(f"{v},100,50.0,-10.0,true,{20 + i},1.2,2.5\n" for i, v in enumerate(vids))
     table = path.with_suffix(".csv")
     table.write_text("vehicle_id,n_obs,ess,log_evidence,estimable,v_des_mean,tau_mean,d_min_mean\n" + rows)
-    assert main(["export-vtypes", str(table), "--out", str(path), "--force"]) == 0
+    assert main(["export-vtypes", str(table), "--scenario", str(SAMPLE), "--out", str(path), "--force"]) == 0
     return path
 
 

@@ -158,14 +158,19 @@ def _csv(tmp_path, **change) -> str:
 
 @pytest.mark.parametrize("argv,needle", [
     ([], "needs the recorded road's speed limit"),
-    (["--scenario", str(SAMPLE)], "has no speed limit"),
+    (["--scenario", "<arterial>"], "has no speed limit"),
     (["--speed-limit", "500"], "--speed-limit must be from"),
     (["--speed-limit", "29", "--distribution-id", "a b"], "--distribution-id"),
     (["--speed-limit", "29", "--distribution-id", "driver_1"], "also a driver's type id"),
     (["--scenario", str(SAMPLE), "--speed-limit", "29", "--data-step", "0.04"], "contradicts"),
 ])
-def test_cli_bad_options_one_line_exit_2(tmp_path, capsys, argv, needle):
+def test_cli_bad_options_one_line_exit_2(tmp_path, capsys, fixtures, argv, needle):
     out = tmp_path / "o.add.xml"
+    if "<arterial>" in argv:  # an NGSIM arterial: its posted limit is not known to the reader
+        scen = tmp_path / "arterial"
+        assert cli.main(["convert", str(fixtures / "ngsim" / "peachtree_dot-export_first200rows.csv"),
+                         "--direction", "northbound", "--out", str(scen)]) == 0
+        argv = [str(scen) if a == "<arterial>" else a for a in argv]
     assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err, err

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 from lxml import etree
 
+from sumo_pf.data.readers.ngsim.common import FREEWAY_LIMIT
 from sumo_pf.data.schema import MAX_FRAME_SPAN, MAX_ID, check_dt
 from sumo_pf.data.tracks import (Tracks, TracksMeta, drop_short_vehicles, infer_leaders,
                                  lane_road, normalise, validate)
@@ -386,7 +387,11 @@ def read(path: Path, fmt: str = "commonroad", time_range: tuple[float, float] | 
     name = root.get("benchmarkID", path.stem)
     notes.append("reference line: cubic fit to the left border of the leftmost lanelet chain; "
                  f"s = arc length + length/2 (front bumper), {n} lanes from lanelet chains")
-    road = lane_road([g["triple"] for g in lane_geo], s_min, s_max, name=name,
+    # CommonRoad's NGSIM scenes carry no speed-limit sign; US-101's posted limit is known
+    limit = FREEWAY_LIMIT if name.startswith("USA_US101") else None
+    if limit:
+        notes.append(f"speed limit {limit} m/s (65 mph, US-101's posted limit; the file has none)")
+    road = lane_road([g["triple"] for g in lane_geo], s_min, s_max, name=name, speed_limit=limit,
                      kinds={g["index"]: g["kind"] for g in lane_geo},
                      source_lanes={g["index"]: g["chain"][0] for g in lane_geo})
     extent = {g["index"]: (max(s_min, g["s0"]), min(s_max, g["s1"])) for g in lane_geo}

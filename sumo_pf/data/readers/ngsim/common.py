@@ -28,13 +28,18 @@ HEADER_SOURCE_COLUMNS = {"s": "Local_Y", "d": "Local_X", "v": "v_Vel", "a": "v_A
                          "length": "v_length", "width": "v_Width", "time": "Frame_ID"}
 
 #: per location: NGSIM lane labels from left to right, and the kind of each non-main lane.
+#: the posted limit of the two NGSIM freeways, 65 mph (the files carry none; it is what
+#: ``export-vtypes --speed relative`` divides desired speeds by). The arterials' limits are
+#: left unknown rather than guessed: a user gives ``--speed-limit``.
+FREEWAY_LIMIT = round(65 * 0.44704, 4)  # m/s
+
 LOCATIONS: dict[str, dict[str, Any]] = {
     "us-101": {"order": (1, 2, 3, 4, 5, 6, 7, 8), "main": 5,
                "kinds": {6: "aux", 7: "ramp", 8: "ramp"}, "direction": "southbound",
-               "name": "US-101 Hollywood Freeway, Los Angeles"},
+               "name": "US-101 Hollywood Freeway, Los Angeles", "speed_limit": FREEWAY_LIMIT},
     # Coifman & Li label a handful of vehicles (seen nowhere else) lane 9: kept as 'aux'
     "i-80": {"order": (1, 2, 3, 4, 5, 6, 7, 9), "main": 6, "kinds": {7: "ramp", 9: "aux"},
-             "direction": "eastbound", "name": "I-80, Emeryville"},
+             "direction": "eastbound", "name": "I-80, Emeryville", "speed_limit": FREEWAY_LIMIT},
     "lankershim": {"order": None, "main": None, "kinds": {}, "direction": "",
                    "name": "Lankershim Boulevard, Los Angeles"},
     "peachtree": {"order": None, "main": None, "kinds": {}, "direction": "",

@@ -162,5 +162,10 @@ def build_road(df: pd.DataFrame, order: list[int], kinds: dict[int, str], has_x:
                           source_lane=lab))
         left = right
     lanes.sort(key=lambda l: l.index)
-    name = LOCATIONS.get(location, {}).get("name", location or "road")
-    return Road(lanes=tuple(lanes), s_min=s_min, s_max=s_max, name=name), index, shift, notes
+    info = LOCATIONS.get(location, {})
+    name = info.get("name", location or "road")
+    limit = info.get("speed_limit")
+    if limit:
+        notes.append(f"speed limit {limit} m/s (65 mph, the posted limit of {name}; the file has none)")
+    return (Road(lanes=tuple(lanes), s_min=s_min, s_max=s_max, speed_limit=limit, name=name), index, shift,
+            notes)

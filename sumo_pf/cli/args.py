@@ -128,14 +128,23 @@ def seed(text: str) -> int:
     return value
 
 
+#: vehicle ids are int64 in every table (:mod:`sumo_pf.data.schema`)
+ID_RANGE = (-2**63, 2**63 - 1)
+
+
 def id_list(text: str) -> list[int]:
-    """Comma- or space-separated integer vehicle ids, at least one."""
+    """Comma- or space-separated integer vehicle ids, at least one, each an int64 (the
+    ids' type in the data: a larger one can name no vehicle)."""
     try:
         ids = [int(t) for t in text.replace(",", " ").split()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"vehicle ids must be integers, got {text!r}") from None
     if not ids:
         raise argparse.ArgumentTypeError("needs at least one vehicle id")
+    bad = [i for i in ids if not ID_RANGE[0] <= i <= ID_RANGE[1]]
+    if bad:
+        raise argparse.ArgumentTypeError(f"vehicle id {bad[0]} is outside the 64-bit integer "
+                                         f"range of the data's ids")
     return ids
 
 

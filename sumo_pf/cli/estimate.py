@@ -28,9 +28,21 @@ def v_des_prior(text: str) -> tuple[float, float] | str:
     return interval(text)
 
 
+#: the largest position noise ``--meas-std`` takes (m): the recorded positions' error is
+#: centimetres to a few metres; beyond this the filter ignores the data (any driver fits)
+MEAS_STD_MAX = 100.0
+
+
 def meas_std(text: str) -> float | str:
-    """``--meas-std``: a positive finite number, or ``auto`` (per driver from the data)."""
-    return "auto" if text.strip() == "auto" else positive_float(text)
+    """``--meas-std``: a positive finite number up to :data:`MEAS_STD_MAX` m, or ``auto``
+    (per driver from the data)."""
+    if text.strip() == "auto":
+        return "auto"
+    value = positive_float(text)
+    if value > MEAS_STD_MAX:
+        raise argparse.ArgumentTypeError(f"must be at most {MEAS_STD_MAX:g} m (a position "
+                                         f"noise), got {text!r}")
+    return value
 
 
 def parse_params(text: str | None) -> list[str] | None:

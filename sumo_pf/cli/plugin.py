@@ -36,7 +36,30 @@ class Guarded:
         if name.startswith("_"):  # never forward dunders (pickle, copy) or our own slots
             raise AttributeError(name)
         value = getattr(self._obj, name)
+        if name == "accelerations" and callable(value):
+            return _finite(_guard(value, self._model, "accelerations()"), self._model)
         return _guard(value, self._model, f"{name}()") if callable(value) else value
+
+
+def _finite(fn: Callable[..., Any], model: str) -> Callable[..., Any]:
+    """Refuse a non-finite acceleration naming the plug-in as typed (``pkg.mod:Class``):
+    its own ``name`` attribute may say nothing about where it came from."""
+    import numpy as np
+
+    @functools.wraps(fn)
+    def call(inp: Any) -> Any:
+        acc = fn(inp)
+        try:
+            with np.errstate(invalid="ignore"):
+                bad = ~np.isfinite(np.asarray(acc, dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"model {model!r} returned no array of numbers from "
+                             f"accelerations(): {exc}") from None
+        if bad.any():
+            raise InputError(f"model {model!r} returned a non-finite acceleration in "
+                             f"accelerations() at step {getattr(inp, 'step', '?')}")
+        return acc
+    return call
 
 
 def _guard(fn: Callable[..., Any], model: str, where: str) -> Callable[..., Any]:

@@ -73,6 +73,8 @@ def eligible_counts(tracks: Tracks, history_steps: int, horizon_steps: int) -> t
     Vectorised with a difference array over the segments' feasible t0 intervals.
     """
     f0, f1 = tracks.frames
+    if history_steps + horizon_steps > f1 - f0:  # no vehicle can cover it (and steps from a
+        return f0, np.zeros(f1 - f0 + 1, dtype=np.int64)  # huge --horizon overflow int64)
     vid, first, last = segments(tracks)
     lo = first + history_steps - f0
     hi = last - horizon_steps - f0
@@ -107,6 +109,10 @@ def choose(tracks: Tracks, history: float, horizon: float, n_targets: int | str,
         need = int(n_targets)
         if need < 1:
             raise InputError(f"--targets must be a positive number or 'all', not {n_targets!r}")
+    span = (f1 - f0) * dt
+    if h + H > f1 - f0:
+        raise InputError(f"--history {history:g} s + --horizon {horizon:g} s is longer than the "
+                         f"data ({span:g} s)")
     if t0 is None:
         base, counts = eligible_counts(tracks, h, H)
         if target_ids is not None:
@@ -129,8 +135,8 @@ def choose(tracks: Tracks, history: float, horizon: float, n_targets: int | str,
         if len(feasible) == 0:
             most = int(eligible_counts(tracks, h, H)[1].max(initial=0))
             raise InputError(
-                f"no t0 has {need} vehicle(s) present over the whole {history:g} s history + "
-                f"{horizon:g} s horizon (at most {most}); ask for fewer targets or shorter windows")
+                f"no t0 has {need} vehicle(s) present over the whole --history {history:g} s + "
+                f"--horizon {horizon:g} s (at most {most}); ask for fewer --targets or shorter windows")
         t0_frame = int(rng.choice(feasible))
     else:
         t0_frame = f0 + int(round(t0 / dt))

@@ -104,34 +104,58 @@ def routes_xml(df: pd.DataFrame, road: Road, info: NetworkInfo, frame0: int, dt:
             + "".join(l + "\n" for l in lines) + "</routes>\n")
 
 
-#: y of the one FCD entry that takes a vehicle off the network after its last recorded frame:
+#: y of the FCD entry that takes a vehicle off the network after its last recorded frame:
 #: farther from every lane than SUMO's ``--mapmatch.distance`` (100 m), so SUMO 1.28's
-#: fcd-replay device (moveToXY, keepRoute 7: may leave the network) removes the vehicle.
+#: fcd-replay device (moveToXY, keepRoute 7: may leave the network) takes it off the lanes.
 OFF_NETWORK_Y = -5000.0
+#: spacing (m) of vehicles that arrive at the network's end on the same lane in one frame
+ARRIVAL_SPACING = 10.0
 
 
-def leave_rows(df: pd.DataFrame, frame1: int) -> pd.DataFrame:
-    """One row per vehicle whose data ends before ``frame1``: its last row one frame later,
-    at ``y = OFF_NETWORK_Y``. SUMO's fcd-replay device has no end of trajectory (after the
-    last entry the vehicle drives on with its car-following model, into the traffic ahead,
-    SUMO 1.28 MSDevice_FCDReplay::move); this entry removes it instead, so in plain
-    ``sumo`` every vehicle is on the road exactly at its recorded frames."""
+def leave_rows(df: pd.DataFrame, frame1: int, road: Road | None = None,
+               info: NetworkInfo | None = None) -> pd.DataFrame:
+    """FCD entries that end each vehicle whose data ends before ``frame1``.
+
+    SUMO's fcd-replay device has no end of trajectory (after the last entry the vehicle
+    drives on with its car-following model, into the traffic ahead, SUMO 1.28
+    MSDevice_FCDReplay::move). One frame after its last row the vehicle is moved off the
+    network (``y = OFF_NETWORK_Y``), so it is on the road exactly at its recorded frames.
+    Off the network is not enough on its own: SUMO 1.28 takes such a vehicle off its lane
+    with ``onRemovalFromNet(TELEPORT)``, which does not clear the sublane model's partial
+    occupation of a neighbouring lane (MSVehicle::cleanupFurtherLanes runs only on a
+    collision vaporisation or in the destructor), so a vehicle that last straddled a lane
+    border stays behind as an invisible obstacle on that lane and the followers that
+    reach it are reported as colliding with it (4 pairs on CommonRoad US-101-22). So with
+    ``road`` and ``info`` a second entry, one frame later, puts it back at the end of the
+    network on its lane's centre (vehicles leaving on the same lane in the same frame
+    ``ARRIVAL_SPACING`` apart): there it arrives the ordinary way and SUMO deletes it,
+    which clears every lane it occupied. It is off the road in between, never on the
+    recorded road after its data."""
     last = df.sort_values(["vehicle_id", "frame"], kind="stable").drop_duplicates(
         "vehicle_id", keep="last")
     last = last[last["frame"] < frame1].copy()
     last["frame"] += 1
-    last["d"] = OFF_NETWORK_Y
-    return last
+    off = last.copy()
+    off["d"] = OFF_NETWORK_Y
+    if road is None or info is None:
+        return off
+    back = last.copy()
+    back["frame"] += 1
+    back["d"] = lane_centres(road)[back["lane"].to_numpy()]
+    back = back.sort_values(["frame", "lane", "vehicle_id"], kind="stable")
+    rank = back.groupby(["frame", "lane"], sort=False).cumcount().to_numpy()
+    back["s"] = info.x_end - ARRIVAL_SPACING * rank
+    return pd.concat([off, back], ignore_index=True)
 
 
 def fcd_xml(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
-            frame1: int | None = None) -> str:
+            frame1: int | None = None, road: Road | None = None) -> str:
     """The recording in SUMO's FCD format (x, y = Tracks s, d; time relative to
     ``frame0``), for ``--device.fcd-replay.files``. With ``frame1`` (the scenario's last
     frame) each vehicle whose data ends earlier gets one more entry that takes it off the
-    network (:func:`leave_rows`)."""
+    network and, with ``road``, back at its end to arrive (:func:`leave_rows`)."""
     if frame1 is not None and not df.empty:
-        df = pd.concat([df, leave_rows(df, frame1)], ignore_index=True)
+        df = pd.concat([df, leave_rows(df, frame1, road, info)], ignore_index=True)
     d = df.sort_values(["frame", "vehicle_id"], kind="stable")
     if d.empty:
         return "<fcd-export>\n</fcd-export>\n"
@@ -209,7 +233,7 @@ def write_all(out: Path, name: str, df: pd.DataFrame, road: Road, info: NetworkI
     files = file_names()
     (out / files["vtypes"]).write_text(vtypes_xml(df, dt), encoding="utf-8")
     (out / files["rou"]).write_text(routes_xml(df, road, info, frame0, dt), encoding="utf-8")
-    (out / files["fcd"]).write_text(fcd_xml(df, info, frame0, dt, frame1), encoding="utf-8")
+    (out / files["fcd"]).write_text(fcd_xml(df, info, frame0, dt, frame1, road), encoding="utf-8")
     (out / files["cfg"]).write_text(sumocfg_xml(name, files, dt, (frame1 - frame0 + 1) * dt),
                                     encoding="utf-8")
     return files

@@ -105,8 +105,51 @@ def _same_table(work: Path) -> str | None:
     return None
 
 
+def _not_included(work: Path) -> str | None:
+    """The XInclude was not followed: no line of /etc/passwd in anything written."""
+    for f in (work / "out" / "s").rglob("*"):
+        if f.is_file() and b"root:x:0:0" in f.read_bytes():
+            return f"{f.name} holds /etc/passwd: the XInclude was followed"
+    return _same_table(work)
+
+
+def _big_ids(work: Path) -> str | None:
+    """Ids 2^53 and 2^53 + 1 (equal as float64) stay two exact int64 ids, with the others."""
+    from sumo_pf.scenario.folder import Scenario
+
+    got = Scenario.load(work / "out" / "s").tracks.df
+    ids = set(got["vehicle_id"].tolist())
+    if str(got["vehicle_id"].dtype) != "int64" or not {2**53, 2**53 + 1} <= ids or 484 in ids:
+        return f"ids not exact: dtype {got['vehicle_id'].dtype}, {sorted(ids)[-3:]}"
+    fcd = (work / "out" / "s" / "scenario.fcd.xml").read_text()
+    if f'id="{2**53 + 1}"' not in fcd:
+        return "scenario.fcd.xml lost id 2^53 + 1"
+    return None
+
+
+#: damage that is no error and must be accepted as it is, with what it must give. XInclude:
+#: contained, not refused - lxml follows an XInclude only when ``xinclude()`` is called,
+#: which the reader never does, so the element is an unknown element the reader skips, like
+#: any other outside the CommonRoad parts it reads (the file is valid XML and valid
+#: CommonRoad otherwise). Ids above 2^53: CommonRoad ids are integers of any size; int64
+#: holds them exactly (ids above 2^63 are refused: ``id_above_2p63``).
+ACCEPTED: dict[str, Callable[[Path], str | None]] = {"xinclude": _not_included,
+                                                     "ids_above_2p53": _big_ids}
+
+
+def _case(cls: str, name: str, damage: Callable[[str], str | bytes]) -> Case:
+    if name not in ACCEPTED:
+        return Case(cls, name, REFUSE, lambda w: _plan(w, damage))
+
+    def build(w: Path) -> Plan:
+        plan = _plan(w, damage)
+        plan.verify = ACCEPTED[name]
+        return plan
+    return Case(cls, name, ACCEPT, build)
+
+
 def cases() -> tuple[list[Case], list[Case]]:
-    syntax = [Case(CLS_SYNTAX, n, REFUSE, lambda w, f=f: _plan(w, f)) for n, f in SYNTAX.items()]
+    syntax = [_case(CLS_SYNTAX, n, f) for n, f in SYNTAX.items()]
     syntax.append(Case(CLS_SYNTAX, "pristine", ACCEPT, lambda w: _plan(w, None)))
-    semantic = [Case(CLS_SEMANTIC, n, REFUSE, lambda w, f=f: _plan(w, f)) for n, f in SEMANTIC.items()]
+    semantic = [_case(CLS_SEMANTIC, n, f) for n, f in SEMANTIC.items()]
     return syntax, semantic

@@ -53,8 +53,12 @@ def _outputs(work: Path, name: str) -> Plan:
         argv = argv[:argv.index("--out")] + ["--out", str(target)] + argv[argv.index("--out") + 2:]
         return Plan(argv, inputs=[work / "in", blocker], outputs=[target], names=("file", "--out"))
     elif name == "convert_out_unwritable":
+        # the message may name the path as typed instead of the option: that is as clear
+        # (it is the one path on the command line that is written), and what atomic.py's one
+        # "cannot write PATH: REASON" line says for every command
         argv = ["convert", str(x()), "--out", "/proc/1/sumo-pf-fuzz"]
         outs = []
+        names += ("/proc/1/sumo-pf-fuzz",)
     elif name == "estimate_partial_multi_output":
         argv, outs = base("estimate", work)
         blocker = work / "out" / "file"

@@ -42,16 +42,19 @@ def test_plain_sumo_highd(tmp_path):
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(reason="the recorded overlap at the first frame is counted by sumo-pf replay "
-                          "(1) but not reported by plain SUMO's fcd-replay (0)", strict=True)
+@pytest.mark.xfail(reason="SUMO 1.28's fcd-replay inserts a vehicle at its lane's centre and at its "
+                          "type's maxSpeed (MSDevice_FCDReplay::updateTrafficObjects gives no "
+                          "departPosLat and no GIVEN departSpeed), so the recorded overlap of 513 "
+                          "and 504 (frames 0-2, 0.06 m laterally) is not there in plain SUMO; "
+                          "sumo-pf replay counts it (1)", strict=True)
 def test_plain_sumo_commonroad_recorded_overlap(shared_data, tmp_path):
     _check(convert([shared_data / "commonroad" / "us101" / "USA_US101-10_1_T-1.xml"],
                    tmp_path / "sc"), tmp_path)
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(reason="measured: plain SUMO reports 4 collision pairs where sumo-pf replay "
-                          "reports 0 (not yet explained; open)", strict=True)
 def test_plain_sumo_commonroad(shared_data, tmp_path):
+    """Vehicles that last straddled a lane border used to stay behind as invisible
+    obstacles (4 pairs; :func:`sumo_pf.sumo.files.leave_rows`)."""
     _check(convert([shared_data / "commonroad" / "us101" / "USA_US101-22_1_T-1.xml"],
                    tmp_path / "sc"), tmp_path)

@@ -115,6 +115,24 @@ def _lengths(df: pd.DataFrame, nums: list[int], ivs: list[str]) -> dict[int, flo
     return lengths
 
 
+#: |E|, |N| above this (m) is no position on Earth (its circumference is 4.0e7 m)
+MAX_GNSS = 4.0e7
+
+
+def _check_coordinates(df: pd.DataFrame, cols: list[str], path: Path, lines: np.ndarray) -> None:
+    """Refuse an antenna coordinate no projection can give, with the value as read: left
+    in, it turns into NaN inside the path projection (1e300 - 1e300) and the error would
+    then name a value the file does not hold."""
+    for col in cols:
+        x = df[col].to_numpy(dtype=float)
+        with np.errstate(invalid="ignore"):
+            bad = np.isfinite(x) & (np.abs(x) > MAX_GNSS)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"value {x[i]:g} m is no position on Earth (|{col[0]}| <= "
+                             f"{MAX_GNSS:g} m)", file=path, row=int(lines[i]), column=col)
+
+
 def read_platoon(path: Path, allow_implausible: bool = False) -> Tracks:
     """One OpenACC file -> one Tracks of the whole platoon."""
     info = _metadata(path)
@@ -135,6 +153,7 @@ def read_platoon(path: Path, allow_implausible: bool = False) -> Tracks:
         i = int(np.flatnonzero(df["Time"].isna().to_numpy())[0])
         raise InputError("empty Time", file=path, row=int(lines[i]), column="Time")
     frame, dt = frames_from_time(df["Time"].to_numpy(), path, lines, "Time")
+    _check_coordinates(df, [f"{k}{n}" for n in nums for k in ("E", "N")], path, lines)
     notes = [f"vehicles {nums} of Vehicle_order {order}; GNSS antenna positions projected on "
              f"vehicle {nums[0]}'s path"]
     pth, cum, lead_s_all = _reference_path(path, df, nums[0])

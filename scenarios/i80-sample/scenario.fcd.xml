@@ -116,6 +116,7 @@
     </timestep>
     <timestep time="0.500">
         <vehicle id="50" x="432.1668" y="-16.4700" angle="90.00" type="t50" speed="6.8004" pos="508.1668" lane="road_1"/>
+        <vehicle id="61" x="910.0000" y="-16.4700" angle="90.00" type="t61" speed="4.5811" pos="986.0000" lane="road_1"/>
         <vehicle id="66" x="429.8991" y="-12.8100" angle="90.00" type="t66" speed="7.7738" pos="505.8991" lane="road_2"/>
         <vehicle id="67" x="448.7235" y="-9.1500" angle="90.00" type="t67" speed="7.8683" pos="524.7235" lane="road_3"/>
         <vehicle id="72" x="457.0567" y="-20.1300" angle="90.00" type="t72" speed="5.5870" pos="533.0567" lane="road_0"/>
@@ -162,6 +163,7 @@
         <vehicle id="50" x="433.4805" y="-16.4700" angle="90.00" type="t50" speed="6.4823" pos="509.4805" lane="road_1"/>
         <vehicle id="66" x="431.4627" y="-12.8100" angle="90.00" type="t66" speed="7.8383" pos="507.4627" lane="road_2"/>
         <vehicle id="67" x="450.2384" y="-9.1500" angle="90.00" type="t67" speed="7.9769" pos="526.2384" lane="road_3"/>
+        <vehicle id="72" x="910.0000" y="-20.1300" angle="90.00" type="t72" speed="5.5870" pos="986.0000" lane="road_0"/>
         <vehicle id="74" x="410.3797" y="-12.8100" angle="90.00" type="t74" speed="8.1389" pos="486.3797" lane="road_2"/>
         <vehicle id="77" x="411.6568" y="-16.4700" angle="90.00" type="t77" speed="8.1471" pos="487.6568" lane="road_1"/>
         <vehicle id="79" x="447.5958" y="-5.4900" angle="90.00" type="t79" speed="8.0502" pos="523.5958" lane="road_4"/>
@@ -440,6 +442,7 @@
         <vehicle id="102" x="385.7762" y="-16.4700" angle="90.00" type="t102" speed="8.3298" pos="461.7762" lane="road_1"/>
         <vehicle id="103" x="405.5730" y="-20.1300" angle="90.00" type="t103" speed="8.1606" pos="481.5730" lane="road_0"/>
         <vehicle id="107" x="384.4778" y="-12.8100" angle="90.00" type="t107" speed="9.0174" pos="460.4778" lane="road_2"/>
+        <vehicle id="113" x="910.0000" y="-1.8300" angle="90.00" type="t113" speed="15.9390" pos="986.0000" lane="road_5"/>
         <vehicle id="115" x="382.1125" y="-20.1300" angle="90.00" type="t115" speed="9.4818" pos="458.1125" lane="road_0"/>
         <vehicle id="120" x="419.6090" y="-1.8300" angle="90.00" type="t120" speed="17.1813" pos="495.6090" lane="road_5"/>
         <vehicle id="125" x="390.8908" y="-1.8300" angle="90.00" type="t125" speed="17.1897" pos="466.8908" lane="road_5"/>
@@ -448,8 +451,10 @@
     <timestep time="1.900">
         <vehicle id="50" x="440.0306" y="-16.4700" angle="90.00" type="t50" speed="4.7821" pos="516.0306" lane="road_1"/>
         <vehicle id="66" x="441.2803" y="-12.8100" angle="90.00" type="t66" speed="8.5676" pos="517.2803" lane="road_2"/>
+        <vehicle id="67" x="910.0000" y="-9.1500" angle="90.00" type="t67" speed="8.0542" pos="986.0000" lane="road_3"/>
         <vehicle id="74" x="420.0967" y="-12.8100" angle="90.00" type="t74" speed="8.0423" pos="496.0967" lane="road_2"/>
         <vehicle id="77" x="421.2549" y="-16.4700" angle="90.00" type="t77" speed="7.7680" pos="497.2549" lane="road_1"/>
+        <vehicle id="79" x="910.0000" y="-5.4900" angle="90.00" type="t79" speed="7.2607" pos="986.0000" lane="road_4"/>
         <vehicle id="81" x="452.1647" y="-16.4700" angle="90.00" type="t81" speed="5.1373" pos="528.1647" lane="road_1"/>
         <vehicle id="84" x="404.1282" y="-12.8100" angle="90.00" type="t84" speed="7.9701" pos="480.1282" lane="road_2"/>
         <vehicle id="86" x="404.1313" y="-9.1500" angle="90.00" type="t86" speed="8.5692" pos="480.1313" lane="road_3"/>
@@ -836,6 +841,7 @@
     </timestep>
     <timestep time="3.500">
         <vehicle id="50" x="446.8947" y="-16.4700" angle="90.00" type="t50" speed="3.9220" pos="522.8947" lane="road_1"/>
+        <vehicle id="66" x="910.0000" y="-12.8100" angle="90.00" type="t66" speed="9.1618" pos="986.0000" lane="road_2"/>
         <vehicle id="74" x="433.2762" y="-12.8100" angle="90.00" type="t74" speed="8.6371" pos="509.2762" lane="road_2"/>
         <vehicle id="77" x="432.5264" y="-16.4700" angle="90.00" type="t77" speed="6.4534" pos="508.5264" lane="road_1"/>
         <vehicle id="81" x="458.0047" y="-16.4700" angle="90.00" type="t81" speed="2.2728" pos="534.0047" lane="road_1"/>
@@ -904,6 +910,7 @@
         <vehicle id="109" x="381.5243" y="-16.4700" angle="90.00" type="t109" speed="7.7391" pos="457.5243" lane="road_1"/>
         <vehicle id="112" x="391.5217" y="-5.4900" angle="90.00" type="t112" speed="7.5912" pos="467.5217" lane="road_4"/>
         <vehicle id="115" x="399.3063" y="-20.1300" angle="90.00" type="t115" speed="8.2097" pos="475.3063" lane="road_0"/>
+        <vehicle id="120" x="910.0000" y="-1.8300" angle="90.00" type="t120" speed="17.3296" pos="986.0000" lane="road_5"/>
         <vehicle id="124" x="385.2337" y="-20.1300" angle="90.00" type="t124" speed="9.0761" pos="461.2337" lane="road_0"/>
         <vehicle id="125" x="424.3730" y="-1.8300" angle="90.00" type="t125" speed="17.6642" pos="500.3730" lane="road_5"/>
         <vehicle id="3333" x="409.3494" y="-20.1300" angle="90.00" type="t3333" speed="6.9433" pos="485.3494" lane="road_0"/>
@@ -915,6 +922,7 @@
         <vehicle id="81" x="458.5929" y="-16.4700" angle="90.00" type="t81" speed="1.8245" pos="534.5929" lane="road_1"/>
         <vehicle id="84" x="418.7922" y="-12.8100" angle="90.00" type="t84" speed="7.5002" pos="494.7922" lane="road_2"/>
         <vehicle id="86" x="420.2156" y="-9.1500" angle="90.00" type="t86" speed="8.1443" pos="496.2156" lane="road_3"/>
+        <vehicle id="87" x="910.0000" y="-5.4900" angle="90.00" type="t87" speed="8.2734" pos="986.0000" lane="road_4"/>
         <vehicle id="89" x="453.0608" y="-20.1300" angle="90.00" type="t89" speed="5.8472" pos="529.0608" lane="road_0"/>
         <vehicle id="90" x="440.4421" y="-5.4900" angle="90.00" type="t90" speed="7.9525" pos="516.4421" lane="road_4"/>
         <vehicle id="93" x="426.0555" y="-5.4900" angle="90.00" type="t93" speed="9.1477" pos="502.0555" lane="road_4"/>
@@ -1112,6 +1120,7 @@
         <vehicle id="81" x="459.5195" y="-5000.0000" angle="90.00" type="t81" speed="0.9988" pos="535.5195" lane="road_1"/>
         <vehicle id="84" x="424.7175" y="-12.8100" angle="90.00" type="t84" speed="7.3568" pos="500.7175" lane="road_2"/>
         <vehicle id="86" x="426.6377" y="-9.1500" angle="90.00" type="t86" speed="7.9903" pos="502.6377" lane="road_3"/>
+        <vehicle id="89" x="910.0000" y="-20.1300" angle="90.00" type="t89" speed="5.4055" pos="986.0000" lane="road_0"/>
         <vehicle id="90" x="446.6143" y="-5.4900" angle="90.00" type="t90" speed="7.5357" pos="522.6143" lane="road_4"/>
         <vehicle id="93" x="433.1117" y="-5.4900" angle="90.00" type="t93" speed="8.5198" pos="509.1117" lane="road_4"/>
         <vehicle id="94" x="423.1721" y="-16.4700" angle="90.00" type="t94" speed="7.0460" pos="499.1721" lane="road_1"/>
@@ -1133,6 +1142,7 @@
         <vehicle id="50" x="451.2930" y="-16.4700" angle="90.00" type="t50" speed="3.4947" pos="527.2930" lane="road_1"/>
         <vehicle id="74" x="444.0265" y="-12.8100" angle="90.00" type="t74" speed="9.2007" pos="520.0265" lane="road_2"/>
         <vehicle id="77" x="439.4210" y="-16.4700" angle="90.00" type="t77" speed="5.1454" pos="515.4210" lane="road_1"/>
+        <vehicle id="81" x="910.0000" y="-16.4700" angle="90.00" type="t81" speed="0.9988" pos="986.0000" lane="road_1"/>
         <vehicle id="84" x="425.4551" y="-12.8100" angle="90.00" type="t84" speed="7.3460" pos="501.4551" lane="road_2"/>
         <vehicle id="86" x="427.4363" y="-9.1500" angle="90.00" type="t86" speed="7.9834" pos="503.4363" lane="road_3"/>
         <vehicle id="90" x="447.3641" y="-5.4900" angle="90.00" type="t90" speed="7.4832" pos="523.3641" lane="road_4"/>
@@ -1264,6 +1274,7 @@
         <vehicle id="115" x="409.6939" y="-20.1300" angle="90.00" type="t115" speed="5.8796" pos="485.6939" lane="road_0"/>
         <vehicle id="116" x="387.3490" y="-5.4900" angle="90.00" type="t116" speed="7.4083" pos="463.3490" lane="road_4"/>
         <vehicle id="124" x="397.8554" y="-20.1300" angle="90.00" type="t124" speed="7.3700" pos="473.8554" lane="road_0"/>
+        <vehicle id="125" x="910.0000" y="-1.8300" angle="90.00" type="t125" speed="17.6414" pos="986.0000" lane="road_5"/>
         <vehicle id="3333" x="418.6428" y="-20.1300" angle="90.00" type="t3333" speed="5.5125" pos="494.6428" lane="road_0"/>
     </timestep>
     <timestep time="5.300">
@@ -1407,6 +1418,7 @@
     </timestep>
     <timestep time="5.900">
         <vehicle id="50" x="454.5635" y="-20.1300" angle="90.00" type="t50" speed="2.2683" pos="530.5635" lane="road_0"/>
+        <vehicle id="74" x="910.0000" y="-12.8100" angle="90.00" type="t74" speed="9.6348" pos="986.0000" lane="road_2"/>
         <vehicle id="77" x="444.8129" y="-16.4700" angle="90.00" type="t77" speed="3.9923" pos="520.8129" lane="road_1"/>
         <vehicle id="84" x="434.2577" y="-12.8100" angle="90.00" type="t84" speed="7.3462" pos="510.2577" lane="road_2"/>
         <vehicle id="86" x="436.9521" y="-9.1500" angle="90.00" type="t86" speed="7.8611" pos="512.9521" lane="road_3"/>
@@ -1434,6 +1446,7 @@
         <vehicle id="77" x="445.2031" y="-16.4700" angle="90.00" type="t77" speed="3.9182" pos="521.2031" lane="road_1"/>
         <vehicle id="84" x="434.9923" y="-12.8100" angle="90.00" type="t84" speed="7.3474" pos="510.9923" lane="road_2"/>
         <vehicle id="86" x="437.7355" y="-9.1500" angle="90.00" type="t86" speed="7.8407" pos="513.7355" lane="road_3"/>
+        <vehicle id="90" x="910.0000" y="-5.4900" angle="90.00" type="t90" speed="7.1850" pos="986.0000" lane="road_4"/>
         <vehicle id="93" x="444.2917" y="-5.4900" angle="90.00" type="t93" speed="7.6469" pos="520.2917" lane="road_4"/>
         <vehicle id="94" x="431.5602" y="-16.4700" angle="90.00" type="t94" speed="4.9970" pos="507.5602" lane="road_1"/>
         <vehicle id="97" x="425.8909" y="-5.4900" angle="90.00" type="t97" speed="7.7844" pos="501.8909" lane="road_4"/>
@@ -1822,6 +1835,7 @@
         <vehicle id="3333" x="428.1952" y="-20.1300" angle="90.00" type="t3333" speed="3.8882" pos="504.1952" lane="road_0"/>
     </timestep>
     <timestep time="7.500">
+        <vehicle id="50" x="910.0000" y="-20.1300" angle="90.00" type="t50" speed="4.5485" pos="986.0000" lane="road_0"/>
         <vehicle id="77" x="450.4914" y="-16.4700" angle="90.00" type="t77" speed="3.3570" pos="526.4914" lane="road_1"/>
         <vehicle id="84" x="446.3735" y="-12.8100" angle="90.00" type="t84" speed="7.9238" pos="522.3735" lane="road_2"/>
         <vehicle id="86" x="449.4855" y="-9.1500" angle="90.00" type="t86" speed="7.9152" pos="525.4855" lane="road_3"/>
@@ -1879,6 +1893,7 @@
         <vehicle id="77" x="451.1680" y="-16.4700" angle="90.00" type="t77" speed="3.3873" pos="527.1680" lane="road_1"/>
         <vehicle id="84" x="447.9768" y="-12.8100" angle="90.00" type="t84" speed="8.0323" pos="523.9768" lane="road_2"/>
         <vehicle id="86" x="451.0674" y="-9.1500" angle="90.00" type="t86" speed="7.9126" pos="527.0674" lane="road_3"/>
+        <vehicle id="93" x="910.0000" y="-5.4900" angle="90.00" type="t93" speed="7.3026" pos="986.0000" lane="road_4"/>
         <vehicle id="94" x="438.3298" y="-16.4700" angle="90.00" type="t94" speed="3.4164" pos="514.3298" lane="road_1"/>
         <vehicle id="97" x="438.9791" y="-5.4900" angle="90.00" type="t97" speed="7.6243" pos="514.9791" lane="road_4"/>
         <vehicle id="100" x="432.6118" y="-9.1500" angle="90.00" type="t100" speed="7.8738" pos="508.6118" lane="road_3"/>
@@ -2041,6 +2056,7 @@
     <timestep time="8.300">
         <vehicle id="77" x="453.2711" y="-16.4700" angle="90.00" type="t77" speed="3.6338" pos="529.2711" lane="road_1"/>
         <vehicle id="84" x="452.9023" y="-12.8100" angle="90.00" type="t84" speed="8.3412" pos="528.9023" lane="road_2"/>
+        <vehicle id="86" x="910.0000" y="-9.1500" angle="90.00" type="t86" speed="7.8347" pos="986.0000" lane="road_3"/>
         <vehicle id="94" x="440.3232" y="-16.4700" angle="90.00" type="t94" speed="3.2781" pos="516.3232" lane="road_1"/>
         <vehicle id="97" x="443.5328" y="-5.4900" angle="90.00" type="t97" speed="7.5781" pos="519.5328" lane="road_4"/>
         <vehicle id="100" x="437.3209" y="-9.1500" angle="90.00" type="t100" speed="7.8438" pos="513.3209" lane="road_3"/>
@@ -2157,6 +2173,7 @@
     </timestep>
     <timestep time="8.700">
         <vehicle id="77" x="454.8104" y="-16.4700" angle="90.00" type="t77" speed="3.9884" pos="530.8104" lane="road_1"/>
+        <vehicle id="84" x="910.0000" y="-12.8100" angle="90.00" type="t84" speed="8.4331" pos="986.0000" lane="road_2"/>
         <vehicle id="94" x="441.6217" y="-16.4700" angle="90.00" type="t94" speed="3.2293" pos="517.6217" lane="road_1"/>
         <vehicle id="97" x="446.5686" y="-5.4900" angle="90.00" type="t97" speed="7.5916" pos="522.5686" lane="road_4"/>
         <vehicle id="100" x="440.4543" y="-9.1500" angle="90.00" type="t100" speed="7.8120" pos="516.4543" lane="road_3"/>
@@ -2336,6 +2353,7 @@
         <vehicle id="3340" x="386.5016" y="-5.4900" angle="90.00" type="t3340" speed="8.5892" pos="462.5016" lane="road_4"/>
     </timestep>
     <timestep time="9.300">
+        <vehicle id="77" x="910.0000" y="-16.4700" angle="90.00" type="t77" speed="4.1783" pos="986.0000" lane="road_1"/>
         <vehicle id="94" x="443.5023" y="-16.4700" angle="90.00" type="t94" speed="3.0492" pos="519.5023" lane="road_1"/>
         <vehicle id="97" x="451.0949" y="-5.4900" angle="90.00" type="t97" speed="7.4847" pos="527.0949" lane="road_4"/>
         <vehicle id="100" x="445.0964" y="-9.1500" angle="90.00" type="t100" speed="7.6925" pos="521.0964" lane="road_3"/>
@@ -2560,6 +2578,7 @@
         <vehicle id="137" x="389.8941" y="-12.8100" angle="90.00" type="t137" speed="7.1399" pos="465.8941" lane="road_2"/>
         <vehicle id="140" x="399.4252" y="-20.1300" angle="90.00" type="t140" speed="3.5515" pos="475.4252" lane="road_0"/>
         <vehicle id="142" x="379.4028" y="-5.4900" angle="90.00" type="t142" speed="9.1091" pos="455.4028" lane="road_4"/>
+        <vehicle id="143" x="910.0000" y="-1.8300" angle="90.00" type="t143" speed="15.6977" pos="986.0000" lane="road_5"/>
         <vehicle id="144" x="396.7063" y="-9.1500" angle="90.00" type="t144" speed="8.7171" pos="472.7063" lane="road_3"/>
         <vehicle id="146" x="388.5347" y="-20.1300" angle="90.00" type="t146" speed="5.4621" pos="464.5347" lane="road_0"/>
         <vehicle id="149" x="379.7473" y="-9.1500" angle="90.00" type="t149" speed="9.5884" pos="455.7473" lane="road_3"/>
@@ -2570,6 +2589,7 @@
     </timestep>
     <timestep time="10.100">
         <vehicle id="94" x="445.9285" y="-16.4700" angle="90.00" type="t94" speed="3.1045" pos="521.9285" lane="road_1"/>
+        <vehicle id="97" x="910.0000" y="-5.4900" angle="90.00" type="t97" speed="7.3074" pos="986.0000" lane="road_4"/>
         <vehicle id="100" x="451.2412" y="-9.1500" angle="90.00" type="t100" speed="7.6789" pos="527.2412" lane="road_3"/>
         <vehicle id="102" x="437.3362" y="-16.4700" angle="90.00" type="t102" speed="3.8979" pos="513.3362" lane="road_1"/>
         <vehicle id="103" x="453.1858" y="-20.1300" angle="90.00" type="t103" speed="5.6216" pos="529.1858" lane="road_0"/>
@@ -2781,6 +2801,7 @@
     </timestep>
     <timestep time="10.800">
         <vehicle id="94" x="448.1962" y="-16.4700" angle="90.00" type="t94" speed="3.3521" pos="524.1962" lane="road_1"/>
+        <vehicle id="100" x="910.0000" y="-9.1500" angle="90.00" type="t100" speed="7.5573" pos="986.0000" lane="road_3"/>
         <vehicle id="102" x="440.1739" y="-16.4700" angle="90.00" type="t102" speed="4.2969" pos="516.1739" lane="road_1"/>
         <vehicle id="103" x="456.4807" y="-5000.0000" angle="90.00" type="t103" speed="5.3349" pos="532.4807" lane="road_0"/>
         <vehicle id="107" x="454.2282" y="-12.8100" angle="90.00" type="t107" speed="7.6903" pos="530.2282" lane="road_2"/>
@@ -2812,6 +2833,7 @@
     <timestep time="10.900">
         <vehicle id="94" x="448.5376" y="-16.4700" angle="90.00" type="t94" speed="3.4060" pos="524.5376" lane="road_1"/>
         <vehicle id="102" x="440.6189" y="-16.4700" angle="90.00" type="t102" speed="4.4266" pos="516.6189" lane="road_1"/>
+        <vehicle id="103" x="910.0000" y="-20.1300" angle="90.00" type="t103" speed="5.3349" pos="986.0000" lane="road_0"/>
         <vehicle id="107" x="454.9993" y="-12.8100" angle="90.00" type="t107" speed="7.7375" pos="530.9993" lane="road_2"/>
         <vehicle id="108" x="436.5894" y="-9.1500" angle="90.00" type="t108" speed="7.8586" pos="512.5894" lane="road_3"/>
         <vehicle id="109" x="425.7904" y="-16.4700" angle="90.00" type="t109" speed="3.4077" pos="501.7904" lane="road_1"/>
@@ -2870,6 +2892,7 @@
     <timestep time="11.100">
         <vehicle id="94" x="449.2386" y="-16.4700" angle="90.00" type="t94" speed="3.5497" pos="525.2386" lane="road_1"/>
         <vehicle id="102" x="441.5455" y="-16.4700" angle="90.00" type="t102" speed="4.7250" pos="517.5455" lane="road_1"/>
+        <vehicle id="107" x="910.0000" y="-12.8100" angle="90.00" type="t107" speed="7.7375" pos="986.0000" lane="road_2"/>
         <vehicle id="108" x="438.1561" y="-9.1500" angle="90.00" type="t108" speed="7.8278" pos="514.1561" lane="road_3"/>
         <vehicle id="109" x="426.4853" y="-16.4700" angle="90.00" type="t109" speed="3.4988" pos="502.4853" lane="road_1"/>
         <vehicle id="112" x="448.7418" y="-5.4900" angle="90.00" type="t112" speed="7.4564" pos="524.7418" lane="road_4"/>
@@ -2975,6 +2998,7 @@
         <vehicle id="144" x="408.6454" y="-9.1500" angle="90.00" type="t144" speed="8.4128" pos="484.6454" lane="road_3"/>
         <vehicle id="146" x="393.8321" y="-20.1300" angle="90.00" type="t146" speed="2.9660" pos="469.8321" lane="road_0"/>
         <vehicle id="149" x="393.6309" y="-9.1500" angle="90.00" type="t149" speed="9.7174" pos="469.6309" lane="road_3"/>
+        <vehicle id="156" x="910.0000" y="-1.8300" angle="90.00" type="t156" speed="15.5252" pos="986.0000" lane="road_5"/>
         <vehicle id="158" x="425.0253" y="-1.8300" angle="90.00" type="t158" speed="15.1563" pos="501.0253" lane="road_5"/>
         <vehicle id="162" x="380.7744" y="-20.1300" angle="90.00" type="t162" speed="6.0396" pos="456.7744" lane="road_0"/>
         <vehicle id="166" x="391.7168" y="-1.8300" angle="90.00" type="t166" speed="13.9125" pos="467.7168" lane="road_5"/>
@@ -3069,6 +3093,7 @@
     </timestep>
     <timestep time="11.800">
         <vehicle id="94" x="452.0062" y="-16.4700" angle="90.00" type="t94" speed="4.2697" pos="528.0062" lane="road_1"/>
+        <vehicle id="102" x="910.0000" y="-16.4700" angle="90.00" type="t102" speed="5.4672" pos="986.0000" lane="road_1"/>
         <vehicle id="108" x="443.6029" y="-9.1500" angle="90.00" type="t108" speed="7.7357" pos="519.6029" lane="road_3"/>
         <vehicle id="109" x="429.1157" y="-16.4700" angle="90.00" type="t109" speed="3.9626" pos="505.1157" lane="road_1"/>
         <vehicle id="112" x="453.9783" y="-5.4900" angle="90.00" type="t112" speed="7.4730" pos="529.9783" lane="road_4"/>
@@ -3184,6 +3209,7 @@
         <vehicle id="94" x="453.8045" y="-16.4700" angle="90.00" type="t94" speed="4.6224" pos="529.8045" lane="road_1"/>
         <vehicle id="108" x="446.6722" y="-9.1500" angle="90.00" type="t108" speed="7.6401" pos="522.6722" lane="road_3"/>
         <vehicle id="109" x="430.7616" y="-16.4700" angle="90.00" type="t109" speed="4.1964" pos="506.7616" lane="road_1"/>
+        <vehicle id="112" x="910.0000" y="-5.4900" angle="90.00" type="t112" speed="7.4079" pos="986.0000" lane="road_4"/>
         <vehicle id="115" x="435.2514" y="-20.1300" angle="90.00" type="t115" speed="3.7759" pos="511.2514" lane="road_0"/>
         <vehicle id="116" x="441.2803" y="-5.4900" angle="90.00" type="t116" speed="8.3105" pos="517.2803" lane="road_4"/>
         <vehicle id="117" x="426.3817" y="-5.4900" angle="90.00" type="t117" speed="7.4081" pos="502.3817" lane="road_4"/>
@@ -3405,6 +3431,7 @@
         <vehicle id="3340" x="417.8168" y="-5.4900" angle="90.00" type="t3340" speed="7.8753" pos="493.8168" lane="road_4"/>
     </timestep>
     <timestep time="13.000">
+        <vehicle id="94" x="910.0000" y="-16.4700" angle="90.00" type="t94" speed="4.9701" pos="986.0000" lane="road_1"/>
         <vehicle id="108" x="452.8048" y="-9.1500" angle="90.00" type="t108" speed="7.7788" pos="528.8048" lane="road_3"/>
         <vehicle id="109" x="434.3248" y="-16.4700" angle="90.00" type="t109" speed="4.6798" pos="510.3248" lane="road_1"/>
         <vehicle id="115" x="438.6621" y="-20.1300" angle="90.00" type="t115" speed="4.6536" pos="514.6621" lane="road_0"/>
@@ -3455,6 +3482,7 @@
         <vehicle id="159" x="394.2558" y="-5.4900" angle="90.00" type="t159" speed="8.7302" pos="470.2558" lane="road_4"/>
         <vehicle id="162" x="387.1661" y="-20.1300" angle="90.00" type="t162" speed="2.3162" pos="463.1661" lane="road_0"/>
         <vehicle id="166" x="415.3662" y="-1.8300" angle="90.00" type="t166" speed="13.8812" pos="491.3662" lane="road_5"/>
+        <vehicle id="3333" x="910.0000" y="-20.1300" angle="90.00" type="t3333" speed="4.8807" pos="986.0000" lane="road_0"/>
         <vehicle id="3340" x="419.3804" y="-5.4900" angle="90.00" type="t3340" speed="7.8065" pos="495.3804" lane="road_4"/>
     </timestep>
     <timestep time="13.200">
@@ -3477,6 +3505,7 @@
         <vehicle id="146" x="398.3309" y="-20.1300" angle="90.00" type="t146" speed="2.3230" pos="474.3309" lane="road_0"/>
         <vehicle id="149" x="410.0474" y="-9.1500" angle="90.00" type="t149" speed="8.6999" pos="486.0474" lane="road_3"/>
         <vehicle id="151" x="386.2182" y="-12.8100" angle="90.00" type="t151" speed="6.5243" pos="462.2182" lane="road_2"/>
+        <vehicle id="158" x="910.0000" y="-1.8300" angle="90.00" type="t158" speed="15.2412" pos="986.0000" lane="road_5"/>
         <vehicle id="159" x="395.1122" y="-5.4900" angle="90.00" type="t159" speed="8.5707" pos="471.1122" lane="road_4"/>
         <vehicle id="162" x="387.3520" y="-20.1300" angle="90.00" type="t162" speed="2.1701" pos="463.3520" lane="road_0"/>
         <vehicle id="166" x="416.7530" y="-1.8300" angle="90.00" type="t166" speed="13.8637" pos="492.7530" lane="road_5"/>
@@ -3509,6 +3538,7 @@
         <vehicle id="3340" x="420.9349" y="-5.4900" angle="90.00" type="t3340" speed="7.7462" pos="496.9349" lane="road_4"/>
     </timestep>
     <timestep time="13.400">
+        <vehicle id="108" x="910.0000" y="-9.1500" angle="90.00" type="t108" speed="7.9003" pos="986.0000" lane="road_3"/>
         <vehicle id="109" x="436.2724" y="-16.4700" angle="90.00" type="t109" speed="4.9845" pos="512.2724" lane="road_1"/>
         <vehicle id="115" x="440.6280" y="-20.1300" angle="90.00" type="t115" speed="5.0705" pos="516.6280" lane="road_0"/>
         <vehicle id="116" x="451.3204" y="-5.4900" angle="90.00" type="t116" speed="8.4064" pos="527.3204" lane="road_4"/>
@@ -3664,6 +3694,7 @@
     <timestep time="14.000">
         <vehicle id="109" x="439.4424" y="-16.4700" angle="90.00" type="t109" speed="5.5091" pos="515.4424" lane="road_1"/>
         <vehicle id="115" x="443.8650" y="-20.1300" angle="90.00" type="t115" speed="5.6215" pos="519.8650" lane="road_0"/>
+        <vehicle id="116" x="910.0000" y="-5.4900" angle="90.00" type="t116" speed="8.1967" pos="986.0000" lane="road_4"/>
         <vehicle id="117" x="439.9514" y="-5.4900" angle="90.00" type="t117" speed="7.5363" pos="515.9514" lane="road_4"/>
         <vehicle id="121" x="444.4197" y="-9.1500" angle="90.00" type="t121" speed="7.9986" pos="520.4197" lane="road_3"/>
         <vehicle id="122" x="427.5155" y="-12.8100" angle="90.00" type="t122" speed="6.3341" pos="503.5155" lane="road_2"/>
@@ -4007,6 +4038,7 @@
         <vehicle id="109" x="447.5074" y="-16.4700" angle="90.00" type="t109" speed="6.7225" pos="523.5074" lane="road_1"/>
         <vehicle id="115" x="451.4789" y="-20.1300" angle="90.00" type="t115" speed="5.8433" pos="527.4789" lane="road_0"/>
         <vehicle id="117" x="449.6989" y="-5.4900" angle="90.00" type="t117" speed="7.6515" pos="525.6989" lane="road_4"/>
+        <vehicle id="121" x="910.0000" y="-9.1500" angle="90.00" type="t121" speed="8.6126" pos="986.0000" lane="road_3"/>
         <vehicle id="122" x="436.1109" y="-12.8100" angle="90.00" type="t122" speed="6.8852" pos="512.1109" lane="road_2"/>
         <vehicle id="123" x="432.3954" y="-16.4700" angle="90.00" type="t123" speed="4.9810" pos="508.3954" lane="road_1"/>
         <vehicle id="124" x="438.5523" y="-20.1300" angle="90.00" type="t124" speed="5.4615" pos="514.5523" lane="road_0"/>
@@ -4164,6 +4196,7 @@
         <vehicle id="163" x="385.1788" y="-5.4900" angle="90.00" type="t163" speed="8.3799" pos="461.1788" lane="road_4"/>
         <vehicle id="164" x="384.8710" y="-20.1300" angle="90.00" type="t164" speed="2.1543" pos="460.8710" lane="road_0"/>
         <vehicle id="165" x="382.7617" y="-12.8100" angle="90.00" type="t165" speed="5.4616" pos="458.7617" lane="road_2"/>
+        <vehicle id="166" x="910.0000" y="-1.8300" angle="90.00" type="t166" speed="14.1969" pos="986.0000" lane="road_5"/>
         <vehicle id="182" x="407.0055" y="-1.8300" angle="90.00" type="t182" speed="14.3114" pos="483.0055" lane="road_5"/>
         <vehicle id="3340" x="439.5856" y="-5.4900" angle="90.00" type="t3340" speed="7.2580" pos="515.5856" lane="road_4"/>
     </timestep>
@@ -4224,6 +4257,7 @@
     <timestep time="16.100">
         <vehicle id="109" x="453.0303" y="-16.4700" angle="90.00" type="t109" speed="6.9394" pos="529.0303" lane="road_1"/>
         <vehicle id="115" x="455.6394" y="-5000.0000" angle="90.00" type="t115" speed="6.1334" pos="531.6394" lane="road_0"/>
+        <vehicle id="117" x="910.0000" y="-5.4900" angle="90.00" type="t117" speed="8.3507" pos="986.0000" lane="road_4"/>
         <vehicle id="122" x="441.6948" y="-12.8100" angle="90.00" type="t122" speed="7.0255" pos="517.6948" lane="road_2"/>
         <vehicle id="123" x="436.4949" y="-16.4700" angle="90.00" type="t123" speed="5.2943" pos="512.4949" lane="road_1"/>
         <vehicle id="124" x="443.2524" y="-20.1300" angle="90.00" type="t124" speed="6.1884" pos="519.2524" lane="road_0"/>
@@ -4249,6 +4283,7 @@
     </timestep>
     <timestep time="16.200">
         <vehicle id="109" x="453.7192" y="-16.4700" angle="90.00" type="t109" speed="6.9045" pos="529.7192" lane="road_1"/>
+        <vehicle id="115" x="910.0000" y="-20.1300" angle="90.00" type="t115" speed="6.1334" pos="986.0000" lane="road_0"/>
         <vehicle id="122" x="442.3989" y="-12.8100" angle="90.00" type="t122" speed="7.0324" pos="518.3989" lane="road_2"/>
         <vehicle id="123" x="437.0314" y="-16.4700" angle="90.00" type="t123" speed="5.3548" pos="513.0314" lane="road_1"/>
         <vehicle id="124" x="443.8802" y="-20.1300" angle="90.00" type="t124" speed="6.2717" pos="519.8802" lane="road_0"/>
@@ -4378,6 +4413,7 @@
         <vehicle id="3340" x="445.3585" y="-5.4900" angle="90.00" type="t3340" speed="7.2108" pos="521.3585" lane="road_4"/>
     </timestep>
     <timestep time="16.700">
+        <vehicle id="109" x="910.0000" y="-16.4700" angle="90.00" type="t109" speed="6.6989" pos="986.0000" lane="road_1"/>
         <vehicle id="122" x="445.9254" y="-12.8100" angle="90.00" type="t122" speed="7.0652" pos="521.9254" lane="road_2"/>
         <vehicle id="123" x="439.8020" y="-16.4700" angle="90.00" type="t123" speed="5.6622" pos="515.8020" lane="road_1"/>
         <vehicle id="124" x="447.1264" y="-20.1300" angle="90.00" type="t124" speed="6.6360" pos="523.1264" lane="road_0"/>
@@ -4462,6 +4498,7 @@
         <vehicle id="140" x="419.1030" y="-20.1300" angle="90.00" type="t140" speed="4.2457" pos="495.1030" lane="road_0"/>
         <vehicle id="141" x="421.5628" y="-12.8100" angle="90.00" type="t141" speed="5.5535" pos="497.5628" lane="road_2"/>
         <vehicle id="142" x="435.5805" y="-5.4900" angle="90.00" type="t142" speed="7.4498" pos="511.5805" lane="road_4"/>
+        <vehicle id="144" x="910.0000" y="-9.1500" angle="90.00" type="t144" speed="8.5720" pos="986.0000" lane="road_3"/>
         <vehicle id="146" x="408.3497" y="-20.1300" angle="90.00" type="t146" speed="3.2667" pos="484.3497" lane="road_0"/>
         <vehicle id="149" x="443.9229" y="-9.1500" angle="90.00" type="t149" speed="9.2528" pos="519.9229" lane="road_3"/>
         <vehicle id="150" x="399.0106" y="-12.8100" angle="90.00" type="t150" speed="5.1895" pos="475.0106" lane="road_2"/>
@@ -4736,7 +4773,9 @@
         <vehicle id="3340" x="455.0664" y="-5000.0000" angle="90.00" type="t3340" speed="7.6343" pos="531.0664" lane="road_4"/>
     </timestep>
     <timestep time="18.100">
+        <vehicle id="122" x="910.0000" y="-12.8100" angle="90.00" type="t122" speed="7.4458" pos="986.0000" lane="road_2"/>
         <vehicle id="123" x="448.3029" y="-16.4700" angle="90.00" type="t123" speed="6.2763" pos="524.3029" lane="road_1"/>
+        <vehicle id="124" x="910.0000" y="-20.1300" angle="90.00" type="t124" speed="7.1177" pos="986.0000" lane="road_0"/>
         <vehicle id="126" x="436.1048" y="-16.4700" angle="90.00" type="t126" speed="5.7025" pos="512.1048" lane="road_1"/>
         <vehicle id="136" x="437.7507" y="-20.1300" angle="90.00" type="t136" speed="6.5454" pos="513.7507" lane="road_0"/>
         <vehicle id="137" x="438.9150" y="-12.8100" angle="90.00" type="t137" speed="6.1962" pos="514.9150" lane="road_2"/>
@@ -4759,6 +4798,7 @@
         <vehicle id="175" x="379.6223" y="-16.4700" angle="90.00" type="t175" speed="8.3785" pos="455.6223" lane="road_1"/>
         <vehicle id="182" x="439.3113" y="-1.8300" angle="90.00" type="t182" speed="14.0243" pos="515.3113" lane="road_5"/>
         <vehicle id="191" x="410.0932" y="-1.8300" angle="90.00" type="t191" speed="15.4525" pos="486.0932" lane="road_5"/>
+        <vehicle id="3340" x="910.0000" y="-5.4900" angle="90.00" type="t3340" speed="7.6343" pos="986.0000" lane="road_4"/>
     </timestep>
     <timestep time="18.200">
         <vehicle id="123" x="448.9308" y="-16.4700" angle="90.00" type="t123" speed="6.2760" pos="524.9308" lane="road_1"/>
@@ -4820,6 +4860,7 @@
         <vehicle id="141" x="429.4815" y="-12.8100" angle="90.00" type="t141" speed="5.9270" pos="505.4815" lane="road_2"/>
         <vehicle id="142" x="446.0199" y="-5.4900" angle="90.00" type="t142" speed="7.4149" pos="522.0199" lane="road_4"/>
         <vehicle id="146" x="413.9032" y="-20.1300" angle="90.00" type="t146" speed="4.6459" pos="489.9032" lane="road_0"/>
+        <vehicle id="149" x="910.0000" y="-9.1500" angle="90.00" type="t149" speed="8.4053" pos="986.0000" lane="road_3"/>
         <vehicle id="150" x="406.2618" y="-12.8100" angle="90.00" type="t150" speed="5.2320" pos="482.2618" lane="road_2"/>
         <vehicle id="151" x="417.1737" y="-12.8100" angle="90.00" type="t151" speed="5.5706" pos="493.1737" lane="road_2"/>
         <vehicle id="159" x="434.2973" y="-5.4900" angle="90.00" type="t159" speed="7.6613" pos="510.2973" lane="road_4"/>
@@ -5008,6 +5049,7 @@
         <vehicle id="173" x="383.2647" y="-12.8100" angle="90.00" type="t173" speed="5.5043" pos="459.2647" lane="road_2"/>
         <vehicle id="174" x="391.9088" y="-9.1500" angle="90.00" type="t174" speed="8.6225" pos="467.9088" lane="road_3"/>
         <vehicle id="175" x="388.5438" y="-16.4700" angle="90.00" type="t175" speed="9.0345" pos="464.5438" lane="road_1"/>
+        <vehicle id="182" x="910.0000" y="-1.8300" angle="90.00" type="t182" speed="13.9196" pos="986.0000" lane="road_5"/>
         <vehicle id="191" x="425.4307" y="-1.8300" angle="90.00" type="t191" speed="15.2054" pos="501.4307" lane="road_5"/>
     </timestep>
     <timestep time="19.200">
@@ -5085,6 +5127,7 @@
         <vehicle id="194" x="381.2164" y="-1.8300" angle="90.00" type="t194" speed="15.2609" pos="457.2164" lane="road_5"/>
     </timestep>
     <timestep time="19.500">
+        <vehicle id="123" x="910.0000" y="-16.4700" angle="90.00" type="t123" speed="6.4567" pos="986.0000" lane="road_1"/>
         <vehicle id="126" x="444.5386" y="-16.4700" angle="90.00" type="t126" speed="6.2217" pos="520.5386" lane="road_1"/>
         <vehicle id="136" x="447.6232" y="-20.1300" angle="90.00" type="t136" speed="7.3492" pos="523.6232" lane="road_0"/>
         <vehicle id="137" x="447.6902" y="-12.8100" angle="90.00" type="t137" speed="6.1514" pos="523.6902" lane="road_2"/>
@@ -5138,6 +5181,7 @@
         <vehicle id="137" x="448.9033" y="-12.8100" angle="90.00" type="t137" speed="6.0390" pos="524.9033" lane="road_2"/>
         <vehicle id="140" x="433.1696" y="-20.1300" angle="90.00" type="t140" speed="6.0098" pos="509.1696" lane="road_0"/>
         <vehicle id="141" x="437.5008" y="-12.8100" angle="90.00" type="t141" speed="6.2096" pos="513.5008" lane="road_2"/>
+        <vehicle id="142" x="910.0000" y="-5.4900" angle="90.00" type="t142" speed="7.9040" pos="986.0000" lane="road_4"/>
         <vehicle id="146" x="421.0477" y="-20.1300" angle="90.00" type="t146" speed="6.0076" pos="497.0477" lane="road_0"/>
         <vehicle id="150" x="413.2631" y="-12.8100" angle="90.00" type="t150" speed="5.5585" pos="489.2631" lane="road_2"/>
         <vehicle id="151" x="424.7815" y="-12.8100" angle="90.00" type="t151" speed="6.0621" pos="500.7815" lane="road_2"/>
@@ -5380,6 +5424,7 @@
     </timestep>
     <timestep time="20.700">
         <vehicle id="126" x="452.4634" y="-16.4700" angle="90.00" type="t126" speed="7.0732" pos="528.4634" lane="road_1"/>
+        <vehicle id="136" x="910.0000" y="-20.1300" angle="90.00" type="t136" speed="7.4825" pos="986.0000" lane="road_0"/>
         <vehicle id="137" x="455.0451" y="-12.8100" angle="90.00" type="t137" speed="6.6082" pos="531.0451" lane="road_2"/>
         <vehicle id="140" x="439.7289" y="-20.1300" angle="90.00" type="t140" speed="7.0159" pos="515.7289" lane="road_0"/>
         <vehicle id="141" x="443.6791" y="-12.8100" angle="90.00" type="t141" speed="6.1343" pos="519.6791" lane="road_2"/>
@@ -5430,6 +5475,7 @@
     </timestep>
     <timestep time="20.900">
         <vehicle id="126" x="453.8899" y="-16.4700" angle="90.00" type="t126" speed="7.1625" pos="529.8899" lane="road_1"/>
+        <vehicle id="137" x="910.0000" y="-12.8100" angle="90.00" type="t137" speed="6.6082" pos="986.0000" lane="road_2"/>
         <vehicle id="140" x="441.1553" y="-20.1300" angle="90.00" type="t140" speed="7.1846" pos="517.1553" lane="road_0"/>
         <vehicle id="141" x="444.8983" y="-12.8100" angle="90.00" type="t141" speed="6.0949" pos="520.8983" lane="road_2"/>
         <vehicle id="146" x="428.7774" y="-20.1300" angle="90.00" type="t146" speed="6.5465" pos="504.7774" lane="road_0"/>
@@ -5473,6 +5519,7 @@
         <vehicle id="176" x="383.4841" y="-12.8100" angle="90.00" type="t176" speed="5.9909" pos="459.4841" lane="road_2"/>
         <vehicle id="186" x="386.7577" y="-16.4700" angle="90.00" type="t186" speed="8.5782" pos="462.7577" lane="road_1"/>
         <vehicle id="188" x="387.3155" y="-9.1500" angle="90.00" type="t188" speed="8.8001" pos="463.3155" lane="road_3"/>
+        <vehicle id="191" x="910.0000" y="-1.8300" angle="90.00" type="t191" speed="14.6737" pos="986.0000" lane="road_5"/>
         <vehicle id="194" x="406.1399" y="-1.8300" angle="90.00" type="t194" speed="15.5703" pos="482.1399" lane="road_5"/>
     </timestep>
     <timestep time="21.100">
@@ -5482,6 +5529,7 @@
         <vehicle id="146" x="430.0911" y="-20.1300" angle="90.00" type="t146" speed="6.5779" pos="506.0911" lane="road_0"/>
         <vehicle id="150" x="421.3830" y="-12.8100" angle="90.00" type="t150" speed="5.9372" pos="497.3830" lane="road_2"/>
         <vehicle id="151" x="433.4652" y="-12.8100" angle="90.00" type="t151" speed="6.2176" pos="509.4652" lane="road_2"/>
+        <vehicle id="159" x="910.0000" y="-5.4900" angle="90.00" type="t159" speed="8.4031" pos="986.0000" lane="road_4"/>
         <vehicle id="161" x="425.6471" y="-16.4700" angle="90.00" type="t161" speed="8.5906" pos="501.6471" lane="road_1"/>
         <vehicle id="162" x="409.6603" y="-20.1300" angle="90.00" type="t162" speed="6.2316" pos="485.6603" lane="road_0"/>
         <vehicle id="163" x="434.0504" y="-5.4900" angle="90.00" type="t163" speed="9.0460" pos="510.0504" lane="road_4"/>
@@ -5522,6 +5570,7 @@
         <vehicle id="194" x="409.2519" y="-1.8300" angle="90.00" type="t194" speed="15.5545" pos="485.2519" lane="road_5"/>
     </timestep>
     <timestep time="21.300">
+        <vehicle id="126" x="910.0000" y="-16.4700" angle="90.00" type="t126" speed="7.1878" pos="986.0000" lane="road_1"/>
         <vehicle id="140" x="444.1027" y="-20.1300" angle="90.00" type="t140" speed="7.4770" pos="520.1027" lane="road_0"/>
         <vehicle id="141" x="447.3245" y="-12.8100" angle="90.00" type="t141" speed="6.0632" pos="523.3245" lane="road_2"/>
         <vehicle id="146" x="431.4170" y="-20.1300" angle="90.00" type="t146" speed="6.6314" pos="507.4170" lane="road_0"/>
@@ -5855,6 +5904,7 @@
     </timestep>
     <timestep time="22.700">
         <vehicle id="140" x="454.7433" y="-20.1300" angle="90.00" type="t140" speed="7.6349" pos="530.7433" lane="road_0"/>
+        <vehicle id="141" x="910.0000" y="-12.8100" angle="90.00" type="t141" speed="6.8629" pos="986.0000" lane="road_2"/>
         <vehicle id="146" x="441.4357" y="-20.1300" angle="90.00" type="t146" speed="7.6493" pos="517.4357" lane="road_0"/>
         <vehicle id="150" x="430.8653" y="-12.8100" angle="90.00" type="t150" speed="5.8902" pos="506.8653" lane="road_2"/>
         <vehicle id="151" x="443.5328" y="-12.8100" angle="90.00" type="t151" speed="6.5608" pos="519.5328" lane="road_2"/>
@@ -5900,6 +5950,7 @@
         <vehicle id="194" x="434.2181" y="-1.8300" angle="90.00" type="t194" speed="15.5758" pos="510.2181" lane="road_5"/>
     </timestep>
     <timestep time="22.900">
+        <vehicle id="140" x="910.0000" y="-20.1300" angle="90.00" type="t140" speed="7.6349" pos="986.0000" lane="road_0"/>
         <vehicle id="146" x="442.9841" y="-20.1300" angle="90.00" type="t146" speed="7.7740" pos="518.9841" lane="road_0"/>
         <vehicle id="150" x="432.0418" y="-12.8100" angle="90.00" type="t150" speed="5.8731" pos="508.0418" lane="road_2"/>
         <vehicle id="151" x="444.8586" y="-12.8100" angle="90.00" type="t151" speed="6.6602" pos="520.8586" lane="road_2"/>
@@ -6043,6 +6094,7 @@
         <vehicle id="151" x="448.9308" y="-12.8100" angle="90.00" type="t151" speed="6.8763" pos="524.9308" lane="road_2"/>
         <vehicle id="161" x="446.0291" y="-16.4700" angle="90.00" type="t161" speed="8.3857" pos="522.0291" lane="road_1"/>
         <vehicle id="162" x="426.1714" y="-20.1300" angle="90.00" type="t162" speed="7.0934" pos="502.1714" lane="road_0"/>
+        <vehicle id="163" x="910.0000" y="-5.4900" angle="90.00" type="t163" speed="8.8022" pos="986.0000" lane="road_4"/>
         <vehicle id="164" x="413.1473" y="-20.1300" angle="90.00" type="t164" speed="5.9676" pos="489.1473" lane="road_0"/>
         <vehicle id="165" x="421.9590" y="-12.8100" angle="90.00" type="t165" speed="5.5752" pos="497.9590" lane="road_2"/>
         <vehicle id="168" x="398.8399" y="-20.1300" angle="90.00" type="t168" speed="5.4036" pos="474.8399" lane="road_0"/>
@@ -6178,6 +6230,7 @@
         <vehicle id="188" x="413.7934" y="-9.1500" angle="90.00" type="t188" speed="8.9853" pos="489.7934" lane="road_3"/>
         <vehicle id="190" x="388.1658" y="-5.4900" angle="90.00" type="t190" speed="8.4719" pos="464.1658" lane="road_4"/>
         <vehicle id="192" x="382.5301" y="-12.8100" angle="90.00" type="t192" speed="6.4072" pos="458.5301" lane="road_2"/>
+        <vehicle id="194" x="910.0000" y="-1.8300" angle="90.00" type="t194" speed="15.2458" pos="986.0000" lane="road_5"/>
         <vehicle id="201" x="381.2438" y="-16.4700" angle="90.00" type="t201" speed="8.3500" pos="457.2438" lane="road_1"/>
         <vehicle id="204" x="384.2126" y="-1.8300" angle="90.00" type="t204" speed="13.7432" pos="460.2126" lane="road_5"/>
     </timestep>
@@ -6232,6 +6285,7 @@
     <timestep time="24.300">
         <vehicle id="146" x="454.0758" y="-20.1300" angle="90.00" type="t146" speed="7.8780" pos="530.0758" lane="road_0"/>
         <vehicle id="150" x="440.2287" y="-12.8100" angle="90.00" type="t150" speed="5.9424" pos="516.2287" lane="road_2"/>
+        <vehicle id="151" x="910.0000" y="-12.8100" angle="90.00" type="t151" speed="7.2848" pos="986.0000" lane="road_2"/>
         <vehicle id="161" x="452.6646" y="-16.4700" angle="90.00" type="t161" speed="8.2323" pos="528.6646" lane="road_1"/>
         <vehicle id="162" x="431.9107" y="-20.1300" angle="90.00" type="t162" speed="7.3284" pos="507.9107" lane="road_0"/>
         <vehicle id="164" x="417.9387" y="-20.1300" angle="90.00" type="t164" speed="6.0456" pos="493.9387" lane="road_0"/>
@@ -6302,6 +6356,7 @@
         <vehicle id="204" x="391.2352" y="-1.8300" angle="90.00" type="t204" speed="14.2086" pos="467.2352" lane="road_5"/>
     </timestep>
     <timestep time="24.600">
+        <vehicle id="146" x="910.0000" y="-20.1300" angle="90.00" type="t146" speed="7.8485" pos="986.0000" lane="road_0"/>
         <vehicle id="150" x="442.0332" y="-12.8100" angle="90.00" type="t150" speed="6.0630" pos="518.0332" lane="road_2"/>
         <vehicle id="161" x="455.1274" y="-16.4700" angle="90.00" type="t161" speed="8.1829" pos="531.1274" lane="road_1"/>
         <vehicle id="162" x="434.2425" y="-20.1300" angle="90.00" type="t162" speed="7.7831" pos="510.2425" lane="road_0"/>
@@ -6349,6 +6404,7 @@
     </timestep>
     <timestep time="24.800">
         <vehicle id="150" x="443.2615" y="-12.8100" angle="90.00" type="t150" speed="6.1578" pos="519.2615" lane="road_2"/>
+        <vehicle id="161" x="910.0000" y="-16.4700" angle="90.00" type="t161" speed="8.1829" pos="986.0000" lane="road_1"/>
         <vehicle id="162" x="435.8914" y="-20.1300" angle="90.00" type="t162" speed="8.1223" pos="511.8914" lane="road_0"/>
         <vehicle id="164" x="421.0751" y="-20.1300" angle="90.00" type="t164" speed="6.4372" pos="497.0751" lane="road_0"/>
         <vehicle id="165" x="429.6217" y="-12.8100" angle="90.00" type="t165" speed="6.2349" pos="505.6217" lane="road_2"/>
@@ -6513,6 +6569,7 @@
         <vehicle id="164" x="425.7934" y="-20.1300" angle="90.00" type="t164" speed="6.9390" pos="501.7934" lane="road_0"/>
         <vehicle id="165" x="434.0596" y="-12.8100" angle="90.00" type="t165" speed="6.3889" pos="510.0596" lane="road_2"/>
         <vehicle id="168" x="411.0045" y="-20.1300" angle="90.00" type="t168" speed="6.5226" pos="487.0045" lane="road_0"/>
+        <vehicle id="169" x="910.0000" y="-5.4900" angle="90.00" type="t169" speed="9.1753" pos="986.0000" lane="road_4"/>
         <vehicle id="173" x="419.5267" y="-12.8100" angle="90.00" type="t173" speed="6.0495" pos="495.5267" lane="road_2"/>
         <vehicle id="174" x="449.1015" y="-9.1500" angle="90.00" type="t174" speed="9.0833" pos="525.1015" lane="road_3"/>
         <vehicle id="175" x="446.4832" y="-16.4700" angle="90.00" type="t175" speed="8.8026" pos="522.4832" lane="road_1"/>
@@ -6681,6 +6738,7 @@
         <vehicle id="165" x="438.5371" y="-12.8100" angle="90.00" type="t165" speed="6.3921" pos="514.5371" lane="road_2"/>
         <vehicle id="168" x="415.6466" y="-20.1300" angle="90.00" type="t168" speed="6.7192" pos="491.6466" lane="road_0"/>
         <vehicle id="173" x="423.8732" y="-12.8100" angle="90.00" type="t173" speed="6.3251" pos="499.8732" lane="road_2"/>
+        <vehicle id="174" x="910.0000" y="-9.1500" angle="90.00" type="t174" speed="8.9739" pos="986.0000" lane="road_3"/>
         <vehicle id="175" x="452.6615" y="-16.4700" angle="90.00" type="t175" speed="8.7859" pos="528.6615" lane="road_1"/>
         <vehicle id="176" x="414.3695" y="-12.8100" angle="90.00" type="t176" speed="5.5447" pos="490.3695" lane="road_2"/>
         <vehicle id="179" x="404.3751" y="-20.1300" angle="90.00" type="t179" speed="6.6545" pos="480.3751" lane="road_0"/>
@@ -6779,6 +6837,7 @@
         <vehicle id="165" x="441.0822" y="-12.8100" angle="90.00" type="t165" speed="6.3488" pos="517.0822" lane="road_2"/>
         <vehicle id="168" x="418.3471" y="-20.1300" angle="90.00" type="t168" speed="6.7734" pos="494.3471" lane="road_0"/>
         <vehicle id="173" x="426.4396" y="-12.8100" angle="90.00" type="t173" speed="6.4673" pos="502.4396" lane="road_2"/>
+        <vehicle id="175" x="910.0000" y="-16.4700" angle="90.00" type="t175" speed="8.7000" pos="986.0000" lane="road_1"/>
         <vehicle id="176" x="416.5824" y="-12.8100" angle="90.00" type="t176" speed="5.5373" pos="492.5824" lane="road_2"/>
         <vehicle id="179" x="407.0756" y="-20.1300" angle="90.00" type="t179" speed="6.8224" pos="483.0756" lane="road_0"/>
         <vehicle id="183" x="406.7891" y="-12.8100" angle="90.00" type="t183" speed="5.4064" pos="482.7891" lane="road_2"/>
@@ -6797,6 +6856,7 @@
         <vehicle id="206" x="399.2027" y="-1.8300" angle="90.00" type="t206" speed="14.0002" pos="475.2027" lane="road_5"/>
     </timestep>
     <timestep time="26.700">
+        <vehicle id="150" x="910.0000" y="-12.8100" angle="90.00" type="t150" speed="6.8698" pos="986.0000" lane="road_2"/>
         <vehicle id="162" x="453.0517" y="-20.1300" angle="90.00" type="t162" speed="9.3952" pos="529.0517" lane="road_0"/>
         <vehicle id="164" x="434.5381" y="-20.1300" angle="90.00" type="t164" speed="7.6060" pos="510.5381" lane="road_0"/>
         <vehicle id="165" x="441.7162" y="-12.8100" angle="90.00" type="t165" speed="6.3313" pos="517.7162" lane="road_2"/>
@@ -6869,6 +6929,7 @@
         <vehicle id="218" x="381.6096" y="-1.8300" angle="90.00" type="t218" speed="13.3052" pos="457.6096" lane="road_5"/>
     </timestep>
     <timestep time="27.000">
+        <vehicle id="162" x="910.0000" y="-20.1300" angle="90.00" type="t162" speed="9.3685" pos="986.0000" lane="road_0"/>
         <vehicle id="164" x="436.8546" y="-20.1300" angle="90.00" type="t164" speed="7.7728" pos="512.8546" lane="road_0"/>
         <vehicle id="165" x="443.6059" y="-12.8100" angle="90.00" type="t165" speed="6.2822" pos="519.6059" lane="road_2"/>
         <vehicle id="168" x="421.0690" y="-20.1300" angle="90.00" type="t168" speed="6.8124" pos="497.0690" lane="road_0"/>
@@ -7277,7 +7338,9 @@
         <vehicle id="179" x="421.2610" y="-20.1300" angle="90.00" type="t179" speed="7.1080" pos="497.2610" lane="road_0"/>
         <vehicle id="183" x="418.3807" y="-12.8100" angle="90.00" type="t183" speed="5.9798" pos="494.3807" lane="road_2"/>
         <vehicle id="185" x="407.0848" y="-20.1300" angle="90.00" type="t185" speed="7.2117" pos="483.0848" lane="road_0"/>
+        <vehicle id="186" x="910.0000" y="-16.4700" angle="90.00" type="t186" speed="9.5045" pos="986.0000" lane="road_1"/>
         <vehicle id="187" x="442.3684" y="-5.4900" angle="90.00" type="t187" speed="9.2469" pos="518.3684" lane="road_4"/>
+        <vehicle id="188" x="910.0000" y="-9.1500" angle="90.00" type="t188" speed="8.9286" pos="986.0000" lane="road_3"/>
         <vehicle id="189" x="383.9627" y="-20.1300" angle="90.00" type="t189" speed="6.4644" pos="459.9627" lane="road_0"/>
         <vehicle id="190" x="432.5203" y="-5.4900" angle="90.00" type="t190" speed="11.9292" pos="508.5203" lane="road_4"/>
         <vehicle id="192" x="408.1577" y="-12.8100" angle="90.00" type="t192" speed="5.5206" pos="484.1577" lane="road_2"/>
@@ -7286,6 +7349,7 @@
         <vehicle id="200" x="403.1285" y="-5.4900" angle="90.00" type="t200" speed="9.5809" pos="479.1285" lane="road_4"/>
         <vehicle id="201" x="420.2613" y="-16.4700" angle="90.00" type="t201" speed="8.8308" pos="496.2613" lane="road_1"/>
         <vehicle id="203" x="402.2171" y="-16.4700" angle="90.00" type="t203" speed="8.4818" pos="478.2171" lane="road_1"/>
+        <vehicle id="204" x="910.0000" y="-1.8300" angle="90.00" type="t204" speed="15.5985" pos="986.0000" lane="road_5"/>
         <vehicle id="205" x="383.4902" y="-9.1500" angle="90.00" type="t205" speed="7.1521" pos="459.4902" lane="road_3"/>
         <vehicle id="206" x="428.3690" y="-1.8300" angle="90.00" type="t206" speed="14.7423" pos="504.3690" lane="road_5"/>
         <vehicle id="212" x="386.3249" y="-5.4900" angle="90.00" type="t212" speed="9.5095" pos="462.3249" lane="road_4"/>
@@ -7391,6 +7455,7 @@
     </timestep>
     <timestep time="29.100">
         <vehicle id="164" x="453.9447" y="-5000.0000" angle="90.00" type="t164" speed="9.0513" pos="529.9447" lane="road_0"/>
+        <vehicle id="165" x="910.0000" y="-12.8100" angle="90.00" type="t165" speed="6.4102" pos="986.0000" lane="road_2"/>
         <vehicle id="168" x="436.3182" y="-20.1300" angle="90.00" type="t168" speed="7.6472" pos="512.3182" lane="road_0"/>
         <vehicle id="173" x="443.5114" y="-12.8100" angle="90.00" type="t173" speed="6.8289" pos="519.5114" lane="road_2"/>
         <vehicle id="176" x="430.9140" y="-12.8100" angle="90.00" type="t176" speed="6.2584" pos="506.9140" lane="road_2"/>
@@ -7414,6 +7479,7 @@
         <vehicle id="3342" x="388.2664" y="-12.8100" angle="90.00" type="t3342" speed="4.3165" pos="464.2664" lane="road_2"/>
     </timestep>
     <timestep time="29.200">
+        <vehicle id="164" x="910.0000" y="-20.1300" angle="90.00" type="t164" speed="9.0513" pos="986.0000" lane="road_0"/>
         <vehicle id="168" x="437.0862" y="-20.1300" angle="90.00" type="t168" speed="7.6768" pos="513.0862" lane="road_0"/>
         <vehicle id="173" x="444.1911" y="-12.8100" angle="90.00" type="t173" speed="6.8068" pos="520.1911" lane="road_2"/>
         <vehicle id="176" x="431.5511" y="-12.8100" angle="90.00" type="t176" speed="6.3632" pos="507.5511" lane="road_2"/>
@@ -7604,5 +7670,8 @@
         <vehicle id="218" x="424.6413" y="-1.8300" angle="90.00" type="t218" speed="14.9218" pos="500.6413" lane="road_5"/>
         <vehicle id="233" x="391.3175" y="-1.8300" angle="90.00" type="t233" speed="13.2331" pos="467.3175" lane="road_5"/>
         <vehicle id="3342" x="391.2565" y="-12.8100" angle="90.00" type="t3342" speed="3.3946" pos="467.2565" lane="road_2"/>
+    </timestep>
+    <timestep time="30.000">
+        <vehicle id="187" x="910.0000" y="-5.4900" angle="90.00" type="t187" speed="9.2460" pos="986.0000" lane="road_4"/>
     </timestep>
 </fcd-export>

@@ -184,7 +184,18 @@ def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
     ``route-steps`` longer than the recording: the fcd-replay device then reads the whole
     FCD file at the start. With SUMO's default (200 s), a run stopped (``--end T``) while
     the device's XML reader is still open crashes at exit (status 245, SIGSEGV, no message;
-    measured with SUMO 1.28 on a 501 s recording, any T < 200 s)."""
+    measured with SUMO 1.28 on a 501 s recording, any T < 200 s).
+
+    ``default.departspeed 0``: the fcd-replay device inserts each vehicle at its first
+    entry's lane position but not at its speed (SUMO 1.28 MSDevice_FCDReplay: the
+    departSpeed it sets is not marked as given), so SUMO's default, the type's
+    ``desiredMaxSpeed`` (30 m/s), was used, and the drop to the recorded speed one frame
+    later printed an "emergency braking" warning per vehicle (39 on the bundled sample).
+    From 0 the step to the recorded speed is no braking; the rou.xml's vehicles give their
+    own departSpeed, so a model run is unchanged. The first frame of each vehicle is the
+    one plain SUMO does not replay exactly: its speed (0) and its lateral position (its
+    lane's centre, the device gives no departPosLat); from its second frame on every
+    vehicle is where the recording has it (to the FCD's 0.1 mm)."""
     return (f'<configuration>\n'
             f'    <input>\n'
             f'        <net-file value={quoteattr(files["net"])}/>\n'
@@ -204,6 +215,7 @@ def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
             f'        <insertion-checks value="none"/>\n'
             f'        <lateral-resolution value="0.1"/>\n'
             f'        <default.speeddev value="0"/>\n'
+            f'        <default.departspeed value="0"/>\n'
             f'    </processing>\n'
             f'    <report>\n'
             f'        <no-step-log value="true"/>\n'

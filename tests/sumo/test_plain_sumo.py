@@ -14,26 +14,35 @@ from sumo_pf.sumo.replay import replay
 pytestmark = [pytest.mark.usefixtures("sumo"), pytest.mark.slow]  # runs the sumo binary per scene
 
 
-def _sumo_collisions(sc, tmp_path, *extra):
+def _sumo_collisions(sc, tmp_path, *extra, log=None):
     out = tmp_path / "collisions.xml"
     res = subprocess.run([sumo_binary("sumo"), "-c", str(sc.cfg_file), "--collision-output",
                           str(out), *extra], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr[-2000:]
+    if log is not None:
+        log.append(res.stderr)
     pairs = set(re.findall(r'<collision [^>]*collider="([^"]+)" victim="([^"]+)"', out.read_text()))
     return {frozenset(p) for p in pairs}
 
 
-def _check(sc, tmp_path):
+def _check(sc, tmp_path, braking=None):
+    """Same collisions as ``sumo-pf replay``; with ``braking``, exactly that many
+    "emergency braking" warnings (the recording's own decelerations beyond 9 m/s^2)."""
     rep = replay(sc)
-    pairs = _sumo_collisions(sc, tmp_path)
+    log: list[str] = []
+    pairs = _sumo_collisions(sc, tmp_path, log=log)
     assert len(pairs) == rep.attrs["collisions"]
+    if braking is not None:  # none from the insertion (sumocfg_xml: default.departspeed)
+        assert log[0].count("performs emergency braking") == braking, log[0][-2000:]
     end = round(sc.manifest["duration"] / 2, 1)  # stopped before the configured end
     _sumo_collisions(sc, tmp_path, "--end", str(end))
 
 
 @pytest.mark.parametrize("name", ["i80_18col_40-46s.txt", "i80_coifman-li_frames1000-1299.csv"])
 def test_plain_sumo_ngsim(fixtures, tmp_path, name):
-    _check(convert([fixtures / "ngsim" / name], tmp_path / "sc"), tmp_path)
+    # the Coifman-Li file is the bundled sample's: 39 warnings at t = 0.1 s before the fix
+    braking = 0 if name.startswith("i80_coifman") else None
+    _check(convert([fixtures / "ngsim" / name], tmp_path / "sc"), tmp_path, braking)
 
 
 def test_plain_sumo_highd(tmp_path):

@@ -143,6 +143,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="replace existing outputs (default: refuse)")
 
 
+def check_selection(tracks: "Tracks", window: tuple[float, float] | None,
+                    vehicles: list[int] | None) -> None:
+    """Refuse a ``--window`` or ``--vehicles`` the scenario cannot give, naming the option
+    (the estimator's own errors say "window" and "vehicle id", not which option it was)."""
+    from sumo_pf.estimation.pf.estimate import window_frames
+
+    if window is not None:
+        try:
+            window_frames(tracks, window)
+        except InputError as exc:
+            raise InputError(f"--window: {exc.one_line()}") from None
+    if vehicles is not None:
+        known = set(tracks.df["vehicle_id"].unique().tolist())
+        bad = [v for v in vehicles if v not in known]
+        if bad:
+            raise InputError(f"--vehicles: vehicle id(s) {bad[:5]} not in the scenario "
+                             f"({len(known)} vehicles)")
+
+
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.atomic import Outputs
     from sumo_pf.estimation.pf.estimate import FLOAT_FORMAT, estimate
@@ -156,6 +175,7 @@ def main(args: argparse.Namespace) -> int:
         check_new(path, flag, args.force)
     config = filter_config(args)
     scenario = Scenario.load(args.scenario)
+    check_selection(scenario.tracks, args.window, args.vehicles)
     est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,
                    keep_history=args.history_out is not None)

@@ -120,3 +120,18 @@ def test_config_defaults_are_the_models_own():
     flat = default_config(params=None, v_des_prior=None, fixed_values=pf_model.FIXED_DEFAULTS)
     assert make_model(flat) == pf_model.KalmanIDMModel()
     assert make_model(default_config("paper")) == PaperModel()
+
+
+@pytest.mark.parametrize("extra, option", [
+    (["--window", "0:1e12"], "--window"), (["--window", "0:3", "--vehicles", "-1"], "--vehicles"),
+    (["--window", "0:3", "--vehicles", str(2**63)], "--vehicles"),
+    (["--window", "0:3", "--meas-std", "1e12"], "--meas-std")])
+def test_estimate_refuses_what_the_scenario_cannot_give(tmp_path, capsys, extra, option):
+    """One line naming the option, exit 2, nothing written (fuzz corpus, issue 12)."""
+    out = tmp_path / "d.csv"
+    try:
+        rc = main(["estimate", "--scenario", str(SAMPLE), *extra, "--particles", "20", "--out", str(out)])
+    except SystemExit as exc:  # argparse's refusal
+        rc = exc.code
+    assert rc == 2 and not out.exists()
+    assert option in capsys.readouterr().err

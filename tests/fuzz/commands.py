@@ -59,7 +59,7 @@ OPTIONS: dict[str, dict[str, Callable[[float], bool]]] = {
     "replay": {"--t0": lambda x: 100 <= x <= 129.9, "--t1": lambda x: 100 <= x <= 129.9},
     "estimate": {"--particles": lambda x: x.is_integer() and 2 <= x <= 2000,
                  "--seed": lambda x: x.is_integer() and 0 <= x < 2**32,
-                 "--meas-std": lambda x: 0 < x < 100, "--final-moves": lambda x: x.is_integer() and 0 <= x <= 100},
+                 "--meas-std": lambda x: 0 < x <= 100, "--final-moves": lambda x: x.is_integer() and 0 <= x <= 100},
     "fit": {"--starts": lambda x: x.is_integer() and 1 <= x <= 5, "--seed": lambda x: x.is_integer() and 0 <= x < 2**32},
     "export-vtypes": {"--length": lambda x: 0.5 <= x <= 30, "--width": lambda x: 0.5 <= x <= 4,
                       # the data's time step range (schema.DT_RANGE): the types run at the step

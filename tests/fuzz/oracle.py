@@ -213,6 +213,26 @@ def _rmtree(path: Path) -> None:
     shutil.rmtree(path, ignore_errors=True)
 
 
+#: command -> the files its --out folder holds when the command finished (a folder output
+#: committed by one rename holds all of them; one killed while writing in place would not)
+WHOLE: dict[str, tuple[str, ...]] = {
+    "run": ("metrics.json", "trajectories.parquet", "fcd.xml", "run.log", "timings.json"),
+    "convert": ("scenario.json", "tracks.parquet", "scenario.sumocfg", "scenario.fcd.xml"),
+    "bench": ("REPORT.md",),
+}
+
+
+def _whole(out: Path, command: str) -> bool:
+    """Is ``out`` a finished output of ``command`` (a file: it exists, files are renamed
+    into place whole; a folder: every file of :data:`WHOLE`, no temporary inside)?"""
+    if not out.exists():
+        return False
+    if out.is_file():
+        return True
+    names = {p.name for p in out.iterdir()}
+    return set(WHOLE.get(command, ("\0",))) <= names and not any(".tmp" in n for n in names)
+
+
 def _message_lines(err: str) -> list[str]:
     """stderr without argparse's usage block (``usage:`` and its indented continuation)."""
     return [l for l in err.splitlines() if l.strip() and not l.startswith(("usage:", " "))]
@@ -269,7 +289,10 @@ def judge(case: Case, plan: Plan, rcs: list[int], hung: bool, errs: list[str], v
         if any(rc == 0 for rc in rcs):
             kinds.append("correct accept" if all(Path(o).exists() for o in outs) else "partial output")
         elif made:
-            kinds.append("partial output")
+            # the signal may land after the final rename, before the exit: every output
+            # whole (each file a finished command writes) is a finished run, not a partial one
+            whole = all(_whole(Path(o), plan.argv[0]) for o in outs)
+            kinds.append("correct accept" if whole else "partial output")
         for rc, ls in zip(rcs, lines):
             if rc == 130 and len(ls) > 1:
                 kinds.append("unclear refusal")

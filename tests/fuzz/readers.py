@@ -103,6 +103,9 @@ SEMANTIC: dict[str, tuple[str, Mutation]] = {
     "pos_1e12": ("pos", _set("pos", 1e12)),
     "pos_nan": ("pos", _set("pos", float("nan"))),
     "pos_neg_1e12": ("pos", _set("pos", -1e12)),
+    # beyond any coordinate: 1e300 - 1e300 is NaN inside a projection, and the refusal
+    # must name the value in the file, not that NaN (OpenACC said "value nan")
+    "pos_1e300": ("pos", _set("pos", 1e300)),
     "lat_1e9_all_rows": ("lat", _set_all("lat", 1e9)),
     "lat_1e9": ("lat", _set("lat", 1e9)),
     "width_negative": ("width", _set("width", -1.0, whole_vehicle=True)),

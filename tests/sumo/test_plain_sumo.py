@@ -51,11 +51,13 @@ def test_plain_sumo_highd(tmp_path):
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(reason="SUMO 1.28's fcd-replay inserts a vehicle at its lane's centre and at its "
-                          "type's maxSpeed (MSDevice_FCDReplay::updateTrafficObjects gives no "
-                          "departPosLat and no GIVEN departSpeed), so the recorded overlap of 513 "
-                          "and 504 (frames 0-2, 0.06 m laterally) is not there in plain SUMO; "
-                          "sumo-pf replay counts it (1)", strict=True)
+@pytest.mark.xfail(reason="measured: SUMO 1.28's fcd-replay inserts each vehicle at its lane's "
+                          "centre (MSDevice_FCDReplay gives no departPosLat) and SUMO registers a "
+                          "vehicle's overlap into the next lane only when it enters a lane, not when "
+                          "moveToXY shifts it sideways on its lane; so the recorded overlap of 513 "
+                          "and 504 (frames 0-2, 0.06 m sideways, 504 straddling from its first frame) "
+                          "is not seen by plain SUMO (0) but is by sumo-pf replay, which inserts at "
+                          "the recorded lateral position (1)", strict=True)
 def test_plain_sumo_commonroad_recorded_overlap(shared_data, tmp_path):
     _check(convert([shared_data / "commonroad" / "us101" / "USA_US101-10_1_T-1.xml"],
                    tmp_path / "sc"), tmp_path)

@@ -140,9 +140,11 @@ def window_frames(tracks: Tracks, window: tuple[float, float], unit: str = "s") 
         fa, fb = int(a), int(b)
     else:
         raise ValueError(f"unit must be 's' or 'frame', not {unit!r}")
+    span = f"0..{(f1 - f0) * tracks.dt:g} s" if unit == "s" else f"frames {f0}..{f1}"
     if fa > f1 or fb < f0:
-        span = f"0..{(f1 - f0) * tracks.dt:g} s" if unit == "s" else f"frames {f0}..{f1}"
         raise InputError(f"window {a}:{b} lies outside the data ({span})")
+    if unit == "s" and fb > f1:  # an end past the data is a typo (0:1e12), not "to the end"
+        raise InputError(f"window end {b:g} s is after the data's end (the data span {span})")
     return max(fa, f0), min(fb, f1)
 
 

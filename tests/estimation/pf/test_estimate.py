@@ -205,3 +205,14 @@ def test_estimate_on_real_ngsim_tracks(fixtures: Path) -> None:
     assert d.loc[~ok, "tau_mean"].isna().all() and not d.loc[~ok, "estimable"].any()
     with pytest.raises(InputError, match="outside the data"):
         est.estimate(tr, window=(100, 110))
+
+
+def test_window_end_past_the_data_is_refused(fixtures: Path) -> None:
+    """``--window 0:1e12`` was silently clipped to the data (fuzz corpus, issue 12)."""
+    from sumo_pf.data import readers
+
+    tr = readers.read(fixtures / "ngsim" / "i80_coifman-li_frames1000-1299.csv")
+    span = (tr.frames[1] - tr.frames[0]) * tr.dt
+    assert est.window_frames(tr, (0, span)) == tr.frames  # the last frame itself is fine
+    with pytest.raises(InputError, match="after the data's end"):
+        est.window_frames(tr, (0, 1e12))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 import subprocess
 
+import numpy as np
+
 import pytest
 
 from sumo_pf.scenario.folder import convert
@@ -25,13 +27,35 @@ def _sumo_collisions(sc, tmp_path, *extra, log=None):
     return {frozenset(p) for p in pairs}
 
 
+def _fcd(path):
+    """(time, id) -> (x, y) of an FCD file, on the road only (not the leave entries)."""
+    out, t = {}, None
+    for line in path.read_text().splitlines():
+        if (m := re.search(r'<timestep time="([\d.]+)"', line)):
+            t = round(float(m.group(1)), 2)
+        elif (m := re.search(r'id="([^"]+)" x="([-\d.]+)" y="([-\d.]+)"', line)):
+            out.setdefault((t, m.group(1)), (float(m.group(2)), float(m.group(3))))
+    return out
+
+
 def _check(sc, tmp_path, braking=None):
     """Same collisions as ``sumo-pf replay``; with ``braking``, exactly that many
-    "emergency braking" warnings (the recording's own decelerations beyond 9 m/s^2)."""
+    "emergency braking" warnings (the recording's own decelerations beyond 9 m/s^2); every
+    vehicle where the recording has it from its second frame on (its first is SUMO's
+    insertion: on its lane's centre, see :func:`sumo_pf.sumo.files.sumocfg_xml`)."""
     rep = replay(sc)
     log: list[str] = []
-    pairs = _sumo_collisions(sc, tmp_path, log=log)
+    pairs = _sumo_collisions(sc, tmp_path, "--fcd-output", str(tmp_path / "fcd.xml"), log=log)
     assert len(pairs) == rep.attrs["collisions"]
+    got = _fcd(tmp_path / "fcd.xml")
+    df = sc.tracks.df.sort_values(["vehicle_id", "frame"])
+    later = df[df.duplicated("vehicle_id")]  # every row but each vehicle's first
+    f0, dt = sc.tracks.frames[0], sc.tracks.dt
+    keys = [(round((f - f0) * dt, 2), str(v)) for f, v in zip(later["frame"], later["vehicle_id"])]
+    assert all(k in got for k in keys)
+    xy = np.array([got[k] for k in keys])
+    err = np.abs(xy - later[["s", "d"]].to_numpy()).max()
+    assert err < 0.01, err  # fcd-output has 2 decimals
     if braking is not None:  # none from the insertion (sumocfg_xml: default.departspeed)
         assert log[0].count("performs emergency braking") == braking, log[0][-2000:]
     end = round(sc.manifest["duration"] / 2, 1)  # stopped before the configured end

@@ -173,10 +173,20 @@ def _invalid_utf8(path: Path, t: Table) -> None:
     path.write_bytes(data[:i] + b"\xff\xfe\xc3(" + data[i:])
 
 
+def _cut_last_row(s: str) -> str:
+    """The file ending halfway through its last row (a cut download): the row loses fields.
+    Not "the last 7 characters": in a file whose last field is ``0.000000\r\n`` (the raw
+    NGSIM 18-column file) that leaves ``0.`` - a valid number, and that file is then the
+    same as a valid one without a final newline (a benign case), which no reader can tell."""
+    body = s.rstrip("\r\n")
+    last = body.rsplit("\n", 1)[-1]
+    return body[: len(body) - (len(last) - len(last) // 2)]
+
+
 #: syntax damage: name -> function(path, table) changing the file in place
 SYNTAX: dict[str, Callable[[Path, Table], None]] = {
     "truncated_mid_row": lambda p, t: _text(_cut_line)(p),
-    "truncated_last_row": lambda p, t: _text(lambda s: s[: len(s) - 7])(p),
+    "truncated_last_row": lambda p, t: _text(_cut_last_row)(p),
     "bad_number_pos": _bad_cell("12.3.4", "pos"),
     "text_in_speed": _bad_cell("fast", "speed"),
     "empty_time_cell": _bad_cell("", "time"),

@@ -38,15 +38,16 @@ def _fcd(path):
     return out
 
 
-def _check(sc, tmp_path, braking=None):
-    """Same collisions as ``sumo-pf replay``; with ``braking``, exactly that many
-    "emergency braking" warnings (the recording's own decelerations beyond 9 m/s^2); every
-    vehicle where the recording has it from its second frame on (its first is SUMO's
-    insertion: on its lane's centre, see :func:`sumo_pf.sumo.files.sumocfg_xml`)."""
+def _check(sc, tmp_path):
+    """Same collisions and the same "emergency braking" warnings as ``sumo-pf replay`` (the
+    recording's own decelerations beyond 9 m/s^2: none from the insertion, see
+    :func:`sumo_pf.sumo.files.sumocfg_xml`); every vehicle where the recording has it from
+    its second frame on (its first is SUMO's insertion, on its lane's centre)."""
     rep = replay(sc)
     log: list[str] = []
     pairs = _sumo_collisions(sc, tmp_path, "--fcd-output", str(tmp_path / "fcd.xml"), log=log)
     assert len(pairs) == rep.attrs["collisions"]
+    assert log[0].count("performs emergency braking") == rep.attrs["emergency_braking"], log[0][-2000:]
     got = _fcd(tmp_path / "fcd.xml")
     df = sc.tracks.df.sort_values(["vehicle_id", "frame"])
     later = df[df.duplicated("vehicle_id")]  # every row but each vehicle's first
@@ -56,8 +57,6 @@ def _check(sc, tmp_path, braking=None):
     xy = np.array([got[k] for k in keys])
     err = np.abs(xy - later[["s", "d"]].to_numpy()).max()
     assert err < 0.01, err  # fcd-output has 2 decimals
-    if braking is not None:  # none from the insertion (sumocfg_xml: default.departspeed)
-        assert log[0].count("performs emergency braking") == braking, log[0][-2000:]
     end = round(sc.manifest["duration"] / 2, 1)  # stopped before the configured end
     _sumo_collisions(sc, tmp_path, "--end", str(end))
 
@@ -65,8 +64,7 @@ def _check(sc, tmp_path, braking=None):
 @pytest.mark.parametrize("name", ["i80_18col_40-46s.txt", "i80_coifman-li_frames1000-1299.csv"])
 def test_plain_sumo_ngsim(fixtures, tmp_path, name):
     # the Coifman-Li file is the bundled sample's: 39 warnings at t = 0.1 s before the fix
-    braking = 0 if name.startswith("i80_coifman") else None
-    _check(convert([fixtures / "ngsim" / name], tmp_path / "sc"), tmp_path, braking)
+    _check(convert([fixtures / "ngsim" / name], tmp_path / "sc"), tmp_path)
 
 
 def test_plain_sumo_highd(tmp_path):

@@ -110,19 +110,23 @@ class Outputs:
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             remove_stale_beside(target)
+            # each temporary is registered the moment it exists, so that a SIGTERM
+            # (Terminated) arriving during the chmod still has it removed on the way out
+            # (it was left behind: the fuzz corpus's run SIGTERM while writing)
             if is_dir:
                 tmp = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".tmp",
                                             dir=target.parent))
+                self._items.append((target, tmp, is_dir))
                 os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
             else:
                 fd, name = tempfile.mkstemp(prefix=_prefix(target), suffix=".tmp",
                                             dir=target.parent)
-                os.close(fd)
                 tmp = Path(name)
+                self._items.append((target, tmp, is_dir))
+                os.close(fd)
                 os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600
         except OSError as exc:
             raise _cannot_write(target, exc) from None
-        self._items.append((target, tmp, is_dir))
         return tmp
 
     def dir(self, target: str | Path) -> Path:

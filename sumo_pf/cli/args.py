@@ -86,6 +86,18 @@ def plausible(kind: str):
     return check
 
 
+def in_range(lo: float, hi: float, what: str):
+    """An argparse type: a finite number from ``lo`` to ``hi`` (``what`` names the
+    quantity and its unit in the refusal)."""
+    def check(text: str) -> float:
+        value = _float(text)
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be {what} from {lo:g} to {hi:g}, got {text!r}")
+        return value
+    check.__name__ = what.replace(" ", "_")
+    return check
+
+
 #: vehicle size and simulation step options (export-vtypes)
 vehicle_length = plausible("vehicle length")
 vehicle_width = plausible("vehicle width")

@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sumo_pf.cli.args import (finite_float, id_list, negative_float, nonnegative_float,
+from sumo_pf.cli.args import (finite_float, id_list, in_range, negative_float,
                               positive_float, positive_int, seed)
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import default_config
@@ -67,7 +67,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="population fit for idm-fit (default: the committed I-80 fit)")
     p.add_argument("--hard-brake", type=negative_float, default=-3.0,
                    help="hard-braking threshold (m/s^2, default -3)")
-    p.add_argument("--offroad-tol", type=nonnegative_float, default=0.5,
+    # beyond 10 m outside the road's border a target is off the road by any measure: a
+    # larger tolerance (1e12) would only turn the off-road event off silently
+    p.add_argument("--offroad-tol", type=in_range(0.0, 10.0, "a distance in m"), default=0.5,
                    help="how far (m) a footprint may overhang the outer lane border before it "
                         "counts as off-road (default 0.5: lane borders from data are good to "
                         "a few decimetres)")

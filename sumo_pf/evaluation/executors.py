@@ -78,14 +78,17 @@ def _watch_parent(parent: int) -> None:
 
 def _kill_workers(pool: ProcessPoolExecutor) -> None:
     """Stop ``pool`` now: cancel what has not started and kill the running workers (a
-    libsumo step cannot be interrupted any other way)."""
+    libsumo step cannot be interrupted any other way). Killed BEFORE the pool is shut
+    down: shutting down closes the pipes, and a worker still starting (spawn_main reading
+    its pickled preparation data) then printed "EOFError: Ran out of input" with a
+    traceback (the fuzz corpus's bench SIGTERM at 4 s)."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
     for proc in procs:
         if proc.is_alive():
             proc.kill()
     for proc in procs:
         proc.join(timeout=5)
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _execute_dask(units: Sequence[Any], address: Any, bar: Any, fn: Callable) -> list[dict[str, Any]]:

@@ -7,6 +7,8 @@ the same instant. A target must be present at EVERY frame of
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +43,8 @@ class Selection:
 def steps(seconds: float, dt: float, what: str) -> int:
     """Whole number of steps in ``seconds`` (refuses windows that are not a multiple of dt)."""
     n = seconds / dt
+    if not math.isfinite(n):  # 1e308 s / 0.1 s
+        raise InputError(f"{what} {seconds:g} s is longer than any recording")
     k = int(round(n))
     if k < 1 or abs(n - k) > 1e-6:
         raise InputError(f"{what} {seconds:g} s is not a positive multiple of the data's dt "
@@ -139,6 +143,9 @@ def choose(tracks: Tracks, history: float, horizon: float, n_targets: int | str,
                 f"--horizon {horizon:g} s (at most {most}); ask for fewer --targets or shorter windows")
         t0_frame = int(rng.choice(feasible))
     else:
+        span = (f1 - f0) * dt
+        if not -span - 1.0 <= t0 <= 2 * span + 1.0:  # also keeps -1e308 / dt an integer
+            raise InputError(f"--t0 {t0:g} s is outside the data (0 .. {span:g} s)")
         t0_frame = f0 + int(round(t0 / dt))
         if abs(t0 / dt - round(t0 / dt)) > 1e-6:
             raise InputError(f"--t0 {t0:g} s is not on the data's {dt:g} s clock")

@@ -199,3 +199,16 @@ def test_same_seed_same_outputs_except_runtime(us101, tmp_path):
     other = predict(us101, "idm-pf", targets=4, history=3, horizon=2, seed=8, sample=True,
                     model_options={"n_particles": 64}, progress=False).metrics
     assert other["targets"] != outs[0]["targets"] or other["t0"] != outs[0]["t0"]
+
+
+@pytest.mark.parametrize("kw, option", [
+    ({"history": 1e308}, "--history"), ({"horizon": 9.3e18}, "--horizon"),
+    ({"horizon": 1522.0}, "--horizon"), ({"t0": -1e308}, "--t0")])
+def test_windows_no_recording_can_give_are_refused(fixtures, kw, option):
+    """An OverflowError ("internal error") or an unclear "no t0 has ..." before (fuzz corpus)."""
+    from sumo_pf.data import readers
+
+    tracks = readers.read(fixtures / "ngsim" / "i80_coifman-li_frames1000-1299.csv")
+    args = {"history": 1.0, "horizon": 1.0, "n_targets": 1, "seed": 0, **kw}
+    with pytest.raises(InputError, match=option):
+        targets.choose(tracks, **args)

@@ -56,8 +56,8 @@ def _finite(fn: Callable[..., Any], model: str) -> Callable[..., Any]:
             raise InputError(f"model {model!r} returned no array of numbers from "
                              f"accelerations(): {exc}") from None
         if bad.any():
-            raise InputError(f"model {model!r} returned a non-finite acceleration in "
-                             f"accelerations() at step {getattr(inp, 'step', '?')}")
+            raise InputError(f"model {model!r} returned a non-finite acceleration at step "
+                             f"{getattr(inp, 'step', '?')} (from accelerations())")
         return acc
     return call
 

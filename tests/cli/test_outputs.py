@@ -110,7 +110,7 @@ class NanAccel:
 @pytest.mark.parametrize("cls, expect", [("InCtor", "ValueError: bad option"),
                                          ("InPrepare", "RuntimeError: cannot prepare in prepare()"),
                                          ("Exits", "called exit(7) in prepare()"),
-                                         ("NanAccel", "returned a non-finite acceleration at step 0")])
+                                         ("NanAccel", "'myplug:NanAccel' returned a non-finite acceleration at step 0")])
 def test_a_plugin_failure_is_one_line_exit_2(scenario, tmp_path, monkeypatch, capsys, cls, expect):
     (tmp_path / "myplug.py").write_text(PLUGIN)
     monkeypatch.syspath_prepend(str(tmp_path))

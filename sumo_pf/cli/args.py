@@ -57,6 +57,19 @@ def negative_float(text: str) -> float:
     return value
 
 
+def deceleration(text: str) -> float:
+    """A finite number < 0 and no harder than the data's plausible |a| (schema ``a``
+    bound, 15 m/s^2): a braking threshold beyond it could never be crossed, so the event
+    it counts would be off without a word."""
+    from sumo_pf.data.schema import BOUNDS
+
+    value = negative_float(text)
+    if value < -BOUNDS["a"].hi:
+        raise argparse.ArgumentTypeError(f"must be from -{BOUNDS['a'].hi:g} to 0 m/s^2 "
+                                         f"(exclusive), got {text!r}")
+    return value
+
+
 def _ranges() -> dict[str, tuple[float, float, str, str]]:
     """kind -> (lo, hi, unit, why): the plausible range of an option that is a physical
     quantity the data also holds. The numbers are the Tracks schema's (one table of

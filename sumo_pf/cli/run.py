@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sumo_pf.cli.args import (finite_float, id_list, in_range, negative_float,
+from sumo_pf.cli.args import (deceleration, finite_float, id_list, in_range,
                               positive_float, positive_int, seed)
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import default_config
@@ -65,7 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="particles per driver (idm-pf; default %(default)s)")
     p.add_argument("--population", type=Path, default=None,
                    help="population fit for idm-fit (default: the committed I-80 fit)")
-    p.add_argument("--hard-brake", type=negative_float, default=-3.0,
+    p.add_argument("--hard-brake", type=deceleration, default=-3.0,
                    help="hard-braking threshold (m/s^2, default -3)")
     # beyond 10 m outside the road's border a target is off the road by any measure: a
     # larger tolerance (1e12) would only turn the off-road event off silently

@@ -36,7 +36,7 @@ BAD = [
     ["export-vtypes", "--step-length", "9223372036854775808"], ["export-vtypes", "--step-length", "1e-4"],
     ["export-vtypes", "--step-length", "10.5"], ["export-vtypes", "--step-length", "-0.1"],
     # found by the fuzz corpus (issue 12): absurd values that used to be accepted
-    ["run", "--offroad-tol", "1e12"], ["estimate", "--meas-std", "1e12"],
+    ["run", "--offroad-tol", "1e12"], ["estimate", "--meas-std", "1e12"], ["run", "--hard-brake", "-3022"],
     ["estimate", "--vehicles", "9223372036854775808"], ["run", "--target-ids", "-9223372036854775809"],
 ]
 REQUIRED = {"run": ["--scenario", S, "--out", "x"], "estimate": ["--scenario", S, "--out", "x"],

@@ -70,16 +70,23 @@ OPTIONS: dict[str, dict[str, Callable[[float], bool]]] = {
                       # the data's time step range (schema.DT_RANGE): the types run at the step
                       # they were estimated at, and the schema accepts a dt up to 10 s
                       "--step-length": lambda x: 0.001 <= x <= 10},
-    "run": {"--history": lambda x: 0.1 <= x <= 20, "--horizon": lambda x: 0.1 <= x <= 8,
+    # --history, --horizon: valid unless the 29.9 s case recording cannot hold them (the
+    # other window is 1 s); a draw that might fit is no case (the code decides by the
+    # vehicles present, which the oracle cannot), one that cannot must be refused
+    "run": {"--history": lambda x: 0.1 <= x <= 28.9, "--horizon": lambda x: 0.1 <= x <= 28.9,
             "--t0": lambda x: 101 <= x <= 127, "--seed": lambda x: x.is_integer() and 0 <= x < 2**31,
-            "--hard-brake": lambda x: -15 <= x < 0, "--offroad-tol": lambda x: 0 <= x <= 10,
-            "--particles": lambda x: x.is_integer() and 1 <= x <= 2000},
+            "--hard-brake": lambda x: -15.24 <= x < 0,  # schema BOUNDS["a"]
+            "--offroad-tol": lambda x: 0 <= x <= 10,
+            "--particles": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX},  # a budget
     # --scenarios, --targets: "up to N" by design (documented in benchmark.draw_units: fewer are
     # drawn when the data holds fewer, and the report says so), bounded by COUNT_MAX
     "bench": {"--scenarios": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX,
               "--targets": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX,
-              "--history": lambda x: 0.1 <= x <= 2, "--horizon": lambda x: 0.1 <= x <= 2,
-              "--seed": lambda x: x.is_integer() and 0 <= x < 2**31, "--workers": lambda x: x.is_integer() and 1 <= x <= 2},
+              "--history": lambda x: 0.1 <= x <= 28.9, "--horizon": lambda x: 0.1 <= x <= 28.9,
+              # --workers: a resource choice; the results are the same for any count
+              # (evaluation.executors.execute), more workers than units are never started
+              "--seed": lambda x: x.is_integer() and 0 <= x < 2**31,
+              "--workers": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX},
 }
 FIXED = ["nan", "inf", "-inf", "-1", "0", "", "1e12", str(2**63), "-0.5"]
 TEXT_OPTIONS = {"convert": {"--time-range": ["nan:5", "0:inf", "nan:nan", "1e308:", "abc", ""]},

@@ -57,6 +57,19 @@ def negative_float(text: str) -> float:
     return value
 
 
+def deceleration(text: str) -> float:
+    """A finite number < 0 and no harder than the data's plausible |a| (schema ``a``
+    bound, 15 m/s^2): a braking threshold beyond it could never be crossed, so the event
+    it counts would be off without a word."""
+    from sumo_pf.data.schema import BOUNDS
+
+    value = negative_float(text)
+    if value < -BOUNDS["a"].hi:
+        raise argparse.ArgumentTypeError(f"must be from -{BOUNDS['a'].hi:g} to 0 m/s^2 "
+                                         f"(exclusive), got {text!r}")
+    return value
+
+
 def _ranges() -> dict[str, tuple[float, float, str, str]]:
     """kind -> (lo, hi, unit, why): the plausible range of an option that is a physical
     quantity the data also holds. The numbers are the Tracks schema's (one table of
@@ -83,6 +96,18 @@ def plausible(kind: str):
             raise argparse.ArgumentTypeError(f"must be a {kind} from {lo:g} to {hi:g} {unit}, got {text!r}")
         return value
     check.__name__ = kind.replace(" ", "_")
+    return check
+
+
+def in_range(lo: float, hi: float, what: str):
+    """An argparse type: a finite number from ``lo`` to ``hi`` (``what`` names the
+    quantity and its unit in the refusal)."""
+    def check(text: str) -> float:
+        value = _float(text)
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be {what} from {lo:g} to {hi:g}, got {text!r}")
+        return value
+    check.__name__ = what.replace(" ", "_")
     return check
 
 
@@ -128,14 +153,23 @@ def seed(text: str) -> int:
     return value
 
 
+#: vehicle ids are int64 in every table (:mod:`sumo_pf.data.schema`)
+ID_RANGE = (-2**63, 2**63 - 1)
+
+
 def id_list(text: str) -> list[int]:
-    """Comma- or space-separated integer vehicle ids, at least one."""
+    """Comma- or space-separated integer vehicle ids, at least one, each an int64 (the
+    ids' type in the data: a larger one can name no vehicle)."""
     try:
         ids = [int(t) for t in text.replace(",", " ").split()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"vehicle ids must be integers, got {text!r}") from None
     if not ids:
         raise argparse.ArgumentTypeError("needs at least one vehicle id")
+    bad = [i for i in ids if not ID_RANGE[0] <= i <= ID_RANGE[1]]
+    if bad:
+        raise argparse.ArgumentTypeError(f"vehicle id {bad[0]} is outside the 64-bit integer "
+                                         f"range of the data's ids")
     return ids
 
 

@@ -28,9 +28,21 @@ def v_des_prior(text: str) -> tuple[float, float] | str:
     return interval(text)
 
 
+#: the largest position noise ``--meas-std`` takes (m): the recorded positions' error is
+#: centimetres to a few metres; beyond this the filter ignores the data (any driver fits)
+MEAS_STD_MAX = 100.0
+
+
 def meas_std(text: str) -> float | str:
-    """``--meas-std``: a positive finite number, or ``auto`` (per driver from the data)."""
-    return "auto" if text.strip() == "auto" else positive_float(text)
+    """``--meas-std``: a positive finite number up to :data:`MEAS_STD_MAX` m, or ``auto``
+    (per driver from the data)."""
+    if text.strip() == "auto":
+        return "auto"
+    value = positive_float(text)
+    if value > MEAS_STD_MAX:
+        raise argparse.ArgumentTypeError(f"must be at most {MEAS_STD_MAX:g} m (a position "
+                                         f"noise), got {text!r}")
+    return value
 
 
 def parse_params(text: str | None) -> list[str] | None:
@@ -88,8 +100,7 @@ def drivers_with_context(est: DriverEstimates, tracks: Tracks) -> None:
 
 
 def _window_text(tracks: Tracks, window: tuple[float, float] | None) -> str:
-    """The frames the filter saw, in seconds from the scenario start and in recording time,
-    with a word when ``--window`` reached past the scenario (the filter uses what is inside)."""
+    """The frames the filter saw, in seconds from the scenario start and in recording time."""
     from sumo_pf.cli.replay import time_span
     from sumo_pf.estimation.pf.estimate import window_frames
 
@@ -101,10 +112,7 @@ def _window_text(tracks: Tracks, window: tuple[float, float] | None) -> str:
                          f"spans 0..{end:g} s from its start (recording time {f_min * dt:g}.."
                          f"{f_max * dt:g} s)")
     fa, fb = (f_min, f_max) if window is None else window_frames(tracks, window)
-    text = time_span((fa - f_min) * dt, (fb - f_min) * dt, f_min * dt)
-    if window is not None and window[1] > (f_max - f_min) * dt + dt / 2:
-        text += f" (--window ends after the scenario's {(f_max - f_min) * dt:g} s)"
-    return text
+    return time_span((fa - f_min) * dt, (fb - f_min) * dt, f_min * dt)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -112,7 +120,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", required=True, type=Path, help="scenario directory (sumo-pf convert)")
     p.add_argument("--window", default=None, type=interval, metavar="START:END",
                    help="START:END, s from the scenario's start (the clock of every time option; "
-                        "the part inside the scenario is used, and printed with its recording "
+                        "it must lie inside the scenario, and is printed with its recording "
                         "time; default: all)")
     p.add_argument("--vehicles", default=None, type=id_list, help="comma-separated vehicle ids (default: all in the window)")
     p.add_argument("--mode", choices=MODES, default=DEFAULTS.mode,
@@ -154,6 +162,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="replace existing outputs (default: refuse)")
 
 
+def check_selection(tracks: "Tracks", window: tuple[float, float] | None,
+                    vehicles: list[int] | None) -> None:
+    """Refuse a ``--window`` or ``--vehicles`` the scenario cannot give, naming the option
+    (the estimator's own errors say "window" and "vehicle id", not which option it was)."""
+    from sumo_pf.estimation.pf.estimate import window_frames
+
+    if window is not None:
+        try:
+            window_frames(tracks, window)
+        except InputError as exc:
+            raise InputError(f"--window: {exc.one_line()}") from None
+    if vehicles is not None:
+        known = set(tracks.df["vehicle_id"].unique().tolist())
+        bad = [v for v in vehicles if v not in known]
+        if bad:
+            raise InputError(f"--vehicles: vehicle id(s) {bad[:5]} not in the scenario "
+                             f"({len(known)} vehicles)")
+
+
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.atomic import Outputs
     from sumo_pf.cli.run import compile_note
@@ -168,7 +195,8 @@ def main(args: argparse.Namespace) -> int:
         check_new(path, flag, args.force)
     config = filter_config(args)
     scenario = Scenario.load(args.scenario)
-    window_text = _window_text(scenario.tracks, args.window)  # refuses a window outside it
+    check_selection(scenario.tracks, args.window, args.vehicles)  # names the option it refuses
+    window_text = _window_text(scenario.tracks, args.window)
     compile_note(config.mode, "estimate")
     est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,

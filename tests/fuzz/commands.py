@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 from typing import Callable
 
+from sumo_pf.cli.args import COUNT_MAX
 from tests.fuzz.case import ACCEPT, REFUSE, Case, Plan, copy_in
 from tests.fuzz.draw import option_values
 from tests.fuzz.scenario import scenario_copy
@@ -59,24 +60,38 @@ OPTIONS: dict[str, dict[str, Callable[[float], bool]]] = {
     "convert": {"--time-range": lambda x: False},  # values are drawn as broken T0:T1 below
     # seconds from the scenario start (the sample spans 0..29.9 s; recording time 100..129.9 s)
     "replay": {"--t0": lambda x: 0 <= x <= 3, "--t1": lambda x: 1 <= x <= 29.9},
-    "estimate": {"--particles": lambda x: x.is_integer() and 2 <= x <= 2000,
+    # --particles, --final-moves (and fit --starts): budgets, not quantities - more is a slower, finer estimate
+    # (12,619 particles and 60,959 final moves gave correct tables in a 64-case run), bounded
+    # like every count option by cli.args.COUNT_MAX; a valid draw is no case (not run)
+    "estimate": {"--particles": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX,
                  "--seed": lambda x: x.is_integer() and 0 <= x < 2**32,
-                 "--meas-std": lambda x: 0 < x < 100, "--final-moves": lambda x: x.is_integer() and 0 <= x <= 100},
-    "fit": {"--starts": lambda x: x.is_integer() and 1 <= x <= 5, "--seed": lambda x: x.is_integer() and 0 <= x < 2**32},
+                 "--meas-std": lambda x: 0 < x <= 100,
+                 "--final-moves": lambda x: x.is_integer() and 0 <= x <= COUNT_MAX},
+    "fit": {"--starts": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX, "--seed": lambda x: x.is_integer() and 0 <= x < 2**32},
     "export-vtypes": {"--length": lambda x: 0.5 <= x <= 30, "--width": lambda x: 0.5 <= x <= 4,
                       # the data's time step range (schema.DT_RANGE), and no longer than the
                       # exported driver's time gap (driver 81 of DRIVERS: tau 0.845219 s,
                       # identified): a longer step is refused (issue 11)
                       "--step-length": lambda x: 0.001 <= x <= 0.845219},
-    "run": {"--history": lambda x: 0.1 <= x <= 20, "--horizon": lambda x: 0.1 <= x <= 8,
+    # --history, --horizon: valid unless the 29.9 s case recording cannot hold them (the
+    # other window is 1 s); a draw that might fit is no case (the code decides by the
+    # vehicles present, which the oracle cannot), one that cannot must be refused
+    "run": {"--history": lambda x: 0.1 <= x <= 28.9, "--horizon": lambda x: 0.1 <= x <= 28.9,
             # s from the scenario start, on the 0.1 s clock, history 1 s and horizon 1 s inside 0..29.9 s
             "--t0": lambda x: 1 <= x <= 28.9 and abs(x * 10 - round(x * 10)) < 1e-6,
             "--seed": lambda x: x.is_integer() and 0 <= x < 2**31,
-            "--hard-brake": lambda x: -15 <= x < 0, "--offroad-tol": lambda x: 0 <= x <= 10,
-            "--particles": lambda x: x.is_integer() and 1 <= x <= 2000},
-    "bench": {"--scenarios": lambda x: x.is_integer() and 1 <= x <= 3, "--targets": lambda x: x.is_integer() and 1 <= x <= 5,
-              "--history": lambda x: 0.1 <= x <= 2, "--horizon": lambda x: 0.1 <= x <= 2,
-              "--seed": lambda x: x.is_integer() and 0 <= x < 2**31, "--workers": lambda x: x.is_integer() and 1 <= x <= 2},
+            "--hard-brake": lambda x: -15.24 <= x < 0,  # schema BOUNDS["a"]
+            "--offroad-tol": lambda x: 0 <= x <= 10,
+            "--particles": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX},  # a budget
+    # --scenarios, --targets: "up to N" by design (documented in benchmark.draw_units: fewer are
+    # drawn when the data holds fewer, and the report says so), bounded by COUNT_MAX
+    "bench": {"--scenarios": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX,
+              "--targets": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX,
+              "--history": lambda x: 0.1 <= x <= 28.9, "--horizon": lambda x: 0.1 <= x <= 28.9,
+              # --workers: a resource choice; the results are the same for any count
+              # (evaluation.executors.execute), more workers than units are never started
+              "--seed": lambda x: x.is_integer() and 0 <= x < 2**31,
+              "--workers": lambda x: x.is_integer() and 1 <= x <= COUNT_MAX},
 }
 FIXED = ["nan", "inf", "-inf", "-1", "0", "", "1e12", str(2**63), "-0.5"]
 TEXT_OPTIONS = {"convert": {"--time-range": ["nan:5", "0:inf", "nan:nan", "1e308:", "abc", ""]},

@@ -103,6 +103,9 @@ SEMANTIC: dict[str, tuple[str, Mutation]] = {
     "pos_1e12": ("pos", _set("pos", 1e12)),
     "pos_nan": ("pos", _set("pos", float("nan"))),
     "pos_neg_1e12": ("pos", _set("pos", -1e12)),
+    # beyond any coordinate: 1e300 - 1e300 is NaN inside a projection, and the refusal
+    # must name the value in the file, not that NaN (OpenACC said "value nan")
+    "pos_1e300": ("pos", _set("pos", 1e300)),
     "lat_1e9_all_rows": ("lat", _set_all("lat", 1e9)),
     "lat_1e9": ("lat", _set("lat", 1e9)),
     "width_negative": ("width", _set("width", -1.0, whole_vehicle=True)),
@@ -170,10 +173,20 @@ def _invalid_utf8(path: Path, t: Table) -> None:
     path.write_bytes(data[:i] + b"\xff\xfe\xc3(" + data[i:])
 
 
+def _cut_last_row(s: str) -> str:
+    """The file ending halfway through its last row (a cut download): the row loses fields.
+    Not "the last 7 characters": in a file whose last field is ``0.000000\r\n`` (the raw
+    NGSIM 18-column file) that leaves ``0.`` - a valid number, and that file is then the
+    same as a valid one without a final newline (a benign case), which no reader can tell."""
+    body = s.rstrip("\r\n")
+    last = body.rsplit("\n", 1)[-1]
+    return body[: len(body) - (len(last) - len(last) // 2)]
+
+
 #: syntax damage: name -> function(path, table) changing the file in place
 SYNTAX: dict[str, Callable[[Path, Table], None]] = {
     "truncated_mid_row": lambda p, t: _text(_cut_line)(p),
-    "truncated_last_row": lambda p, t: _text(lambda s: s[: len(s) - 7])(p),
+    "truncated_last_row": lambda p, t: _text(_cut_last_row)(p),
     "bad_number_pos": _bad_cell("12.3.4", "pos"),
     "text_in_speed": _bad_cell("fast", "speed"),
     "empty_time_cell": _bad_cell("", "time"),

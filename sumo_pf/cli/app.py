@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export-vtypes": ("export_vtypes", "write estimated drivers as SUMO <vType> definitions"),
     "run": ("run", "closed-loop prediction of target vehicles in libsumo with a driver model"),
     "bench": ("bench", "the paper's benchmark: all models on many scenarios, tables and figures"),
+    "synth": ("synth", "a SUMO recording with known drivers in NGSIM or highD layout, plus truth.csv"),
 }
 
 

@@ -41,6 +41,9 @@ POPULATION: dict[str, tuple[float, float]] = {
 TRUCK_SHARE = 0.05
 #: metres of road before the recorded section where vehicles are inserted (and after it)
 LEAD_IN = 150.0
+#: a vehicle's maxSpeed is its v_des + this (m/s): insertion at the highest safe speed
+#: ("max") then never starts far above the driver's desired speed
+MAX_SPEED_MARGIN = 3.0
 #: 12 ft lanes, as NGSIM's freeways
 LANE_WIDTH = 3.6576
 
@@ -93,7 +96,8 @@ def draw_vehicles(spec: SynthSpec) -> pd.DataFrame:
 
 
 def _files(spec: SynthSpec, veh: pd.DataFrame, folder: Path) -> tuple[Path, Path]:
-    """The network and one routes file with a vType per vehicle."""
+    """The network and a routes file with the route and a vType per vehicle (the vehicles
+    themselves are inserted by :func:`_insert`)."""
     from lxml import etree
 
     from sumo_pf.sumo.network import write_network
@@ -106,12 +110,7 @@ def _files(spec: SynthSpec, veh: pd.DataFrame, folder: Path) -> tuple[Path, Path
     for r in veh.itertuples(index=False):
         vtype_element(root, f"t{r.vehicle_id}", {p: getattr(r, p) for p in idm.PARAM_NAMES},
                       spec.dt, r.length, r.width, vclass=r.vclass,
-                      extra={"laneChangeModel": "LC2013"})
-    for r in veh.itertuples(index=False):
-        etree.SubElement(root, "vehicle", {"id": str(r.vehicle_id), "type": f"t{r.vehicle_id}",
-                                           "route": "r0", "depart": f"{r.depart:.2f}",
-                                           "departLane": "best", "departSpeed": "desired",
-                                           "departPos": "base"})
+                      extra={"laneChangeModel": "LC2013", "lcSpeedGain": "5", "lcKeepRight": "0.5", "maxSpeed": f"{r.v_des + MAX_SPEED_MARGIN:.6f}"})
     rou = folder / "synth.rou.xml"
     rou.write_text(etree.tostring(root, pretty_print=True, encoding="unicode"), encoding="utf-8")
     return net, rou
@@ -126,11 +125,42 @@ def _simulate(spec: SynthSpec, veh: pd.DataFrame, folder: str) -> dict[str, np.n
     net, rou = _files(spec, veh, Path(folder))
     ls.start(["sumo", "-n", str(net), "-r", str(rou), "--no-warnings", "true",
               "--error-log", str(Path(folder) / "sumo.log"),
-              *base_options(spec.dt, seed=spec.seed)])
+              "--insertion-checks", "collision", *base_options(spec.dt, seed=spec.seed)])
     try:
         return _loop(spec, veh, ls)
     finally:
         ls.close()
+
+
+def _insert(ls: Any, queue: list[tuple[int, float]], t: float, lanes: int,
+            par: dict[str, np.ndarray]) -> None:
+    """Insert the vehicles whose departure time has come, first come first served, each at
+    the start of the lane with the most room, at its leader's speed (at most its v_des),
+    if the room exceeds the driver's own equilibrium gap ``d_min + tau v`` (else it waits,
+    as at a real entrance). Why not SUMO's own insertion: its safe-speed insertion inserts
+    slowly into the gaps and caps the flow at ~1000 veh/h per lane, far below the IDM
+    drivers' capacity."""
+    V = ls.vehicle
+    while queue and queue[-1][1] <= t + 1e-9:
+        vid, _ = queue[-1]
+        best = None
+        for lane in range(lanes):
+            on = ls.lane.getLastStepVehicleIDs(f"road_{lane}")
+            if on:
+                last = on[0]
+                back = V.getLanePosition(last) - V.getLength(last)
+                v_in = min(V.getSpeed(last), par["v_des"][vid])
+            else:
+                back, v_in = np.inf, par["v_des"][vid]
+            room = back - (par["d_min"][vid] + par["tau"][vid] * v_in) - ls.vehicletype.getLength(f"t{vid}")
+            if room >= 0 and (best is None or room > best[0]):
+                best = (room, lane, v_in)
+        if best is None:
+            return
+        queue.pop()
+        length = ls.vehicletype.getLength(f"t{vid}")
+        V.add(str(vid), "r0", typeID=f"t{vid}", depart="now", departLane=str(best[1]),
+              departPos=repr(float(length)), departSpeed=repr(float(best[2])))
 
 
 def _loop(spec: SynthSpec, veh: pd.DataFrame, ls: Any) -> dict[str, np.ndarray]:
@@ -146,7 +176,9 @@ def _loop(spec: SynthSpec, veh: pd.DataFrame, ls: Any) -> dict[str, np.ndarray]:
     rec: dict[str, list[np.ndarray]] = {k: [] for k in ("vehicle_id", "frame", "s", "d", "lane",
                                                         "v", "a", "leader_id")}
     controlled: set[str] = set()
+    queue = list(zip(veh["vehicle_id"].tolist(), veh["depart"].tolist()))[::-1]
     for k in range(n_steps):
+        _insert(ls, queue, k * dt, spec.lanes, par)
         ls.simulationStep()
         ids = V.getIDList()
         if not ids:

@@ -12,6 +12,7 @@ scenario, and no tree of every recorded row in memory). The output is determinis
 from __future__ import annotations
 
 import math
+from typing import Iterator
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -124,32 +125,53 @@ def leave_rows(df: pd.DataFrame, frame1: int) -> pd.DataFrame:
     return last
 
 
+#: rows per piece of the FCD text: bounds the memory of a whole-recording conversion
+FCD_CHUNK_ROWS = 50_000
+
+
 def fcd_xml(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
             frame1: int | None = None) -> str:
     """The recording in SUMO's FCD format (x, y = Tracks s, d; time relative to
     ``frame0``), for ``--device.fcd-replay.files``. With ``frame1`` (the scenario's last
     frame) each vehicle whose data ends earlier gets one more entry that takes it off the
     network (:func:`leave_rows`)."""
+    return "".join(fcd_pieces(df, info, frame0, dt, frame1))
+
+
+def fcd_pieces(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
+               frame1: int | None = None) -> Iterator[str]:
+    """:func:`fcd_xml`'s text in pieces of :data:`FCD_CHUNK_ROWS` rows, so a whole NGSIM
+    file (~1 M rows) is written without its ~200 MB text (and numpy's fixed-width string
+    arrays, ~2 GB) in memory at once. Each row is formatted with Python's ``%``, as
+    ``numpy.char.mod`` did before, so the bytes are the same."""
     if frame1 is not None and not df.empty:
         df = pd.concat([df, leave_rows(df, frame1)], ignore_index=True)
     d = df.sort_values(["frame", "vehicle_id"], kind="stable")
+    yield "<fcd-export>\n"
     if d.empty:
-        return "<fcd-export>\n</fcd-export>\n"
+        yield "</fcd-export>\n"
+        return
     frame = d["frame"].to_numpy()
-    ids = d["vehicle_id"].to_numpy()
-    veh = _cat('        <vehicle id="', _fmt(ids, "%d"), '" x="', _fmt(d["s"].to_numpy()),
-               '" y="', _fmt(d["d"].to_numpy()), '" angle="90.00" type="t', _fmt(ids, "%d"),
-               '" speed="', _fmt(np.maximum(d["v"].to_numpy(), 0.0)),
-               '" pos="', _fmt(d["s"].to_numpy() - info.x_start),
-               f'" lane="{EDGE_ID}_', _fmt(d["lane"].to_numpy(), "%d"), '"/>\n')
+    time = ((frame - frame0) * dt).tolist()
+    cols = (d["vehicle_id"].to_numpy().tolist(), d["s"].to_numpy().tolist(),
+            d["d"].to_numpy().tolist(), np.maximum(d["v"].to_numpy(), 0.0).tolist(),
+            (d["s"].to_numpy() - info.x_start).tolist(), d["lane"].to_numpy().tolist())
     new = np.ones(len(frame), dtype=bool)
     new[1:] = frame[1:] != frame[:-1]
-    head = np.where(new, _cat('    <timestep time="', _fmt((frame - frame0) * dt, "%.3f"), '">\n'), "")
-    close = np.zeros(len(frame), dtype=bool)
-    close[1:] = new[1:]
-    tail = np.where(close, "    </timestep>\n", "")
-    body = "".join(_cat(tail, head, veh).tolist())
-    return "<fcd-export>\n" + body + "    </timestep>\n</fcd-export>\n"
+    new = new.tolist()
+    veh = (f'        <vehicle id="%d" x="%.4f" y="%.4f" angle="90.00" type="t%d" speed="%.4f" '
+           f'pos="%.4f" lane="{EDGE_ID}_%d"/>\n')
+    for k0 in range(0, len(frame), FCD_CHUNK_ROWS):
+        out = []
+        for k in range(k0, min(k0 + FCD_CHUNK_ROWS, len(frame))):
+            if new[k]:
+                if k:
+                    out.append("    </timestep>\n")
+                out.append('    <timestep time="%.3f">\n' % time[k])
+            i = cols[0][k]
+            out.append(veh % (i, cols[1][k], cols[2][k], i, cols[3][k], cols[4][k], cols[5][k]))
+        yield "".join(out)
+    yield "    </timestep>\n</fcd-export>\n"
 
 
 def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
@@ -209,7 +231,9 @@ def write_all(out: Path, name: str, df: pd.DataFrame, road: Road, info: NetworkI
     files = file_names()
     (out / files["vtypes"]).write_text(vtypes_xml(df, dt), encoding="utf-8")
     (out / files["rou"]).write_text(routes_xml(df, road, info, frame0, dt), encoding="utf-8")
-    (out / files["fcd"]).write_text(fcd_xml(df, info, frame0, dt, frame1), encoding="utf-8")
+    with open(out / files["fcd"], "w", encoding="utf-8") as f:
+        for piece in fcd_pieces(df, info, frame0, dt, frame1):
+            f.write(piece)
     (out / files["cfg"]).write_text(sumocfg_xml(name, files, dt, (frame1 - frame0 + 1) * dt),
                                     encoding="utf-8")
     return files

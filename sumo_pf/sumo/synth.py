@@ -60,6 +60,7 @@ class SynthSpec:
     seed: int = 0
     meas_std: float = 0.3  # m, noise on the recorded s
     meas_std_d: float = 0.15  # m, noise on the recorded d
+    lead_out: float = 0.0  # m of road after the recorded section (traffic not in the file)
 
     @property
     def warmup(self) -> float:
@@ -104,7 +105,10 @@ def _files(spec: SynthSpec, veh: pd.DataFrame, folder: Path) -> tuple[Path, Path
     from sumo_pf.sumo.vtypes import vtype_element
 
     net = folder / "synth.net.xml"
-    write_network(road(spec), net, lead=LEAD_IN)
+    whole = road(spec)
+    whole = lane_road([(l.index, l.d_right, l.d_left) for l in whole.lanes], -LEAD_IN,
+                      spec.length + spec.lead_out, name=whole.name)
+    write_network(whole, net, lead=0.0)
     root = etree.Element("routes")
     etree.SubElement(root, "route", {"id": "r0", "edges": "road"})
     for r in veh.itertuples(index=False):

@@ -25,6 +25,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="offered flow per lane in veh/h (default %(default)s)")
     p.add_argument("--meas-std", type=nonnegative_float, default=0.3,
                    help="measurement noise on the longitudinal position, m (default %(default)s)")
+    p.add_argument("--lead-out", type=nonnegative_float, default=0.0,
+                   help="m of road (and traffic) beyond the recorded section; drivers near its "
+                        "end then follow vehicles that are not in the file, as behind a real "
+                        "camera's view (default %(default)s: the road ends with the recording)")
     p.add_argument("--seed", type=seed, default=0, help="seed: same seed, same bytes (default %(default)s)")
     p.add_argument("--quirks", action="store_true",
                    help="NGSIM: reused vehicle ids, Frame_ID not a clock, Preceding ids absent "
@@ -49,7 +53,8 @@ def main(args: argparse.Namespace) -> int:
     from sumo_pf.sumo.synth import SynthSpec, simulate, truth_header
 
     spec = SynthSpec(lanes=args.lanes, length=args.length, duration=args.duration, flow=args.flow,
-                     dt=0.1 if args.format == "ngsim" else 0.04, seed=args.seed, meas_std=args.meas_std)
+                     dt=0.1 if args.format == "ngsim" else 0.04, seed=args.seed, meas_std=args.meas_std,
+                     lead_out=args.lead_out)
     tracks, truth = simulate(spec)
     if tracks.df.empty:
         raise InputError("no vehicle reached the recorded road; raise --duration or --flow")

@@ -16,6 +16,8 @@ Usage: ``python tools/synth_recovery.py [--seeds 1,2,3] > tools/synth_recovery.t
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import math
 import sys
 import tempfile
@@ -34,7 +36,11 @@ SCENE = ["--lanes", "3", "--length", "300", "--duration", "60", "--flow", "1200"
 
 def scene(seed: int, folder: Path, configs: dict[str, list[str]]) -> dict[str, pd.DataFrame]:
     """Truth joined to the drivers table of each configuration (one row per driver)."""
-    from sumo_pf.cli import main
+    from sumo_pf.cli import main as cli
+
+    def main(argv: list[str]) -> int:  # the commands' own printing is not part of the table
+        with contextlib.redirect_stdout(io.StringIO()):
+            return cli(argv)
 
     rec, truth = folder / "rec.txt", folder / "truth.csv"
     assert main(["synth", "--out", str(rec), "--truth", str(truth), "--seed", str(seed), *SCENE]) == 0

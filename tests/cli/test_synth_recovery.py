@@ -10,8 +10,9 @@ Binomial(n, 0.9) / n share; the bar is its lower 99 % limit, 0.9 - 2.58 sqrt(0.0
 d_min 0.97-1.00, b_pref 0.97-1.00 pass; v_des 0.46-0.66, a_max 0.14-0.76 and sigma
 0.53-0.83 do not (posterior means: v_des ~+8 m/s, a_max ~-0.5 m/s^2, sigma ~2-3x the
 truth), although the generator's steps are the filter's model exactly (standardised
-residuals under the true IDM: mean -0.02, std 1.00; tools/synth_recovery.py prints the
-table for several seeds). That failure is kept as a strict xfail: it is a finding about
+residuals under the true IDM: mean -0.02, std 1.00). tools/synth_recovery.txt (seeds 1-3,
+178 estimable drivers) pools: tau 0.99, d_min 1.00, b_pref 1.00; v_des 0.43, a_max 0.73,
+sigma 0.74 against a band of 0.84-0.96. That failure is kept as a strict xfail: it is a finding about
 the filter on short whole-scene windows, for the interval calibration work (issue 13).
 """
 from __future__ import annotations

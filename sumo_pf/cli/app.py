@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run", "closed-loop prediction of target vehicles in libsumo with a driver model"),
     "compare": ("compare", "several runs of the same targets on one figure and one table"),
     "bench": ("bench", "the paper's benchmark: all models on many scenarios, tables and figures"),
+    "synth": ("synth", "a SUMO recording with known drivers in NGSIM or highD layout, plus truth.csv"),
 }
 
 

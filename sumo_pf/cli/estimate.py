@@ -111,7 +111,10 @@ def _window_text(tracks: Tracks, window: tuple[float, float] | None) -> str:
         raise InputError(f"--window {window[0]:g}:{window[1]:g} starts outside the scenario: it "
                          f"spans 0..{end:g} s from its start (recording time {f_min * dt:g}.."
                          f"{f_max * dt:g} s)")
-    fa, fb = (f_min, f_max) if window is None else window_frames(tracks, window)
+    try:
+        fa, fb = (f_min, f_max) if window is None else window_frames(tracks, window)
+    except InputError as exc:
+        raise InputError(f"--window: {exc.one_line()}") from None
     return time_span((fa - f_min) * dt, (fb - f_min) * dt, f_min * dt)
 
 
@@ -195,8 +198,8 @@ def main(args: argparse.Namespace) -> int:
         check_new(path, flag, args.force)
     config = filter_config(args)
     scenario = Scenario.load(args.scenario)
+    window_text = _window_text(scenario.tracks, args.window)  # refuses a start outside it
     check_selection(scenario.tracks, args.window, args.vehicles)  # names the option it refuses
-    window_text = _window_text(scenario.tracks, args.window)
     compile_note(config.mode, "estimate")
     est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,

@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--every", type=positive_float, default=10.0,
                         help="write the outputs every this many simulated seconds (default 10)")
     parser.add_argument("--end", type=positive_float,
-                        help="stop at this SUMO time, s (default: when the simulation ends)")
+                        help="stop at this SUMO time, s (default: the configuration's end, else when the simulation ends)")
     parser.add_argument("--particles", type=positive_int, default=DEFAULTS.n_particles,
                         help=f"particles per driver (default {DEFAULTS.n_particles})")
     parser.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")

@@ -46,6 +46,7 @@ import numpy as np
 import pandas as pd
 
 from sumo_pf.atomic import atomic_file
+from sumo_pf.data.schema import BOUNDS
 from sumo_pf.data.tracks import NO_LEADER
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import FilterConfig, default_config
@@ -55,6 +56,11 @@ from sumo_pf.estimation.pf import model as pf_model
 from sumo_pf.estimation.pf import resampling
 from sumo_pf.estimation.pf.kernels.weights import weights_add
 from sumo_pf.estimation.pf.observations import Observations
+
+#: the fastest plausible vehicle (the Tracks schema's bound), m/s, and the slack of the jump
+#: check (m): a position step beyond both is no driving
+MAX_SPEED = BOUNDS["v"].hi
+JUMP_TOLERANCE = 1.0
 
 #: seconds of a vehicle's data its measurement noise is estimated from with meas_std="auto"
 AUTO_WARMUP_S = 4.0
@@ -147,6 +153,9 @@ class _Frame:
     lead_v: np.ndarray
     lead_len: np.ndarray
     unknown: np.ndarray
+    #: rows whose position jumps now / whose vehicle jumped earlier (see update)
+    jump: np.ndarray
+    after_jump: np.ndarray
 
 
 def _col(frame: Any, name: str, n: int, default: float | None = None) -> np.ndarray:
@@ -188,6 +197,10 @@ class OnlineEstimator:
         self._rng: dict[int, np.random.Generator] = {}
         self._buf: dict[int, list[tuple]] = {}
         self._left: set[int] = set()
+        #: vehicles ended by a position jump (their later rows are skipped, whatever on_reappear)
+        self._jumped: set[int] = set()
+        #: vehicle -> (frame, s) of its last observed position, for the jump check
+        self._last: dict[int, tuple[int, float]] = {}
         self._done: list[pd.DataFrame] = []
         self._n_done = 0
         self._prior_std = np.asarray(self.model.prior_std(None), dtype=float)  # type: ignore[arg-type]
@@ -261,6 +274,7 @@ class OnlineEstimator:
         if dup.size:
             raise InputError(f"frame {f}: vehicle {int(dup[0])} appears twice")
         s, v = _col(frame, "s", n), _col(frame, "v", n)
+        jump, after = self._jumps(vid, s, f)
         if "lead_s" in frame:  # the observation form: the leader's state given
             lead_s, lead_v = _col(frame, "lead_s", n), _col(frame, "lead_v", n)
             lead_len = _col(frame, "lead_length", n)
@@ -273,13 +287,27 @@ class OnlineEstimator:
             pos = np.minimum(np.searchsorted(sv, lid), max(n - 1, 0))
             found = named & (sv[pos] == lid) if n else named
             j = order[pos]
+            found &= ~(jump | after)[j] if n else found  # a leader that jumped is no leader
             lead_s = np.where(found, s[j], np.nan)
             lead_v = np.where(found, v[j], np.nan)
             lead_len = np.where(found, length[j], np.nan)
         known = np.isfinite(lead_s) & np.isfinite(lead_v) & np.isfinite(lead_len)
         unknown = named & ~known
         return _Frame(f, vid, s, v, np.where(named, lead_s, np.nan), np.where(named, lead_v, np.nan),
-                      np.where(named, lead_len, np.nan), unknown)
+                      np.where(named, lead_len, np.nan), unknown, jump, after)
+
+    def _jumps(self, vid: np.ndarray, s: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows whose position moved further than any vehicle drives since its last frame
+        (a teleport, a replayed vehicle taken off the network), and rows of vehicles that
+        did so before: neither is driving."""
+        jump = np.zeros(vid.size, dtype=bool)
+        after = np.array([x in self._jumped for x in vid.tolist()], dtype=bool)
+        for k in np.flatnonzero(~after & np.isfinite(s)):
+            last = self._last.get(int(vid[k]))
+            if last is not None:
+                reach = MAX_SPEED * self.dt * max(f - last[0], 1) + JUMP_TOLERANCE
+                jump[k] = not (-JUMP_TOLERANCE <= s[k] - last[1] <= reach)
+        return jump, after
 
     def update(self, frame: Any, frame_number: int | None = None) -> None:
         """Take one time step: ``frame`` maps column names to one value per vehicle present
@@ -291,6 +319,9 @@ class OnlineEstimator:
         ids = fr.vid.tolist()
         mine = (np.ones(fr.vid.size, dtype=bool) if self.vehicles is None
                 else np.array([x in self.vehicles for x in ids], dtype=bool))
+        after = mine & fr.after_jump
+        self.skipped["after_position_jump"] += int(after.sum())
+        mine &= ~after
         back = mine & np.array([x in self._left for x in ids], dtype=bool)
         if back.any():
             if self.on_reappear == "error":
@@ -298,6 +329,17 @@ class OnlineEstimator:
                                  f"it left (a vehicle missing from a frame has left)")
             self.skipped["reappeared"] += int(back.sum())
             mine &= ~back
+        # a position that moves further than any vehicle drives in the frames since its last
+        # one (a teleport, a replayed vehicle taken off the network) ends the vehicle: it is
+        # summarised as it was, and this row and its later ones are skipped and counted
+        jump = mine & fr.jump
+        if jump.any():
+            self.skipped["position_jump"] += int(jump.sum())
+            for vid in fr.vid[jump].tolist():
+                if vid in self._slot:
+                    self._finish_vehicle(int(vid))
+                self._jumped.add(int(vid))
+            mine &= ~jump
         # nothing above changed the state: from here on the frame is taken
         present = np.isfinite(fr.s) & np.isfinite(fr.v)
         self.skipped["nan_state"] += int((mine & ~present).sum())
@@ -309,6 +351,8 @@ class OnlineEstimator:
             self._finish_vehicle(vid)
         self.last_frame = fr.frame
         idx = np.flatnonzero(mine)
+        for k in idx[present[idx]]:
+            self._last[int(fr.vid[k])] = (fr.frame, float(fr.s[k]))
         slots = np.array([self._slot[int(x)] if int(x) in self._slot else self._new_slot(int(x))
                           for x in fr.vid[idx]], dtype=np.int64)
         inited = self.slots["inited"][slots]
@@ -431,7 +475,8 @@ class OnlineEstimator:
         if f0 != self.frame0:  # a vehicle that came after the window's first step
             self._weigh_first(i)
         rr = np.array([i], dtype=np.int64)
-        fake = _Frame(0, np.zeros(1, dtype=np.int64), *(np.zeros(1) for _ in range(5)), np.zeros(1, dtype=bool))
+        fake = _Frame(0, np.zeros(1, dtype=np.int64), *(np.zeros(1) for _ in range(5)), np.zeros(1, dtype=bool),
+                      np.zeros(1, dtype=bool), np.zeros(1, dtype=bool))
         for rec in buf:
             fake.frame = rec[0]
             fake.s[0], fake.v[0], fake.lead_s[0], fake.lead_v[0], fake.lead_len[0] = rec[1:6]
@@ -467,6 +512,7 @@ class OnlineEstimator:
 
     def _finish_vehicle(self, vid: int) -> None:
         i = self._slot.pop(vid)
+        self._last.pop(vid, None)
         if not self.slots["inited"][i]:
             self._init(i)
         if not self.slots["weighed"][i]:  # it left before the window's second frame
@@ -548,7 +594,9 @@ class OnlineEstimator:
                 "rng": {str(k): g.bit_generator.state for k, g in self._rng.items()},
                 "buf": {str(k): [[float(x) if isinstance(x, float) else x for x in r] for r in b]
                         for k, b in self._buf.items()},
-                "left": sorted(self._left), "capacity": self._cap}
+                "left": sorted(self._left), "capacity": self._cap,
+                "last": {str(k): [f, s] for k, (f, s) in self._last.items()},
+                "jumped": sorted(self._jumped)}
         arrays: dict[str, np.ndarray] = {"theta": self.state.theta, "logw": self.logw, "W": self.W}
         arrays.update({f"extra_{k}": v for k, v in self.state.extra.items()})
         arrays.update({f"const_{k}": v for k, v in self.state.const.items()})
@@ -598,6 +646,8 @@ class OnlineEstimator:
             est._rng[int(k)] = g
         est._buf = {int(k): [tuple(r) for r in b] for k, b in meta["buf"].items()}
         est._left = set(meta["left"])
+        est._last = {int(k): (int(f), float(s)) for k, (f, s) in meta.get("last", {}).items()}
+        est._jumped = set(meta.get("jumped", []))
         est._free = sorted(set(range(est._cap)) - set(est._slot.values()), reverse=True)
         if "done_columns" in meta:
             ref = est._rows(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))

@@ -53,6 +53,7 @@ class FrameReader:
     lookahead: float = LOOKAHEAD
     _watch: dict[str, bool] = field(default_factory=dict)
     _size: dict[str, tuple[float, float]] = field(default_factory=dict)  # length, minGap
+    _seen: set[str] = field(default_factory=set)  # vehicles whose departure step was skipped
 
     def watched(self, vid: str) -> bool:
         w = self._watch.get(vid)
@@ -74,9 +75,19 @@ class FrameReader:
         return d
 
     def read(self) -> Frame:
-        """The watched vehicles now (after a simulation step)."""
+        """The watched vehicles now (after a simulation step). A vehicle is read from its
+        second step on: at the step it departs SUMO reports its departure speed (e.g. 0 in a
+        replayed recording, whose positions move on), which no driver drove, and one such
+        frame is enough to collapse a posterior."""
         veh = self.traci.vehicle
-        ids = [x for x in veh.getIDList() if self.watched(x)]
+        ids = []
+        for x in veh.getIDList():
+            if not self.watched(x):
+                continue
+            if x not in self._seen:
+                self._seen.add(x)
+                continue
+            ids.append(x)
         fr = Frame(float(self.traci.simulation.getTime()), ids, [], [], [], [], [], [])
         nan = math.nan
         for vid in ids:
@@ -103,6 +114,7 @@ class FrameReader:
         for vid in gone:
             self._watch.pop(vid, None)
             self._size.pop(vid, None)
+            self._seen.discard(vid)
 
 
 def sumo_command(sumocfg: str, extra: Sequence[str] = ()) -> list[str]:
@@ -142,8 +154,12 @@ def stream_frames(send: Any, sumocfg: str, vehicles: Sequence[str] | None, vtype
 
 def run_steps(traci: Any, reader: FrameReader, emit: Callable[[Frame], None],
               end: float | None, on_time: Callable[[float], None] | None = None) -> int:
-    """Step ``traci`` until no vehicle is expected any more (or past ``end`` s), emitting
+    """Step ``traci`` until no vehicle is expected any more or past ``end`` s (default: the
+    configuration's own end, as plain ``sumo`` stops there; none configured: -1), emitting
     each step's frame; returns the number of steps. The one loop of libsumo and TraCI runs."""
+    if end is None:
+        configured = float(traci.simulation.getEndTime())
+        end = configured if configured >= 0 else None
     n = 0
     prev: set[str] = set()
     while traci.simulation.getMinExpectedNumber() > 0:

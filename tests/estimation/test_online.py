@@ -154,3 +154,27 @@ def test_settings_that_need_the_whole_window_are_refused():
         OnlineEstimator(sumo_pf.default_config(move="mh"))
     with pytest.raises(InputError, match="integers"):
         OnlineEstimator(_cfg()).update({"vehicle_id": np.array([1.5]), "s": [0.0], "v": [1.0]})
+
+
+def test_a_position_jump_ends_the_vehicle_as_if_its_data_stopped(tracks):
+    """A teleport (here: a replayed vehicle taken 5 km off the road, as scenario FCD files
+    end a vehicle) is no driving: the vehicle is summarised at its last plausible frame, the
+    jump and later rows are counted, and nothing else changes."""
+    cfg = _cfg()
+    win = tracks.df[tracks.df.frame.between(F0, F1)]
+    counts = win.groupby("vehicle_id").frame.count()
+    vid = int(counts.index[counts.to_numpy() == F1 - F0 + 1][0])  # present all along
+    cut = F0 + 60
+    frames = frames_of(tracks, F0, F1)
+    jumped = {}
+    for f, g in frames.items():
+        g = g.copy()
+        if f >= cut:
+            g.loc[g.vehicle_id == vid, "s"] += 5000.0
+        jumped[f] = g
+    stopped = {f: (g if f < cut else g[g.vehicle_id != vid]) for f, g in frames.items()}
+    a = _online(tracks, cfg, frames=jumped)
+    b = _online(tracks, cfg, frames=stopped)
+    pd.testing.assert_frame_equal(a.drivers(), b.drivers(), check_exact=True)
+    n_after = sum(int((g.vehicle_id == vid).sum()) for f, g in frames.items() if f >= cut)
+    assert a.skipped["position_jump"] == 1 and a.skipped["after_position_jump"] == n_after - 1

@@ -157,4 +157,8 @@ def main(args: argparse.Namespace) -> int:
         est.write_csv(out.file(args.out))
     n_ok = int(est.drivers["estimable"].sum())
     print(f"estimated {len(est.drivers)} driver(s) ({n_ok} estimable) -> {args.out}")
+    cond = est.meta.get("conditional_on") or {}
+    if cond:
+        print("intervals are conditional on the fixed " + ", ".join(f"{k} = {v:g}" for k, v in cond.items())
+              + " (not estimated; --params all estimates every parameter)")
     return 0

@@ -43,7 +43,8 @@ MODEL_FIXED: Mapping[str, float] = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",
-                                      "shrink", "bounds", "move", "n_moves", "final_moves")
+                                      "shrink", "bounds", "move", "n_moves", "final_moves",
+                                      "likelihood")
 #: fields that only the paper mode reads
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 
@@ -76,6 +77,9 @@ class FilterConfig:
     n_moves: int = 3
     final_moves: int = 3
     free_road: str = "idm"
+    #: default mode: ``"clamped"`` (SUMO's upper clamps of the noisy acceleration, the
+    #: censored likelihood) or ``"plain"`` (a = IDM + N(0, sigma^2), lower clamps only)
+    likelihood: str = "clamped"
 
     def __post_init__(self) -> None:
         if self.params is not None:  # a list is fine to pass; store the immutable form

@@ -315,3 +315,12 @@ def prior_coverage_floor(fit: DriverEstimates, level: float = 0.9) -> dict[str, 
                                (0.5 - level / 2, 0.5 + level / 2))[:, :, 0]
         out[p] = (q[1] - q[0]) / (level * (hi - lo))
     return out
+
+
+def clearly_off(covered: np.ndarray, level: float = 0.9, tol: float = 0.05) -> bool:
+    """True when the 95 % Wilson interval of the coverage ``covered`` (bool array) lies
+    wholly outside [level - tol, level + tol]: miscalibration that is not sampling noise
+    (the calibration test's verdict)."""
+    c = np.asarray(covered, dtype=bool)
+    lo, hi = wilson(int(c.sum()), int(c.size))
+    return bool(hi < level - tol or lo > level + tol)

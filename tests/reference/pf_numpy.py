@@ -16,7 +16,7 @@ import numpy as np
 from scipy.special import erfc
 
 from sumo_pf.estimation.pf import resampling
-from sumo_pf.estimation.pf.kernels.ekf import CLIP_TAIL
+from sumo_pf.estimation.pf.kernels.ekf import CLIP_TAIL, UNCLAMPED_HI
 from sumo_pf.estimation.pf.model import KalmanIDMModel, State, rank_key
 from sumo_pf.estimation.pf.paper_model import PAPER_FIXED, PaperModel
 from sumo_pf.estimation.pf.observations import Observations
@@ -200,6 +200,9 @@ def kalman_loglik(self: KalmanIDMModel, state: State, obs: Observations, t: int,
         # clipped Gaussian; its mean moves with mu by P(inside), with the clamps by P(on them)
         lo, hi, dlo, dhi = sumo_accel_limits(mv, dt, _value(self, th, "v_des"),
                                              _value(self, th, "a_max"), _value(self, th, "b_pref"))
+        if getattr(self, "likelihood", "clamped") == "plain":  # the lower clamps only
+            hi = np.full(np.broadcast(hi, a).shape, UNCLAMPED_HI)
+            dhi = np.zeros_like(hi)
         a, q, p_lo, p_in, p_hi = clipped_normal_moments(a, sigma, lo, hi)
         dadv = dadv * p_in + dlo * p_lo + dhi * p_hi
         dadg = dadg * p_in

@@ -12,6 +12,9 @@ Identification, per driver and parameter P (column ``P_identified``):
     driving: no leader, or a bumper gap above ``20 m + 5 s x speed`` (there the IDM's
     interaction term is below ~10 %): a driver who only ever follows says nothing about
     the speed they would choose alone, whatever the posterior looks like.
+``conditional_on`` names the parameters the configuration did not estimate and their
+values (e.g. ``a_max=1;b_pref=1.5`` for the recommended configuration): every interval of
+the row is conditional on them.
 ``estimable`` is True when the driver had at least one valid step, a finite evidence, and
 at least one CORE parameter (``v_des``, ``tau``, those estimated) is identified; ``reason``
 says why not otherwise. A driver with fewer than 2 frames or no valid step gets a row with
@@ -118,7 +121,8 @@ def make_model(config: FilterConfig) -> pf_model.Model:
             params=tuple(params or pf_model.ALL_PARAMS), meas_std=config.meas_std,
             meas_floor=config.meas_floor, shrink=config.shrink,
             fixed_values=dict(config.fixed_values), bounds=dict(config.bounds),
-            v_des_prior=None if config.v_des_prior is None else tuple(config.v_des_prior))
+            v_des_prior=None if config.v_des_prior is None else tuple(config.v_des_prior),
+            likelihood=config.likelihood)
     except (ValueError, TypeError) as exc:  # a bad value
         raise InputError(str(exc)) from None
 
@@ -245,6 +249,9 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
         cols[f"{p}_identified"] = ident[:, k]
     for c in ("ess", "log_evidence"):
         cols[c] = np.where(has, cols[c], np.nan)
+    fixed = mdl.fixed()
+    cond = conditional_on(fixed)
+    cols["conditional_on"] = np.full(V, cond, dtype=object)
     drivers = pd.DataFrame(cols)
     particles = None
     if keep_particles:
@@ -268,4 +275,15 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
         history = history[np.tile(has, Tm)].reset_index(drop=True)
     return DriverEstimates(drivers=drivers, param_names=names, fixed=mdl.fixed(), theta=theta,
                            weights=W, vehicle_ids=obs.vehicle_ids, has_posterior=has,
-                           particles=particles, history=history, meta={"mode": mode})
+                           particles=particles, history=history,
+                           meta={"mode": mode, "conditional_on": dict(fixed)})
+
+
+def conditional_on(fixed: dict[str, float]) -> str:
+    """The ``conditional_on`` column: the parameters held at fixed values, ``name=value``
+    joined by ``;`` in the drivers table's order (empty when all are estimated). Why: the
+    intervals of the estimated parameters hold only if these values are right (measured in
+    docs/calibration.md: the recommended configuration on drivers whose a_max and b_pref
+    differ from its fixed ones), and a reader of the table must see that."""
+    order = [p for p in pf_model.ALL_PARAMS if p in fixed]
+    return ";".join(f"{p}={fixed[p]:g}" for p in order)

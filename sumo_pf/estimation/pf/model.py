@@ -51,6 +51,8 @@ PARAM_BOUNDS: dict[str, tuple[float, float]] = {
 FIXED_DEFAULTS: dict[str, float] = {**{k: float(v) for k, v in idm.PRESETS["default"].to_dict().items()
                                        if k != "delta"}, "sigma": 0.5}
 ALL_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "a_max", "b_pref", "sigma")
+#: the default model's likelihoods (:attr:`KalmanIDMModel.likelihood`)
+LIKELIHOODS: tuple[str, ...] = ("clamped", "plain")
 
 
 
@@ -175,8 +177,15 @@ class KalmanIDMModel:
     #: informative desired-speed prior (lo, hi): v_des ~ U[v_ref + lo, v_ref + hi] clipped
     #: to the bounds, v_ref = the vehicle's mean observed speed over its first second
     v_des_prior: tuple[float, float] | None = None
+    #: ``"clamped"``: the noisy acceleration is clipped at SUMO's upper clamps (a_max, the
+    #: v_des cap) before it moves the car (the censored likelihood); ``"plain"``: only the
+    #: physical lower clamps (emergency braking, no reversing), i.e. the paper's
+    #: a = IDM + N(0, sigma^2) (see docs/calibration.md for what each costs)
+    likelihood: str = "clamped"
 
     def __post_init__(self) -> None:
+        if self.likelihood not in LIKELIHOODS:
+            raise ValueError(f"likelihood must be one of {', '.join(LIKELIHOODS)}, not {self.likelihood!r}")
         bad = [p for p in self.params if p not in ALL_PARAMS]
         if bad or not self.params or len(set(self.params)) != len(self.params):
             raise ValueError(f"params must be distinct names from {', '.join(ALL_PARAMS)}; got "
@@ -195,7 +204,8 @@ class KalmanIDMModel:
         self._cols = np.array([self.params.index(p) if p in self.params else -1 for p in ALL_PARAMS],
                               dtype=np.int64)
         self._fixed_arr = np.array([float(self.fixed_values.get(p, np.nan)) if p not in self.params
-                                    else np.nan for p in ALL_PARAMS])
+                                    else np.nan for p in ALL_PARAMS]
+                                  + [1.0 if self.likelihood == "clamped" else 0.0])
         if self.v_des_prior is not None:
             lo, hi = (float(x) for x in self.v_des_prior)
             if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):

@@ -20,9 +20,11 @@ CLIP_TAIL = 7.5
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
-    """The per-particle constants of the EKF step from ``th`` (N, P) into ``pk`` (8, N):
+    """The per-particle constants of the EKF step from ``th`` (N, P) into ``pk`` (PK_ROWS, N):
     v_des (floored), tau, d_min, a_max, 1 / (2 sqrt(a_max b_pref)), 1 / v_des, sigma,
-    -max(b_pref, idm.CAP_DECEL_FLOOR) (the deceleration floor of SUMO's v_des cap).
+    -max(b_pref, idm.CAP_DECEL_FLOOR) (the deceleration floor of SUMO's v_des cap), and
+    row 8: 1.0 = SUMO's upper clamps (a_max, the v_des cap) apply to the noisy
+    acceleration, 0.0 = they do not (``likelihood="plain"``: ``fixed[6]``, default 1).
     Why: a window re-run computes them once instead of once a step (same values), and
     the step loop then reads contiguous rows instead of gathering theta columns. One
     loop per constant (estimated: a theta column; fixed: a fill), so every loop is
@@ -47,8 +49,16 @@ def ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
         pk[4, j] = 0.5 / math.sqrt(a_max[j] * b_pref[j])
         pk[5, j] = 1.0 / vd
         b_pref[j] = -_max(b_pref[j], CAP_DECEL_FLOOR)
+    upper = fixed[6] if fixed.shape[0] > 6 else 1.0
+    for j in range(N):
+        pk[8, j] = upper
 
 
+#: the upper clamp of the plain likelihood: finite, so that the clipped Gaussian's moments
+#: stay exact (their tail terms are 0 * finite, never 0 * inf)
+UNCLAMPED_HI = 1e6
+#: rows of the (PK_ROWS, N) per-particle constants of :func:`ekf_params`
+PK_ROWS = 9
 #: rows of the (EKF_BUF, N) scratch of :func:`_ekf_row`
 EKF_BUF = 12
 
@@ -99,6 +109,7 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  
         inv_vd = pk[5, j]
         sig = pk[6, j]
         b_min = pk[7, j]
+        upper = pk[8, j] > 0.5
         x = mx[j]
         v = mv[j]
         v_pred = v_des if fr else vl
@@ -133,8 +144,8 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  
         lo = _max(-EMERGENCY_DECEL, back)
         b_dlo[j] = -inv_dt if back > -EMERGENCY_DECEL else 0.0
         cap = (v_des - v) * inv_dt
-        hi = _min(a_max, _max(cap, b_min))
-        b_dhi[j] = -inv_dt if (cap < a_max and cap > b_min) else 0.0
+        hi = _min(a_max, _max(cap, b_min)) if upper else UNCLAMPED_HI
+        b_dhi[j] = -inv_dt if (upper and cap < a_max and cap > b_min) else 0.0
         inv_s = 1.0 / sig
         al = (lo - acc) * inv_s
         b_al[j] = al
@@ -224,7 +235,7 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
     parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
     V, N = mx.shape
     buf = np.empty((EKF_BUF, N))
-    pk = np.empty((8, N))
+    pk = np.empty((PK_ROWS, N))
     for i in range(V):
         if not valid[i]:  # weighs nothing; the latent state is left as it is (it restarts
             for j in range(N):  # at the vehicle's next valid step)
@@ -282,7 +293,7 @@ def kalman_window(theta, rows, col, fixed, r2, pvv0, s, v, present, step_valid, 
     R, N = ll.shape
     out = np.empty(N)
     buf = np.empty((EKF_BUF, N))
-    pk = np.empty((8, N))
+    pk = np.empty((PK_ROWS, N))
     for r in range(R):
         ekf_params(theta[r], col, fixed, pk)
         window_row(pk, rows[r], r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,

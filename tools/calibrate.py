@@ -97,12 +97,13 @@ def run(args: argparse.Namespace) -> pd.DataFrame:
                         ident = fit.drivers[f"{p}_identified"].to_numpy()
                         for i in range(len(leaders)):
                             rows.append((seed, w, gen, r, p, i, bool(d["ok"][i]), bool(d["cover50"][i]),
-                                         bool(d["cover90"][i]), int(d["rank"][i]), float(rel[p][i]),
+                                         bool(d["cover90"][i]), bool(d["cover90_raw"][i]),
+                                         int(d["rank"][i]), float(rel[p][i]),
                                          bool(ident[i]), float(truth[p][i])))
                 print(f"seed {seed} window {w:g} s {gen}: done ({time.perf_counter() - T0:.0f} s)",
                       flush=True)
     return pd.DataFrame(rows, columns=["seed", "window", "generator", "noise", "param", "driver",
-                                       "ok", "cover50", "cover90", "rank", "width90_rel",
+                                       "ok", "cover50", "cover90", "cover90_raw", "rank", "width90_rel",
                                        "identified", "truth"])
 
 
@@ -112,23 +113,20 @@ def _ci(k: int, n: int) -> str:
 
 
 def table(df: pd.DataFrame, keys: list[str]) -> list[str]:
-    head = keys + ["n", "90 % coverage [95 % CI]", "50 % coverage [95 % CI]",
+    head = keys + ["n", "90 % coverage [95 % CI]", "50 % coverage [95 % CI]", "90 % particles",
                    "rank chi2 (p)", "median w90 / prior w90", "identified"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    params = list(dict.fromkeys(df["param"]))
     for key, g in df.groupby(keys, sort=False):
         key = key if isinstance(key, tuple) else (key,)
-        if "param" in keys:
-            pass
         n = len(g)
         stat, pv = cc.rank_chi2(g["rank"].to_numpy())
         flag = "" if 0.85 <= g["cover90"].mean() <= 0.95 else " **"
         out.append("| " + " | ".join(
             [f"{k:g}" if isinstance(k, float) else str(k) for k in key]
             + [str(n), _ci(int(g["cover90"].sum()), n) + flag, _ci(int(g["cover50"].sum()), n),
+               f"{g['cover90_raw'].mean():.2f}",
                f"{stat:.0f} ({pv:.3f})", f"{g['width90_rel'].median():.2f}",
                f"{g['identified'].mean():.2f}"]) + " |")
-    del params
     return out
 
 
@@ -188,7 +186,9 @@ def main() -> int:
              f"overrides {args.override or 'none'}. Wall {time.perf_counter() - T0:.0f} s on "
              f"{describe()} (shared, loaded machine).",
              "", "`**` = 90 % coverage outside [0.85, 0.95]. Rank chi2: 10 bins, 9 dof.",
-             "`median w90 / prior w90`: the 90 % interval's width over the prior's.", "",
+             "`median w90 / prior w90`: the particles' 90 % interval's width over the prior's.",
+             "Coverage columns: the intervals the drivers table reports (an unidentified v_des "
+             "widened to its prior's); `90 % particles`: the particles' own 90 % quantiles.", "",
              "## Pooled over windows and noise: parameter x generator", ""]
     lines += table(df, ["param", "generator"])
     lines += ["", "## Parameter x generator x noise (pooled over windows)", ""]

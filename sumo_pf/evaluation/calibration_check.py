@@ -248,14 +248,16 @@ def observe(leaders: Sequence[LeaderWindow], x: np.ndarray, noise: float, dt: fl
 # --------------------------------------------------------------------------- scoring
 def score(truth: Mapping[str, np.ndarray], fit: DriverEstimates, rng: np.random.Generator,
           levels: Sequence[float] = LEVELS, n_rank: int = 99) -> dict[str, dict[str, np.ndarray]]:
-    """Per estimated parameter: ``cover<L>`` (V,) bool, the central L interval (weighted
-    particle quantiles) contains the truth; ``rank`` (V,) int, the number of ``n_rank``
+    """Per estimated parameter: ``cover<L>`` (V,) bool, the central L interval the
+    drivers table reports (:meth:`DriverEstimates.interval`) contains the truth;
+    ``cover<L>_raw`` the same for the particles' own quantiles; ``rank`` (V,) int, the number of ``n_rank``
     posterior draws (by weight) below the truth (uniform on 0..n_rank if calibrated);
     ``width<L>`` (V,) the interval's width."""
     theta, W = fit.theta, fit.weights
     V = theta.shape[0]
     qs = [q for L in levels for q in (0.5 - L / 2, 0.5 + L / 2)]
-    quant = weighted_quantiles(theta, W, qs)  # (Q, V, P)
+    quant = weighted_quantiles(theta, W, qs)  # (Q, V, P) the particles' own
+    rep = [fit.interval(L) for L in levels]  # what the drivers table reports
     cdf = np.cumsum(W, axis=1)
     cdf /= cdf[:, -1:]
     draws = np.empty((V, n_rank), dtype=np.int64)
@@ -266,9 +268,11 @@ def score(truth: Mapping[str, np.ndarray], fit: DriverEstimates, rng: np.random.
         t = np.asarray(truth[p], dtype=float)[:V]
         d: dict[str, np.ndarray] = {}
         for j, L in enumerate(levels):
-            lo, hi = quant[2 * j, :, k], quant[2 * j + 1, :, k]
+            lo, hi = rep[j][0][:, k], rep[j][1][:, k]
             d[f"cover{int(round(L * 100))}"] = (t >= lo) & (t <= hi)
             d[f"width{int(round(L * 100))}"] = hi - lo
+            lo, hi = quant[2 * j, :, k], quant[2 * j + 1, :, k]
+            d[f"cover{int(round(L * 100))}_raw"] = (t >= lo) & (t <= hi)
         samp = np.take_along_axis(theta[:, :, k], draws, axis=1)
         # ties (a resampled cloud repeats values) are broken at random, as Talts et al. do
         below = (samp < t[:, None]).sum(axis=1)

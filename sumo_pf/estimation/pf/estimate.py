@@ -12,6 +12,9 @@ Identification, per driver and parameter P (column ``P_identified``):
     driving: no leader, or a bumper gap above ``20 m + 5 s x speed`` (there the IDM's
     interaction term is below ~10 %): a driver who only ever follows says nothing about
     the speed they would choose alone, whatever the posterior looks like.
+``P_q05``/``P_q95`` are the weighted particle quantiles, except for an UNIDENTIFIED v_des
+(:data:`WIDEN_UNIDENTIFIED`), whose interval is widened to at least its prior's central
+90 % (:meth:`DriverEstimates.interval`).
 ``conditional_on`` names the parameters the configuration did not estimate and their
 values (e.g. ``a_max=1;b_pref=1.5`` for the recommended configuration): every interval of
 the row is conditional on them.
@@ -42,6 +45,8 @@ from sumo_pf.estimation.pf.observations import Observations, from_tracks
 IDENT_RATIO = 0.5
 MIN_FREE_STEPS = 20
 CORE_PARAMS = ("v_des", "tau")
+#: parameters whose reported interval is at least the prior's when not identified
+WIDEN_UNIDENTIFIED: tuple[str, ...] = ("v_des",)
 FLOAT_FORMAT = "%.6f"
 
 
@@ -59,6 +64,27 @@ class DriverEstimates:
     particles: pd.DataFrame | None = None
     history: pd.DataFrame | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    #: (V, P) each driver's uniform prior box (None: the model has none, e.g. paper mode)
+    prior_lo: np.ndarray | None = None
+    prior_hi: np.ndarray | None = None
+    #: (V, P) the parameter is identified (the ``P_identified`` columns)
+    identified: np.ndarray | None = None
+
+    def interval(self, level: float) -> tuple[np.ndarray, np.ndarray]:
+        """(V, P) lower and upper ends of the reported central ``level`` interval: the
+        weighted particle quantiles, widened to at least the prior's central interval for
+        the parameters in :data:`WIDEN_UNIDENTIFIED` that are not identified (an
+        unidentified v_des - no free driving - must not claim more than its prior; the
+        particles alone did, and missed the truth: docs/calibration.md)."""
+        q = weighted_quantiles(self.theta, self.weights, (0.5 - level / 2, 0.5 + level / 2))
+        lo, hi = q[0], q[1]
+        if self.prior_lo is None or self.identified is None:
+            return lo, hi
+        t = (1.0 - level) / 2.0
+        plo = self.prior_lo + t * (self.prior_hi - self.prior_lo)
+        phi = self.prior_hi - t * (self.prior_hi - self.prior_lo)
+        widen = ~self.identified & np.isin(np.array(self.param_names), WIDEN_UNIDENTIFIED)[None, :]
+        return np.where(widen, np.minimum(lo, plo), lo), np.where(widen, np.maximum(hi, phi), hi)
 
     def _row(self, vehicle_id: int) -> int:
         i = int(np.searchsorted(self.vehicle_ids, vehicle_id))
@@ -227,11 +253,16 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
     else:
         mean, var = pf_filter.weighted_moments(theta, W)
         std = np.sqrt(var)
-    q05, q95 = weighted_quantiles(theta, W, (0.05, 0.95))
     ratio = std / mdl.prior_std(obs)[None, :]
     ident = (ratio <= IDENT_RATIO) & has[:, None]
     if "v_des" in names:
         ident[:, names.index("v_des")] &= free_steps(obs) >= MIN_FREE_STEPS
+    box = getattr(mdl, "prior_box", None)
+    plo, phi = box(obs) if (box is not None and mode != "paper") else (None, None)
+    out = DriverEstimates(drivers=pd.DataFrame(), param_names=names, fixed=mdl.fixed(), theta=theta,
+                          weights=W, vehicle_ids=obs.vehicle_ids, has_posterior=has,
+                          prior_lo=plo, prior_hi=phi, identified=ident)
+    q05, q95 = out.interval(0.9)
     core = [names.index(p) for p in CORE_PARAMS if p in names]
     core_ok = ident[:, core].any(axis=1) if core else ident.any(axis=1)
     estimable = has & core_ok
@@ -273,10 +304,9 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
             hdict[f"{p}_rms"] = rms[:, :, k].ravel()
         history = pd.DataFrame(hdict)
         history = history[np.tile(has, Tm)].reset_index(drop=True)
-    return DriverEstimates(drivers=drivers, param_names=names, fixed=mdl.fixed(), theta=theta,
-                           weights=W, vehicle_ids=obs.vehicle_ids, has_posterior=has,
-                           particles=particles, history=history,
-                           meta={"mode": mode, "conditional_on": dict(fixed)})
+    out.drivers, out.particles, out.history = drivers, particles, history
+    out.meta = {"mode": mode, "conditional_on": dict(fixed)}
+    return out
 
 
 def conditional_on(fixed: dict[str, float]) -> str:

@@ -58,10 +58,11 @@ def _close(a, b, tol: float = 1e-12) -> None:
     assert np.allclose(a[f], b[f], rtol=tol, atol=tol), np.abs(a[f] - b[f]).max()
 
 
-@pytest.mark.parametrize("params", [None, ("v_des", "tau", "sigma")])
-def test_kalman_step_agrees(params) -> None:
+@pytest.mark.parametrize("params, likelihood", [(None, "clamped"), (("v_des", "tau", "sigma"), "clamped"),
+                                                (None, "plain")])
+def test_kalman_step_agrees(params, likelihood) -> None:
     obs = _obs()
-    mdl = KalmanIDMModel(**({} if params is None else {"params": params}))
+    mdl = KalmanIDMModel(likelihood=likelihood, **({} if params is None else {"params": params}))
     st0 = mdl.initial(obs, 64, np.random.default_rng(1))
 
     def run():
@@ -244,11 +245,13 @@ def test_window_score_is_the_step_by_step_rerun(params) -> None:
         _close(x[k], ref_x[k], 1e-10)
 
 
-def test_whole_default_run_with_final_moves_agrees() -> None:
+@pytest.mark.parametrize("likelihood", ["clamped", "plain"])
+def test_whole_default_run_with_final_moves_agrees(likelihood) -> None:
     """The shipped default (Liu-West + final resample-move, whose re-runs use the fused
     window kernel) gives the same particles through the kernels and the oracle."""
     obs = _obs(V=10, T=30)
-    ra, rb = _both(lambda: pf_filter.run(KalmanIDMModel(), obs, 100, np.random.default_rng(11),
+    mdl = KalmanIDMModel(likelihood=likelihood)
+    ra, rb = _both(lambda: pf_filter.run(mdl, obs, 100, np.random.default_rng(11),
                                          block=4, final_moves=default_config().final_moves))
     _close(ra.state.theta, rb.state.theta, 1e-9)
     for k in ra.state.extra:

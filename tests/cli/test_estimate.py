@@ -23,6 +23,9 @@ def test_estimate_then_export_carries_fixed_values_and_sizes(tmp_path, capsys):
     # the default configuration estimates v_des, tau, d_min, sigma and holds a_max, b_pref
     assert {"v_des_mean", "tau_mean", "d_min_mean", "sigma_mean"} <= set(d.columns)
     assert "a_max_mean" not in d and (d["a_max_fixed"] == 1.0).all() and (d["b_pref_fixed"] == 1.5).all()
+    # ... and says its intervals are conditional on them (docs/calibration.md)
+    assert (d["conditional_on"] == "a_max=1;b_pref=1.5").all()
+    assert "intervals are conditional on the fixed a_max = 1, b_pref = 1.5" in capsys.readouterr().out
     tracks = Scenario.load(SAMPLE).tracks.df
     size = tracks.groupby("vehicle_id")["length"].median()
     assert (d["length"].to_numpy() == size.loc[d["vehicle_id"]].to_numpy()).all()

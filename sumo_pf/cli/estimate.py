@@ -215,4 +215,8 @@ def main(args: argparse.Namespace) -> int:
     n_ok = int(est.drivers["estimable"].sum())
     print(f"estimated {len(est.drivers)} driver(s) ({n_ok} estimable) on "
           f"{window_text} -> {args.out}")
+    cond = est.meta.get("conditional_on") or {}
+    if cond:
+        print("intervals are conditional on the fixed " + ", ".join(f"{k} = {v:g}" for k, v in cond.items())
+              + " (not estimated; --params all estimates every parameter)")
     return 0

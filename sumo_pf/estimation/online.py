@@ -112,13 +112,17 @@ def estimate_by_vehicle(obs: Observations, config: FilterConfig | None = None,
     W = np.concatenate([p.weights.W for p in parts])
     ess = np.concatenate([p.weights.ess for p in parts])
     res = pf_filter._concat(parts)
-    drivers, has, _, _ = pf_estimate.drivers_table(
+    lo, hi = mdl.prior_box(obs)  # type: ignore[attr-defined]  # each row: its vehicle's own box
+    drivers, has, _, _, ident = pf_estimate.drivers_table(
         mdl.param_names, mdl.prior_std(obs), cfg.mode, obs.vehicle_ids, res.state.theta, W, ess,
-        res.log_evidence, res.n_steps, obs.n_obs, pf_estimate.free_steps(obs))
+        res.log_evidence, res.n_steps, obs.n_obs, pf_estimate.free_steps(obs), prior_lo=lo,
+        prior_hi=hi, fixed=mdl.fixed())
     return pf_estimate.DriverEstimates(drivers=drivers, param_names=tuple(mdl.param_names),
                                        fixed=mdl.fixed(), theta=res.state.theta, weights=W,
                                        vehicle_ids=obs.vehicle_ids, has_posterior=has,
-                                       meta={"mode": cfg.mode, "streams": "vehicle"})
+                                       meta={"mode": cfg.mode, "streams": "vehicle",
+                                             "conditional_on": dict(mdl.fixed())},
+                                       prior_lo=lo, prior_hi=hi, identified=ident)
 
 
 class _Drawn:
@@ -504,10 +508,12 @@ class OnlineEstimator:
 
     def _rows(self, slots: np.ndarray, vids: np.ndarray) -> pd.DataFrame:
         sl = self.slots
-        df, _, _, _ = pf_estimate.drivers_table(
+        const = self.state.const
+        df, _, _, _, _ = pf_estimate.drivers_table(
             self.names, self._prior_std, "default", vids, self.state.theta[slots], self.W[slots],
             sl["ess"][slots],
-            sl["log_ev"][slots], sl["n_steps"][slots], sl["n_obs"][slots], sl["n_free"][slots])
+            sl["log_ev"][slots], sl["n_steps"][slots], sl["n_obs"][slots], sl["n_free"][slots],
+            prior_lo=const["lo"][slots], prior_hi=const["hi"][slots], fixed=self.model.fixed())
         return df
 
     def _finish_vehicle(self, vid: int) -> None:

@@ -12,6 +12,12 @@ Identification, per driver and parameter P (column ``P_identified``):
     driving: no leader, or a bumper gap above ``20 m + 5 s x speed`` (there the IDM's
     interaction term is below ~10 %): a driver who only ever follows says nothing about
     the speed they would choose alone, whatever the posterior looks like.
+``P_q05``/``P_q95`` are the weighted particle quantiles, except for an UNIDENTIFIED v_des
+(:data:`WIDEN_UNIDENTIFIED`), whose interval is widened to at least its prior's central
+90 % (:meth:`DriverEstimates.interval`).
+``conditional_on`` names the parameters the configuration did not estimate and their
+values (e.g. ``a_max=1;b_pref=1.5`` for the recommended configuration): every interval of
+the row is conditional on them.
 ``estimable`` is True when the driver had at least one valid step, a finite evidence, and
 at least one CORE parameter (``v_des``, ``tau``, those estimated) is identified; ``reason``
 says why not otherwise. A driver with fewer than 2 frames or no valid step gets a row with
@@ -39,6 +45,8 @@ from sumo_pf.estimation.pf.observations import Observations, from_tracks
 IDENT_RATIO = 0.5
 MIN_FREE_STEPS = 20
 CORE_PARAMS = ("v_des", "tau")
+#: parameters whose reported interval is at least the prior's when not identified
+WIDEN_UNIDENTIFIED: tuple[str, ...] = ("v_des",)
 FLOAT_FORMAT = "%.6f"
 
 
@@ -56,6 +64,17 @@ class DriverEstimates:
     particles: pd.DataFrame | None = None
     history: pd.DataFrame | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    #: (V, P) each driver's uniform prior box (None: the model has none, e.g. paper mode)
+    prior_lo: np.ndarray | None = None
+    prior_hi: np.ndarray | None = None
+    #: (V, P) the parameter is identified (the ``P_identified`` columns)
+    identified: np.ndarray | None = None
+
+    def interval(self, level: float) -> tuple[np.ndarray, np.ndarray]:
+        """(V, P) lower and upper ends of the reported central ``level`` interval
+        (:func:`reported_interval`)."""
+        return reported_interval(self.theta, self.weights, self.param_names, self.prior_lo,
+                                 self.prior_hi, self.identified, level)
 
     def _row(self, vehicle_id: int) -> int:
         i = int(np.searchsorted(self.vehicle_ids, vehicle_id))
@@ -118,7 +137,8 @@ def make_model(config: FilterConfig) -> pf_model.Model:
             params=tuple(params or pf_model.ALL_PARAMS), meas_std=config.meas_std,
             meas_floor=config.meas_floor, shrink=config.shrink,
             fixed_values=dict(config.fixed_values), bounds=dict(config.bounds),
-            v_des_prior=None if config.v_des_prior is None else tuple(config.v_des_prior))
+            v_des_prior=None if config.v_des_prior is None else tuple(config.v_des_prior),
+            likelihood=config.likelihood)
     except (ValueError, TypeError) as exc:  # a bad value
         raise InputError(str(exc)) from None
 
@@ -205,6 +225,25 @@ def weighted_quantiles(theta: np.ndarray, W: np.ndarray, qs: Sequence[float]) ->
     return np.stack(out)
 
 
+def reported_interval(theta: np.ndarray, W: np.ndarray, names: Sequence[str],
+                      prior_lo: np.ndarray | None, prior_hi: np.ndarray | None,
+                      identified: np.ndarray | None, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """(V, P) lower and upper ends of the reported central ``level`` interval: the weighted
+    particle quantiles, widened to at least the prior's central interval for the parameters
+    in :data:`WIDEN_UNIDENTIFIED` that are not identified (an unidentified v_des - no free
+    driving - must not claim more than its prior; the particles alone did, and missed the
+    truth: docs/calibration.md)."""
+    q = weighted_quantiles(theta, W, (0.5 - level / 2, 0.5 + level / 2))
+    lo, hi = q[0], q[1]
+    if prior_lo is None or prior_hi is None or identified is None:
+        return lo, hi
+    t = (1.0 - level) / 2.0
+    plo = prior_lo + t * (prior_hi - prior_lo)
+    phi = prior_hi - t * (prior_hi - prior_lo)
+    widen = ~identified & np.isin(np.array(names), WIDEN_UNIDENTIFIED)[None, :]
+    return np.where(widen, np.minimum(lo, plo), lo), np.where(widen, np.maximum(hi, phi), hi)
+
+
 def free_steps(obs: Observations) -> np.ndarray:
     """(V,) valid steps with free driving (see the module doc)."""
     with np.errstate(invalid="ignore"):
@@ -214,12 +253,17 @@ def free_steps(obs: Observations) -> np.ndarray:
 
 def drivers_table(names: Sequence[str], prior_std: np.ndarray, mode: str, vehicle_ids: np.ndarray,
                   theta: np.ndarray, W: np.ndarray, ess: np.ndarray, log_evidence: np.ndarray,
-                  n_steps: np.ndarray, n_obs: np.ndarray, n_free: np.ndarray
-                  ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray, np.ndarray]:
+                  n_steps: np.ndarray, n_obs: np.ndarray, n_free: np.ndarray,
+                  prior_lo: np.ndarray | None = None, prior_hi: np.ndarray | None = None,
+                  fixed: dict[str, float] | None = None,
+                  ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The drivers table of vehicles with final particles ``theta`` (V, N, P) and weights
     ``W`` (V, N), from per-vehicle counts (valid steps, frames present, free-driving
-    steps: :func:`free_steps`); also ``has`` (a posterior), the means and the stds. The
-    one implementation behind the batch :func:`estimate` and the online estimator."""
+    steps: :func:`free_steps`); also ``has`` (a posterior), the means, the stds and the
+    identified flags. ``prior_lo``/``prior_hi`` (V, P): each driver's prior box, for the
+    reported intervals (:func:`reported_interval`); ``fixed``: the values of the parameters
+    not estimated (the ``conditional_on`` column). The one implementation behind the batch
+    :func:`estimate` and the online estimator."""
     names = tuple(names)
     has = (n_steps > 0) & np.isfinite(log_evidence) & np.all(np.isfinite(theta), axis=(1, 2))
     if mode == "paper":  # the paper's point estimate: the plain mean of the final particles
@@ -228,11 +272,11 @@ def drivers_table(names: Sequence[str], prior_std: np.ndarray, mode: str, vehicl
     else:
         mean, var = pf_filter.weighted_moments(theta, W)
         std = np.sqrt(var)
-    q05, q95 = weighted_quantiles(theta, W, (0.05, 0.95))
     ratio = std / prior_std[None, :]
     ident = (ratio <= IDENT_RATIO) & has[:, None]
     if "v_des" in names:
         ident[:, names.index("v_des")] &= n_free >= MIN_FREE_STEPS
+    q05, q95 = reported_interval(theta, W, names, prior_lo, prior_hi, ident, 0.9)
     core = [names.index(p) for p in CORE_PARAMS if p in names]
     core_ok = ident[:, core].any(axis=1) if core else ident.any(axis=1)
     estimable = has & core_ok
@@ -250,7 +294,9 @@ def drivers_table(names: Sequence[str], prior_std: np.ndarray, mode: str, vehicl
         cols[f"{p}_identified"] = ident[:, k]
     for c in ("ess", "log_evidence"):
         cols[c] = np.where(has, cols[c], np.nan)
-    return pd.DataFrame(cols), has, mean, std
+    if fixed is not None:
+        cols["conditional_on"] = np.full(len(vehicle_ids), conditional_on(fixed))  # text, as reason
+    return pd.DataFrame(cols), has, mean, std, ident
 
 
 def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResult, mode: str,
@@ -258,9 +304,16 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
     names = tuple(mdl.param_names)
     theta, W = res.state.theta, res.weights.W
     V = obs.n_vehicles
-    drivers, has, mean, _ = drivers_table(names, mdl.prior_std(obs), mode, obs.vehicle_ids, theta, W,
-                                          res.weights.ess, res.log_evidence, res.n_steps, obs.n_obs,
-                                          free_steps(obs))
+    box = getattr(mdl, "prior_box", None)
+    plo, phi = box(obs) if (box is not None and mode != "paper") else (None, None)
+    fixed = mdl.fixed()
+    drivers, has, mean, _, ident = drivers_table(
+        names, mdl.prior_std(obs), mode, obs.vehicle_ids, theta, W, res.weights.ess,
+        res.log_evidence, res.n_steps, obs.n_obs, free_steps(obs), prior_lo=plo, prior_hi=phi,
+        fixed=fixed)
+    out = DriverEstimates(drivers=drivers, param_names=names, fixed=fixed, theta=theta,
+                          weights=W, vehicle_ids=obs.vehicle_ids, has_posterior=has,
+                          prior_lo=plo, prior_hi=phi, identified=ident)
     particles = None
     if keep_particles:
         N = theta.shape[1]
@@ -281,6 +334,16 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
             hdict[f"{p}_rms"] = rms[:, :, k].ravel()
         history = pd.DataFrame(hdict)
         history = history[np.tile(has, Tm)].reset_index(drop=True)
-    return DriverEstimates(drivers=drivers, param_names=names, fixed=mdl.fixed(), theta=theta,
-                           weights=W, vehicle_ids=obs.vehicle_ids, has_posterior=has,
-                           particles=particles, history=history, meta={"mode": mode})
+    out.drivers, out.particles, out.history = drivers, particles, history
+    out.meta = {"mode": mode, "conditional_on": dict(fixed)}
+    return out
+
+
+def conditional_on(fixed: dict[str, float]) -> str:
+    """The ``conditional_on`` column: the parameters held at fixed values, ``name=value``
+    joined by ``;`` in the drivers table's order (empty when all are estimated). Why: the
+    intervals of the estimated parameters hold only if these values are right (measured in
+    docs/calibration.md: the recommended configuration on drivers whose a_max and b_pref
+    differ from its fixed ones), and a reader of the table must see that."""
+    order = [p for p in pf_model.ALL_PARAMS if p in fixed]
+    return ";".join(f"{p}={fixed[p]:g}" for p in order)

@@ -11,6 +11,17 @@ from sumo_pf.errors import InputError
 from sumo_pf.evaluation.results import MODELS
 
 
+def histories(text: str) -> tuple[float, ...]:
+    """``--history``: one positive number of seconds or a comma-separated list of them."""
+    parts = [t.strip() for t in text.split(",")]
+    if not all(parts):
+        raise argparse.ArgumentTypeError(f"must be positive numbers separated by commas, got {text!r}")
+    values = tuple(positive_float(t) for t in parts)
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"lists a history length twice: {text!r}")
+    return values
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", action="append", required=True, metavar="NAME=PATH",
                    help="a dataset: a scene file or a folder of scene files (repeatable); "
@@ -19,8 +30,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenarios per dataset (default %(default)s)")
     p.add_argument("--targets", type=positive_int, default=20,
                    help="target vehicles per scenario (default %(default)s)")
-    p.add_argument("--history", type=positive_float, default=3.0,
-                   help="estimation window before t0, s (default %(default)g)")
+    p.add_argument("--history", type=histories, default=(3.0,), metavar="S[,S...]",
+                   help="estimation window before t0, s, or a comma-separated list (e.g. "
+                        "0.4,1,3): the targets are drawn for the longest and every one is also "
+                        "run with each shorter history (default 3)")
     p.add_argument("--horizon", type=positive_float, default=5.0,
                    help="prediction horizon, s (default %(default)g)")
     p.add_argument("--seed", type=seed, default=0,

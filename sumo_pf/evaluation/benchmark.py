@@ -15,7 +15,7 @@ import hashlib
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -188,6 +188,7 @@ def run_unit(unit: Unit) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
     curves: list[dict[str, Any]] = []
     estimates: list[dict[str, Any]] = []
+    targets: list[dict[str, Any]] = []
     timing: dict[str, float] = {"estimate": 0.0, "simulate": 0.0}
     for others in unit.others:
         for model in unit.models:
@@ -208,6 +209,7 @@ def run_unit(unit: Unit) -> dict[str, Any]:
                            "mean_error_position_m": m["mean_error_position_m"],
                            "n_targets": len(m["targets"]),
                            "events": {k: v for k, v in m["events_per_step"].items()}})
+            targets.extend(target_records(m, unit, label))
             info = m.get("model_info") or {}
             if others == "replay" and isinstance(info, dict) and info.get("drivers"):
                 for d in info["drivers"]:
@@ -230,7 +232,36 @@ def run_unit(unit: Unit) -> dict[str, Any]:
             timing["estimate"] += float(rt.get("prepare", 0.0))
             timing["simulate"] += float(rt.get("simulate", 0.0))
     return {"unit": asdict(unit), "rows": rows, "curves": curves, "estimates": estimates,
-            "timing": timing}
+            "targets": targets, "timing": timing}
+
+
+def checkpoints(time_s: Sequence[float]) -> list[tuple[str, int]]:
+    """(label, step index) of the whole seconds of the horizon and of the horizon itself:
+    where the per-target errors are kept (1..5 s for the default 5 s horizon)."""
+    out = [(f"{t:g}s", i) for i, t in enumerate(time_s)
+           if abs(t - round(t)) < 1e-9 and round(t) > 0]
+    if time_s and (not out or out[-1][1] != len(time_s) - 1):
+        out.append((f"{time_s[-1]:g}s", len(time_s) - 1))
+    return out
+
+
+def target_records(m: dict[str, Any], unit: Unit, label: str) -> list[dict[str, Any]]:
+    """One record per target of one run: its recorded speed change over the horizon and
+    its position error at each checkpoint (NaN where it was absent), for the per-|dv|-bin
+    and per-history tables, which pool squared errors over targets."""
+    cps = checkpoints(m["time_s"])
+    err = m["error_position_m_per_target"]
+    out = []
+    for j, vid in enumerate(m["targets"]):
+        dv = m["dv_recorded_mps"][j]
+        rec: dict[str, Any] = {"dataset": unit.dataset, "scenario": unit.index,
+                               "history": float(unit.history), "model": label,
+                               "vehicle_id": int(vid), "dv_mps": np.nan if dv is None else float(dv)}
+        for name, i in cps:
+            e = err[i][j]
+            rec[f"error_position_{name}"] = np.nan if e is None else float(e)
+        out.append(rec)
+    return out
 
 
 def scalar_metrics(m: dict[str, Any]) -> dict[str, float]:
@@ -256,15 +287,30 @@ def scalar_metrics(m: dict[str, Any]) -> dict[str, float]:
 
 
 # --------------------------------------------------------------------------- the whole run
+def histories_of(history: float | Sequence[float]) -> tuple[float, ...]:
+    """The history lengths of a run, sorted and distinct; the longest is the main one."""
+    hs = (float(history),) if isinstance(history, (int, float)) else tuple(float(h) for h in history)
+    if not hs or any(not np.isfinite(h) or h <= 0 for h in hs):
+        raise InputError(f"--history: expected positive numbers of seconds, got {history!r}")
+    return tuple(sorted(set(hs)))
+
+
 def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targets: int = 20,
-          history: float = 3.0, horizon: float = 5.0, seed: int = 0, workers: int = 1,
+          history: float | Sequence[float] = 3.0, horizon: float = 5.0, seed: int = 0, workers: int = 1,
           dask: str | None = None, models: Sequence[str] = MODELS,
           others: Sequence[str] = ("replay", "idm"), cf_pairs: Path | None = None,
           cache: Path | None = None, progress: bool = True, command: str = "",
           others_preset: str = "estimated", force: bool = True) -> BenchResult:
     """Everything ``sumo-pf bench`` does; writes the report into ``out`` atomically
     (an existing ``out`` is replaced only with ``force``). A cache folder this call
-    created is removed again if the data or the settings are refused."""
+    created is removed again if the data or the settings are refused.
+
+    ``history`` may be several lengths: the scenarios and targets are drawn once, for the
+    longest (so every target has that much history, and each shorter one), and every unit
+    is run again with each shorter history; the report's tables are the longest history's,
+    its history table compares them on the same targets."""
+    hs = histories_of(history)
+    main_history = hs[-1]
     timings: dict[str, float] = {}
     t = time.perf_counter()
     cache = Path(cache) if cache else Path(out).with_name(Path(out).name + ".cache")
@@ -273,22 +319,25 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
         scenarios = convert_sources(datasets, cache, progress)
         timings["convert"] = time.perf_counter() - t
         t = time.perf_counter()
-        units, notes = draw_units(scenarios, n_scenarios, n_targets, history, horizon, seed,
-                                  models, others, others_preset=others_preset)
+        units, notes = draw_units(scenarios, n_scenarios, n_targets, main_history, horizon,
+                                  seed, models, others, others_preset=others_preset)
     except InputError:
         if new_cache:
             shutil.rmtree(cache, ignore_errors=True)
         raise
     timings["draw"] = time.perf_counter() - t
     t = time.perf_counter()
-    results = execute(units, run_unit, workers=workers, dask=dask, progress=progress)
+    shorter = [replace(u, history=h) for h in hs[:-1] for u in units]
+    results = execute(units + shorter, run_unit, workers=workers, dask=dask, progress=progress)
     timings["simulate_wall"] = time.perf_counter() - t
     timings["estimate_in_workers"] = sum(r["timing"]["estimate"] for r in results)
     timings["simulate_in_workers"] = sum(r["timing"]["simulate"] for r in results)
-    res = BenchResult(units=units, rows=[row for r in results for row in r["rows"]],
-                      curves=[c for r in results for c in r["curves"]],
-                      estimates=[e for r in results for e in r["estimates"]],
-                      timings=timings, notes=notes)
+    main = results[:len(units)]
+    res = BenchResult(units=units, rows=[row for r in main for row in r["rows"]],
+                      curves=[c for r in main for c in r["curves"]],
+                      estimates=[e for r in main for e in r["estimates"]],
+                      timings=timings, notes=notes,
+                      targets=[x for r in results for x in r["targets"]])
     cf = None
     if cf_pairs is not None:
         t = time.perf_counter()
@@ -298,7 +347,8 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
         timings["cf_pairs"] = time.perf_counter() - t
     t = time.perf_counter()
     write_report(res, out, cf=cf, command=command, force=force, settings={
-        "scenarios": n_scenarios, "targets": n_targets, "history": history, "horizon": horizon,
+        "scenarios": n_scenarios, "targets": n_targets,
+        "history": main_history if len(hs) == 1 else list(hs), "horizon": horizon,
         "seed": seed, "workers": workers, "dask": bool(dask), "models": list(models),
         "others": list(others), "others_preset": others_preset,
         "datasets": {d.name: str(d.path) for d in datasets}})

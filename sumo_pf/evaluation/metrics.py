@@ -129,6 +129,11 @@ def per_step_counts(times: Sequence[float], t_start: float, dt: float, n_steps: 
 
 
 # --------------------------------------------------------------------------- one run
+def _finite_or_none(x: np.ndarray) -> list[float | None]:
+    """``x`` as a list with NaN as None (metrics.json refuses NaN: it is not JSON)."""
+    return [float(v) if np.isfinite(v) else None for v in np.asarray(x, dtype=float).ravel()]
+
+
 def recorded(tracks: Tracks, sel: Selection) -> dict[str, np.ndarray]:
     """The targets' recorded states over [t0, t0 + H] as (H + 1, n) arrays."""
     t0, H = sel.t0_frame, sel.horizon_steps
@@ -183,6 +188,12 @@ def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
         "rmse_speed_mps": rmse(err_v[1:]).tolist(),
         "mean_error_position_m": mean_error(err_pos[1:]).tolist(),
         "mean_error_speed_mps": mean_error(err_v[1:]).tolist(),
+        # per target (the order of "targets"): the recorded speed change over the horizon,
+        # v(t0 + H) - v(t0) (the benchmark's |dv| bins), and the position error per step
+        # (rows as "time_s"; null where the target was absent), so that any pooling over
+        # targets (per bin, per dataset) can be redone from metrics.json
+        "dv_recorded_mps": _finite_or_none(rec["v"][-1] - rec["v"][0]),
+        "error_position_m_per_target": [_finite_or_none(row) for row in err_pos[1:]],
         "collisions": counter.events,
         "collisions_target": counter.target_events,
         "collisions_other": counter.other_events,

@@ -93,6 +93,144 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
     return t
 
 
+#: |dv| (m/s) below which a target's recorded speed change over the horizon is "steady"
+DV_STEADY = 1.0
+#: the per-|dv| bins in the table's order
+BINS: tuple[str, ...] = ("steady", "accelerating", "braking")
+BINS_SENTENCE = (
+    "Each target is put in a bin by its recorded speed change over the horizon, dv = "
+    "v(t0 + H) - v(t0): steady (|dv| < 1 m/s), accelerating (dv >= 1 m/s) or braking "
+    "(dv <= -1 m/s); the pooled position RMSE of a bin is the root of the mean squared "
+    "position error over its targets (all scenarios), 'x cs' divides it by constant "
+    "speed's in the same bin and condition; 1-4 s and the targets themselves are in "
+    "bins.csv and targets.csv.")
+
+
+def target_frame(res: BenchResult) -> pd.DataFrame:
+    """The per-target records (every history length), sorted, so the file is identical
+    for any executor."""
+    df = pd.DataFrame(res.targets)
+    if df.empty:
+        return df
+    return df.sort_values(["dataset", "history", "scenario", "model", "vehicle_id"],
+                          kind="stable").reset_index(drop=True)
+
+
+def dv_bin(dv: np.ndarray | pd.Series) -> np.ndarray:
+    """The bin of each recorded speed change (m/s); NaN (unknown) gets no bin ("")."""
+    dv = np.asarray(dv, dtype=float)
+    return np.where(np.abs(dv) < DV_STEADY, "steady",
+                    np.where(dv >= DV_STEADY, "accelerating",
+                             np.where(dv <= -DV_STEADY, "braking", "")))
+
+
+def _error_columns(df: pd.DataFrame) -> list[str]:
+    cols = [c for c in df.columns if c.startswith("error_position_")]
+    return sorted(cols, key=lambda c: float(c[len("error_position_"):-1]))
+
+
+def _pooled_errors(g: pd.DataFrame, cols: list[str]) -> dict[str, Any]:
+    """Pooled RMSE (root of the mean square over the targets with a finite error) per
+    checkpoint column, and the number of targets pooled at the last one."""
+    out: dict[str, Any] = {"targets": 0}
+    for c in cols:
+        e = g[c].to_numpy(dtype=float)
+        e = e[np.isfinite(e)]
+        out["rmse_" + c[len("error_"):]] = float(np.sqrt(np.mean(e * e))) if e.size else np.nan
+        out["targets"] = int(e.size)
+    return out
+
+
+def _ratio_to_cs(t: pd.DataFrame, keys: list[str], cols: list[str]) -> pd.DataFrame:
+    """Adds ``<col>_vs_cs``: each row divided by constant speed's row with the same ``keys``
+    in the same condition (replayed others or '@all-sim')."""
+    t = t.copy()
+    cond = t["model"].str.partition("@")[2]
+    ref = t[t["model"].str.partition("@")[0] == "const-speed"].assign(_cond=cond)
+    merged = t.assign(_cond=cond).merge(ref[keys + ["_cond"] + cols], on=keys + ["_cond"],
+                                        how="left", suffixes=("", "_ref"))
+    for c in cols:
+        t[c + "_vs_cs"] = (merged[c] / merged[c + "_ref"]).to_numpy()
+    return t
+
+
+def bin_table(targets: pd.DataFrame, history: float | None = None) -> pd.DataFrame:
+    """Per dataset, model and |dv| bin (at ``history``, default the longest): targets and
+    pooled position RMSE at each checkpoint, and its ratio to constant speed's."""
+    cols = _error_columns(targets)
+    if targets.empty or not cols:
+        return pd.DataFrame()
+    h = float(targets["history"].max()) if history is None else float(history)
+    df = targets[targets["history"] == h].assign(bin=lambda d: dv_bin(d["dv_mps"]))
+    out = []
+    for (ds, model), g in df.groupby(["dataset", "model"], sort=False):
+        for b in BINS:
+            out.append({"dataset": ds, "model": model, "bin": b,
+                        **_pooled_errors(g[g["bin"] == b], cols)})
+    t = pd.DataFrame(out)
+    rcols = ["rmse_" + c[len("error_"):] for c in cols]
+    t = _ratio_to_cs(t, ["dataset", "bin"], rcols)
+    order = sorted(range(len(t)), key=lambda i: (t["dataset"].iloc[i], _model_key(t["model"].iloc[i]),
+                                                 BINS.index(t["bin"].iloc[i])))
+    return t.iloc[order].reset_index(drop=True)
+
+
+def history_table(targets: pd.DataFrame) -> pd.DataFrame:
+    """Per dataset, model and history length: the pooled position RMSE at the horizon over
+    the same targets, and its ratio to constant speed's at the same history."""
+    cols = _error_columns(targets)
+    if targets.empty or not cols:
+        return pd.DataFrame()
+    last = cols[-1]
+    out = [{"dataset": ds, "model": model, "history": h, **_pooled_errors(g, [last])}
+           for (ds, model, h), g in targets.groupby(["dataset", "model", "history"], sort=False)]
+    t = _ratio_to_cs(pd.DataFrame(out), ["dataset", "history"], ["rmse_" + last[len("error_"):]])
+    order = sorted(range(len(t)), key=lambda i: (t["dataset"].iloc[i], _model_key(t["model"].iloc[i]),
+                                                 t["history"].iloc[i]))
+    return t.iloc[order].reset_index(drop=True)
+
+
+def markdown_bins(bt: pd.DataFrame) -> str:
+    """The per-|dv| bin tables, one per dataset: targets, pooled RMSE at the horizon, x cs."""
+    if bt.empty:
+        return ""
+    last = [c for c in bt.columns if c.startswith("rmse_position_") and not c.endswith("_vs_cs")]
+    last = sorted(last, key=lambda c: float(c[len("rmse_position_"):-1]))[-1]
+    when = last[len("rmse_position_"):-1] + " s"
+    lines = []
+    for ds, g in bt.groupby("dataset", sort=True):
+        head = " | ".join(f"{b}: targets | pooled pos. RMSE {when} (m) | x cs" for b in BINS)
+        lines += [f"### {ds}", "", f"| model | {head} |", "|---|" + "---|" * (3 * len(BINS))]
+        for model, r in g.groupby("model", sort=False):
+            r = r.set_index("bin")
+            cells = " | ".join(f"{r.loc[b, 'targets']} | {_fmt(r.loc[b, last])} | "
+                               f"{_fmt(r.loc[b, last + '_vs_cs'])}" for b in BINS)
+            lines.append(f"| {model} | {cells} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def markdown_history(ht: pd.DataFrame) -> str:
+    """The history-length tables, one per dataset: pooled RMSE at the horizon (x cs)."""
+    col = [c for c in ht.columns if c.startswith("rmse_position_") and not c.endswith("_vs_cs")][0]
+    when = col[len("rmse_position_"):-1] + " s"
+    hs = sorted(ht["history"].unique())
+    lines = []
+    for ds, g in ht.groupby("dataset", sort=True):
+        n = sorted(set(g["targets"]))
+        lines += [f"### {ds} ({'/'.join(map(str, n))} targets)", "",
+                  "| model | " + " | ".join(f"{h:g} s of history: pooled pos. RMSE {when} (m) (x cs)"
+                                           for h in hs) + " |",
+                  "|---|" + "---|" * len(hs)]
+        for model, r in g.groupby("model", sort=False):
+            r = r.set_index("history")
+            cells = " | ".join(f"{_fmt(r.loc[h, col])} ({_fmt(r.loc[h, col + '_vs_cs'])})"
+                               if h in r.index else "-" for h in hs)
+            lines.append(f"| {model} | {cells} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def _model_key(label: str) -> tuple[int, int, str]:
     """Table order: the benchmark's model order, each model's all-simulated row after it."""
     base, _, cond = label.partition("@")
@@ -298,12 +436,22 @@ def write_report(res: BenchResult, out: str | Path, cf: pd.DataFrame | None = No
 
     df = results_frame(res)
     table = summary_table(df)
+    per_target = target_frame(res)
+    bins = bin_table(per_target)
+    hist = history_table(per_target) if not per_target.empty and per_target["history"].nunique() > 1 \
+        else pd.DataFrame()
     with atomic_dir(out, force=force) as tmp:
         (tmp / "timings.json").write_text(
             json.dumps({k: float(v) for k, v in res.timings.items()}, indent=1) + "\n",
             encoding="utf-8")
         df.to_csv(tmp / "results.csv", index=False, float_format="%.6g", lineterminator="\n")
         table.to_csv(tmp / "summary.csv", index=False, float_format="%.6g", lineterminator="\n")
+        if not per_target.empty:
+            per_target.to_csv(tmp / "targets.csv", index=False, float_format="%.6g",
+                              lineterminator="\n")
+            bins.to_csv(tmp / "bins.csv", index=False, float_format="%.6g", lineterminator="\n")
+        if not hist.empty:
+            hist.to_csv(tmp / "history.csv", index=False, float_format="%.6g", lineterminator="\n")
         units = pd.DataFrame([{"dataset": u.dataset, "scenario": u.index,
                                "scene": Path(u.scenario_dir).name, "t0": u.t0,
                                "eligible": u.eligible, "targets": " ".join(map(str, u.targets)),
@@ -321,13 +469,15 @@ def write_report(res: BenchResult, out: str | Path, cf: pd.DataFrame | None = No
             figs.append(("Estimated parameters per target (paper's Fig. 4 and scatter)", "fig_parameters.png"))
         if cf is not None:
             cf.to_csv(tmp / "cf_calibration.csv", index=False, float_format="%.6g", lineterminator="\n")
-        text = _markdown(table, cf, figs, res, command, settings or {}, __version__)
+        text = _markdown(table, cf, figs, res, command, settings or {}, __version__,
+                         bins=bins, hist=hist)
         (tmp / "REPORT.md").write_text(text, encoding="utf-8")
     return Path(out)
 
 
 def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str, str]],
-              res: BenchResult, command: str, settings: dict[str, Any], version: str) -> str:
+              res: BenchResult, command: str, settings: dict[str, Any], version: str,
+              bins: pd.DataFrame | None = None, hist: pd.DataFrame | None = None) -> str:
     import numpy
     import pandas
 
@@ -377,6 +527,20 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
         "than 0.5 m (lane borders from data are good to a few decimetres).",
         "",
         markdown_tables(table),
+    ]
+    if bins is not None and not bins.empty:
+        parts += ["## Per |dv| bin: steady, accelerating, braking targets", "", BINS_SENTENCE, "",
+                  markdown_bins(bins)]
+    if hist is not None and not hist.empty:
+        hs = sorted(hist["history"].unique())
+        parts += ["## History length", "",
+                  f"The same scenarios and targets (drawn so that each has {hs[-1]:g} s of "
+                  f"history) run with {', '.join(f'{h:g}' for h in hs)} s of history before t0; "
+                  "the tables above are the longest history's. The pooled position RMSE at the "
+                  "horizon over every target, 'x cs' divided by constant speed's at the same "
+                  "history and condition; per target in targets.csv, the table in history.csv.",
+                  "", markdown_history(hist)]
+    parts += [
         "## The paper's metric, beside its published numbers",
         "",
         WHY_DIFFERENT,

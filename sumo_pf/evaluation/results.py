@@ -60,3 +60,7 @@ class BenchResult:
     estimates: list[dict[str, Any]]      # per-target posterior summaries (figures)
     timings: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: per target and run (every history length): dataset, scenario, history, model,
+    #: vehicle_id, dv_mps (recorded v(t0 + H) - v(t0)), error_position_<t>s at 1 s, 2 s, ...
+    #: and the horizon (m): the per-|dv|-bin and per-history tables pool these
+    targets: list[dict[str, Any]] = field(default_factory=list)

@@ -15,7 +15,7 @@ import pytest
 from sumo_pf.cli import main
 from sumo_pf.evaluation import benchmark as B
 from sumo_pf.evaluation import controllers
-from sumo_pf.evaluation.results import BenchResult
+from sumo_pf.evaluation.results import SCALARS, BenchResult
 from sumo_pf.scenario.folder import Scenario
 from tests.helpers import FIXTURES
 
@@ -95,11 +95,72 @@ def test_estimation_window_ends_at_t0_and_errors_start_after_it(tmp):
         assert curve["time_s"][-1] == pytest.approx(unit.horizon)
 
 
+def test_history_list_runs_every_history_on_the_same_targets(tmp, run_a):
+    """``--history 1,3``: drawn once for 3 s, each unit run again with 1 s; the tables are
+    the 3 s run's, and the history table pools each history over the same targets."""
+    ref, ref_out = run_a
+    controllers.register("spy", lambda **kw: _Spy(**kw))
+    _Spy.seen.clear()
+    try:
+        ds = B.Dataset.parse(f"i80={CSV}")
+        out = tmp / "hist"
+        res = B.bench([ds], out, seed=0, models=("spy",), cache=tmp / "cache",
+                      **{**KW, "history": (1.0, 3.0)})
+    finally:
+        controllers.MODELS.pop("spy", None)
+    key = lambda us: [(u.t0, u.targets, u.history) for u in us]  # noqa: E731
+    assert key(res.units) == key(ref.units)  # the same draw as a 3 s run
+    assert len(_Spy.seen) == 2 * len(res.units)
+    for rec, (unit, h) in zip(_Spy.seen, [(u, 3.0) for u in res.units] + [(u, 1.0) for u in res.units]):
+        sc = Scenario.load(unit.scenario_dir)
+        t0_frame = sc.tracks.frames[0] + int(round(unit.t0 / sc.dt))
+        assert rec["max"] == t0_frame and rec["min"] == t0_frame - int(round(h / sc.dt))
+        assert rec["targets"] == unit.targets
+    assert len(res.rows) == len(res.units) * len(SCALARS)  # the main history's rows only
+    tg = pd.read_csv(out / "targets.csv")
+    ids = {h: sorted(zip(g["scenario"], g["vehicle_id"])) for h, g in tg.groupby("history")}
+    assert set(ids) == {1.0, 3.0} and ids[1.0] == ids[3.0] and len(ids[3.0]) == 10
+    # the spy is constant speed: at 3 s its errors are the reference run's const-speed ones
+    ref_tg = pd.read_csv(ref_out / "targets.csv")
+    mine = tg[tg["history"] == 3.0].set_index(["scenario", "vehicle_id"]).sort_index()
+    theirs = ref_tg[ref_tg["model"] == "const-speed"].set_index(["scenario", "vehicle_id"]).sort_index()
+    assert np.allclose(mine["error_position_5s"], theirs["error_position_5s"])
+    assert np.allclose(mine["dv_mps"], theirs["dv_mps"])
+    hist = pd.read_csv(out / "history.csv")
+    assert sorted(hist["history"]) == [1.0, 3.0] and (hist["targets"] == 10).all()
+    assert "## History length" in (out / "REPORT.md").read_text()
+    assert "## History length" not in (ref_out / "REPORT.md").read_text()
+
+
+def test_per_target_records_match_the_recording_and_the_pooled_table(run_a):
+    """targets.csv: dv is the recorded speed change over the horizon, and pooling its
+    squared errors over all targets gives the summary's pooled RMSE."""
+    res, out = run_a
+    tg = pd.read_csv(out / "targets.csv")
+    for u in res.units:
+        sc = Scenario.load(u.scenario_dir)
+        t0_frame = sc.tracks.frames[0] + int(round(u.t0 / sc.dt))
+        v = sc.tracks.df.set_index(["frame", "vehicle_id"])["v"]
+        g = tg[(tg["scenario"] == u.index) & (tg["model"] == "idm-pf")]
+        assert sorted(g["vehicle_id"]) == list(u.targets)
+        for vid, dv in zip(g["vehicle_id"], g["dv_mps"]):
+            assert dv == pytest.approx(v[(t0_frame + 50, vid)] - v[(t0_frame, vid)], abs=1e-5)
+    summ = pd.read_csv(out / "summary.csv").set_index("model")
+    bins = pd.read_csv(out / "bins.csv")
+    for model, g in tg.groupby("model"):
+        e = g["error_position_5s"].to_numpy()
+        assert np.sqrt(np.mean(e * e)) == pytest.approx(summ.loc[model, "rmse_position_5s_pooled"], rel=1e-4)
+        b = bins[bins["model"] == model]
+        assert b["targets"].sum() == len(g)
+        assert np.sqrt(np.sum(b["targets"] * b["rmse_position_5s"] ** 2) / len(g)) == \
+            pytest.approx(summ.loc[model, "rmse_position_5s_pooled"], rel=1e-4)
+
+
 # --------------------------------------------------------------------------- determinism
 def test_same_seed_gives_identical_files(run_a, tmp):
     _, out = run_a
     _bench(tmp / "a2", tmp / "cache2")  # fresh cache: conversion redone too
-    for f in ("results.csv", "summary.csv", "scenarios.csv"):
+    for f in ("results.csv", "summary.csv", "scenarios.csv", "targets.csv", "bins.csv"):
         assert (tmp / "a2" / f).read_bytes() == (out / f).read_bytes(), f
 
 
@@ -116,7 +177,8 @@ def test_different_seed_draws_different_scenarios(tmp, run_a):
 def test_two_workers_give_identical_results(run_a, tmp):
     _, out = run_a
     _bench(tmp / "w2", tmp / "cache", workers=2)
-    assert (tmp / "w2" / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
+    for f in ("results.csv", "targets.csv"):
+        assert (tmp / "w2" / f).read_bytes() == (out / f).read_bytes(), f
 
 
 def test_dask_cluster_gives_identical_results(run_a, tmp):
@@ -187,6 +249,9 @@ def test_too_many_targets_takes_all_present_with_a_note(run_a):
     (["--dataset", f"i80={CSV}", "--models", "const-speed,no-such-model"], "unknown"),
     (["--dataset", f"i80={CSV}", "--scenarios", "0"], "argument --scenarios: must be a positive integer"),
     (["--dataset", "i80={tmp}/bad.csv"], "bad.csv"),
+    (["--dataset", f"i80={CSV}", "--history", "0.4,,3"], "argument --history: must be positive numbers"),
+    (["--dataset", f"i80={CSV}", "--history", "1,-3"], "argument --history: must be positive"),
+    (["--dataset", f"i80={CSV}", "--history", "1,1"], "argument --history: lists a history length twice"),
 ])
 def test_cli_bad_input_is_one_line_exit_2_and_no_output(tmp_path, capsys, args, message):
     (tmp_path / "bad.csv").write_text("this,is,not\nngsim,data,at all\n", encoding="utf-8")

@@ -2,6 +2,8 @@
 
 The recorded road's speed limit and the data's time step come from ``--scenario`` (the
 scenario's manifest) or from ``--speed-limit`` / ``--data-step``; see docs/sumo-types.md.
+With ``--scenario`` each driver's desired speed is also checked against the fastest speed
+it was recorded driving (sumo_pf.sumo.vtypes.checked_desired_speed).
 """
 from __future__ import annotations
 
@@ -54,27 +56,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replace an existing --out (default: refuse)")
 
 
-def scenario_road(folder: Path) -> tuple[float | None, float]:
-    """(speed limit or None, dt) of a scenario folder (loaded and checked as every command)."""
+def scenario_road(folder: Path) -> tuple[float | None, float, dict[str, float]]:
+    """(speed limit or None, dt, vehicle id -> fastest recorded speed over the whole
+    scenario) of a scenario folder (loaded and checked as every command). The whole
+    scenario, not the estimation window: a study drives the vehicle over all of it, from
+    its recorded entry speed on."""
     from sumo_pf.scenario.folder import Scenario
 
     sc = Scenario.load(folder)
     limit = sc.tracks.road.speed_limit
-    return (float(limit) if limit else None), float(sc.dt)
+    v_max = sc.tracks.df.groupby("vehicle_id")["v"].max()
+    return ((float(limit) if limit else None), float(sc.dt),
+            {str(k): float(v) for k, v in v_max.items()})
 
 
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.atomic import atomic_file
     from sumo_pf.errors import InputError
     from sumo_pf.paths import check_new, check_outputs
-    from sumo_pf.sumo.vtypes import DATA_STEP, export_vtypes
+    from sumo_pf.sumo.vtypes import DATA_STEP, RECORDED_MARGIN, export_vtypes
 
     inputs = {"file": args.drivers} | ({"--scenario": args.scenario} if args.scenario else {})
     check_outputs({"--out": args.out}, inputs)
     check_new(args.out, "--out", args.force)
-    limit, data_step = args.speed_limit, args.data_step
+    limit, data_step, v_max = args.speed_limit, args.data_step, None
     if args.scenario is not None:
-        sc_limit, sc_dt = scenario_road(args.scenario)
+        sc_limit, sc_dt, v_max = scenario_road(args.scenario)
         if data_step is not None and abs(data_step - sc_dt) > 1e-9:
             raise InputError(f"--data-step {data_step:g} contradicts the scenario's dt {sc_dt:g}")
         data_step = sc_dt
@@ -89,12 +96,27 @@ def main(args: argparse.Namespace) -> int:
         info = export_vtypes(args.drivers, tmp, step_length=step, length=args.length,
                              width=args.width, weights=args.weights, source=args.source,
                              speed=args.speed, speed_limit=limit if args.speed == "relative" else None,
-                             data_step=data_step, distribution_id=args.distribution_id)
+                             data_step=data_step, distribution_id=args.distribution_id,
+                             recorded_max=v_max)
     for w in info.warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"{len(info.type_ids)} driver type(s) -> {args.out} (distribution "
           f"{args.distribution_id!r}; run SUMO with --step-length {step:g} "
           f"--step-method.ballistic true --lanechange.overtake-right true)")
+    if info.v_des_checked:
+        kinds = [k for _, _, k in info.v_des_changes]
+        print(f"desired speed checked against each driver's recorded maximum speed: "
+              f"{len(kinds)} changed ({kinds.count('jam')} estimated in a jam and "
+              f"{kinds.count('never-free')} never near it -> the population's; "
+              f"{kinds.count('below-recorded-max')} below it -> raised to it + "
+              f"{RECORDED_MARGIN:.0%}; the vTypes' .source/.reason params say which)")
+        if info.v_des_unchecked:
+            print(f"note: {len(info.v_des_unchecked)} driver(s) not in the scenario "
+                  f"(e.g. {info.v_des_unchecked[0]}): their desired speed is not checked",
+                  file=sys.stderr)
+    else:
+        print("note: desired speeds not checked against the recorded speeds (that needs "
+              "--scenario): a driver may get a v_des below speeds it drove", file=sys.stderr)
     if info.skipped:
         ids = ", ".join(v for v, _ in info.skipped[:10]) + (" ..." if len(info.skipped) > 10 else "")
         print(f"skipped {len(info.skipped)} non-estimable driver(s): {ids}", file=sys.stderr)

@@ -38,6 +38,19 @@ Source of each value (``<param key="ATTR.source">``): ``estimate`` (identified; 
 interval in ``ATTR.q05``/``ATTR.q95``), ``fixed`` (the value the filter held it at),
 ``population`` (not identified or not in the table: the committed ``idm-fit`` population,
 :mod:`sumo_pf.models.population`) or ``default`` (no population value: sigma 0).
+
+Desired speed against the recorded speeds (``recorded_max``: vehicle id -> the fastest
+speed it was recorded driving over the whole scenario, ``export-vtypes --scenario``). An
+IDM driver never drives faster than its v_des, and SUMO brakes a vehicle departing above
+its desired speed at once (on I-80 that started collisions and a queue). So, per driver
+(:func:`checked_desired_speed`): an estimated v_des whose 90 % interval lies wholly below
+the recorded maximum (``q95 x (1 + RECORDED_MARGIN) < v_max``: fitted where something the
+data did not show held the driver back: a jam whose leader is outside the recording) or
+that the recorded speeds cannot inform (the IDM's free-road term ``(v_max / q05)^4`` below
+``NEVER_FREE_TERM`` at every recorded speed) takes the population's value
+(source ``population``); any value then still below ``v_max x (1 + RECORDED_MARGIN)`` is
+raised to it (source ``recorded-max``). Each change says why in ``ATTR.reason`` and keeps
+the filter's value in ``ATTR.estimate``; ``sumo_pf.recorded_max_speed`` is v_max.
 """
 from __future__ import annotations
 
@@ -76,6 +89,12 @@ DISTRIBUTION_ID = "drivers"
 #: the default step the drivers were estimated at when no scenario says it (NGSIM's 0.1 s)
 DATA_STEP = 0.1
 #: keys of the study settings every exported vType carries as ``<param>`` (machine-readable)
+#: relative margin above a driver's recorded maximum speed that its desired speed keeps
+#: (an IDM driver at v_des still accelerates a little; recorded speeds are noisy)
+RECORDED_MARGIN = 0.02
+#: the IDM's free-road term (v/v_des)^delta at the fastest recorded speed and the interval's
+#: lower bound under which the recorded speeds say little about v_des (estimate's ~10 % rule)
+NEVER_FREE_TERM = 0.1
 SETTING_KEYS = ("sumo_pf.step_length", "sumo_pf.exact_step_length", "sumo_pf.step_method",
                 "sumo_pf.lanechange.overtake_right", "sumo_pf.speed", "sumo_pf.speed_limit")
 
@@ -91,6 +110,13 @@ class Export:
     type_ids: tuple[str, ...]
     skipped: tuple[tuple[str, str], ...]
     warnings: tuple[str, ...] = ()
+    #: (vehicle id, new source, reason kind) of every desired speed changed by the check
+    #: against the recorded speeds (kinds: jam, never-free, below-recorded-max)
+    v_des_changes: tuple[tuple[str, str, str], ...] = ()
+    #: whether that check ran (it needs the scenario's recorded speeds)
+    v_des_checked: bool = False
+    #: exported drivers the recorded speeds do not have (their v_des is not checked)
+    v_des_unchecked: tuple[str, ...] = ()
 
 
 def _num(x: float) -> str:
@@ -185,6 +211,31 @@ def driver_values(row: pd.Series, file: str | Path, line: int,
     return out
 
 
+def checked_desired_speed(value: float, source: str, q05: float | None, q95: float | None,
+                          v_max: float, population: float) -> tuple[float, str, str, str]:
+    """(v_des, source, reason kind, reason text) of a driver given its fastest recorded speed
+    ``v_max`` (see the module doc); kind "" when ``value`` stands."""
+    floor = v_max * (1.0 + RECORDED_MARGIN)
+    kind = text = ""
+    if source == "estimate" and q95 is not None and q95 * (1.0 + RECORDED_MARGIN) < v_max:
+        kind, text = "jam", (f"90 % interval {q05:.3g}..{q95:.3g} m/s wholly below the recorded "
+                             f"maximum {v_max:.3g} m/s: estimated where the driver was held back")
+    elif (source == "estimate" and q05 is not None and q05 > 0
+          and (v_max / q05) ** 4 < NEVER_FREE_TERM):
+        kind, text = "never-free", (f"recorded maximum {v_max:.3g} m/s far below the interval's "
+                                    f"lower bound {q05:.3g} m/s (free-road term "
+                                    f"{(v_max / q05) ** 4:.2g} < {NEVER_FREE_TERM:g})")
+    if kind:
+        value, source = float(population), "population"
+        text += f"; the population's {value:.4g} m/s"
+    if value < floor:
+        kind = kind or "below-recorded-max"
+        text = (text + "; " if text else f"{source} {value:.4g} m/s ") + \
+            (f"raised to the recorded maximum {v_max:.4g} m/s + {RECORDED_MARGIN:.0%}")
+        value, source = floor, "recorded-max"
+    return value, source, kind, text
+
+
 def driver_params(row: pd.Series, file: str | Path, line: int,
                   population: Mapping[str, float] | None = None) -> dict[str, float]:
     """The value of every parameter of one row (:func:`driver_values` without the sources)."""
@@ -274,10 +325,13 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                 prefix: str = "driver_", distribution_id: str = DISTRIBUTION_ID,
                 source: str = "", speed: str = "relative", speed_limit: float | None = None,
                 data_step: float | None = None, population: str | Path | None = None,
+                recorded_max: Mapping[str, float] | None = None,
                 ) -> tuple[etree._ElementTree, Export]:
     """Build the additional-file tree (see the module doc). ``data_step`` (default
     ``step_length``): the step the drivers were estimated at; ``speed_limit``: the recorded
-    road's limit, needed by ``speed="relative"``."""
+    road's limit, needed by ``speed="relative"``; ``recorded_max`` (vehicle id as text ->
+    fastest recorded speed): check v_des against it (None: no check; a driver it lacks is
+    left unchecked and listed in ``Export.v_des_unchecked``)."""
     if weights not in ("equal", "n_obs"):
         raise InputError(f"unknown weights {weights!r} (equal or n_obs)")
     if speed not in SPEED_MODES:
@@ -312,7 +366,7 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                 "sumo_pf.step_method": "ballistic", "sumo_pf.lanechange.overtake_right": "true",
                 "sumo_pf.speed": speed,
                 "sumo_pf.speed_limit": _num(speed_limit) if speed_limit is not None else ""}
-    ids, skipped, probs, taus = [], [], [], {}
+    ids, skipped, probs, taus, changes, unchecked = [], [], [], {}, [], []
     for i, (_, row) in enumerate(df.iterrows()):
         line = i + 2  # header is line 1
         vid = str(row["vehicle_id"])
@@ -320,6 +374,19 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
             skipped.append((vid, "not estimable"))
             continue
         vals = driver_values(row, file, line, pop)
+        v_max, why = None, ""
+        if recorded_max is not None and vid not in recorded_max:
+            unchecked.append(vid)  # not recorded there (another recording?): nothing to check
+        elif recorded_max is not None:
+            v_max = float(recorded_max[vid])
+            q = {st: (float(row[f"v_des_{st}"]) if f"v_des_{st}" in row.index
+                      and pd.notna(row[f"v_des_{st}"]) else None) for st in ("q05", "q95")}
+            v_new, src, kind, why = checked_desired_speed(*vals["v_des"], q["q05"], q["q95"],
+                                                          v_max, pop["v_des"])
+            if kind:
+                changes.append((vid, src, kind))
+                estimate_v = vals["v_des"]
+                vals["v_des"] = (v_new, src)
         p = {k: v for k, (v, _) in vals.items()}
         n_obs = _check_value(row["n_obs"], file, line, "n_obs")
         # the vehicle's own recorded size when the table has it (sumo-pf estimate writes it)
@@ -350,12 +417,18 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
         for par, (_, src) in vals.items():
             attr, k = scale.get(par, (SUMO_ATTR.get(par, "sigma_idm"), 1.0))
             etree.SubElement(vt, "param", key=f"{attr}.source", value=src)
+            if par == "v_des" and why:
+                etree.SubElement(vt, "param", key=f"{attr}.reason", value=why)
+                etree.SubElement(vt, "param", key=f"{attr}.{estimate_v[1]}",
+                                 value=_num(estimate_v[0] * k))
             if src == "estimate":
                 for st in ("q05", "q95"):
                     col = f"{par}_{st}"
                     if col in row.index and pd.notna(row[col]):
                         etree.SubElement(vt, "param", key=f"{attr}.{st}",
                                          value=_num(float(row[col]) * k))
+        if v_max is not None:
+            etree.SubElement(vt, "param", key="sumo_pf.recorded_max_speed", value=_num(v_max))
         for k, v in settings.items():
             if v:
                 etree.SubElement(vt, "param", key=k, value=v)
@@ -372,7 +445,8 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
     for tid, pr in zip(ids, probs):
         etree.SubElement(dist, "vType", refId=tid, probability=_num(pr / total))
     return etree.ElementTree(root), Export(tuple(ids), tuple(skipped),
-                                           (warning,) if warning else ())
+                                           (warning,) if warning else (), tuple(changes),
+                                           recorded_max is not None, tuple(unchecked))
 
 
 def export_vtypes(drivers_csv: str | Path, out: str | Path, **kw) -> Export:

@@ -255,3 +255,59 @@ def test_cli_and_api_share_the_defaults():
     sig = inspect.signature(vtypes.vtypes_tree).parameters
     assert sig["speed"].default == cmd.SPEED_DEFAULT == "relative"
     assert sig["distribution_id"].default == cmd.DISTRIBUTION_DEFAULT == vtypes.DISTRIBUTION_ID
+
+
+def _vdes_params(vt) -> dict[str, str]:
+    return {p.get("key"): p.get("value") for p in vt.findall("param")}
+
+
+def test_desired_speed_below_the_recorded_maximum_is_raised_or_replaced(tmp_path):
+    """Issue 11 on I-80: a v_des estimated in a jam, below the speed the driver entered at,
+    makes SUMO brake it at once. Driver 1: interval just admits its recorded max -> raised
+    to it + the margin; driver 2: interval wholly below it (a jam) -> the population's;
+    driver 3: identified well above its recorded speeds -> unchanged."""
+    d = _drivers(4)
+    d.loc[0, ["v_des_mean", "v_des_q05", "v_des_q95"]] = (7.0, 6.6, 7.5)
+    d.loc[1, ["v_des_mean", "v_des_q05", "v_des_q95"]] = (6.96, 6.73, 7.32)
+    d.loc[2, ["v_des_mean", "v_des_q05", "v_des_q95"]] = (30.0, 29.0, 31.0)
+    d.loc[3, "v_des_identified"] = False  # population, far above its speeds: unchanged
+    csv = tmp_path / "d.csv"
+    d.to_csv(csv, index=False)
+    v_max = {"1": 7.4, "2": 7.9, "3": 27.0, "4": 12.0}
+    out = tmp_path / "o.add.xml"
+    info = export_vtypes(csv, out, speed_limit=LIMIT, recorded_max=v_max)
+    assert info.v_des_checked
+    assert sorted(info.v_des_changes) == [("1", "recorded-max", "below-recorded-max"),
+                                          ("2", "population", "jam")]
+    root = etree.parse(str(out)).getroot()
+    t = {i: root.find(f"vType[@id='driver_{i}']") for i in (1, 2, 3, 4)}
+    p = {i: _vdes_params(t[i]) for i in t}
+    pop = load_population()
+    assert float(t[1].get("speedFactor")) == pytest.approx(7.4 * 1.02 / LIMIT)
+    assert p[1]["speedFactor.source"] == "recorded-max" and "raised" in p[1]["speedFactor.reason"]
+    assert float(p[1]["speedFactor.estimate"]) == pytest.approx(7.0 / LIMIT)
+    assert float(t[2].get("speedFactor")) == pop.v_des / LIMIT > 7.9 / LIMIT
+    assert p[2]["speedFactor.source"] == "population" and "wholly below" in p[2]["speedFactor.reason"]
+    assert float(p[2]["sumo_pf.recorded_max_speed"]) == 7.9
+    for i, v in ((3, 30.0), (4, pop.v_des)):
+        assert float(t[i].get("speedFactor")) == v / LIMIT
+        assert "speedFactor.reason" not in p[i] and "speedFactor.estimate" not in p[i]
+    assert p[3]["speedFactor.source"] == "estimate" and p[4]["speedFactor.source"] == "population"
+    # no check without the recorded speeds: the jam value stands, the Export says so
+    info = export_vtypes(csv, tmp_path / "n.add.xml", speed_limit=LIMIT)
+    assert not info.v_des_checked and info.v_des_changes == ()
+    t2 = etree.parse(str(tmp_path / "n.add.xml")).getroot().find("vType[@id='driver_2']")
+    assert float(t2.get("speedFactor")) == 6.96 / LIMIT
+
+
+def test_desired_speed_the_recorded_speeds_cannot_inform_takes_the_population(tmp_path):
+    d = _drivers(1)
+    d.loc[0, ["v_des_mean", "v_des_q05", "v_des_q95"]] = (20.0, 18.0, 22.0)
+    d.loc[0, "v_des_identified"] = True
+    csv = tmp_path / "d.csv"
+    d.to_csv(csv, index=False)
+    # (9 / 18)^4 = 0.06 < 0.1: the IDM's free-road term never mattered at its speeds
+    info = export_vtypes(csv, tmp_path / "o.add.xml", speed_limit=LIMIT, recorded_max={"1": 9.0})
+    assert info.v_des_changes == (("1", "population", "never-free"),)
+    info = export_vtypes(csv, tmp_path / "p.add.xml", speed_limit=LIMIT, recorded_max={"7": 9.0})
+    assert info.v_des_changes == () and info.v_des_unchecked == ("1",)

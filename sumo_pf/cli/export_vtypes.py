@@ -111,9 +111,8 @@ def main(args: argparse.Namespace) -> int:
               f"{kinds.count('below-recorded-max')} below it -> raised to it + "
               f"{RECORDED_MARGIN:.0%}; the vTypes' .source/.reason params say which)")
         if info.v_des_unchecked:
-            print(f"note: {len(info.v_des_unchecked)} driver(s) not in the scenario "
-                  f"(e.g. {info.v_des_unchecked[0]}): their desired speed is not checked",
-                  file=sys.stderr)
+            print(f"  {len(info.v_des_unchecked)} driver(s) not in the scenario "
+                  f"(e.g. {info.v_des_unchecked[0]}): their desired speed is not checked")
     else:
         print("note: desired speeds not checked against the recorded speeds (that needs "
               "--scenario): a driver may get a v_des below speeds it drove", file=sys.stderr)

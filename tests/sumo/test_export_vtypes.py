@@ -311,3 +311,22 @@ def test_desired_speed_the_recorded_speeds_cannot_inform_takes_the_population(tm
     assert info.v_des_changes == (("1", "population", "never-free"),)
     info = export_vtypes(csv, tmp_path / "p.add.xml", speed_limit=LIMIT, recorded_max={"7": 9.0})
     assert info.v_des_changes == () and info.v_des_unchecked == ("1",)
+
+
+def test_cli_with_scenario_counts_the_changes_without_notes_the_missing_check(tmp_path, capsys):
+    from sumo_pf.scenario.folder import Scenario
+
+    v_max = Scenario.load(SAMPLE).tracks.df.groupby("vehicle_id")["v"].max()
+    d = _drivers(2)
+    d["vehicle_id"] = v_max.index[:2]
+    d.loc[0, ["v_des_mean", "v_des_q05", "v_des_q95"]] = v_max.iloc[0] * np.array([0.99, 0.95, 1.03])
+    d.loc[1, ["v_des_mean", "v_des_q05", "v_des_q95"]] = v_max.iloc[1] * np.array([1.5, 1.4, 1.6])
+    d.to_csv(tmp_path / "d.csv", index=False)
+    out = tmp_path / "o.add.xml"
+    argv = ["export-vtypes", str(tmp_path / "d.csv"), "--speed-limit", "29", "--out", str(out)]
+    assert cli.main(argv + ["--scenario", str(SAMPLE)]) == 0
+    assert "1 changed (0 estimated in a jam and 0 never near it" in capsys.readouterr().out
+    vt = etree.parse(str(out)).getroot().find(f"vType[@id='driver_{v_max.index[0]}']")
+    assert float(vt.get("speedFactor")) == pytest.approx(v_max.iloc[0] * 1.02 / 29)
+    assert cli.main(argv + ["--force"]) == 0
+    assert "not checked against the recorded speeds (that needs --scenario)" in capsys.readouterr().err

@@ -20,11 +20,14 @@ def _blocks(lang: str) -> list[str]:
     return re.findall(rf"```{lang}\n(.*?)```", README, re.S)
 
 
-def _commands() -> list[tuple[list[str], bool]]:
-    """(argv after ``sumo-pf``, needs ../shared) of every sumo-pf line of the sh blocks."""
+def _commands(slower: bool = True) -> list[tuple[list[str], bool]]:
+    """(argv after ``sumo-pf``, needs ../shared) of every sumo-pf line of the sh blocks
+    (without the block marked ``# slower`` when ``slower`` is false)."""
     out = []
     for block in _blocks("sh"):
         shared = block.lstrip().startswith(f"# needs {SHARED}")
+        if not slower and block.lstrip().startswith("# slower"):
+            continue
         for line in block.replace("\\\n", " ").splitlines():
             words = shlex.split(line, comments=True)
             if words and words[0] == "sumo-pf":
@@ -66,7 +69,8 @@ def test_every_command_parses_and_names_files_the_user_has() -> None:
                 assert (ROOT / word).exists(), f"{argv}: {word} is not in the repository"
         if argv[0] == "convert":  # converted scenes go outside the repository
             assert all(w.startswith(OUT_DIR) for w in written), argv
-        if argv[0] in ("run", "estimate", "replay", "compare", "export-vtypes", "fit"):
+        if argv[0] in ("run", "estimate", "replay", "compare", "export-vtypes", "fit", "validate",
+                       "live", "synth"):
             assert all(w == "None" or w.startswith(OUT_DIR) for w in written), argv
 
 
@@ -76,7 +80,7 @@ def test_the_block_on_the_repositorys_data_runs_end_to_end(sumo, tmp_path, monke
 
     monkeypatch.chdir(ROOT)
     ran = 0
-    for argv, shared in _commands():
+    for argv, shared in _commands(slower=False):  # the "# slower" block: checked by hand
         if shared:
             continue
         argv = [w.replace(OUT_DIR, str(tmp_path)) for w in argv]

@@ -118,18 +118,22 @@ def _params(truth: Mapping[str, np.ndarray]) -> idm.IDMParams:
     return idm.IDMParams(**{k: np.asarray(truth[k], dtype=float) for k in idm.PARAM_NAMES})
 
 
+def _start(leaders: Sequence[LeaderWindow], truth: Mapping[str, np.ndarray]):  # type: ignore[no-untyped-def]
+    """What both numpy generators start from: the leaders' arrays, the drivers' IDM and
+    sigma, the follower positions (V, T) with the first column set, the first speeds."""
+    ls, lv, ll = _stack(leaders)
+    x = np.empty(ls.shape)
+    x[:, 0] = [l.s0 for l in leaders]
+    v = np.array([l.v0 for l in leaders], dtype=float)
+    return ls, lv, ll, _params(truth), np.asarray(truth["sigma"], dtype=float), x, v
+
+
 def simulate_euler(leaders: Sequence[LeaderWindow], truth: Mapping[str, np.ndarray], dt: float,
                    z: np.ndarray) -> np.ndarray:
     """True follower positions (V, T): unclamped stochastic IDM, Euler update; ``z``
     (V, T-1) the standard normal noise of each step."""
-    ls, lv, ll = _stack(leaders)
-    V, T = ls.shape
-    p = _params(truth)
-    sig = np.asarray(truth["sigma"], dtype=float)
-    x = np.empty((V, T))
-    v = np.array([l.v0 for l in leaders], dtype=float)
-    x[:, 0] = [l.s0 for l in leaders]
-    for t in range(T - 1):
+    ls, lv, ll, p, sig, x, v = _start(leaders, truth)
+    for t in range(x.shape[1] - 1):
         a = idm.idm_accel(v, ls[:, t] - ll - x[:, t], lv[:, t], p) + sig * z[:, t]
         v = np.maximum(0.0, v + a * dt)
         x[:, t + 1] = x[:, t] + v * dt
@@ -139,14 +143,8 @@ def simulate_euler(leaders: Sequence[LeaderWindow], truth: Mapping[str, np.ndarr
 def simulate_ballistic(leaders: Sequence[LeaderWindow], truth: Mapping[str, np.ndarray],
                        dt: float, z: np.ndarray) -> np.ndarray:
     """True follower positions (V, T): SUMO's clamps of the noisy IDM, ballistic update."""
-    ls, lv, ll = _stack(leaders)
-    V, T = ls.shape
-    p = _params(truth)
-    sig = np.asarray(truth["sigma"], dtype=float)
-    x = np.empty((V, T))
-    v = np.array([l.v0 for l in leaders], dtype=float)
-    x[:, 0] = [l.s0 for l in leaders]
-    for t in range(T - 1):
+    ls, lv, ll, p, sig, x, v = _start(leaders, truth)
+    for t in range(x.shape[1] - 1):
         a = idm.idm_accel(v, ls[:, t] - ll - x[:, t], lv[:, t], p) + sig * z[:, t]
         a = idm.clamp_accel(a, v, dt, p)
         x[:, t + 1], v = idm.step(x[:, t], v, a, dt)

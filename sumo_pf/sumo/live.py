@@ -130,18 +130,9 @@ def stream_frames(send: Any, sumocfg: str, vehicles: Sequence[str] | None, vtype
     import libsumo
 
     from sumo_pf.sumo import clock
-    from sumo_pf.sumo.errors import start_error
-    from sumo_pf.sumo.session import _captured_fd2, _close_quietly
+    from sumo_pf.sumo.session import _close_quietly, start_captured
 
-    with _captured_fd2() as captured:
-        try:
-            libsumo.start(sumo_command(sumocfg, extra))
-            failed = None
-        except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
-            failed = exc
-    if failed is not None:
-        _close_quietly(libsumo)
-        raise start_error(captured[0], failed) from None
+    start_captured(libsumo, sumo_command(sumocfg, extra))
     reader = FrameReader(libsumo, None if vehicles is None else frozenset(vehicles), vtype)
     try:
         send.send_bytes(pickle.dumps({"dt": float(libsumo.simulation.getDeltaT())}))

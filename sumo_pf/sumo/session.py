@@ -17,7 +17,7 @@ import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -127,17 +127,9 @@ class SumoSession:
         if additional_files:
             cmd += ["-a", ",".join(str(p) for p in additional_files)]
         cmd += list(extra_options)
-        with _captured_fd2() as captured:
-            try:
-                libsumo.start(cmd)
-                failed = None
-            except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
-                failed = exc
-        if failed is not None:
-            _close_quietly(libsumo)
-            raise start_error(captured[0], failed) from None
-        if captured[0]:  # warnings while loading: pass them on as before
-            sys.stderr.write(captured[0])
+        loading = start_captured(libsumo, cmd)
+        if loading:  # warnings while loading: pass them on as before
+            sys.stderr.write(loading)
         _ACTIVE = self
         self._ls = libsumo
         clock.note_time(float(begin))
@@ -320,6 +312,22 @@ class SumoSession:
 
     def emergency_braking_count(self) -> int:
         return sum("performs emergency braking" in l for l in self.warnings())
+
+
+def start_captured(libsumo: Any, cmd: list[str]) -> str:
+    """``libsumo.start(cmd)`` with SUMO's stderr captured: returns what SUMO printed while
+    loading (warnings); a failed start closes libsumo and raises SUMO's own message as one
+    line (:func:`sumo_pf.sumo.errors.start_error`)."""
+    with _captured_fd2() as captured:
+        try:
+            libsumo.start(cmd)
+            failed = None
+        except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+            failed = exc
+    if failed is not None:
+        _close_quietly(libsumo)
+        raise start_error(captured[0], failed) from None
+    return captured[0]
 
 
 def _close_quietly(libsumo) -> None:

@@ -167,7 +167,7 @@ class Outputs:
                         os.rename(old, target)
             if isinstance(exc, FileExistsError):
                 raise InputError(f"{exc.filename} appeared while this command ran (another "
-                                 "writer?); nothing was replaced") from None
+                                 "writer?); nothing was replaced; pass --force to replace it") from None
             if isinstance(exc, OSError):
                 raise _cannot_write(Path(exc.filename or self._items[0][0]), exc) from None
             raise

@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING, Any
 
 from sumo_pf.cli.args import id_list, interval, nonnegative_int, positive_float, positive_int, seed
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.config import ESTIMABLE, MODES, FilterConfig, chosen_params_config, default_config
+from sumo_pf.estimation.config import (DEFAULT_WORKERS, ESTIMABLE, MODES, FilterConfig, chosen_params_config,
+                                       default_config)
 
 if TYPE_CHECKING:
     from sumo_pf.data.tracks import Tracks
@@ -156,6 +157,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--meas-std", default=None, type=meas_std,
                    help="default mode: position noise std in m, or 'auto' (per driver from the "
                         f"data; default {DEFAULTS.meas_std})")
+    p.add_argument("--workers", type=positive_int, default=DEFAULT_WORKERS,
+                   help="processes the drivers are filtered in, in blocks of 64; the result is "
+                        "the same for any number (default %(default)s)")
     p.add_argument("--out", required=True, type=Path, help="drivers table (CSV)")
     p.add_argument("--particles-out", type=Path, default=None,
                    help="final particles (parquet; default: not written)")
@@ -203,7 +207,7 @@ def main(args: argparse.Namespace) -> int:
     compile_note(config.mode, "estimate")
     est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,
-                   keep_history=args.history_out is not None)
+                   keep_history=args.history_out is not None, workers=args.workers)
     drivers_with_context(est, scenario.tracks)
     with Outputs(args.force) as out:  # all outputs appear together, or none changes
         if args.particles_out is not None:

@@ -61,6 +61,11 @@ DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std",
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 
 
+#: processes ``sumo-pf estimate --workers`` / ``estimate(workers=)`` filter the blocks of
+#: drivers in (the result does not depend on it: not a FilterConfig field)
+DEFAULT_WORKERS = 1
+
+
 @dataclass(frozen=True)
 class FilterConfig:
     """Everything that decides a particle filter's result, except the data and the seed.

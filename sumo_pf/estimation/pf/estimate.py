@@ -25,9 +25,12 @@ empty (NaN) estimates and ``estimable = False``: never a NaN presented as a resu
 """
 from __future__ import annotations
 
+import functools
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -36,11 +39,11 @@ from sumo_pf.models import idm
 from sumo_pf.atomic import atomic_file
 from sumo_pf.errors import InputError
 from sumo_pf.data.tracks import Tracks
-from sumo_pf.estimation.config import MODES, FilterConfig, default_config
+from sumo_pf.estimation.config import DEFAULT_WORKERS, MODES, FilterConfig, default_config
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
 from sumo_pf.estimation.pf.paper_model import PaperModel
-from sumo_pf.estimation.pf.observations import Observations, from_tracks
+from sumo_pf.estimation.pf.observations import Observations, window_rows
 
 IDENT_RATIO = 0.5
 MIN_FREE_STEPS = 20
@@ -171,45 +174,106 @@ def window_frames(tracks: Tracks, window: tuple[float, float], unit: str = "s") 
 def estimate(tracks: Tracks, window: tuple[float, float] | None = None,
              vehicles: Sequence[int] | None = None, config: FilterConfig | None = None,
              seed: int = 0, keep_particles: bool = False, keep_history: bool = False,
-             window_unit: str = "s") -> DriverEstimates:
+             window_unit: str = "s", workers: int = DEFAULT_WORKERS) -> DriverEstimates:
     """Estimate every driver of ``vehicles`` (default: all seen) over ``window`` with
     ``config`` (None: :func:`sumo_pf.estimation.config.default_config`, as ``sumo-pf
     estimate`` without flags).
 
     ``window`` is (start, end) in seconds relative to the first frame of ``tracks``
     (``window_unit="frame"``: absolute frames), inclusive; None = all the data.
+    ``workers``: processes the blocks of drivers are filtered in; the result is the same,
+    bit for bit, for any number (:func:`sumo_pf.estimation.pf.filter.run`). Each block's
+    observations are built over its own frames only (except with ``keep_history``, whose
+    table has every frame of the window), so memory stays bounded on a whole recording.
     """
     if window is None:
         fa, fb = tracks.frames
     else:
         fa, fb = window_frames(tracks, window, window_unit)
-    obs = from_tracks(tracks, fa, fb, vehicles)
-    return estimate_observations(obs, config=config, seed=seed, keep_particles=keep_particles,
-                                 keep_history=keep_history)
+    rows = window_rows(tracks, fa, fb, vehicles)
+    return _estimate_blocks(functools.partial(rows.block, whole_window=keep_history),
+                            rows.n_vehicles, config, seed, keep_particles, keep_history, workers)
 
 
 def estimate_observations(obs: Observations, config: FilterConfig | None = None, seed: int = 0,
-                          keep_particles: bool = False, keep_history: bool = False
-                          ) -> DriverEstimates:
+                          keep_particles: bool = False, keep_history: bool = False,
+                          workers: int = DEFAULT_WORKERS) -> DriverEstimates:
     """:func:`estimate` on prepared observations (e.g. car-following pairs via
-    :func:`sumo_pf.estimation.pf.observations.from_arrays`): the one place a
+    :func:`sumo_pf.estimation.pf.observations.from_arrays`): the same blocks and streams."""
+    return _estimate_blocks(lambda lo, hi: obs.subset(np.arange(lo, hi)), obs.n_vehicles,
+                            config, seed, keep_particles, keep_history, workers)
+
+
+@dataclass
+class _Block:
+    """What the summary needs of one filtered block (its observations are dropped)."""
+
+    res: pf_filter.FilterResult
+    vehicle_ids: np.ndarray
+    frames: np.ndarray
+    n_obs: np.ndarray
+    n_free: np.ndarray
+    prior_std: np.ndarray
+    prior_lo: np.ndarray | None
+    prior_hi: np.ndarray | None
+
+
+#: the job the worker processes run (set before they fork, read by :func:`_run_block`)
+_JOB: dict[str, Any] = {}
+
+
+def _run_block(b: int) -> _Block:
+    """Filter block ``b`` of the current job from its own stream: the one place a
     :class:`FilterConfig` becomes a model and a filter run."""
+    job = _JOB
+    cfg, mdl, (lo, hi) = job["cfg"], job["model"], job["bounds"][b]
+    obs = job["make"](lo, hi)
+    rng, n = job["streams"][b], int(cfg.n_particles)
+    if cfg.mode == "paper":
+        res = pf_filter.run(mdl, obs, n, rng, scheme="multinomial", resample_every_step=True,
+                            keep_history=job["keep_history"], move="model")
+    else:
+        res = pf_filter.run(mdl, obs, n, rng, scheme="systematic", ess_threshold=0.5,
+                            keep_history=job["keep_history"], move=cfg.move, n_moves=cfg.n_moves,
+                            final_moves=cfg.final_moves)
+    # only what the summary reads travels back (the latent state is not reported)
+    res.state = pf_model.State(theta=res.state.theta)
+    box = getattr(mdl, "prior_box", None)
+    plo, phi = box(obs) if (box is not None and cfg.mode != "paper") else (None, None)
+    return _Block(res=res, vehicle_ids=obs.vehicle_ids, frames=obs.frames, n_obs=obs.n_obs,
+                  n_free=free_steps(obs), prior_std=mdl.prior_std(obs), prior_lo=plo, prior_hi=phi)
+
+
+def _map_blocks(n_blocks: int, workers: int) -> list[_Block]:
+    """:func:`_run_block` for every block, in ``workers`` forked processes (results in
+    block order); where fork is not available, in this process."""
+    workers = min(int(workers), n_blocks)
+    if workers <= 1 or "fork" not in mp.get_all_start_methods():
+        return [_run_block(b) for b in range(n_blocks)]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+        return list(pool.map(_run_block, range(n_blocks)))
+
+
+def _estimate_blocks(make: Callable[[int, int], Observations], n_vehicles: int,
+                     config: FilterConfig | None, seed: int, keep_particles: bool,
+                     keep_history: bool, workers: int) -> DriverEstimates:
     cfg = default_config() if config is None else config
     if cfg.move not in ("model", "mh"):
         raise InputError(f"move must be 'model' or 'mh', not {cfg.move!r}")
     if cfg.n_particles < 2:
         raise InputError(f"--particles must be at least 2, got {cfg.n_particles}")
+    if int(workers) < 1:
+        raise InputError(f"workers must be at least 1, got {workers}")
     mdl = make_model(cfg)
-    rng = np.random.default_rng(seed)
-    n_particles = int(cfg.n_particles)
-    if cfg.mode == "paper":
-        res = pf_filter.run(mdl, obs, n_particles, rng, scheme="multinomial",
-                            resample_every_step=True, keep_history=keep_history, move="model")
-    else:
-        res = pf_filter.run(mdl, obs, n_particles, rng, scheme="systematic", ess_threshold=0.5,
-                            keep_history=keep_history, move=cfg.move, n_moves=cfg.n_moves,
-                            final_moves=cfg.final_moves)
-    return _summarise(mdl, obs, res, cfg.mode, keep_particles, keep_history)
+    bounds = pf_filter.block_bounds(n_vehicles)
+    streams = pf_filter.block_streams(np.random.default_rng(seed), len(bounds))
+    _JOB.update(cfg=cfg, model=mdl, bounds=bounds, make=make, streams=streams,
+                keep_history=keep_history)
+    try:
+        blocks = _map_blocks(len(bounds), workers)
+    finally:
+        _JOB.clear()
+    return _summarise(mdl, blocks, cfg.mode, keep_particles, keep_history)
 
 
 def weighted_quantiles(theta: np.ndarray, W: np.ndarray, qs: Sequence[float]) -> np.ndarray:
@@ -299,25 +363,31 @@ def drivers_table(names: Sequence[str], prior_std: np.ndarray, mode: str, vehicl
     return pd.DataFrame(cols), has, mean, std, ident
 
 
-def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResult, mode: str,
-               keep_particles: bool, keep_history: bool) -> DriverEstimates:
+def _summarise(mdl: pf_model.Model, blocks: list[_Block], mode: str, keep_particles: bool,
+               keep_history: bool) -> DriverEstimates:
     names = tuple(mdl.param_names)
+    res = pf_filter._concat([b.res for b in blocks])
     theta, W = res.state.theta, res.weights.W
-    V = obs.n_vehicles
-    box = getattr(mdl, "prior_box", None)
-    plo, phi = box(obs) if (box is not None and mode != "paper") else (None, None)
+    vids = np.concatenate([b.vehicle_ids for b in blocks])
+    V = len(vids)
+
+    def join(key: str) -> np.ndarray | None:
+        parts = [getattr(b, key) for b in blocks]
+        return None if parts[0] is None else np.concatenate(parts)
+
+    plo, phi = join("prior_lo"), join("prior_hi")
     fixed = mdl.fixed()
     drivers, has, mean, _, ident = drivers_table(
-        names, mdl.prior_std(obs), mode, obs.vehicle_ids, theta, W, res.weights.ess,
-        res.log_evidence, res.n_steps, obs.n_obs, free_steps(obs), prior_lo=plo, prior_hi=phi,
+        names, blocks[0].prior_std, mode, vids, theta, W, res.weights.ess,
+        res.log_evidence, res.n_steps, join("n_obs"), join("n_free"), prior_lo=plo, prior_hi=phi,
         fixed=fixed)
     out = DriverEstimates(drivers=drivers, param_names=names, fixed=fixed, theta=theta,
-                          weights=W, vehicle_ids=obs.vehicle_ids, has_posterior=has,
+                          weights=W, vehicle_ids=vids, has_posterior=has,
                           prior_lo=plo, prior_hi=phi, identified=ident)
     particles = None
     if keep_particles:
         N = theta.shape[1]
-        pdict: dict[str, Any] = {"vehicle_id": np.repeat(obs.vehicle_ids[has], N),
+        pdict: dict[str, Any] = {"vehicle_id": np.repeat(vids[has], N),
                                  "particle": np.tile(np.arange(N), int(has.sum()))}
         for k, p in enumerate(names):
             pdict[p] = theta[has, :, k].ravel()
@@ -328,8 +398,8 @@ def _summarise(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResu
         Tm = res.hist_mean.shape[0]
         rms = np.sqrt(res.hist_var + (res.hist_mean - mean[None, :, :]) ** 2)  # (T-1, V, P)
         hdict: dict[str, Any] = {"step": np.repeat(np.arange(1, Tm + 1), V),
-                                 "frame": np.repeat(obs.frames[1:], V),
-                                 "vehicle_id": np.tile(obs.vehicle_ids, Tm)}
+                                 "frame": np.repeat(blocks[0].frames[1:], V),
+                                 "vehicle_id": np.tile(vids, Tm)}
         for k, p in enumerate(names):
             hdict[f"{p}_rms"] = rms[:, :, k].ravel()
         history = pd.DataFrame(hdict)

@@ -58,6 +58,22 @@ def _concat(parts: list[FilterResult]) -> FilterResult:
                         hist_var=np.concatenate([p.hist_var for p in parts], axis=1) if hist else None)
 
 
+#: vehicles filtered together (one block): their arrays stay in cache
+BLOCK = 64
+
+
+def block_bounds(n_vehicles: int, block: int = BLOCK) -> list[tuple[int, int]]:
+    """The rows ``lo:hi`` of each block of ``block`` consecutive vehicles (one empty block
+    for no vehicle)."""
+    return [(i, min(i + block, n_vehicles)) for i in range(0, max(n_vehicles, 1), block)]
+
+
+def block_streams(rng: np.random.Generator, n_blocks: int) -> list[np.random.Generator]:
+    """One child stream per block (``rng.spawn``): block b's numbers do not depend on how
+    many numbers the other blocks drew, nor on the order or process they run in."""
+    return rng.spawn(n_blocks)
+
+
 def weighted_moments(theta: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(V, P) weighted mean and variance of particles (V, N, P) with weights (V, N)."""
     mean = np.einsum("vn,vnp->vp", W, theta)
@@ -135,22 +151,32 @@ def rescore(model: Model, state: State, obs: Observations, rows: np.ndarray, t: 
 def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Generator,
         scheme: str = "systematic", ess_threshold: float = 0.5,
         resample_every_step: bool = False, keep_history: bool = False,
-        move: str = "model", n_moves: int = 1, block: int = 64,
+        move: str = "model", n_moves: int = 1, block: int = BLOCK,
         final_moves: int = 0) -> FilterResult:
     """Filter every vehicle of ``obs`` through all its valid steps.
 
     ``move``: ``"model"`` (the model's own rejuvenation kernel) or ``"mh"`` (see
     :func:`mh_move`; the model must provide ``init_state``, ``to_z``, ``from_z``,
-    ``log_prior_z`` and a deterministic ``loglik``)."""
+    ``log_prior_z`` and a deterministic ``loglik``).
+
+    Random streams: up to ``block`` vehicles are filtered together from ``rng`` itself.
+    More are split into blocks of ``block`` consecutive rows (:func:`block_bounds`), and
+    block ``b`` draws from its own child stream ``rng.spawn(n_blocks)[b]``
+    (:func:`block_streams`; for ``rng = default_rng(seed)`` that is
+    ``default_rng(SeedSequence(seed, spawn_key=(b,)))``), so a block's result depends only
+    on its own vehicles and the seed, not on the other blocks nor on which process runs it
+    (``sumo_pf.estimate(..., workers=N)`` runs the same blocks in N processes). A block's
+    frames where none of its vehicles is present draw nothing: gridding a block over its
+    own frames gives the same bits as over the whole window."""
     if move not in ("model", "mh"):
         raise ValueError(f"move must be 'model' or 'mh', not {move!r}")
     if obs.n_vehicles > block:
         # vehicles are independent: filter them in blocks whose arrays stay in cache
         # (measured ~2-3x faster at 2,000 x 500 than one huge array per operation)
-        parts = [run(model, obs.subset(np.arange(i, min(i + block, obs.n_vehicles))), n_particles,
-                     rng, scheme, ess_threshold, resample_every_step, keep_history, move, n_moves, block,
-                     final_moves)
-                 for i in range(0, obs.n_vehicles, block)]
+        bounds = block_bounds(obs.n_vehicles, block)
+        parts = [run(model, obs.subset(np.arange(lo, hi)), n_particles, sub, scheme, ess_threshold,
+                     resample_every_step, keep_history, move, n_moves, block, final_moves)
+                 for (lo, hi), sub in zip(bounds, block_streams(rng, len(bounds)))]
         return _concat(parts)
     if n_particles < 2:
         raise ValueError("need at least 2 particles")

@@ -135,6 +135,65 @@ def from_tracks(tracks: Tracks, frame_start: int, frame_end: int,
     """Observations of ``vehicles`` (default: every vehicle seen in the window) over frames
     ``frame_start..frame_end`` inclusive. Leaders are looked up at each frame in the FULL
     table, so a leader that is outside the estimation set is still seen."""
+    rows = window_rows(tracks, frame_start, frame_end, vehicles)
+    return rows.block(0, rows.n_vehicles, whole_window=True)
+
+
+@dataclass(frozen=True)
+class WindowRows:
+    """The window's rows in long form, sorted by vehicle, each with its leader's state at
+    that frame: what :func:`from_tracks` grids. :meth:`block` grids a run of vehicles over
+    their own frames only, so a whole recording never needs its (V, T) arrays at once."""
+
+    vehicle_ids: np.ndarray  # (V,) sorted
+    offsets: np.ndarray  # (V + 1,) the rows of vehicle i are offsets[i]:offsets[i + 1]
+    frame_start: int
+    frame_end: int
+    dt: float
+    row: np.ndarray  # (R,) vehicle index of each row
+    frame: np.ndarray  # (R,)
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    lead_s: np.ndarray
+    lead_v: np.ndarray
+    lead_length: np.ndarray
+    unknown: np.ndarray  # (R,) bool: a leader is named but not in the data
+
+    @property
+    def n_vehicles(self) -> int:
+        return int(self.vehicle_ids.size)
+
+    def block(self, lo: int, hi: int, whole_window: bool = False) -> Observations:
+        """Observations of vehicles ``lo..hi-1`` over the frames from the first to the last
+        row of any of them (``whole_window``: the whole window, as :func:`from_tracks`).
+        The filter's results are the same either way: frames where none of the block is
+        present hold no valid step and draw no random number."""
+        r0, r1 = int(self.offsets[lo]), int(self.offsets[hi])
+        fr = self.frame[r0:r1]
+        if whole_window or r1 == r0:
+            fa, fb = self.frame_start, (self.frame_end if whole_window else self.frame_start)
+        else:
+            fa, fb = int(fr.min()), int(fr.max())
+        frames = np.arange(fa, fb + 1, dtype=np.int64)
+        V, T = hi - lo, len(frames)
+        row, col = self.row[r0:r1] - lo, fr - fa
+
+        def grid(values: np.ndarray) -> np.ndarray:
+            out = np.full((V, T), np.nan)
+            out[row, col] = values[r0:r1]
+            return out
+
+        return Observations(vehicle_ids=self.vehicle_ids[lo:hi], frames=frames, dt=self.dt,
+                            s=grid(self.s), v=grid(self.v), a=grid(self.a),
+                            lead_s=grid(self.lead_s), lead_v=grid(self.lead_v),
+                            lead_length=grid(self.lead_length),
+                            lead_unknown=grid(self.unknown.astype(float)) == 1.0)
+
+
+def window_rows(tracks: Tracks, frame_start: int, frame_end: int,
+                vehicles: np.ndarray | list[int] | None = None) -> WindowRows:
+    """The rows of :func:`from_tracks` (same arguments, same checks) before gridding."""
     df = tracks.df
     if frame_end < frame_start:
         raise InputError(f"empty window: frames {frame_start}..{frame_end}")
@@ -152,17 +211,9 @@ def from_tracks(tracks: Tracks, frame_start: int, frame_end: int,
         known = np.isin(vids, df["vehicle_id"].to_numpy())
         if not known.all():
             raise InputError(f"unknown vehicle id(s) {vids[~known][:5].tolist()}")
-    frames = np.arange(frame_start, frame_end + 1, dtype=np.int64)
-    V, T = len(vids), len(frames)
     mine = win[np.isin(win["vehicle_id"].to_numpy(), vids)]
     row = np.searchsorted(vids, mine["vehicle_id"].to_numpy())
-    col = mine["frame"].to_numpy() - frame_start
-
-    def grid(values: np.ndarray) -> np.ndarray:
-        out = np.full((V, T), np.nan)
-        out[row, col] = values
-        return out
-
+    order = np.argsort(row, kind="stable")  # by vehicle, the table's order within one
     # leader state at the same frame, from the whole table (leader may be outside `vids`)
     key = pd.MultiIndex.from_arrays([df["vehicle_id"].to_numpy(), f])
     lead_id = mine["leader_id"].to_numpy()
@@ -171,11 +222,14 @@ def from_tracks(tracks: Tracks, frame_start: int, frame_end: int,
     named = lead_id != NO_LEADER
     # named but absent leader -> unknown gap (NaN in all three), not free road
     unknown = named & ~np.all(np.isfinite(lead), axis=1)
-    return Observations(vehicle_ids=vids, frames=frames, dt=float(tracks.dt),
-                        s=grid(mine["s"].to_numpy(dtype=float)),
-                        v=grid(mine["v"].to_numpy(dtype=float)),
-                        a=grid(mine["a"].to_numpy(dtype=float)),
-                        lead_s=grid(np.where(named, lead[:, 0], np.nan)),
-                        lead_v=grid(np.where(named, lead[:, 1], np.nan)),
-                        lead_length=grid(np.where(named, lead[:, 2], np.nan)),
-                        lead_unknown=grid(unknown.astype(float)) == 1.0)
+    row = row[order]
+    return WindowRows(vehicle_ids=vids, offsets=np.searchsorted(row, np.arange(len(vids) + 1)),
+                      frame_start=int(frame_start), frame_end=int(frame_end), dt=float(tracks.dt),
+                      row=row, frame=mine["frame"].to_numpy()[order].astype(np.int64),
+                      s=mine["s"].to_numpy(dtype=float)[order],
+                      v=mine["v"].to_numpy(dtype=float)[order],
+                      a=mine["a"].to_numpy(dtype=float)[order],
+                      lead_s=np.where(named, lead[:, 0], np.nan)[order],
+                      lead_v=np.where(named, lead[:, 1], np.nan)[order],
+                      lead_length=np.where(named, lead[:, 2], np.nan)[order],
+                      unknown=unknown[order])

@@ -15,6 +15,7 @@ The recording is generated once into ``--work`` (default /tmp/sumo-pf-scale; nev
 the repository) and reused while its settings are unchanged.
 ``--workers 1,2`` runs ``estimate --workers N`` once per N (same drivers table, checked).
 Usage: ``python tools/perf_scale.py [--work DIR] [--skip replay] [--seed 7] [--workers 1,2]``
+(tools/perf_scale.txt: ``--skip replay --workers 1,2 > tools/perf_scale.txt``)
 """
 from __future__ import annotations
 

@@ -195,21 +195,34 @@ def test_sumo_generator_equals_simulate_follower(generated) -> None:
     assert np.abs(np.diff(v, 2, axis=1)).max() > 0.01
 
 
+#: filter seeds the coverage is averaged over: one seed's coverage moves by +-0.025 with the
+#: seed alone (d_min over seeds 1-8: 0.835-0.887, mean 0.860), as much as the drivers' SE
+FILTER_SEEDS = (0, 1, 2)
+
+
 def _coverage(truth: dict[str, np.ndarray], obs) -> dict[str, float]:
-    """90% interval coverage of the shipped defaults (default_config())."""
-    fit = est.estimate_observations(obs, seed=1)
-    d = fit.drivers
-    assert set(fit.param_names) == set(default_config().params) and len(d) == len(truth["tau"])
-    return {p: float(((truth[p] >= d[f"{p}_q05"]) & (truth[p] <= d[f"{p}_q95"])).mean())
-            for p in fit.param_names}
+    """90% interval coverage of the shipped defaults (default_config()), the mean over
+    :data:`FILTER_SEEDS`."""
+    out: dict[str, float] = {}
+    for seed in FILTER_SEEDS:
+        fit = est.estimate_observations(obs, seed=seed)
+        d = fit.drivers
+        assert set(fit.param_names) == set(default_config().params) and len(d) == len(truth["tau"])
+        for p in fit.param_names:
+            c = float(((truth[p] >= d[f"{p}_q05"]) & (truth[p] <= d[f"{p}_q95"])).mean())
+            out[p] = out.get(p, 0.0) + c / len(FILTER_SEEDS)
+    return out
 
 
 def test_coverage_of_90_percent_intervals_sumo_generated(generated) -> None:
     """The issue's bar: the 90% interval covers the truth for >= 85% of the SUMO-generated
     drivers, for every estimated parameter. SUMO cuts the noisy acceleration at a_max in
     ~25% of steps here (a_max 1, sigma up to 3); the EKF predicts with the moments of that
-    clipped Gaussian. Measured (194 drivers): v_des 0.90, tau 0.90, d_min 0.88, sigma 0.89;
-    with the uncut Gaussian it was 0.74, 0.82, 0.87, 0.84 (v_des misses 49/50 too low)."""
+    clipped Gaussian. Measured (194 drivers, filter seed 1, before the per-block streams):
+    v_des 0.90, tau 0.90, d_min 0.88, sigma 0.89; with the uncut Gaussian it was 0.74, 0.82,
+    0.87, 0.84 (v_des misses 49/50 too low). With the per-block streams, seeds 1-8: v_des
+    0.943-0.964, tau 0.892-0.933, d_min 0.835-0.887, sigma 0.881-0.918 (hence the mean over
+    :data:`FILTER_SEEDS`)."""
     cover = _coverage(generated["truth"], generated["obs"])
     for p, c in cover.items():
         assert c >= 0.85, (p, cover)

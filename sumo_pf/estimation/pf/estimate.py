@@ -218,14 +218,21 @@ class _Block:
     prior_hi: np.ndarray | None
 
 
-#: the job the worker processes run (set before they fork, read by :func:`_run_block`)
-_JOB: dict[str, Any] = {}
+#: in a worker process: the job it was forked with (:func:`_init_worker`)
+_WORKER_JOB: dict[str, Any] = {}
 
 
-def _run_block(b: int) -> _Block:
-    """Filter block ``b`` of the current job from its own stream: the one place a
+def _init_worker(job: dict[str, Any]) -> None:
+    _WORKER_JOB.update(job)  # forked: inherited, not pickled
+
+
+def _worker_block(b: int) -> _Block:
+    return _run_block(_WORKER_JOB, b)
+
+
+def _run_block(job: dict[str, Any], b: int) -> _Block:
+    """Filter block ``b`` of ``job`` from its own stream: the one place a
     :class:`FilterConfig` becomes a model and a filter run."""
-    job = _JOB
     cfg, mdl, (lo, hi) = job["cfg"], job["model"], job["bounds"][b]
     obs = job["make"](lo, hi)
     rng, n = job["streams"][b], int(cfg.n_particles)
@@ -244,14 +251,16 @@ def _run_block(b: int) -> _Block:
                   n_free=free_steps(obs), prior_std=mdl.prior_std(obs), prior_lo=plo, prior_hi=phi)
 
 
-def _map_blocks(n_blocks: int, workers: int) -> list[_Block]:
-    """:func:`_run_block` for every block, in ``workers`` forked processes (results in
-    block order); where fork is not available, in this process."""
+def _map_blocks(job: dict[str, Any], workers: int) -> list[_Block]:
+    """:func:`_run_block` for every block of ``job``, in ``workers`` forked processes
+    (results in block order); where fork is not available, in this process."""
+    n_blocks = len(job["bounds"])
     workers = min(int(workers), n_blocks)
     if workers <= 1 or "fork" not in mp.get_all_start_methods():
-        return [_run_block(b) for b in range(n_blocks)]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
-        return list(pool.map(_run_block, range(n_blocks)))
+        return [_run_block(job, b) for b in range(n_blocks)]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
+                             initializer=_init_worker, initargs=(job,)) as pool:
+        return list(pool.map(_worker_block, range(n_blocks)))
 
 
 def _estimate_blocks(make: Callable[[int, int], Observations], n_vehicles: int,
@@ -267,12 +276,9 @@ def _estimate_blocks(make: Callable[[int, int], Observations], n_vehicles: int,
     mdl = make_model(cfg)
     bounds = pf_filter.block_bounds(n_vehicles)
     streams = pf_filter.block_streams(np.random.default_rng(seed), len(bounds))
-    _JOB.update(cfg=cfg, model=mdl, bounds=bounds, make=make, streams=streams,
-                keep_history=keep_history)
-    try:
-        blocks = _map_blocks(len(bounds), workers)
-    finally:
-        _JOB.clear()
+    job = {"cfg": cfg, "model": mdl, "bounds": bounds, "make": make, "streams": streams,
+           "keep_history": keep_history}
+    blocks = _map_blocks(job, workers)
     return _summarise(mdl, blocks, cfg.mode, keep_particles, keep_history)
 
 

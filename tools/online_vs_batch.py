@@ -72,7 +72,7 @@ def main() -> int:
         ("final_moves=0, meas_std=0.3", "per-vehicle streams, final_moves=3",
          base.with_(final_moves=0, meas_std=0.3), base.with_(meas_std=0.3), "vehicle"),
         ("the default", "per-vehicle streams, the default", base, base, "vehicle"),
-        ("the default", "`sumo_pf.estimate` (one stream), the default", base, base, "window"),
+        ("the default", "`sumo_pf.estimate` (block streams), the default", base, base, "window"),
     ]
     lines = [f"drivers: {obs.n_vehicles}, frames: {obs.n_frames}, particles: {n}, seeds: {args.seeds}",
              "", "| online | batch | bit-equal | " + " | ".join(f"{p} \\|d mean\\|/std med / p90" for p in PARAMS)

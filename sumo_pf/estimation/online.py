@@ -74,7 +74,7 @@ _SLOT = {"prev_frame": np.int64, "prev_s": float, "prev_v": float, "prev_lead_s"
          "prev_lead_v": float, "prev_lead_len": float, "prev_unknown": bool, "prev_valid": bool,
          "n_obs": np.int64, "n_steps": np.int64, "n_free": np.int64, "n_res": np.int64,
          "log_ev": float, "ess": float, "inited": bool, "active": bool, "j0": np.int64,
-         "weighed": bool}
+         "weighed": bool, "seen_frame": np.int64, "seen_s": float}
 
 
 def vehicle_rng(seed: int, vehicle_id: int) -> np.random.Generator:
@@ -203,8 +203,6 @@ class OnlineEstimator:
         self._left: set[int] = set()
         #: vehicles ended by a position jump (their later rows are skipped, whatever on_reappear)
         self._jumped: set[int] = set()
-        #: vehicle -> (frame, s) of its last observed position, for the jump check
-        self._last: dict[int, tuple[int, float]] = {}
         self._done: list[pd.DataFrame] = []
         self._n_done = 0
         self._prior_std = np.asarray(self.model.prior_std(None), dtype=float)  # type: ignore[arg-type]
@@ -242,6 +240,7 @@ class OnlineEstimator:
         for k, t in _SLOT.items():
             self.slots[k][i] = np.zeros((), dtype=t)
         self.slots["prev_frame"][i] = -1
+        self.slots["seen_frame"][i] = -1  # no position seen yet (the jump check's reference)
         self.slots["j0"][i] = -1
         self.slots["active"][i] = True
         self._slot[vid] = i
@@ -304,13 +303,16 @@ class OnlineEstimator:
         """Rows whose position moved further than any vehicle drives since its last frame
         (a teleport, a replayed vehicle taken off the network), and rows of vehicles that
         did so before: neither is driving."""
-        jump = np.zeros(vid.size, dtype=bool)
-        after = np.array([x in self._jumped for x in vid.tolist()], dtype=bool)
-        for k in np.flatnonzero(~after & np.isfinite(s)):
-            last = self._last.get(int(vid[k]))
-            if last is not None:
-                reach = MAX_SPEED * self.dt * max(f - last[0], 1) + JUMP_TOLERANCE
-                jump[k] = not (-JUMP_TOLERANCE <= s[k] - last[1] <= reach)
+        ids = vid.tolist()
+        after = np.array([x in self._jumped for x in ids], dtype=bool)
+        slot = np.array([self._slot.get(x, -1) for x in ids], dtype=np.int64)
+        seen_f = np.where(slot >= 0, self.slots["seen_frame"][slot], -1)
+        seen_s = self.slots["seen_s"][slot]
+        reach = MAX_SPEED * self.dt * np.maximum(f - seen_f, 1) + JUMP_TOLERANCE
+        step = s - seen_s
+        with np.errstate(invalid="ignore"):
+            ok = (step >= -JUMP_TOLERANCE) & (step <= reach)
+        jump = ~after & (seen_f >= 0) & np.isfinite(s) & ~ok
         return jump, after
 
     def update(self, frame: Any, frame_number: int | None = None) -> None:
@@ -355,10 +357,11 @@ class OnlineEstimator:
             self._finish_vehicle(vid)
         self.last_frame = fr.frame
         idx = np.flatnonzero(mine)
-        for k in idx[present[idx]]:
-            self._last[int(fr.vid[k])] = (fr.frame, float(fr.s[k]))
         slots = np.array([self._slot[int(x)] if int(x) in self._slot else self._new_slot(int(x))
                           for x in fr.vid[idx]], dtype=np.int64)
+        seen = present[idx]
+        self.slots["seen_frame"][slots[seen]] = fr.frame
+        self.slots["seen_s"][slots[seen]] = fr.s[idx[seen]]
         inited = self.slots["inited"][slots]
         self._step(slots[inited], fr, idx[inited])
         for k, i in zip(idx[~inited], slots[~inited]):
@@ -518,7 +521,6 @@ class OnlineEstimator:
 
     def _finish_vehicle(self, vid: int) -> None:
         i = self._slot.pop(vid)
-        self._last.pop(vid, None)
         if not self.slots["inited"][i]:
             self._init(i)
         if not self.slots["weighed"][i]:  # it left before the window's second frame
@@ -601,7 +603,6 @@ class OnlineEstimator:
                 "buf": {str(k): [[float(x) if isinstance(x, float) else x for x in r] for r in b]
                         for k, b in self._buf.items()},
                 "left": sorted(self._left), "capacity": self._cap,
-                "last": {str(k): [f, s] for k, (f, s) in self._last.items()},
                 "jumped": sorted(self._jumped)}
         arrays: dict[str, np.ndarray] = {"theta": self.state.theta, "logw": self.logw, "W": self.W}
         arrays.update({f"extra_{k}": v for k, v in self.state.extra.items()})
@@ -652,7 +653,6 @@ class OnlineEstimator:
             est._rng[int(k)] = g
         est._buf = {int(k): [tuple(r) for r in b] for k, b in meta["buf"].items()}
         est._left = set(meta["left"])
-        est._last = {int(k): (int(f), float(s)) for k, (f, s) in meta.get("last", {}).items()}
         est._jumped = set(meta.get("jumped", []))
         est._free = sorted(set(range(est._cap)) - set(est._slot.values()), reverse=True)
         if "done_columns" in meta:

@@ -169,17 +169,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="replace existing outputs (default: refuse)")
 
 
-def check_selection(tracks: "Tracks", window: tuple[float, float] | None,
-                    vehicles: list[int] | None) -> None:
-    """Refuse a ``--window`` or ``--vehicles`` the scenario cannot give, naming the option
-    (the estimator's own errors say "window" and "vehicle id", not which option it was)."""
-    from sumo_pf.estimation.pf.estimate import window_frames
-
-    if window is not None:
-        try:
-            window_frames(tracks, window)
-        except InputError as exc:
-            raise InputError(f"--window: {exc.one_line()}") from None
+def check_vehicles(tracks: "Tracks", vehicles: list[int] | None) -> None:
+    """Refuse ``--vehicles`` ids the scenario does not hold, naming the option (the
+    estimator's own error says "vehicle id", not which option it was; ``--window`` is
+    checked by :func:`_window_text`)."""
     if vehicles is not None:
         known = set(tracks.df["vehicle_id"].unique().tolist())
         bad = [v for v in vehicles if v not in known]
@@ -202,8 +195,8 @@ def main(args: argparse.Namespace) -> int:
         check_new(path, flag, args.force)
     config = filter_config(args)
     scenario = Scenario.load(args.scenario)
-    window_text = _window_text(scenario.tracks, args.window)  # refuses a start outside it
-    check_selection(scenario.tracks, args.window, args.vehicles)  # names the option it refuses
+    window_text = _window_text(scenario.tracks, args.window)  # refuses a window outside it
+    check_vehicles(scenario.tracks, args.vehicles)
     compile_note(config.mode, "estimate")
     est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,

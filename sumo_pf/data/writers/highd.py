@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from sumo_pf.data.tracks import NO_LEADER, Tracks
+from sumo_pf.data.writers.common import nearest_followers
 
 #: y (m, image-aligned, downward) of the uppermost lower-direction marking
 LOWER_TOP = 20.0
@@ -64,13 +65,7 @@ def write_highd(tracks: Tracks, folder: str | Path, recording: int = 1) -> dict[
         thw = np.where(has & (v > 0), dhw / np.where(v > 0, v, 1.0), 0.0)
         closing = v - np.where(has, v_lead, 0.0)
         ttc = np.where(has & (closing > 0), dhw / np.where(closing > 0, closing, 1.0), 0.0)
-    fol = np.zeros(len(df), dtype=np.int64)
-    if has.any():
-        f = pd.DataFrame({"lead": lead[has], "frame": frame[has], "vid": vid[has],
-                          "g": dhw[has]}).sort_values(["lead", "frame", "g"], kind="stable")
-        f = f.drop_duplicates(["lead", "frame"])
-        fol = pd.Series(f["vid"].to_numpy(), index=pd.MultiIndex.from_arrays(
-            [f["lead"].to_numpy(), f["frame"].to_numpy()])).reindex(key).fillna(0).to_numpy().astype(np.int64)
+    fol = nearest_followers(lead, frame, vid, dhw, has, key)
     zero = np.zeros(len(df), dtype=np.int64)
     tr = pd.DataFrame({
         "frame": frame, "id": vid, "x": np.round(s - length, 2), "y": np.round(lower[0] - d - width / 2, 2),

@@ -23,6 +23,7 @@ import pandas as pd
 
 from sumo_pf.data.readers.ngsim.common import FT, NGSIM_DT_MS
 from sumo_pf.data.tracks import NO_LEADER, Tracks
+from sumo_pf.data.writers.common import nearest_followers
 from sumo_pf.errors import InputError
 
 #: ms since 1970 of frame 0 (a weekday afternoon in 2005, like the real files)
@@ -90,13 +91,7 @@ def ngsim_rows(tracks: Tracks, quirks: bool = False, seed: int = 0) -> tuple[pd.
     pre = np.zeros(len(df), dtype=np.int64)
     pre[has] = fid_of.reindex(lead[has]).to_numpy()
     spacing = np.where(has, s_lead - df["s"].to_numpy(), 0.0)
-    fol = np.zeros(len(df), dtype=np.int64)
-    if has.any():
-        f = pd.DataFrame({"lead": lead[has], "frame": frame[has], "fid": fid[has],
-                          "sp": spacing[has]}).sort_values(["lead", "frame", "sp"], kind="stable")
-        f = f.drop_duplicates(["lead", "frame"])
-        fol = pd.Series(f["fid"].to_numpy(), index=pd.MultiIndex.from_arrays(
-            [f["lead"].to_numpy(), f["frame"].to_numpy()])).reindex(key).fillna(0).to_numpy().astype(np.int64)
+    fol = nearest_followers(lead, frame, fid, spacing, has, key)
     if quirks:
         rng = np.random.default_rng(seed)
         absent = has & (rng.random(len(df)) < ABSENT_SHARE)

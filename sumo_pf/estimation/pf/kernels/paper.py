@@ -280,6 +280,12 @@ def paper_window(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_
     l_t = np.empty(V)
     s_n = np.empty(V)
     n_combo = v_set.size * s_set.size
+    # the resampled rows' scratch, allocated once for the whole window (views [:R] per step)
+    anc_all = np.empty((V, N))
+    wr_all = np.empty((V, N))
+    u_all = np.empty((V, N))
+    idx_all = np.empty((V, N), dtype=np.int64)
+    combo_all = np.empty((V, k), dtype=np.int64)
     for t in range(T - 1):
         for i in range(V):
             s_t[i] = s[i, t]
@@ -301,10 +307,8 @@ def paper_window(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_
                 R += 1
         if R == 0:
             continue
-        rr = rows[:R].copy()
-        anc = np.empty((R, N))
-        Wr = np.empty((R, N))
-        u = np.empty((R, N))
+        rr = rows[:R]
+        anc, Wr, u, idx, combo = anc_all[:R], wr_all[:R], u_all[:R], idx_all[:R], combo_all[:R]
         for r in range(R):
             i = rr[r]
             for j in range(N):
@@ -313,7 +317,6 @@ def paper_window(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_
         for r in range(R):
             for j in range(N):
                 u[r, j] = rng.random()
-        idx = np.empty((R, N), dtype=np.int64)
         inverse_cdf(Wr, u, idx)
         take_rows(theta, rr, idx)
         inv_n = 1.0 / N
@@ -324,7 +327,6 @@ def paper_window(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_
                 W[i, j] = inv_n
             ess[i] = float(N)
             n_res[i] += 1
-        combo = np.empty((R, k), dtype=np.int64)
         for r in range(R):
             for m in range(k):
                 combo[r, m] = rng.integers(0, n_combo)

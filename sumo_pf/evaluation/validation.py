@@ -24,11 +24,9 @@ Kolmogorov-Smirnov statistic and the Wasserstein-1 distance of the two samples.
 from __future__ import annotations
 
 import json
-import sys
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -281,29 +279,14 @@ def write_studies(sc: Any, tf: TypeFile, own: Mapping[int, str], out: Path, seed
     return studies
 
 
-@contextmanager
-def _quiet_fd2() -> Iterator[None]:
-    """SUMO prints every warning (hundreds of emergency brakings in a study) to file
-    descriptor 2 as well as to the error log; the log is what is counted, the terminal
-    stays readable. Restored afterwards (the run may be in-process)."""
-    import os
-
-    sys.stderr.flush()
-    saved = os.dup(2)
-    null = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(null, 2)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(null)
-
-
 def _simulate(net: str, dt: float, rou: str, additional: list[str], n_steps: int, seed: int,
               lane_speed: float | None, n_lanes: int) -> dict[str, Any]:
-    """Run one study for ``n_steps`` steps; every vehicle's (step, id, x, lane, v)."""
-    with _quiet_fd2():
+    """Run one study for ``n_steps`` steps; every vehicle's (step, id, x, lane, v). SUMO
+    prints every warning (hundreds of emergency brakings in a study) to file descriptor 2
+    as well as to the error log: the log is what is counted, the terminal stays readable."""
+    from sumo_pf.sumo.session import captured_fd2
+
+    with captured_fd2():
         return _simulate_loud(net, dt, rou, additional, n_steps, seed, lane_speed, n_lanes)
 
 

@@ -43,7 +43,7 @@ def active() -> "SumoSession | None":
 
 
 @contextmanager
-def _captured_fd2() -> Iterator[list[str]]:
+def captured_fd2() -> Iterator[list[str]]:
     """SUMO's C++ side writes its start errors to file descriptor 2, not to the error log:
     catch them there (yields a list that holds the text afterwards)."""
     out: list[str] = []
@@ -318,7 +318,7 @@ def start_captured(libsumo: Any, cmd: list[str]) -> str:
     """``libsumo.start(cmd)`` with SUMO's stderr captured: returns what SUMO printed while
     loading (warnings); a failed start closes libsumo and raises SUMO's own message as one
     line (:func:`sumo_pf.sumo.errors.start_error`)."""
-    with _captured_fd2() as captured:
+    with captured_fd2() as captured:
         try:
             libsumo.start(cmd)
             failed = None

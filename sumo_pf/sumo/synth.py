@@ -124,12 +124,12 @@ def _simulate(spec: SynthSpec, veh: pd.DataFrame, folder: str) -> dict[str, np.n
     """The SUMO run (in the isolated child): recorded true states as flat arrays."""
     import libsumo as ls
 
-    from sumo_pf.sumo.session import base_options
+    from sumo_pf.sumo.session import base_options, start_captured
 
     net, rou = _files(spec, veh, Path(folder))
-    ls.start(["sumo", "-n", str(net), "-r", str(rou), "--no-warnings", "true",
-              "--error-log", str(Path(folder) / "sumo.log"),
-              "--insertion-checks", "collision", *base_options(spec.dt, seed=spec.seed)])
+    start_captured(ls, ["sumo", "-n", str(net), "-r", str(rou), "--no-warnings", "true",
+                        "--error-log", str(Path(folder) / "sumo.log"),
+                        "--insertion-checks", "collision", *base_options(spec.dt, seed=spec.seed)])
     try:
         return _loop(spec, veh, ls)
     finally:

@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", choices=("first-half", "all"), default="first-half",
                         help="fit on each pair's first half (default; the second half is for "
                              "validation) or on all of it")
+    parser.add_argument("--role", choices=("all", "development", "evaluation"), default="all",
+                        help="use only the pair files of this role in the declared "
+                             "development/evaluation split (docs/method.md; default: all given)")
     parser.add_argument("--starts", type=positive_int, default=3,
                         help="least-squares starts (default 3)")
     parser.add_argument("--force", action="store_true",
@@ -90,6 +93,16 @@ def main(args: argparse.Namespace) -> int:
         check_new(path, flag, args.force)
     missing: list = []
     files = pair_files(args.pairs, missing)
+    if args.role != "all":
+        from sumo_pf.data.split import DEVELOPMENT, role_of_pair_file
+        from sumo_pf.errors import InputError
+
+        # the split: development is declared file by file; everything else is evaluation
+        files = [f for f in files
+                 if (role_of_pair_file(f) == DEVELOPMENT) == (args.role == "development")]
+        if not files:
+            raise InputError(f"--role {args.role}: none of the given pair files is "
+                             f"{args.role} data in the declared split (docs/method.md)")
     pairs = [pair_from_tracks(tr) for f in files for tr in read_pairs(f)]
     if missing:
         print(f"sumo-pf fit: skipped {len(missing)} manifest entr{'y' if len(missing) == 1 else 'ies'} "
@@ -100,7 +113,8 @@ def main(args: argparse.Namespace) -> int:
     # split); a long explicit list is named in the command by its count only
     given = (" ".join(args.pairs) if len(args.pairs) <= 3
              else f"<{len(args.pairs)} files: see inputs>")
-    source = (f"sumo-pf fit --pairs {given} --split {args.split} "
+    role = f" --role {args.role}" if args.role != "all" else ""
+    source = (f"sumo-pf fit --pairs {given}{role} --split {args.split} "
               f"--seed {args.seed} --starts {args.starts}; data: U.S. DOT FHWA NGSIM via the "
               "pair files (see shared/data/SOURCES.md)")
     doc = fit.population_dict(pop, source=source,

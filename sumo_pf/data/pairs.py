@@ -111,6 +111,12 @@ def pair_files(spec: str | Path | Sequence[str | Path],
             raise InputError("no such file or directory", file=p)
     if not out:
         raise InputError(f"no pair files found in {spec}")
+    seen: set[Path] = set()
+    for f in out:  # a file named twice (overlapping globs) would count its pair twice
+        key = f.resolve()
+        if key in seen:
+            raise InputError("pair file given twice (overlapping folders or patterns?)", file=f)
+        seen.add(key)
     return out
 
 

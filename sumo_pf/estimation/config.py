@@ -53,10 +53,14 @@ RECOMMENDED_V_DES_PRIOR: tuple[float, float] = (-2.0, 8.0)
 MODEL_FIXED: Mapping[str, float] = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_max": 3.0,
                                     "b_pref": 2.0, "sigma": 0.5}
 
+#: the default mode's acceleration-noise laws (``sumo_pf.estimation.pf.model.NOISES``;
+#: repeated so this module needs no numpy, and a test checks they agree)
+NOISES: tuple[str, ...] = ("iid", "ar1")
+
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",
                                       "shrink", "bounds", "move", "n_moves", "final_moves",
-                                      "likelihood")
+                                      "likelihood", "noise")
 #: fields that only the paper mode reads
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 
@@ -97,6 +101,11 @@ class FilterConfig:
     #: default mode: ``"clamped"`` (SUMO's upper clamps of the noisy acceleration, the
     #: censored likelihood) or ``"plain"`` (a = IDM + N(0, sigma^2), lower clamps only)
     likelihood: str = "clamped"
+    #: default mode: the acceleration noise, ``"iid"`` (the paper's, a = IDM + N(0,
+    #: sigma^2) each step independently) or ``"ar1"`` (driver memory: the deviation from
+    #: the IDM persists with a per-driver one-second correlation ``rho``, estimated;
+    #: docs/method.md "Driver memory", chosen or not by ``tools/tune_memory.py``)
+    noise: str = "iid"
 
     def __post_init__(self) -> None:
         if self.params is not None:  # a list is fine to pass; store the immutable form

@@ -24,7 +24,8 @@ need the whole window and cannot be online (docs/online.md measures what they ch
 A vehicle's particles are drawn once its first second is seen (the ``v_des`` prior is
 relative to its speed over that second; with ``meas_std="auto"`` after
 :data:`AUTO_WARMUP_S`); until then its frames are buffered and then filtered in order.
-The paper mode and ``move="mh"`` are refused (the MH move re-runs all the data seen).
+The paper mode, ``move="mh"`` (the MH move re-runs all the data seen) and ``noise="ar1"``
+(its deviation state is not in the per-vehicle state or the saved format) are refused.
 
 Bad input (``update``): a vehicle twice in a frame, or a frame not after the previous
 one, is an :class:`~sumo_pf.errors.InputError` and changes nothing. Counted in
@@ -92,6 +93,10 @@ def _check_config(cfg: FilterConfig) -> None:
                          "seen so far (memory and work grow with time)")
     if cfg.n_particles < 2:
         raise InputError(f"--particles must be at least 2, got {cfg.n_particles}")
+    if cfg.noise != "iid":
+        raise InputError(f"online estimation runs the iid acceleration noise, not noise={cfg.noise!r} "
+                         "(the AR(1) mode's extra latent state is not in its per-vehicle state or "
+                         "saved format; use the batch estimate)")
 
 
 def estimate_by_vehicle(obs: Observations, config: FilterConfig | None = None,

@@ -80,11 +80,16 @@ class ParticleFilterIDM(IDMController):
                        config=self.config, seed=seed)
         self.estimates = est
         fallback, fb_name = _fallback_params()
-        sampled = est.sample_params(rng) if self.sample else {}
+        picked = est.sample_indices(rng) if self.sample else {}
+        sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
         chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled)
         self.params = stack_params(chosen)
         self.sigma = np.asarray(sigma) if self.sample else None
         self.rng = rng
+        self.resid = self.rho = self._e = None
+        if est.has_memory:
+            resid, rho = driver_memory(est, self.ids.tolist(), fell_back, picked, rng)
+            self.set_memory(resid, rho)
         self.info = {"mode": self.mode, "sample": self.sample, "n_particles": self.n_particles,
                      "not_estimable": fell_back, "fallback": fb_name,
                      "not_identified": not_identified,
@@ -118,6 +123,24 @@ class ParticleFilterIDM(IDMController):
             if self.sample:
                 sigma.append(float(est.sigma_for(vid)))
         return chosen, sigma, fell_back, not_identified
+
+
+def driver_memory(est: Any, ids: Sequence[int], fell_back: Sequence[int],
+                  picked: dict[int, int], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Per target of an AR(1)-mode estimate (``noise="ar1"``): its deviation from its IDM
+    at t0 and its one-second correlation rho. The posterior means, or with ``picked``
+    (vehicle -> particle index, the ``sample=True`` draw) that particle's rho and a draw
+    of its deviation from the particle's Kalman law N(m_e, P_ee). A driver that fell back
+    to the population has no memory (0, 0)."""
+    resid = np.zeros(len(ids))
+    rho = np.zeros(len(ids))
+    for k, vid in enumerate(ids):
+        if vid in fell_back:
+            continue
+        j = picked.get(vid)
+        rho[k], m, sd = est.memory_for(vid, j)
+        resid[k] = m + sd * float(rng.standard_normal()) if j is not None else m
+    return resid, rho
 
 
 def _convergence(history: Any) -> dict[str, list[float]]:

@@ -122,7 +122,14 @@ class IDMController(Base):
     """IDM with fixed parameters per target (a preset, the population fit, or one set per
     driver chosen by a subclass). Accelerations are clamped as SUMO's own IDM would clamp
     them (``idm.clamp_accel``), so this is exactly SUMO's IDM fed SUMO's state.
-    ``sigma`` (per target, m/s^2) adds the stochastic IDM's noise each step when given."""
+    ``sigma`` (per target, m/s^2) adds the stochastic IDM's noise each step when given.
+
+    Driver memory (:meth:`set_memory`): the driver's deviation from its IDM at t0,
+    ``resid`` (m/s^2), is added to the IDM and decays with the driver's one-second
+    correlation ``rho`` (``e_k = resid * rho^(k dt)``), so a steady driver whose IDM would
+    accelerate stays steady until the IDM's own reasons take over. With ``sigma`` as well the
+    deviation is the AR(1) process itself: ``e_{k+1} = r e_k + sqrt(1 - r^2) sigma w``,
+    ``r = rho^dt`` (a sample of the stochastic model instead of its mean path)."""
 
     name = "idm"
 
@@ -135,18 +142,48 @@ class IDMController(Base):
         self.params: IDMParams | None = None
         self.sigma: np.ndarray | None = None
         self.rng: np.random.Generator | None = None
+        self.resid: np.ndarray | None = None
+        self.rho: np.ndarray | None = None
+        self._e: np.ndarray | None = None
+        self._step = -1
+
+    def set_memory(self, resid: Sequence[float] | np.ndarray, rho: Sequence[float] | np.ndarray) -> None:
+        """Carry each target's deviation from its IDM at t0 (``resid``, m/s^2) forward with
+        its one-second correlation ``rho`` in [0, 1) (one entry per target each)."""
+        r = np.asarray(resid, dtype=float).reshape(-1)
+        q = np.asarray(rho, dtype=float).reshape(-1)
+        if r.shape != q.shape or not (np.all(np.isfinite(r)) and np.all((q >= 0.0) & (q < 1.0))):
+            raise InputError("driver memory needs one finite deviation and one rho in [0, 1) "
+                             "per target")
+        self.resid, self.rho = r, q
+        self._e, self._step = r.copy(), -1
+
+    def _deviation(self, inp: ControlInput) -> np.ndarray:
+        """The memory term of step ``inp.step`` (see the class doc)."""
+        r = self.rho ** inp.dt
+        if self.sigma is None:  # the mean path: stateless in the step number
+            return self.resid * r ** inp.step
+        if inp.step != self._step + 1:
+            raise RuntimeError(f"AR(1) sampling needs steps in order; got {inp.step} after {self._step}")
+        if inp.step > 0:
+            self._e = r * self._e + np.sqrt(1.0 - r * r) * self.sigma * self.rng.standard_normal(len(r))
+        self._step = inp.step
+        return self._e
 
     def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
                 rng: np.random.Generator) -> None:
         super().prepare(history_tracks, target_ids, rng)
         self.params = stack_params([self.base] * len(self.ids))
         self.rng = rng
+        self.resid = self.rho = self._e = None  # no memory unless a subclass sets it
         self.info["params"] = {k: float(v) for k, v in self.base.to_dict().items()}
 
     def accelerations(self, inp: ControlInput) -> np.ndarray:
         p = self.params
         a = idm_accel(inp.v, inp.gap, inp.v_lead, p)
-        if self.sigma is not None:
+        if self.resid is not None:
+            a = a + self._deviation(inp)
+        elif self.sigma is not None:
             a = a + self.sigma * self.rng.standard_normal(len(a))
         return clamp_accel(a, inp.v, inp.dt, p)
 

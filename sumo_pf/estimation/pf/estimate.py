@@ -50,6 +50,9 @@ MIN_FREE_STEPS = 20
 CORE_PARAMS = ("v_des", "tau")
 #: parameters whose reported interval is at least the prior's when not identified
 WIDEN_UNIDENTIFIED: tuple[str, ...] = ("v_des",)
+#: the AR(1) mode's latent deviation e at the window's end, per particle: its Kalman mean
+#: and variance (``noise="ar1"``; the drivers table's ``e_mean``/``e_std``)
+RESIDUAL_KEYS: tuple[str, ...] = ("me", "pee")
 FLOAT_FORMAT = "%.6f"
 
 
@@ -72,6 +75,10 @@ class DriverEstimates:
     prior_hi: np.ndarray | None = None
     #: (V, P) the parameter is identified (the ``P_identified`` columns)
     identified: np.ndarray | None = None
+    #: ``noise="ar1"``: (V, N) each particle's Kalman mean and variance of the driver's
+    #: deviation from its IDM at the window's last frame (None in the iid mode)
+    resid_mean: np.ndarray | None = None
+    resid_var: np.ndarray | None = None
 
     def interval(self, level: float) -> tuple[np.ndarray, np.ndarray]:
         """(V, P) lower and upper ends of the reported central ``level`` interval
@@ -105,14 +112,41 @@ class DriverEstimates:
             return float(self.drivers["sigma_mean"].iloc[i])
         return float(self.fixed["sigma"])
 
+    def sample_indices(self, rng: np.random.Generator) -> dict[int, int]:
+        """One particle index per driver with a posterior, drawn by weight (one
+        ``rng.choice`` per driver, in row order)."""
+        return {int(self.vehicle_ids[i]): int(rng.choice(self.weights.shape[1], p=self.weights[i]))
+                for i in np.flatnonzero(self.has_posterior)}
+
+    def particle_params(self, vehicle_id: int, j: int) -> idm.IDMParams:
+        """The IDM parameters of particle ``j`` of a driver."""
+        i = self._row(vehicle_id)
+        return self._params({p: float(self.theta[i, j, k]) for k, p in enumerate(self.param_names)})
+
     def sample_params(self, rng: np.random.Generator) -> dict[int, idm.IDMParams]:
         """One particle per driver with a posterior, drawn by weight (``--sample`` runs)."""
-        out: dict[int, idm.IDMParams] = {}
-        for i in np.flatnonzero(self.has_posterior):  # one draw per driver, not per particle
-            j = int(rng.choice(self.weights.shape[1], p=self.weights[i]))
-            out[int(self.vehicle_ids[i])] = self._params(
-                {p: float(self.theta[i, j, k]) for k, p in enumerate(self.param_names)})
-        return out
+        return {vid: self.particle_params(vid, j) for vid, j in self.sample_indices(rng).items()}
+
+    @property
+    def has_memory(self) -> bool:
+        """The AR(1) noise mode: each driver has a rho and a deviation at the window's end."""
+        return self.resid_mean is not None and "rho" in self.param_names
+
+    def memory_for(self, vehicle_id: int, j: int | None = None) -> tuple[float, float, float]:
+        """(rho per second, deviation e, its std) of a driver at the window's last frame:
+        the posterior means (``j`` None; the std then includes the spread over particles)
+        or particle ``j``'s rho and Kalman mean and std of e. Only in the AR(1) mode."""
+        if not self.has_memory:
+            raise InputError("this estimate has no driver memory (noise='ar1' has)")
+        i = self._row(vehicle_id)
+        k = self.param_names.index("rho")
+        me, pee = self.resid_mean[i], self.resid_var[i]
+        if j is not None:
+            return float(self.theta[i, j, k]), float(me[j]), float(np.sqrt(max(pee[j], 0.0)))
+        W = self.weights[i]
+        m = float(W @ me)
+        var = float(W @ pee + W @ (me - m) ** 2)
+        return float(W @ self.theta[i, :, k]), m, float(np.sqrt(max(var, 0.0)))
 
     def write_csv(self, path: str | Path) -> None:
         """drivers.csv, atomically, with fixed float formatting (same seed, same bytes)."""
@@ -141,7 +175,7 @@ def make_model(config: FilterConfig) -> pf_model.Model:
             meas_floor=config.meas_floor, shrink=config.shrink,
             fixed_values=dict(config.fixed_values), bounds=dict(config.bounds),
             v_des_prior=None if config.v_des_prior is None else tuple(config.v_des_prior),
-            likelihood=config.likelihood)
+            likelihood=config.likelihood, noise=config.noise)
     except (ValueError, TypeError) as exc:  # a bad value
         raise InputError(str(exc)) from None
 
@@ -243,8 +277,11 @@ def _run_block(job: dict[str, Any], b: int) -> _Block:
         res = pf_filter.run(mdl, obs, n, rng, scheme="systematic", ess_threshold=0.5,
                             keep_history=job["keep_history"], move=cfg.move, n_moves=cfg.n_moves,
                             final_moves=cfg.final_moves)
-    # only what the summary reads travels back (the latent state is not reported)
-    res.state = pf_model.State(theta=res.state.theta)
+    # only what the summary reads travels back: theta, and in the AR(1) mode each
+    # particle's deviation from its IDM at the window's end (the controller carries it on)
+    res.state = pf_model.State(theta=res.state.theta,
+                               extra={k: res.state.extra[k] for k in RESIDUAL_KEYS
+                                      if k in res.state.extra})
     box = getattr(mdl, "prior_box", None)
     plo, phi = box(obs) if (box is not None and cfg.mode != "paper") else (None, None)
     return _Block(res=res, vehicle_ids=obs.vehicle_ids, frames=obs.frames, n_obs=obs.n_obs,
@@ -390,6 +427,13 @@ def _summarise(mdl: pf_model.Model, blocks: list[_Block], mode: str, keep_partic
     out = DriverEstimates(drivers=drivers, param_names=names, fixed=fixed, theta=theta,
                           weights=W, vehicle_ids=vids, has_posterior=has,
                           prior_lo=plo, prior_hi=phi, identified=ident)
+    if all(k in res.state.extra for k in RESIDUAL_KEYS):
+        me, pee = res.state.extra["me"], res.state.extra["pee"]
+        out.resid_mean, out.resid_var = me, pee
+        m = np.einsum("vn,vn->v", W, me)
+        sd = np.sqrt(np.maximum(np.einsum("vn,vn->v", W, pee + (me - m[:, None]) ** 2), 0.0))
+        drivers["e_mean"] = np.where(has, m, np.nan)  # the deviation from the IDM at the end
+        drivers["e_std"] = np.where(has, sd, np.nan)
     particles = None
     if keep_particles:
         N = theta.shape[1]

@@ -32,7 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
-from sumo_pf.estimation.pf.kernels import ekf, moves
+from sumo_pf.estimation.pf.kernels import ar1, ekf, moves
 from sumo_pf.estimation.pf.kernels.resampling import take_rows
 from sumo_pf.estimation.pf.observations import Observations
 from sumo_pf.models import idm
@@ -53,6 +53,17 @@ FIXED_DEFAULTS: dict[str, float] = {**{k: float(v) for k, v in idm.PRESETS["defa
 ALL_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "a_max", "b_pref", "sigma")
 #: the default model's likelihoods (:attr:`KalmanIDMModel.likelihood`)
 LIKELIHOODS: tuple[str, ...] = ("clamped", "plain")
+#: the default model's acceleration-noise laws (:attr:`KalmanIDMModel.noise`)
+NOISES: tuple[str, ...] = ("iid", "ar1")
+#: the AR(1) noise's parameter: rho = the correlation of the driver's deviation from its
+#: IDM over ONE SECOND (per step rho ** dt, so a driver's value means the same at 10 and
+#: 25 Hz). Prior uniform on [0, 0.99]: from memoryless (the iid model) to a time constant
+#: -1 / ln(rho) of ~100 s; the literature's human acceleration-noise correlation times
+#: (Treiber, Kesting and Helbing 2006: ~20 s in their stochastic IDM; Laval et al. 2014:
+#: a few seconds) lie well inside, and a flat prior lets 3 s of data say which end holds.
+RHO_BOUNDS: tuple[float, float] = (0.0, 0.99)
+#: what the AR(1) mode can estimate: ALL_PARAMS + rho (always estimated there)
+AR1_PARAMS: tuple[str, ...] = ALL_PARAMS + ("rho",)
 
 
 
@@ -187,22 +198,38 @@ class KalmanIDMModel:
     #: physical lower clamps (emergency braking, no reversing), i.e. the paper's
     #: a = IDM + N(0, sigma^2) (see docs/calibration.md for what each costs)
     likelihood: str = "clamped"
+    #: ``"iid"``: a = a_IDM + sigma eps, eps i.i.d. (the paper's noise); ``"ar1"``: the
+    #: deviation e = a - a_IDM is an AR(1) (Ornstein-Uhlenbeck) process with stationary std
+    #: sigma and one-second correlation ``rho`` (estimated per driver, appended to
+    #: ``params``), carried as a third Kalman state per particle (:mod:`.kernels.ar1`)
+    noise: str = "iid"
 
     def __post_init__(self) -> None:
         if self.likelihood not in LIKELIHOODS:
             raise ValueError(f"likelihood must be one of {', '.join(LIKELIHOODS)}, not {self.likelihood!r}")
-        bad = [p for p in self.params if p not in ALL_PARAMS]
+        if self.noise not in NOISES:
+            raise ValueError(f"noise must be one of {', '.join(NOISES)}, not {self.noise!r}")
+        ar = self.noise == "ar1"
+        names = AR1_PARAMS if ar else ALL_PARAMS
+        if not ar and "rho" in self.params:
+            raise ValueError("rho is the AR(1) noise's parameter: it needs noise='ar1'")
+        bad = [p for p in self.params if p not in names]
         if bad or not self.params or len(set(self.params)) != len(self.params):
-            raise ValueError(f"params must be distinct names from {', '.join(ALL_PARAMS)}; got "
+            raise ValueError(f"params must be distinct names from {', '.join(names)}; got "
                              f"{', '.join(self.params) or 'none'}")
         # canonical order, so the column order never depends on how the user spelled it
-        self.params = tuple(p for p in ALL_PARAMS if p in self.params)
+        # (the AR(1) mode always estimates rho, as the last column)
+        self.params = tuple(p for p in names if p in self.params or (ar and p == "rho"))
         # a partial override (e.g. only v_des) keeps the other defaults
-        self.bounds = {**PARAM_BOUNDS, **{k: (float(v[0]), float(v[1])) for k, v in self.bounds.items()}}
+        base = {**PARAM_BOUNDS, "rho": RHO_BOUNDS} if ar else PARAM_BOUNDS
+        self.bounds = {**base, **{k: (float(v[0]), float(v[1])) for k, v in self.bounds.items()}}
         bad_b = [k for k, (lo, hi) in self.bounds.items() if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi)]
-        if bad_b or set(self.bounds) - set(ALL_PARAMS):
-            raise ValueError(f"bounds must map names from {', '.join(ALL_PARAMS)} to (lo, hi) with "
+        if bad_b or set(self.bounds) - set(names):
+            raise ValueError(f"bounds must map names from {', '.join(names)} to (lo, hi) with "
                              f"lo < hi; got {self.bounds!r}")
+        if ar and not (0.0 <= self.bounds["rho"][0] and self.bounds["rho"][1] < 1.0):
+            raise ValueError(f"rho's bounds must lie in [0, 1), got {self.bounds['rho']!r}")
+        self._rcol = self.params.index("rho") if ar else -1
         self._lo = np.array([self.bounds[p][0] for p in self.params])
         self._hi = np.array([self.bounds[p][1] for p in self.params])
         # for the fused kernel: theta column of each of ALL_PARAMS (-1 = fixed value)
@@ -268,12 +295,45 @@ class KalmanIDMModel:
         rv0 = np.maximum(0.5, np.sqrt(2.0) * r / obs.dt)
         z = np.zeros((V, n))
         lo, hi = self.prior_box(obs)
+        const = {"r2": _col(r * r), "pvv0": _col(rv0 * rv0), "r": _col(r), "lo": lo, "hi": hi}
+        if self.noise == "ar1":
+            return State(theta=theta, extra={k: z.copy() for k in ar1.AR1_LATENT}, const=const)
         return State(theta=theta, extra={"mx": z.copy(), "mv": z.copy(), "pxx": z.copy(),
-                                         "pxv": z.copy(), "pvv": z.copy()},
-                     const={"r2": _col(r * r), "pvv0": _col(rv0 * rv0), "r": _col(r),
-                            "lo": lo, "hi": hi})
+                                         "pxv": z.copy(), "pvv": z.copy()}, const=const)
+
+    def _sigma(self, theta: np.ndarray) -> np.ndarray:
+        """(..., N) sigma of particles ``theta`` (..., N, P): its column, or the fixed value."""
+        if "sigma" in self.params:
+            return theta[..., self.params.index("sigma")]
+        return np.full(theta.shape[:-1], float(self.fixed_values["sigma"]))
+
+    def _loglik_ar1(self, state: State, obs: Observations, t: int) -> np.ndarray:
+        """:meth:`loglik` of the AR(1) mode: the latent (x, v, e) restarts at the
+        observation with e at its stationary law N(0, sigma^2)."""
+        e = state.extra
+        present = obs.present[:, t]
+        prev_ok = obs.step_valid[:, t - 1] if t > 0 else np.zeros_like(present)
+        fresh = present & ~prev_ok
+        if fresh.any():
+            e["mx"][fresh] = obs.s[fresh, t][:, None]
+            e["mv"][fresh] = obs.v[fresh, t][:, None]
+            e["me"][fresh] = 0.0
+            e["pxx"][fresh] = state.const["r2"][fresh]
+            e["pxv"][fresh] = 0.0
+            e["pxe"][fresh] = 0.0
+            e["pvv"][fresh] = state.const["pvv0"][fresh]
+            e["pve"][fresh] = 0.0
+            e["pee"][fresh] = self._sigma(state.theta[fresh]) ** 2
+        out = np.empty(e["mx"].shape)
+        ar1.ar1_step(state.theta, self._cols, self._rcol, self._fixed_arr,
+                     *(e[k] for k in ar1.AR1_LATENT), state.const["r2"][:, 0], obs.free[:, t],
+                     obs.lead_back[:, t], obs.lead_v[:, t], obs.s[:, t + 1], obs.step_valid[:, t],
+                     obs.dt, out)
+        return out
 
     def loglik(self, state: State, obs: Observations, t: int, rng: np.random.Generator) -> np.ndarray:
+        if self.noise == "ar1":
+            return self._loglik_ar1(state, obs, t)
         dt = obs.dt
         e = state.extra
         mx, mv, pxx, pxv, pvv = e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"]
@@ -301,6 +361,15 @@ class KalmanIDMModel:
         in one fused kernel call."""
         R, n = theta.shape[:2]
         ll = np.empty((R, n))
+        if self.noise == "ar1":
+            extra = {k: np.empty((R, n)) for k in ar1.AR1_LATENT}
+            ar1.ar1_window(np.ascontiguousarray(theta, dtype=float),
+                           np.ascontiguousarray(rows, dtype=np.int64), self._cols, self._rcol,
+                           self._fixed_arr, np.ascontiguousarray(const["r2"][:, 0], dtype=float),
+                           np.ascontiguousarray(const["pvv0"][:, 0], dtype=float),
+                           obs.s, obs.v, obs.present, obs.step_valid, obs.free, obs.lead_back,
+                           obs.lead_v, obs.dt, int(t_end), ll, *(extra[k] for k in ar1.AR1_LATENT))
+            return ll, extra
         extra = {k: np.empty((R, n)) for k in ("mx", "mv", "pxx", "pxv", "pvv")}
         ekf.kalman_window(np.ascontiguousarray(theta, dtype=float),
                           np.ascontiguousarray(rows, dtype=np.int64), self._cols, self._fixed_arr,
@@ -315,8 +384,9 @@ class KalmanIDMModel:
                   t_end: int, rng: np.random.Generator, n_moves: int, step: float) -> np.ndarray | None:
         """filter.mh_move fused into one kernel call: the same proposals from the same
         random numbers, accepted by the same rule. Returns the acceptance rate per row, or
-        None for a bare State without prior boxes (the filter then runs its generic move)."""
-        if "lo" not in state.const:
+        None for a bare State without prior boxes, or the AR(1) mode, which has no fused
+        sweep (the filter then runs its generic move on :meth:`score`: the same law)."""
+        if "lo" not in state.const or self.noise == "ar1":
             return None
         c = state.const
         e = state.extra
@@ -382,3 +452,33 @@ class KalmanIDMModel:
         a, lo, hi = self._liu_west_args(state, rows)
         moves.liu_west_given(state.theta, np.ascontiguousarray(rows, dtype=np.int64), lo, hi, a,
                              np.ascontiguousarray(eps, dtype=float))
+
+
+def simulate_ar1(lead_back: np.ndarray, lead_v: np.ndarray, s0: np.ndarray, v0: np.ndarray,
+                 params: idm.IDMParams, sigma: np.ndarray | float, rho: np.ndarray | float,
+                 dt: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """K synthetic drivers of the AR(1) mode's law behind recorded leaders: the generator
+    whose parameters the filter must recover (tests, ``tools/tune_memory.py``).
+
+    ``lead_back``/``lead_v`` (K, T) the leaders' rear bumper and speed, ``s0``/``v0`` (K,),
+    ``params`` fields scalars or (K,), ``sigma`` the deviation's stationary std and ``rho``
+    its one-second correlation (scalars or (K,)). Each step
+    ``a = clamp_accel(idm_accel + e)``, ballistic update, ``e' = rho^dt e + sqrt(1 -
+    rho^2dt) sigma w`` with e_0 ~ N(0, sigma^2); returns (s, v, e), each (K, T) (``e[:, k]``
+    is applied over step k -> k+1; true positions, add measurement noise yourself)."""
+    lb = np.atleast_2d(np.asarray(lead_back, dtype=float))
+    lv = np.atleast_2d(np.asarray(lead_v, dtype=float))
+    K, T = lb.shape
+    sig = np.broadcast_to(np.asarray(sigma, dtype=float), (K,))
+    rs = np.broadcast_to(np.asarray(rho, dtype=float), (K,)) ** dt
+    s = np.empty((K, T))
+    v = np.empty((K, T))
+    e = np.empty((K, T))
+    s[:, 0], v[:, 0] = s0, v0
+    e[:, 0] = sig * rng.standard_normal(K)
+    for k in range(T - 1):
+        a = idm.clamp_accel(idm.idm_accel(v[:, k], lb[:, k] - s[:, k], lv[:, k], params) + e[:, k],
+                            v[:, k], dt, params)
+        s[:, k + 1], v[:, k + 1] = idm.step(s[:, k], v[:, k], a, dt)
+        e[:, k + 1] = rs * e[:, k] + np.sqrt(1.0 - rs * rs) * sig * rng.standard_normal(K)
+    return s, v, e

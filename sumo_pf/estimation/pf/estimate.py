@@ -134,19 +134,18 @@ class DriverEstimates:
 
     def memory_for(self, vehicle_id: int, j: int | None = None) -> tuple[float, float, float]:
         """(rho per second, deviation e, its std) of a driver at the window's last frame:
-        the posterior means (``j`` None; the std then includes the spread over particles)
-        or particle ``j``'s rho and Kalman mean and std of e. Only in the AR(1) mode."""
+        the posterior mean of rho and the deviation from the posterior-mean IDM
+        (``j`` None: the ``e_mean``/``e_std`` columns, :func:`memory_at_end`), or particle
+        ``j``'s rho and the Kalman mean and std of its e. Only in the AR(1) mode."""
         if not self.has_memory:
             raise InputError("this estimate has no driver memory (noise='ar1' has)")
         i = self._row(vehicle_id)
         k = self.param_names.index("rho")
-        me, pee = self.resid_mean[i], self.resid_var[i]
         if j is not None:
-            return float(self.theta[i, j, k]), float(me[j]), float(np.sqrt(max(pee[j], 0.0)))
-        W = self.weights[i]
-        m = float(W @ me)
-        var = float(W @ pee + W @ (me - m) ** 2)
-        return float(W @ self.theta[i, :, k]), m, float(np.sqrt(max(var, 0.0)))
+            return (float(self.theta[i, j, k]), float(self.resid_mean[i, j]),
+                    float(np.sqrt(max(self.resid_var[i, j], 0.0))))
+        row = self.drivers.iloc[i]
+        return float(row["rho_mean"]), float(row["e_mean"]), float(row["e_std"])
 
     def write_csv(self, path: str | Path) -> None:
         """drivers.csv, atomically, with fixed float formatting (same seed, same bytes)."""
@@ -279,13 +278,53 @@ def _run_block(job: dict[str, Any], b: int) -> _Block:
                             final_moves=cfg.final_moves)
     # only what the summary reads travels back: theta, and in the AR(1) mode each
     # particle's deviation from its IDM at the window's end (the controller carries it on)
-    res.state = pf_model.State(theta=res.state.theta,
-                               extra={k: res.state.extra[k] for k in RESIDUAL_KEYS
-                                      if k in res.state.extra})
+    extra = {}
+    if all(k in res.state.extra for k in RESIDUAL_KEYS):
+        extra = {k: res.state.extra[k] for k in RESIDUAL_KEYS}
+        extra["e_now"], extra["e_now_sd"] = memory_at_end(mdl, obs, res)
+    res.state = pf_model.State(theta=res.state.theta, extra=extra)
     box = getattr(mdl, "prior_box", None)
     plo, phi = box(obs) if (box is not None and cfg.mode != "paper") else (None, None)
     return _Block(res=res, vehicle_ids=obs.vehicle_ids, frames=obs.frames, n_obs=obs.n_obs,
                   n_free=free_steps(obs), prior_std=mdl.prior_std(obs), prior_lo=plo, prior_hi=phi)
+
+
+def memory_at_end(mdl: pf_model.Model, obs: Observations, res: pf_filter.FilterResult
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(V,) the AR(1) mode's driver memory at each vehicle's last frame, as the posterior-
+    mean controller must carry it: ``E[a_IDM_j + e_j] - a_IDM(theta_mean)``, the posterior
+    mean of the driver's current acceleration minus what the posterior-mean IDM does in the
+    same (mean latent) state, and its std (Kalman variance plus spread over particles).
+
+    Why not simply the mean of e: each particle's e is its deviation from ITS OWN IDM;
+    with 3 s of data the particles disagree on tau and d_min, the IDM is nonlinear in
+    them, and ``a_IDM(theta_mean) + mean(e)`` is then not the acceleration the data show.
+    This way the controller's first command is the posterior mean acceleration."""
+    e = res.state.extra
+    W = res.weights.W
+    V = W.shape[0]
+    names = tuple(mdl.param_names)
+    fixed = mdl.fixed()
+    last = obs.n_frames - 1 - np.argmax(obs.present[:, ::-1], axis=1)  # each vehicle's last frame
+    rows = np.arange(V)
+    lb, lv = obs.lead_back[rows, last], obs.lead_v[rows, last]
+    free = obs.free[rows, last]
+
+    def params(theta: np.ndarray) -> idm.IDMParams:
+        return idm.IDMParams(**{p: (theta[..., names.index(p)] if p in names else fixed[p])
+                                for p in idm.PARAM_NAMES})
+
+    def accel(x: np.ndarray, v: np.ndarray, p: idm.IDMParams, shape: tuple[int, ...]) -> np.ndarray:
+        gap = np.where(free.reshape(shape), np.inf, lb.reshape(shape) - x)
+        with np.errstate(invalid="ignore"):
+            return idm.idm_accel(v, gap, np.where(free, np.nan, lv).reshape(shape), p)
+
+    a_j = accel(e["mx"], e["mv"], params(res.state.theta), (V, 1)) + e["me"]
+    mean = np.einsum("vn,vnp->vp", W, res.state.theta)
+    a_bar = accel(np.einsum("vn,vn->v", W, e["mx"]), np.einsum("vn,vn->v", W, e["mv"]), params(mean), (V,))
+    m = np.einsum("vn,vn->v", W, a_j)
+    sd = np.sqrt(np.maximum(np.einsum("vn,vn->v", W, e["pee"] + (a_j - m[:, None]) ** 2), 0.0))
+    return m - a_bar, sd
 
 
 def _map_blocks(job: dict[str, Any], workers: int) -> list[_Block]:
@@ -428,12 +467,10 @@ def _summarise(mdl: pf_model.Model, blocks: list[_Block], mode: str, keep_partic
                           weights=W, vehicle_ids=vids, has_posterior=has,
                           prior_lo=plo, prior_hi=phi, identified=ident)
     if all(k in res.state.extra for k in RESIDUAL_KEYS):
-        me, pee = res.state.extra["me"], res.state.extra["pee"]
-        out.resid_mean, out.resid_var = me, pee
-        m = np.einsum("vn,vn->v", W, me)
-        sd = np.sqrt(np.maximum(np.einsum("vn,vn->v", W, pee + (me - m[:, None]) ** 2), 0.0))
-        drivers["e_mean"] = np.where(has, m, np.nan)  # the deviation from the IDM at the end
-        drivers["e_std"] = np.where(has, sd, np.nan)
+        out.resid_mean, out.resid_var = res.state.extra["me"], res.state.extra["pee"]
+        # the driver's deviation from its posterior-mean IDM at the end (memory_at_end)
+        drivers["e_mean"] = np.where(has, res.state.extra["e_now"], np.nan)
+        drivers["e_std"] = np.where(has, res.state.extra["e_now_sd"], np.nan)
     particles = None
     if keep_particles:
         N = theta.shape[1]

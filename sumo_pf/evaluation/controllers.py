@@ -53,15 +53,22 @@ class ParticleFilterIDM(IDMController):
     A driver whose parameters the filter flags as not identified still gets its posterior
     mean (that is the method's answer; listed in ``info["not_identified"]``); only a driver
     with no usable posterior (no valid step, non-finite values) falls back to the population
-    fit (or the default preset while none is committed), listed in ``info["not_estimable"]``."""
+    fit (or the default preset while none is committed), listed in ``info["not_estimable"]``.
+
+    ``noise`` (``"iid"`` or ``"ar1"``; None = the configuration's) sets only the
+    acceleration noise on the configuration otherwise chosen, e.g. the recommended one with
+    driver memory. With ``"ar1"`` each target also carries its deviation from its IDM at t0
+    forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``)."""
 
     name = "idm-pf"
 
     def __init__(self, mode: str = "default", sample: bool = False, n_particles: int = 500,
                  params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
-                 **kw: Any) -> None:
+                 noise: str | None = None, **kw: Any) -> None:
         super().__init__(**kw)
         self.config = filter_config(mode, n_particles, params, pf_options)
+        if noise is not None:
+            self.config = self.config.with_(noise=noise)
         self.mode = mode
         self.sample = bool(sample)
         self.n_particles = int(n_particles)
@@ -97,6 +104,9 @@ class ParticleFilterIDM(IDMController):
                                 for v, p in zip(self.ids.tolist(), chosen)},
                      "sigma": {str(v): float(est.sigma_for(v)) for v in self.ids.tolist()
                                if v not in fell_back},
+                     **({"memory": {str(v): {"resid": float(e), "rho": float(r)}
+                                    for v, e, r in zip(self.ids.tolist(), self.resid, self.rho)}}
+                        if self.resid is not None else {}),
                      "convergence": _convergence(est.history)}
 
     def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams]

@@ -56,6 +56,10 @@ MODEL_FIXED: Mapping[str, float] = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_
 #: the default mode's acceleration-noise laws (``sumo_pf.estimation.pf.model.NOISES``;
 #: repeated so this module needs no numpy, and a test checks they agree)
 NOISES: tuple[str, ...] = ("iid", "ar1")
+#: the recommended configuration's noise: driver memory (``tools/tune_memory.txt``: on the
+#: development pairs its closed-loop 5 s error is below iid's overall and in the steady
+#: and braking bins, beyond the 90 % interval; the accelerating bin's +0.05 m is within it)
+RECOMMENDED_NOISE = "ar1"
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",
@@ -131,17 +135,18 @@ class FilterConfig:
 
 
 def chosen_params_config(params: Sequence[str] | None, **changes: Any) -> FilterConfig:
-    """The default mode estimating exactly ``params`` (None = all six) with flat priors and
-    the others at the model's own fixed values (:data:`MODEL_FIXED`): the meaning of
+    """The default mode estimating exactly ``params`` (None = all six) with flat priors,
+    the others at the model's own fixed values (:data:`MODEL_FIXED`) and the model's own
+    iid noise (so no rho is estimated beside the named parameters): the meaning of
     naming the parameters (``sumo-pf estimate --params``, ``ParticleFilterIDM(params=)``),
     which leaves the recommended configuration's choices behind as a whole."""
     return default_config(**{"params": tuple(params) if params else None, "v_des_prior": None,
-                             "fixed_values": dict(MODEL_FIXED), **changes})
+                             "fixed_values": dict(MODEL_FIXED), "noise": "iid", **changes})
 
 
 def default_config(mode: str = "default", **changes: Any) -> FilterConfig:
     """The recommended configuration of ``mode`` (``"default"`` or ``"paper"``), with
     ``changes`` applied (any :class:`FilterConfig` field)."""
-    base = FilterConfig(mode=mode) if mode != "paper" else FilterConfig(
+    base = FilterConfig(mode=mode, noise=RECOMMENDED_NOISE) if mode != "paper" else FilterConfig(
         mode=mode, params=None, v_des_prior=None, fixed_values={})
     return base.with_(**changes) if changes else base

@@ -24,8 +24,10 @@ need the whole window and cannot be online (docs/online.md measures what they ch
 A vehicle's particles are drawn once its first second is seen (the ``v_des`` prior is
 relative to its speed over that second; with ``meas_std="auto"`` after
 :data:`AUTO_WARMUP_S`); until then its frames are buffered and then filtered in order.
-The paper mode, ``move="mh"`` (the MH move re-runs all the data seen) and ``noise="ar1"``
-(its deviation state is not in the per-vehicle state or the saved format) are refused.
+The paper mode and ``move="mh"`` are refused (the MH move re-runs all the data seen).
+Driver memory (``noise="ar1"``) runs online like the iid noise: its latent deviation is one
+more per-particle state (``KalmanIDMModel.latent_keys``), stepped, saved and resumed with the
+others; the drivers table then has the rho columns, not the batch's ``e_mean``/``e_std``.
 
 Bad input (``update``): a vehicle twice in a frame, or a frame not after the previous
 one, is an :class:`~sumo_pf.errors.InputError` and changes nothing. Counted in
@@ -68,7 +70,7 @@ AUTO_WARMUP_S = 4.0
 #: seconds of a vehicle's data its v_des prior is relative to (model.initial_speed's)
 PRIOR_WARMUP_S = 1.0
 FORMAT = "sumo-pf online state 1"
-_EXTRA = ("mx", "mv", "pxx", "pxv", "pvv")
+_EXTRA = ("mx", "mv", "pxx", "pxv", "pvv")  # the iid model's; ``self._extra`` is the model's own
 _CONST = ("r2", "pvv0", "r", "lo", "hi")
 #: per-slot arrays: name -> dtype
 _SLOT = {"prev_frame": np.int64, "prev_s": float, "prev_v": float, "prev_lead_s": float,
@@ -93,10 +95,6 @@ def _check_config(cfg: FilterConfig) -> None:
                          "seen so far (memory and work grow with time)")
     if cfg.n_particles < 2:
         raise InputError(f"--particles must be at least 2, got {cfg.n_particles}")
-    if cfg.noise != "iid":
-        raise InputError(f"online estimation runs the iid acceleration noise, not noise={cfg.noise!r} "
-                         "(the AR(1) mode's extra latent state is not in its per-vehicle state or "
-                         "saved format; use the batch estimate)")
 
 
 def estimate_by_vehicle(obs: Observations, config: FilterConfig | None = None,
@@ -195,6 +193,7 @@ class OnlineEstimator:
         self.vehicles = None if vehicles is None else frozenset(int(x) for x in vehicles)
         self.model = pf_estimate.make_model(self.config)
         self.names = tuple(self.model.param_names)
+        self._extra = tuple(self.model.latent_keys)  # type: ignore[attr-defined]
         self.N, self.P = int(self.config.n_particles), len(self.names)
         m_prior = max(1, int(round(PRIOR_WARMUP_S / self.dt))) if self.config.v_des_prior is not None else 1
         m_auto = max(1, int(round(AUTO_WARMUP_S / self.dt))) if self.config.meas_std == "auto" else 1
@@ -219,14 +218,14 @@ class OnlineEstimator:
         N, P = self.N, self.P
         old = getattr(self, "_cap", 0)
         theta = np.zeros((C, N, P))
-        extra = {k: np.zeros((C, N)) for k in _EXTRA}
+        extra = {k: np.zeros((C, N)) for k in self._extra}
         const = {k: np.zeros((C, P if k in ("lo", "hi") else 1)) for k in _CONST}
         logw = np.full((C, N), -np.log(N))
         W = np.full((C, N), 1.0 / N)
         slots = {k: np.zeros(C, dtype=t) for k, t in _SLOT.items()}
         if old:
             theta[:old] = self.state.theta
-            for k in _EXTRA:
+            for k in self._extra:
                 extra[k][:old] = self.state.extra[k]
             for k in _CONST:
                 const[k][:old] = self.state.const[k]
@@ -477,7 +476,7 @@ class OnlineEstimator:
                              lead_unknown=cols[5:6] == 1.0)
         st = self.model.initial(small, self.N, self._rng[i])
         self.state.theta[i] = st.theta[0]
-        for k in _EXTRA:
+        for k in self._extra:
             self.state.extra[k][i] = st.extra[k][0]
         for k in _CONST:
             self.state.const[k][i] = st.const[k][0]
@@ -643,7 +642,7 @@ class OnlineEstimator:
                   on_reappear=meta["on_reappear"], capacity=meta["capacity"])
         est.state.theta[...] = data["theta"]
         est.logw[...], est.W[...] = data["logw"], data["W"]
-        for k in _EXTRA:
+        for k in est._extra:
             est.state.extra[k][...] = data[f"extra_{k}"]
         for k in _CONST:
             est.state.const[k][...] = data[f"const_{k}"]

@@ -178,3 +178,21 @@ def test_a_position_jump_ends_the_vehicle_as_if_its_data_stopped(tracks):
     pd.testing.assert_frame_equal(a.drivers(), b.drivers(), check_exact=True)
     n_after = sum(int((g.vehicle_id == vid).sum()) for f, g in frames.items() if f >= cut)
     assert a.skipped["position_jump"] == 1 and a.skipped["after_position_jump"] == n_after - 1
+
+
+def test_driver_memory_online_equals_the_batch_and_resumes(tracks, tmp_path):
+    """noise="ar1": the deviation is one more latent state, stepped, saved and resumed."""
+    cfg = _cfg(noise="ar1")
+    ref = estimate_by_vehicle(from_tracks(tracks, F0, F1), cfg, seed=3).drivers
+    got = _online(tracks, cfg, seed=3, capacity=8).drivers()
+    pd.testing.assert_frame_equal(got, ref, check_exact=True)
+    assert "rho_mean" in got and got["rho_mean"].notna().any()
+    est = OnlineEstimator(cfg, dt=tracks.dt, seed=3, capacity=8)
+    path = tmp_path / "state.npz"
+    for k, g in enumerate(frames_of(tracks, F0, F1).values()):
+        est.update(g)
+        if k == 50:
+            est.save(path)
+            est = OnlineEstimator.load(path)
+    est.finish()
+    pd.testing.assert_frame_equal(est.drivers(), ref, check_exact=True)

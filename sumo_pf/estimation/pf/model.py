@@ -24,6 +24,14 @@ method is the test oracle ``tests/reference/pf_numpy.py``.
   uses the mean and variance of that clipped Gaussian, not (a_IDM, sigma^2). Parameters
   live in a logit-bounded space, so Liu-West kernel shrinkage keeps them inside their
   physical bounds.
+* Driver memory (``noise="ar1"``, same class): the deviation ``e = a - a_IDM`` is an AR(1)
+  process, ``e' = rho^dt e + sqrt(1 - rho^(2 dt)) sigma w``, with rho (the one-second
+  correlation) a per-driver parameter (:data:`RHO_BOUNDS`) appended to theta. ``e`` is a
+  third Kalman state per particle beside (x, v) (:mod:`.kernels.ar1`): it is linear and
+  Gaussian given theta, so it is marginalised like the iid noise, and it cannot be computed
+  from the observed scene instead (the acceleration of noisy positions is mostly noise).
+  The filter ends with each particle's Kalman law of e at the last frame: the driver's
+  current deviation, which the closed-loop controller carries forward.
 """
 from __future__ import annotations
 
@@ -247,6 +255,11 @@ class KalmanIDMModel:
     @property
     def param_names(self) -> tuple[str, ...]:
         return self.params
+
+    @property
+    def latent_keys(self) -> tuple[str, ...]:
+        """The per-particle latent arrays of ``State.extra`` (the online estimator keeps these)."""
+        return ar1.AR1_LATENT if self.noise == "ar1" else ("mx", "mv", "pxx", "pxv", "pvv")
 
     def fixed(self) -> dict[str, float]:
         return {k: v for k, v in self.fixed_values.items() if k not in self.params}

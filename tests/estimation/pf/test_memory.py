@@ -84,17 +84,27 @@ def test_rho_zero_is_the_iid_model() -> None:
 
 
 def test_iid_mode_is_untouched() -> None:
-    """noise="iid" is the default and gives the very bits of a config without the field
-    set; its table has no memory columns and its estimate no memory."""
+    """noise="iid" runs the model as it was before the option existed (the model built
+    without the argument, the filter run by hand: the same bits); its table has no memory
+    columns and its estimate no memory. The recommended configuration has memory; naming
+    the parameters leaves it behind (the model's own iid noise)."""
+    from sumo_pf.estimation.config import RECOMMENDED_FIXED, RECOMMENDED_PARAMS, RECOMMENDED_V_DES_PRIOR
+    from sumo_pf.estimation.config import chosen_params_config
+    from sumo_pf.estimation.pf import filter as pf_filter
+
     obs, _ = _observed(np.array([0.5, 0.5]), 31, seed=2)
-    a = estimate_observations(obs, config=default_config(n_particles=100), seed=4)
-    b = estimate_observations(obs, config=default_config(noise="iid", n_particles=100), seed=4)
-    assert default_config().noise == "iid"
-    assert a.drivers.equals(b.drivers) and np.array_equal(a.theta, b.theta)
+    a = estimate_observations(obs, config=default_config(noise="iid", n_particles=100), seed=4)
+    mdl = pf_model.KalmanIDMModel(params=RECOMMENDED_PARAMS, v_des_prior=RECOMMENDED_V_DES_PRIOR,
+                                  fixed_values=dict(RECOMMENDED_FIXED))
+    res = pf_filter.run(mdl, obs, 100, np.random.default_rng(4).spawn(1)[0], scheme="systematic",
+                        ess_threshold=0.5, move="model", n_moves=3, final_moves=3)
+    assert np.array_equal(res.state.theta, a.theta) and np.array_equal(res.weights.W, a.weights)
     assert not a.has_memory and "rho_mean" not in a.drivers and "e_mean" not in a.drivers
     with pytest.raises(InputError, match="no driver memory"):
         a.memory_for(int(a.vehicle_ids[0]))
     assert cfg_mod.NOISES == pf_model.NOISES
+    assert default_config().noise == "ar1" and default_config("paper").noise == "iid"
+    assert chosen_params_config(("v_des", "tau")).noise == "iid"
 
 
 def _drive(ctrl: IDMController, s0: float, v0: float, back: np.ndarray, lv: np.ndarray, n: int) -> np.ndarray:
@@ -199,7 +209,7 @@ def _tracks_stub():
 
 @pytest.mark.parametrize("changes, message", [
     ({"noise": "ar2"}, "noise must be one of iid, ar1"),
-    ({"params": ("v_des", "rho")}, "needs noise='ar1'"),
+    ({"params": ("v_des", "rho"), "noise": "iid"}, "needs noise='ar1'"),
     ({"noise": "ar1", "bounds": {"rho": (0.2, 1.5)}}, r"rho's bounds must lie in \[0, 1\)"),
 ])
 def test_bad_memory_settings_are_refused(changes, message) -> None:
@@ -208,11 +218,7 @@ def test_bad_memory_settings_are_refused(changes, message) -> None:
         estimate_observations(obs, config=default_config(n_particles=10, **changes), seed=0)
 
 
-def test_paper_and_online_refuse_ar1() -> None:
-    from sumo_pf.estimation.online import OnlineEstimator
-
+def test_paper_mode_refuses_ar1() -> None:
     obs, _ = _observed(np.array([0.5]), 11, seed=0)
     with pytest.raises(InputError, match="paper mode does not use noise"):
         estimate_observations(obs, config=default_config("paper", noise="ar1"), seed=0)
-    with pytest.raises(InputError, match="noise='ar1'"):
-        OnlineEstimator(default_config(noise="ar1"), dt=DT)

@@ -107,7 +107,7 @@ def test_python_api_default_is_the_cli_default(tmp_path, capsys):
                  "--vehicles", ",".join(map(str, ids)), "--out", str(cli_out)]) == 0
     tracks = sumo_pf.Scenario.load(SAMPLE).tracks
     est = sumo_pf.estimate(tracks, window=(0, 2), vehicles=ids)
-    assert est.param_names == default_config().params
+    assert est.param_names == default_config().params + ("rho",)  # ar1 noise: rho appended
     drivers_with_context(est, tracks)
     est.write_csv(api_out)
     assert api_out.read_bytes() == cli_out.read_bytes()

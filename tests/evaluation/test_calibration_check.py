@@ -124,5 +124,5 @@ def test_intervals_not_clearly_off_all_six_ballistic(eval_pairs) -> None:
 def test_check_catches_a_miscalibrated_configuration(eval_pairs) -> None:
     """The same check flags what it must: the recommended configuration (a_max, b_pref
     fixed at 1.0, 1.5) on realistic drivers whose a_max and b_pref are elsewhere."""
-    cover = _coverage_run(eval_pairs, "euler", default_config(), "realistic", 150, 20.0, 0.05)
+    cover = _coverage_run(eval_pairs, "euler", default_config(noise="iid"), "realistic", 150, 20.0, 0.05)
     assert any(cc.clearly_off(c) for c in cover.values()), {p: c.mean() for p, c in cover.items()}

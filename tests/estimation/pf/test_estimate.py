@@ -16,8 +16,9 @@ from sumo_pf.estimation.pf.observations import from_arrays
 from tests import helpers as syn
 
 DT = 0.1
-#: all six parameters with flat priors (``sumo-pf estimate --params all``)
-ALL_SIX = default_config(params=None, v_des_prior=None)
+#: all six parameters with flat priors (``sumo-pf estimate --params all``: the model's own
+#: iid noise, the law of these synthetic drivers)
+ALL_SIX = default_config(params=None, v_des_prior=None, noise="iid")
 
 
 N_DRIVERS = 120  # 40 would leave a binomial SE of 0.05 on each coverage: too coarse a bar
@@ -42,11 +43,13 @@ def drivers(leaders):
 
 @pytest.fixture(scope="module")
 def recommended(leaders):
-    """120 drivers drawn from the recommended configuration's own prior, and its fit."""
-    cfg = default_config()
+    """120 drivers drawn from the recommended configuration's own prior, and its fit, with
+    the iid noise of these generated drivers (the recommended noise, ar1, is checked on its
+    own law in tests/estimation/pf/test_memory.py and tools/tune_memory.txt)."""
+    cfg = default_config(noise="iid")
     truth, obs = syn.recommended_drivers(leaders, 7, DT, cfg.v_des_prior, cfg.fixed_values,
                                          PARAM_BOUNDS)
-    return truth, obs, est.estimate_observations(obs, seed=1)
+    return truth, obs, est.estimate_observations(obs, cfg, seed=1)
 
 
 @pytest.fixture(scope="module")
@@ -85,13 +88,13 @@ def test_coverage_of_90_percent_intervals_all_six(drivers, default_fit) -> None:
 
 
 def test_coverage_of_90_percent_intervals_recommended(recommended) -> None:
-    """The recommended configuration (default_config()) on drivers from its own prior (tau,
+    """The recommended configuration (default_config(), with iid noise) on drivers from its own prior (tau,
     d_min, sigma over their whole bounds, sigma up to 3 m/s^2). Measured (120 drivers, SUMO's
     clamps in generator and filter, which bind often at sigma ~ 2-3): v_des 0.92, tau 0.92,
     d_min 0.91, sigma 0.88; without the clamps in either 0.92, 0.88, 0.91, 0.87."""
     truth, _, fit = recommended
     cover = _coverage(truth, fit)
-    assert set(cover) == set(default_config().params)
+    assert set(cover) == set(default_config(noise="iid").params)
     for p, c in cover.items():
         assert c >= 0.85, (p, cover)
 

@@ -201,13 +201,15 @@ FILTER_SEEDS = (0, 1, 2)
 
 
 def _coverage(truth: dict[str, np.ndarray], obs) -> dict[str, float]:
-    """90% interval coverage of the shipped defaults (default_config()), the mean over
-    :data:`FILTER_SEEDS`."""
+    """90% interval coverage of the shipped defaults (default_config()) with the iid noise
+    these SUMO drivers have (their rho is 0, a bound of the ar1 prior: no interval can hold
+    it), the mean over :data:`FILTER_SEEDS`."""
     out: dict[str, float] = {}
+    cfg = default_config(noise="iid")
     for seed in FILTER_SEEDS:
-        fit = est.estimate_observations(obs, seed=seed)
+        fit = est.estimate_observations(obs, cfg, seed=seed)
         d = fit.drivers
-        assert set(fit.param_names) == set(default_config().params) and len(d) == len(truth["tau"])
+        assert set(fit.param_names) == set(cfg.params) and len(d) == len(truth["tau"])
         for p in fit.param_names:
             c = float(((truth[p] >= d[f"{p}_q05"]) & (truth[p] <= d[f"{p}_q95"])).mean())
             out[p] = out.get(p, 0.0) + c / len(FILTER_SEEDS)

@@ -12,8 +12,8 @@ from typing import TYPE_CHECKING, Any
 
 from sumo_pf.cli.args import id_list, interval, nonnegative_int, positive_float, positive_int, seed
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.config import (DEFAULT_WORKERS, ESTIMABLE, MODES, FilterConfig, chosen_params_config,
-                                       default_config)
+from sumo_pf.estimation.config import (DEFAULT_WORKERS, ESTIMABLE, MODES, NOISES, FilterConfig,
+                                       chosen_params_config, default_config)
 
 if TYPE_CHECKING:
     from sumo_pf.data.tracks import Tracks
@@ -77,12 +77,16 @@ def filter_config(args: argparse.Namespace) -> FilterConfig:
             raise InputError("--params and --v-des-prior apply to --mode default only")
         if final_moves is not None:
             raise InputError("--final-moves applies to --mode default only")
+        if getattr(args, "noise", None) is not None:
+            raise InputError("--noise applies to --mode default only")
         return default_config(args.mode, **changes)
     if args.v_des_prior is not None:
         changes["v_des_prior"] = None if args.v_des_prior == "none" else args.v_des_prior
     changes["move"] = args.move
     if final_moves is not None:
         changes["final_moves"] = final_moves
+    if getattr(args, "noise", None) is not None:
+        changes["noise"] = args.noise
     if params is not None:
         return chosen_params_config(params, **changes)
     return default_config(**changes)
@@ -150,6 +154,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="default mode: Metropolis moves over the whole window after the last "
                         "step; they calibrate the 90%% intervals (0 = filter only, fastest; "
                         f"default {DEFAULTS.final_moves})")
+    p.add_argument("--noise", choices=NOISES, default=None,
+                   help="default mode acceleration noise: ar1 = driver memory (the deviation "
+                        "from the IDM persists with a per-driver rho, estimated), iid = the "
+                        f"paper's (default {DEFAULTS.noise}; with --params: iid)")
     p.add_argument("--particles", type=positive_int, default=DEFAULTS.n_particles,
                    help="particles per driver (default %(default)s)")
     p.add_argument("--seed", type=seed, default=0,

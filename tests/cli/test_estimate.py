@@ -139,3 +139,19 @@ def test_estimate_refuses_what_the_scenario_cannot_give(tmp_path, capsys, extra,
         rc = exc.code
     assert rc == 2 and not out.exists()
     assert option in capsys.readouterr().err
+
+
+def test_noise_flag_chooses_driver_memory(tmp_path, capsys):
+    """The default is the recommended ar1 noise (rho and the deviation at the end in the
+    table); --noise iid is the paper's; the paper mode refuses the flag in one line."""
+    ids = ",".join(map(str, _first_vehicles(2)))
+    common = ["estimate", "--scenario", str(SAMPLE), "--window", "0:2", "--vehicles", ids,
+              "--particles", "50"]
+    assert main(common + ["--out", str(tmp_path / "ar1.csv")]) == 0
+    assert main(common + ["--noise", "iid", "--out", str(tmp_path / "iid.csv")]) == 0
+    ar1, iid = pd.read_csv(tmp_path / "ar1.csv"), pd.read_csv(tmp_path / "iid.csv")
+    assert {"rho_mean", "rho_q05", "rho_q95", "e_mean", "e_std"} <= set(ar1.columns)
+    assert not {"rho_mean", "e_mean"} & set(iid.columns)
+    capsys.readouterr()
+    assert main(common + ["--mode", "paper", "--noise", "ar1", "--out", str(tmp_path / "p.csv")]) == 2
+    assert "--noise applies to --mode default only" in capsys.readouterr().err

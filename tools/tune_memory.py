@@ -88,9 +88,14 @@ def windows(pairs: Sequence[Pair], stride_s: float) -> dict[str, np.ndarray]:
     return arr
 
 
-def closed_loop(ctrl: object, w: dict[str, np.ndarray]) -> np.ndarray:
+#: the first commanded acceleration of every window, per model and seed (closed_loop)
+FIRST: dict[str, list[np.ndarray]] = {}
+
+
+def closed_loop(ctrl: object, w: dict[str, np.ndarray], name: str = "") -> np.ndarray:
     """(W, F) position error of the controller's follower over the horizon (the closed
-    loop's ControlInput, the leader as recorded, SUMO's ballistic step)."""
+    loop's ControlInput, the leader as recorded, SUMO's ballistic step); the first
+    commanded accelerations go to :data:`FIRST` under ``name``."""
     from sumo_pf.models.controllers import ControlInput
 
     h, f, dt = int(w["h"]), int(w["f"]), float(w["dt"])
@@ -105,6 +110,8 @@ def closed_loop(ctrl: object, w: dict[str, np.ndarray]) -> np.ndarray:
                            a=a_prev, s=s, d=zeros, lane=zeros.astype(np.int64), length=zeros + 5.0,
                            dt=dt, step=k)
         a = np.asarray(ctrl.accelerations(inp), dtype=float)
+        if k == 0 and name:
+            FIRST.setdefault(name, []).append(a.copy())
         s, v = idm.step(s, v, a, dt)
         a_prev = a
         err[:, k] = s - w["s"][:, h + k + 1]
@@ -135,7 +142,7 @@ def predict(w: dict[str, np.ndarray], name: str, config: FilterConfig | None, se
     if est.has_memory:
         resid, rho = driver_memory(est, ids, [], {}, np.random.default_rng(0))
         ctrl.set_memory(resid, rho)
-    return closed_loop(ctrl, w)
+    return closed_loop(ctrl, w, name)
 
 
 def pooled(err: np.ndarray, pair: np.ndarray, sel: np.ndarray, n_pairs: int) -> tuple[np.ndarray, np.ndarray]:
@@ -192,6 +199,23 @@ def dev_table(w: dict[str, np.ndarray], errs: dict[str, list[np.ndarray]], n_pai
             f"[{r_lo:.3f}, {r_hi:.3f}] | {d:+.3f} [{d_lo:+.3f}, {d_hi:+.3f}] | "
             f"{' / '.join(f'{x:+.3f}' for x in per_seed)} |")
     return lines, verdict
+
+
+def first_command_lines(w: dict[str, np.ndarray]) -> list[str]:
+    """Correlation of each model's first commanded acceleration with the driver's
+    recorded mean acceleration over the last second of history (speed change / 1 s), per
+    bin, averaged over seeds: does the prediction start where the driver is going?"""
+    h, dt = int(w["h"]), float(w["dt"])
+    m = int(round(1.0 / dt))
+    a_last = (w["v"][:, h] - w["v"][:, h - m]) / (m * dt)
+    out = ["| model | " + " | ".join(BINS) + " |", "|---|" + "---|" * len(BINS)]
+    for name, runs in FIRST.items():
+        cells = []
+        for b, bn in enumerate(BINS):
+            sel = np.ones(len(a_last), bool) if bn == "all" else w["bin"] == b
+            cells.append(f"{np.mean([np.corrcoef(a[sel], a_last[sel])[0, 1] for a in runs]):+.2f}")
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
+    return out
 
 
 def choose(verdict: dict[str, tuple[float, float, float]]) -> tuple[str, str]:
@@ -307,6 +331,9 @@ def main() -> int:
         "(squared errors averaged over seeds); 90 % bootstrap intervals over pairs.", "",
         *lines, "",
         f"Chosen noise: {chosen} ({why}).", "",
+        "Correlation of the first commanded acceleration with the driver's recorded mean "
+        "acceleration over the last second of history (mean over seeds):", "",
+        *first_command_lines(w), "",
         "Synthetic AR(1) drivers behind recorded development leaders (true rho ~ U(0, 0.99), sigma ~ "
         "U(0.2, 0.8), tau ~ U(0.8, 2), d_min ~ U(1, 4), v_des = first-second speed + U(2, 8), a_max 1, "
         "b_pref 1.5, position noise 0.03 m; generator seeds "

@@ -52,10 +52,11 @@ def test_estimate_bad_prior_is_one_line_exit_2(tmp_path, capsys):
 
 def test_final_moves_is_passed_to_the_filter(tmp_path):
     """--final-moves K reaches the filter: the default equals the filter's own default
-    (same bytes), 0 (filter only) gives a different posterior."""
+    (same bytes), 0 (filter only) gives a different posterior. (With the iid noise: in
+    2 s the ar1 mode's deviation absorbs what tau explains, and no driver is estimable.)"""
     final_moves = default_config().final_moves
     base = ["estimate", "--scenario", str(SAMPLE), "--window", "0:2", "--particles", "200",
-            "--vehicles", ",".join(str(v) for v in _first_vehicles(4))]
+            "--noise", "iid", "--vehicles", ",".join(str(v) for v in _first_vehicles(4))]
     out = {}
     for name, extra in (("default", []), ("same", ["--final-moves", str(final_moves)]),
                         ("zero", ["--final-moves", "0"])):
@@ -121,8 +122,11 @@ def test_config_defaults_are_the_models_own():
     from sumo_pf.estimation.pf.estimate import make_model
 
     assert ESTIMABLE == pf_model.ALL_PARAMS
-    flat = default_config(params=None, v_des_prior=None, fixed_values=pf_model.FIXED_DEFAULTS)
+    # the model's own noise is iid (the recommended configuration's is ar1)
+    flat = default_config(params=None, v_des_prior=None, fixed_values=pf_model.FIXED_DEFAULTS,
+                          noise="iid")
     assert make_model(flat) == pf_model.KalmanIDMModel()
+    assert make_model(flat.with_(noise="ar1")) == pf_model.KalmanIDMModel(noise="ar1")
     assert make_model(default_config("paper")) == PaperModel()
 
 

@@ -83,7 +83,8 @@ def test_posterior_has_particles_while_present_and_the_row_after(tracks):
         est.update(g)
     now = est.present[0]
     post = est.posterior(now)
-    assert post.theta.shape == (40, 3 + 1) and np.isclose(post.weights.sum(), 1.0)
+    # the four recommended parameters and the ar1 noise's rho
+    assert post.theta.shape == (40, 4 + 1) and np.isclose(post.weights.sum(), 1.0)
     assert post.row["vehicle_id"] == now
     gone = sorted(set(tracks.df[tracks.df.frame.between(F0, F1)].vehicle_id) - set(est.present))[0]
     assert est.posterior(gone).theta is None

@@ -14,8 +14,10 @@ probability of lying inside the clamps (the iid kernel, :mod:`.ekf`, does the sa
 sigma in place of sqrt(P_ee)). With rho = 0 and no clamp within reach this is exactly the
 iid model (tests/estimation/pf/test_memory.py).
 
-Written as one scalar loop per particle (not vectorised like :mod:`.ekf`): the mode is an
-option, and its cost (~2x the iid step) is measured nowhere as critical.
+Written as one scalar loop per particle (not vectorised like :mod:`.ekf`, and no fused MH
+sweep: the final moves run the filter's generic move on :func:`ar1_window`): the whole
+filter costs ~2.6x the iid one's CPU time (``tools/tune_memory.txt``); vectorising it as
+:mod:`.ekf` is vectorised is the way to win that back.
 """
 from __future__ import annotations
 

@@ -52,10 +52,11 @@ def test_estimate_bad_prior_is_one_line_exit_2(tmp_path, capsys):
 
 def test_final_moves_is_passed_to_the_filter(tmp_path):
     """--final-moves K reaches the filter: the default equals the filter's own default
-    (same bytes), 0 (filter only) gives a different posterior."""
+    (same bytes), 0 (filter only) gives a different posterior. (With the iid noise: in
+    2 s the ar1 mode's deviation absorbs what tau explains, and no driver is estimable.)"""
     final_moves = default_config().final_moves
     base = ["estimate", "--scenario", str(SAMPLE), "--window", "0:2", "--particles", "200",
-            "--vehicles", ",".join(str(v) for v in _first_vehicles(4))]
+            "--noise", "iid", "--vehicles", ",".join(str(v) for v in _first_vehicles(4))]
     out = {}
     for name, extra in (("default", []), ("same", ["--final-moves", str(final_moves)]),
                         ("zero", ["--final-moves", "0"])):
@@ -107,7 +108,7 @@ def test_python_api_default_is_the_cli_default(tmp_path, capsys):
                  "--vehicles", ",".join(map(str, ids)), "--out", str(cli_out)]) == 0
     tracks = sumo_pf.Scenario.load(SAMPLE).tracks
     est = sumo_pf.estimate(tracks, window=(0, 2), vehicles=ids)
-    assert est.param_names == default_config().params
+    assert est.param_names == default_config().params + ("rho",)  # ar1 noise: rho appended
     drivers_with_context(est, tracks)
     est.write_csv(api_out)
     assert api_out.read_bytes() == cli_out.read_bytes()
@@ -121,8 +122,11 @@ def test_config_defaults_are_the_models_own():
     from sumo_pf.estimation.pf.estimate import make_model
 
     assert ESTIMABLE == pf_model.ALL_PARAMS
-    flat = default_config(params=None, v_des_prior=None, fixed_values=pf_model.FIXED_DEFAULTS)
+    # the model's own noise is iid (the recommended configuration's is ar1)
+    flat = default_config(params=None, v_des_prior=None, fixed_values=pf_model.FIXED_DEFAULTS,
+                          noise="iid")
     assert make_model(flat) == pf_model.KalmanIDMModel()
+    assert make_model(flat.with_(noise="ar1")) == pf_model.KalmanIDMModel(noise="ar1")
     assert make_model(default_config("paper")) == PaperModel()
 
 
@@ -139,3 +143,19 @@ def test_estimate_refuses_what_the_scenario_cannot_give(tmp_path, capsys, extra,
         rc = exc.code
     assert rc == 2 and not out.exists()
     assert option in capsys.readouterr().err
+
+
+def test_noise_flag_chooses_driver_memory(tmp_path, capsys):
+    """The default is the recommended ar1 noise (rho and the deviation at the end in the
+    table); --noise iid is the paper's; the paper mode refuses the flag in one line."""
+    ids = ",".join(map(str, _first_vehicles(2)))
+    common = ["estimate", "--scenario", str(SAMPLE), "--window", "0:2", "--vehicles", ids,
+              "--particles", "50"]
+    assert main(common + ["--out", str(tmp_path / "ar1.csv")]) == 0
+    assert main(common + ["--noise", "iid", "--out", str(tmp_path / "iid.csv")]) == 0
+    ar1, iid = pd.read_csv(tmp_path / "ar1.csv"), pd.read_csv(tmp_path / "iid.csv")
+    assert {"rho_mean", "rho_q05", "rho_q95", "e_mean", "e_std"} <= set(ar1.columns)
+    assert not {"rho_mean", "e_mean"} & set(iid.columns)
+    capsys.readouterr()
+    assert main(common + ["--mode", "paper", "--noise", "ar1", "--out", str(tmp_path / "p.csv")]) == 2
+    assert "--noise applies to --mode default only" in capsys.readouterr().err

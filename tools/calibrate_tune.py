@@ -3,7 +3,8 @@
 Each variant of the filter settings (``VARIANTS``) estimates the same drivers (prior
 population, seeds 100-101, 80 drivers each, 20 s windows behind 17:00-17:30 I-80 leaders,
 0.05 and 0.2 m noise) for each generator; the 90 % coverage of every parameter is printed
-with its 95 % Wilson interval. Output: tools/calibrate_tune.txt (committed).
+with its 95 % Wilson interval. Output: tools/calibrate_tune.txt (committed). Arguments, if
+any, keep only the variants whose name contains one of them.
 
     python tools/calibrate_tune.py > tools/calibrate_tune.txt
 """
@@ -27,12 +28,26 @@ SEEDS = (100, 101)
 N, WINDOW, NOISES = 80, 20.0, (0.05, 0.2)
 GENERATORS = ("euler", "ballistic")
 VARIANTS: dict[str, dict] = {
-    "default (clamped, shrink 0.8, 3 final moves)": {},
-    "likelihood plain": {"likelihood": "plain"},
-    "final_moves 10": {"final_moves": 10},
-    "shrink 0.9": {"shrink": 0.9},
-    "1000 particles": {"n_particles": 1000},
-    "likelihood plain + final_moves 10": {"likelihood": "plain", "final_moves": 10},
+    # cheaper final moves (cost: tools/calibrate_cost.txt). Independence sweeps from a
+    # Gaussian mixture around a quadratic fit to the re-scored log posterior
+    # (kernels/final.py); "mixed" alternates them with random-walk sweeps. Fewer particles
+    # with as many random-walk sweeps as "final_moves 10" (about the same cost).
+    "independent x3 (clamped)": {"final_move": "independent", "final_moves": 3},
+    "independent x4 (clamped)": {"final_move": "independent", "final_moves": 4},
+    "independent x4 + likelihood plain": {"final_move": "independent", "final_moves": 4,
+                                          "likelihood": "plain"},
+    "mixed x4 (clamped)": {"final_move": "mixed", "final_moves": 4},
+    # a long random walk: how far from the exact posterior of this likelihood is each
+    "rw x30 (clamped, reference)": {"final_move": "rw", "final_moves": 30},
+    "250 particles, rw x10 (clamped)": {"n_particles": 250, "final_move": "rw", "final_moves": 10},
+    "300 particles, rw x8 (clamped)": {"n_particles": 300, "final_move": "rw", "final_moves": 8},
+    # the earlier runs (random-walk final moves, the default until the runs above)
+    "rw x3 (clamped, shrink 0.8, 3 final moves)": {"final_move": "rw"},
+    "likelihood plain": {"likelihood": "plain", "final_move": "rw"},
+    "final_moves 10": {"final_moves": 10, "final_move": "rw"},
+    "shrink 0.9": {"shrink": 0.9, "final_move": "rw"},
+    "1000 particles": {"n_particles": 1000, "final_move": "rw"},
+    "likelihood plain + final_moves 10": {"likelihood": "plain", "final_moves": 10, "final_move": "rw"},
 }
 
 

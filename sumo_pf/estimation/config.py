@@ -56,7 +56,10 @@ MODEL_FIXED: Mapping[str, float] = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",
                                       "shrink", "bounds", "move", "n_moves", "final_moves",
-                                      "likelihood")
+                                      "likelihood", "final_move")
+#: the final sweeps' kinds (``sumo_pf.estimation.pf.filter.FINAL_MOVES``; repeated so this
+#: module needs no numpy, and a test checks they agree)
+FINAL_MOVES: tuple[str, ...] = ("rw", "independent", "mixed")
 #: fields that only the paper mode reads
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 
@@ -97,8 +100,13 @@ class FilterConfig:
     #: default mode: ``"clamped"`` (SUMO's upper clamps of the noisy acceleration, the
     #: censored likelihood) or ``"plain"`` (a = IDM + N(0, sigma^2), lower clamps only)
     likelihood: str = "clamped"
+    #: default mode: the kind of the final sweeps (``sumo_pf.estimation.pf.filter.
+    #: FINAL_MOVES``: ``"rw"`` random walk, ``"independent"``, ``"mixed"``)
+    final_move: str = "rw"
 
     def __post_init__(self) -> None:
+        if self.final_move not in FINAL_MOVES:
+            raise InputError(f"final_move must be one of {', '.join(FINAL_MOVES)}, not {self.final_move!r}")
         if self.params is not None:  # a list is fine to pass; store the immutable form
             object.__setattr__(self, "params", tuple(self.params))
 

@@ -242,7 +242,7 @@ def _run_block(job: dict[str, Any], b: int) -> _Block:
     else:
         res = pf_filter.run(mdl, obs, n, rng, scheme="systematic", ess_threshold=0.5,
                             keep_history=job["keep_history"], move=cfg.move, n_moves=cfg.n_moves,
-                            final_moves=cfg.final_moves)
+                            final_moves=cfg.final_moves, final_move=cfg.final_move)
     # only what the summary reads travels back (the latent state is not reported)
     res.state = pf_model.State(theta=res.state.theta)
     box = getattr(mdl, "prior_box", None)

@@ -83,19 +83,24 @@ def weighted_moments(theta: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def mh_move(model: Model, state: State, cum_ll: np.ndarray, obs: Observations, rows: np.ndarray,
-            t: int, rng: np.random.Generator, n_moves: int = 1, scale: float = 1.0) -> np.ndarray:
+            t: int, rng: np.random.Generator, n_moves: int = 1, scale: float = 1.0,
+            kind: str = "rw") -> np.ndarray:
     """Random-walk MH in the model's unbounded space ``z`` for the equally weighted
     particles of ``rows``, targeting prior x likelihood of steps 0..t. The proposal
     covariance is the particles' own, times (2.38^2 / P) * scale^2 (Roberts-Rosenthal).
+    ``kind="independent"``: independence proposals from a Gaussian mixture fitted to the
+    particles instead (only as a model's fused move, KalmanIDMModel.mh_sweeps).
     Updates ``state`` and ``cum_ll`` in place; returns the acceptance rate per row."""
     P = state.theta.shape[2]
     step = (2.38 / np.sqrt(P)) * scale
     # a model's fused move when it has one (KalmanIDMModel.mh_sweeps: the same numbers)
     fused = getattr(model, "mh_sweeps", None)
     if fused is not None:
-        acc = fused(state, cum_ll, obs, rows, t, rng, n_moves, step)
+        acc = fused(state, cum_ll, obs, rows, t, rng, n_moves, step, **({} if kind == "rw" else {"kind": kind}))
         if acc is not None:
             return acc
+    if kind != "rw":
+        raise ValueError(f"the {kind!r} move needs a model with a fused one (mh_sweeps)")
     # a model's fused whole-window re-run when it has one (KalmanIDMModel.score)
     score = getattr(model, "score", None)
     sub = obs.subset(rows) if score is None else obs
@@ -148,11 +153,31 @@ def rescore(model: Model, state: State, obs: Observations, rows: np.ndarray, t: 
     return ll
 
 
+#: the kinds of final resample-move (:func:`final_sweeps`)
+FINAL_MOVES: tuple[str, ...] = ("rw", "independent", "mixed")
+
+
+def final_sweeps(model: Model, state: State, cum_ll: np.ndarray, obs: Observations,
+                 rows: np.ndarray, t: int, rng: np.random.Generator, n: int, kind: str) -> None:
+    """The ``n`` Metropolis sweeps over the whole window after its last step: ``"rw"``
+    random-walk sweeps (:func:`mh_move`); ``"independent"`` independence sweeps from a
+    Gaussian mixture fitted to the particles (each accepted particle is a fresh draw from
+    the whole posterior, so fewer sweeps mix as well: docs/calibration.md); ``"mixed"``
+    alternates the two, starting with an independence sweep (its global jumps, then the
+    random walk's local ones, each re-fitted to the particles the previous one left)."""
+    if kind == "mixed":
+        for k in range(n):
+            mh_move(model, state, cum_ll, obs, rows, t, rng, n_moves=1,
+                    kind="independent" if k % 2 == 0 else "rw")
+    else:
+        mh_move(model, state, cum_ll, obs, rows, t, rng, n_moves=n, kind=kind)
+
+
 def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Generator,
         scheme: str = "systematic", ess_threshold: float = 0.5,
         resample_every_step: bool = False, keep_history: bool = False,
         move: str = "model", n_moves: int = 1, block: int = BLOCK,
-        final_moves: int = 0) -> FilterResult:
+        final_moves: int = 0, final_move: str = "rw") -> FilterResult:
     """Filter every vehicle of ``obs`` through all its valid steps.
 
     ``move``: ``"model"`` (the model's own rejuvenation kernel) or ``"mh"`` (see
@@ -170,12 +195,14 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
     own frames gives the same bits as over the whole window."""
     if move not in ("model", "mh"):
         raise ValueError(f"move must be 'model' or 'mh', not {move!r}")
+    if final_move not in FINAL_MOVES:
+        raise ValueError(f"final_move must be one of {', '.join(FINAL_MOVES)}, not {final_move!r}")
     if obs.n_vehicles > block:
         # vehicles are independent: filter them in blocks whose arrays stay in cache
         # (measured ~2-3x faster at 2,000 x 500 than one huge array per operation)
         bounds = block_bounds(obs.n_vehicles, block)
         parts = [run(model, obs.subset(np.arange(lo, hi)), n_particles, sub, scheme, ess_threshold,
-                     resample_every_step, keep_history, move, n_moves, block, final_moves)
+                     resample_every_step, keep_history, move, n_moves, block, final_moves, final_move)
                  for (lo, hi), sub in zip(bounds, block_streams(rng, len(bounds)))]
         return _concat(parts)
     if n_particles < 2:
@@ -237,6 +264,6 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
             else:
                 cum_ll = np.zeros((V, n_particles))
                 cum_ll[rows] = rescore(model, state, obs, rows, T - 2, rng)
-            mh_move(model, state, cum_ll, obs, rows, T - 2, rng, n_moves=final_moves)
+            final_sweeps(model, state, cum_ll, obs, rows, T - 2, rng, final_moves, final_move)
     return FilterResult(state=state, weights=w, log_evidence=log_ev, n_steps=valid.sum(axis=1),
                         n_resampled=n_res, hist_mean=hm, hist_var=hv)

@@ -32,7 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
-from sumo_pf.estimation.pf.kernels import ekf, moves
+from sumo_pf.estimation.pf.kernels import ekf, final, moves
 from sumo_pf.estimation.pf.kernels.resampling import take_rows
 from sumo_pf.estimation.pf.observations import Observations
 from sumo_pf.models import idm
@@ -312,12 +312,16 @@ class KalmanIDMModel:
         return ll, extra
 
     def mh_sweeps(self, state: State, cum_ll: np.ndarray, obs: Observations, rows: np.ndarray,
-                  t_end: int, rng: np.random.Generator, n_moves: int, step: float) -> np.ndarray | None:
+                  t_end: int, rng: np.random.Generator, n_moves: int, step: float,
+                  kind: str = "rw") -> np.ndarray | None:
         """filter.mh_move fused into one kernel call: the same proposals from the same
         random numbers, accepted by the same rule. Returns the acceptance rate per row, or
-        None for a bare State without prior boxes (the filter then runs its generic move)."""
+        None for a bare State without prior boxes (the filter then runs its generic move).
+        ``kind="independent"``: the independence sweeps of :mod:`.kernels.final` instead."""
         if "lo" not in state.const:
             return None
+        if kind != "rw":
+            return final.independent_sweeps(self, state, cum_ll, obs, rows, t_end, rng, n_moves)
         c = state.const
         e = state.extra
         acc = np.zeros(rows.size)

@@ -37,13 +37,12 @@ from sumo_pf.estimation.pf.estimate import estimate_observations  # noqa: E402
 VARIANTS: tuple[tuple[str, dict], ...] = (
     ("rw x3 (shipped default)", {"final_move": "rw", "final_moves": 3}),
     ("rw x10", {"final_move": "rw", "final_moves": 10}),
+    ("rw x30", {"final_move": "rw", "final_moves": 30}),
     ("independent x3", {"final_move": "independent", "final_moves": 3}),
     ("independent x4", {"final_move": "independent", "final_moves": 4}),
     ("mixed x4", {"final_move": "mixed", "final_moves": 4}),
-    ("mixed x5", {"final_move": "mixed", "final_moves": 5}),
+    ("delayed x10", {"final_move": "delayed", "final_moves": 10}),
     ("250 particles, rw x10", {"final_move": "rw", "final_moves": 10, "n_particles": 250}),
-    ("300 particles, rw x8", {"final_move": "rw", "final_moves": 8, "n_particles": 300}),
-    ("250 particles, mixed x6", {"final_move": "mixed", "final_moves": 6, "n_particles": 250}),
     ("rw x0", {"final_move": "rw", "final_moves": 0}),
 )
 

@@ -28,26 +28,22 @@ SEEDS = (100, 101)
 N, WINDOW, NOISES = 80, 20.0, (0.05, 0.2)
 GENERATORS = ("euler", "ballistic")
 VARIANTS: dict[str, dict] = {
-    # cheaper final moves (cost: tools/calibrate_cost.txt). Independence sweeps from a
-    # Gaussian mixture around a quadratic fit to the re-scored log posterior
-    # (kernels/final.py); "mixed" alternates them with random-walk sweeps. Fewer particles
-    # with as many random-walk sweeps as "final_moves 10" (about the same cost).
-    "independent x3 (clamped)": {"final_move": "independent", "final_moves": 3},
+    # the default until this run (random-walk final sweeps)
+    "rw x3 (clamped, shrink 0.8, 3 final moves)": {"final_move": "rw", "final_moves": 3},
+    # independence sweeps from a Gaussian mixture around a quadratic fit to the re-scored
+    # log posterior (kernels/final.py); cost: tools/calibrate_cost.txt
     "independent x4 (clamped)": {"final_move": "independent", "final_moves": 4},
     "independent x4 + likelihood plain": {"final_move": "independent", "final_moves": 4,
                                           "likelihood": "plain"},
-    "mixed x4 (clamped)": {"final_move": "mixed", "final_moves": 4},
-    # a long random walk: how far from the exact posterior of this likelihood is each
-    "rw x30 (clamped, reference)": {"final_move": "rw", "final_moves": 30},
+    "independent x3 (clamped)": {"final_move": "independent", "final_moves": 3},
+    # fewer particles, as many random-walk sweeps as "rw x10" (about today's cost)
     "250 particles, rw x10 (clamped)": {"n_particles": 250, "final_move": "rw", "final_moves": 10},
-    "300 particles, rw x8 (clamped)": {"n_particles": 300, "final_move": "rw", "final_moves": 8},
-    # the earlier runs (random-walk final moves, the default until the runs above)
-    "rw x3 (clamped, shrink 0.8, 3 final moves)": {"final_move": "rw"},
-    "likelihood plain": {"likelihood": "plain", "final_move": "rw"},
-    "final_moves 10": {"final_moves": 10, "final_move": "rw"},
-    "shrink 0.9": {"shrink": 0.9, "final_move": "rw"},
-    "1000 particles": {"n_particles": 1000, "final_move": "rw"},
-    "likelihood plain + final_moves 10": {"likelihood": "plain", "final_moves": 10, "final_move": "rw"},
+    # more random-walk sweeps: the previous proposal (x10) and a long run (x30), the
+    # reference for what the exact posterior of this likelihood covers
+    "rw x10 (clamped)": {"final_move": "rw", "final_moves": 10},
+    "rw x30 (clamped, reference)": {"final_move": "rw", "final_moves": 30},
+    # earlier runs (shrink 0.9, 1,000 particles, plain + rw x10, ...): the previous
+    # version of tools/calibrate_tune.txt in git history
 }
 
 

@@ -59,7 +59,7 @@ DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std",
                                       "likelihood", "final_move")
 #: the final sweeps' kinds (``sumo_pf.estimation.pf.filter.FINAL_MOVES``; repeated so this
 #: module needs no numpy, and a test checks they agree)
-FINAL_MOVES: tuple[str, ...] = ("rw", "independent", "mixed")
+FINAL_MOVES: tuple[str, ...] = ("rw", "independent", "mixed", "delayed")
 #: fields that only the paper mode reads
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 

@@ -154,7 +154,7 @@ def rescore(model: Model, state: State, obs: Observations, rows: np.ndarray, t: 
 
 
 #: the kinds of final resample-move (:func:`final_sweeps`)
-FINAL_MOVES: tuple[str, ...] = ("rw", "independent", "mixed")
+FINAL_MOVES: tuple[str, ...] = ("rw", "independent", "mixed", "delayed")
 
 
 def final_sweeps(model: Model, state: State, cum_ll: np.ndarray, obs: Observations,

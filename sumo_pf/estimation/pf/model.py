@@ -317,11 +317,11 @@ class KalmanIDMModel:
         """filter.mh_move fused into one kernel call: the same proposals from the same
         random numbers, accepted by the same rule. Returns the acceptance rate per row, or
         None for a bare State without prior boxes (the filter then runs its generic move).
-        ``kind="independent"``: the independence sweeps of :mod:`.kernels.final` instead."""
+        ``kind`` ``"independent"`` / ``"delayed"``: the sweeps of :mod:`.kernels.final`."""
         if "lo" not in state.const:
             return None
         if kind != "rw":
-            return final.independent_sweeps(self, state, cum_ll, obs, rows, t_end, rng, n_moves)
+            return final.sweeps(kind, self, state, cum_ll, obs, rows, t_end, rng, n_moves, step)
         c = state.const
         e = state.extra
         acc = np.zeros(rows.size)

@@ -21,7 +21,8 @@ import numpy as np
 
 from sumo_pf.jit import njit
 from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, PK_ROWS, ekf_params, window_row
-from sumo_pf.estimation.pf.kernels.moves import _log_prior_logit
+from sumo_pf.estimation.pf.kernels.sums import dot4
+from sumo_pf.estimation.pf.kernels.moves import _correlated, _log_prior_logit, _logit_chol
 from sumo_pf.estimation.pf.vmath import vexp, vlog
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -124,8 +125,19 @@ def kalman_mh_mixture(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv,
                         dst[k, j] += y[j] * y[j]
                 for j in range(N):
                     dst[k, j] = logw[k] - logdet - 0.5 * dst[k, j]
+        # Hastings: log q(z) - log q(z'), each a log-sum-exp over the components
         for j in range(N):
-            dlp[j] = _lse(lq_c[:, j]) - _lse(lq_p[:, j])  # Hastings: q(z) / q(z')
+            mc = lq_c[0, j]
+            mp = lq_p[0, j]
+            for k in range(1, K):
+                mc = max(mc, lq_c[k, j])
+                mp = max(mp, lq_p[k, j])
+            tc = 0.0
+            tp = 0.0
+            for k in range(K):
+                tc += vexp(lq_c[k, j] - mc)
+                tp += vexp(lq_p[k, j] - mp)
+            dlp[j] = (mc + vlog(tc)) - (mp + vlog(tp))
         for p in range(P):  # to the box, and the prior's logit Jacobian
             lo_p = lo[r, p]
             w = hi[r, p] - lo[r, p]
@@ -157,17 +169,6 @@ def kalman_mh_mixture(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv,
         acc_rate[r] += n_acc / N
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _lse(x):  # type: ignore[no-untyped-def]
-    m = x[0]
-    for k in range(1, x.size):
-        m = x[k] if x[k] > m else m
-    t = 0.0
-    for k in range(x.size):
-        t += math.exp(x[k] - m)
-    return m + math.log(t)
-
-
 @njit(cache=True, fastmath=False, error_model="numpy")
 def fit_inputs(theta, rows, lo, hi, cum_ll, z, m, sd, XtX, Xty, ok):  # type: ignore[no-untyped-def]
     """For each row r: the particles' logits ``z[r]`` (N, P) in the row's prior box, their
@@ -181,7 +182,8 @@ def fit_inputs(theta, rows, lo, hi, cum_ll, z, m, sd, XtX, Xty, ok):  # type: ig
     P = theta.shape[2]
     F = XtX.shape[1]
     y = np.empty(N)
-    x = np.empty(F)
+    yc = np.empty(N)
+    X = np.empty((F, N))
     for r in range(R):
         i = rows[r]
         ok[r] = True
@@ -219,30 +221,38 @@ def fit_inputs(theta, rows, lo, hi, cum_ll, z, m, sd, XtX, Xty, ok):  # type: ig
                 XtX[r, a, b] = 0.0
         if not ok[r]:
             continue
+        # the features, feature-major (F, N): every sum below is a contiguous dot product
         for j in range(N):
-            x[0] = 1.0
-            for p in range(P):
-                x[1 + p] = (z[r, j, p] - m[r, p]) / sd[r, p]
-            k = 1 + P
-            for p in range(P):
-                for q in range(p + 1):
-                    x[k] = -x[1 + p] * x[1 + q] * (0.5 if p == q else 1.0)
-                    k += 1
-            yj = y[j] - ymax
-            for a in range(F):
-                xa = x[a]
-                Xty[r, a] += xa * yj
-                for b in range(a + 1):
-                    XtX[r, a, b] += xa * x[b]
+            X[0, j] = 1.0
+            yc[j] = y[j] - ymax
+        for p in range(P):
+            mp = m[r, p]
+            inv_sd = 1.0 / sd[r, p]
+            xp = X[1 + p]
+            for j in range(N):
+                xp[j] = (z[r, j, p] - mp) * inv_sd
+        k = 1 + P
+        for p in range(P):
+            for q in range(p + 1):
+                h = -0.5 if p == q else -1.0
+                xk = X[k]
+                xp = X[1 + p]
+                xq = X[1 + q]
+                for j in range(N):
+                    xk[j] = h * xp[j] * xq[j]
+                k += 1
         for a in range(F):
-            for b in range(a):
-                XtX[r, b, a] = XtX[r, a, b]
+            Xty[r, a] = dot4(X[a], yc)
+            for b in range(a + 1):
+                d = dot4(X[a], X[b])
+                XtX[r, a, b] = d
+                XtX[r, b, a] = d
 
 
 #: the proposal's components: (source, scale, weight); source "fit" = the Gaussian of the
 #: quadratic fit to the log target, "cloud" = the particles' own mean and covariance
-COMPONENTS: tuple[tuple[str, float, float], ...] = (("fit", 1.0, 0.5), ("fit", 1.5, 0.2),
-                                                    ("cloud", 1.0, 0.3))
+COMPONENTS: tuple[tuple[str, float, float], ...] = (("fit", 1.0, 0.4), ("fit", 1.6, 0.3),
+                                                    ("fit", 2.5, 0.15), ("cloud", 1.0, 0.15))
 
 
 def quadratic_fit(m: np.ndarray, sd: np.ndarray, XtX: np.ndarray, Xty: np.ndarray, ok: np.ndarray,
@@ -322,3 +332,176 @@ def independent_sweeps(model, state, cum_ll: np.ndarray, obs, rows: np.ndarray, 
                           obs.present, obs.step_valid, obs.free, obs.lead_back, obs.lead_v,
                           obs.dt, int(t_end), mu, L, np.ascontiguousarray(logw), rng, acc)
     return acc / max(n_moves, 1)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _surrogate(zcol, P, m, sd, g, H):  # type: ignore[no-untyped-def]
+    """g'u - u'Hu/2 at u = (z - m) / sd for one particle's logits ``zcol`` (P,)."""
+    out = 0.0
+    for p in range(P):
+        up = (zcol[p] - m[p]) / sd[p]
+        out += g[p] * up
+        acc = 0.0
+        for q in range(P):
+            acc += H[p, q] * (zcol[q] - m[q]) / sd[q]
+        out -= 0.5 * up * acc
+    return out
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def kalman_mh_delayed(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv, pxx, pxv, pvv,
+                      s, v, present, step_valid, free, lead_back, lead_v, dt, t_end, step,
+                      sm, ssd, sg, sH, rng, acc_rate):  # type: ignore[no-untyped-def]
+    """One random-walk Metropolis sweep with delayed acceptance (Christen and Fox 2005):
+    the proposals of :func:`sumo_pf.estimation.pf.kernels.moves.kalman_mh` (z + step L eps),
+    screened first by a cheap surrogate of the log target, the quadratic ``g'u - u'Hu/2``
+    of :func:`surrogate_fit` (row r: ``sm[r]``, ``ssd[r]``, ``sg[r]``, ``sH[r]``); only the
+    proposals that pass are re-run over the window, compacted into contiguous buffers, and
+    accepted with the ratio that corrects the surrogate's error. Exact for any surrogate
+    (a bad one only rejects more); a window re-run for the particles that pass only.
+    Draws ``rng.standard_normal((R, N, P))``, then ``rng.random((R, N))`` twice (the two
+    stages)."""
+    R = rows.size
+    N = theta.shape[1]
+    P = theta.shape[2]
+    eps = np.empty((R, P, N))
+    u1 = np.empty((R, N))
+    u2 = np.empty((R, N))
+    zT = np.empty((P, N))
+    dzT = np.empty((P, N))
+    zbar = np.empty(P)
+    cov = np.empty((P, P))
+    L = np.zeros((P, P))
+    zpT = np.empty((P, N))
+    zc = np.empty(P)
+    zq = np.empty(P)
+    dlp = np.empty(N)
+    dsur = np.empty(N)
+    idx = np.empty(N, dtype=np.int64)
+    for r in range(R):
+        for j in range(N):
+            for p in range(P):
+                eps[r, p, j] = rng.standard_normal()
+    for r in range(R):
+        for j in range(N):
+            u1[r, j] = rng.random()
+    for r in range(R):
+        for j in range(N):
+            u2[r, j] = rng.random()
+    for r in range(R):
+        i = rows[r]
+        th = theta[i]
+        _logit_chol(th, lo[r], hi[r], zT, dzT, zbar, cov, L)
+        _correlated(L, eps[r], step, zpT)
+        for j in range(N):
+            dlp[j] = 0.0
+        for p in range(P):
+            z_row = zT[p]
+            zp_row = zpT[p]
+            for j in range(N):
+                zp_row[j] += z_row[j]
+                dlp[j] += _log_prior_logit(zp_row[j]) - _log_prior_logit(z_row[j])
+        n_pass = 0
+        for j in range(N):  # stage 1: the surrogate (which includes the prior)
+            for p in range(P):
+                zc[p] = zT[p, j]
+                zq[p] = zpT[p, j]
+            ds = _surrogate(zq, P, sm[r], ssd[r], sg[r], sH[r]) - _surrogate(zc, P, sm[r], ssd[r], sg[r], sH[r])
+            dsur[j] = ds
+            if math.log(u1[r, j]) < ds:
+                idx[n_pass] = j
+                n_pass += 1
+        if n_pass == 0:
+            continue
+        thp = np.empty((n_pass, P))
+        for k in range(n_pass):
+            j = idx[k]
+            for p in range(P):
+                lo_p = lo[r, p]
+                thp[k, p] = lo_p + (1.0 / (1.0 + vexp(-zpT[p, j]))) * (hi[r, p] - lo_p)
+        pk = np.empty((PK_ROWS, n_pass))
+        lr = np.empty(n_pass)
+        xr = np.empty(n_pass)
+        vr = np.empty(n_pass)
+        ar = np.empty(n_pass)
+        br = np.empty(n_pass)
+        cr = np.empty(n_pass)
+        out = np.empty(n_pass)
+        buf = np.empty((EKF_BUF, n_pass))
+        ekf_params(thp, col, fixed, pk)
+        window_row(pk, i, r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,
+                   lead_v, dt, t_end, lr, xr, vr, ar, br, cr, out, buf)
+        n_acc = 0
+        for k in range(n_pass):  # stage 2: the whole window, less what stage 1 counted
+            j = idx[k]
+            log_a = lr[k] - cum_ll[i, j] + dlp[j] - dsur[j]
+            if math.log(u2[r, j]) < log_a:  # NaN: rejected
+                n_acc += 1
+                for p in range(P):
+                    th[j, p] = thp[k, p]
+                cum_ll[i, j] = lr[k]
+                mx[i, j] = xr[k]
+                mv[i, j] = vr[k]
+                pxx[i, j] = ar[k]
+                pxv[i, j] = br[k]
+                pvv[i, j] = cr[k]
+        acc_rate[r] += n_acc / N
+
+
+def surrogate_fit(theta: np.ndarray, rows: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  cum_ll: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The delayed acceptance's surrogate per row: the least-squares quadratic of the log
+    target (:func:`fit_inputs`) as (m, sd, g, H), in u = (z - m) / sd; a row without a
+    finite fit gets g = H = 0 (stage 1 then passes every proposal the prior does)."""
+    R, N, P = rows.size, theta.shape[1], theta.shape[2]
+    F = 1 + P + P * (P + 1) // 2
+    z = np.empty((R, N, P))
+    m = np.empty((R, P))
+    sd = np.empty((R, P))
+    XtX = np.empty((R, F, F))
+    Xty = np.empty((R, F))
+    ok = np.empty(R, dtype=np.bool_)
+    fit_inputs(theta, rows, lo, hi, cum_ll, z, m, sd, XtX, Xty, ok)
+    iu, ju = np.tril_indices(P)
+    coef = np.linalg.solve(XtX + 1e-8 * np.eye(F), Xty[:, :, None])[:, :, 0]
+    ok &= np.isfinite(coef).all(axis=1) & (N >= 2 * F)
+    coef = np.where(ok[:, None], coef, 0.0)
+    H = np.zeros((R, P, P))
+    H[:, iu, ju] = coef[:, P + 1:]
+    H[:, ju, iu] = coef[:, P + 1:]
+    # the surrogate includes the prior's logit Jacobian; a row without a fit: 0 (then
+    # stage 1's ratio is 1 and stage 2 is plain Metropolis)
+    sd = np.where(ok[:, None], sd, 1.0)
+    return (np.ascontiguousarray(m), np.ascontiguousarray(sd),
+            np.ascontiguousarray(coef[:, 1:P + 1]), np.ascontiguousarray(H))
+
+
+def delayed_sweeps(model, state, cum_ll: np.ndarray, obs, rows: np.ndarray, t_end: int,
+                   rng: np.random.Generator, n_moves: int, step: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """KalmanIDMModel.mh_sweeps with ``kind="delayed"``: ``n_moves`` random-walk sweeps
+    with delayed acceptance, the surrogate re-fitted before each. Returns the mean
+    acceptance rate per row."""
+    c, e = state.const, state.extra
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    lo = np.ascontiguousarray(c["lo"][rows], dtype=float)
+    hi = np.ascontiguousarray(c["hi"][rows], dtype=float)
+    acc = np.zeros(rows.size)
+    for _ in range(n_moves):
+        sm, ssd, sg, sH = surrogate_fit(state.theta, rows, lo, hi, cum_ll)
+        kalman_mh_delayed(state.theta, rows, model._cols, model._fixed_arr,
+                          np.ascontiguousarray(c["r2"][rows, 0], dtype=float),
+                          np.ascontiguousarray(c["pvv0"][rows, 0], dtype=float), lo, hi, cum_ll,
+                          e["mx"], e["mv"], e["pxx"], e["pxv"], e["pvv"], obs.s, obs.v,
+                          obs.present, obs.step_valid, obs.free, obs.lead_back, obs.lead_v,
+                          obs.dt, int(t_end), float(step), sm, ssd, sg, sH, rng, acc)
+    return acc / max(n_moves, 1)
+
+
+def sweeps(kind: str, model, state, cum_ll: np.ndarray, obs, rows: np.ndarray, t_end: int,
+           rng: np.random.Generator, n_moves: int, step: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """KalmanIDMModel.mh_sweeps for ``kind`` ``"independent"`` or ``"delayed"``."""
+    if kind == "independent":
+        return independent_sweeps(model, state, cum_ll, obs, rows, t_end, rng, n_moves)
+    if kind == "delayed":
+        return delayed_sweeps(model, state, cum_ll, obs, rows, t_end, rng, n_moves, step)
+    raise ValueError(f"unknown sweep kind {kind!r}")

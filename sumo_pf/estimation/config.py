@@ -100,8 +100,10 @@ class FilterConfig:
     #: default mode: ``"clamped"`` (SUMO's upper clamps of the noisy acceleration, the
     #: censored likelihood) or ``"plain"`` (a = IDM + N(0, sigma^2), lower clamps only)
     likelihood: str = "clamped"
-    #: default mode: the kind of the final sweeps (``sumo_pf.estimation.pf.filter.
-    #: FINAL_MOVES``: ``"rw"`` random walk, ``"independent"``, ``"mixed"``)
+    #: default mode: the kind of the ``final_moves`` sweeps (``sumo_pf.estimation.pf.filter.
+    #: final_sweeps``: ``"rw"`` random walk, ``"independent"`` proposals from a fit to the
+    #: re-scored posterior, ``"mixed"`` the two alternating, ``"delayed"`` random walk
+    #: with delayed acceptance)
     final_move: str = "rw"
 
     def __post_init__(self) -> None:

@@ -16,7 +16,7 @@ from sumo_pf.estimation.pf.estimate import estimate_observations
 from sumo_pf.evaluation import calibration_check as cc
 
 DT = 0.1
-TEST_SEED = 777  # never used for tuning
+TEST_SEED = 777  # never used for tuning (nor is 778, the independence sweeps' test)
 
 
 def _leader(T: int = 30, v: float = 12.0, gap0: float = 20.0) -> cc.LeaderWindow:
@@ -100,14 +100,14 @@ def eval_pairs(shared_data: Path):
 
 
 def _coverage_run(pairs, generator: str, config, population: str, n: int, window: float,
-                  noise: float) -> dict[str, np.ndarray]:
-    rng = np.random.default_rng([TEST_SEED, int(window * 10)])
+                  noise: float, seed: int = TEST_SEED) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng([seed, int(window * 10)])
     L = cc.leader_windows(pairs, int(round(window / DT)) + 1, n, rng)
     truth = cc.draw_drivers(population, L, rng)
-    x = cc.simulate(generator, L, truth, DT, np.random.default_rng([TEST_SEED, 1]))
-    obs = cc.observe(L, x, noise, DT, np.random.default_rng([TEST_SEED, 2]))
-    fit = estimate_observations(obs, config, seed=TEST_SEED)
-    sc = cc.score(truth, fit, np.random.default_rng([TEST_SEED, 3]))
+    x = cc.simulate(generator, L, truth, DT, np.random.default_rng([seed, 1]))
+    obs = cc.observe(L, x, noise, DT, np.random.default_rng([seed, 2]))
+    fit = estimate_observations(obs, config, seed=seed)
+    sc = cc.score(truth, fit, np.random.default_rng([seed, 3]))
     return {p: d["cover90"] for p, d in sc.items()}
 
 
@@ -116,6 +116,16 @@ def test_intervals_not_clearly_off_all_six_ballistic(eval_pairs) -> None:
     evaluation leaders, 0.1 m noise: no parameter's 90 % coverage is clearly off (its 95 %
     Wilson interval misses [0.85, 0.95])."""
     cover = _coverage_run(eval_pairs, "ballistic", chosen_params_config(None), "prior", 150, 5.0, 0.1)
+    bad = {p: round(float(c.mean()), 2) for p, c in cover.items() if cc.clearly_off(c)}
+    assert not bad, bad
+
+
+def test_independent_final_moves_not_clearly_off(eval_pairs) -> None:
+    """The independence final sweeps (kernels/final.py) on 100 prior drivers, 8 s windows
+    behind evaluation leaders, 0.1 m noise, seed 778 (never used for tuning, nor by the
+    test above): no parameter's 90 % coverage is clearly off."""
+    cfg = chosen_params_config(None, final_move="independent", final_moves=4)
+    cover = _coverage_run(eval_pairs, "ballistic", cfg, "prior", 100, 8.0, 0.1, seed=TEST_SEED + 1)
     bad = {p: round(float(c.mean()), 2) for p, c in cover.items() if cc.clearly_off(c)}
     assert not bad, bad
 

@@ -161,10 +161,13 @@ def final_sweeps(model: Model, state: State, cum_ll: np.ndarray, obs: Observatio
                  rows: np.ndarray, t: int, rng: np.random.Generator, n: int, kind: str) -> None:
     """The ``n`` Metropolis sweeps over the whole window after its last step: ``"rw"``
     random-walk sweeps (:func:`mh_move`); ``"independent"`` independence sweeps from a
-    Gaussian mixture fitted to the particles (each accepted particle is a fresh draw from
-    the whole posterior, so fewer sweeps mix as well: docs/calibration.md); ``"mixed"``
+    Gaussian mixture around a quadratic fit to the particles' re-scored log posteriors
+    (it proposes where the posterior is, not where the Liu-West cloud is, so fewer sweeps
+    reach it: docs/calibration.md); ``"mixed"``
     alternates the two, starting with an independence sweep (its global jumps, then the
-    random walk's local ones, each re-fitted to the particles the previous one left)."""
+    random walk's local ones, each re-fitted to the particles the previous one left);
+    ``"delayed"`` random-walk sweeps with delayed acceptance. The last three exist as the
+    model's fused moves only (KalmanIDMModel.mh_sweeps, :mod:`.kernels.final`)."""
     if kind == "mixed":
         for k in range(n):
             mh_move(model, state, cum_ll, obs, rows, t, rng, n_moves=1,

@@ -39,7 +39,7 @@ def test_the_kinds_are_declared_once() -> None:
     assert config_mod.FINAL_MOVES == pf_filter.FINAL_MOVES
 
 
-@pytest.mark.parametrize("kind", ["independent", "mixed"])
+@pytest.mark.parametrize("kind", ["independent", "mixed", "delayed"])
 def test_a_flat_posterior_stays_flat(kind) -> None:
     """Two steps of 5 m position noise say almost nothing: the posterior is the uniform
     prior, logistic in the logit space the Gaussian mixture is fitted in. An independence
@@ -75,7 +75,7 @@ def test_independent_sweeps_agree_with_a_long_random_walk() -> None:
     assert err_rw.max() > 0.5, err_rw
 
 
-@pytest.mark.parametrize("kind", ["rw", "independent", "mixed"])
+@pytest.mark.parametrize("kind", ["rw", "independent", "mixed", "delayed"])
 def test_same_seed_same_bits(kind) -> None:
     obs = _obs(5, 21, seed=7)
     cfg = default_config(n_particles=120, final_move=kind, final_moves=3)

@@ -1,17 +1,27 @@
-"""The final resample-move's independence sweeps (KalmanIDMModel.mh_sweeps, ``kind``
-``"independent"`` / ``"mixed"``): Metropolis-Hastings with a proposal that does not depend
-on the particle it moves.
+"""The final resample-move's other sweeps (KalmanIDMModel.mh_sweeps, ``kind``
+``"independent"`` and ``"delayed"``; ``"rw"`` is :func:`sumo_pf.estimation.pf.kernels.moves.kalman_mh`).
 
-Why: the random-walk sweeps of :func:`sumo_pf.estimation.pf.kernels.moves.kalman_mh` move
-each particle by about one posterior standard deviation per accepted step, so after
-Liu-West has collapsed the set onto a few survivors it takes ~10 sweeps (10 whole-window
-re-runs) before the tails are repopulated (docs/calibration.md). An independence proposal
-drawn from a Gaussian fitted to the particles in the logit space of the prior box (a
-two-component scale mixture, so the tails beyond the fitted covariance are proposed too)
-gives every accepted particle a fresh draw from the whole posterior: the same mixing in
-fewer sweeps, and each sweep costs exactly what a random-walk sweep costs (one window
-re-run per particle). The kernel is exact for any proposal (the Hastings ratio carries
-q(z) / q(z')), so a poor fit only lowers the acceptance rate, never biases the result.
+Why: after the last step the Liu-West particles are a biased cloud, often a few posterior
+standard deviations from the posterior of the whole window (they shrink and move with the
+online weights, never with the window's likelihood). The random-walk sweeps walk them there
+by about one cloud standard deviation per accepted step: 3 sweeps are not enough for the
+intervals' tails (docs/calibration.md), 10 cost twice the whole estimate, and every sweep
+is one window re-run per particle.
+
+``"independent"``: before each sweep, the re-scored log posteriors of the particles (the
+rescore and every sweep compute them anyway) are fitted by least squares with a quadratic
+in the particles' standardised logits (:func:`fit_inputs`, :func:`quadratic_fit`); where
+the fit is concave, its Gaussian says where the posterior is, even when the cloud is not
+there. Proposals are drawn independently of the particle they replace, from a mixture of
+that Gaussian at three scales (the wide ones keep the proposal's tails above the
+posterior's, which an independence sampler needs) and of the cloud's own Gaussian
+(:data:`COMPONENTS`). The Hastings ratio carries q(z)/q(z'), so the sweep leaves the
+posterior invariant whatever the fit; a poor fit only lowers the acceptance rate.
+
+``"delayed"``: random-walk proposals screened by the same quadratic as a surrogate
+(delayed acceptance, Christen and Fox 2005); only the proposals that pass are re-run over
+the window. Exact too; measured no cheaper here (tools/calibrate_cost.txt): most
+proposals pass the screen.
 """
 from __future__ import annotations
 

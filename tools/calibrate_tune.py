@@ -4,9 +4,11 @@ Each variant of the filter settings (``VARIANTS``) estimates the same drivers (p
 population, seeds 100-101, 80 drivers each, 20 s windows behind 17:00-17:30 I-80 leaders,
 0.05 and 0.2 m noise) for each generator; the 90 % coverage of every parameter is printed
 with its 95 % Wilson interval. Output: tools/calibrate_tune.txt (committed). Arguments, if
-any, keep only the variants whose name contains one of them.
+any, keep only the variants whose name contains one of them. The committed tables:
 
-    python tools/calibrate_tune.py > tools/calibrate_tune.txt
+    python tools/calibrate_tune.py "rw x3 (" "independent x4" > tools/calibrate_tune.txt
+
+(the other variants were run on the way, not recorded: docs/calibration.md says which)
 """
 from __future__ import annotations
 
@@ -36,8 +38,6 @@ VARIANTS: dict[str, dict] = {
     "independent x4 + likelihood plain": {"final_move": "independent", "final_moves": 4,
                                           "likelihood": "plain"},
     "independent x3 (clamped)": {"final_move": "independent", "final_moves": 3},
-    # fewer particles, as many random-walk sweeps as "rw x10" (about today's cost)
-    "250 particles, rw x10 (clamped)": {"n_particles": 250, "final_move": "rw", "final_moves": 10},
     # more random-walk sweeps: the previous proposal (x10) and a long run (x30), the
     # reference for what the exact posterior of this likelihood covers
     "rw x10 (clamped)": {"final_move": "rw", "final_moves": 10},
@@ -80,7 +80,7 @@ def main() -> int:
                 lo, hi = cc.wilson(int(c.sum()), c.size)
                 cells.append(f"{p} {c.mean():.2f} [{lo:.2f},{hi:.2f}] (raw {np.concatenate(raw[p]).mean():.2f})")
             print(f"{name:48s} {gen:9s} " + "  ".join(cells), flush=True)
-    print(f"# {time.perf_counter() - t0:.0f} s, seeds {SEEDS}, {N} drivers, window {WINDOW} s, "
+    print(f"# {time.perf_counter() - t0:.0f} s, variants matching {only or 'all'}, seeds {SEEDS}, {N} drivers, window {WINDOW} s, "
           f"noise {NOISES}, development leaders")
     return 0
 

@@ -3,9 +3,12 @@
 Each variant of the filter settings (``VARIANTS``) estimates the same drivers (prior
 population, seeds 100-101, 80 drivers each, 20 s windows behind 17:00-17:30 I-80 leaders,
 0.05 and 0.2 m noise) for each generator; the 90 % coverage of every parameter is printed
-with its 95 % Wilson interval. Output: tools/calibrate_tune.txt (committed).
+with its 95 % Wilson interval. Output: tools/calibrate_tune.txt (committed). Arguments, if
+any, keep only the variants whose name contains one of them. The committed tables:
 
-    python tools/calibrate_tune.py > tools/calibrate_tune.txt
+    python tools/calibrate_tune.py "rw x3 (" "independent x4" > tools/calibrate_tune.txt
+
+(the other variants were run on the way, not recorded: docs/calibration.md says which)
 """
 from __future__ import annotations
 
@@ -27,12 +30,20 @@ SEEDS = (100, 101)
 N, WINDOW, NOISES = 80, 20.0, (0.05, 0.2)
 GENERATORS = ("euler", "ballistic")
 VARIANTS: dict[str, dict] = {
-    "default (clamped, shrink 0.8, 3 final moves)": {},
-    "likelihood plain": {"likelihood": "plain"},
-    "final_moves 10": {"final_moves": 10},
-    "shrink 0.9": {"shrink": 0.9},
-    "1000 particles": {"n_particles": 1000},
-    "likelihood plain + final_moves 10": {"likelihood": "plain", "final_moves": 10},
+    # the default until this run (random-walk final sweeps)
+    "rw x3 (clamped, shrink 0.8, 3 final moves)": {"final_move": "rw", "final_moves": 3},
+    # independence sweeps from a Gaussian mixture around a quadratic fit to the re-scored
+    # log posterior (kernels/final.py); cost: tools/calibrate_cost.txt
+    "independent x4 (clamped)": {"final_move": "independent", "final_moves": 4},
+    "independent x4 + likelihood plain": {"final_move": "independent", "final_moves": 4,
+                                          "likelihood": "plain"},
+    "independent x3 (clamped)": {"final_move": "independent", "final_moves": 3},
+    # more random-walk sweeps: the previous proposal (x10) and a long run (x30), the
+    # reference for what the exact posterior of this likelihood covers
+    "rw x10 (clamped)": {"final_move": "rw", "final_moves": 10},
+    "rw x30 (clamped, reference)": {"final_move": "rw", "final_moves": 30},
+    # earlier runs (shrink 0.9, 1,000 particles, plain + rw x10, ...): the previous
+    # version of tools/calibrate_tune.txt in git history
 }
 
 
@@ -69,7 +80,7 @@ def main() -> int:
                 lo, hi = cc.wilson(int(c.sum()), c.size)
                 cells.append(f"{p} {c.mean():.2f} [{lo:.2f},{hi:.2f}] (raw {np.concatenate(raw[p]).mean():.2f})")
             print(f"{name:48s} {gen:9s} " + "  ".join(cells), flush=True)
-    print(f"# {time.perf_counter() - t0:.0f} s, seeds {SEEDS}, {N} drivers, window {WINDOW} s, "
+    print(f"# {time.perf_counter() - t0:.0f} s, variants matching {only or 'all'}, seeds {SEEDS}, {N} drivers, window {WINDOW} s, "
           f"noise {NOISES}, development leaders")
     return 0
 

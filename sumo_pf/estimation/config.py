@@ -64,7 +64,10 @@ RECOMMENDED_NOISE = "ar1"
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",
                                       "shrink", "bounds", "move", "n_moves", "final_moves",
-                                      "likelihood", "noise")
+                                      "likelihood", "noise", "final_move")
+#: the final sweeps' kinds (``sumo_pf.estimation.pf.filter.FINAL_MOVES``; repeated so this
+#: module needs no numpy, and a test checks they agree)
+FINAL_MOVES: tuple[str, ...] = ("rw", "independent", "mixed", "delayed")
 #: fields that only the paper mode reads
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 
@@ -110,8 +113,18 @@ class FilterConfig:
     #: the IDM persists with a per-driver one-second correlation ``rho``, estimated;
     #: docs/method.md "Driver memory", chosen or not by ``tools/tune_memory.py``)
     noise: str = "iid"
+    #: default mode: the kind of the ``final_moves`` sweeps (``sumo_pf.estimation.pf.filter.
+    #: final_sweeps``: ``"rw"`` random walk, ``"independent"`` proposals from a fit to the
+    #: re-scored posterior, ``"mixed"`` the two alternating, ``"delayed"`` random walk
+    #: with delayed acceptance)
+    final_move: str = "rw"
 
     def __post_init__(self) -> None:
+        if self.final_move not in FINAL_MOVES:
+            raise InputError(f"final_move must be one of {', '.join(FINAL_MOVES)}, not {self.final_move!r}")
+        if self.final_move != "rw" and self.noise == "ar1":
+            raise InputError(f"final_move {self.final_move!r} has sweeps for noise 'iid' only; "
+                             "use final_move 'rw' with noise 'ar1'")
         if self.params is not None:  # a list is fine to pass; store the immutable form
             object.__setattr__(self, "params", tuple(self.params))
 

@@ -40,7 +40,7 @@ from typing import Protocol
 
 import numpy as np
 
-from sumo_pf.estimation.pf.kernels import ar1, ekf, moves
+from sumo_pf.estimation.pf.kernels import ar1, ekf, final, moves
 from sumo_pf.estimation.pf.kernels.resampling import take_rows
 from sumo_pf.estimation.pf.observations import Observations
 from sumo_pf.models import idm
@@ -394,13 +394,18 @@ class KalmanIDMModel:
         return ll, extra
 
     def mh_sweeps(self, state: State, cum_ll: np.ndarray, obs: Observations, rows: np.ndarray,
-                  t_end: int, rng: np.random.Generator, n_moves: int, step: float) -> np.ndarray | None:
+                  t_end: int, rng: np.random.Generator, n_moves: int, step: float,
+                  kind: str = "rw") -> np.ndarray | None:
         """filter.mh_move fused into one kernel call: the same proposals from the same
         random numbers, accepted by the same rule. Returns the acceptance rate per row, or
         None for a bare State without prior boxes, or the AR(1) mode, which has no fused
-        sweep (the filter then runs its generic move on :meth:`score`: the same law)."""
+        sweep (the filter then runs its generic move on :meth:`score`: the same law).
+        ``kind`` ``"independent"`` / ``"delayed"``: the sweeps of :mod:`.kernels.final`
+        (iid noise only: an AR(1) configuration with another kind is refused)."""
         if "lo" not in state.const or self.noise == "ar1":
             return None
+        if kind != "rw":
+            return final.sweeps(kind, self, state, cum_ll, obs, rows, t_end, rng, n_moves, step)
         c = state.const
         e = state.extra
         acc = np.zeros(rows.size)

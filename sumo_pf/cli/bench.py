@@ -6,9 +6,9 @@ import shlex
 import time
 from pathlib import Path
 
-from sumo_pf.cli.args import positive_float, positive_int, seed
+from sumo_pf.cli.args import nonnegative_int, positive_float, positive_int, seed
 from sumo_pf.errors import InputError
-from sumo_pf.evaluation.results import MODELS
+from sumo_pf.evaluation.results import DEFAULT_SAMPLES, MODELS
 
 
 def histories(text: str) -> tuple[float, ...]:
@@ -51,6 +51,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the other vehicles' IDM in the all-simulated condition: estimated (each "
                         "its own particle-filter estimate on the history window; default), "
                         "default, nlfit, paper-code-default or fit")
+    p.add_argument("--samples", type=nonnegative_int, default=DEFAULT_SAMPLES, metavar="K",
+                   help="posterior samples per target of the models that can sample (idm-pf, "
+                        "idm-pf-paper): K closed loops from one estimate, on the longest "
+                        "history, for the K-sample section (minADE/FDE, NLL, 90 %% interval "
+                        "coverage); 0 = none (default %(default)s)")
     p.add_argument("--cf-pairs", type=Path, metavar="DIR",
                    help="also run the car-following calibration benchmark on these pairs "
                         "(default: not run)")
@@ -95,7 +100,8 @@ def main(args: argparse.Namespace) -> int:
                 history=args.history, horizon=args.horizon, seed=args.seed,
                 workers=args.workers, dask=args.dask, models=models, others=others,
                 cf_pairs=args.cf_pairs, cache=cache, progress=not args.no_progress,
-                command=command, others_preset=args.others_preset, force=args.force)
+                command=command, others_preset=args.others_preset, force=args.force,
+                samples=args.samples)
     table = summary_table(results_frame(res))
     cols = ["dataset", "model", "rmse_position_5s_pooled", "rmse_position_5s_vs_cs",
             "rmse_speed_5s_pooled", "rmse_speed_5s_vs_cs", "collisions_target",

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from sumo_pf.cli.args import (deceleration, finite_float, id_list, in_range,
-                              positive_float, positive_int, seed)
+                              nonnegative_int, positive_float, positive_int, seed)
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import default_config
 from sumo_pf.evaluation.results import MODELS
@@ -62,6 +62,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sample", action="store_true",
                    help="idm-pf: draw one particle per driver and the noise term every step "
                         "(default: the posterior mean, no noise)")
+    p.add_argument("--samples", type=nonnegative_int, default=0, metavar="K",
+                   help="also run K posterior samples per target (models that can sample: "
+                        "idm-pf, idm-pf-paper) from one estimate, and write their metrics "
+                        "(minADE/FDE, NLL, 90 %% interval coverage) to metrics.json's "
+                        "\"samples\" (default 0: none)")
     p.add_argument("--particles", type=positive_int, default=default_config().n_particles,
                    help="particles per driver (idm-pf; default %(default)s)")
     p.add_argument("--population", type=Path, default=None,
@@ -142,8 +147,54 @@ def summary(m: dict) -> str:
     return "\n".join(lines)
 
 
+def _sampler(args: argparse.Namespace, options: dict) -> object | None:
+    """The controller that draws ``--samples`` (None without), refused before the slow part
+    when the model cannot sample."""
+    from sumo_pf.cli import plugin
+    from sumo_pf.evaluation.samples import can_sample
+
+    if not args.samples:
+        return None
+    from sumo_pf.evaluation.controllers import make
+
+    ctrl = plugin.load(args.model, sample=True, **options)
+    if isinstance(ctrl, str):
+        ctrl = make(ctrl, sample=True, **options)
+    if not can_sample(ctrl):
+        raise InputError(f"--samples: model {args.model} cannot draw samples (its prediction "
+                         "is deterministic); the models that can: idm-pf, idm-pf-paper")
+    return ctrl
+
+
+def _samples(scenario: object, sampler: object, args: argparse.Namespace, options: dict,
+             result: object) -> dict:
+    """metrics.json's "samples": K closed loops on the run's own t0 and targets."""
+    from sumo_pf.evaluation.benchmark import checkpoints
+    from sumo_pf.evaluation.samples import run_samples, summary_json
+
+    runs = run_samples(scenario, sampler, args.samples, t0=args.t0, horizon=args.horizon,
+                       history=args.history, targets=args.targets, target_ids=args.target_ids,
+                       seed=args.seed, others=args.others, others_preset=args.others_preset,
+                       model_options=options)
+    assert runs.selection == result.selection, "the samples ran on other targets"
+    return summary_json(runs, checkpoints(runs.time_s))
+
+
+def samples_summary(s: dict) -> str:
+    """Two lines on the K samples for the run's summary."""
+    last = s["checkpoints"][-1]
+    cov = " ".join(f"{c} {s[f'cover_s_{c}']['coverage']:.2f}" if s.get(f"cover_s_{c}") else f"{c} -"
+                   for c in s["checkpoints"])
+    nll = s.get(f"nll_s_{last}")
+    return (f"  K = {s['K']} samples: mean-prediction RMSE at {last} {s[f'rmse_mean_{last}']:.3f} m, "
+            f"minADE {s['min_ade']:.3f} m, minFDE {s['min_fde']:.3f} m, NLL(s) at {last} "
+            f"{'-' if nll is None else f'{nll:.2f}'}\n"
+            f"  coverage of the {s['interval_level'] or float('nan'):.0%} interval of s: {cov}")
+
+
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.cli import plugin
+    from sumo_pf.evaluation.outputs import write_outputs
     from sumo_pf.evaluation.prediction import predict
     from sumo_pf.paths import check_new, check_outputs
     from sumo_pf.scenario.folder import Scenario
@@ -161,18 +212,24 @@ def main(args: argparse.Namespace) -> int:
     if args.population is not None:
         options["population"] = args.population
     model = plugin.load(args.model, sample=args.sample, **options)
+    sampler = _sampler(args, options)
     estimated = args.others == "idm" and args.others_preset == "estimated"
     compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run")
     result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
                      targets=args.targets, seed=args.seed, others=args.others,
-                     others_preset=args.others_preset, out=args.out, sample=args.sample,
+                     others_preset=args.others_preset, out=None, sample=args.sample,
                      progress=True, target_ids=args.target_ids, force=args.force,
                      hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
                      fcd_output=not args.no_fcd,
                      model_options=options)
+    if sampler is not None:
+        result.metrics["samples"] = _samples(scenario, sampler, args, options, result)
+    write_outputs(result, args.out, force=args.force)
     if args.targets == "all":
         print(f"sumo-pf run: warning: --targets all took the {len(result.selection.targets)} "
               "eligible vehicle(s)", file=sys.stderr)
     print(summary(result.metrics))
+    if "samples" in result.metrics:
+        print(samples_summary(result.metrics["samples"]))
     print(f"  outputs in {args.out}")
     return 0

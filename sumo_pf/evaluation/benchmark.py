@@ -24,7 +24,7 @@ import numpy as np
 from sumo_pf.errors import InputError
 from sumo_pf.evaluation.executors import execute
 from sumo_pf.evaluation.report import write_report
-from sumo_pf.evaluation.results import MODELS, OTHERS_LABEL, BenchResult, Unit
+from sumo_pf.evaluation.results import DEFAULT_SAMPLES, MODELS, OTHERS_LABEL, BenchResult, Unit
 
 
 @dataclass(frozen=True)
@@ -189,7 +189,8 @@ def run_unit(unit: Unit) -> dict[str, Any]:
     curves: list[dict[str, Any]] = []
     estimates: list[dict[str, Any]] = []
     targets: list[dict[str, Any]] = []
-    timing: dict[str, float] = {"estimate": 0.0, "simulate": 0.0}
+    timing: dict[str, float] = {"estimate": 0.0, "simulate": 0.0, "samples": 0.0}
+    spread: list[dict[str, Any]] = []
     for others in unit.others:
         for model in unit.models:
             res = predict(sc, model, t0=unit.t0, horizon=unit.horizon, history=unit.history,
@@ -210,6 +211,10 @@ def run_unit(unit: Unit) -> dict[str, Any]:
                            "n_targets": len(m["targets"]),
                            "events": {k: v for k, v in m["events_per_step"].items()}})
             targets.extend(target_records(m, unit, label))
+            if unit.samples:
+                t = time.perf_counter()
+                spread.extend(sample_records(sc, unit, model, others, res, label))
+                timing["samples"] += time.perf_counter() - t
             info = m.get("model_info") or {}
             if others == "replay" and isinstance(info, dict) and info.get("drivers"):
                 for d in info["drivers"]:
@@ -232,7 +237,34 @@ def run_unit(unit: Unit) -> dict[str, Any]:
             timing["estimate"] += float(rt.get("prepare", 0.0))
             timing["simulate"] += float(rt.get("simulate", 0.0))
     return {"unit": asdict(unit), "rows": rows, "curves": curves, "estimates": estimates,
-            "targets": targets, "timing": timing}
+            "targets": targets, "samples": spread, "timing": timing}
+
+
+def sample_records(sc: Any, unit: Unit, model: str, others: str, res: Any,
+                   label: str) -> list[dict[str, Any]]:
+    """The K-sample records of one model and condition of ``unit``: K closed loops from
+    one estimate for a model that can sample (:mod:`sumo_pf.evaluation.samples`), its one
+    run ``res`` for a deterministic model (K = 1: no spread)."""
+    from sumo_pf.evaluation import samples as S
+    from sumo_pf.evaluation.controllers import make
+
+    m = res.metrics
+    ctrl = make(model, sample=True)
+    if S.can_sample(ctrl):
+        runs = S.run_samples(sc, ctrl, unit.samples, t0=unit.t0, horizon=unit.horizon,
+                             history=unit.history, targets=len(unit.targets),
+                             target_ids=list(unit.targets), seed=unit.seed, others=others,
+                             others_preset=unit.others_preset if others == "idm" else "default",
+                             isolate=False)
+        x, y, v, rec = runs.x, runs.y, runs.v, runs.rec
+    else:
+        tr = res.trajectories
+        shape = (1, len(m["time_s"]) + 1, len(m["targets"]))
+        x, y, v = (tr[c].to_numpy(dtype=float).reshape(shape) for c in ("s_sim", "d_sim", "v_sim"))
+        rec = {k: tr[f"{k}_rec"].to_numpy(dtype=float).reshape(shape[1:]) for k in ("s", "d", "v")}
+    recs = S.target_records(x, y, v, rec, checkpoints(m["time_s"]), m["targets"])
+    return [{"dataset": unit.dataset, "scenario": unit.index, "history": float(unit.history),
+             "model": label, **r} for r in recs]
 
 
 def checkpoints(time_s: Sequence[float]) -> list[tuple[str, int]]:
@@ -300,7 +332,8 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
           dask: str | None = None, models: Sequence[str] = MODELS,
           others: Sequence[str] = ("replay", "idm"), cf_pairs: Path | None = None,
           cache: Path | None = None, progress: bool = True, command: str = "",
-          others_preset: str = "estimated", force: bool = True) -> BenchResult:
+          others_preset: str = "estimated", force: bool = True,
+          samples: int = DEFAULT_SAMPLES) -> BenchResult:
     """Everything ``sumo-pf bench`` does; writes the report into ``out`` atomically
     (an existing ``out`` is replaced only with ``force``). A cache folder this call
     created is removed again if the data or the settings are refused.
@@ -308,7 +341,11 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
     ``history`` may be several lengths: the scenarios and targets are drawn once, for the
     longest (so every target has that much history, and each shorter one), and every unit
     is run again with each shorter history; the report's tables are the longest history's,
-    its history table compares them on the same targets."""
+    its history table compares them on the same targets.
+
+    ``samples`` = K > 0 also runs K posterior samples per target of every model that can
+    sample, on the main (longest) history (:mod:`sumo_pf.evaluation.samples`); the other
+    models' single runs stand beside them with no spread."""
     hs = histories_of(history)
     main_history = hs[-1]
     timings: dict[str, float] = {}
@@ -327,17 +364,20 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
         raise
     timings["draw"] = time.perf_counter() - t
     t = time.perf_counter()
-    shorter = [replace(u, history=h) for h in hs[:-1] for u in units]
+    units = [replace(u, samples=int(samples)) for u in units]
+    shorter = [replace(u, history=h, samples=0) for h in hs[:-1] for u in units]
     results = execute(units + shorter, run_unit, workers=workers, dask=dask, progress=progress)
     timings["simulate_wall"] = time.perf_counter() - t
     timings["estimate_in_workers"] = sum(r["timing"]["estimate"] for r in results)
     timings["simulate_in_workers"] = sum(r["timing"]["simulate"] for r in results)
+    timings["samples_in_workers"] = sum(r["timing"].get("samples", 0.0) for r in results)
     main = results[:len(units)]
     res = BenchResult(units=units, rows=[row for r in main for row in r["rows"]],
                       curves=[c for r in main for c in r["curves"]],
                       estimates=[e for r in main for e in r["estimates"]],
                       timings=timings, notes=notes,
-                      targets=[x for r in results for x in r["targets"]])
+                      targets=[x for r in results for x in r["targets"]],
+                      samples=[x for r in main for x in r.get("samples", [])])
     cf = None
     if cf_pairs is not None:
         t = time.perf_counter()
@@ -350,6 +390,7 @@ def bench(datasets: Sequence[Dataset], out: Path, n_scenarios: int = 15, n_targe
         "scenarios": n_scenarios, "targets": n_targets,
         "history": main_history if len(hs) == 1 else list(hs), "horizon": horizon,
         "seed": seed, "workers": workers, "dask": bool(dask), "models": list(models),
+        "samples": int(samples),
         "others": list(others), "others_preset": others_preset,
         "datasets": {d.name: str(d.path) for d in datasets}})
     timings["report"] = time.perf_counter() - t

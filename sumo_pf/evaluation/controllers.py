@@ -8,6 +8,7 @@ Models are found by name in :data:`MODELS` (``register`` adds one) or by dotted 
 """
 from __future__ import annotations
 
+import copy
 import importlib
 import inspect
 from typing import Any, Callable, Sequence
@@ -93,6 +94,18 @@ class ParticleFilterIDM(IDMController):
                      "sigma": {str(v): float(est.sigma_for(v)) for v in self.ids.tolist()
                                if v not in fell_back},
                      "convergence": _convergence(est.history)}
+
+    def redraw(self, rng: np.random.Generator) -> "ParticleFilterIDM":
+        """A copy driving another posterior draw from the kept estimates (no second filter
+        run): one particle per driver and the noise from ``rng`` (the K-sample benchmark,
+        :mod:`sumo_pf.evaluation.samples`). Only for a prepared ``sample=True`` controller."""
+        if not self.sample or self.estimates is None:
+            raise RuntimeError("redraw needs a prepared controller with sample=True")
+        new = copy.copy(self)
+        chosen, sigma, _, _ = new._choose(self.estimates, _fallback_params()[0],
+                                          self.estimates.sample_params(rng))
+        new.params, new.sigma, new.rng = stack_params(chosen), np.asarray(sigma), rng
+        return new
 
     def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams]
                 ) -> tuple[list[IDMParams], list[float], list[int], list[int]]:

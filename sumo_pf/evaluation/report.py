@@ -452,6 +452,9 @@ def write_report(res: BenchResult, out: str | Path, cf: pd.DataFrame | None = No
             bins.to_csv(tmp / "bins.csv", index=False, float_format="%.6g", lineterminator="\n")
         if not hist.empty:
             hist.to_csv(tmp / "history.csv", index=False, float_format="%.6g", lineterminator="\n")
+        if res.samples:
+            samples_frame(res).to_csv(tmp / "samples.csv", index=False, float_format="%.6g",
+                                      lineterminator="\n")
         units = pd.DataFrame([{"dataset": u.dataset, "scenario": u.index,
                                "scene": Path(u.scenario_dir).name, "t0": u.t0,
                                "eligible": u.eligible, "targets": " ".join(map(str, u.targets)),
@@ -540,6 +543,7 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
                   "horizon over every target, 'x cs' divided by constant speed's at the same "
                   "history and condition; per target in targets.csv, the table in history.csv.",
                   "", markdown_history(hist)]
+    parts += samples_section(res)
     parts += [
         "## The paper's metric, beside its published numbers",
         "",
@@ -559,6 +563,72 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
     for title, f in figs:
         parts += [f"## {title}", "", f"![{title}]({f})", ""]
     return "\n".join(parts)
+
+
+def samples_frame(res: BenchResult) -> pd.DataFrame:
+    """The K-sample table (:func:`sumo_pf.evaluation.samples.table`), models in table order."""
+    from sumo_pf.evaluation.samples import table
+
+    t = table(res.samples)
+    if t.empty:
+        return t
+    order = sorted(range(len(t)), key=lambda i: (t["dataset"].iloc[i], _model_key(t["model"].iloc[i])))
+    return t.iloc[order].reset_index(drop=True)
+
+
+def samples_section(res: BenchResult) -> list[str]:
+    """REPORT.md's K-sample section: the mean prediction, minADE / minFDE, NLL and the
+    coverage of the predicted 90 % interval per horizon, per dataset (samples.csv)."""
+    from sumo_pf.evaluation import samples as S
+
+    t = samples_frame(res)
+    if t.empty:
+        return []
+    cps = [c[len("rmse_mean_"):] for c in t.columns if c.startswith("rmse_mean_") and not c.endswith("_vs_cs")]
+    last = cps[-1]
+    K = int(t["K"].max())
+    lo, hi, level = S.rank_interval(K)
+    cov = lambda r, key, c: (f"{r[f'{key}_{c}']:.2f} [{r[f'{key}_{c}_lo']:.2f}, {r[f'{key}_{c}_hi']:.2f}]"  # noqa: E731
+                             if np.isfinite(r.get(f"{key}_{c}", np.nan)) else "-")
+    parts = [f"## K posterior samples per target (K = {K}, {res.units[0].history:g} s history)", "",
+             f"Each model that can sample (the particle-filter models) runs K = {K} closed loops per "
+             "scenario from ONE estimate on the history window: every driver's parameters are one "
+             "particle drawn by weight and its acceleration noise (sigma) is added every step, each "
+             "sample from its own declared random stream (sample 0 is `sumo-pf run --sample`). "
+             "'mean pred.' is the pooled RMSE (over targets) at the horizon of the mean of the K "
+             "positions, 'x cs' divided by constant speed's; minADE / minFDE are the smallest over "
+             "the K samples of the mean Euclidean error over the horizon and of the error at its "
+             f"end, averaged over targets. The interval runs from sorted sample number {lo + 1} to "
+             f"number {hi + 1} of the {K}, which holds the truth with probability exactly "
+             f"{level:.2f} if the truth is exchangeable with the samples (a calibrated predictor; no "
+             "distribution assumed), of the along-road position s and of the speed; "
+             f"'coverage' is the share of targets whose recorded value lies in it, with its "
+             f"{S.WILSON_LEVEL:.0%} Wilson interval (targets of one scenario are not independent, so "
+             "the true uncertainty is wider). NLL (nats, mean over targets) is that of the recorded "
+             "s and speed under a Gaussian with the samples' mean and standard deviation, floored "
+             f"at {S.SD_FLOOR_S:g} m and {S.SD_FLOOR_V:g} m/s (with K ~ 20 a kernel density's value at "
+             "the truth depends on its bandwidth more than on the samples); lateral positions do "
+             "not differ between samples (targets keep their t0 offset). Deterministic models have "
+             "no spread: one run, so minADE = ADE and minFDE = FDE, and no interval or NLL ('-'). "
+             "The goal is coverage within 0.85-0.95 at every horizon.", ""]
+    for ds, g in t.groupby("dataset", sort=False):
+        head = (["model", "K", "targets", f"mean pred. RMSE {last} (m)", "x cs", "minADE (m)",
+                 "minFDE (m)", f"NLL s {last}", f"NLL v {last}", f"sample sd s {last} (m)"]
+                + [f"coverage s {c}" for c in cps] + [f"coverage v {last}"])
+        lines = [f"### {ds}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for _, r in g.iterrows():
+            spread = int(r["K"]) > 1
+            cells = [r["model"], str(int(r["K"])) if spread else "1 (no spread)",
+                     str(int(r["targets"])), _fmt(r[f"rmse_mean_{last}"]),
+                     _fmt(r[f"rmse_mean_{last}_vs_cs"]), _fmt(r["min_ade"]), _fmt(r["min_fde"]),
+                     _fmt(r[f"nll_s_{last}"]) if spread else "-",
+                     _fmt(r[f"nll_v_{last}"]) if spread else "-",
+                     _fmt(r[f"sd_s_{last}"]) if spread else "-"]
+            cells += [cov(r, "cover_s", c) for c in cps] + [cov(r, "cover_v", last)]
+            lines.append("| " + " | ".join(cells) + " |")
+        parts += lines + [""]
+    parts += ["The table in samples.csv (also the Gaussian interval's coverage, `gcover_s_*`).", ""]
+    return parts
 
 
 def split_statement(res: BenchResult) -> str:

@@ -13,6 +13,10 @@ from typing import Any
 #: all models of the table, in the table's order.
 MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
                            "const-speed", "const-accel", "blackbox")
+#: K of the benchmark's K-sample section (API and CLI): K + 1 = 20 makes the range of the
+#: K samples an exact 90 % interval, and the README's bench command stays within ~8 min on
+#: 2 cores (tools/samples_coverage.txt, bench/timings.json)
+DEFAULT_SAMPLES = 19
 #: the per-scenario scalar metrics written to results.csv (one row each). Collisions are
 #: split by who is involved: ``collisions_target`` are events with at least one target (the
 #: model's; ``_collider`` / ``_victim`` say whether SUMO named the target the one that ran
@@ -48,6 +52,7 @@ class Unit:
     others: tuple[str, ...]
     sample: bool = False
     others_preset: str = "estimated"  # the IDM of the other vehicles in the all-sim condition
+    samples: int = 0  # K posterior samples per target (0: none; sumo_pf.evaluation.samples)
 
 
 @dataclass
@@ -64,3 +69,6 @@ class BenchResult:
     #: vehicle_id, dv_mps (recorded v(t0 + H) - v(t0)), error_position_<t>s at 1 s, 2 s, ...
     #: and the horizon (m): the per-|dv|-bin and per-history tables pool these
     targets: list[dict[str, Any]] = field(default_factory=list)
+    #: per target of the main history's runs, the K-sample metrics
+    #: (:func:`sumo_pf.evaluation.samples.target_records`) plus dataset, scenario, model
+    samples: list[dict[str, Any]] = field(default_factory=list)

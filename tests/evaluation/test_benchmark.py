@@ -24,7 +24,7 @@ pytestmark = pytest.mark.usefixtures("sumo")
 CSV = FIXTURES / "ngsim" / "i80_coifman-li_frames1000-1299.csv"
 MODELS = ("replay", "const-speed", "idm-default", "idm-pf")
 KW: dict[str, Any] = dict(n_scenarios=2, n_targets=5, history=3.0, horizon=5.0,
-                          others=("replay",), progress=False)
+                          others=("replay",), progress=False, samples=3)
 
 
 def _bench(out: Path, cache: Path, models=MODELS, seed: int = 0, workers: int = 1,
@@ -160,7 +160,8 @@ def test_per_target_records_match_the_recording_and_the_pooled_table(run_a):
 def test_same_seed_gives_identical_files(run_a, tmp):
     _, out = run_a
     _bench(tmp / "a2", tmp / "cache2")  # fresh cache: conversion redone too
-    for f in ("results.csv", "summary.csv", "scenarios.csv", "targets.csv", "bins.csv"):
+    for f in ("results.csv", "summary.csv", "scenarios.csv", "targets.csv", "bins.csv",
+              "samples.csv"):
         assert (tmp / "a2" / f).read_bytes() == (out / f).read_bytes(), f
 
 
@@ -177,7 +178,7 @@ def test_different_seed_draws_different_scenarios(tmp, run_a):
 def test_two_workers_give_identical_results(run_a, tmp):
     _, out = run_a
     _bench(tmp / "w2", tmp / "cache", workers=2)
-    for f in ("results.csv", "targets.csv"):
+    for f in ("results.csv", "targets.csv", "samples.csv"):
         assert (tmp / "w2" / f).read_bytes() == (out / f).read_bytes(), f
 
 

@@ -189,7 +189,8 @@ def samples_summary(s: dict) -> str:
     return (f"  K = {s['K']} samples: mean-prediction RMSE at {last} {s[f'rmse_mean_{last}']:.3f} m, "
             f"minADE {s['min_ade']:.3f} m, minFDE {s['min_fde']:.3f} m, NLL(s) at {last} "
             f"{'-' if nll is None else f'{nll:.2f}'}\n"
-            f"  coverage of the {s['interval_level'] or float('nan'):.0%} interval of s: {cov}")
+            + (f"  coverage of the {s['interval_level']:.0%} interval of s: {cov}"
+               if s.get("interval_level") else "  no interval (K < 3)"))
 
 
 def main(args: argparse.Namespace) -> int:

@@ -587,6 +587,8 @@ def samples_section(res: BenchResult) -> list[str]:
     cps = [c[len("rmse_mean_"):] for c in t.columns if c.startswith("rmse_mean_") and not c.endswith("_vs_cs")]
     last = cps[-1]
     K = int(t["K"].max())
+    if K <= 1:  # no model sampled: nothing beyond the tables above
+        return []
     lo, hi, level = S.rank_interval(K)
     cov = lambda r, key, c: (f"{r[f'{key}_{c}']:.2f} [{r[f'{key}_{c}_lo']:.2f}, {r[f'{key}_{c}_hi']:.2f}]"  # noqa: E731
                              if np.isfinite(r.get(f"{key}_{c}", np.nan)) else "-")
@@ -598,10 +600,12 @@ def samples_section(res: BenchResult) -> list[str]:
              "'mean pred.' is the pooled RMSE (over targets) at the horizon of the mean of the K "
              "positions, 'x cs' divided by constant speed's; minADE / minFDE are the smallest over "
              "the K samples of the mean Euclidean error over the horizon and of the error at its "
-             f"end, averaged over targets. The interval runs from sorted sample number {lo + 1} to "
-             f"number {hi + 1} of the {K}, which holds the truth with probability exactly "
-             f"{level:.2f} if the truth is exchangeable with the samples (a calibrated predictor; no "
-             "distribution assumed), of the along-road position s and of the speed; "
+             f"end, averaged over targets. " + (
+                 f"The interval runs from sorted sample number {lo + 1} to number {hi + 1} of the "
+                 f"{K}, which holds the truth with probability exactly {level:.2f} if the truth is "
+                 "exchangeable with the samples (a calibrated predictor; no distribution "
+                 "assumed), of the along-road position s and of the speed; "
+                 if np.isfinite(level) else "K < 3 samples make no interval; ") +
              f"'coverage' is the share of targets whose recorded value lies in it, with its "
              f"{S.WILSON_LEVEL:.0%} Wilson interval (targets of one scenario are not independent, so "
              "the true uncertainty is wider). NLL (nats, mean over targets) is that of the recorded "

@@ -135,14 +135,11 @@ def ade_fde(x: np.ndarray, y: np.ndarray, s: np.ndarray, d: np.ndarray
 
 
 def wilson(k: float, n: float, level: float = WILSON_LEVEL) -> tuple[float, float]:
-    """The Wilson score interval of a proportion k / n at ``level``."""
-    if n <= 0:
-        return float("nan"), float("nan")
-    z = NormalDist().inv_cdf(0.5 + level / 2.0)
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+    """The Wilson score interval of a proportion k / n at ``level`` (the one
+    implementation, :func:`sumo_pf.evaluation.calibration_check.wilson`, takes z)."""
+    from sumo_pf.evaluation.calibration_check import wilson as wilson_z
+
+    return wilson_z(int(k), int(n), z=NormalDist().inv_cdf(0.5 + level / 2.0))
 
 
 def target_records(x: np.ndarray, y: np.ndarray, v: np.ndarray, rec: dict[str, np.ndarray],
@@ -270,7 +267,8 @@ def summary(records: Sequence[dict[str, Any]], checkpoints: Sequence[str]) -> di
         return out
     K = int(records[0]["K"])
     out["K"] = K
-    out["interval_level"] = rank_interval(K)[2] if K > 1 else None
+    level = rank_interval(K)[2]
+    out["interval_level"] = level if np.isfinite(level) else None
     col = lambda key: np.array([r.get(key, np.nan) for r in records], dtype=float)  # noqa: E731
     for key in ("min_ade", "min_fde", "mean_ade", "mean_fde"):
         out[key] = _nanmean(col(key))

@@ -278,3 +278,21 @@ def test_particle_filter_estimates_reach_the_report(run_a):
         assert np.isfinite(e["v_des_mean"]) and e["v_des_mean"] > 0
     assert (out / "fig_parameters.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "](fig_parameters.png)" in (out / "REPORT.md").read_text()
+
+
+def test_k_samples_reach_the_report(run_a):
+    """K = 3 samples of idm-pf per target, the deterministic models' one run beside them
+    (K = 1, no spread; its minFDE is its 5 s error of targets.csv)."""
+    res, out = run_a
+    t = pd.read_csv(out / "samples.csv").set_index("model")
+    n = sum(len(u.targets) for u in res.units)
+    assert t.loc["idm-pf", "K"] == 3 and t.loc["idm-pf", "targets"] == n
+    assert 0 <= t.loc["idm-pf", "cover_s_5s"] <= 1 and np.isfinite(t.loc["idm-pf", "nll_s_5s"])
+    assert t.loc["idm-pf", "min_fde"] <= t.loc["idm-pf", "mean_fde"]
+    assert t.loc["const-speed", "K"] == 1 and np.isnan(t.loc["const-speed", "nll_s_5s"])
+    per = pd.read_csv(out / "targets.csv")
+    cs = per[per["model"] == "const-speed"]
+    assert t.loc["const-speed", "min_fde"] == pytest.approx(cs["error_position_5s"].mean(), rel=1e-5)
+    assert t.loc["replay", "min_ade"] == 0.0
+    text = (out / "REPORT.md").read_text()
+    assert "## K posterior samples per target (K = 3" in text and "1 (no spread)" in text

@@ -145,3 +145,17 @@ def test_run_refuses_samples_of_a_deterministic_model(tmp_path, capsys, scenario
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "cannot draw samples" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_run_writes_the_k_samples_into_metrics_json(tmp_path, capsys, scenario):
+    import json
+
+    out = tmp_path / "o"
+    rc = main(["run", "--model", "idm-pf", "--samples", "3", "--particles", "64", "--targets", "2",
+               "--seed", "3", "--horizon", "2", "--no-fcd", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0 and "K = 3 samples" in text
+    s = json.loads((out / "metrics.json").read_text())["samples"]
+    assert s["K"] == 3 and s["checkpoints"] == ["1s", "2s"] and len(s["per_target"]) == 2
+    assert s["interval_level"] == pytest.approx(0.5)  # K = 3: the range is a 50 % interval
+    assert s["min_fde"] <= s["mean_fde"] and 0 <= s["cover_s_2s"]["coverage"] <= 1

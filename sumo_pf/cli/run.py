@@ -166,9 +166,9 @@ def _sampler(args: argparse.Namespace, options: dict) -> object | None:
     return ctrl
 
 
-def _samples(scenario: object, sampler: object, args: argparse.Namespace, options: dict,
-             result: object) -> dict:
-    """metrics.json's "samples": K closed loops on the run's own t0 and targets."""
+def _samples(scenario: object, sampler: object, args: argparse.Namespace, options: dict) -> dict:
+    """metrics.json's "samples": K closed loops on the run's t0 and targets (the same
+    arguments choose the same ones as predict's)."""
     from sumo_pf.evaluation.benchmark import checkpoints
     from sumo_pf.evaluation.samples import run_samples, summary_json
 
@@ -176,7 +176,6 @@ def _samples(scenario: object, sampler: object, args: argparse.Namespace, option
                        history=args.history, targets=args.targets, target_ids=args.target_ids,
                        seed=args.seed, others=args.others, others_preset=args.others_preset,
                        model_options=options)
-    assert runs.selection == result.selection, "the samples ran on other targets"
     return summary_json(runs, checkpoints(runs.time_s))
 
 
@@ -195,7 +194,6 @@ def samples_summary(s: dict) -> str:
 
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.cli import plugin
-    from sumo_pf.evaluation.outputs import write_outputs
     from sumo_pf.evaluation.prediction import predict
     from sumo_pf.paths import check_new, check_outputs
     from sumo_pf.scenario.folder import Scenario
@@ -214,18 +212,16 @@ def main(args: argparse.Namespace) -> int:
         options["population"] = args.population
     model = plugin.load(args.model, sample=args.sample, **options)
     sampler = _sampler(args, options)
+    extra = {"samples": _samples(scenario, sampler, args, options)} if sampler is not None else None
     estimated = args.others == "idm" and args.others_preset == "estimated"
     compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run")
     result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
                      targets=args.targets, seed=args.seed, others=args.others,
-                     others_preset=args.others_preset, out=None, sample=args.sample,
+                     others_preset=args.others_preset, out=args.out, sample=args.sample,
                      progress=True, target_ids=args.target_ids, force=args.force,
                      hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
                      fcd_output=not args.no_fcd,
-                     model_options=options)
-    if sampler is not None:
-        result.metrics["samples"] = _samples(scenario, sampler, args, options, result)
-    write_outputs(result, args.out, force=args.force)
+                     model_options=options, extra_metrics=extra)
     if args.targets == "all":
         print(f"sumo-pf run: warning: --targets all took the {len(result.selection.targets)} "
               "eligible vehicle(s)", file=sys.stderr)

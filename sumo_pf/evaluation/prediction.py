@@ -41,6 +41,7 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
             hard_brake: float = metrics.HARD_BRAKE, offroad_tol: float = metrics.OFFROAD_TOL,
             fcd_output: bool = True, model_options: dict[str, Any] | None = None,
             others_particles: int | None = None,
+            extra_metrics: dict[str, Any] | None = None,
             on_step: Callable[[Any, int], None] | None = None,
             isolate: bool | None = None) -> Prediction:
     """Predict the targets of ``scenario`` for ``horizon`` s after ``t0`` with ``model``.
@@ -56,6 +57,7 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
     ``isolate``: run SUMO in a child process, so a SUMO crash is an error and not the end
     of the caller (default: yes, unless this process already is a child, e.g. a benchmark
     worker, or ``on_step`` is given: a probe reads libsumo in this process).
+    ``extra_metrics`` are added to metrics.json as they are (``run --samples``).
     """
     others_mod.check(others, others_preset)
     tracks = scenario.tracks
@@ -94,6 +96,7 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
     if types is not None and types.info is not None:
         m["others_types"] = types.info
     m["model_info"] = info
+    m.update(extra_metrics or {})  # e.g. run --samples: the K-sample metrics, written with the rest
     m["runtime_s"] = {"prepare": t_prepared - t_start, "simulate": t_end - t_prepared,
                       "total": t_end - t_start,
                       "per_step_ms": 1e3 * (t_end - t_prepared) / max(1, sel.horizon_steps)}

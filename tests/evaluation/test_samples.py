@@ -155,7 +155,9 @@ def test_run_writes_the_k_samples_into_metrics_json(tmp_path, capsys, scenario):
                "--seed", "3", "--horizon", "2", "--no-fcd", "--out", str(out)])
     text = capsys.readouterr().out
     assert rc == 0 and "K = 3 samples" in text
-    s = json.loads((out / "metrics.json").read_text())["samples"]
+    m = json.loads((out / "metrics.json").read_text())
+    s = m["samples"]
+    assert [r["vehicle_id"] for r in s["per_target"]] == m["targets"]  # the run's own targets
     assert s["K"] == 3 and s["checkpoints"] == ["1s", "2s"] and len(s["per_target"]) == 2
     assert s["interval_level"] == pytest.approx(0.5)  # K = 3: the range is a 50 % interval
     assert s["min_fde"] <= s["mean_fde"] and 0 <= s["cover_s_2s"]["coverage"] <= 1

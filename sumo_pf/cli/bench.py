@@ -108,6 +108,16 @@ def main(args: argparse.Namespace) -> int:
             "collisions_other_other", "hard_brakes", "hard_brakes_recorded"]
     cols = [c for c in cols if c in table]
     print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.2f}"))
+    if res.samples:
+        from sumo_pf.evaluation.report import samples_frame
+
+        st = samples_frame(res)
+        for _, r in st[st["K"] > 1].iterrows():
+            cov = ", ".join(f"{c[8:]} {r[c]:.2f}" for c in st.columns
+                            if c.startswith("cover_s_") and c.count("_") == 2)
+            print(f"K = {int(r['K'])} samples, {r['dataset']} {r['model']}: "
+                  f"{r['interval_level']:.0%} interval "
+                  f"coverage of s {cov}; minADE {r['min_ade']:.2f} m, minFDE {r['min_fde']:.2f} m")
     print("timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in res.timings.items())
           + f"; wall {time.perf_counter() - t:.1f}")
     print(f"report: {args.out / 'REPORT.md'} (timings: {args.out / 'timings.json'})")

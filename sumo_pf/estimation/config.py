@@ -56,10 +56,19 @@ MODEL_FIXED: Mapping[str, float] = {"v_des": 30.0, "tau": 1.0, "d_min": 2.0, "a_
 #: the default mode's acceleration-noise laws (``sumo_pf.estimation.pf.model.NOISES``;
 #: repeated so this module needs no numpy, and a test checks they agree)
 NOISES: tuple[str, ...] = ("iid", "ar1")
-#: the recommended configuration's noise: driver memory (``tools/tune_memory.txt``: on the
-#: development pairs its closed-loop 5 s error is below iid's overall and in the steady
-#: and braking bins, beyond the 90 % interval; the accelerating bin's +0.05 m is within it)
-RECOMMENDED_NOISE = "ar1"
+#: the noise of the recommended configuration (``sumo-pf estimate``, ``export-vtypes``'s
+#: input): the paper's iid noise. Driver memory (``"ar1"``) is what PREDICTION needs
+#: (:data:`PREDICTION_NOISE`) but not what an estimate for SUMO types should carry: a vType
+#: cannot hold memory, in 3 s windows memory absorbs what tau and sigma explain (estimable
+#: share 0.46 -> 0.13 on development windows, ``tools/memory_identification.txt``), and
+#: the AR(1) kernel costs ~2.6x the iid one (the 15-minute scale goal is measured on iid)
+RECOMMENDED_NOISE = "iid"
+#: the noise of the prediction model ``idm-pf`` (``sumo-pf run``/``bench``, the Python
+#: ``predict``): driver memory. ``tools/tune_memory.txt``: on the development pairs its
+#: closed-loop 5 s error is below iid's overall (0.45x vs 0.49x constant speed) and in the
+#: steady and braking bins, beyond the 90 % interval; the accelerating bin's +0.05 m is
+#: within it
+PREDICTION_NOISE = "ar1"
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",

@@ -17,7 +17,8 @@ import numpy as np
 
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.config import FilterConfig, chosen_params_config, default_config
+from sumo_pf.estimation.config import (PREDICTION_NOISE, FilterConfig, chosen_params_config,
+                                       default_config)
 from sumo_pf.models.controllers import (Base, ConstAccel, ConstSpeed, IDMController,
                                         PopulationIDM, ReplayModel, adapt, stack_params)
 from sumo_pf.models.idm import PRESETS, IDMParams
@@ -56,9 +57,10 @@ class ParticleFilterIDM(IDMController):
     with no usable posterior (no valid step, non-finite values) falls back to the population
     fit (or the default preset while none is committed), listed in ``info["not_estimable"]``.
 
-    ``noise`` (``"iid"`` or ``"ar1"``; None = the configuration's) sets only the
-    acceleration noise on the configuration otherwise chosen, e.g. the recommended one with
-    driver memory. With ``"ar1"`` each target also carries its deviation from its IDM at t0
+    ``noise`` (``"iid"`` or ``"ar1"``) sets only the acceleration noise on the configuration
+    otherwise chosen; None = driver memory (:data:`PREDICTION_NOISE`) for the recommended
+    configuration, the configuration's own noise when ``params``/``pf_options`` chose it.
+    With ``"ar1"`` each target also carries its deviation from its IDM at t0
     forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``)."""
 
     name = "idm-pf"
@@ -68,6 +70,9 @@ class ParticleFilterIDM(IDMController):
                  noise: str | None = None, **kw: Any) -> None:
         super().__init__(**kw)
         self.config = filter_config(mode, n_particles, params, pf_options)
+        if (noise is None and mode == "default" and params is None
+                and "noise" not in (pf_options or {})):
+            noise = PREDICTION_NOISE  # the prediction model drives with memory
         if noise is not None:
             self.config = self.config.with_(noise=noise)
         self.mode = mode
@@ -117,9 +122,15 @@ class ParticleFilterIDM(IDMController):
         if not self.sample or self.estimates is None:
             raise RuntimeError("redraw needs a prepared controller with sample=True")
         new = copy.copy(self)
-        chosen, sigma, _, _ = new._choose(self.estimates, _fallback_params()[0],
-                                          self.estimates.sample_params(rng))
+        est = self.estimates
+        picked = est.sample_indices(rng)  # the same draws as prepare's sample path
+        sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
+        chosen, sigma, fell_back, _ = new._choose(est, _fallback_params()[0], sampled)
         new.params, new.sigma, new.rng = stack_params(chosen), np.asarray(sigma), rng
+        new.resid = new.rho = new._e = None
+        if est.has_memory:  # the drawn particle's own deviation and rho, fresh AR(1) state
+            resid, rho = driver_memory(est, new.ids.tolist(), fell_back, picked, rng)
+            new.set_memory(resid, rho)
         return new
 
     def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams]

@@ -108,7 +108,7 @@ def test_python_api_default_is_the_cli_default(tmp_path, capsys):
                  "--vehicles", ",".join(map(str, ids)), "--out", str(cli_out)]) == 0
     tracks = sumo_pf.Scenario.load(SAMPLE).tracks
     est = sumo_pf.estimate(tracks, window=(0, 2), vehicles=ids)
-    assert est.param_names == default_config().params + ("rho",)  # ar1 noise: rho appended
+    assert est.param_names == default_config().params  # iid noise: no rho
     drivers_with_context(est, tracks)
     est.write_csv(api_out)
     assert api_out.read_bytes() == cli_out.read_bytes()
@@ -146,13 +146,13 @@ def test_estimate_refuses_what_the_scenario_cannot_give(tmp_path, capsys, extra,
 
 
 def test_noise_flag_chooses_driver_memory(tmp_path, capsys):
-    """The default is the recommended ar1 noise (rho and the deviation at the end in the
-    table); --noise iid is the paper's; the paper mode refuses the flag in one line."""
+    """--noise ar1 adds driver memory (rho and the deviation at the end in the table); the
+    default is the paper's iid noise; the paper mode refuses the flag in one line."""
     ids = ",".join(map(str, _first_vehicles(2)))
     common = ["estimate", "--scenario", str(SAMPLE), "--window", "0:2", "--vehicles", ids,
               "--particles", "50"]
-    assert main(common + ["--out", str(tmp_path / "ar1.csv")]) == 0
-    assert main(common + ["--noise", "iid", "--out", str(tmp_path / "iid.csv")]) == 0
+    assert main(common + ["--noise", "ar1", "--out", str(tmp_path / "ar1.csv")]) == 0
+    assert main(common + ["--out", str(tmp_path / "iid.csv")]) == 0
     ar1, iid = pd.read_csv(tmp_path / "ar1.csv"), pd.read_csv(tmp_path / "iid.csv")
     assert {"rho_mean", "rho_q05", "rho_q95", "e_mean", "e_std"} <= set(ar1.columns)
     assert not {"rho_mean", "e_mean"} & set(iid.columns)

@@ -77,7 +77,7 @@ def test_saved_and_resumed_equals_uninterrupted(tracks, tmp_path):
 
 
 def test_posterior_has_particles_while_present_and_the_row_after(tracks):
-    est = OnlineEstimator(_cfg(), dt=tracks.dt, seed=0)
+    est = OnlineEstimator(_cfg(noise="ar1"), dt=tracks.dt, seed=0)
     frames = frames_of(tracks, F0, F1)
     for g in frames.values():
         est.update(g)

@@ -7,7 +7,14 @@ recording exactly (``others="replay"``) or are driven by SUMO's own deterministi
 (``others="idm"``, types from :mod:`sumo_pf.evaluation.others`). Each step every target
 reads its own state and its leader from SUMO (:class:`sumo_pf.sumo.state.TargetState`),
 the controller computes all accelerations at once and SUMO realises them exactly (speed
-mode 0, ballistic update). What SUMO showed is returned as arrays (:class:`Simulated`);
+mode 0, ballistic update). A controller with a lateral model (``lateral_speeds(inp)``
+returning speeds, :mod:`sumo_pf.models.lateral`) moves its targets sideways too: each step
+the target is placed, with moveToXY (keepRoute 2, exact, sumo-facts), at the front-bumper
+position SUMO's ballistic update gives for the commanded acceleration, ``x + (v + v') dt
+/ 2`` with ``v' = v + a dt``, and at ``y + vy dt``, with speed ``v'``; SUMO maps it to the
+lane it is now in (a lane change changes its lane index) and still checks collisions. A
+controller without one (``None``) keeps its targets' t0 lateral offset and is driven by
+setAcceleration, as before lateral motion existed. What SUMO showed is returned as arrays (:class:`Simulated`);
 errors and events are computed from them (:mod:`sumo_pf.evaluation.metrics`), never from
 the model's own bookkeeping.
 
@@ -29,6 +36,7 @@ from sumo_pf.errors import InputError
 from sumo_pf.evaluation.others import OthersTypes
 from sumo_pf.evaluation.targets import Selection
 from sumo_pf.models.controllers import ControlInput
+from sumo_pf.models.lateral import RoadLanes
 from sumo_pf.sumo.replay import ReplayEngine, ReplayError
 from sumo_pf.sumo.session import SumoSession
 from sumo_pf.sumo.state import CollisionCounter, TargetState, hand_over
@@ -50,12 +58,16 @@ class Simulated:
     states: dict[str, np.ndarray]
     labels: dict[str, np.ndarray]
     accel_cmd: np.ndarray | None
+    #: lateral speeds commanded per step (None: no lateral model, targets kept their offset)
+    lateral_cmd: np.ndarray | None
     collisions: CollisionCounter
     collision_events_per_step: np.ndarray
     collision_vehicle_steps_per_step: np.ndarray
     leaders_relinked: int
     sumo_log: str
     fcd: bytes | None
+    #: what the controller's lateral model chose (intents, t0 lateral speeds), or None
+    lateral_info: dict[str, Any] | None = None
 
 
 class _Recorder:
@@ -65,6 +77,8 @@ class _Recorder:
         self.states = {k: np.empty((steps + 1, n)) for k in STATES}
         self.labels = {k: np.empty((steps + 1, n), dtype=np.int64) for k in LABELS}
         self.accel_cmd = np.zeros((steps, n))
+        self.lateral_cmd = np.zeros((steps, n))
+        self.lateral = False  # did the controller command lateral speeds?
         self.events = np.zeros(steps, dtype=np.int64)
         self.vehicle_steps = np.zeros(steps, dtype=np.int64)
 
@@ -112,11 +126,14 @@ def simulate(scenario: Any, sel: Selection, ctrl: Any, seed: int, others: str,
         log_text = log_path.read_text(errors="replace") if log_path.exists() else ""
         fcd = fcd_path.read_bytes() if fcd_path.exists() else None
     drive = not getattr(ctrl, "follows_recording", False)
+    info = getattr(ctrl, "lateral_info", None)
     return Simulated(states=rec.states, labels=rec.labels,
-                     accel_cmd=rec.accel_cmd if drive else None, collisions=counter,
+                     accel_cmd=rec.accel_cmd if drive else None,
+                     lateral_cmd=rec.lateral_cmd if rec.lateral else None, collisions=counter,
                      collision_events_per_step=rec.events,
                      collision_vehicle_steps_per_step=rec.vehicle_steps,
-                     leaders_relinked=relinked, sumo_log=log_text, fcd=fcd)
+                     leaders_relinked=relinked, sumo_log=log_text, fcd=fcd,
+                     lateral_info=info() if rec.lateral and callable(info) else None)
 
 
 def _engine(sess: SumoSession, scenario: Any, sel: Selection, others: str,
@@ -172,12 +189,23 @@ def _loop(sess: SumoSession, scenario: Any, sel: Selection, ctrl: Any, others: s
     if on_step is not None:
         on_step(ls, 0)
     lengths = _target_column(tracks, sel, "length")
+    side = _Sideways(tracks, sel)
     n_coll = len(eng.collisions)
     for k in range(H):
         if drive:
-            acc = _command(ctrl, state, targets, lengths, dt, k)
+            inp = _input(state, targets, lengths, side, dt, k)
+            acc = _command(ctrl, inp, state, dt, k)
             rec.accel_cmd[k] = acc
-            sess.set_accelerations(tids, acc)
+            vy = _lateral(ctrl, inp, k)
+            if vy is None:
+                sess.set_accelerations(tids, acc)
+            else:
+                rec.lateral = True
+                rec.lateral_cmd[k] = vy
+                v_next = np.maximum(state.v + acc * dt, 0.0)
+                sess.move_to(tids, state.x + 0.5 * (state.v + v_next) * dt, state.y + vy * dt,
+                             v_next)
+            side.y_prev = state.y.copy()
         advance(first=False)  # moves / inserts / removes the recorded vehicles, steps SUMO
         counter.add_step((a, b) for _, a, b in eng.collisions[n_coll:])
         n_coll = len(eng.collisions)
@@ -192,20 +220,63 @@ def _loop(sess: SumoSession, scenario: Any, sel: Selection, ctrl: Any, others: s
     return rec, counter, state.relinked
 
 
-def _command(ctrl: Any, st: TargetState, targets: np.ndarray, lengths: np.ndarray, dt: float,
-             k: int) -> np.ndarray:
-    """The controller's accelerations for step ``k``, checked; a car cannot reverse."""
-    inp = ControlInput(ids=targets, v=st.v.copy(), gap=st.gap.copy(), v_lead=st.v_lead.copy(),
-                       a=st.a.copy(), s=st.x.copy(), d=st.y.copy(), lane=st.lane.copy(),
-                       length=lengths, dt=dt, step=k,
-                       neighbours=st.neighbour_features() if st.neighbours else None)
-    acc = np.asarray(ctrl.accelerations(inp), dtype=float)
-    if acc.shape != (len(targets),) or not np.isfinite(acc).all():
-        what = (f"{acc.size} accelerations for {len(targets)} targets" if acc.shape != (len(targets),)
-                else "a non-finite acceleration")
-        raise InputError(f"model {getattr(ctrl, 'name', ctrl)} returned {what} at step {k} "
+class _Sideways:
+    """What lateral models see of the road: the targets' widths, the recorded lateral
+    speed at t0 (step 0's ``vy``), the lanes' borders, and the previous step's d."""
+
+    def __init__(self, tracks: Tracks, sel: Selection) -> None:
+        self.width = _target_column(tracks, sel, "width")
+        self.lanes = RoadLanes.from_road(tracks.road)
+        self.borders = {int(l.index): (float(l.d_right), float(l.d_left)) for l in tracks.road.lanes}
+        df = tracks.df
+        ids = list(sel.targets)
+        d = {f: df[df["frame"] == f].set_index("vehicle_id")["d"].reindex(ids).to_numpy(float)
+             for f in (sel.t0_frame - 1, sel.t0_frame)}
+        vy0 = (d[sel.t0_frame] - d[sel.t0_frame - 1]) / float(tracks.dt)
+        self.vy0 = np.where(np.isfinite(vy0), vy0, 0.0)
+        self.y_prev: np.ndarray | None = None
+
+    def fields(self, st: TargetState, lengths: np.ndarray, dt: float) -> dict[str, np.ndarray]:
+        lo, hi = self.lanes.span(st.x - 0.5 * lengths)
+        nan2 = (np.nan, np.nan)
+        lr = np.array([self.borders.get(int(i), nan2) for i in st.lane], dtype=float).reshape(-1, 2)
+        vy = self.vy0 if self.y_prev is None else (st.y - self.y_prev) / dt
+        return {"vy": vy.copy(), "width": self.width, "d_min": lo + 0.5 * self.width,
+                "d_max": hi - 0.5 * self.width, "lane_right": lr[:, 0], "lane_left": lr[:, 1]}
+
+
+def _input(st: TargetState, targets: np.ndarray, lengths: np.ndarray, side: _Sideways,
+           dt: float, k: int) -> ControlInput:
+    """What the targets see at step ``k`` (copies: a controller cannot change the state)."""
+    return ControlInput(ids=targets, v=st.v.copy(), gap=st.gap.copy(), v_lead=st.v_lead.copy(),
+                        a=st.a.copy(), s=st.x.copy(), d=st.y.copy(), lane=st.lane.copy(),
+                        length=lengths, dt=dt, step=k,
+                        neighbours=st.neighbour_features() if st.neighbours else None,
+                        **side.fields(st, lengths, dt))
+
+
+def _checked(ctrl: Any, out: Any, n: int, what: str, k: int, dt: float) -> np.ndarray:
+    arr = np.asarray(out, dtype=float)
+    if arr.shape != (n,) or not np.isfinite(arr).all():
+        bad = (f"{arr.size} {what}s for {n} targets" if arr.shape != (n,)
+               else f"a non-finite {what}")
+        raise InputError(f"model {getattr(ctrl, 'name', ctrl)} returned {bad} at step {k} "
                          f"(t = {k * dt:g} s after t0)")
+    return arr
+
+
+def _command(ctrl: Any, inp: ControlInput, st: TargetState, dt: float, k: int) -> np.ndarray:
+    """The controller's accelerations for step ``k``, checked; a car cannot reverse."""
+    acc = _checked(ctrl, ctrl.accelerations(inp), len(inp.ids), "acceleration", k, dt)
     return np.maximum(acc, -st.v / dt)
+
+
+def _lateral(ctrl: Any, inp: ControlInput, k: int) -> np.ndarray | None:
+    """The controller's lateral speeds for step ``k`` (checked), or None without a
+    lateral model."""
+    get = getattr(ctrl, "lateral_speeds", None)
+    out = get(inp) if callable(get) else None
+    return None if out is None else _checked(ctrl, out, len(inp.ids), "lateral speed", k, inp.dt)
 
 
 def _target_column(tracks: Tracks, sel: Selection, col: str) -> np.ndarray:

@@ -132,17 +132,25 @@ def _convergence(history: Any) -> dict[str, list[float]]:
 
 #: model name -> factory(**options) -> controller
 MODELS: dict[str, Callable[..., Any]] = {
-    "idm-pf": lambda **kw: ParticleFilterIDM(mode="default", **kw),
-    "idm-pf-paper": lambda **kw: ParticleFilterIDM(mode="paper", **kw),
-    "idm-default": lambda **kw: IDMController(PRESETS["default"], name="idm-default", **_drop(kw)),
-    "idm-nlfit": lambda **kw: IDMController(PRESETS["nlfit"], name="idm-nlfit", **_drop(kw)),
-    "idm-fit": lambda **kw: PopulationIDM(**kw),
+    "idm-pf": lambda **kw: ParticleFilterIDM(mode="default", **_intent(kw)),
+    "idm-pf-paper": lambda **kw: ParticleFilterIDM(mode="paper", **_intent(kw)),
+    "idm-default": lambda **kw: IDMController(PRESETS["default"], name="idm-default",
+                                              **_intent(_drop(kw))),
+    "idm-nlfit": lambda **kw: IDMController(PRESETS["nlfit"], name="idm-nlfit",
+                                            **_intent(_drop(kw))),
+    "idm-fit": lambda **kw: PopulationIDM(**_intent(kw)),
     "const-speed": lambda **kw: ConstSpeed(**kw),
     "const-accel": lambda **kw: ConstAccel(**kw),
     "replay": lambda **kw: ReplayModel(**kw),
     "blackbox": lambda **kw: _dotted("sumo_pf.models.blackbox:BlackBoxPolicy",
                                      {k: v for k, v in kw.items() if k == "model"}),
 }
+
+
+def _intent(kw: dict[str, Any]) -> dict[str, Any]:
+    """The IDM models' lateral model: the intent filter unless the options say otherwise
+    (``lateral=none`` gives the t0-offset behaviour of the runs before lateral motion)."""
+    return {"lateral": "intent", **kw}
 
 
 def _drop(kw: dict[str, Any]) -> dict[str, Any]:

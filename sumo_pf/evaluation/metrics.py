@@ -18,6 +18,15 @@ metrics dict of metrics.json in one pass; every formula can be unit-tested on it
 * Off-road: a vehicle's footprint (centre +- width/2) must lie within the lanes that exist
   at its longitudinal position (partial lanes only exist over [s_start, s_end]).
 * Hard braking: acceleration <= threshold (default -3 m/s^2, the paper's).
+* Lateral: the position error is 2-D (longitudinal and lateral) for every model; its two
+  parts are reported on their own too (``rmse_position_long_m``: the longitudinal-only
+  figure, comparable with runs whose targets could not move sideways; ``rmse_lateral_m``).
+  Lane changes (:func:`lane_changes`): a target *changes lane within the horizon* when its
+  lane (the lane whose borders contain its centre, the same rule for the recording and
+  the simulation, :meth:`sumo_pf.models.lateral.RoadLanes.lane_of`) differs at some step
+  from its lane at t0; a predicted change is a true positive when the recording changes
+  too, in the same direction first. Precision = TP / predicted, recall = TP / recorded;
+  ``end_lane_correct`` counts targets whose predicted lane at the end is the recorded one.
 """
 from __future__ import annotations
 
@@ -29,6 +38,7 @@ import numpy as np
 
 from sumo_pf.data.tracks import Road, Tracks
 from sumo_pf.evaluation.targets import Selection
+from sumo_pf.models.lateral import RoadLanes
 
 if TYPE_CHECKING:
     from sumo_pf.evaluation.closed_loop import Simulated
@@ -152,6 +162,36 @@ def errors(sim: "Simulated", rec: dict[str, np.ndarray]) -> tuple[np.ndarray, np
     return euclidean_errors(S["x"], S["y"], rec["s"], rec["d"]), S["v"] - rec["v"]
 
 
+def lane_changes(lane_sim: np.ndarray, lane_rec: np.ndarray) -> dict[str, int]:
+    """Lane-change counts of one run from (steps + 1, targets) lane indices (row 0 = t0,
+    -1 / negative = unknown): ``targets`` (with a known lane throughout), ``recorded`` and
+    ``predicted`` changes within the horizon, ``true_positive`` (both change, same first
+    direction) and ``end_lane_correct``."""
+    ls, lr = np.asarray(lane_sim), np.asarray(lane_rec)
+    known = (ls >= 0).all(axis=0) & (lr >= 0).all(axis=0)
+    ls, lr = ls[:, known], lr[:, known]
+
+    def first_direction(lanes: np.ndarray) -> np.ndarray:
+        diff = lanes[1:] - lanes[0]
+        moved = diff != 0
+        k = np.argmax(moved, axis=0)
+        return np.where(moved.any(axis=0), np.sign(diff[k, np.arange(diff.shape[1])]), 0)
+
+    ds, dr = first_direction(ls), first_direction(lr)
+    return {"targets": int(known.sum()), "recorded": int((dr != 0).sum()),
+            "predicted": int((ds != 0).sum()), "true_positive": int(((ds != 0) & (ds == dr)).sum()),
+            "end_lane_correct": int((ls[-1] == lr[-1]).sum())}
+
+
+def precision_recall(counts: dict[str, int]) -> tuple[float, float]:
+    """(precision, recall) of lane changes from :func:`lane_changes`' counts (or their
+    sums over runs); NaN where the denominator is 0."""
+    tp = float(counts["true_positive"])
+    p = tp / counts["predicted"] if counts["predicted"] else float("nan")
+    r = tp / counts["recorded"] if counts["recorded"] else float("nan")
+    return p, r
+
+
 def offroad_steps(geom: RoadGeometry, x: np.ndarray, y: np.ndarray, length: np.ndarray,
                   width: np.ndarray, tol: float) -> np.ndarray:
     """(steps, targets) off-road flags in one vectorised call (x = front bumper)."""
@@ -179,6 +219,11 @@ def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
     eb = emergency_braking(sim.sumo_log)
     eb_t = [t for v, t in eb if v in tset]
     eb_steps = per_step_counts([t for _, t in eb], t0 * dt, dt, H)
+    lanes = RoadLanes.from_road(tracks.road)
+    lc = lane_changes(lanes.lane_of(S["x"] - 0.5 * length, S["y"]),
+                      lanes.lane_of(rec["s"] - 0.5 * length, rec["d"]))
+    prec, recall = precision_recall(lc)
+    err_long, err_lat = S["x"] - rec["s"], S["y"] - rec["d"]
     return {
         "dt": dt, "t0": (t0 - tracks.frames[0]) * dt, "t0_frame": int(t0), "t0_time": t0 * dt,
         "history": sel.history_steps * dt, "horizon": H * dt, "steps": H,
@@ -188,6 +233,14 @@ def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
         "rmse_speed_mps": rmse(err_v[1:]).tolist(),
         "mean_error_position_m": mean_error(err_pos[1:]).tolist(),
         "mean_error_speed_mps": mean_error(err_v[1:]).tolist(),
+        # the 2-D position error's parts: longitudinal only (comparable with runs before
+        # targets moved sideways, where the lateral part was the t0 offset's drift) and lateral
+        "rmse_position_long_m": rmse(err_long[1:]).tolist(),
+        "rmse_lateral_m": rmse(err_lat[1:]).tolist(),
+        # lateral model used (None: targets kept their t0 lateral offset) and its choices
+        "lateral_model": sim.lateral_info if sim.lateral_cmd is not None else None,
+        "lane_changes": {**lc, "precision": None if np.isnan(prec) else prec,
+                         "recall": None if np.isnan(recall) else recall},
         # per target (the order of "targets"): the recorded speed change over the horizon,
         # v(t0 + H) - v(t0) (the benchmark's |dv| bins), and the position error per step
         # (rows as "time_s"; null where the target was absent), so that any pooling over

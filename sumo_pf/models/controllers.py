@@ -7,6 +7,13 @@ A controller is a small object with
 * ``accelerations(inp) -> np.ndarray``: called every step with a :class:`ControlInput`
   of all targets at once (arrays, vectorised), returns one acceleration per target (m/s^2).
 
+* ``lateral_speeds(inp) -> np.ndarray | None`` (optional): one lateral speed per target
+  (m/s, positive to the left), realised exactly by the closed loop; ``None`` = the model
+  has no lateral model and its targets keep their t0 lateral offset (as before lateral
+  motion existed). :class:`Base` delegates it to ``self.lateral`` (a model of
+  :mod:`sumo_pf.models.lateral`, chosen by the ``lateral`` option: ``"none"``, ``"const"``,
+  ``"intent"``; each class declares its default in ``default_lateral``).
+
 ``follows_recording = True`` marks the sanity model ``replay``: its targets are left to the
 replay engine, so the whole measurement chain must report zero error. A plug-in whose
 ``accelerations`` takes named arrays (``v, gap, v_lead, a_prev, dt``...) instead of one
@@ -26,6 +33,7 @@ import numpy as np
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
 from sumo_pf.models.idm import PRESETS, IDMParams, clamp_accel, idm_accel
+from sumo_pf.models.lateral import make_lateral
 from sumo_pf.models.population import POPULATION_FILE, load_population
 
 CONST_ACCEL = 1.0  # m/s^2, the paper's constant-acceleration baseline
@@ -37,7 +45,13 @@ class ControlInput:
     ``ids`` order. ``gap`` is the bumper-to-bumper gap to the leader (``inf`` = none) and
     ``v_lead`` the leader's speed (NaN = none). ``neighbours`` is filled only for
     controllers that set ``wants_neighbours`` (name -> array: gap / speed of the leader
-    and follower on the left and right lanes, ``inf``/NaN when absent)."""
+    and follower on the left and right lanes, ``inf``/NaN when absent).
+
+    For lateral models (defaults keep plug-ins built before them working): ``vy`` the
+    lateral speed realised in the previous step (at step 0 the recorded one), ``width``,
+    ``d_min`` / ``d_max`` the range of the lateral centre that keeps the footprint inside
+    the outer borders of the lanes present at ``s``, and ``lane_right`` / ``lane_left``
+    the borders of the current lane (all m, the d frame)."""
 
     ids: np.ndarray        # Tracks vehicle ids (int64)
     v: np.ndarray
@@ -51,6 +65,12 @@ class ControlInput:
     dt: float
     step: int              # 0 = the step that starts at t0
     neighbours: dict[str, np.ndarray] | None = None
+    vy: np.ndarray | None = None
+    width: np.ndarray | None = None
+    d_min: np.ndarray | None = None
+    d_max: np.ndarray | None = None
+    lane_right: np.ndarray | None = None
+    lane_left: np.ndarray | None = None
 
     @property
     def a_prev(self) -> np.ndarray:
@@ -68,18 +88,34 @@ class Controller(Protocol):
 
 
 class Base:
-    """Defaults shared by the built-in models (none of them needs neighbours)."""
+    """Defaults shared by the built-in models (none of them needs neighbours).
+
+    ``lateral`` (option; default the class's ``default_lateral``) is the lateral model:
+    ``"none"`` keeps the targets' t0 lateral offset, the only behaviour before lateral
+    motion existed; the name or an object of :mod:`sumo_pf.models.lateral`."""
 
     name = "base"
     follows_recording = False
     wants_neighbours = False
+    default_lateral: str = "none"
 
-    def __init__(self, **_: Any) -> None:
+    def __init__(self, lateral: Any = None, **_: Any) -> None:
         self.info: dict[str, Any] = {}
+        self.lateral = make_lateral(self.default_lateral if lateral is None else lateral)
 
     def prepare(self, history_tracks: Tracks, target_ids: Sequence[int],
                 rng: np.random.Generator) -> None:
         self.ids = np.asarray(target_ids, dtype=np.int64)
+        if self.lateral is not None:
+            self.lateral.prepare(history_tracks, target_ids)
+
+    def lateral_speeds(self, inp: ControlInput) -> np.ndarray | None:
+        """Lateral speeds (m/s, + left) from the lateral model; None without one."""
+        return None if self.lateral is None else self.lateral.speeds(inp)
+
+    def lateral_info(self) -> dict[str, Any] | None:
+        """What the lateral model chose (for metrics.json's model_info), or None."""
+        return None if self.lateral is None else dict(getattr(self.lateral, "info", {}) or {})
 
 
 class ReplayModel(Base):
@@ -93,16 +129,21 @@ class ReplayModel(Base):
 
 
 class ConstSpeed(Base):
+    """Constant speed, and constant lateral velocity (``lateral="const"``)."""
+
     name = "const-speed"
+    default_lateral = "const"
 
     def accelerations(self, inp: ControlInput) -> np.ndarray:
         return np.zeros_like(inp.v)
 
 
 class ConstAccel(Base):
-    """The paper's constant-acceleration baseline: +1 m/s^2 whatever happens."""
+    """The paper's constant-acceleration baseline: +1 m/s^2 whatever happens, with
+    constant lateral velocity (``lateral="const"``)."""
 
     name = "const-accel"
+    default_lateral = "const"
 
     def __init__(self, accel: float = CONST_ACCEL, **kw: Any) -> None:
         super().__init__(**kw)
@@ -191,6 +232,12 @@ class KeywordPolicy(Base):
     def accelerations(self, inp: ControlInput) -> np.ndarray:
         kw = {a: getattr(inp, a) for a in self.args if hasattr(inp, a)}
         return np.asarray(self.policy.accelerations(**kw), dtype=float)
+
+    def lateral_speeds(self, inp: ControlInput) -> np.ndarray | None:
+        """The plug-in's own ``lateral_speeds(inp)`` if it has one, else None (its targets
+        keep their t0 lateral offset)."""
+        own = getattr(self.policy, "lateral_speeds", None)
+        return None if own is None else own(inp)
 
 
 def adapt(obj: Any) -> Any:

@@ -16,8 +16,9 @@ Two models:
   roughly independent): under *keep* the lateral speed is N(0, s_keep^2), under
   *left*/*right* N(+-u, s_change^2); intents persist with a mean dwell ``t_switch``. At t0
   an intent whose posterior exceeds ``threshold`` (and whose target lane exists) is
-  executed as a smooth lateral move to the next lane centre in that direction at least
-  ``margin`` m away (a change already under way finishes in the lane it is entering):
+  executed as a smooth lateral move (:func:`change_target`): to the lane centre the
+  vehicle approaches from the side (a change finishing), or to the next lane's centre
+  once it is ``margin`` m past its own lane's centre in that direction (under way):
   the lateral speed approaches ``sign * min(u_exec, sqrt(2 a_lat rem))`` with lateral
   acceleration at most ``a_lat`` (rem = distance left), ``u_exec`` = the larger of the
   observed t0 lateral speed and the population value ``u``. *keep* brings the lateral
@@ -63,7 +64,7 @@ INTENT_DEFAULTS: dict[str, float] = {
     "s_change": 0.35,   # m/s, its spread
     "t_switch": 8.0,    # s, mean dwell of an intent
     "threshold": 0.8,   # posterior needed to execute a change
-    "margin": 0.5,      # m, the target lane centre is at least this far in the move's direction
+    "margin": 0.3,      # m past the lane centre before a change toward the next lane is executed
     "a_lat": 0.5,       # m/s^2, bound on the lateral acceleration of the executed move
 }
 #: intents, in the filter's state order
@@ -205,6 +206,26 @@ def intent_posterior(vy_obs: np.ndarray, dt_obs: float, s_keep: float, u: float,
     return post
 
 
+def change_target(centres: np.ndarray, d: float, sign: float, margin: float) -> float:
+    """The lane centre a move in direction ``sign`` (+1 left) from ``d`` ends at: the
+    nearest centre when approaching it from the side (a change finishing), the next centre
+    beyond once the vehicle is at least ``margin`` m past its lane centre in that direction
+    (a change under way); NaN in between (too early to tell from wander) or without a lane
+    there."""
+    if centres.size == 0:
+        return float("nan")
+    near = float(centres[np.argmin(np.abs(centres - d))])
+    offset = sign * (d - near)
+    if offset < 0.0:
+        return near
+    if offset < margin:
+        return float("nan")
+    beyond = centres[sign * (centres - near) > 0.0]
+    if beyond.size == 0:
+        return float("nan")
+    return float(beyond.min() if sign > 0 else beyond.max())
+
+
 @dataclass
 class _Plan:
     target: float          # d of the lane centre to reach (NaN: keep)
@@ -257,10 +278,9 @@ class IntentLateral:
             k = int(np.argmax(post))
             if k > 0 and post[k] > st["threshold"] and len(d):
                 sign = 1.0 if k == 1 else -1.0
-                c = lanes.centres(float(s_last.get(v, 0.0)))
-                ahead = c[sign * (c - d[-1]) >= st["margin"]]
-                if ahead.size:
-                    target = float(ahead.min() if sign > 0 else ahead.max())
+                target = change_target(lanes.centres(float(s_last.get(v, 0.0))), float(d[-1]),
+                                       sign, st["margin"])
+                if np.isfinite(target):
                     plan = _Plan(target, sign, max(st["u"], abs(vy)))
                 else:
                     k = 0
@@ -271,16 +291,19 @@ class IntentLateral:
             posts[str(v)] = [float(p) for p in post]
             chosen[str(v)] = INTENTS[k]
         self.vy = np.array(vy0, dtype=float)
+        self._sign = np.array([p.sign for p in self.plans], dtype=float)
+        self._target = np.array([p.target for p in self.plans], dtype=float)
+        self._u = np.array([p.u_exec for p in self.plans], dtype=float)
         self.info = {"model": self.name, "settings": dict(st), "posterior": posts,
                      "intent": chosen}
 
     def speeds(self, inp: Any) -> np.ndarray:
-        a = self.settings["a_lat"] * inp.dt
-        des = np.zeros(len(self.plans))
-        for i, p in enumerate(self.plans):
-            if p.sign != 0.0:
-                rem = max(0.0, p.sign * (p.target - float(inp.d[i])))
-                des[i] = p.sign * min(p.u_exec, np.sqrt(2.0 * self.settings["a_lat"] * rem))
+        a_lat = self.settings["a_lat"]
+        sign = self._sign
+        with np.errstate(invalid="ignore"):
+            rem = np.where(sign != 0.0, np.maximum(0.0, sign * (self._target - inp.d)), 0.0)
+        des = sign * np.minimum(self._u, np.sqrt(2.0 * a_lat * rem))
+        a = a_lat * inp.dt
         self.vy = bound(self.vy + np.clip(des - self.vy, -a, a), inp)
         return self.vy
 

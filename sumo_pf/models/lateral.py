@@ -304,7 +304,10 @@ class IntentLateral:
             rem = np.where(sign != 0.0, np.maximum(0.0, sign * (self._target - inp.d)), 0.0)
         des = sign * np.minimum(self._u, np.sqrt(2.0 * a_lat * rem))
         a = a_lat * inp.dt
-        self.vy = bound(self.vy + np.clip(des - self.vy, -a, a), inp)
+        vy = self.vy + np.clip(des - self.vy, -a, a)
+        # the step that reaches the target lands on it (no overshoot from the discrete lag)
+        vy = np.where(sign != 0.0, sign * np.minimum(sign * vy, rem / inp.dt), vy)
+        self.vy = bound(vy, inp)
         return self.vy
 
 

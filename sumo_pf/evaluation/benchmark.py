@@ -283,6 +283,11 @@ def scalar_metrics(m: dict[str, Any]) -> dict[str, float]:
         "hard_brakes_recorded": float(m["recorded"]["hard_brakes"]),
         "emergency_braking": float(m["emergency_braking"]),
         "n_targets": float(len(m["targets"])),
+        # lateral motion: the 2-D error's parts and the lane-change counts (NaN if absent)
+        "rmse_position_long_5s": float((m.get("rmse_position_long_m") or [np.nan])[-1]),
+        "rmse_lateral_5s": float((m.get("rmse_lateral_m") or [np.nan])[-1]),
+        **{f"lc_{k}": float((m.get("lane_changes") or {}).get(k, np.nan)) for k in
+           ("targets", "recorded", "predicted", "true_positive", "end_lane_correct")},
     }
 
 

@@ -44,8 +44,8 @@ EVENTS = ("collisions_target", "collisions_target_collider", "collisions_target_
           "collision_vehicle_steps_other_other", "offroad", "offroad_recorded", "hard_brakes",
           "hard_brakes_recorded", "emergency_braking")
 #: under each table: why off-road is not a comparison column.
-OFFROAD_NOTE = ("Off-road is left out of the model comparison until targets move sideways: "
-                "targets keep their t0 lateral offset, so off-road cannot differ between models")
+OFFROAD_NOTE = ("Off-road is compared in the lateral table below (targets move sideways "
+                "with their model's lateral model)")
 
 
 def results_frame(res: BenchResult) -> pd.DataFrame:
@@ -277,6 +277,62 @@ def _offroad_sentence(g: pd.DataFrame) -> str:
     return (f"{OFFROAD_NOTE} (here {_span(g['offroad'])} target-steps per model against "
             f"{_span(g['offroad_recorded'])} for the recorded targets; per model in "
             f"results.csv and metrics.json).")
+
+
+#: the paragraph above the lateral tables
+LATERAL_SENTENCE = (
+    "Targets move sideways with their model's lateral model (sumo_pf.models.lateral): "
+    "const-speed and const-accel extrapolate the lateral speed of the last second of history, "
+    "the IDM models run a lateral-intent filter over {keep, left, right} on the history's "
+    "lateral speeds and finish or start a lane change it sees under way; other models keep "
+    "the t0 lateral offset. The position RMSE above is 2-D; here its longitudinal part "
+    "alone (comparable with runs whose targets could not move sideways) and its lateral "
+    "part, pooled over every target at 5 s. A lane change is a target whose lane (the one "
+    "whose borders contain its centre) differs at some step of the horizon from its lane at "
+    "t0; a predicted change is a true positive when the recording changes in the same "
+    "direction first: precision = TP / predicted, recall = TP / recorded. 'end lane' is the "
+    "share of targets in the recorded lane at the horizon's end. Off-road: target "
+    "vehicle-steps, model / recorded.")
+
+
+def lateral_section(res: BenchResult) -> str:
+    """The lateral-motion section: per dataset and model the pooled 5 s longitudinal and
+    lateral RMSE, lane-change counts, precision / recall, end-lane share and off-road;
+    empty when the runs carry no lateral metrics (results from before lateral motion)."""
+    df = results_frame(res)
+    if df.empty or "rmse_lateral_5s" not in set(df["metric"]):
+        return ""
+    wide = df.pivot_table(index=["dataset", "model", "scenario"], columns="metric",
+                          values="value", aggfunc="first").reset_index()
+    lines = ["## Lateral motion and lane changes (5 s horizon)", "", LATERAL_SENTENCE, ""]
+    for ds, g in wide.groupby("dataset", sort=True):
+        lines += [f"### {ds}", "",
+                  "| model | targets | pos. RMSE 5 s (m) pooled | longitudinal only | lateral | "
+                  "lane changes: recorded / predicted / TP | precision | recall | end lane | "
+                  "off-road: model / recorded |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for model in sorted(g["model"].unique(), key=_model_key):
+            r = g[g["model"] == model]
+            n = r["n_targets"].to_numpy(dtype=float)
+
+            def pooled(col: str) -> float:
+                x = r[col].to_numpy(dtype=float)
+                ok = np.isfinite(x)
+                return float(np.sqrt(np.sum(n[ok] * x[ok] ** 2) / n[ok].sum())) if ok.any() else np.nan
+
+            tot = {k: float(np.nansum(r[f"lc_{k}"].to_numpy(dtype=float))) for k in
+                   ("targets", "recorded", "predicted", "true_positive", "end_lane_correct")}
+            prec = tot["true_positive"] / tot["predicted"] if tot["predicted"] else np.nan
+            rec = tot["true_positive"] / tot["recorded"] if tot["recorded"] else np.nan
+            end = tot["end_lane_correct"] / tot["targets"] if tot["targets"] else np.nan
+            lines.append(
+                f"| {model} | {int(n.sum())} | {_fmt(pooled('rmse_position_5s'))} | "
+                f"{_fmt(pooled('rmse_position_long_5s'))} | {_fmt(pooled('rmse_lateral_5s'))} | "
+                f"{int(tot['recorded'])} / {int(tot['predicted'])} / {int(tot['true_positive'])} | "
+                f"{_fmt(prec)} | {_fmt(rec)} | {_fmt(end)} | "
+                f"{int(r['offroad'].sum())} / {int(r['offroad_recorded'].sum())} |")
+        lines.append("")
+    return "\n".join(lines)
 
 
 def paper_metric_tables(t: pd.DataFrame) -> str:
@@ -527,6 +583,7 @@ def _markdown(table: pd.DataFrame, cf: pd.DataFrame | None, figs: list[tuple[str
         "than 0.5 m (lane borders from data are good to a few decimetres).",
         "",
         markdown_tables(table),
+        lateral_section(res),
     ]
     if bins is not None and not bins.empty:
         parts += ["## Per |dv| bin: steady, accelerating, braking targets", "", BINS_SENTENCE, "",

@@ -26,7 +26,11 @@ SCALARS: tuple[str, ...] = ("rmse_position_5s", "rmse_speed_5s", "mean_error_pos
                             "collision_vehicle_steps_target", "collisions_other_other",
                             "collision_vehicle_steps_other_other", "offroad",
                             "offroad_recorded", "hard_brakes", "hard_brakes_recorded",
-                            "emergency_braking", "n_targets")
+                            "emergency_braking", "n_targets",
+                            # lateral motion (report.lateral_section)
+                            "rmse_position_long_5s", "rmse_lateral_5s", "lc_targets",
+                            "lc_recorded", "lc_predicted", "lc_true_positive",
+                            "lc_end_lane_correct")
 #: the suffix of a model's label under each condition of the other vehicles.
 OTHERS_LABEL: dict[str, str] = {"replay": "", "idm": "@all-sim"}
 

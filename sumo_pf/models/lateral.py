@@ -176,6 +176,11 @@ class ConstLateral:
         self.info: dict[str, Any] = {}
 
     def prepare(self, history_tracks: Any, target_ids: Sequence[int]) -> None:
+        """``history_tracks`` None (no history): no lateral motion."""
+        if history_tracks is None:
+            self.vy = np.zeros(len(target_ids))
+            self.info = {"model": self.name, "window_s": self.window, "vy0": {}}
+            return
         dt = float(history_tracks.dt)
         hist = _history(history_tracks, target_ids)
         self.vy = np.array([last_slope(*hist[int(v)], dt, self.window) if int(v) in hist else 0.0
@@ -260,7 +265,13 @@ class IntentLateral:
         return np.array(out[::-1])
 
     def prepare(self, history_tracks: Any, target_ids: Sequence[int]) -> None:
+        """``history_tracks`` None (no history): every target keeps its lane."""
         st = self.settings
+        if history_tracks is None:
+            self._plan([_Plan(np.nan, 0.0, 0.0)] * len(target_ids), np.zeros(len(target_ids)))
+            self.info = {"model": self.name, "settings": dict(st), "posterior": {},
+                         "intent": {str(int(v)): "keep" for v in target_ids}}
+            return
         dt = float(history_tracks.dt)
         lanes = RoadLanes.from_road(history_tracks.road)
         hist = _history(history_tracks, target_ids)
@@ -290,12 +301,16 @@ class IntentLateral:
             vy0.append(vy)
             posts[str(v)] = [float(p) for p in post]
             chosen[str(v)] = INTENTS[k]
-        self.vy = np.array(vy0, dtype=float)
+        self._plan(self.plans, np.array(vy0, dtype=float))
+        self.info = {"model": self.name, "settings": dict(st), "posterior": posts,
+                     "intent": chosen}
+
+    def _plan(self, plans: list[_Plan], vy0: np.ndarray) -> None:
+        self.plans = list(plans)
+        self.vy = vy0
         self._sign = np.array([p.sign for p in self.plans], dtype=float)
         self._target = np.array([p.target for p in self.plans], dtype=float)
         self._u = np.array([p.u_exec for p in self.plans], dtype=float)
-        self.info = {"model": self.name, "settings": dict(st), "posterior": posts,
-                     "intent": chosen}
 
     def speeds(self, inp: Any) -> np.ndarray:
         a_lat = self.settings["a_lat"]

@@ -179,9 +179,9 @@ def test_report_tables_split_collisions_put_recorded_baselines_and_leave_off_roa
     cells = [c.strip() for c in row[0].strip("|").split("|")]
     assert len(cells) == len(cols)
     assert cells[-3:] == ["3 (3 / 0) / 6", "3 / 21", "3 / 12"]
-    assert ("Off-road is left out of the model comparison until targets move sideways: targets "
-            "keep their t0 lateral offset, so off-road cannot differ between models (here 6 "
-            "target-steps per model against 15 for the recorded targets") in text
+    assert ("Off-road is compared in the lateral table below (targets move sideways with "
+            "their model's lateral model) (here 6 target-steps per model against 15 for the "
+            "recorded targets") in text
     # off-road and the baselines stay in results.csv / summary.csv
     res = pd.read_csv(tmp_path / "report" / "results.csv")
     assert {"offroad", "offroad_recorded", "hard_brakes_recorded", "collisions_other_other",

@@ -55,15 +55,16 @@ import numpy as np
 from sumo_pf.errors import InputError
 
 #: ConstLateral's settings (tools/tune_lateral.txt)
-CONST_DEFAULTS: dict[str, float] = {"window": 1.0}
-#: IntentLateral's settings (tools/tune_lateral.txt); u, a_lat are population values
+CONST_DEFAULTS: dict[str, float] = {"window": 2.0}
+#: IntentLateral's settings (tools/tune_lateral.txt: the grid's lowest pooled 5 s lateral
+#: RMSE; s_change, t_switch, a_lat are declared, not tuned; u is a population value)
 INTENT_DEFAULTS: dict[str, float] = {
     "window": 0.5,      # s, one lateral-speed observation per window
-    "s_keep": 0.15,     # m/s, lateral speed spread while keeping the lane
-    "u": 0.8,           # m/s, lateral speed of a lane change (population)
+    "s_keep": 0.2,      # m/s, lateral speed spread while keeping the lane
+    "u": 0.6,           # m/s, lateral speed of a lane change (population)
     "s_change": 0.35,   # m/s, its spread
     "t_switch": 8.0,    # s, mean dwell of an intent
-    "threshold": 0.8,   # posterior needed to execute a change
+    "threshold": 0.95,  # posterior needed to execute a change
     "margin": 0.3,      # m past the lane centre before a change toward the next lane is executed
     "a_lat": 0.5,       # m/s^2, bound on the lateral acceleration of the executed move
 }

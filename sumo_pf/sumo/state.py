@@ -144,7 +144,8 @@ def hand_over(session: SumoSession, vehicles: Iterable[tuple[str, str]]) -> None
     """Give (vehicle id, vType id) pairs to SUMO's own car-following model: switch each to
     its XML type (IDM types must come from XML, see :mod:`sumo_pf.sumo.vtypes`), release
     the speed an exact insertion pinned, restore the default safety checks; no own lane
-    changes (the targets cannot change lanes either)."""
+    changes (the others keep their lanes; targets move sideways only by their model's
+    lateral speeds, realised by the closed loop)."""
     veh = session.libsumo.vehicle
     for vid, type_id in vehicles:
         veh.setType(vid, type_id)

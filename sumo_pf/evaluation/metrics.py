@@ -87,14 +87,11 @@ class RoadGeometry:
     def from_road(cls, road: Road) -> "RoadGeometry":
         """Main lanes continue beyond the recorded section (the network has a lead-in and
         lead-out, the real road goes on, and their measured ends differ by centimetres);
-        partial lanes (``kind`` aux / ramp) end where the data says."""
-        lanes = road.lanes
-        main = np.array([l.kind == "main" for l in lanes])
-        s_start = np.where(main, -np.inf, [l.s_start for l in lanes])
-        s_end = np.where(main, np.inf, [l.s_end for l in lanes])
-        return cls(d_right=np.array([l.d_right for l in lanes], float),
-                   d_left=np.array([l.d_left for l in lanes], float),
-                   s_start=s_start, s_end=s_end)
+        partial lanes (``kind`` aux / ramp) end where the data says: the rule of
+        :class:`sumo_pf.models.lateral.RoadLanes`, which the lateral models' road bound uses."""
+        lanes = RoadLanes.from_road(road)
+        return cls(d_right=lanes.d_right, d_left=lanes.d_left, s_start=lanes.s_start,
+                   s_end=lanes.s_end)
 
 
 def offroad(geom: RoadGeometry, s_centre: np.ndarray, d: np.ndarray, width: np.ndarray,

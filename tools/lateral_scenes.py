@@ -10,7 +10,7 @@ alongside) and collisions with a target. Nothing here chose a setting
 (tools/tune_lateral.py did, on development data).
 
   OMP_NUM_THREADS=1 python tools/lateral_scenes.py --shared ../shared/data \\
-      --out tools/lateral_scenes.txt --force
+      --seeds 0,1,2 --out tools/lateral_scenes.txt --force
 """
 from __future__ import annotations
 
@@ -28,21 +28,23 @@ from pathlib import Path
 import numpy as np
 
 from sumo_pf.atomic import atomic_file
+from sumo_pf.errors import InputError
 from sumo_pf.evaluation.metrics import precision_recall
 from sumo_pf.evaluation.prediction import predict
 from sumo_pf.scenario.folder import Scenario, convert
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ("const-speed", "const-accel", "idm-default", "idm-fit", "idm-pf", "idm-pf-paper")
-#: (scene, seeds): the bundled I-80 sample (Coifman-Li: lane centres only, no lateral
-#: positions) and three US-101 CommonRoad scenes (lateral positions recorded)
-US101 = ("USA_US101-13_1_T-1.xml", "USA_US101-22_1_T-1.xml", "USA_US101-3_1_T-1.xml")
+#: the scenes: the bundled I-80 sample (Coifman-Li: lane centres only, no lateral
+#: positions) and every US-101 CommonRoad scene (lateral positions recorded); a scene and
+#: seed that cannot give ``--targets`` targets over 3 s + 5 s is skipped and listed
+US101_GLOB = "USA_US101-*.xml"
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shared", default=str(ROOT.parent / "shared" / "data"))
-    ap.add_argument("--seeds", default="0,1")
+    ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--targets", type=int, default=10)
     ap.add_argument("--models", default=",".join(MODELS))
     ap.add_argument("--out", default=None)
@@ -53,18 +55,24 @@ def main(argv: list[str] | None = None) -> int:
     t_cpu = time.process_time()
     with tempfile.TemporaryDirectory(prefix="lateral-scenes-") as tmp:
         scenes = {"i80-sample": Scenario.load(ROOT / "scenarios" / "i80-sample")}
-        for name in US101:
-            src = Path(args.shared) / "commonroad" / "us101" / name
-            scenes[name.removesuffix(".xml")] = convert([src], Path(tmp) / name.removesuffix(".xml"))
-        rows = []
+        for src in sorted((Path(args.shared) / "commonroad" / "us101").glob(US101_GLOB)):
+            name = src.name.removesuffix(".xml")
+            scenes[name] = convert([src], Path(tmp) / name)
+        rows, skipped = [], []
         for sname, sc in scenes.items():
             ds = "i80" if sname.startswith("i80") else "us101"
             for seed in seeds:
                 for model in models:
                     for lat in ("model", "none"):
                         opts = {} if lat == "model" else {"lateral": "none"}
-                        m = predict(sc, model, targets=args.targets, seed=seed, progress=False,
-                                    fcd_output=False, model_options=opts, isolate=False).metrics
+                        try:
+                            m = predict(sc, model, targets=args.targets, seed=seed, progress=False,
+                                        fcd_output=False, model_options=opts, isolate=False).metrics
+                        except InputError as exc:
+                            if (sname, seed) not in skipped:
+                                skipped.append((sname, seed))
+                                print(f"skipped {sname} seed {seed}: {exc}", file=sys.stderr)
+                            continue
                         rows.append({"dataset": ds, "scene": sname, "seed": seed, "model": model,
                                      "lateral": lat, "n": len(m["targets"]),
                                      "pos": m["rmse_position_m"][-1],
@@ -77,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
              f"command: python tools/lateral_scenes.py --seeds {args.seeds} --targets {args.targets}",
              f"scenes: {', '.join(scenes)}; seeds {seeds}; {args.targets} targets drawn per seed; "
              "3 s history, 5 s horizon, others replayed",
+             f"skipped (too few targets over 3 s + 5 s): "
+             f"{', '.join(f'{a} seed {b}' for a, b in skipped) or 'none'}",
              f"CPU time {time.process_time() - t_cpu:.0f} s (a loaded shared machine)", ""]
     for ds in ("i80", "us101"):
         sub = [r for r in rows if r["dataset"] == ds]

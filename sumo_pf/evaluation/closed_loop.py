@@ -183,8 +183,7 @@ def _loop(sess: SumoSession, scenario: Any, sel: Selection, ctrl: Any, others: s
     advance(first=True)
     if drive:
         sess.control(tids)
-    state = TargetState(sess, tids, bool(getattr(ctrl, "wants_neighbours", False)),
-                        any_lane=drive and _has_lateral(ctrl))
+    state = TargetState(sess, tids, bool(getattr(ctrl, "wants_neighbours", False)))
     state.read()
     rec.store(state, 0)
     if on_step is not None:
@@ -270,13 +269,6 @@ def _command(ctrl: Any, inp: ControlInput, st: TargetState, dt: float, k: int) -
     """The controller's accelerations for step ``k``, checked; a car cannot reverse."""
     acc = _checked(ctrl, ctrl.accelerations(inp), len(inp.ids), "acceleration", k, dt)
     return np.maximum(acc, -st.v / dt)
-
-
-def _has_lateral(ctrl: Any) -> bool:
-    """Does ``ctrl`` move its targets sideways? (Then their leaders are found by sideways
-    overlap in any lane, :class:`sumo_pf.sumo.state.Leaders`.)"""
-    has = getattr(ctrl, "has_lateral", None)
-    return bool(has()) if callable(has) else callable(getattr(ctrl, "lateral_speeds", None))
 
 
 def _lateral(ctrl: Any, inp: ControlInput, k: int) -> np.ndarray | None:

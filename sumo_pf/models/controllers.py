@@ -113,10 +113,6 @@ class Base:
         """Lateral speeds (m/s, + left) from the lateral model; None without one."""
         return None if self.lateral is None else self.lateral.speeds(inp)
 
-    def has_lateral(self) -> bool:
-        """Does this model move its targets sideways (a lateral model)?"""
-        return self.lateral is not None
-
     def lateral_info(self) -> dict[str, Any] | None:
         """What the lateral model chose (for metrics.json's model_info), or None."""
         return None if self.lateral is None else dict(getattr(self.lateral, "info", {}) or {})
@@ -242,9 +238,6 @@ class KeywordPolicy(Base):
         keep their t0 lateral offset)."""
         own = getattr(self.policy, "lateral_speeds", None)
         return None if own is None else own(inp)
-
-    def has_lateral(self) -> bool:
-        return callable(getattr(self.policy, "lateral_speeds", None))
 
 
 def adapt(obj: Any) -> Any:

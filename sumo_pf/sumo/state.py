@@ -42,17 +42,12 @@ class Leaders:
         self._size: dict[str, tuple[float, float]] = {}  # id -> (length, width); never changes
         self.relinked = 0
 
-    def find(self, vid: str, x: float, y: float, width: float, min_gap: float,
-             any_lane: bool = False) -> tuple[str, float] | None:
-        """(leader id, gap) of ``vid`` at front bumper ``x``, lateral centre ``y``, or None.
-        ``any_lane``: the nearest vehicle ahead whose footprint overlaps sideways, in any
-        lane (a vehicle moving sideways meets the next lane's vehicles before its centre
-        crosses into that lane, which SUMO's lane leader would not show)."""
+    def find(self, vid: str, x: float, y: float, width: float,
+             min_gap: float) -> tuple[str, float] | None:
+        """(leader id, gap) of ``vid`` at front bumper ``x``, lateral centre ``y``, or None."""
         res = self.get_leader(vid, self.dist)
         if res is not None and res[0] and not self._overlaps(res[0], y, width):
             self.relinked += 1
-            return self._overlap_leader(vid, x, y, width)
-        if any_lane:
             return self._overlap_leader(vid, x, y, width)
         return None if res is None or not res[0] else (res[0], res[1] + min_gap)
 
@@ -67,8 +62,7 @@ class Leaders:
 
     def _overlap_leader(self, vid: str, x: float, y: float, width: float) -> tuple[str, float] | None:
         """The nearest vehicle ahead whose footprint overlaps the ego's sideways, and the
-        bumper gap to it (when SUMO's lane leader does not overlap, and every step for
-        targets that move sideways)."""
+        bumper gap to it (rare path: only when SUMO's lane leader does not overlap)."""
         best, best_front = None, np.inf
         for other in self.get_ids():
             if other == vid:
@@ -85,11 +79,9 @@ class Leaders:
 class TargetState:
     """The targets' state as arrays, one entry per id in ``ids`` order, refreshed by
     :meth:`read`: front bumper ``x``, lateral centre ``y``, speed, acceleration, lane, and
-    the leader (Tracks id, -1 = none), its gap (``NO_GAP`` = none) and speed (NaN).
-    ``any_lane``: leaders by sideways overlap in any lane (:meth:`Leaders.find`)."""
+    the leader (Tracks id, -1 = none), its gap (``NO_GAP`` = none) and speed (NaN)."""
 
-    def __init__(self, session: SumoSession, ids: Sequence[str], neighbours: bool = False,
-                 any_lane: bool = False) -> None:
+    def __init__(self, session: SumoSession, ids: Sequence[str], neighbours: bool = False) -> None:
         v = session.libsumo.vehicle
         self.ids = list(ids)
         self.get_pos, self.get_speed, self.get_acc = v.getPosition, v.getSpeed, v.getAcceleration
@@ -98,8 +90,6 @@ class TargetState:
         self.width = [v.getWidth(i) for i in self.ids]
         self.leaders = Leaders(session)
         self.neighbours = neighbours
-        #: leaders by sideways overlap in any lane (targets that move sideways, Leaders.find)
-        self.any_lane = any_lane
         n = len(self.ids)
         self.x, self.y = np.empty(n), np.empty(n)
         self.v, self.a = np.empty(n), np.empty(n)
@@ -117,7 +107,7 @@ class TargetState:
             v[i] = gs(vid)
             a[i] = ga(vid)
             lane[i] = gl(vid)
-            res = find(vid, x[i], y[i], width[i], mg[i], self.any_lane)
+            res = find(vid, x[i], y[i], width[i], mg[i])
             if res is None:
                 gap[i] = NO_GAP
                 vl[i] = np.nan

@@ -1,19 +1,39 @@
-"""A fused-kernel floor for the paper's filter: the fastest plain way to run the whole paper
-algorithm, against which ``tools/perf_filter.py`` measures the shipped paper mode in the same
-run (issue 13: paper mode >= 0.8x this floor).
+"""A floor for the cost of the paper's filter: the whole paper algorithm in one numba call,
+against which ``tools/perf_filter.py`` measures the shipped paper mode in the same run
+(issue 13: paper mode >= 0.8x this floor).
 
-One numba call does every vehicle's whole window, vehicle by vehicle, with its particles,
-weights and scratch in a few KB (L1): per step the sampled-acceleration update and the
-Gaussian position log-density (the shipped kernel's own row arithmetic,
-``sumo_pf.estimation.pf.kernels.paper._paper_row``), the log-weight update and normalisation,
-multinomial resampling by an O(N) merge of ordered uniforms (from cumulated exponential
-spacings) with the CDF, and the paper's dithering of the top 20 % of the resampled particles
-by ancestor weight (the distinct ancestors sorted by weight, ties by index). It is not bit-identical to
-the shipped filter (different order of random draws, unstable ties, sorted copies): it is a
-floor for the cost, and ``check`` shows its estimates agree with the shipped ones in law.
-Not part of the package: a measuring stick only. As written it is SLOWER than the shipped
-whole-window kernel (measured: ~14 vs ~17 M updates/s on an AVX2 EPYC), so it is not yet the
-floor the goal needs; perf_filter.py says so when it happens.
+What it does, per vehicle (vehicle by vehicle, all its steps, its N particles and every
+scratch array in ~40 KB, i.e. L1/L2), per valid step - exactly the work paper mode must do:
+
+* N standard normals (the acceleration noise), one per particle;
+* the IDM update of every particle from the OBSERVED scene and the Gaussian log-density of
+  the next observed position (the same fused arithmetic and clamps as the shipped
+  ``kernels.paper._paper_row``, in a structure-of-arrays loop that LLVM vectorises);
+* the weights: resampling every step leaves every log weight at -log N, so the new weights
+  are exp(ll - max ll) (vmath.vexp, vectorised) and the evidence increment log(sum) + max -
+  log N (the shipped filter adds -log N to each log-density first: the same law);
+* multinomial resampling from N uniforms: a cumulative sum, one bucket index per uniform
+  (an O(N) inverse CDF) that yields each ancestor's copy count;
+* the paper's dithering of the top 20 % by ancestor weight: the distinct ancestors sorted
+  by weight (insertion sort: after resampling every step they are few), their copies
+  written out in that order, so the top k = ceil(0.2 N) are the first k; one of the 9
+  offset pairs per dithered particle (k bounded integers), v_des and sigma floored.
+
+The random-number cost model is the shipped one: numpy's Generator (PCG64) through numba,
+N normals + N uniforms + k bounded integers per vehicle-step; only their ORDER differs
+(vehicle by vehicle here, step by step over the vehicles there).
+
+What it omits, and why that does not matter for a floor: the bookkeeping paper mode owes
+its callers (the final normalised weights and ESS, resampling counts, per-step log weights
+of the rows it keeps), the bit-for-bit contract (the rank key's grid, ties broken by
+particle position, which needs the per-position ancestor array, the row offsets of the
+numpy oracle's inverse CDF), rows of absent vehicles and the step-by-step interleaving that
+the per-block random stream imposes (the stream is consumed step-major over the vehicles,
+so the shipped kernel cannot finish one vehicle before the next). All of those are costs
+the shipped kernel carries and this kernel does not: it can only be faster; its
+particles' order is free (copies of an ancestor are exchangeable), which is what lets it
+skip ranking positions. :func:`check` shows its posterior means agree with paper mode's
+in law (same seeds, different draws). Not part of the package: a measuring stick only.
 """
 from __future__ import annotations
 
@@ -22,40 +42,92 @@ import math
 import numpy as np
 from numba import njit
 
-from sumo_pf.estimation.pf.kernels.paper import _paper_row
-from sumo_pf.estimation.pf.kernels.sums import sum4
 from sumo_pf.estimation.pf.vmath import vexp, vlog
-from sumo_pf.models.idm import FREE_ROAD_GAP, NUMERICAL_EPS
+from sumo_pf.models.idm import EMERGENCY_DECEL, FREE_ROAD_GAP, NUMERICAL_EPS
 
 LOG_2PI = math.log(2.0 * math.pi)
+_JIT = dict(cache=True, fastmath=False, error_model="numpy")
 
 
-@njit(cache=True, fastmath=False, error_model="numpy")
+@njit(**_JIT)
+def _row(vd, sg, lsd, eps, ll, fr, vi, g, vl, sn, back, base, inv_2sab, tau, d_min, a_max,
+         half_dt2, dt2):  # type: ignore[no-untyped-def]
+    """The paper model's update and log-density of N particles (structure of arrays; the
+    log of the density's std ``lsd`` is carried per particle, it changes only at
+    resampling and dithering). Returns the largest log-density."""
+    N = ll.shape[0]
+    for j in range(N):  # vectorised
+        vd_raw = vd[j]
+        sigma = sg[j]
+        v_des = max(NUMERICAL_EPS, vd_raw)
+        v_pred = v_des if fr else vl
+        dyn = max(((vi - v_pred) * inv_2sab + tau) * vi, 0.0)
+        ratio = (dyn + (0.0 if fr else d_min)) / g
+        rv = vi / v_des
+        rv2 = rv * rv
+        acc = (1.0 - (rv2 * rv2 + ratio * ratio)) * a_max + sigma * eps[j]
+        acc = max(min(max(acc, -EMERGENCY_DECEL), a_max), back)
+        z = (sn - (base + half_dt2 * acc)) / (sigma * dt2)
+        ll[j] = -0.5 * z * z - lsd[j]
+    m0 = -np.inf
+    m1 = -np.inf
+    m2 = -np.inf
+    m3 = -np.inf
+    j = 0
+    while j + 4 <= N:  # four max chains (no fast-math: an FP max reduction stays scalar)
+        a = ll[j]
+        b = ll[j + 1]
+        c = ll[j + 2]
+        d = ll[j + 3]
+        m0 = a if a > m0 else m0
+        m1 = b if b > m1 else m1
+        m2 = c if c > m2 else m2
+        m3 = d if d > m3 else m3
+        j += 4
+    while j < N:
+        m0 = ll[j] if ll[j] > m0 else m0
+        j += 1
+    return max(max(m0, m1), max(m2, m3))
+
+
+@njit(**_JIT)
 def floor_run(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_pref,
               dither_frac, v_set, s_set, sigma_floor, v_floor, log_ev):  # type: ignore[no-untyped-def]
-    """Every vehicle of ``theta`` (V, N, 2) through its window; ``log_ev`` (V,) out."""
+    """Every vehicle of ``theta`` (V, N, 2: v_des, sigma) through its window, in place;
+    ``log_ev`` (V,) out (the log evidence)."""
     V, N, _ = theta.shape
     T = s.shape[1]
     k = int(math.ceil(dither_frac * N))
     inv_2sab = 0.5 / math.sqrt(a_max * b_pref)
     half_dt2 = 0.5 * dt * dt
     dt2 = dt * dt
-    eps = np.empty(N)
-    sdv = np.empty(N)
-    ll = np.empty(N)
-    logw = np.empty(N)
-    w = np.empty(N)
-    e = np.empty(N + 1)
-    anc = np.empty(N, dtype=np.int64)
-    key = np.empty(N)
-    first = np.empty(N + 1, dtype=np.int64)
-    tmp = np.empty((N, 2))
+    log_n = math.log(N)
     ns = s_set.size
     nc = v_set.size * ns
+    vd = np.empty(N)
+    sg = np.empty(N)
+    lsd = np.empty(N)
+    vd2 = np.empty(N)
+    sg2 = np.empty(N)
+    lsd2 = np.empty(N)
+    eps = np.empty(N)
+    uu = np.empty(N)
+    ll = np.empty(N)
+    w = np.empty(N)
+    c = np.empty(N + 1)
+    c[N] = np.inf
+    start = np.empty(N + 1, dtype=np.int64)
+    cnt = np.zeros(N, dtype=np.int64)
+    dist = np.empty(N, dtype=np.int64)
+    cb = np.empty(N, dtype=np.int64)
+    bk = np.empty(N, dtype=np.int64)
+    B = 64
+    hist = np.empty(B + 1, dtype=np.int64)
     for i in range(V):
-        th = theta[i]
         for j in range(N):
-            logw[j] = -math.log(N)
+            vd[j] = theta[i, j, 0]
+            sg[j] = theta[i, j, 1]
+            lsd[j] = vlog(sg[j] * dt2) + 0.5 * LOG_2PI
         ev = 0.0
         for t in range(T - 1):
             if not valid[i, t]:
@@ -65,64 +137,155 @@ def floor_run(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_pre
             vi = v[i, t]
             fr = not math.isfinite(gap[i, t])
             g = max(FREE_ROAD_GAP if fr else gap[i, t], NUMERICAL_EPS)
-            _paper_row(th, eps, ll, sdv, fr, False, vi, g, lead_v[i, t], s[i, t + 1], -vi / dt,
-                       s[i, t] + vi * dt, inv_2sab, tau, d_min, a_max, half_dt2, dt2)
-            for j in range(N):  # vectorised
-                ll[j] = ll[j] - vlog(sdv[j]) - 0.5 * LOG_2PI
-            m = -np.inf
-            for j in range(N):
-                x = logw[j] + ll[j]
-                logw[j] = x
-                m = x if x > m else m
-            for j in range(N):  # vectorised
-                d = logw[j] - m
-                w[j] = vexp(d) if d > -700.0 else 0.0
-            tot = sum4(w)
-            ev += math.log(tot) + m
-            # multinomial: N ordered uniforms (cumulated exponential spacings), one merge
+            m = _row(vd, sg, lsd, eps, ll, fr, vi, g, lead_v[i, t], s[i, t + 1], -vi / dt,
+                     s[i, t] + vi * dt, inv_2sab, tau, d_min, a_max, half_dt2, dt2)
             acc = 0.0
-            for j in range(N + 1):
-                e[j] = rng.random()
-            for j in range(N + 1):  # vectorised
-                e[j] = -vlog(1.0 - e[j])
-            for j in range(N + 1):
-                acc += e[j]
-                e[j] = acc
-            scale = tot / acc
-            cum = 0.0
-            a = 0
-            A = 0  # distinct ancestors, in index order, with their first copy
+            for j in range(N):  # vectorised
+                w[j] = vexp(ll[j] - m)
+            for j in range(N):  # the cumulative sum (a serial chain)
+                acc += w[j]
+                c[j] = acc
+            ev += math.log(acc) + m - log_n
+            # inverse CDF of N uniforms: bucket starts of the CDF on a grid of N cells
+            # (branch-free histogram), a short walk per query; each query counts a copy
+            inv = N / acc
+            for b in range(N + 1):
+                start[b] = 0
             for j in range(N):
-                q = e[j] * scale
-                while a < N - 1 and cum + w[a] <= q:
-                    cum += w[a]
-                    a += 1
-                anc[j] = a
-                if j == 0 or a != anc[j - 1]:
-                    first[A] = j
-                    key[A] = -w[a]
-                    A += 1
-            first[A] = N
+                b = int(c[j] * inv)
+                start[b if b < N else N] += 1
+            run = 0
+            for b in range(N + 1):
+                h = start[b]
+                start[b] = run
+                run += h
+            for j in range(N):  # the draws in a loop of their own (call-only, no branches)
+                uu[j] = rng.random()
             for j in range(N):
-                tmp[j, 0] = th[anc[j], 0]
-                tmp[j, 1] = th[anc[j], 1]
-            for j in range(N):
-                th[j, 0] = tmp[j, 0]
-                th[j, 1] = tmp[j, 1]
-                logw[j] = -math.log(N)
-            # dither the top k by ancestor weight: the few distinct ancestors by weight,
-            # their copies until k are moved
-            order = np.argsort(key[:A])
-            left = k
+                u = uu[j]
+                q = u * acc
+                b = int(u * N)
+                lo = start[b if b < N else N - 1]
+                while lo > 0 and c[lo - 1] > q:  # rare: the bucket rounded the other way
+                    lo -= 1
+                lo += 1 if c[lo] <= q else 0  # mostly 0-2 entries on: two branch-free steps
+                lo += 1 if c[lo] <= q else 0
+                while c[lo] <= q:
+                    lo += 1
+                cnt[lo if lo < N else N - 1] += 1
+            # the top k copies by ancestor weight: the distinct ancestors bucketed by log
+            # weight below the best (B buckets over the finite range), the buckets that
+            # first cover k copies written out first, the boundary bucket's few ancestors
+            # insertion-sorted; which copies of the boundary ancestor and which dithered
+            # particle gets which offset do not matter (exchangeable), so nothing else is
+            # ranked and the top k are the first k positions
+            A = 0
+            for j in range(N):  # branch-free compaction
+                dist[A] = j
+                A += 1 if cnt[j] > 0 else 0
+            lo_ll = m
             for h in range(A):
-                g = order[h]
-                for j in range(first[g], first[g + 1]):
-                    if left == 0:
-                        break
-                    left -= 1
-                    cc = rng.integers(0, nc)
-                    th[j, 0] = max(th[j, 0] + v_set[cc // ns], v_floor)
-                    th[j, 1] = max(th[j, 1] + s_set[cc % ns], sigma_floor)
-                if left == 0:
+                x = ll[dist[h]]
+                lo_ll = x if x < lo_ll else lo_ll
+            bscale = B / (m - lo_ll) if m > lo_ll else 0.0
+            for b in range(B + 1):
+                hist[b] = 0
+            for h in range(A):
+                a = dist[h]
+                b = min(int((m - ll[a]) * bscale), B - 1)
+                bk[h] = b
+                hist[b] += cnt[a]
+            cut = 0
+            cum = 0
+            for b in range(B):
+                cum += hist[b]
+                cut = b
+                if cum >= k:
                     break
+            p = 0
+            C = 0
+            for h in range(A):  # the buckets above the cut, all their copies
+                a = dist[h]
+                b = bk[h]
+                if b < cut:
+                    for r in range(cnt[a]):
+                        vd2[p] = vd[a]
+                        sg2[p] = sg[a]
+                        lsd2[p] = lsd[a]
+                        p += 1
+                elif b == cut:
+                    cb[C] = a
+                    C += 1
+            for h in range(1, C):  # the boundary bucket by weight
+                a = cb[h]
+                q = h
+                while q > 0 and ll[cb[q - 1]] < ll[a]:
+                    cb[q] = cb[q - 1]
+                    q -= 1
+                cb[q] = a
+            for h in range(C):
+                a = cb[h]
+                for r in range(cnt[a]):
+                    vd2[p] = vd[a]
+                    sg2[p] = sg[a]
+                    lsd2[p] = lsd[a]
+                    p += 1
+            for h in range(A):  # the rest
+                a = dist[h]
+                if bk[h] > cut:
+                    for r in range(cnt[a]):
+                        vd2[p] = vd[a]
+                        sg2[p] = sg[a]
+                        lsd2[p] = lsd[a]
+                        p += 1
+                cnt[a] = 0
+            vd, vd2 = vd2, vd
+            sg, sg2 = sg2, sg
+            lsd, lsd2 = lsd2, lsd
+            combo = rng.integers(0, nc, size=k)
+            for j in range(k):
+                cc = combo[j]
+                vd[j] = max(vd[j] + v_set[cc // ns], v_floor)
+                sg[j] = max(sg[j] + s_set[cc % ns], sigma_floor)
+                lsd[j] = vlog(sg[j] * dt2) + 0.5 * LOG_2PI
+        for j in range(N):
+            theta[i, j, 0] = vd[j]
+            theta[i, j, 1] = sg[j]
         log_ev[i] = ev
+
+
+def run_floor(obs, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The floor on ``obs`` from paper mode's own initial particles; (theta, log_ev)."""
+    from sumo_pf.estimation.pf.paper_model import PAPER_FIXED, PaperModel
+
+    mdl = PaperModel()
+    theta = mdl.initial(obs, n, rng).theta
+    log_ev = np.empty(obs.n_vehicles)
+    floor_run(theta, obs.s, obs.v, obs.gap, obs.lead_v, obs.step_valid, rng, obs.dt,
+              PAPER_FIXED["tau"], PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
+              mdl.dither_frac, np.asarray(mdl.dither_v, dtype=float), np.asarray(mdl.dither_sigma, dtype=float),
+              mdl.sigma_floor, mdl.v_des_floor, log_ev)
+    return theta, log_ev
+
+
+def check(obs, n: int = 500, seeds: int = 8) -> str:
+    """The floor and paper mode agree in law: per vehicle, the seed-averaged posterior means
+    of v_des and sigma and the log evidence, with the spread over seeds (one line each)."""
+    from sumo_pf.estimation.pf import filter as pf_filter
+    from sumo_pf.estimation.pf.paper_model import PaperModel
+
+    f, p = [], []
+    for sd in range(seeds):
+        th, ev = run_floor(obs, n, np.random.default_rng(sd))
+        f.append(np.c_[th.mean(axis=1), ev])
+        res = pf_filter.run(PaperModel(), obs, n, np.random.default_rng(sd), scheme="multinomial",
+                            resample_every_step=True)
+        p.append(np.c_[np.einsum("vn,vnp->vp", res.weights.W, res.state.theta), res.log_evidence])
+    f, p = np.array(f), np.array(p)  # (seeds, V, 3)
+    se = np.sqrt((f.var(axis=0, ddof=1) + p.var(axis=0, ddof=1)) / seeds)  # (V, 3)
+    z = np.abs(f.mean(axis=0) - p.mean(axis=0)) / np.maximum(se, 1e-12)
+    names = ("v_des", "sigma", "log evidence")
+    return "\n".join(
+        f"  floor vs paper mode, {nm:12s}: mean |diff| {np.abs(f.mean(0) - p.mean(0))[:, q].mean():.4f}, "
+        f"median |z| over vehicles {np.median(z[:, q]):.2f} ({seeds} seeds each)"
+        for q, nm in enumerate(names))

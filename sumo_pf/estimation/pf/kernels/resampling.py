@@ -13,49 +13,57 @@ def inverse_cdf(W, u, out):  # type: ignore[no-untyped-def]
     (one searchsorted over all rows offset by their row number, tests/reference), so the
     same indices, but a bucketed walk within each row instead of one global search."""
     V, N = W.shape
-    M = u.shape[1]
     c = np.empty(N + 1)
     c[N] = np.inf  # the sentinel of the walks
     start = np.empty(N, dtype=np.int64)
     hist = np.empty(N + 1, dtype=np.int64)
     for i in range(V):
-        acc = 0.0
-        for j in range(N):
-            acc += W[i, j]
-            c[j] = acc
-        last = c[N - 1]
-        off = float(i)
-        for j in range(N):
-            c[j] = c[j] / last + off
-        # bucket start indices (first j whose bucket is >= b), so each query walks a few
-        # entries instead of a branchy binary search; the walk makes the result exact
-        # whatever the guess, so the buckets come from a branch-free histogram (the
-        # exact "while c[j] <= edge" loop mispredicted once per bucket)
-        for b in range(N + 1):
-            hist[b] = 0
-        for j in range(N):
-            bj = int((c[j] - off) * N)
-            bj = 0 if bj < 0 else (N if bj > N else bj)
-            hist[bj] += 1
-        acc_n = 0
-        for b in range(N):
-            start[b] = acc_n
-            acc_n += hist[b]
-        for k in range(M):
-            q = u[i, k] + off
-            b = int((q - off) * N)
-            b = 0 if b < 0 else (N - 1 if b > N - 1 else b)
-            lo = start[b]
-            while lo > 0 and c[lo - 1] > q:  # rare: the guess rounded the other way
-                lo -= 1
-            # first index with c > q (side="right"): mostly 0-2 entries on, so two
-            # branch-free steps (c[N] = inf stops them) before the walk, which is then
-            # rarely entered (the walk alone mispredicted about once a query)
-            lo += 1 if c[lo] <= q else 0
-            lo += 1 if c[lo] <= q else 0
-            while c[lo] <= q:
-                lo += 1
-            out[i, k] = min(lo, N - 1)
+        inverse_cdf_row(W[i], u[i], out[i], float(i), c, start, hist)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def inverse_cdf_row(Wi, ui, out, off, c, start, hist):  # type: ignore[no-untyped-def]
+    """:func:`inverse_cdf` for one row (row offset ``off``); scratch ``c`` (N + 1, with
+    c[N] = inf), ``start`` (N), ``hist`` (N + 1). A function of its own so that the paper
+    model's window kernel runs it row by row (same bits)."""
+    N = Wi.shape[0]
+    M = ui.shape[0]
+    acc = 0.0
+    for j in range(N):
+        acc += Wi[j]
+        c[j] = acc
+    last = c[N - 1]
+    for j in range(N):
+        c[j] = c[j] / last + off
+    # bucket start indices (first j whose bucket is >= b), so each query walks a few
+    # entries instead of a branchy binary search; the walk makes the result exact
+    # whatever the guess, so the buckets come from a branch-free histogram (the
+    # exact "while c[j] <= edge" loop mispredicted once per bucket)
+    for b in range(N + 1):
+        hist[b] = 0
+    for j in range(N):
+        bj = int((c[j] - off) * N)
+        bj = 0 if bj < 0 else (N if bj > N else bj)
+        hist[bj] += 1
+    acc_n = 0
+    for b in range(N):
+        start[b] = acc_n
+        acc_n += hist[b]
+    for k in range(M):
+        q = ui[k] + off
+        b = int((q - off) * N)
+        b = 0 if b < 0 else (N - 1 if b > N - 1 else b)
+        lo = start[b]
+        while lo > 0 and c[lo - 1] > q:  # rare: the guess rounded the other way
+            lo -= 1
+        # first index with c > q (side="right"): mostly 0-2 entries on, so two
+        # branch-free steps (c[N] = inf stops them) before the walk, which is then
+        # rarely entered (the walk alone mispredicted about once a query)
+        lo += 1 if c[lo] <= q else 0
+        lo += 1 if c[lo] <= q else 0
+        while c[lo] <= q:
+            lo += 1
+        out[k] = min(lo, N - 1)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

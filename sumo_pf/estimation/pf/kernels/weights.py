@@ -23,42 +23,50 @@ def weights_add(logw, loglik, inc, W, ess, todo):  # type: ignore[no-untyped-def
         if not todo[i]:
             inc[i] = 0.0
             continue
-        m = -np.inf
-        for j in range(N):
-            ll = loglik[i, j]
-            if ll != ll:
-                ll = -np.inf
-            x = logw[i, j] + ll
-            new[j] = x
-            if x > m or x != x:
-                m = x
-        ms = m if math.isfinite(m) else 0.0
-        Wi = W[i]
-        for j in range(N):  # vectorised (vmath.vexp); exp(-inf) = 0 exactly
-            d = new[j] - ms
-            Wi[j] = vexp(d) if d > -745.0 else 0.0
-        tot = sum4(Wi)
-        out = math.log(tot) + ms if tot > 0.0 else -np.inf
-        inc[i] = out
-        if math.isfinite(out):
-            inv = 1.0 / tot
-            for j in range(N):  # vectorised
-                logw[i, j] = new[j] - out
-                Wi[j] = Wi[j] * inv
-            ess[i] = 1.0 / dot4(Wi, Wi)
-        else:  # weights kept: W and ESS of the old ones (rare)
-            m = -np.inf
-            for j in range(N):
-                if logw[i, j] > m:
-                    m = logw[i, j]
-            tot = 0.0
-            for j in range(N):
-                e = math.exp(logw[i, j] - m)
-                W[i, j] = e
-                tot += e
-            s2 = 0.0
-            for j in range(N):
-                w = W[i, j] / tot
-                W[i, j] = w
-                s2 += w * w
-            ess[i] = 1.0 / s2
+        inc[i], ess[i] = weights_row(logw[i], loglik[i], W[i], new)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def weights_row(logw, loglik, Wi, new):  # type: ignore[no-untyped-def]
+    """:func:`weights_add` for one row (N,): updates ``logw`` and ``Wi`` in place, returns
+    (log increment, ESS); ``new`` is (N,) scratch. A row whose particles all get
+    -inf/NaN keeps its log weights (its W and ESS are then those of the old ones). A function
+    of its own so that the paper model's window kernel runs it row by row (same bits)."""
+    N = logw.shape[0]
+    m = -np.inf
+    for j in range(N):
+        ll = loglik[j]
+        if ll != ll:
+            ll = -np.inf
+        x = logw[j] + ll
+        new[j] = x
+        if x > m or x != x:
+            m = x
+    ms = m if math.isfinite(m) else 0.0
+    for j in range(N):  # vectorised (vmath.vexp); exp(-inf) = 0 exactly
+        d = new[j] - ms
+        Wi[j] = vexp(d) if d > -745.0 else 0.0
+    tot = sum4(Wi)
+    out = math.log(tot) + ms if tot > 0.0 else -np.inf
+    if math.isfinite(out):
+        inv = 1.0 / tot
+        for j in range(N):  # vectorised
+            logw[j] = new[j] - out
+            Wi[j] = Wi[j] * inv
+        return out, 1.0 / dot4(Wi, Wi)
+    # weights kept: W and ESS of the old ones (rare)
+    m = -np.inf
+    for j in range(N):
+        if logw[j] > m:
+            m = logw[j]
+    tot = 0.0
+    for j in range(N):
+        e = math.exp(logw[j] - m)
+        Wi[j] = e
+        tot += e
+    s2 = 0.0
+    for j in range(N):
+        w = Wi[j] / tot
+        Wi[j] = w
+        s2 += w * w
+    return out, 1.0 / s2

@@ -42,50 +42,34 @@ import math
 import numpy as np
 from numba import njit
 
+from sumo_pf.estimation.pf.kernels.paper import paper_row
 from sumo_pf.estimation.pf.vmath import vexp, vlog
-from sumo_pf.models.idm import EMERGENCY_DECEL, FREE_ROAD_GAP, NUMERICAL_EPS
+from sumo_pf.models.idm import FREE_ROAD_GAP, NUMERICAL_EPS
 
-LOG_2PI = math.log(2.0 * math.pi)
 _JIT = dict(cache=True, fastmath=False, error_model="numpy")
 
 
 @njit(**_JIT)
-def _row(vd, sg, lsd, eps, ll, fr, vi, g, vl, sn, back, base, inv_2sab, tau, d_min, a_max,
-         half_dt2, dt2):  # type: ignore[no-untyped-def]
-    """The paper model's update and log-density of N particles (structure of arrays; the
-    log of the density's std ``lsd`` is carried per particle, it changes only at
-    resampling and dithering). Returns the largest log-density."""
-    N = ll.shape[0]
-    for j in range(N):  # vectorised
-        vd_raw = vd[j]
-        sigma = sg[j]
-        v_des = max(NUMERICAL_EPS, vd_raw)
-        v_pred = v_des if fr else vl
-        dyn = max(((vi - v_pred) * inv_2sab + tau) * vi, 0.0)
-        ratio = (dyn + (0.0 if fr else d_min)) / g
-        rv = vi / v_des
-        rv2 = rv * rv
-        acc = (1.0 - (rv2 * rv2 + ratio * ratio)) * a_max + sigma * eps[j]
-        acc = max(min(max(acc, -EMERGENCY_DECEL), a_max), back)
-        z = (sn - (base + half_dt2 * acc)) / (sigma * dt2)
-        ll[j] = -0.5 * z * z - lsd[j]
+def _max4(x):  # type: ignore[no-untyped-def]
+    """The largest entry, in four chains (no fast-math: an FP max reduction stays scalar)."""
+    N = x.shape[0]
     m0 = -np.inf
     m1 = -np.inf
     m2 = -np.inf
     m3 = -np.inf
     j = 0
-    while j + 4 <= N:  # four max chains (no fast-math: an FP max reduction stays scalar)
-        a = ll[j]
-        b = ll[j + 1]
-        c = ll[j + 2]
-        d = ll[j + 3]
+    while j + 4 <= N:
+        a = x[j]
+        b = x[j + 1]
+        c = x[j + 2]
+        d = x[j + 3]
         m0 = a if a > m0 else m0
         m1 = b if b > m1 else m1
         m2 = c if c > m2 else m2
         m3 = d if d > m3 else m3
         j += 4
     while j < N:
-        m0 = ll[j] if ll[j] > m0 else m0
+        m0 = x[j] if x[j] > m0 else m0
         j += 1
     return max(max(m0, m1), max(m2, m3))
 
@@ -104,6 +88,11 @@ def floor_run(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_pre
     log_n = math.log(N)
     ns = s_set.size
     nc = v_set.size * ns
+    dv_tab = np.empty(nc)  # offset pair c = (v_set[c // ns], s_set[c % ns])
+    ds_tab = np.empty(nc)
+    for cc in range(nc):
+        dv_tab[cc] = v_set[cc // ns]
+        ds_tab[cc] = s_set[cc % ns]
     vd = np.empty(N)
     sg = np.empty(N)
     lsd = np.empty(N)
@@ -127,7 +116,7 @@ def floor_run(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_pre
         for j in range(N):
             vd[j] = theta[i, j, 0]
             sg[j] = theta[i, j, 1]
-            lsd[j] = vlog(sg[j] * dt2) + 0.5 * LOG_2PI
+            lsd[j] = vlog(sg[j] * dt2)
         ev = 0.0
         for t in range(T - 1):
             if not valid[i, t]:
@@ -137,8 +126,9 @@ def floor_run(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_pre
             vi = v[i, t]
             fr = not math.isfinite(gap[i, t])
             g = max(FREE_ROAD_GAP if fr else gap[i, t], NUMERICAL_EPS)
-            m = _row(vd, sg, lsd, eps, ll, fr, vi, g, lead_v[i, t], s[i, t + 1], -vi / dt,
-                     s[i, t] + vi * dt, inv_2sab, tau, d_min, a_max, half_dt2, dt2)
+            paper_row(vd, sg, lsd, eps, ll, fr, False, vi, g, lead_v[i, t], s[i, t + 1], -vi / dt,
+                      s[i, t] + vi * dt, inv_2sab, tau, d_min, a_max, half_dt2, dt2)
+            m = _max4(ll)
             acc = 0.0
             for j in range(N):  # vectorised
                 w[j] = vexp(ll[j] - m)
@@ -245,9 +235,10 @@ def floor_run(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_pre
             combo = rng.integers(0, nc, size=k)
             for j in range(k):
                 cc = combo[j]
-                vd[j] = max(vd[j] + v_set[cc // ns], v_floor)
-                sg[j] = max(sg[j] + s_set[cc % ns], sigma_floor)
-                lsd[j] = vlog(sg[j] * dt2) + 0.5 * LOG_2PI
+                vd[j] = max(vd[j] + dv_tab[cc], v_floor)
+                sg[j] = max(sg[j] + ds_tab[cc], sigma_floor)
+            for j in range(k):  # vectorised
+                lsd[j] = vlog(sg[j] * dt2)
         for j in range(N):
             theta[i, j, 0] = vd[j]
             theta[i, j, 1] = sg[j]

@@ -295,6 +295,11 @@ def paper_window(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_
     dt2 = dt * dt
     ns = s_set.size
     n_combo = v_set.size * ns
+    dv_tab = np.empty(n_combo)  # offset pair c = (v_set[c // ns], s_set[c % ns])
+    ds_tab = np.empty(n_combo)
+    for cc in range(n_combo):
+        dv_tab[cc] = v_set[cc // ns]
+        ds_tab[cc] = s_set[cc % ns]
     inv_n = 1.0 / N
     vd = np.empty((V, N))
     sg = np.empty((V, N))
@@ -361,12 +366,17 @@ def paper_window(theta, s, v, gap, lead_v, valid, rng, dt, tau, d_min, a_max, b_
                 lsdi[j] = t_lsd[j]
             combo = rng.integers(0, n_combo, size=k)  # one array: numba's scalar draw allocates
             top = ancestry_top(idx, logw[i], inv_quantum, k, scratch)
-            for m in range(k):
+            for m in range(k):  # the offsets from tables (no integer division)
                 j = top[m]
                 cc = combo[m]
-                vdi[j] = _max(vdi[j] + v_set[cc // ns], v_floor)
-                sgi[j] = _max(sgi[j] + s_set[cc % ns], floor)
-                lsdi[j] = vlog(sgi[j] * dt2)
+                vdi[j] = _max(vdi[j] + dv_tab[cc], v_floor)
+                x = _max(sgi[j] + ds_tab[cc], floor)
+                sgi[j] = x
+                t_sg[m] = x
+            for m in range(k):  # vectorised
+                t_lsd[m] = vlog(t_sg[m] * dt2)
+            for m in range(k):
+                lsdi[top[m]] = t_lsd[m]
             for j in range(N):
                 logw[i, j] = neg_log_n
                 W[i, j] = inv_n

@@ -1,39 +1,45 @@
 """A floor for the cost of the paper's filter: the whole paper algorithm in one numba call,
 against which ``tools/perf_filter.py`` measures the shipped paper mode in the same run
-(issue 13: paper mode >= 0.8x this floor).
+(issue 13.5: paper mode >= 0.8x this floor).
 
-What it does, per vehicle (vehicle by vehicle, all its steps, its N particles and every
-scratch array in ~40 KB, i.e. L1/L2), per valid step - exactly the work paper mode must do:
+What it does, vehicle by vehicle (all of a vehicle's steps, its N particles and every
+scratch array in ~50 KB: L1/L2), per valid step - the work paper mode must do, no more:
 
 * N standard normals (the acceleration noise), one per particle;
 * the IDM update of every particle from the OBSERVED scene and the Gaussian log-density of
-  the next observed position (the same fused arithmetic and clamps as the shipped
-  ``kernels.paper._paper_row``, in a structure-of-arrays loop that LLVM vectorises);
+  the next observed position: the shipped ``kernels.paper.paper_row`` (structure of
+  arrays, vectorised; the log of sigma dt^2 carried per particle, recomputed only for the
+  dithered ones), then the largest log-density in four select chains;
 * the weights: resampling every step leaves every log weight at -log N, so the new weights
   are exp(ll - max ll) (vmath.vexp, vectorised) and the evidence increment log(sum) + max -
   log N (the shipped filter adds -log N to each log-density first: the same law);
-* multinomial resampling from N uniforms: a cumulative sum, one bucket index per uniform
-  (an O(N) inverse CDF) that yields each ancestor's copy count;
-* the paper's dithering of the top 20 % by ancestor weight: the distinct ancestors sorted
-  by weight (insertion sort: after resampling every step they are few), their copies
-  written out in that order, so the top k = ceil(0.2 N) are the first k; one of the 9
-  offset pairs per dithered particle (k bounded integers), v_des and sigma floored.
+* multinomial resampling from N uniforms (drawn in a loop of their own): a cumulative sum,
+  bucket starts from a branch-free histogram, per uniform a bucket and a short walk (an
+  O(N) inverse CDF) that counts a copy of its ancestor;
+* the paper's dithering of the top 20 % by ancestor weight: the distinct ancestors
+  bucketed by log weight (64 buckets, O(A)), the copies of the best buckets written out
+  first (only the boundary bucket's few ancestors sorted), so the top k = ceil(0.2 N) are
+  the first k positions; one of the 9 offset pairs per dithered particle (k bounded
+  integers, the offsets from two 9-entry tables), v_des and sigma floored.
 
 The random-number cost model is the shipped one: numpy's Generator (PCG64) through numba,
-N normals + N uniforms + k bounded integers per vehicle-step; only their ORDER differs
-(vehicle by vehicle here, step by step over the vehicles there).
+N normals + N uniforms + k bounded integers per vehicle-step (the integers as one array
+per step, as the shipped kernel draws them); only their ORDER differs (vehicle by vehicle
+here, step-major over the vehicles there). exp and log are the shipped vmath ones (~0.5
+ulp; a cruder exp would be cheaper, for both kernels alike).
 
 What it omits, and why that does not matter for a floor: the bookkeeping paper mode owes
-its callers (the final normalised weights and ESS, resampling counts, per-step log weights
-of the rows it keeps), the bit-for-bit contract (the rank key's grid, ties broken by
-particle position, which needs the per-position ancestor array, the row offsets of the
-numpy oracle's inverse CDF), rows of absent vehicles and the step-by-step interleaving that
-the per-block random stream imposes (the stream is consumed step-major over the vehicles,
-so the shipped kernel cannot finish one vehicle before the next). All of those are costs
-the shipped kernel carries and this kernel does not: it can only be faster; its
-particles' order is free (copies of an ancestor are exchangeable), which is what lets it
-skip ranking positions. :func:`check` shows its posterior means agree with paper mode's
-in law (same seeds, different draws). Not part of the package: a measuring stick only.
+its callers (the final normalised weights and ESS, resampling counts, the log weights of
+rows it keeps), the bit-for-bit contract (the rank key's grid, ties broken by particle
+position, which needs the per-position ancestor array and a slot pass, the row offsets of
+the numpy oracle's inverse CDF, the NaN guards), rows of absent vehicles, and the
+step-major order that the per-block random stream imposes (the shipped kernel cannot
+finish one vehicle before starting the next, so its working set is all the vehicles' rows,
+~0.5 MB, not one vehicle's). Each is a cost the shipped kernel carries and this one does
+not; its particles' order is free (copies of an ancestor are exchangeable), which is what
+lets it write them out grouped instead of ranking positions. :func:`check` shows its
+posterior means and evidence agree with paper mode's in law (same seeds, different
+draws). Not part of the package: a measuring stick only.
 """
 from __future__ import annotations
 

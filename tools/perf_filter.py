@@ -1,6 +1,13 @@
 """Particle-updates per second of the filter on one core (one update = one particle
 advanced and weighted for one step). Run as ``OMP_NUM_THREADS=1 python tools/perf_filter.py``.
 
+First the goal table of issue 13.5, all rows measured side by side in this process on the
+paper workload (20 real I-80 drivers of the bundled sample scene x 500 particles x 50
+steps): the fused floor (``tools/fused_floor.py``: the whole paper algorithm in one call,
+vehicle by vehicle in L1, nothing but the algorithm), paper mode, the shipped default and
+the normal draws alone, in alternating rounds with medians (the machine may be shared),
+with their ratios, then the shipped default's cost by stage.
+
 Workloads: the paper's (20 vehicles x 500 particles x 50 steps) and a large one
 (2,000 vehicles x 500 particles x 50 steps), on synthetic car-following data (a leader
 with a speed wave, followers at a 1.5 s headway), in both modes; the default mode is
@@ -32,11 +39,11 @@ import llvmlite.binding as llvm
 import numba
 import numpy as np
 
-from machine import describe  # tools/machine.py (tools/ is on sys.path)
+from machine import describe, vector_width  # tools/machine.py (tools/ is on sys.path)
 from sumo_pf.estimation.config import default_config
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
-from sumo_pf.estimation.pf.paper_model import PAPER_FIXED, PaperModel
+from sumo_pf.estimation.pf.paper_model import PaperModel
 from sumo_pf.estimation.pf.observations import from_arrays, from_tracks
 from sumo_pf.scenario.folder import Scenario
 
@@ -52,7 +59,7 @@ def cpu() -> str:
     """The CPU model, numba's target CPU and the feature override, if any."""
     name = describe()
     feats = os.environ.get("NUMBA_CPU_FEATURES")
-    return (f"CPU: {name}; numba {numba.__version__} target {llvm.get_host_cpu_name()}"
+    return (f"CPU: {name}; {vector_width()}; numba {numba.__version__} target {llvm.get_host_cpu_name()}"
             + (f"; NUMBA_CPU_FEATURES={feats}" if feats else ""))
 
 
@@ -104,40 +111,68 @@ def bench(name: str, mdl, V: int, N: int, T: int, repeat: int, reruns: int = 0, 
     return best
 
 
-def floor_rows(V: int, N: int, T: int, repeat: int, paper_best: float) -> None:
-    """The fused-kernel floor (tools/fused_floor.py) and the normal draws alone on the
-    paper workload, timed like :func:`bench` in this run, and paper mode's ratio to them."""
+def side_by_side(obs, label: str, N: int, rounds: int) -> None:
+    """The goal table of issue 13.5, measured in this process on one workload: the fused
+    floor (tools/fused_floor.py), paper mode, the shipped default and the normal draws
+    alone, in ``rounds`` rounds that alternate their order (the machine is shared: a
+    burst of load then hits every row alike), medians reported; then the shipped
+    default by stage (its filter pass, the final resample-move's rescore, each MH sweep:
+    from runs with 0..final_moves final moves, since filter.run has no stage timers)."""
     from numba import njit
 
-    from fused_floor import floor_run
+    from fused_floor import check, run_floor
 
-    obs = workload(V, T)
-    mdl = PaperModel()
-
-    def run_floor(seed: int) -> None:
-        rng = np.random.default_rng(seed)
-        theta = mdl.initial(obs, N, rng).theta
-        floor_run(theta, obs.s, obs.v, obs.gap, obs.lead_v, obs.step_valid, rng, obs.dt,
-                  PAPER_FIXED["tau"], PAPER_FIXED["d_min"], PAPER_FIXED["a_max"], PAPER_FIXED["b_pref"],
-                  mdl.dither_frac, np.asarray(mdl.dither_v), np.asarray(mdl.dither_sigma),
-                  mdl.sigma_floor, mdl.v_des_floor, np.empty(V))
+    cfg = default_config()
+    shipped = {"params": cfg.params, "v_des_prior": cfg.v_des_prior, "fixed_values": dict(cfg.fixed_values)}
+    updates = int(obs.step_valid.sum()) * N
+    buf = np.empty(updates)
 
     @njit(cache=True)
     def normals(rng: np.random.Generator, out: np.ndarray) -> None:
         for i in range(out.size):
-            out.flat[i] = rng.standard_normal()
+            out[i] = rng.standard_normal()
 
-    buf = np.empty(int(obs.step_valid.sum()) * N)
-    updates = buf.size
-    for name, fn in (("fused floor (tools/fused_floor.py)", run_floor),
-                     ("normal draws alone", lambda seed: normals(np.random.default_rng(seed), buf))):
-        fn(0)
-        best = min(_timed(fn, r) for r in range(repeat))
-        print(f"[{PATH}] {name:40s} V={V:5d} N={N} steps={T - 1}: {best:7.3f} s  "
-              f"{updates / best / 1e6:6.1f} M particle-updates/s; paper mode = {best / paper_best:.2f}x this")
-        if fn is run_floor and best > paper_best:
-            print("  (this plain fused kernel is slower than the shipped one: it is not a floor, and "
-                  "the goal 'paper mode >= 0.8x the floor' stays unmeasured)")
+    def default(fm: int):  # type: ignore[no-untyped-def]
+        return lambda seed: pf_filter.run(pf_model.KalmanIDMModel(**shipped), obs, N, np.random.default_rng(seed),
+                                          final_moves=fm)
+
+    rows = {
+        "fused floor (tools/fused_floor.py)": lambda seed: run_floor(obs, N, np.random.default_rng(seed)),
+        "paper mode (PaperModel.run_window)": lambda seed: pf_filter.run(
+            PaperModel(), obs, N, np.random.default_rng(seed), scheme="multinomial", resample_every_step=True),
+        f"default as shipped (+{cfg.final_moves} final MH)": default(cfg.final_moves),
+        "normal draws alone": lambda seed: normals(np.random.default_rng(seed), buf),
+    }
+    stages = {f"default, {m} final moves": default(m) for m in range(cfg.final_moves)}
+    everything = {**rows, **stages}
+    for fn in everything.values():
+        fn(0)  # compile / load the cache
+    times: dict[str, list[float]] = {k: [] for k in everything}
+    names = list(everything)
+    for r in range(rounds):
+        for name in (names if r % 2 == 0 else names[::-1]):
+            times[name].append(_timed(everything[name], r))
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    fl = med["fused floor (tools/fused_floor.py)"]
+    pm = med["paper mode (PaperModel.run_window)"]
+    print(f"side by side on {label}: V={obs.n_vehicles} N={N} steps={obs.n_frames - 1}, {updates:,} particle-updates; "
+          f"median of {rounds} alternating rounds, one core")
+    print(f"  {'row':42s} {'median s':>9s} {'M updates/s':>12s} {'/ floor':>8s} {'/ paper':>8s}  (q25-q75 M/s)")
+    for name in rows:
+        q25, q75 = np.quantile(times[name], [0.25, 0.75])
+        print(f"  {name:42s} {med[name]:9.4f} {updates / med[name] / 1e6:12.1f} {fl / med[name]:8.2f} "
+              f"{pm / med[name]:8.2f}  ({updates / q75 / 1e6:.1f}-{updates / q25 / 1e6:.1f})")
+    print(f"  goal: paper mode >= 0.8x the floor: {fl / pm:.2f}x; "
+          f"shipped default >= 0.6x paper mode: {pm / med[names[2]]:.2f}x")
+    print(check(obs, N, 8))
+    t = [med[f"default, {m} final moves"] for m in range(cfg.final_moves)] + [med[names[2]]]
+    if len(t) >= 3:
+        sweep = (t[-1] - t[1]) / (len(t) - 2)
+        parts = [("filter pass (EKF, Liu-West)", t[0]), ("final resample + rescore", t[1] - t[0] - sweep),
+                 (f"{cfg.final_moves} MH sweeps over the window", cfg.final_moves * sweep)]
+        print("  the shipped default by stage (differences of the medians above):")
+        for nm, x in parts:
+            print(f"    {nm:40s} {x:8.4f} s  {100 * x / t[-1]:5.1f} %")
 
 
 def _timed(fn, seed: int) -> float:  # type: ignore[no-untyped-def]
@@ -154,6 +189,8 @@ def main() -> None:
     ap.add_argument("--numpy", action="store_true", help="run the numpy oracle of tests/reference instead")
     ap.add_argument("--no-mh", action="store_true", help="skip the slow MH-move rows")
     ap.add_argument("--wall", action="store_true", help="time wall clock instead of the process's CPU time")
+    ap.add_argument("--rounds", type=int, default=21, help="alternating rounds of the side-by-side table")
+    ap.add_argument("--side-by-side-only", action="store_true", help="print the side-by-side table only")
     ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "i80-sample",
                     help="a converted scenario for the real-data rows (default: the bundled I-80 sample)")
     a = ap.parse_args()
@@ -175,12 +212,18 @@ def run_all(a: argparse.Namespace) -> None:
     """Every row of the benchmark (see the module doc)."""
     cfg = default_config()
     shipped = {"params": cfg.params, "v_des_prior": cfg.v_des_prior, "fixed_values": dict(cfg.fixed_values)}
+    if PATH == "numba":
+        real = real_workload(a.scenario, 20, 51)
+        if real is None:
+            print(f"(no scenario at {a.scenario}: the side-by-side table runs on the synthetic workload)")
+        side_by_side(workload(20, 51) if real is None else real,
+                     "synthetic drivers" if real is None else f"real drivers of {a.scenario.name}", 500, a.rounds)
+    if a.side_by_side_only:
+        return
     for V in (20, a.large):
         rep = a.repeat if V <= 100 else max(1, a.repeat - 1)
-        paper_best = bench("paper (multinomial every step)", PaperModel(), V, 500, 51, rep,
-                           scheme="multinomial", resample_every_step=True)
-        if V <= 100 and PATH == "numba":
-            floor_rows(V, 500, 51, rep, paper_best)
+        bench("paper (multinomial every step)", PaperModel(), V, 500, 51, rep,
+              scheme="multinomial", resample_every_step=True)
         bench("default, Liu-West only", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep)
         bench(f"default as shipped (+{cfg.final_moves} final MH)", pf_model.KalmanIDMModel(**shipped),
               V, 500, 51, rep, reruns=1 + cfg.final_moves, final_moves=cfg.final_moves)

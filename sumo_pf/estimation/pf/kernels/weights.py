@@ -33,15 +33,34 @@ def weights_row(logw, loglik, Wi, new):  # type: ignore[no-untyped-def]
     -inf/NaN keeps its log weights (its W and ESS are then those of the old ones). A function
     of its own so that the paper model's window kernel runs it row by row (same bits)."""
     N = logw.shape[0]
-    m = -np.inf
-    for j in range(N):
+    for j in range(N):  # vectorised (selects)
         ll = loglik[j]
-        if ll != ll:
-            ll = -np.inf
-        x = logw[j] + ll
-        new[j] = x
-        if x > m or x != x:
-            m = x
+        new[j] = logw[j] + (-np.inf if ll != ll else ll)
+    # the largest entry, NaN if any: four select chains (no fast-math, so an FP max
+    # reduction stays scalar; one chain waited on each compare); only its finiteness and
+    # finite value are used, which do not depend on the order
+    m0 = -np.inf
+    m1 = -np.inf
+    m2 = -np.inf
+    m3 = -np.inf
+    j = 0
+    while j + 4 <= N:
+        a = new[j]
+        b = new[j + 1]
+        c = new[j + 2]
+        d = new[j + 3]
+        m0 = a if (a > m0 or a != a) else m0
+        m1 = b if (b > m1 or b != b) else m1
+        m2 = c if (c > m2 or c != c) else m2
+        m3 = d if (d > m3 or d != d) else m3
+        j += 4
+    while j < N:
+        a = new[j]
+        m0 = a if (a > m0 or a != a) else m0
+        j += 1
+    m = m0 if (m0 > m1 or m0 != m0) else m1
+    m2 = m2 if (m2 > m3 or m2 != m2) else m3
+    m = m if (m > m2 or m != m) else m2
     ms = m if math.isfinite(m) else 0.0
     for j in range(N):  # vectorised (vmath.vexp); exp(-inf) = 0 exactly
         d = new[j] - ms

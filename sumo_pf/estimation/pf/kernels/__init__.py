@@ -14,8 +14,9 @@ tests check agreement to 1e-12 on the same inputs. The IDM inside them is
 module globals into compile-time constants). Where a kernel needs normal or uniform draws
 it takes the caller's numpy Generator: numba runs numpy's own algorithms on the same bit
 generator, so it draws the very numbers, in the same order, that the numpy formulation
-draws (at ~3 instead of ~11 ns a normal). Bounded integers are drawn in numpy (numba's
-are ~40 ns).
+draws (at ~3 instead of ~11 ns a normal). Bounded integers are drawn as arrays
+(``rng.integers(0, n, size=k)``: numba's scalar draw allocates a one-element array, ~40 ns;
+the array fill runs the same Lemire draws at ~3 ns each, the same numbers as numpy's).
 
 Speed comes from keeping every particle loop vectorised (tools/perf_filter.py): each loop is
 short and call-free (:mod:`sumo_pf.estimation.pf.vmath` replaces libm's exp, log and erfc;

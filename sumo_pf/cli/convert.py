@@ -20,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the lower half)")
     p.add_argument("--smooth", choices=["none", "savgol", "ema"], help="smooth positions (default: none)")
     p.add_argument("--time-range", type=time_range, metavar="T0:T1",
-                   help="keep only T0:T1 (seconds, either side may be empty; default: all)")
+                   help="keep only T0:T1, seconds on the input file's own clock (time = frame x dt, e.g. NGSIM Frame_ID x 0.1 s; not seconds from the scenario start; either side may be empty; default: all)")
     p.add_argument("--name", help="scenario name (default: the first input's stem)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
     p.add_argument("--network", type=Path, metavar="FILE",

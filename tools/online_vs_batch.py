@@ -26,7 +26,7 @@ PARAMS = ("v_des", "tau", "d_min", "sigma")
 def online(tracks, cfg, seed):
     from sumo_pf.estimation.online import OnlineEstimator, frames_of
 
-    est = OnlineEstimator(cfg, dt=tracks.dt, seed=seed)
+    est = OnlineEstimator(cfg, dt=tracks.dt, seed=seed, view_end=tracks.road.s_max)
     for g in frames_of(tracks).values():
         est.update(g)
     est.finish()

@@ -48,6 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--distribution-id", default=DISTRIBUTION_DEFAULT, metavar="ID",
                         help="id of the <vTypeDistribution> of all drivers, for type=\"ID\" in "
                         "routes (default %(default)s); each driver's type is driver_<vehicle_id>")
+    parser.add_argument("--unidentified", choices=("population", "posterior"), default="population",
+                        help="value of a parameter the filter did not identify: population = the "
+                        "committed population fit's; posterior = the driver's own posterior mean, "
+                        "which its identified parameters are conditional on (default %(default)s)")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
     parser.add_argument("--source", default="",
@@ -97,7 +101,7 @@ def main(args: argparse.Namespace) -> int:
                              width=args.width, weights=args.weights, source=args.source,
                              speed=args.speed, speed_limit=limit if args.speed == "relative" else None,
                              data_step=data_step, distribution_id=args.distribution_id,
-                             recorded_max=v_max)
+                             recorded_max=v_max, unidentified=args.unidentified)
     for w in info.warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"{len(info.type_ids)} driver type(s) -> {args.out} (distribution "

@@ -29,6 +29,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the study's lane speed limit, m/s (for types whose desired speed is "
                    "relative to the road, speedFactor; default: the recording's speed limit when "
                    "it has one (highD), else the scenario network's, 70 m/s)")
+    p.add_argument("--downstream", choices=("recorded", "open"), default="recorded",
+                   help="beyond the recorded section's end: recorded = vehicles held at the "
+                   "speed the recording's vehicles left the section at (its lane, that frame; the "
+                   "congestion ahead of the camera), open = free road (as a plain sumo run of the "
+                   "study's files) (default %(default)s)")
     p.add_argument("--bin", type=positive_float, default=None,
                    help="flow/density time bin, s (default: about 12 bins, 1 to 30 s)")
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
@@ -44,6 +49,8 @@ def main(args: argparse.Namespace) -> int:
     res = validate(args.scenario, args.types, args.out, seed=args.seed, repeats=args.repeats,
                    prefix=args.type_prefix, distribution=args.distribution,
                    lane_speed=args.lane_speed, bin_s=args.bin, force=args.force, command=command,
+                   downstream=args.downstream,
+                   warn=lambda s: print(f"sumo-pf validate: warning: {s}", file=sys.stderr),
                    progress=lambda s: print(f"sumo-pf validate: running {s}", file=sys.stderr))
     info, g = res["info"], res["goal"]
     print(f"{info['vehicles']} vehicles of {info['scenario']}: {info['with_own_type']} with their "

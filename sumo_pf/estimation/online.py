@@ -55,7 +55,7 @@ from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
 from sumo_pf.estimation.pf import resampling
 from sumo_pf.estimation.pf.kernels.weights import weights_add
-from sumo_pf.estimation.pf.observations import Observations
+from sumo_pf.estimation.pf.observations import Observations, hidden_leader_possible
 
 #: the fastest plausible vehicle (the Tracks schema's bound), m/s, and the slack of the jump
 #: check (m): a position step beyond both is no driving
@@ -175,11 +175,15 @@ class OnlineEstimator:
 
     ``config``: a :class:`FilterConfig` (None: :func:`default_config`); ``dt`` the time
     step in s (frames are numbered in steps of ``dt``); ``vehicles``: the ids to estimate
-    (None: every vehicle in the frames; the others still serve as leaders)."""
+    (None: every vehicle in the frames; the others still serve as leaders); ``view_end``:
+    the end s of the recorded section (a recording's ``road.s_max``, as the batch's
+    ``from_tracks``): near it a missing leader is no evidence of free road
+    (:func:`~sumo_pf.estimation.pf.observations.hidden_leader_possible`); None (live
+    SUMO, whose network is the whole road): no end."""
 
     def __init__(self, config: FilterConfig | None = None, dt: float = 0.1, seed: int = 0,
                  vehicles: Sequence[int] | None = None, on_reappear: str = "error",
-                 capacity: int = 64) -> None:
+                 capacity: int = 64, view_end: float | None = None) -> None:
         self.config = default_config() if config is None else config
         _check_config(self.config)
         if not (np.isfinite(dt) and dt > 0):
@@ -187,6 +191,7 @@ class OnlineEstimator:
         if on_reappear not in ("error", "skip"):
             raise InputError(f"on_reappear must be 'error' or 'skip', not {on_reappear!r}")
         self.dt, self.seed, self.on_reappear = float(dt), int(seed), on_reappear
+        self.view_end = None if view_end is None else float(view_end)
         self.vehicles = None if vehicles is None else frozenset(int(x) for x in vehicles)
         self.model = pf_estimate.make_model(self.config)
         self.names = tuple(self.model.param_names)
@@ -296,6 +301,8 @@ class OnlineEstimator:
             lead_len = np.where(found, length[j], np.nan)
         known = np.isfinite(lead_s) & np.isfinite(lead_v) & np.isfinite(lead_len)
         unknown = named & ~known
+        if self.view_end is not None:  # no leader, but one may be beyond the recorded view
+            unknown |= ~named & hidden_leader_possible(self.view_end - s, v)
         return _Frame(f, vid, s, v, np.where(named, lead_s, np.nan), np.where(named, lead_v, np.nan),
                       np.where(named, lead_len, np.nan), unknown, jump, after)
 
@@ -603,7 +610,7 @@ class OnlineEstimator:
                 "buf": {str(k): [[float(x) if isinstance(x, float) else x for x in r] for r in b]
                         for k, b in self._buf.items()},
                 "left": sorted(self._left), "capacity": self._cap,
-                "jumped": sorted(self._jumped)}
+                "jumped": sorted(self._jumped), "view_end": self.view_end}
         arrays: dict[str, np.ndarray] = {"theta": self.state.theta, "logw": self.logw, "W": self.W}
         arrays.update({f"extra_{k}": v for k, v in self.state.extra.items()})
         arrays.update({f"const_{k}": v for k, v in self.state.const.items()})
@@ -635,7 +642,8 @@ class OnlineEstimator:
                 c[k] = tuple(c[k])
         c["bounds"] = {k: tuple(v) for k, v in c["bounds"].items()}
         est = cls(FilterConfig(**c), dt=meta["dt"], seed=meta["seed"], vehicles=meta["vehicles"],
-                  on_reappear=meta["on_reappear"], capacity=meta["capacity"])
+                  on_reappear=meta["on_reappear"], capacity=meta["capacity"],
+                  view_end=meta.get("view_end"))
         est.state.theta[...] = data["theta"]
         est.logw[...], est.W[...] = data["logw"], data["W"]
         for k in _EXTRA:

@@ -55,6 +55,10 @@ GOAL_RATIO = 0.5
 #: the studies' route (sumo_pf.sumo.session adds its own "r0" at every start)
 ROUTE_ID = "study"
 GOAL_METRICS = ("headway", "speed")
+#: the downstream boundary of the studies (see :func:`_simulate_loud`): ``recorded`` (the
+#: recorded exit speeds beyond the section's end) or ``open`` (free road beyond it)
+DOWNSTREAMS = ("recorded", "open")
+DOWNSTREAM_DEFAULT = "recorded"
 #: time headways are taken only behind followers faster than this (a standing queue's
 #: headway is infinite and says nothing about car following)
 MIN_HEADWAY_SPEED = 1.0
@@ -75,6 +79,9 @@ class TypeFile:
     members: tuple[str, ...]
     probabilities: tuple[float, ...]
     top_speed: Mapping[str, Callable[[float], float]] = field(default_factory=dict)
+    #: the road limits relative types were written for (``sumo_pf.speed_limit`` params of
+    #: the vTypes whose ``sumo_pf.speed`` is relative; empty: no relative type)
+    relative_limits: tuple[float, ...] = ()
 
 
 def _number(text: str | None, default: float) -> float:
@@ -137,8 +144,14 @@ def read_type_file(path: str | Path, distribution: str | None = None) -> TypeFil
             raise InputError(f"vTypeDistribution {name!r} has no usable members "
                              f"({'unknown ' + unknown[0] if unknown else 'no members or bad probabilities'})",
                              file=path)
+    limits = set()
+    for e in types.values():
+        par = {c.get("key"): c.get("value") for c in e.iter("param")}
+        if par.get("sumo_pf.speed") == "relative" and par.get("sumo_pf.speed_limit"):
+            limits.add(_number(par["sumo_pf.speed_limit"], float("nan")))
     return TypeFile(path, tuple(types), name, tuple(members), tuple(probs),
-                    {k: _top_speed(e) for k, e in types.items()})
+                    {k: _top_speed(e) for k, e in types.items()},
+                    tuple(sorted(x for x in limits if np.isfinite(x))))
 
 
 def draw_types(tf: TypeFile, first: pd.DataFrame, lane_speed: float,
@@ -279,19 +292,44 @@ def write_studies(sc: Any, tf: TypeFile, own: Mapping[int, str], out: Path, seed
     return studies
 
 
+def exit_speeds(df: pd.DataFrame, road: Any, frames: tuple[int, int], n_lanes: int) -> np.ndarray:
+    """(frames, lanes) the recorded speed of the most downstream vehicle of each lane inside
+    the section at each frame (NaN where the lane is empty): the speed of the traffic the
+    camera saw leaving, which the study imposes beyond the section's end (see
+    :func:`_simulate_loud`)."""
+    lo, hi = section(road)
+    f0, f1 = frames
+    d = df[(df["s"] >= lo) & (df["s"] <= hi) & (df["frame"] >= f0) & (df["frame"] <= f1)]
+    front = d.sort_values("s", kind="stable").groupby(["frame", "lane"], sort=False).tail(1)
+    out = np.full((f1 - f0 + 1, n_lanes), np.nan)
+    ok = (front["lane"] >= 0) & (front["lane"] < n_lanes)
+    out[front["frame"].to_numpy()[ok] - f0, front["lane"].to_numpy()[ok]] = front["v"].to_numpy(float)[ok]
+    return out
+
+
 def _simulate(net: str, dt: float, rou: str, additional: list[str], n_steps: int, seed: int,
-              lane_speed: float | None, n_lanes: int) -> dict[str, Any]:
+              lane_speed: float | None, n_lanes: int, exit_v: np.ndarray | None = None,
+              section_end: float = np.inf) -> dict[str, Any]:
     """Run one study for ``n_steps`` steps; every vehicle's (step, id, x, lane, v). SUMO
     prints every warning (hundreds of emergency brakings in a study) to file descriptor 2
     as well as to the error log: the log is what is counted, the terminal stays readable."""
     from sumo_pf.sumo.session import captured_fd2
 
     with captured_fd2():
-        return _simulate_loud(net, dt, rou, additional, n_steps, seed, lane_speed, n_lanes)
+        return _simulate_loud(net, dt, rou, additional, n_steps, seed, lane_speed, n_lanes,
+                              exit_v, section_end)
 
 
 def _simulate_loud(net: str, dt: float, rou: str, additional: list[str], n_steps: int, seed: int,
-                   lane_speed: float | None, n_lanes: int) -> dict[str, Any]:
+                   lane_speed: float | None, n_lanes: int, exit_v: np.ndarray | None = None,
+                   section_end: float = np.inf) -> dict[str, Any]:
+    """See :func:`_simulate`. ``exit_v`` (:func:`exit_speeds`): the downstream boundary. A
+    vehicle past ``section_end`` is out of the recording's view and stands in for the
+    traffic the camera did not see; it is held (``vehicle.setSpeed``, SUMO's safe-speed
+    checks kept) at the recorded speed of the vehicles leaving the section in its lane at
+    that frame (the lanes' mean where its lane was empty; released where all were),
+    so the front of the study meets the congestion the recording's front did instead of
+    open road."""
     from sumo_pf.sumo.network import EDGE_ID
     from sumo_pf.sumo.session import SumoSession
 
@@ -310,17 +348,22 @@ def _simulate_loud(net: str, dt: float, rou: str, additional: list[str], n_steps
             if lane_speed is not None:
                 for i in range(n_lanes):
                     s.libsumo.lane.setMaxSpeed(f"{EDGE_ID}_{i}", float(lane_speed))
+            held: set[str] = set()
             for k in range(n_steps):
                 s.step()
                 ids = s.vehicle_ids()
                 collisions |= s.collisions()
                 if not ids:
                     continue
+                x, lanes = s.positions(ids)[:, 0], s.lanes(ids)
                 rows_k.append(np.full(len(ids), k, dtype=np.int64))
                 rows_id.append(np.array(ids, dtype=np.int64))
-                rows_x.append(s.positions(ids)[:, 0])
-                rows_l.append(s.lanes(ids))
+                rows_x.append(x)
+                rows_l.append(lanes)
                 rows_v.append(s.speeds(ids))
+                if exit_v is not None:
+                    held = _hold_beyond(s.libsumo.vehicle, ids, x, lanes, exit_v[min(k + 1, len(exit_v) - 1)],
+                                        section_end, held)
         # read after the close: SUMO buffers its error log (a few warnings are not in the
         # file while it runs)
         lines = log.read_text(errors="replace").splitlines() if log.exists() else []
@@ -335,8 +378,28 @@ def _simulate_loud(net: str, dt: float, rou: str, additional: list[str], n_steps
             "departure_above_desired": int(fast), "collisions_at_insertion": int(at_insertion)}
 
 
+def _hold_beyond(veh: Any, ids: Sequence[str], x: np.ndarray, lanes: np.ndarray,
+                 v_exit: np.ndarray, end: float, held: set[str]) -> set[str]:
+    """One step of the downstream boundary (see :func:`_simulate_loud`); returns the
+    vehicles held now (a vehicle held before and without a target now is released)."""
+    fallback = float(np.nanmean(v_exit)) if np.isfinite(v_exit).any() else np.nan
+    now = set()
+    for vid, xi, li in zip(ids, x, lanes):
+        if xi <= end:
+            continue
+        v = v_exit[li] if 0 <= li < len(v_exit) and np.isfinite(v_exit[li]) else fallback
+        if np.isfinite(v):
+            veh.setSpeed(vid, float(v))
+            now.add(vid)
+    alive = set(ids)
+    for vid in held - now:
+        if vid in alive:
+            veh.setSpeed(vid, -1.0)  # back to its own model
+    return now
+
+
 def run_study(sc: Any, study: Study, seed: int, lane_speed: float | None = None,
-              isolate: bool = True) -> tuple[pd.DataFrame, dict[str, int]]:
+              isolate: bool = True, exit_v: np.ndarray | None = None) -> tuple[pd.DataFrame, dict[str, int]]:
     """A study's trajectories on the recording's frames (frame, vehicle_id, s, lane, v)."""
     from sumo_pf.sumo.isolation import run_isolated
 
@@ -345,7 +408,8 @@ def run_study(sc: Any, study: Study, seed: int, lane_speed: float | None = None,
     if rou is None:
         raise ValueError(f"study {study.model} has no route file for seed {seed}")
     args = (str(sc.net_file), sc.dt, str(rou), [str(p) for p in study.additional],
-            f1 - f0 + 1, seed, lane_speed, sc.tracks.road.n_lanes)
+            f1 - f0 + 1, seed, lane_speed, sc.tracks.road.n_lanes, exit_v,
+            float(section(sc.tracks.road)[1]))
     res = run_isolated(_simulate, *args) if isolate else _simulate(*args)
     # after step k (SUMO time (k+1) dt) the vehicles that depart at k dt are at their
     # departure state: step k is recorded frame f0 + k
@@ -465,12 +529,19 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
              repeats: int = 3, prefix: str = "driver_", distribution: str | None = None,
              lane_speed: float | None = None, bin_s: float | None = None, force: bool = False,
              command: str = "", isolate: bool = True,
-             progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+             progress: Callable[[str], None] | None = None,
+             downstream: str = DOWNSTREAM_DEFAULT,
+             warn: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Build and run the five studies, compare them with the recording and write
-    ``out`` (REPORT.md, metrics.json, figures, the studies' files) atomically."""
+    ``out`` (REPORT.md, metrics.json, figures, the studies' files) atomically.
+    ``downstream`` (:data:`DOWNSTREAMS`): ``recorded`` holds the vehicles past the section's
+    end at the recorded exit speeds (:func:`_simulate_loud`), ``open`` leaves the road
+    beyond it free (what a plain ``sumo`` run of the study's files does)."""
     from sumo_pf.atomic import atomic_dir
     from sumo_pf.scenario.folder import Scenario
 
+    if downstream not in DOWNSTREAMS:
+        raise InputError(f"--downstream {downstream!r}: one of {', '.join(DOWNSTREAMS)}")
     if repeats < 1 or not 0 <= seed <= 2**31 - repeats:  # SUMO's --seed is a 32-bit int
         raise InputError(f"--seed {seed} with --repeats {repeats}: seeds must stay within "
                          f"0..{2**31 - 1}")
@@ -479,6 +550,17 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
     if lane_speed is None and getattr(sc.tracks.road, "speed_limit", None):
         lane_speed, limit_from = float(sc.tracks.road.speed_limit), "the recording's speed limit"
     tf = read_type_file(types, distribution)
+    if lane_speed is None and tf.relative_limits:
+        # no known limit here (an arterial): relative types (speedFactor x the lane's limit)
+        # on the network's made-up 70 m/s would aim at 70 x factor; use the limit they
+        # were written for, and say so
+        lane_speed = float(tf.relative_limits[0])
+        limit_from = ("the type file's sumo_pf.speed_limit: the scenario has no known limit "
+                      "(SpeedLimitWarning)")
+        if warn is not None:
+            warn(f"SpeedLimitWarning: scenario {sc.name} has no known speed limit; the types' "
+                 f"desired speeds are relative (speedFactor) to the {lane_speed:g} m/s they were "
+                 f"written for, so the study's lanes get that limit (--lane-speed sets another)")
     vehicle_ids = np.unique(sc.tracks.df["vehicle_id"].to_numpy())
     own = driver_types(tf, vehicle_ids, prefix)
     if tf.distribution is None:
@@ -492,6 +574,8 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
     lengths = sc.tracks.df.groupby("vehicle_id")["length"].first().to_dict()
     rec = measure(rec_df, lengths, sc.tracks.road, frames, dt, bin_s)
     seeds = [seed + r for r in range(repeats)]
+    exit_v = (exit_speeds(rec_df, sc.tracks.road, frames, sc.tracks.road.n_lanes)
+              if downstream == "recorded" else None)
     with atomic_dir(out, force=force) as tmp:
         studies = write_studies(sc, tf, own, tmp / "study", seeds, lane_speed)
         runs: dict[str, list[dict[str, Any]]] = {}
@@ -501,7 +585,7 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
             for sd in st.rou:
                 if progress:
                     progress(f"{st.model} seed {sd}")
-                traj, events = run_study(sc, st, sd, lane_speed, isolate)
+                traj, events = run_study(sc, st, sd, lane_speed, isolate, exit_v)
                 m = measure(traj, lengths, sc.tracks.road, frames, dt, bin_s)
                 runs[st.model].append({"seed": sd, **events,
                                        "no_admissible_type": st.no_admissible.get(sd, 0),
@@ -516,7 +600,7 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
                 "dt": dt, "frames": list(frames), "duration_s": duration,
                 "section_m": list(section(sc.tracks.road)), "bin_s": bin_s, "seeds": seeds,
                 "lane_speed": lane_speed if lane_speed is not None else sc.network.lane_speed,
-                "lane_speed_from": limit_from,
+                "lane_speed_from": limit_from, "downstream": downstream,
                 "command": command}
         result = {"info": info, "models": metrics, "goal": goal(metrics), "runs": runs}
         (tmp / "metrics.json").write_text(json.dumps(result, indent=1, sort_keys=False) + "\n",
@@ -728,6 +812,13 @@ def markdown(result: Mapping[str, Any], figs: list[tuple[str, str]]) -> str:
            f"lane speed limit {info['lane_speed']:g} m/s, {info['lane_speed_from']}); flow and density in "
            f"{info['bin_s']:g} s bins; random studies over seeds {', '.join(map(str, info['seeds']))} "
            "(mean [min, max]).\n",
+           ("Downstream boundary (`--downstream recorded`): a vehicle past the section's end "
+            "is out of the camera's view and stands in for the traffic ahead of it; SUMO holds it "
+            "(`vehicle.setSpeed`, its safe-speed checks kept) at the recorded speed of the "
+            "vehicle that was leaving the section in its lane at that frame, so the front of "
+            "every study meets the congestion the recording's front met.\n"
+            if info.get("downstream") == "recorded" else
+            "Downstream boundary (`--downstream open`): free road beyond the section's end.\n"),
            "## The studies\n"]
     out += [f"- **{m}**: {MODEL_TEXT[m]}" for m in models]
     out.append("\n## Kolmogorov-Smirnov statistic (0 = same distribution, 1 = disjoint)\n")
@@ -776,6 +867,9 @@ def markdown(result: Mapping[str, Any], figs: list[tuple[str, str]]) -> str:
                + ("." if info["lane_speed_from"] == "the scenario network's" else
                   f"; the lanes' limit was set to {info['lane_speed']:g} m/s at the start "
                   "(libsumo `lane.setMaxSpeed`): set it in the network for a plain-sumo run.")
+               + (" The recorded downstream boundary needs TraCI (`vehicle.setSpeed` each step); "
+                  "a plain-sumo run of these files is the `--downstream open` study."
+                  if info.get("downstream") == "recorded" else "")
                + "\n")
     return "\n".join(out)
 

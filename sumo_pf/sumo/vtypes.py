@@ -37,7 +37,11 @@ they act every ``step_length`` (actionStepLength) and SUMO's IDM sub-steps at
 Source of each value (``<param key="ATTR.source">``): ``estimate`` (identified; its 90 %
 interval in ``ATTR.q05``/``ATTR.q95``), ``fixed`` (the value the filter held it at),
 ``population`` (not identified or not in the table: the committed ``idm-fit`` population,
-:mod:`sumo_pf.models.population`) or ``default`` (no population value: sigma 0).
+:mod:`sumo_pf.models.population`), ``posterior`` (not identified, with
+``unidentified="posterior"``: the driver's own posterior mean, the value its identified
+parameters were estimated jointly with; a population v_des of 45 m/s beside a tau
+estimated with v_des ~15 m/s makes a driver who keeps its recorded gaps close them) or
+``default`` (no population value: sigma 0).
 
 Desired speed against the recorded speeds (``recorded_max``: vehicle id -> the fastest
 speed it was recorded driving over the whole scenario, ``export-vtypes --scenario``). An
@@ -82,6 +86,9 @@ MAX_SPEED = 70.0
 #: a desired speed above the Tracks schema's top speed is no driver (and would raise maxSpeed)
 V_DES_MAX = BOUNDS["v"].hi
 SPEED_MODES = ("relative", "absolute")
+#: what a parameter the filter did not identify takes: the population's value, or the
+#: driver's own posterior mean (the value its identified parameters are conditional on)
+UNIDENTIFIED = ("population", "posterior")
 #: a road speed limit a study may have, m/s (3.6 km/h .. MAX_SPEED)
 SPEED_LIMIT_RANGE = (1.0, MAX_SPEED)
 #: the default id of the ``<vTypeDistribution>`` (``--distribution-id``)
@@ -187,10 +194,12 @@ def population_values(path: str | Path | None = None) -> dict[str, float]:
 
 
 def driver_values(row: pd.Series, file: str | Path, line: int,
-                  population: Mapping[str, float]) -> dict[str, tuple[float, str]]:
+                  population: Mapping[str, float],
+                  unidentified: str = "population") -> dict[str, tuple[float, str]]:
     """(value, source) of every parameter of one row (sources: see the module doc):
     ``P_mean`` when identified (no ``P_identified`` column: a least-squares fit, identified),
-    ``P_fixed`` when the filter held it, else the population's value."""
+    ``P_fixed`` when the filter held it, else (not identified) the population's value, or
+    with ``unidentified="posterior"`` the row's own ``P_mean`` (source ``posterior``)."""
     out: dict[str, tuple[float, str]] = {}
     for p in ESTIMATED:
         pos = p != "sigma"
@@ -202,6 +211,9 @@ def driver_values(row: pd.Series, file: str | Path, line: int,
                      if f"{p}_identified" in row.index else True)
             if ident:
                 out[p] = (v, "estimate")
+                continue
+            if unidentified == "posterior":
+                out[p] = (v, "posterior")
                 continue
         elif f"{p}_fixed" in row.index:
             out[p] = (_check_value(row[f"{p}_fixed"], file, line, f"{p}_fixed", positive=pos,
@@ -326,6 +338,7 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                 source: str = "", speed: str = "relative", speed_limit: float | None = None,
                 data_step: float | None = None, population: str | Path | None = None,
                 recorded_max: Mapping[str, float] | None = None,
+                unidentified: str = "population",
                 ) -> tuple[etree._ElementTree, Export]:
     """Build the additional-file tree (see the module doc). ``data_step`` (default
     ``step_length``): the step the drivers were estimated at; ``speed_limit``: the recorded
@@ -334,6 +347,8 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
     left unchecked and listed in ``Export.v_des_unchecked``)."""
     if weights not in ("equal", "n_obs"):
         raise InputError(f"unknown weights {weights!r} (equal or n_obs)")
+    if unidentified not in UNIDENTIFIED:
+        raise InputError(f"unknown --unidentified {unidentified!r} ({' or '.join(UNIDENTIFIED)})")
     if speed not in SPEED_MODES:
         raise InputError(f"unknown --speed {speed!r} ({' or '.join(SPEED_MODES)})")
     for name, v, (lo, hi), unit in (("--step-length", step_length, DT_RANGE, "s"),
@@ -354,7 +369,7 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
     text = (f" IDM drivers from {Path(str(file)).name}{': ' + source if source else ''}. Written "
             f"by sumo-pf export-vtypes: one vType per estimable driver (point estimate = "
             f"posterior mean or least-squares fit; ATTR.source params say estimate, fixed, "
-            f"population or default); distribution {distribution_id!r}, weights: {weights}; "
+            f"population, posterior or default); distribution {distribution_id!r}, weights: {weights}; "
             f"desired speed {speed}"
             + (f" to the recorded limit {speed_limit!r} m/s (speedFactor = v_des / limit)"
                if speed == "relative" else " (desiredMaxSpeed = v_des)")
@@ -373,7 +388,7 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
         if not _bool(row["estimable"], file, line, "estimable"):
             skipped.append((vid, "not estimable"))
             continue
-        vals = driver_values(row, file, line, pop)
+        vals = driver_values(row, file, line, pop, unidentified)
         v_max, why = None, ""
         if recorded_max is not None and vid not in recorded_max:
             unchecked.append(vid)  # not recorded there (another recording?): nothing to check

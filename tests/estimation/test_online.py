@@ -24,6 +24,7 @@ def _cfg(**kw):
 
 
 def _online(tracks, cfg, seed=2, frames=None, **kw) -> OnlineEstimator:
+    kw.setdefault("view_end", tracks.road.s_max)  # the section's end, as from_tracks
     est = OnlineEstimator(cfg, dt=tracks.dt, seed=seed, **kw)
     for g in (frames or frames_of(tracks, F0, F1)).values():
         est.update(g)
@@ -64,7 +65,7 @@ def test_saved_and_resumed_equals_uninterrupted(tracks, tmp_path):
     cfg = sumo_pf.default_config(n_particles=30)  # the default: meas_std auto, warm-up 4 s
     frames = list(frames_of(tracks, F0, F1).values())
     whole = _online(tracks, cfg).drivers()
-    est = OnlineEstimator(cfg, dt=tracks.dt, seed=2)
+    est = OnlineEstimator(cfg, dt=tracks.dt, seed=2, view_end=tracks.road.s_max)
     path = tmp_path / "state.npz"
     for k, g in enumerate(frames):
         est.update(g)
@@ -98,7 +99,7 @@ def _frame(tracks, f):
 def test_bad_frames_are_refused_and_change_nothing(tracks):
     cfg = _cfg()
     clean = _online(tracks, cfg).drivers()
-    est = OnlineEstimator(cfg, dt=tracks.dt, seed=2)
+    est = OnlineEstimator(cfg, dt=tracks.dt, seed=2, view_end=tracks.road.s_max)
     frames = frames_of(tracks, F0, F1)
     for f, g in frames.items():
         if f == F0 + 20:

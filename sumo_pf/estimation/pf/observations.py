@@ -12,17 +12,54 @@ dense arrays once. Conventions:
   present at both frames with finite position and speed, and the gap at ``j`` is known
   (finite, or inf = no leader). A leader that is named but missing from the window makes the
   step invalid rather than silently "free".
+* out of view: a recording covers a section of road (a camera's view), and a vehicle near
+  its end may follow a leader that has already left it. No leader is therefore evidence of
+  free road only where the recorded road ahead of the vehicle's front (``view_ahead``) is
+  longer than :data:`VIEW_GAP_FACTOR` x its desired gap ``s*(v) = d_min + v tau`` at the
+  population's tau and d_min (:func:`hidden_leader_possible`; the speed-difference term is
+  unknown without a leader); nearer the end the gap is unknown (NaN, the step invalid), as
+  for a named but absent leader. :func:`from_arrays` (car-following pairs) has no section
+  end (``view_ahead`` None); :func:`from_tracks` takes it from ``tracks.road.s_max``.
+  The rule and its factor were checked on synthetic (development) recordings cut to a
+  short camera section: ``tools/free_step_rule.py`` (output ``tools/free_step_rule.txt``).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 
 import numpy as np
 import pandas as pd
 
 from sumo_pf.errors import InputError
 from sumo_pf.data.tracks import NO_LEADER, Tracks
+
+#: no leader counts as free road only where the view ahead exceeds this many desired gaps
+#: s*(v) (see the module doc; chosen by tools/free_step_rule.py on development data)
+VIEW_GAP_FACTOR = 1.0
+
+
+@cache
+def _population_gap() -> tuple[float, float]:
+    """(d_min, tau) of the committed population fit: the desired gap of a typical driver."""
+    from sumo_pf.models.population import load_population
+
+    pop = load_population()
+    return float(pop.d_min), float(pop.tau)
+
+
+def hidden_leader_possible(view_ahead: np.ndarray | None, v: np.ndarray,
+                           factor: float | None = None) -> np.ndarray:
+    """Where a missing leader is no evidence of free road: the recorded road ahead is at
+    most ``factor`` (default :data:`VIEW_GAP_FACTOR`) x the desired gap ``d_min + v tau``
+    (population values), so a leader just beyond the view could be holding the vehicle
+    back. All False without a section end (``view_ahead`` None)."""
+    if view_ahead is None:
+        return np.zeros(np.shape(v), dtype=bool)
+    k = VIEW_GAP_FACTOR if factor is None else float(factor)
+    d_min, tau = _population_gap()
+    with np.errstate(invalid="ignore"):
+        return view_ahead <= k * (d_min + tau * np.maximum(v, 0.0))
 
 
 @dataclass(frozen=True)
@@ -40,6 +77,8 @@ class Observations:
     lead_length: np.ndarray  # (V, T)
     #: (V, T) a leader is named but its state is not in the data: the gap is unknown
     lead_unknown: np.ndarray | None = None
+    #: (V, T) recorded road ahead of the front (to the section's end), m; None: no end
+    view_ahead: np.ndarray | None = None
 
     @property
     def n_vehicles(self) -> int:
@@ -57,7 +96,7 @@ class Observations:
                             s=self.s[rows], v=self.v[rows], a=self.a[rows],
                             lead_s=self.lead_s[rows], lead_v=self.lead_v[rows],
                             lead_length=self.lead_length[rows],
-                            lead_unknown=take(self.lead_unknown))
+                            lead_unknown=take(self.lead_unknown), view_ahead=take(self.view_ahead))
 
     @cached_property
     def present(self) -> np.ndarray:
@@ -66,11 +105,13 @@ class Observations:
 
     @cached_property
     def gap(self) -> np.ndarray:
-        """(V, T) bumper gap; +inf = present without leader; NaN = unknown."""
+        """(V, T) bumper gap; +inf = present without leader; NaN = unknown (a named leader
+        not in the data, or none where one may be out of view: see the module doc)."""
         g = self.lead_s - self.lead_length - self.s
         no_lead = ~np.isfinite(self.lead_s) & self.present
         if self.lead_unknown is not None:
             no_lead &= ~self.lead_unknown
+        no_lead &= ~hidden_leader_possible(self.view_ahead, self.v)
         return np.where(no_lead, np.inf, g)
 
     @cached_property
@@ -159,6 +200,7 @@ class WindowRows:
     lead_v: np.ndarray
     lead_length: np.ndarray
     unknown: np.ndarray  # (R,) bool: a leader is named but not in the data
+    ahead: np.ndarray | None = None  # (R,) recorded road ahead of the front (None: no end)
 
     @property
     def n_vehicles(self) -> int:
@@ -188,7 +230,8 @@ class WindowRows:
                             s=grid(self.s), v=grid(self.v), a=grid(self.a),
                             lead_s=grid(self.lead_s), lead_v=grid(self.lead_v),
                             lead_length=grid(self.lead_length),
-                            lead_unknown=grid(self.unknown.astype(float)) == 1.0)
+                            lead_unknown=grid(self.unknown.astype(float)) == 1.0,
+                            view_ahead=None if self.ahead is None else grid(self.ahead))
 
 
 def window_rows(tracks: Tracks, frame_start: int, frame_end: int,
@@ -232,4 +275,13 @@ def window_rows(tracks: Tracks, frame_start: int, frame_end: int,
                       lead_s=np.where(named, lead[:, 0], np.nan)[order],
                       lead_v=np.where(named, lead[:, 1], np.nan)[order],
                       lead_length=np.where(named, lead[:, 2], np.nan)[order],
-                      unknown=unknown[order])
+                      unknown=unknown[order], ahead=_view_ahead(tracks, mine, order))
+
+
+def _view_ahead(tracks: Tracks, rows: pd.DataFrame, order: np.ndarray) -> np.ndarray | None:
+    """Recorded road ahead of each row's front (rows in ``order``): to the road's end
+    ``s_max`` (the camera's view); None when the road has no finite end."""
+    end = getattr(tracks.road, "s_max", None)
+    if end is None or not np.isfinite(end):
+        return None
+    return float(end) - rows["s"].to_numpy(dtype=float)[order]

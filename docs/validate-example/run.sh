@@ -1,6 +1,8 @@
 #!/bin/sh
 # sumo-pf validate on the evaluation scenes (report only: nothing here chooses a setting).
 # Every command with its defaults; scenes, types and pages go to $OUT (default /tmp/validate).
+# Every scene carries its road's posted limit (65 mph, NGSIM's freeways and CommonRoad US-101),
+# which validate gives the study's lanes (one study per scene).
 # Run from the repository root: sh docs/validate-example/run.sh
 set -e
 OUT=${OUT:-/tmp/validate}
@@ -12,12 +14,10 @@ scene() {  # name, input(s) and convert options
     [ -f "$OUT/$name.types.xml" ] || {
         sumo-pf estimate --scenario "$OUT/$name" --out "$OUT/$name.drivers.csv" --force
         sumo-pf export-vtypes "$OUT/$name.drivers.csv" --scenario "$OUT/$name" --out "$OUT/$name.types.xml" --force; }
-    # on the scenario's network (70 m/s lanes) and on the road's real limit (65 mph)
-    sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v-$name" --force
-    sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v65-$name" \
-        --lane-speed 29.06 --force
+    [ -f "$OUT/v-$name/metrics.json" ] ||
+        sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v-$name" --force
 }
-# I-80, 16:00-16:15 (Coifman-Li), the first 120 s
+# I-80, 16:00-16:15 (Coifman-Li), the first 120 s of the file's own clock
 scene i80cl "$DATA/ngsim/i80-0400-0415_camera6_coifman-li_part1.csv" --time-range 0:120
 # the US-101 CommonRoad scenes (USA_US101-1 has no estimable driver: export-vtypes refuses it)
 for f in "$DATA"/commonroad/us101/USA_US101-*_1_T-1.xml; do

@@ -150,3 +150,45 @@ def test_draws_admit_the_recorded_speed(tmp_path):
     assert again == drawn
     # relative types: the lane's limit times speedFactor caps the top speed
     assert tf.top_speed["fast"](20.0) == 20.0
+
+
+def test_exit_speeds_are_the_front_vehicle_of_each_lane(tmp_path):
+    road = type("R", (), {"s_min": 0.0, "s_max": 100.0})()
+    df = pd.DataFrame({"frame": [0, 0, 0, 1, 1, 1], "vehicle_id": [1, 2, 3, 1, 2, 3],
+                       "s": [50.0, 90.0, 20.0, 51.0, 101.0, 21.0], "lane": [0, 0, 1, 0, 0, 1],
+                       "v": [10.0, 8.0, 12.0, 10.0, 8.0, 12.0]})
+    v = V.exit_speeds(df, road, (0, 2), 3)
+    assert v.shape == (3, 3)
+    assert v[0, 0] == 8.0 and v[0, 1] == 12.0 and np.isnan(v[0, 2])
+    assert v[1, 0] == 10.0  # vehicle 2 left the section: vehicle 1 is lane 0's front now
+    assert np.isnan(v[2]).all()
+
+    class Veh:  # records the boundary's setSpeed calls
+        def __init__(self):
+            self.calls = []
+
+        def setSpeed(self, vid, speed):
+            self.calls.append((vid, speed))
+
+    veh = Veh()
+    held = V._hold_beyond(veh, ("a", "b", "c"), np.array([120.0, 50.0, 130.0]), np.array([0, 0, 2]),
+                          np.array([8.0, 12.0, np.nan]), 100.0, set())
+    # a past the end in lane 0: lane 0's exit speed; c in empty lane 2: the lanes' mean
+    assert held == {"a", "c"} and veh.calls == [("a", 8.0), ("c", 10.0)]
+    veh.calls.clear()
+    held = V._hold_beyond(veh, ("a", "c"), np.array([121.0, 131.0]), np.array([0, 2]),
+                          np.full(3, np.nan), 100.0, held)
+    assert held == set() and sorted(veh.calls) == [("a", -1.0), ("c", -1.0)]  # released
+
+
+def test_relative_types_carry_the_limit_they_were_written_for(tmp_path):
+    from sumo_pf.sumo.vtypes import vtypes_tree
+
+    d = pd.DataFrame({"vehicle_id": [1, 2], "n_obs": 50, "ess": 10.0, "log_evidence": -1.0,
+                      "estimable": True, "v_des_mean": [25.0, 30.0], "tau_mean": 1.2})
+    tree, _ = vtypes_tree(d, "d.csv", speed="relative", speed_limit=27.5)
+    tree.write(str(tmp_path / "rel.xml"))
+    assert V.read_type_file(tmp_path / "rel.xml").relative_limits == (27.5,)
+    tree, _ = vtypes_tree(d, "d.csv", speed="absolute")
+    tree.write(str(tmp_path / "abs.xml"))
+    assert V.read_type_file(tmp_path / "abs.xml").relative_limits == ()

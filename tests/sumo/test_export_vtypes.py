@@ -330,3 +330,19 @@ def test_cli_with_scenario_counts_the_changes_without_notes_the_missing_check(tm
     assert float(vt.get("speedFactor")) == pytest.approx(v_max.iloc[0] * 1.02 / 29)
     assert cli.main(argv + ["--force"]) == 0
     assert "not checked against the recorded speeds (that needs --scenario)" in capsys.readouterr().err
+
+
+def test_unidentified_takes_the_population_or_the_posterior(tmp_path):
+    from sumo_pf.sumo.vtypes import population_values, vtypes_tree
+
+    d = _drivers(2)
+    d["v_des_identified"] = [True, False]
+    pop = population_values()
+    for mode, want, source in (("population", pop["v_des"], "population"),
+                               ("posterior", d.loc[1, "v_des_mean"], "posterior")):
+        tree, _ = vtypes_tree(d, "d.csv", speed="absolute", unidentified=mode)
+        t2 = tree.getroot().findall("vType")[1]
+        par = {p.get("key"): p.get("value") for p in t2.iter("param")}
+        assert float(t2.get("desiredMaxSpeed")) == want and par["desiredMaxSpeed.source"] == source
+    with pytest.raises(InputError, match="--unidentified"):
+        vtypes_tree(d, "d.csv", speed="absolute", unidentified="prior")

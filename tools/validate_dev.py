@@ -6,7 +6,8 @@ Development data only (HELPERS.md; seeds declared here): ``sumo-pf synth`` recor
 1,800 veh/h per lane, 0.3 m position noise; converted, every driver estimated with the
 shipped default configuration (``sumo-pf estimate``), exported with ``sumo-pf
 export-vtypes --speed absolute`` (the synthetic road has no posted limit) and validated
-with ``sumo-pf validate --repeats 2``. Compared:
+with ``validate(..., repeats=1)`` on the per-driver, population and sumo-default studies
+(the machine was shared by eight sessions: the lean set). Compared:
 
 * ``--unidentified population`` (the shipped default) against ``posterior``: what a
   parameter the filter did not identify takes in the exported type;
@@ -41,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-SEEDS = (31, 32, 33)  # development synthetic seeds (sumo_pf.data.split)
+SEEDS = (31, 32)  # development synthetic seeds (sumo_pf.data.split)
 SCENE = ["--lanes", "3", "--length", "300", "--lead-out", "300", "--duration", "60", "--flow", "1800"]
 DISTANCES = [("speed", "ks"), ("headway", "ks"), ("speed", "wasserstein"), ("headway", "wasserstein")]
 PARAMS = ("v_des", "tau", "d_min", "a_max", "b_pref", "sigma")
@@ -68,7 +69,7 @@ def truth_table(truth: pd.DataFrame, path: Path) -> None:
 
 
 def run_scene(seed: int, folder: Path) -> list[dict]:
-    from sumo_pf.evaluation.validation import MODELS, validate
+    from sumo_pf.evaluation.validation import validate
 
     rec, truth = folder / "rec.txt", folder / "truth.csv"
     cli(["synth", "--out", str(rec), "--truth", str(truth), "--seed", str(seed), *SCENE])
@@ -86,11 +87,12 @@ def run_scene(seed: int, folder: Path) -> list[dict]:
     rows = []
     for name, tf in types.items():
         for down in ("recorded", "open"):
-            res = validate(sc, tf, folder / f"v-{name}-{down}", seed=0, repeats=2, downstream=down)
+            res = validate(sc, tf, folder / f"v-{name}-{down}", seed=0, repeats=1, downstream=down,
+                           models=("per-driver", "population", "sumo-default"))
             row = {"seed": seed, "types": name, "downstream": down,
                    "own": res["info"]["with_own_type"], "drawn": res["info"]["from_distribution"]}
             for q, dn in DISTANCES:
-                for m in MODELS:
+                for m in ("per-driver", "population", "sumo-default"):
                     v = res["models"][m][q][dn]
                     row[f"{m}|{q}.{dn}"] = np.nan if v is None else v["mean"]
                 row[f"ratio|{q}.{dn}"] = row[f"per-driver|{q}.{dn}"] / row[f"sumo-default|{q}.{dn}"]
@@ -106,8 +108,7 @@ def show(df: pd.DataFrame) -> str:
         for q, dn in DISTANCES:
             k = f"{q}.{dn}"
             cells.append(f"{k}: ours {r[f'per-driver|{k}']:.3f} pop {r[f'population|{k}']:.3f} "
-                         f"sumo {r[f'sumo-default|{k}']:.3f} idm {r[f'idm-default|{k}']:.3f} "
-                         f"ratio {r[f'ratio|{k}']:.2f}")
+                         f"sumo {r[f'sumo-default|{k}']:.3f} ratio {r[f'ratio|{k}']:.2f}")
         out.append(f"types {t:<10} downstream {down:<8} (own {r['own']:.0f}, drawn {r['drawn']:.0f}); "
                    f"mean ratio {np.mean([r[f'ratio|{q}.{dn}'] for q, dn in DISTANCES]):.3f}\n    "
                    + "\n    ".join(cells))

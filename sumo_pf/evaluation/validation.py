@@ -531,12 +531,14 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
              command: str = "", isolate: bool = True,
              progress: Callable[[str], None] | None = None,
              downstream: str = DOWNSTREAM_DEFAULT,
-             warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+             warn: Callable[[str], None] | None = None,
+             models: Sequence[str] = MODELS) -> dict[str, Any]:
     """Build and run the five studies, compare them with the recording and write
     ``out`` (REPORT.md, metrics.json, figures, the studies' files) atomically.
     ``downstream`` (:data:`DOWNSTREAMS`): ``recorded`` holds the vehicles past the section's
     end at the recorded exit speeds (:func:`_simulate_loud`), ``open`` leaves the road
-    beyond it free (what a plain ``sumo`` run of the study's files does)."""
+    beyond it free (what a plain ``sumo`` run of the study's files does). ``models``: a
+    subset of :data:`MODELS` (the goal needs per-driver and sumo-default)."""
     from sumo_pf.atomic import atomic_dir
     from sumo_pf.scenario.folder import Scenario
 
@@ -577,7 +579,7 @@ def validate(scenario: str | Path, types: str | Path, out: str | Path, seed: int
     exit_v = (exit_speeds(rec_df, sc.tracks.road, frames, sc.tracks.road.n_lanes)
               if downstream == "recorded" else None)
     with atomic_dir(out, force=force) as tmp:
-        studies = write_studies(sc, tf, own, tmp / "study", seeds, lane_speed)
+        studies = write_studies(sc, tf, own, tmp / "study", seeds, lane_speed, models)
         runs: dict[str, list[dict[str, Any]]] = {}
         cdfs: dict[str, Measures] = {}
         for st in studies:

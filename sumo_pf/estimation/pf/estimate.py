@@ -315,7 +315,10 @@ def reported_interval(theta: np.ndarray, W: np.ndarray, names: Sequence[str],
 
 
 def free_steps(obs: Observations) -> np.ndarray:
-    """(V,) valid steps with free driving (see the module doc)."""
+    """(V,) valid steps with free driving (see the module doc). A step without a leader
+    near the end of the recorded section is not valid (its gap is unknown: a leader may be
+    just beyond the camera's view, :func:`~sumo_pf.estimation.pf.observations.hidden_leader_possible`),
+    so it is not counted: on I-80 such steps "identified" desired speeds at jam speeds."""
     with np.errstate(invalid="ignore"):
         free = obs.gap[:, :-1] > 20.0 + 5.0 * obs.v[:, :-1]
     return (free & obs.step_valid).sum(axis=1)

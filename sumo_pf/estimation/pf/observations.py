@@ -36,7 +36,7 @@ from sumo_pf.data.tracks import NO_LEADER, Tracks
 
 #: no leader counts as free road only where the view ahead exceeds this many desired gaps
 #: s*(v) (see the module doc; chosen by tools/free_step_rule.py on development data)
-VIEW_GAP_FACTOR = 1.0
+VIEW_GAP_FACTOR = 2.0
 
 
 @cache

@@ -25,8 +25,10 @@ def test_no_leader_near_the_view_end_is_an_unknown_gap() -> None:
     pop = load_population()
     v = 10.0
     s_star = pop.d_min + pop.tau * v
-    # the view ends 5 m past the last position: the vehicle's last frames are within s* of it
-    tr = _alone(0.0, v, end=0.0 + v * 0.1 * 29 + 5.0)
+    # the view ends half the rule's distance past the last position: the last frames are
+    # within it, the first (29 m further back) beyond it
+    limit = observations.VIEW_GAP_FACTOR * s_star
+    tr = _alone(0.0, v, end=v * 0.1 * 29 + 0.5 * limit)
     obs = observations.from_tracks(tr, 0, 29)
     ahead = tr.road.s_max - obs.s[0]
     hidden = ahead <= observations.VIEW_GAP_FACTOR * s_star

@@ -11,9 +11,10 @@ mkdir -p "$OUT"
 scene() {  # name, input(s) and convert options
     name=$1; shift
     [ -d "$OUT/$name" ] || sumo-pf convert "$@" --out "$OUT/$name"
-    [ -f "$OUT/$name.types.xml" ] || {
+    [ -f "$OUT/$name.drivers.csv" ] ||
         sumo-pf estimate --scenario "$OUT/$name" --out "$OUT/$name.drivers.csv" --force
-        sumo-pf export-vtypes "$OUT/$name.drivers.csv" --scenario "$OUT/$name" --out "$OUT/$name.types.xml" --force; }
+    [ -f "$OUT/$name.types.xml" ] ||
+        sumo-pf export-vtypes "$OUT/$name.drivers.csv" --scenario "$OUT/$name" --out "$OUT/$name.types.xml" --force
     [ -f "$OUT/v-$name/metrics.json" ] ||
         sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v-$name" --force
 }

@@ -48,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--distribution-id", default=DISTRIBUTION_DEFAULT, metavar="ID",
                         help="id of the <vTypeDistribution> of all drivers, for type=\"ID\" in "
                         "routes (default %(default)s); each driver's type is driver_<vehicle_id>")
-    parser.add_argument("--unidentified", choices=("population", "posterior"), default="population",
+    parser.add_argument("--unidentified", choices=("population", "posterior"), default="posterior",
                         help="value of a parameter the filter did not identify: population = the "
                         "committed population fit's; posterior = the driver's own posterior mean, "
                         "which its identified parameters are conditional on (default %(default)s)")

@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the study's lane speed limit, m/s (for types whose desired speed is "
                    "relative to the road, speedFactor; default: the recording's speed limit when "
                    "it has one (highD), else the scenario network's, 70 m/s)")
-    p.add_argument("--downstream", choices=("recorded", "open"), default="recorded",
+    p.add_argument("--downstream", choices=("recorded", "open"), default="open",
                    help="beyond the recorded section's end: recorded = vehicles held at the "
                    "speed the recording's vehicles left the section at (its lane, that frame; the "
                    "congestion ahead of the camera), open = free road (as a plain sumo run of the "

@@ -58,7 +58,10 @@ GOAL_METRICS = ("headway", "speed")
 #: the downstream boundary of the studies (see :func:`_simulate_loud`): ``recorded`` (the
 #: recorded exit speeds beyond the section's end) or ``open`` (free road beyond it)
 DOWNSTREAMS = ("recorded", "open")
-DOWNSTREAM_DEFAULT = "recorded"
+#: chosen by tools/validate_dev.py on synthetic development scenes: with the generator's own
+#: drivers the open study is the nearer to the recording (mean speed/headway KS 0.021
+#: against 0.026); those scenes have no congestion downstream, which US-101's has
+DOWNSTREAM_DEFAULT = "open"
 #: time headways are taken only behind followers faster than this (a standing queue's
 #: headway is infinite and says nothing about car following)
 MIN_HEADWAY_SPEED = 1.0

@@ -9,7 +9,8 @@ Input: the drivers table of ``sumo-pf estimate`` / ``sumo-pf fit --per-driver``:
 ``vehicle_id, n_obs, ess, log_evidence, estimable`` and, per parameter P of
 ``v_des, sigma, tau, d_min, a_max, b_pref``, ``P_mean, P_std, P_q05, P_q95`` (optional
 ``P_identified``, ``P_fixed``). A parameter not identified or absent takes the population's
-value (see "Source" below; sigma: 0). Non-estimable drivers are skipped and reported.
+value or its own posterior mean (``unidentified``, default the posterior: see "Source"
+below; sigma: 0). Non-estimable drivers are skipped and reported.
 Every value of an estimable row is checked before anything is written (one line naming
 file, row and column): parameters finite and > 0 (sigma >= 0), v_des at most the Tracks
 schema's top speed, ``length``/``width`` (when the columns exist) within the schema's
@@ -89,6 +90,10 @@ SPEED_MODES = ("relative", "absolute")
 #: what a parameter the filter did not identify takes: the population's value, or the
 #: driver's own posterior mean (the value its identified parameters are conditional on)
 UNIDENTIFIED = ("population", "posterior")
+#: chosen by tools/validate_dev.py on synthetic development scenes (tools/validate_dev.txt):
+#: the per-driver study's mean goal ratio (ours / SUMO default, speed and headway, KS and
+#: Wasserstein) 0.26 with the posterior, 0.62 with the population (45 m/s v_des)
+UNIDENTIFIED_DEFAULT = "posterior"
 #: a road speed limit a study may have, m/s (3.6 km/h .. MAX_SPEED)
 SPEED_LIMIT_RANGE = (1.0, MAX_SPEED)
 #: the default id of the ``<vTypeDistribution>`` (``--distribution-id``)
@@ -338,7 +343,7 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                 source: str = "", speed: str = "relative", speed_limit: float | None = None,
                 data_step: float | None = None, population: str | Path | None = None,
                 recorded_max: Mapping[str, float] | None = None,
-                unidentified: str = "population",
+                unidentified: str = UNIDENTIFIED_DEFAULT,
                 ) -> tuple[etree._ElementTree, Export]:
     """Build the additional-file tree (see the module doc). ``data_step`` (default
     ``step_length``): the step the drivers were estimated at; ``speed_limit``: the recorded

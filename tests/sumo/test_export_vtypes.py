@@ -130,7 +130,8 @@ def test_sources_intervals_and_population_for_unidentified(tmp_path):
     csv = tmp_path / "d.csv"
     d.to_csv(csv, index=False)
     out = tmp_path / "o.add.xml"
-    export_vtypes(csv, out, speed_limit=LIMIT, distribution_id="i80_drivers")
+    export_vtypes(csv, out, speed_limit=LIMIT, distribution_id="i80_drivers",
+                  unidentified="population")  # the default is the posterior mean
     root = etree.parse(str(out)).getroot()
     pop = load_population()
     t1, t2 = root.find("vType[@id='driver_1']"), root.find("vType[@id='driver_2']")
@@ -275,7 +276,7 @@ def test_desired_speed_below_the_recorded_maximum_is_raised_or_replaced(tmp_path
     d.to_csv(csv, index=False)
     v_max = {"1": 7.4, "2": 7.9, "3": 27.0, "4": 12.0}
     out = tmp_path / "o.add.xml"
-    info = export_vtypes(csv, out, speed_limit=LIMIT, recorded_max=v_max)
+    info = export_vtypes(csv, out, speed_limit=LIMIT, recorded_max=v_max, unidentified="population")
     assert info.v_des_checked
     assert sorted(info.v_des_changes) == [("1", "recorded-max", "below-recorded-max"),
                                           ("2", "population", "jam")]

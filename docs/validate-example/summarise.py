@@ -34,6 +34,17 @@ def main(dirs: list[str]) -> None:
                       f"{k} {dn} | " + " | ".join(cells) + f" | {ratio} | "
                       f"{'yes' if c and c['met'] else 'no'} |")
     print(f"\ngoal checks met: {met} of {total}")
+    print("\nmean over these scenes (each scene's mean over seeds):\n")
+    print("| quantity | " + " | ".join(MODELS) + " | ratio ours/default |")
+    print("|---|" + "---|" * len(MODELS) + "---|")
+    for k in ("speed", "headway"):
+        for dn in ("ks", "wasserstein"):
+            vals = {mod: [json.loads((Path(d) / "metrics.json").read_text())["models"][mod][k][dn]
+                          for d in dirs] for mod in MODELS}
+            mean = {mod: sum(v["mean"] for v in vs if v) / max(1, sum(1 for v in vs if v))
+                    for mod, vs in vals.items()}
+            print(f"| {k} {dn} | " + " | ".join(f"{mean[mod]:.3f}" for mod in MODELS)
+                  + f" | {mean['per-driver'] / mean['sumo-default']:.2f} |")
     for name, r in ratios.items():
         r = sorted(r)
         print(f"{name}: ratio ours/default median {r[len(r) // 2]:.2f} (range {r[0]:.2f}-{r[-1]:.2f}), "

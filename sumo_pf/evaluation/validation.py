@@ -12,6 +12,12 @@ Why only the ids of the type file are read: the file belongs to ``sumo-pf export
 mean; a vehicle's type is ``<prefix><vehicle_id>`` when the file has it, else the file's
 ``<vTypeDistribution>``, from which SUMO draws with the run's seed.
 
+Downstream of the section (``downstream``): free road (``open``, the default, as a plain
+``sumo`` run of the study's files), or ``recorded``: a vehicle past the section's end is
+held at the recorded speed of the vehicles leaving the section in its lane at that frame,
+so the study's front meets the congestion the camera saw (chosen between on synthetic
+development scenes by ``tools/validate_dev.py``; they have no congestion downstream).
+
 Every quantity is measured the same way on the recording and on each study, inside the
 recorded section ``[road.s_min, road.s_max]`` and the recorded frames: speeds of all
 vehicle-frames; per lane, the time headway (front-to-front distance / follower speed,

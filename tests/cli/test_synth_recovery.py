@@ -50,8 +50,11 @@ def _coverage(j: pd.DataFrame, p: str) -> tuple[float, float]:
 
 def test_every_vehicle_gets_a_row_and_most_are_estimable(scene) -> None:
     assert len(scene) >= 60
-    # a vehicle seen for a few frames only (entering or leaving at the window's ends) is not
-    assert scene["estimable"].mean() >= 0.6
+    # a vehicle seen for a few frames only (entering or leaving at the window's ends) is not.
+    # 0.37 (was 0.76) since the out-of-view rule (observations.VIEW_GAP_FACTOR): the 30
+    # drivers estimable only through leaderless steps near the section's end had v_des
+    # "identified" +7.8 m/s (median) off the truth, 21 of 30 intervals missing it
+    assert scene["estimable"].mean() >= 0.3
     short = scene[scene["n_frames"] < 10]
     assert not short["estimable"].any()
 

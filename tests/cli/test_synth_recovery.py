@@ -14,6 +14,9 @@ residuals under the true IDM: mean -0.02, std 1.00). tools/synth_recovery.txt (s
 178 estimable drivers) pools: tau 0.99, d_min 1.00, b_pref 1.00; v_des 0.43, a_max 0.73,
 sigma 0.74 against a band of 0.84-0.96. That failure is kept as a strict xfail: it is a finding about
 the filter on short whole-scene windows, for the interval calibration work (issue 13).
+Since the out-of-view rule (observations.VIEW_GAP_FACTOR: leaderless steps near the
+section's end are not free road) 26 of 71 drivers are estimable (54 before) and v_des
+(0.81) and a_max (0.88) are inside the band (0.75); sigma (0.69) is not.
 """
 from __future__ import annotations
 
@@ -59,7 +62,7 @@ def test_every_vehicle_gets_a_row_and_most_are_estimable(scene) -> None:
     assert not short["estimable"].any()
 
 
-@pytest.mark.parametrize("p", ["tau", "d_min", "b_pref"])
+@pytest.mark.parametrize("p", ["tau", "d_min", "b_pref", "v_des", "a_max"])
 def test_coverage_in_the_binomial_band(scene, p) -> None:
     cov, lo = _coverage(scene, p)
     assert cov >= lo, (p, cov, lo)
@@ -70,13 +73,14 @@ def test_headway_error_bound(scene) -> None:
     leader most of the time and whose tau is identified, the median error stays below
     0.35 s (the prior's range is 0.3-3 s; its midpoint would miss by ~0.4 s on average)."""
     ok = scene[scene["estimable"] & scene["tau_identified"]]
-    assert len(ok) >= 20
+    assert len(ok) >= 15  # 19 since the out-of-view rule (22 before)
     assert (ok["tau_mean"] - ok["tau"]).abs().median() < 0.35
 
 
 @pytest.mark.xfail(strict=True, reason="issue 13 finding: on 10-12 s whole-scene windows the "
-                   "v_des, a_max and sigma intervals under-cover (see the module doc)")
-@pytest.mark.parametrize("p", ["v_des", "a_max", "sigma"])
+                   "sigma intervals under-cover (v_des and a_max did too before the "
+                   "out-of-view rule; see the module doc)")
+@pytest.mark.parametrize("p", ["sigma"])
 def test_coverage_in_the_band_known_failures(scene, p) -> None:
     cov, lo = _coverage(scene, p)
     assert cov >= lo, (p, cov, lo)

@@ -130,7 +130,8 @@ def test_sources_intervals_and_population_for_unidentified(tmp_path):
     csv = tmp_path / "d.csv"
     d.to_csv(csv, index=False)
     out = tmp_path / "o.add.xml"
-    export_vtypes(csv, out, speed_limit=LIMIT, distribution_id="i80_drivers")
+    export_vtypes(csv, out, speed_limit=LIMIT, distribution_id="i80_drivers",
+                  unidentified="population")  # the default is the posterior mean
     root = etree.parse(str(out)).getroot()
     pop = load_population()
     t1, t2 = root.find("vType[@id='driver_1']"), root.find("vType[@id='driver_2']")
@@ -275,7 +276,7 @@ def test_desired_speed_below_the_recorded_maximum_is_raised_or_replaced(tmp_path
     d.to_csv(csv, index=False)
     v_max = {"1": 7.4, "2": 7.9, "3": 27.0, "4": 12.0}
     out = tmp_path / "o.add.xml"
-    info = export_vtypes(csv, out, speed_limit=LIMIT, recorded_max=v_max)
+    info = export_vtypes(csv, out, speed_limit=LIMIT, recorded_max=v_max, unidentified="population")
     assert info.v_des_checked
     assert sorted(info.v_des_changes) == [("1", "recorded-max", "below-recorded-max"),
                                           ("2", "population", "jam")]
@@ -330,3 +331,19 @@ def test_cli_with_scenario_counts_the_changes_without_notes_the_missing_check(tm
     assert float(vt.get("speedFactor")) == pytest.approx(v_max.iloc[0] * 1.02 / 29)
     assert cli.main(argv + ["--force"]) == 0
     assert "not checked against the recorded speeds (that needs --scenario)" in capsys.readouterr().err
+
+
+def test_unidentified_takes_the_population_or_the_posterior(tmp_path):
+    from sumo_pf.sumo.vtypes import population_values, vtypes_tree
+
+    d = _drivers(2)
+    d["v_des_identified"] = [True, False]
+    pop = population_values()
+    for mode, want, source in (("population", pop["v_des"], "population"),
+                               ("posterior", d.loc[1, "v_des_mean"], "posterior")):
+        tree, _ = vtypes_tree(d, "d.csv", speed="absolute", unidentified=mode)
+        t2 = tree.getroot().findall("vType")[1]
+        par = {p.get("key"): p.get("value") for p in t2.iter("param")}
+        assert float(t2.get("desiredMaxSpeed")) == want and par["desiredMaxSpeed.source"] == source
+    with pytest.raises(InputError, match="--unidentified"):
+        vtypes_tree(d, "d.csv", speed="absolute", unidentified="prior")

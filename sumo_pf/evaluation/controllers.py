@@ -142,6 +142,7 @@ MODELS: dict[str, Callable[..., Any]] = {
     "replay": lambda **kw: ReplayModel(**kw),
     "blackbox": lambda **kw: _dotted("sumo_pf.models.blackbox:BlackBoxPolicy",
                                      {k: v for k, v in kw.items() if k == "model"}),
+    "learned": lambda **kw: _dotted("sumo_pf.models.learned:LearnedPolicy", {k: v for k, v in kw.items() if k == "model"}),
 }
 
 

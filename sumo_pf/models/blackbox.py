@@ -136,6 +136,12 @@ def save_model(model: MLPModel, path: str | Path) -> None:
     for i, (w, b) in enumerate(zip(model.weights, model.biases)):
         arrays[f"W{i}"] = np.asarray(w, dtype=np.float64)
         arrays[f"b{i}"] = np.asarray(b, dtype=np.float64)
+    write_npz(arrays, path)
+
+
+def write_npz(arrays: dict[str, np.ndarray], path: str | Path) -> None:
+    """``arrays`` as an .npz that ``np.load`` reads, atomically and byte-reproducibly: every
+    entry dated 1980-01-01, in sorted order (shared by the learned predictor's file)."""
     with atomic_file(path) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for name in sorted(arrays):
@@ -145,18 +151,24 @@ def save_model(model: MLPModel, path: str | Path) -> None:
                 zf.writestr(info, _npy_bytes(arrays[name]))
 
 
+def read_npz(path: Path, what: str) -> dict[str, np.ndarray]:
+    """Every array of the .npz ``path`` (no pickles); a missing or unreadable file is an
+    InputError naming ``what`` it should have been."""
+    if not path.is_file():
+        raise InputError(f"no such {what} file", file=path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError ...
+        raise InputError(f"not a {what} (.npz) file: {type(exc).__name__}: {exc}",
+                         file=path) from None
+
+
 def load_model(path: str | Path | None = None) -> MLPModel:
     """Read a model file; anything missing, mis-shaped or non-finite is an InputError
     (a policy that silently outputs NaN would poison a whole benchmark run)."""
     path = Path(path) if path is not None else DEFAULT_MODEL
-    if not path.is_file():
-        raise InputError("no such black-box model file", file=path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError ...
-        raise InputError(f"not a black-box model (.npz) file: {type(exc).__name__}: {exc}",
-                         file=path) from None
+    arrays = read_npz(path, "black-box model")
 
     def need(name: str) -> np.ndarray:
         if name not in arrays:

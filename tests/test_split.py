@@ -19,8 +19,10 @@ from sumo_pf.models.population import POPULATION_FILE
 
 ROOT = Path(__file__).resolve().parents[1]
 BLACKBOX_FILE = ROOT / "sumo_pf" / "models" / "fitted" / "blackbox_mlp.npz"
+LEARNED_FILE = ROOT / "sumo_pf" / "models" / "fitted" / "learned_gru.npz"
 #: tools that chose a setting, with their committed tables (an "Inputs" list each)
-CHOOSING_TABLES = (ROOT / "tools" / "tune_config.txt", ROOT / "tools" / "compare_likelihood.txt")
+CHOOSING_TABLES = (ROOT / "tools" / "tune_config.txt", ROOT / "tools" / "compare_likelihood.txt",
+                   ROOT / "tools" / "train_learned.txt")
 #: a follower of I-80 16:00-16:15 that is a target of the benchmark's I-80 scenario 8
 EVALUATED = ("ngsim_final_I80_trajectories-0400pm-0415pm_runfinal_I80_trajectories-"
              "0400pm-0415pm_f479_l470_00017.csv")
@@ -30,8 +32,8 @@ def population_inputs() -> list[str]:
     return json.loads(POPULATION_FILE.read_text(encoding="utf-8"))["inputs"]
 
 
-def blackbox_inputs() -> list[str]:
-    with np.load(BLACKBOX_FILE, allow_pickle=False) as z:
+def blackbox_inputs(path: Path = BLACKBOX_FILE) -> list[str]:
+    with np.load(path, allow_pickle=False) as z:
         meta = json.loads(str(z["meta_json"]))
     return meta["training_data"]["files_used"]
 
@@ -55,10 +57,12 @@ def recorded(what: str) -> list[str]:
         return population_inputs()
     if what == "blackbox":
         return blackbox_inputs()
+    if what == "learned":  # the learned predictor's record has the black box's layout
+        return blackbox_inputs(LEARNED_FILE)
     return table_inputs(ROOT / "tools" / what)
 
 
-RECORDS = ("population", "blackbox", *(p.name for p in CHOOSING_TABLES))
+RECORDS = ("population", "blackbox", "learned", *(p.name for p in CHOOSING_TABLES))
 
 
 def test_development_and_evaluation_periods_are_disjoint_in_time():

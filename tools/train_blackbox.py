@@ -20,6 +20,13 @@ model's metadata (``training_data.files_used``), which ``tests/test_split.py`` c
 
   python tools/train_blackbox.py --pairs ../shared/data/cf_pairs/i80_teryzh/train \\
       --out sumo_pf/models/fitted/blackbox_mlp.npz --seed 0
+
+Reproducing the committed file byte for byte (checked: identical): scikit-learn 1.9.1 and
+numpy 2.4.6 (recorded in the file's meta), e.g. a private venv
+(``python3 -m venv /work/venv-train && /work/venv-train/bin/pip install scikit-learn==1.9.1
+numpy==2.4.6 scipy pandas numba``), run from the repository root with exactly the command
+above and PYTHONPATH=. (the file records the command, so another --out gives the same
+arrays in a different meta_json), then ``cmp`` with the committed file.
 """
 from __future__ import annotations
 

@@ -2,8 +2,11 @@
 
 This is the benchmark's "expressive model with no safety guarantee" row. It maps what a
 driver sees (own speed, bumper gap, leader speed, own previous acceleration) to the next
-longitudinal acceleration, with weights learned by behaviour cloning on the NGSIM I-80
-car-following pairs (``tools/train_blackbox.py``; never the US-101 evaluation scenes).
+longitudinal acceleration, with weights learned by behaviour cloning on the development
+NGSIM I-80 car-following pairs only (17:00-17:30, :mod:`sumo_pf.data.split`;
+``tools/train_blackbox.py``, which records every file it used). It sees nothing of a
+scenario's history: ``prepare`` keeps nothing, and its first step's previous acceleration
+is what SUMO reports for a just-inserted vehicle (0).
 
 Inference is pure numpy from the weights stored in
 ``sumo_pf/models/fitted/blackbox_mlp.npz``, so running the policy needs no scikit-learn. Its output is clipped only to what a car can

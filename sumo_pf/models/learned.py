@@ -181,13 +181,14 @@ def history_arrays(tracks: Tracks, ids: Sequence[int]) -> dict[str, np.ndarray]:
     L, n = f1 - f0 + 1, len(ids)
     out = {k: np.full((L, n), np.nan) for k in ("v", "gap", "v_lead", "a")}
     out["mask"] = np.zeros((L, n), dtype=bool)
-    rows = df[df["vehicle_id"].isin(list(ids))]
+    is_target = df["vehicle_id"].isin(list(ids)).to_numpy()
+    rows = df[is_target]
     if rows.empty:
         return out
     speed = pd.Series(df["v"].to_numpy(dtype=float),
                       index=pd.MultiIndex.from_arrays([df["vehicle_id"].to_numpy(),
                                                        df["frame"].to_numpy()]))
-    g = gaps(rows)
+    g = gaps(df)[is_target]  # the leaders' rows are needed: gaps of the whole table
     vl = speed.reindex(pd.MultiIndex.from_arrays([rows["leader_id"].to_numpy(),
                                                   rows["frame"].to_numpy()])).to_numpy()
     col = pd.Index(list(ids)).get_indexer(rows["vehicle_id"].to_numpy())

@@ -12,7 +12,7 @@ from typing import Any
 
 #: all models of the table, in the table's order.
 MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
-                           "const-speed", "const-accel", "blackbox")
+                           "const-speed", "const-accel", "blackbox", "learned")
 #: the per-scenario scalar metrics written to results.csv (one row each). Collisions are
 #: split by who is involved: ``collisions_target`` are events with at least one target (the
 #: model's; ``_collider`` / ``_victim`` say whether SUMO named the target the one that ran

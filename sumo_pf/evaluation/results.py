@@ -12,7 +12,7 @@ from typing import Any
 
 #: all models of the table, in the table's order.
 MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
-                           "const-speed", "const-accel", "blackbox")
+                           "const-speed", "const-accel", "blackbox", "learned")
 #: K of the benchmark's K-sample section (API and CLI): K + 1 = 20 makes the range of the
 #: K samples an exact 90 % interval, and the README's bench command stays within ~8 min on
 #: 2 cores (tools/samples_coverage.txt, bench/timings.json)

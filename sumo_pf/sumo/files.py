@@ -58,7 +58,12 @@ def _cat(*parts) -> np.ndarray:
 
 def first_rows(df: pd.DataFrame) -> pd.DataFrame:
     """Each vehicle's first recorded row (its entry state), sorted by (frame, vehicle)."""
-    first = df.sort_values(["vehicle_id", "frame"], kind="stable").drop_duplicates("vehicle_id")
+    # positions first, one row per vehicle taken after: no sorted copy of the whole table
+    vid = df["vehicle_id"].to_numpy()
+    order = np.lexsort((df["frame"].to_numpy(), vid))  # stable, as sort_values(kind="stable")
+    starts = np.ones(len(order), dtype=bool)
+    starts[1:] = vid[order][1:] != vid[order][:-1]
+    first = df.iloc[order[starts]]
     return first.sort_values(["frame", "vehicle_id"], kind="stable").reset_index(drop=True)
 
 
@@ -168,32 +173,40 @@ def fcd_pieces(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
     file (~1 M rows) is written without its ~200 MB text (and numpy's fixed-width string
     arrays, ~2 GB) in memory at once. Each row is formatted with Python's ``%``, as
     ``numpy.char.mod`` did before, so the bytes are the same."""
-    if frame1 is not None and not df.empty:
-        df = pd.concat([df, leave_rows(df, frame1, road, info)], ignore_index=True)
-    d = df.sort_values(["frame", "vehicle_id"], kind="stable")
+    d = df[["vehicle_id", "frame", "s", "d", "v", "lane"]]  # no copy of the other columns
+    if frame1 is not None and not d.empty:
+        d = pd.concat([d, leave_rows(d, frame1, road, info)], ignore_index=True)
     yield "<fcd-export>\n"
     if d.empty:
         yield "</fcd-export>\n"
         return
-    frame = d["frame"].to_numpy()
-    time = ((frame - frame0) * dt).tolist()
-    cols = (d["vehicle_id"].to_numpy().tolist(), d["s"].to_numpy().tolist(),
-            d["d"].to_numpy().tolist(), np.maximum(d["v"].to_numpy(), 0.0).tolist(),
-            (d["s"].to_numpy() - info.x_start).tolist(), d["lane"].to_numpy().tolist())
+    # by (frame, vehicle_id), ties in table order: np.lexsort is stable, as the
+    # sort_values(kind="stable") it replaces, without a sorted copy of the table
+    order = np.lexsort((d["vehicle_id"].to_numpy(), d["frame"].to_numpy()))
+    frame = d["frame"].to_numpy()[order]
+    time = (frame - frame0) * dt
+    s = d["s"].to_numpy()[order]
+    cols = (d["vehicle_id"].to_numpy()[order], s, d["d"].to_numpy()[order],
+            np.maximum(d["v"].to_numpy()[order], 0.0), s - info.x_start,
+            d["lane"].to_numpy()[order])
+    del d, order
     new = np.ones(len(frame), dtype=bool)
     new[1:] = frame[1:] != frame[:-1]
-    new = new.tolist()
     veh = (f'        <vehicle id="%d" x="%.4f" y="%.4f" angle="90.00" type="t%d" speed="%.4f" '
            f'pos="%.4f" lane="{EDGE_ID}_%d"/>\n')
     for k0 in range(0, len(frame), FCD_CHUNK_ROWS):
+        k1 = min(k0 + FCD_CHUNK_ROWS, len(frame))
+        # Python lists of one piece only (a list of 1 M floats is ~32 MB per column)
+        vid, x, y, v, pos, lane = (c[k0:k1].tolist() for c in cols)
+        t, starts = time[k0:k1].tolist(), new[k0:k1].tolist()
         out = []
-        for k in range(k0, min(k0 + FCD_CHUNK_ROWS, len(frame))):
-            if new[k]:
-                if k:
+        for j in range(k1 - k0):
+            if starts[j]:
+                if k0 + j:
                     out.append("    </timestep>\n")
-                out.append('    <timestep time="%.3f">\n' % time[k])
-            i = cols[0][k]
-            out.append(veh % (i, cols[1][k], cols[2][k], i, cols[3][k], cols[4][k], cols[5][k]))
+                out.append('    <timestep time="%.3f">\n' % t[j])
+            i = vid[j]
+            out.append(veh % (i, x[j], y[j], i, v[j], pos[j], lane[j]))
         yield "".join(out)
     yield "    </timestep>\n</fcd-export>\n"
 

@@ -87,9 +87,10 @@ def _in_metres(raw: pd.DataFrame, notes: list[str]) -> tuple[pd.DataFrame, bool]
 
 def _runs_against_local_y(raw: pd.DataFrame) -> bool:
     """Most vehicles' Local_Y decreases with Frame_ID (judged on consecutive samples)."""
-    r = raw.sort_values(["Vehicle_ID", "Frame_ID"], kind="stable")
-    same = np.diff(r["Vehicle_ID"].to_numpy()) == 0
-    dy = np.diff(r["Local_Y"].to_numpy())[same]
+    vid = raw["Vehicle_ID"].to_numpy()
+    order = np.lexsort((raw["Frame_ID"].to_numpy(), vid))  # stable; no sorted copy of raw
+    same = np.diff(vid[order]) == 0
+    dy = np.diff(raw["Local_Y"].to_numpy()[order])[same]
     dy = dy[dy != 0]
     return bool(len(dy)) and float(np.mean(dy < 0)) > 0.5
 
@@ -175,7 +176,11 @@ def _smoothed(df: pd.DataFrame, dt: float, options: dict[str, Any],
 
 
 def to_tracks(raw: pd.DataFrame, rec: Recording, options: dict[str, Any]) -> Tracks:
-    """Rows as read (file units, ``_row`` = physical line) -> a validated Tracks."""
+    """Rows as read (file units, ``_row`` = physical line) -> a validated Tracks.
+
+    ``raw`` is consumed: emptied once its values are converted, because the caller's
+    reference would otherwise hold the file's rows through the rest of the conversion
+    (a third of a whole recording's peak memory)."""
     header = rec.fmt != "ngsim"
     refuse_clock_outliers(raw, rec.path, "Global_Time" if header else "4 (Global_Time)")
     refuse_lane_labels(raw, rec.path, rec.location, "Lane_ID" if header else "14 (Lane_ID)")
@@ -188,6 +193,7 @@ def to_tracks(raw: pd.DataFrame, rec: Recording, options: dict[str, Any]) -> Tra
     has_x = "Local_X" in raw
     df, reversed_axis = _in_metres(raw, notes)
     dt = _on_clock(df, raw, rec.clock, notes)
+    raw.drop(columns=list(raw.columns), inplace=True)  # see the docstring
     # validation of the values as read, before anything is derived from them
     validate(df.assign(vehicle_id=df["_src"], source_id=df["_src"], time=df["frame"] * dt),
              rec.path, rows=df["_row"].to_numpy(), source_columns=rec.source_columns,

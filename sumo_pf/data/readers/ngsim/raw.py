@@ -23,6 +23,11 @@ SOURCE_COLUMNS = {"s": "6 (Local_Y)", "d": "5 (Local_X)", "v": "12 (v_Vel)", "a"
                   "length": "9 (v_Length)", "width": "10 (v_Width)", "time": "4 (Global_Time)"}
 
 
+#: raw columns checked while reading (numbers, integer ids) but not kept: nothing after the
+#: reader reads them, and a 45-minute file's table is ~20 % smaller without them
+UNUSED = (2, 15, 16, 17)  # Total_Frames, Following, Space_Headway, Time_Headway
+
+
 def _is_number(text: str) -> bool:
     try:
         float(text)
@@ -73,11 +78,12 @@ def _read_rows(path: Path, options: dict[str, Any], clock: str
     df = read_chunked(path, sep=sep, header=False, n_fields=18,
                       numeric=[c for c in cols if c not in ids], text_cols=ids,
                       colname=_colname, chunksize=chunk_rows(options),
-                      keep=lambda c: ids_from_text(path, time_filter(c), ids, _colname))
+                      keep=lambda c: ids_from_text(path, time_filter(c), ids,
+                                                   _colname).drop(columns=list(UNUSED)))
     if df.empty:
         return df, [], time_filter.applied
     require_integers(path, df, [1, 10, 13], _colname)
-    names = {i: RAW_COLUMNS[i] for i in cols}
+    names = {i: RAW_COLUMNS[i] for i in cols if i not in UNUSED}
     return df.rename(columns=names), [], time_filter.applied
 
 

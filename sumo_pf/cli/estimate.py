@@ -121,7 +121,9 @@ def _window_text(tracks: Tracks, window: tuple[float, float] | None) -> str:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     lo, hi = DEFAULTS.v_des_prior or (None, None)
-    p.add_argument("--scenario", required=True, type=Path, help="scenario directory (sumo-pf convert)")
+    p.add_argument("--scenario", required=True, type=Path,
+                   help="scenario directory (sumo-pf convert), or a folder of them (every "
+                        "subfolder with a scenario.json, each estimated on its own)")
     p.add_argument("--window", default=None, type=interval, metavar="START:END",
                    help="START:END, s from the scenario's start (the clock of every time option; "
                         "it must lie inside the scenario, and is printed with its recording "
@@ -160,13 +162,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=positive_int, default=DEFAULT_WORKERS,
                    help="processes the drivers are filtered in, in blocks of 64; the result is "
                         "the same for any number (default %(default)s)")
-    p.add_argument("--out", required=True, type=Path, help="drivers table (CSV)")
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="with --scenario a folder of scenario folders: filter each scenario as "
+                        "one task on this Dask scheduler (e.g. tcp://host:8786; the same drivers "
+                        "tables as the local run; default: this machine, --workers processes)")
+    p.add_argument("--out", required=True, type=Path,
+                   help="drivers table (CSV); with a folder of scenarios, a folder that gets "
+                        "one NAME.csv per scenario folder NAME")
     p.add_argument("--particles-out", type=Path, default=None,
                    help="final particles (parquet; default: not written)")
     p.add_argument("--history-out", type=Path, default=None,
                    help="convergence history (CSV; default: not written)")
     p.add_argument("--force", action="store_true",
                    help="replace existing outputs (default: refuse)")
+
+
+#: the columns the filter (``window_rows``) and :func:`drivers_with_context` read: the
+#: others are dropped once the scenario is loaded and checked, so a whole recording's table
+#: is not held, and copied by the window's row selection, in all 14 columns (same drivers)
+ESTIMATE_COLUMNS = ("vehicle_id", "frame", "s", "v", "a", "leader_id", "length", "width")
+
+
+def lean(tracks: "Tracks") -> "Tracks":
+    """``tracks`` with only :data:`ESTIMATE_COLUMNS` (meta and road kept)."""
+    from dataclasses import replace
+
+    return replace(tracks, df=tracks.df[list(ESTIMATE_COLUMNS)])
 
 
 def check_vehicles(tracks: "Tracks", vehicles: list[int] | None) -> None:
@@ -179,6 +200,76 @@ def check_vehicles(tracks: "Tracks", vehicles: list[int] | None) -> None:
         if bad:
             raise InputError(f"--vehicles: vehicle id(s) {bad[:5]} not in the scenario "
                              f"({len(known)} vehicles)")
+
+
+def scenario_folders(path: Path) -> list[Path] | None:
+    """The scenario folders inside ``path`` (sorted by name) when ``path`` is a folder of
+    them rather than a scenario itself; None for anything else (``Scenario.load`` then
+    says what is wrong with it)."""
+    if not path.is_dir() or (path / "scenario.json").exists():
+        return None
+    found = sorted(p for p in path.iterdir() if p.is_dir() and (p / "scenario.json").is_file())
+    return found or None
+
+
+def estimate_scenario(folder: str, window: tuple[float, float] | None, config: FilterConfig,
+                      seed: int, workers: int) -> dict[str, Any]:
+    """One scenario folder's drivers table as CSV text: the unit of a folder run, the same
+    on this machine or as a Dask task (module level, so Dask ships it by reference)."""
+    import io
+
+    from sumo_pf.estimation.pf.estimate import FLOAT_FORMAT, estimate
+    from sumo_pf.scenario.folder import Scenario
+
+    tracks = lean(Scenario.load(folder).tracks)
+    try:
+        window_text = _window_text(tracks, window)
+    except InputError as exc:
+        raise InputError(f"{folder}: {exc.one_line()}") from None
+    est = estimate(tracks, window=window, config=config, seed=seed, workers=workers)
+    drivers_with_context(est, tracks)
+    buf = io.StringIO()  # as DriverEstimates.write_csv writes it
+    est.drivers.to_csv(buf, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+    return {"csv": buf.getvalue(), "n": len(est.drivers),
+            "n_ok": int(est.drivers["estimable"].sum()), "window": window_text,
+            "conditional_on": dict(est.meta.get("conditional_on") or {})}
+
+
+def _main_folders(args: argparse.Namespace, config: FilterConfig, folders: list[Path]) -> int:
+    """``--scenario`` is a folder of scenarios: each one a unit, here or on Dask."""
+    import functools
+
+    from sumo_pf.atomic import atomic_dir
+    from sumo_pf.cli.run import compile_note
+    from sumo_pf.evaluation.executors import execute
+    from sumo_pf.paths import check_new, check_outputs
+
+    for flag, value in (("--vehicles", args.vehicles), ("--particles-out", args.particles_out),
+                        ("--history-out", args.history_out)):
+        if value is not None:
+            raise InputError(f"{flag} applies to one scenario, not to a folder of scenarios "
+                             f"({args.scenario})")
+    check_outputs({"--out": args.out}, {"--scenario": args.scenario})
+    check_new(args.out, "--out", args.force)
+    if args.dask is None:
+        compile_note(config.mode, "estimate")
+    # locally each scenario uses --workers processes; a Dask task is one process itself
+    unit = functools.partial(estimate_scenario, window=args.window, config=config,
+                             seed=args.seed, workers=1 if args.dask else args.workers)
+    results = execute([str(f) for f in folders], unit, workers=1, dask=args.dask,
+                      progress=False)
+    with atomic_dir(args.out, force=args.force) as tmp:
+        for f, r in zip(folders, results):
+            (tmp / f"{f.name}.csv").write_text(r["csv"], encoding="utf-8", newline="")
+    where = f"Dask at {args.dask}" if args.dask else "this machine"
+    for f, r in zip(folders, results):
+        print(f"{f.name}: estimated {r['n']} driver(s) ({r['n_ok']} estimable) on {r['window']}")
+    print(f"{len(folders)} scenario(s) on {where} -> {args.out}")
+    cond = results[0]["conditional_on"] if results else {}
+    if cond:
+        print("intervals are conditional on the fixed " + ", ".join(f"{k} = {v:g}" for k, v in cond.items())
+              + " (not estimated; --params all estimates every parameter)")
+    return 0
 
 
 def main(args: argparse.Namespace) -> int:
@@ -194,14 +285,20 @@ def main(args: argparse.Namespace) -> int:
     for flag, path in outs.items():
         check_new(path, flag, args.force)
     config = filter_config(args)
-    scenario = Scenario.load(args.scenario)
-    window_text = _window_text(scenario.tracks, args.window)  # refuses a window outside it
-    check_vehicles(scenario.tracks, args.vehicles)
+    folders = scenario_folders(args.scenario)
+    if folders is not None:
+        return _main_folders(args, config, folders)
+    if args.dask is not None:
+        raise InputError(f"--dask runs a folder of scenarios, one task each; {args.scenario} "
+                         "is one scenario (use --workers for its blocks)")
+    tracks = lean(Scenario.load(args.scenario).tracks)  # the full table is freed here
+    window_text = _window_text(tracks, args.window)  # refuses a window outside it
+    check_vehicles(tracks, args.vehicles)
     compile_note(config.mode, "estimate")
-    est = estimate(scenario.tracks, window=args.window, vehicles=args.vehicles,
+    est = estimate(tracks, window=args.window, vehicles=args.vehicles,
                    config=config, seed=args.seed, keep_particles=args.particles_out is not None,
                    keep_history=args.history_out is not None, workers=args.workers)
-    drivers_with_context(est, scenario.tracks)
+    drivers_with_context(est, tracks)
     with Outputs(args.force) as out:  # all outputs appear together, or none changes
         if args.particles_out is not None:
             est.particles.to_parquet(out.file(args.particles_out), index=False)

@@ -152,7 +152,7 @@ class Scenario:
             raise InputError(f"tracks table has columns {list(df.columns)}, expected {list(COLUMNS)}",
                              file=tpath)
         try:
-            df = df.astype(COLUMNS)  # parquet round-trips strings as a string dtype
+            df = _as_columns(df)
             meta = TracksMeta.from_dict(manifest["meta"])
             road = Road.from_dict(manifest["road"])
         except (TypeError, KeyError, ValueError, OverflowError) as exc:
@@ -163,6 +163,20 @@ class Scenario:
         if not verified:
             tracks = _with_note(tracks, UNVERIFIED_NOTE)
         return cls(dir=directory, manifest=manifest, tracks=tracks)
+
+
+def _as_columns(df: pd.DataFrame) -> pd.DataFrame:
+    """The table in :data:`COLUMNS`' dtypes. Parquet round-trips strings as a string dtype;
+    the object column is made through its categories, so each distinct class is ONE
+    Python string shared by its rows (a 45-minute recording's 3 M rows held ~150 MB of
+    copies of "passenger" otherwise), with the same values."""
+    obj = [c for c, t in COLUMNS.items() if t == "object" and df[c].dtype != object]
+    for c in obj:
+        if df[c].isna().any():  # a missing class: the plain conversion keeps it as it was
+            df[c] = df[c].astype(object)
+        else:
+            df[c] = pd.Series(pd.Categorical(df[c]).astype(object), index=df.index, dtype=object)
+    return df.astype(COLUMNS)
 
 
 #: said once per load of a folder whose manifest records no checksums

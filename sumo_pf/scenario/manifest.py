@@ -109,7 +109,9 @@ def read_table(path: Path) -> pd.DataFrame:
     """tracks.parquet as ONE file: ``pd.read_parquet`` would treat ``key=value`` folders
     in the path as partitions (a scenario under ``seed=1/`` would gain a column)."""
     try:
-        return pq.ParquetFile(path).read().to_pandas()
+        table = pq.ParquetFile(path).read()
+        # each column handed over as it is converted: the table is not held twice
+        return table.to_pandas(self_destruct=True, split_blocks=True)
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise InputError(f"cannot read tracks table: {' '.join(str(exc).split())}",
                          file=path) from None

@@ -193,7 +193,8 @@ def to_tracks(raw: pd.DataFrame, rec: Recording, options: dict[str, Any]) -> Tra
     has_x = "Local_X" in raw
     df, reversed_axis = _in_metres(raw, notes)
     dt = _on_clock(df, raw, rec.clock, notes)
-    raw.drop(columns=list(raw.columns), inplace=True)  # see the docstring
+    for col in list(raw.columns):  # see the docstring
+        del raw[col]
     # validation of the values as read, before anything is derived from them
     validate(df.assign(vehicle_id=df["_src"], source_id=df["_src"], time=df["frame"] * dt),
              rec.path, rows=df["_row"].to_numpy(), source_columns=rec.source_columns,

@@ -1,7 +1,9 @@
 """Whole recordings at scale: ``sumo-pf convert``, ``estimate`` (every driver, the whole
-recording) and ``replay`` on a synthetic 15-minute, 5-lane NGSIM recording written by
-``sumo-pf synth`` (~2,000 vehicles, ~1.2 M rows). Goals (issue 13): convert + estimate
-< 60 s wall on 2 cores and < 2 GiB peak; replay of the whole 15 minutes < 5 minutes.
+recording), ``replay`` and an all-simulated run on synthetic 15- and 45-minute, 5-lane NGSIM
+recordings written by ``sumo-pf synth`` (~2,000 / ~6,000 vehicles, ~1.1 M / ~3.3 M rows).
+Goals (issue 13): 15 minutes convert + estimate < 60 s wall on 2 cores, 45 minutes < 3
+minutes, both < 2 GiB peak; replay and an all-simulated run of the whole 15 minutes < 5
+minutes each.
 
 Each command runs as its own process, as a user runs it; its wall time, CPU time and
 peak RSS (``os.wait4``: the command's process and the children it waited for, e.g. the
@@ -11,15 +13,25 @@ memory of ``estimate --workers N``'s N forked workers plus their parent, shared 
 counted once) with the CPU (tools/machine.py) and the load
 average before and after (the machine may be shared: the figures are as measured).
 
-The recording is generated once into ``--work`` (default /tmp/sumo-pf-scale; never into
-the repository) and reused while its settings are unchanged.
+"all-sim" is plain SUMO running the scenario's own rou.xml + vTypes (``sumo -n -a -r``:
+every vehicle departs at its recorded entry state and is driven by SUMO's IDM for the rest
+of the recording) with the options of every sumo-pf simulation
+(:func:`sumo_pf.sumo.session.base_options`), once with the sublane model at the lateral
+resolution the closed loop uses (0.1 m) and once without it: the whole recording
+all-simulated, which ``sumo-pf run --others idm`` cannot be (its targets must be present
+over the whole run window, and no vehicle is present for 15 minutes).
+
+The recordings are generated once into ``--work`` (default /tmp/sumo-pf-scale; never into
+the repository) and reused while their settings are unchanged.
 ``--workers 1,2`` runs ``estimate --workers N`` once per N (same drivers table, checked).
-Usage: ``python tools/perf_scale.py [--work DIR] [--skip replay] [--seed 7] [--workers 1,2]``
-(tools/perf_scale.txt: ``--skip replay --workers 1,2 > tools/perf_scale.txt``)
+Usage: ``python tools/perf_scale.py [--work DIR] [--minutes 15,45] [--skip replay,allsim]
+[--seed 7] [--workers 2] [--replay-minutes 15]``
+(tools/perf_scale.txt: ``--minutes 15,45 --workers 2 > tools/perf_scale.txt``)
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -31,8 +43,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import describe  # noqa: E402  (tools/machine.py)
 
 ROOT = Path(__file__).resolve().parents[1]
-#: ~2,000 vehicles and ~1.2 M rows: 5 lanes x 1600 veh/h x 15 min, 1300 m recorded
-SYNTH = ["--lanes", "5", "--length", "1300", "--duration", "900", "--flow", "1600"]
+#: ~2,000 vehicles and ~1.1 M rows per 15 minutes: 5 lanes x 1600 veh/h, 1300 m recorded
+SYNTH = ["--lanes", "5", "--length", "1300", "--flow", "1600"]
+SUMO = Path(sys.executable).with_name("sumo")
 
 
 def _tree_pss_mib(pid: int) -> float:
@@ -56,12 +69,12 @@ def _sample_peak(pid: int, stop: threading.Event, out: list[float]) -> None:
         out[0] = max(out[0], _tree_pss_mib(pid))
 
 
-def run(label: str, args: list[str]) -> dict[str, float]:
-    """Run ``sumo-pf ARGS`` in a fresh interpreter; wall s, CPU s, peak RSS MiB."""
+def run(label: str, args: list[str], cmd: list[str] | None = None) -> dict[str, float]:
+    """Run ``sumo-pf ARGS`` (or ``cmd``) in a fresh process; wall s, CPU s, peak RSS MiB."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "sumo_pf.cli", *args], cwd=ROOT, env=env,
+    proc = subprocess.Popen(cmd or [sys.executable, "-m", "sumo_pf.cli", *args], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     peak, stop = [0.0], threading.Event()
     sampler = threading.Thread(target=_sample_peak, args=(proc.pid, stop, peak), daemon=True)
@@ -73,54 +86,85 @@ def run(label: str, args: list[str]) -> dict[str, float]:
     wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
-        raise SystemExit(f"{label} failed ({proc.returncode}):\n{out}")
+        raise SystemExit(f"{label} failed ({proc.returncode}):\n{out[-3000:]}")
     res = {"wall_s": wall, "cpu_s": ru.ru_utime + ru.ru_stime, "peak_mib": ru.ru_maxrss / 1024,
            "tree_pss_mib": peak[0], "load_before": load0, "load_after": os.getloadavg()[0]}
-    print(f"{label:<12} wall {wall:7.1f} s  cpu {res['cpu_s']:7.1f} s  peak RSS {res['peak_mib']:7.0f} MiB  "
+    print(f"{label:<16} wall {wall:7.1f} s  cpu {res['cpu_s']:7.1f} s  peak RSS {res['peak_mib']:6.0f} MiB  "
           f"tree PSS {peak[0]:6.0f} MiB  "
           f"load {load0:.1f} -> {res['load_after']:.1f}", flush=True)
-    last = [ln for ln in out.strip().splitlines() if ln.strip()][-1:] or [""]
-    print(f"{'':<12} {last[0][:160]}", flush=True)
+    last = [ln for ln in out.strip().splitlines() if ln.strip() and "note:" not in ln][-1:] or [""]
+    print(f"{'':<16} {last[0][:160]}", flush=True)
     return res
+
+
+def recording(w: Path, minutes: int, seed: str) -> tuple[Path, str]:
+    """The synthetic recording of ``minutes`` (generated once per settings)."""
+    rec, truth, stamp = w / f"rec{minutes}.txt", w / f"truth{minutes}.csv", w / f"settings{minutes}.txt"
+    settings = " ".join([*SYNTH, "--duration", str(60 * minutes), "--seed", seed])
+    if not rec.exists() or not stamp.exists() or stamp.read_text() != settings:
+        run(f"synth {minutes} min", ["synth", "--out", str(rec), "--truth", str(truth), "--force",
+                                     *settings.split()])
+        stamp.write_text(settings)
+    n_rows = sum(1 for _ in rec.open())
+    n_veh = sum(1 for ln in truth.open() if not ln.startswith("#")) - 1
+    print(f"# {minutes} min: sumo-pf synth {settings}: {n_rows} rows, {n_veh} vehicles, "
+          f"{rec.stat().st_size / 2**20:.0f} MiB", flush=True)
+    return rec, settings
+
+
+def all_sim(sc: Path, lateral: float | None) -> list[str]:
+    """Plain SUMO on the scenario's rou.xml: every vehicle from its recorded entry, SUMO's
+    IDM, sumo-pf's options (see the module doc)."""
+    from sumo_pf.sumo.session import base_options
+
+    m = json.loads((sc / "scenario.json").read_text())
+    f = m["files"]
+    end = (m["frames"][1] - m["frames"][0] + 1) * m["dt"]
+    return [str(SUMO), "-n", str(sc / f["net"]), "-a", str(sc / f["vtypes"]), "-r", str(sc / f["rou"]),
+            "--end", f"{end:.3f}", "--no-warnings", "true", *base_options(m["dt"], 42, lateral)]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/sumo-pf-scale"))
     ap.add_argument("--seed", default="7")
-    ap.add_argument("--skip", default="", help="comma-separated: convert, estimate, replay")
+    ap.add_argument("--minutes", default="15", help="comma-separated recording lengths (15, 45)")
+    ap.add_argument("--skip", default="", help="comma-separated: convert, estimate, replay, allsim")
+    ap.add_argument("--replay-minutes", default="15",
+                    help="comma-separated: the recordings that replay and all-sim run on")
     ap.add_argument("--estimate-args", default="", help="extra flags for estimate")
-    ap.add_argument("--workers", default="1", help="comma-separated: estimate --workers N, each N")
+    ap.add_argument("--workers", default="2", help="comma-separated: estimate --workers N, each N")
     args = ap.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     w = args.work
     w.mkdir(parents=True, exist_ok=True)
-    rec, truth, stamp = w / "rec15.txt", w / "truth15.csv", w / "settings.txt"
-    settings = " ".join([*SYNTH, "--seed", args.seed])
     print(f"# tools/perf_scale.py on {describe()}, {os.cpu_count()} CPUs, "
-          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
-    if not rec.exists() or not stamp.exists() or stamp.read_text() != settings:
-        run("synth", ["synth", "--out", str(rec), "--truth", str(truth), "--force", *settings.split()])
-        stamp.write_text(settings)
-    n_rows = sum(1 for _ in rec.open())
-    n_veh = sum(1 for ln in truth.open() if not ln.startswith("#")) - 1
-    print(f"# recording: sumo-pf synth {settings}: {n_rows} rows, {n_veh} vehicles, "
-          f"{rec.stat().st_size / 2**20:.0f} MiB")
-    sc = w / "sc"
-    if "convert" not in skip:
-        run("convert", ["convert", str(rec), "--out", str(sc), "--force"])
-    if "estimate" not in skip:
-        tables = []
-        for n in [int(x) for x in args.workers.split(",")]:
-            out = w / f"drivers-w{n}.csv"
-            run(f"estimate -w{n}", ["estimate", "--scenario", str(sc), "--out", str(out), "--force",
-                                    "--workers", str(n), *args.estimate_args.split()])
-            tables.append(out.read_bytes())
-        if len(tables) > 1:
-            print(f"# drivers tables of --workers {args.workers}: "
-                  f"{'identical' if all(t == tables[0] for t in tables) else 'DIFFERENT'}")
-    if "replay" not in skip:
-        run("replay", ["replay", "--scenario", str(sc)])
+          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}", flush=True)
+    for minutes in [int(x) for x in args.minutes.split(",")]:
+        rec, _ = recording(w, minutes, args.seed)
+        sc = w / f"sc{minutes}"
+        if "convert" not in skip:
+            run(f"convert {minutes}", ["convert", str(rec), "--out", str(sc), "--force"])
+        if "estimate" not in skip:
+            tables = []
+            for n in [int(x) for x in args.workers.split(",")]:
+                out = w / f"drivers{minutes}-w{n}.csv"
+                run(f"estimate {minutes} -w{n}", ["estimate", "--scenario", str(sc), "--out", str(out),
+                                                  "--force", "--workers", str(n),
+                                                  *args.estimate_args.split()])
+                tables.append(out.read_bytes())
+            if len(tables) > 1:
+                print(f"# drivers tables of --workers {args.workers}: "
+                      f"{'identical' if all(t == tables[0] for t in tables) else 'DIFFERENT'}")
+        if str(minutes) not in args.replay_minutes.split(","):
+            continue
+        if "replay" not in skip:
+            run(f"replay {minutes}", ["replay", "--scenario", str(sc)])
+        if "allsim" not in skip:
+            for lateral in (0.1, None):
+                tag = "sublane 0.1" if lateral else "no sublane"
+                run(f"all-sim {minutes}", [], cmd=all_sim(sc, lateral))
+                print(f"{'':<16} (plain SUMO, rou.xml, {tag})", flush=True)
     return 0
 
 

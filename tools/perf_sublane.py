@@ -1,7 +1,8 @@
 """What the sublane model costs in a replay, and what it changes: the scenario's own plain-SUMO
 replay (``scenario.sumocfg``: the fcd-replay device places every vehicle at its recorded x, y)
 stepped in libsumo with ``--lateral-resolution`` 0.1 (the shipped configuration), 0.8 and
-off, interleaved in ONE process (A B C A B C ...) so the machine's load hits each alike;
+off, interleaved (A B C A B C ...) so the machine's load hits each alike, each run in a
+fresh forked process (the fcd-replay device does not load twice in one process);
 CPU time (``time.process_time``) per step, and every vehicle's position each step compared
 with the first configuration's (the lateral offsets are what the sublane model is for).
 
@@ -52,6 +53,23 @@ def one_run(cfg: Path, extra: list[str], steps: int) -> dict:
             "veh": float(np.mean(n_veh)), "collisions": len(coll)}
 
 
+def _child(conn, cfg: Path, extra: list[str], steps: int) -> None:
+    conn.send(one_run(cfg, extra, steps))
+    conn.close()
+
+
+def forked_run(cfg: Path, extra: list[str], steps: int) -> dict:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")  # libsumo is not started in this process
+    a, b = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(b, cfg, extra, steps))
+    proc.start()
+    out = a.recv()
+    proc.join()
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/sumo-pf-scale"))
@@ -73,7 +91,7 @@ def main() -> int:
     runs: dict[str, list[dict]] = {k: [] for k in CONFIGS}
     for _ in range(args.rounds):
         for name, extra in CONFIGS.items():
-            runs[name].append(one_run(sc / "scenario.sumocfg", extra, steps))
+            runs[name].append(forked_run(sc / "scenario.sumocfg", extra, steps))
     ref = runs["0.1"][0]["pos"]
     print("| lateral resolution | vehicles per step | CPU ms per step (each round) | load s | "
           "collision pairs | max |dx| vs 0.1 (m) | max |dy| vs 0.1 (m) | vehicle-steps compared |")

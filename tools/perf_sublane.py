@@ -9,6 +9,8 @@ with the first configuration's (the lateral offsets are what the sublane model i
 The scenario is a cut of the synthetic 15-minute recording (``sumo-pf convert --time-range``),
 so the FCD loading (whole file at the start, see ``sumo_pf.sumo.files.sumocfg_xml``) stays
 small; load and stepping are timed apart.
+Second table: ``sumo-pf replay``'s own engine on the same cut with the sublane model on
+(0.1 m, shipped) and off, set for the measurement only (the engine is not changed here).
 Usage: ``python tools/perf_sublane.py [--work /tmp/sumo-pf-scale] [--seconds 120] [--rounds 2]``
 (tools/perf_sublane.txt: defaults)
 """
@@ -70,6 +72,44 @@ def forked_run(cfg: Path, extra: list[str], steps: int) -> dict:
     return out
 
 
+def engine_run(sc: Path, lateral: float | None) -> dict:
+    """``sumo-pf replay``'s engine (:func:`sumo_pf.sumo.replay.replay`, in this process) with
+    the session's lateral resolution set to ``lateral`` (None: no sublane model) for this
+    measurement only; CPU s, the replay's counters and SUMO's positions."""
+    import functools
+
+    from sumo_pf.scenario.folder import Scenario
+    from sumo_pf.sumo import session as S
+    from sumo_pf.sumo.replay import replay
+
+    S.SumoSession.start = functools.partialmethod(S.SumoSession.start, lateral_resolution=lateral)
+    sc_ = Scenario.load(sc)
+    t = time.process_time()
+    res = replay(sc_, isolate=False)
+    cpu = time.process_time() - t
+    a = res.attrs
+    return {"cpu": cpu, "max_error": a["max_error"], "collisions": a["collisions"],
+            "lane_mismatch": a["lane_mismatch"], "rows": len(res),
+            "d": res.set_index(["vehicle_id", "frame"])[["s_sumo", "d_sumo"]]}
+
+
+def _engine_child(conn, sc: Path, lateral: float | None) -> None:
+    conn.send(engine_run(sc, lateral))
+    conn.close()
+
+
+def forked_engine(sc: Path, lateral: float | None) -> dict:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    a, b = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_engine_child, args=(b, sc, lateral))
+    proc.start()
+    out = a.recv()
+    proc.join()
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/sumo-pf-scale"))
@@ -104,6 +144,24 @@ def main() -> int:
         ms = ", ".join(f"{r['step_ms']:.2f}" for r in rs)
         print(f"| {name} | {rs[0]['veh']:.0f} | {ms} | {np.mean([r['load'] for r in rs]):.2f} | "
               f"{rs[0]['collisions']} | {dx:.3g} | {dy:.3g} | {len(keys)} of {len(ref)} |")
+    print()
+    print("# sumo-pf replay's engine (sumo_pf.sumo.replay.replay: moveToXY keepRoute=2 + setSpeed "
+          "each step) on the same cut, the session's --lateral-resolution 0.1 (shipped) and off")
+    print("| lateral resolution | CPU s (each round) | rows | max position error (m) | collisions "
+          "| rows with SUMO's lane != data's | max |ds|, |dd| vs 0.1 (m) |")
+    print("|---|---|---|---|---|---|---|")
+    eng: dict[str, list[dict]] = {"0.1": [], "off": []}
+    for _ in range(args.rounds):
+        for name, lat in (("0.1", 0.1), ("off", None)):
+            eng[name].append(forked_engine(sc, lat))
+    ref_d = eng["0.1"][0]["d"]
+    for name, rs in eng.items():
+        r = rs[0]
+        diff = (r["d"] - ref_d.reindex(r["d"].index)).abs().max()
+        cpus = ", ".join(f"{x['cpu']:.1f}" for x in rs)
+        print(f"| {name} | {cpus} | {r['rows']} | "
+              f"{r['max_error']:.3g} | {r['collisions']} | {r['lane_mismatch']} | "
+              f"{diff['s_sumo']:.3g}, {diff['d_sumo']:.3g} |")
     return 0
 
 

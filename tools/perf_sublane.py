@@ -12,7 +12,7 @@ small; load and stepping are timed apart.
 Second table: ``sumo-pf replay``'s own engine on the same cut with the sublane model on
 (0.1 m, shipped) and off, set for the measurement only (the engine is not changed here).
 Usage: ``python tools/perf_sublane.py [--work /tmp/sumo-pf-scale] [--seconds 120] [--rounds 2]``
-(tools/perf_sublane.txt: defaults)
+(tools/perf_sublane.txt: ``--seconds 40 --rounds 1``, on a machine at load 12-20)
 """
 from __future__ import annotations
 

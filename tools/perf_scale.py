@@ -26,7 +26,8 @@ the repository) and reused while their settings are unchanged.
 ``--workers 1,2`` runs ``estimate --workers N`` once per N (same drivers table, checked).
 Usage: ``python tools/perf_scale.py [--work DIR] [--minutes 15,45] [--skip replay,allsim]
 [--seed 7] [--workers 2] [--replay-minutes 15]``
-(tools/perf_scale.txt: ``--minutes 15,45 --workers 2 > tools/perf_scale.txt``)
+(tools/perf_scale.txt: the three runs it names, on a machine at load 5-21: wall times are
+the load's, CPU times and memory are the figures to compare)
 """
 from __future__ import annotations
 

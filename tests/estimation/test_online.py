@@ -189,7 +189,8 @@ def test_driver_memory_online_equals_the_batch_and_resumes(tracks, tmp_path):
     got = _online(tracks, cfg, seed=3, capacity=8).drivers()
     pd.testing.assert_frame_equal(got, ref, check_exact=True)
     assert "rho_mean" in got and got["rho_mean"].notna().any()
-    est = OnlineEstimator(cfg, dt=tracks.dt, seed=3, capacity=8)
+    est = OnlineEstimator(cfg, dt=tracks.dt, seed=3, capacity=8,
+                          view_end=tracks.road.s_max)
     path = tmp_path / "state.npz"
     for k, g in enumerate(frames_of(tracks, F0, F1).values()):
         est.update(g)

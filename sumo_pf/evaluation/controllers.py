@@ -143,7 +143,7 @@ class ParticleFilterIDM(IDMController):
         fell_back: list[int] = []
         not_identified: list[int] = []
         for vid in self.ids.tolist():
-            p = est.params_for(vid) if vid in drivers.index else None
+            p = _posterior_mean(est, vid) if vid in drivers.index else None
             usable = (p is not None and int(drivers.loc[vid].get("n_steps", 1)) > 0
                       and all(np.isfinite(float(x)) for x in p.to_dict().values()))
             if not usable:
@@ -157,6 +157,16 @@ class ParticleFilterIDM(IDMController):
             if self.sample:
                 sigma.append(float(est.sigma_for(vid)))
         return chosen, sigma, fell_back, not_identified
+
+
+def _posterior_mean(est: Any, vid: int) -> IDMParams | None:
+    """The driver's posterior-mean parameters, or None when the filter has no posterior for
+    it (no valid step, e.g. a target whose whole history was near the section's end with no
+    leader: an unknown gap, not free road): such a target falls back to the population."""
+    i = int(np.searchsorted(est.vehicle_ids, vid))
+    if i >= len(est.vehicle_ids) or est.vehicle_ids[i] != vid or not est.has_posterior[i]:
+        return None
+    return est.params_for(vid)
 
 
 def driver_memory(est: Any, ids: Sequence[int], fell_back: Sequence[int],

@@ -50,3 +50,31 @@ def test_particle_filter_controller_carries_the_drivers_memory(shared_data):
         runs.append(np.stack([s.accelerations(_inp(s, k)) for k in range(5)]))
     np.testing.assert_array_equal(runs[0], runs[1])
     assert np.isfinite(runs[0]).all() and s.sigma is not None
+
+
+def test_a_target_without_posterior_falls_back_instead_of_failing():
+    """A target with no valid step (e.g. no leader near the section's end: an unknown gap)
+    has no posterior; the controller gives it the population fit and lists it, where it
+    used to stop the whole benchmark with 'has no posterior'."""
+    import pandas as pd
+
+    from sumo_pf.estimation.pf.estimate import DriverEstimates
+
+    class _Est:  # the parts of DriverEstimates that _choose reads
+        vehicle_ids = np.array([3, 7], dtype=np.int64)
+        has_posterior = np.array([True, False])
+        drivers = pd.DataFrame({"vehicle_id": [3, 7], "n_steps": [10, 0],
+                                "estimable": [True, False]})
+        _row = DriverEstimates._row
+        params_for = DriverEstimates.params_for
+        _params = DriverEstimates._params
+        param_names = ("v_des",)
+        fixed = {"tau": 1.0, "d_min": 2.0, "a_max": 1.0, "b_pref": 1.5, "delta": 4.0}
+
+    _Est.drivers["v_des_mean"] = [20.0, np.nan]
+    _Est.drivers["reason"] = ["", "no valid step"]
+    c = controllers.make("idm-pf", n_particles=10)
+    c.ids = np.array([3, 7], dtype=np.int64)
+    fallback = controllers._fallback_params()[0]
+    chosen, _, fell_back, _ = c._choose(_Est(), fallback, {})
+    assert fell_back == [7] and chosen[1] == fallback and chosen[0].v_des == 20.0

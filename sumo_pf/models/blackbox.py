@@ -167,11 +167,11 @@ def read_npz(path: Path, what: str) -> dict[str, np.ndarray]:
                          file=path) from None
 
 
-def load_model(path: str | Path | None = None) -> MLPModel:
-    """Read a model file; anything missing, mis-shaped or non-finite is an InputError
-    (a policy that silently outputs NaN would poison a whole benchmark run)."""
-    path = Path(path) if path is not None else DEFAULT_MODEL
-    arrays = read_npz(path, "black-box model")
+def model_arrays(path: Path, what: str, version: int) -> Callable[[str], np.ndarray]:
+    """The arrays of a model file as ``need(name)`` (a missing array is an InputError naming
+    it), after checking its ``format_version`` is ``version``: the start every model loader
+    (this black box, :mod:`sumo_pf.models.learned`) shares."""
+    arrays = read_npz(path, what)
 
     def need(name: str) -> np.ndarray:
         if name not in arrays:
@@ -179,10 +179,21 @@ def load_model(path: str | Path | None = None) -> MLPModel:
         return arrays[name]
 
     try:
-        version = int(need("format_version"))
-        if version != FORMAT_VERSION:
-            raise InputError(f"model format version {version}, this sumo-pf reads "
-                             f"{FORMAT_VERSION}", file=path, column="format_version")
+        found = int(need("format_version"))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"malformed {what} file: {exc}", file=path) from None
+    if found != version:
+        raise InputError(f"model format version {found}, this sumo-pf reads {version}",
+                         file=path, column="format_version")
+    return need
+
+
+def load_model(path: str | Path | None = None) -> MLPModel:
+    """Read a model file; anything missing, mis-shaped or non-finite is an InputError
+    (a policy that silently outputs NaN would poison a whole benchmark run)."""
+    path = Path(path) if path is not None else DEFAULT_MODEL
+    need = model_arrays(path, "black-box model", FORMAT_VERSION)
+    try:
         n_layers = int(need("n_layers"))
         activation = str(need("activation"))
         names = tuple(str(s) for s in need("feature_names"))

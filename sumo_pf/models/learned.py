@@ -30,7 +30,7 @@ import pandas as pd
 
 from sumo_pf.data.tracks import Tracks, gaps
 from sumo_pf.errors import InputError
-from sumo_pf.models.blackbox import A_MAX, A_MIN, FEATURES, features, read_npz, write_npz
+from sumo_pf.models.blackbox import A_MAX, A_MIN, FEATURES, features, model_arrays, write_npz
 from sumo_pf.models.controllers import Base, ControlInput
 
 #: the committed model, produced by ``tools/train_learned.py`` (seed 0)
@@ -125,18 +125,8 @@ def load_model(path: str | Path | None = None) -> GRUModel:
     """Read a model file; anything missing, mis-shaped or non-finite is one InputError
     naming the file and the array."""
     path = Path(path) if path is not None else DEFAULT_MODEL
-    arrays = read_npz(path, "learned-predictor model")
-
-    def need(name: str) -> np.ndarray:
-        if name not in arrays:
-            raise InputError(f"model file lacks the array {name!r}", file=path, column=name)
-        return arrays[name]
-
+    need = model_arrays(path, "learned-predictor model", FORMAT_VERSION)
     try:
-        version = int(need("format_version"))
-        if version != FORMAT_VERSION:
-            raise InputError(f"model format version {version}, this sumo-pf reads "
-                             f"{FORMAT_VERSION}", file=path, column="format_version")
         if str(need("kind")) != "gru":
             raise InputError(f"model kind {str(need('kind'))!r}, expected 'gru'", file=path,
                              column="kind")

@@ -17,6 +17,7 @@ import pandas as pd
 
 from sumo_pf.atomic import atomic_dir
 from sumo_pf.evaluation.results import MODELS, BenchResult
+from sumo_pf.models.lateral import CONST_DEFAULTS as _CONST_LATERAL
 
 
 #: the paper's Table I (NGSIM and highD, 5 s, its metric): position / speed per model.
@@ -282,7 +283,8 @@ def _offroad_sentence(g: pd.DataFrame) -> str:
 #: the paragraph above the lateral tables
 LATERAL_SENTENCE = (
     "Targets move sideways with their model's lateral model (sumo_pf.models.lateral): "
-    "const-speed and const-accel extrapolate the lateral speed of the last second of history, "
+    f"const-speed and const-accel extrapolate the lateral speed of the last "
+    f"{_CONST_LATERAL['window']:g} s of history, "
     "the IDM models run a lateral-intent filter over {keep, left, right} on the history's "
     "lateral speeds and finish or start a lane change it sees under way; other models keep "
     "the t0 lateral offset. The position RMSE above is 2-D; here its longitudinal part "
@@ -652,7 +654,9 @@ def samples_section(res: BenchResult) -> list[str]:
     parts = [f"## K posterior samples per target (K = {K}, {res.units[0].history:g} s history)", "",
              f"Each model that can sample (the particle-filter models) runs K = {K} closed loops per "
              "scenario from ONE estimate on the history window: every driver's parameters are one "
-             "particle drawn by weight and its acceleration noise (sigma) is added every step, each "
+             "particle drawn by weight and its acceleration noise is added every step (idm-pf: the "
+             "AR(1) deviation of driver memory, started from the drawn particle's own deviation "
+             "at t0; idm-pf-paper: i.i.d. with the driver's sigma), each "
              "sample from its own declared random stream (sample 0 is `sumo-pf run --sample`). "
              "'mean pred.' is the pooled RMSE (over targets) at the horizon of the mean of the K "
              "positions, 'x cs' divided by constant speed's; minADE / minFDE are the smallest over "
@@ -669,7 +673,8 @@ def samples_section(res: BenchResult) -> list[str]:
              "s and speed under a Gaussian with the samples' mean and standard deviation, floored "
              f"at {S.SD_FLOOR_S:g} m and {S.SD_FLOOR_V:g} m/s (with K ~ 20 a kernel density's value at "
              "the truth depends on its bandwidth more than on the samples); lateral positions do "
-             "not differ between samples (targets keep their t0 offset). Deterministic models have "
+             "not differ between samples (the lateral models are deterministic given the "
+             "history), so intervals and NLL are of s and speed only. Deterministic models have "
              "no spread: one run, so minADE = ADE and minFDE = FDE, and no interval or NLL ('-'). "
              "The goal is coverage within 0.85-0.95 at every horizon.", ""]
     for ds, g in t.groupby("dataset", sort=False):

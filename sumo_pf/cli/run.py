@@ -67,6 +67,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "idm-pf, idm-pf-paper) from one estimate, and write their metrics "
                         "(minADE/FDE, NLL, 90 %% interval coverage) to metrics.json's "
                         "\"samples\" (default 0: none)")
+    p.add_argument("--noise", choices=("iid", "ar1"), default=None,
+                   help="idm-pf only: the filter's acceleration noise (default ar1 = driver "
+                        "memory, the prediction model's; iid = the paper's)")
+    p.add_argument("--lateral", choices=("none", "const", "intent"), default=None,
+                   help="the built-in models' lateral model: none keeps the t0 lateral offset, "
+                        "const extrapolates the lateral speed, intent finishes a lane change "
+                        "under way (default: const for const-speed/const-accel, intent for "
+                        "the IDM models)")
     p.add_argument("--particles", type=positive_int, default=default_config().n_particles,
                    help="particles per driver (idm-pf; default %(default)s)")
     p.add_argument("--population", type=Path, default=None,
@@ -192,6 +200,27 @@ def samples_summary(s: dict) -> str:
                if s.get("interval_level") else "  no interval (K < 3)"))
 
 
+#: the built-in models that take the ``lateral`` option (a plug-in has its own or none)
+LATERAL_MODELS = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
+                  "const-speed", "const-accel")
+
+
+def _model_choices(args: argparse.Namespace) -> dict:
+    """``--noise`` / ``--lateral`` as model options, refused for a model that would ignore
+    them (an option silently ignored would look like a result of it)."""
+    out: dict = {}
+    if args.noise is not None:
+        if args.model != "idm-pf":
+            raise InputError(f"--noise applies to --model idm-pf only, not {args.model}")
+        out["noise"] = args.noise
+    if args.lateral is not None:
+        if args.model not in LATERAL_MODELS:
+            raise InputError(f"--lateral applies to the built-in models "
+                             f"({', '.join(LATERAL_MODELS)}), not {args.model}")
+        out["lateral"] = args.lateral
+    return out
+
+
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.cli import plugin
     from sumo_pf.evaluation.prediction import predict
@@ -210,6 +239,7 @@ def main(args: argparse.Namespace) -> int:
     options = {"n_particles": args.particles}
     if args.population is not None:
         options["population"] = args.population
+    options.update(_model_choices(args))
     model = plugin.load(args.model, sample=args.sample, **options)
     sampler = _sampler(args, options)
     extra = {"samples": _samples(scenario, sampler, args, options)} if sampler is not None else None

@@ -39,9 +39,14 @@ def test_isolated_run_equals_in_process_run(sample, others):
     assert a.log == b.log and a.fcd == b.fcd
 
 
-def test_sumo_crash_is_reported_and_contained(sample, tmp_path):
+def test_sumo_crash_is_reported_and_contained(sample, tmp_path, monkeypatch):
     """The issue's reproducer (Local_X = 1e9 ft): every lateral position 3e8 m off the road
     makes libsumo segfault (SUMO 1.28, with the FCD output that ``out`` turns on)."""
+    # a temp dir of this test's own: another sumo-pf process on the machine cannot add to it
+    own_tmp = tmp_path / "tmp"
+    own_tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(own_tmp))
+    monkeypatch.setenv("TMPDIR", str(own_tmp))
     df = sample.tracks.df.copy()
     df["d"] = -3.048e8
     sc = replace(sample, tracks=replace(sample.tracks, df=df))

@@ -87,7 +87,11 @@ def test_other_exception_keeps_type_and_child_traceback():
     assert "_fail_bug" in notes
 
 
-def test_segfault_is_one_line_input_error_without_leftovers():
+def test_segfault_is_one_line_input_error_without_leftovers(tmp_path, monkeypatch):
+    # a temp dir of this test's own, so another sumo-pf process on the machine (a second
+    # test run, a demo) cannot add folders to what is compared; the forked child inherits it
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     before = _ours()
     with pytest.raises(SumoCrash) as info:
         run_isolated(_segfault, 12.5, True, NET_ERROR)
@@ -96,7 +100,7 @@ def test_segfault_is_one_line_input_error_without_leftovers():
     assert "SUMO crashed at t=12.5 s" in msg and "signal 11" in msg and "SIGSEGV" in msg
     assert "unexpected end of input" in msg and info.value.file == "/x/a.net.xml"
     assert "\n" not in msg
-    assert not (_ours() - before)  # nothing new (others may remove stale ones meanwhile)
+    assert not (_ours() - before)  # nothing new
 
 
 def test_crash_hint_only_from_diagnose():

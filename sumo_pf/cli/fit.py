@@ -94,12 +94,12 @@ def main(args: argparse.Namespace) -> int:
     missing: list = []
     files = pair_files(args.pairs, missing)
     if args.role != "all":
-        from sumo_pf.data.split import DEVELOPMENT, role_of_pair_file
+        from sumo_pf.data.split import development_pair_files
         from sumo_pf.errors import InputError
 
         # the split: development is declared file by file; everything else is evaluation
-        files = [f for f in files
-                 if (role_of_pair_file(f) == DEVELOPMENT) == (args.role == "development")]
+        dev = set(development_pair_files(files))
+        files = [f for f in files if (f in dev) == (args.role == "development")]
         if not files:
             raise InputError(f"--role {args.role}: none of the given pair files is "
                              f"{args.role} data in the declared split (docs/method.md)")

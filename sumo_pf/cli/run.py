@@ -200,14 +200,11 @@ def samples_summary(s: dict) -> str:
                if s.get("interval_level") else "  no interval (K < 3)"))
 
 
-#: the built-in models that take the ``lateral`` option (a plug-in has its own or none)
-LATERAL_MODELS = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit",
-                  "const-speed", "const-accel")
-
-
 def _model_choices(args: argparse.Namespace) -> dict:
     """``--noise`` / ``--lateral`` as model options, refused for a model that would ignore
     them (an option silently ignored would look like a result of it)."""
+    from sumo_pf.evaluation.controllers import LATERAL_MODELS
+
     out: dict = {}
     if args.noise is not None:
         if args.model != "idm-pf":

@@ -93,16 +93,7 @@ class ParticleFilterIDM(IDMController):
                        config=self.config, seed=seed)
         self.estimates = est
         fallback, fb_name = _fallback_params()
-        picked = est.sample_indices(rng) if self.sample else {}
-        sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
-        chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled)
-        self.params = stack_params(chosen)
-        self.sigma = np.asarray(sigma) if self.sample else None
-        self.rng = rng
-        self.resid = self.rho = self._e = None
-        if est.has_memory:
-            resid, rho = driver_memory(est, self.ids.tolist(), fell_back, picked, rng)
-            self.set_memory(resid, rho)
+        chosen, fell_back, not_identified = self._draw(est, fallback, rng)
         self.info = {"mode": self.mode, "sample": self.sample, "n_particles": self.n_particles,
                      "not_estimable": fell_back, "fallback": fb_name,
                      "not_identified": not_identified,
@@ -122,16 +113,26 @@ class ParticleFilterIDM(IDMController):
         if not self.sample or self.estimates is None:
             raise RuntimeError("redraw needs a prepared controller with sample=True")
         new = copy.copy(self)
-        est = self.estimates
-        picked = est.sample_indices(rng)  # the same draws as prepare's sample path
-        sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
-        chosen, sigma, fell_back, _ = new._choose(est, _fallback_params()[0], sampled)
-        new.params, new.sigma, new.rng = stack_params(chosen), np.asarray(sigma), rng
-        new.resid = new.rho = new._e = None
-        if est.has_memory:  # the drawn particle's own deviation and rho, fresh AR(1) state
-            resid, rho = driver_memory(est, new.ids.tolist(), fell_back, picked, rng)
-            new.set_memory(resid, rho)
+        new._draw(self.estimates, _fallback_params()[0], rng)
         return new
+
+    def _draw(self, est: Any, fallback: IDMParams, rng: np.random.Generator
+              ) -> tuple[list[IDMParams], list[int], list[int]]:
+        """Set the targets' parameters, noise and memory from ``est``: posterior means, or
+        with ``sample`` one particle per driver drawn from ``rng`` (its own deviation and
+        rho too, a fresh AR(1) state). The one path of :meth:`prepare` and :meth:`redraw`.
+        Returns (chosen parameters, fell back, not identified)."""
+        picked = est.sample_indices(rng) if self.sample else {}
+        sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
+        chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled)
+        self.params = stack_params(chosen)
+        self.sigma = np.asarray(sigma) if self.sample else None
+        self.rng = rng
+        self.resid = self.rho = self._e = None
+        if est.has_memory:
+            resid, rho = driver_memory(est, self.ids.tolist(), fell_back, picked, rng)
+            self.set_memory(resid, rho)
+        return chosen, fell_back, not_identified
 
     def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams]
                 ) -> tuple[list[IDMParams], list[float], list[int], list[int]]:
@@ -143,7 +144,9 @@ class ParticleFilterIDM(IDMController):
         fell_back: list[int] = []
         not_identified: list[int] = []
         for vid in self.ids.tolist():
-            p = _posterior_mean(est, vid) if vid in drivers.index else None
+            # no posterior (no valid step, e.g. a whole history near the section's end with
+            # no leader: an unknown gap, not free road): the population's parameters
+            p = est.params_for(vid) if est.has_posterior_for(vid) else None
             usable = (p is not None and int(drivers.loc[vid].get("n_steps", 1)) > 0
                       and all(np.isfinite(float(x)) for x in p.to_dict().values()))
             if not usable:
@@ -157,16 +160,6 @@ class ParticleFilterIDM(IDMController):
             if self.sample:
                 sigma.append(float(est.sigma_for(vid)))
         return chosen, sigma, fell_back, not_identified
-
-
-def _posterior_mean(est: Any, vid: int) -> IDMParams | None:
-    """The driver's posterior-mean parameters, or None when the filter has no posterior for
-    it (no valid step, e.g. a target whose whole history was near the section's end with no
-    leader: an unknown gap, not free road): such a target falls back to the population."""
-    i = int(np.searchsorted(est.vehicle_ids, vid))
-    if i >= len(est.vehicle_ids) or est.vehicle_ids[i] != vid or not est.has_posterior[i]:
-        return None
-    return est.params_for(vid)
 
 
 def driver_memory(est: Any, ids: Sequence[int], fell_back: Sequence[int],
@@ -211,8 +204,12 @@ MODELS: dict[str, Callable[..., Any]] = {
     "replay": lambda **kw: ReplayModel(**kw),
     "blackbox": lambda **kw: _dotted("sumo_pf.models.blackbox:BlackBoxPolicy",
                                      {k: v for k, v in kw.items() if k == "model"}),
-    "learned": lambda **kw: _dotted("sumo_pf.models.learned:LearnedPolicy", {k: v for k, v in kw.items() if k == "model"}),
+    "learned": lambda **kw: _dotted("sumo_pf.models.learned:LearnedPolicy",
+                                    {k: v for k, v in kw.items() if k == "model"}),
 }
+#: the built-in models that take the ``lateral`` option (a plug-in has its own or none)
+LATERAL_MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit",
+                                   "idm-fit", "const-speed", "const-accel")
 
 
 def _intent(kw: dict[str, Any]) -> dict[str, Any]:

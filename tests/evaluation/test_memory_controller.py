@@ -66,6 +66,7 @@ def test_a_target_without_posterior_falls_back_instead_of_failing():
         drivers = pd.DataFrame({"vehicle_id": [3, 7], "n_steps": [10, 0],
                                 "estimable": [True, False]})
         _row = DriverEstimates._row
+        has_posterior_for = DriverEstimates.has_posterior_for
         params_for = DriverEstimates.params_for
         _params = DriverEstimates._params
         param_names = ("v_des",)

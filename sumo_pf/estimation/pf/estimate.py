@@ -86,6 +86,12 @@ class DriverEstimates:
         return reported_interval(self.theta, self.weights, self.param_names, self.prior_lo,
                                  self.prior_hi, self.identified, level)
 
+    def has_posterior_for(self, vehicle_id: int) -> bool:
+        """Whether the driver was estimated and has a posterior (at least one valid step)."""
+        i = int(np.searchsorted(self.vehicle_ids, vehicle_id))
+        return bool(i < len(self.vehicle_ids) and self.vehicle_ids[i] == vehicle_id
+                    and self.has_posterior[i])
+
     def _row(self, vehicle_id: int) -> int:
         i = int(np.searchsorted(self.vehicle_ids, vehicle_id))
         if i >= len(self.vehicle_ids) or self.vehicle_ids[i] != vehicle_id:

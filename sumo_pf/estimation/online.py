@@ -52,11 +52,11 @@ from sumo_pf.atomic import atomic_file
 from sumo_pf.data.schema import BOUNDS
 from sumo_pf.data.tracks import NO_LEADER
 from sumo_pf.errors import InputError
+from sumo_pf.estimation import online_kernels
 from sumo_pf.estimation.config import FilterConfig, default_config
 from sumo_pf.estimation.pf import estimate as pf_estimate
 from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
-from sumo_pf.estimation.pf import resampling
 from sumo_pf.estimation.pf.kernels.weights import weights_add
 from sumo_pf.estimation.pf.observations import Observations, hidden_leader_possible
 
@@ -70,6 +70,8 @@ AUTO_WARMUP_S = 4.0
 #: seconds of a vehicle's data its v_des prior is relative to (model.initial_speed's)
 PRIOR_WARMUP_S = 1.0
 FORMAT = "sumo-pf online state 1"
+#: the largest systematic-resampling query (resampling.systematic's clip below 1)
+_TOP = float(np.nextafter(1.0, 0.0))
 _EXTRA = ("mx", "mv", "pxx", "pxv", "pvv")  # the iid model's; ``self._extra`` is the model's own
 _CONST = ("r2", "pvv0", "r", "lo", "hi")
 #: per-slot arrays: name -> dtype
@@ -126,16 +128,6 @@ def estimate_by_vehicle(obs: Observations, config: FilterConfig | None = None,
                                        meta={"mode": cfg.mode, "streams": "vehicle",
                                              "conditional_on": dict(mdl.fixed())},
                                        prior_lo=lo, prior_hi=hi, identified=ident)
-
-
-class _Drawn:
-    """Numbers drawn beforehand, handed to a resampling scheme as its ``rng``."""
-
-    def __init__(self, u: np.ndarray) -> None:
-        self.u = u
-
-    def random(self, shape: tuple[int, ...]) -> np.ndarray:
-        return self.u.reshape(shape)
 
 
 @dataclass(frozen=True)
@@ -215,31 +207,40 @@ class OnlineEstimator:
         self._done: list[pd.DataFrame] = []
         self._n_done = 0
         self._prior_std = np.asarray(self.model.prior_std(None), dtype=float)  # type: ignore[arg-type]
-        self._resample = resampling.get("systematic")
+        names = self.model.param_names
+        # a latent restart of driver memory sets its deviation's variance to sigma^2
+        self._sig_col = names.index("sigma") if "sigma" in names else -1
+        self._sig_fixed = 0.0 if "sigma" in names else float(self.model.fixed_values["sigma"])  # type: ignore[attr-defined]
         self._alloc(max(1, int(capacity)))
+        self._shrink_a = float(self.model._liu_west_args(self.state, np.zeros(0, dtype=np.int64))[0])  # type: ignore[attr-defined]
 
     # -- storage ---------------------------------------------------------------------
     def _alloc(self, C: int) -> None:
+        """Room for ``C`` vehicles present (doubled when full; a slot is reused when its
+        vehicle leaves). The latent arrays are rows of one (L, C, N) array (the step
+        kernels take them together), ``state.extra`` holds views of it."""
         N, P = self.N, self.P
         old = getattr(self, "_cap", 0)
         theta = np.zeros((C, N, P))
-        extra = {k: np.zeros((C, N)) for k in self._extra}
+        lat = np.zeros((len(self._extra), C, N))
         const = {k: np.zeros((C, P if k in ("lo", "hi") else 1)) for k in _CONST}
         logw = np.full((C, N), -np.log(N))
         W = np.full((C, N), 1.0 / N)
         slots = {k: np.zeros(C, dtype=t) for k, t in _SLOT.items()}
         if old:
             theta[:old] = self.state.theta
-            for k in self._extra:
-                extra[k][:old] = self.state.extra[k]
+            lat[:, :old] = self._lat
             for k in _CONST:
                 const[k][:old] = self.state.const[k]
             logw[:old], W[:old] = self.logw, self.W
             for k in _SLOT:
                 slots[k][:old] = self.slots[k]
-        self.state = pf_model.State(theta=theta, extra=extra, const=const)
+        self._lat = lat
+        self.state = pf_model.State(theta=theta, extra={k: lat[m] for m, k in enumerate(self._extra)},
+                                    const=const)
         self.logw, self.W, self.slots, self._cap = logw, W, slots, C
         self._zeros = np.zeros((C, N))
+        self._need = np.zeros(C, dtype=np.int64)
         self._free = sorted(set(range(C)) - set(self._slot.values()), reverse=True)
 
     def _new_slot(self, vid: int) -> int:
@@ -387,81 +388,40 @@ class OnlineEstimator:
     # -- the filter ------------------------------------------------------------------
     def _step(self, rows: np.ndarray, fr: _Frame, k: np.ndarray) -> None:
         """One filter step prev -> this frame for the initialised slots ``rows`` (their
-        data at positions ``k`` of ``fr``): the batch loop body of filter.run."""
+        data at positions ``k`` of ``fr``): the batch loop body of filter.run, for all of
+        them in one kernel call (:func:`~sumo_pf.estimation.online_kernels.step_rows`),
+        then the resampling of those whose ESS fell below half."""
         if rows.size == 0:
             return
-        sl = self.slots
-        lo, hi = int(rows.min()), int(rows.max()) + 1
-        nxt_s, nxt_v = np.full(hi - lo, np.nan), np.full(hi - lo, np.nan)
-        consecutive = sl["prev_frame"][rows] == fr.frame - 1
-        nxt_s[rows - lo] = np.where(consecutive, fr.s[k], np.nan)
-        nxt_v[rows - lo] = np.where(consecutive, fr.v[k], np.nan)
-        self._advance(lo, hi, rows - lo, nxt_s, nxt_v)
-        sl["prev_frame"][rows] = fr.frame
-        sl["prev_s"][rows], sl["prev_v"][rows] = fr.s[k], fr.v[k]
-        sl["prev_lead_s"][rows], sl["prev_lead_v"][rows] = fr.lead_s[k], fr.lead_v[k]
-        sl["prev_lead_len"][rows], sl["prev_unknown"][rows] = fr.lead_len[k], fr.unknown[k]
-        sl["n_obs"][rows] += np.isfinite(fr.s[k]) & np.isfinite(fr.v[k])
-
-    def _advance(self, lo: int, hi: int, rows: np.ndarray, nxt_s: np.ndarray, nxt_v: np.ndarray) -> None:
-        """The step of slots ``lo + rows`` (of the slot range [lo, hi), worked on as views)
-        from their previous observation to (``nxt_s``, ``nxt_v``) (hi - lo,): the model's
-        loglik on a three-frame window (t-1 stands for "the previous step was valid"),
-        the weight kernel, and per vehicle resampling + rejuvenation from its own stream
-        when its ESS is below half."""
-        sl = {k: v[lo:hi] for k, v in self.slots.items()}
-        st = self.state
-        view = pf_model.State(theta=st.theta[lo:hi], extra={k: v[lo:hi] for k, v in st.extra.items()},
-                              const={k: v[lo:hi] for k, v in st.const.items()})
-        R = hi - lo
-        part = np.zeros(R, dtype=bool)
-        part[rows] = True
-        pv = part & sl["prev_valid"]
-        first = np.where(pv, 0.0, np.nan)
-        arr = {k: np.full((R, 3), np.nan) for k in ("s", "v", "lead_s", "lead_v", "lead_length")}
-        arr["s"][:, 0], arr["s"][:, 1], arr["s"][:, 2] = first, np.where(part, sl["prev_s"], np.nan), nxt_s
-        arr["v"][:, 0], arr["v"][:, 1], arr["v"][:, 2] = first, np.where(part, sl["prev_v"], np.nan), nxt_v
-        arr["lead_s"][:, 1], arr["lead_v"][:, 1] = sl["prev_lead_s"], sl["prev_lead_v"]
-        arr["lead_length"][:, 1] = sl["prev_lead_len"]
-        unknown = np.zeros((R, 3), dtype=bool)
-        unknown[:, 1] = sl["prev_unknown"]
-        obs = Observations(vehicle_ids=np.zeros(R, dtype=np.int64), frames=np.arange(3, dtype=np.int64),
-                           dt=self.dt, a=np.full((R, 3), np.nan), lead_unknown=unknown, **arr)
-        valid = obs.step_valid[:, 1] & part
-        ll = self.model.loglik(view, obs, 1, None)  # type: ignore[arg-type]  # draws nothing
-        inc = np.empty(R)
-        # the batch's first step weighs every vehicle (Weights.add without caches): one that
-        # has no data there gets that step's zero log-likelihoods (see _weigh_first)
-        todo = valid | (part & ~sl["weighed"])
-        weights_add(self.logw[lo:hi], np.ascontiguousarray(ll, dtype=float), inc, self.W[lo:hi],
-                    sl["ess"], todo)
-        sl["weighed"][rows] = True
-        sl["log_ev"] += inc
-        sl["n_steps"] += valid
-        with np.errstate(invalid="ignore"):
-            free = obs.gap[:, 1] > 20.0 + 5.0 * obs.v[:, 1]
-        sl["n_free"] += valid & free
-        sl["prev_valid"][rows] = valid[rows]
-        need = np.flatnonzero(valid & (sl["ess"] < 0.5 * self.N))
-        if need.size:
-            self._resample_rows(lo + need)
+        sl, st, mdl = self.slots, self.state, self.model
+        cnt = online_kernels.step_rows(
+            np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(k, dtype=np.int64),
+            int(fr.frame), fr.s, fr.v, fr.lead_s, fr.lead_v, fr.lead_len, fr.unknown,
+            st.theta, mdl._cols, mdl._rcol, mdl._fixed_arr, self._sig_col, self._sig_fixed,  # type: ignore[attr-defined]
+            self._lat, st.const["r2"].reshape(-1), st.const["pvv0"].reshape(-1), sl["prev_frame"],
+            sl["prev_s"], sl["prev_v"], sl["prev_lead_s"], sl["prev_lead_v"], sl["prev_lead_len"],
+            sl["prev_unknown"], sl["prev_valid"], sl["n_obs"], self.logw, self.W, sl["ess"],
+            sl["weighed"], sl["log_ev"], sl["n_steps"], sl["n_free"], 0.5 * self.N, self.dt,
+            self._need)
+        if cnt:
+            self._resample_rows(self._need[:cnt].copy())
 
     def _resample_rows(self, rows: np.ndarray) -> None:
         """Systematic resampling and the Liu-West move of slots ``rows``, each from its own
         stream in the batch's order (its resampling uniform, then its move's normals),
-        drawn here and applied to all the rows in one call each."""
+        drawn here and applied to all the rows in one kernel call
+        (:func:`~sumo_pf.estimation.online_kernels.resample_rows`)."""
         N, P = self.N, self.P
-        u = np.empty((rows.size, 1))
+        u = np.empty(rows.size)
         eps = np.empty((rows.size, N, P))
         for k, r in enumerate(rows.tolist()):
             rng = self._rng[r]
-            u[k] = rng.random((1, 1))
-            eps[k] = rng.standard_normal((N, P))
-        idx = self._resample(self.W[rows], N, _Drawn(u))
-        self.state.take(rows, idx)
-        self._reset(rows)
-        self.slots["n_res"][rows] += 1
-        self.model.rejuvenate_given(self.state, rows, eps)
+            u[k] = rng.random()
+            rng.standard_normal(out=eps[k])
+        c = self.state.const
+        online_kernels.resample_rows(rows, u, eps, _TOP, self.W, self.logw, self.slots["ess"],
+                                     self.slots["n_res"], self.state.theta, self._lat, c["lo"],
+                                     c["hi"], self._shrink_a, float(-np.log(N)))
 
     def _reset(self, rows: np.ndarray) -> None:  # Weights.reset
         self.logw[rows] = -np.log(self.N)

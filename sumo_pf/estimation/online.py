@@ -88,6 +88,20 @@ def vehicle_rng(seed: int, vehicle_id: int) -> np.random.Generator:
                                                          int(vehicle_id) & 0xFFFFFFFFFFFFFFFF]))
 
 
+def check_order(frame: int, last: int | None) -> None:
+    """A frame must come after the previous one (``update``'s check, also run by a caller
+    that feeds frames through a worker thread before handing them over)."""
+    if last is not None and frame <= last:
+        raise InputError(f"frame {frame} is not after the previous frame {last}: time must move forward")
+
+
+def check_unique(sorted_ids: np.ndarray, frame: int) -> None:
+    """A frame holds each vehicle once (``sorted_ids`` sorted)."""
+    dup = sorted_ids[1:][sorted_ids[1:] == sorted_ids[:-1]]
+    if dup.size:
+        raise InputError(f"frame {frame}: vehicle {int(dup[0])} appears twice")
+
+
 def _check_config(cfg: FilterConfig) -> None:
     if cfg.mode != "default":
         raise InputError(f"online estimation runs the default mode, not {cfg.mode!r} (the paper "
@@ -278,14 +292,10 @@ class OnlineEstimator:
             else:
                 frame_number = 0
         f = int(frame_number)
-        if self.last_frame is not None and f <= self.last_frame:
-            raise InputError(f"frame {f} is not after the previous frame {self.last_frame}: time "
-                             f"must move forward")
+        check_order(f, self.last_frame)
         order = np.argsort(vid, kind="stable")
         sv = vid[order]
-        dup = sv[1:][sv[1:] == sv[:-1]]
-        if dup.size:
-            raise InputError(f"frame {f}: vehicle {int(dup[0])} appears twice")
+        check_unique(sv, f)
         s, v = _col(frame, "s", n), _col(frame, "v", n)
         jump, after = self._jumps(vid, s, f)
         if "lead_s" in frame:  # the observation form: the leader's state given
@@ -369,8 +379,9 @@ class OnlineEstimator:
             self._finish_vehicle(vid)
         self.last_frame = fr.frame
         idx = np.flatnonzero(mine)
-        slots = np.array([self._slot[int(x)] if int(x) in self._slot else self._new_slot(int(x))
-                          for x in fr.vid[idx]], dtype=np.int64)
+        get = self._slot.get
+        slots = np.array([i if (i := get(x)) is not None else self._new_slot(x)
+                          for x in fr.vid[idx].tolist()], dtype=np.int64)
         seen = present[idx]
         self.slots["seen_frame"][slots[seen]] = fr.frame
         self.slots["seen_s"][slots[seen]] = fr.s[idx[seen]]

@@ -12,12 +12,22 @@ estimable) and ``live.json`` (how far it got: SUMO time, steps, vehicles, skippe
 
 A vehicle that disappears and comes back (a teleport) keeps the row of its first stay;
 the rows of its return are skipped and counted (``skipped.reappeared`` in live.json).
+
+Two cores: with ``background=True`` (the default) the filter's update of step k runs in a
+worker thread while the caller's thread steps SUMO to k + 1 (the online kernels release
+the GIL). Frames are taken one at a time in the order fed, so the result is the same bits
+as ``background=False``; at most one frame waits, so a filter slower than SUMO makes
+:meth:`LiveEstimator.step` wait for it (memory stays bounded). A frame that is not after
+the previous one, or holds a vehicle twice, is refused in the caller's thread (an
+InputError, nothing changed); anything the worker raises is raised again by the next call.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import queue
 import threading
+import weakref
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -27,7 +37,7 @@ import pandas as pd
 from sumo_pf.atomic import atomic_file
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import FilterConfig
-from sumo_pf.estimation.online import OnlineEstimator
+from sumo_pf.estimation.online import OnlineEstimator, check_order, check_unique
 from sumo_pf.sumo.live import LOOKAHEAD, Frame, FrameReader, run_steps
 
 DRIVERS = "drivers.csv"
@@ -41,15 +51,58 @@ def sumo_number(sumo_id: str) -> int:
     return int.from_bytes(hashlib.blake2b(sumo_id.encode(), digest_size=8).digest(), "little") >> 1
 
 
+class _Worker:
+    """One thread applying frames to an estimator in the order they were put (so the
+    result does not depend on timing); a queue of one frame bounds the lag."""
+
+    def __init__(self, estimator: OnlineEstimator) -> None:
+        self.queue: queue.Queue[tuple[dict[str, np.ndarray], int] | None] = queue.Queue(maxsize=1)
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, args=(estimator,), name="sumo-pf-estimator",
+                                       daemon=True)
+        self.thread.start()
+
+    def _run(self, est: OnlineEstimator) -> None:
+        while True:
+            item = self.queue.get()
+            try:
+                if item is None:
+                    return
+                if self.error is None:  # after a failure nothing more is applied
+                    est.update(item[0], frame_number=item[1])
+            except BaseException as exc:  # raised again in the caller's thread
+                self.error = exc
+            finally:
+                self.queue.task_done()
+
+    def raise_error(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def put(self, frame: dict[str, np.ndarray], number: int) -> None:
+        self.raise_error()
+        self.queue.put((frame, number))
+
+    def sync(self) -> None:
+        """Wait until every frame put is applied."""
+        self.queue.join()
+        self.raise_error()
+
+    @staticmethod
+    def stop(q: "queue.Queue[tuple[dict[str, np.ndarray], int] | None]") -> None:
+        q.put(None)
+
+
 class LiveEstimator:
     """The drivers of a running simulation, as a hook: call :meth:`step` after each
     ``traci.simulationStep()`` of your loop (``traci``: the ``traci`` or ``libsumo``
     module, connected). ``vehicles``: SUMO ids to watch, or ``vtype``: a type to watch;
-    neither = every vehicle."""
+    neither = every vehicle. ``background``: the filter runs in a worker thread beside the
+    caller's (see the module doc; the same numbers either way)."""
 
     def __init__(self, traci: Any, config: FilterConfig | None = None, seed: int = 0,
                  vehicles: Sequence[str] | None = None, vtype: str | None = None,
-                 lookahead: float = LOOKAHEAD, dt: float | None = None) -> None:
+                 lookahead: float = LOOKAHEAD, dt: float | None = None, background: bool = True) -> None:
         self.reader = (FrameReader(traci, None if vehicles is None else frozenset(vehicles), vtype, lookahead)
                        if traci is not None else None)
         self.config, self.seed = config, seed
@@ -60,6 +113,9 @@ class LiveEstimator:
         self._length: dict[int, float] = {}
         self.time = float("nan")
         self.steps = 0
+        self.background = bool(background)
+        self._worker: _Worker | None = None
+        self._last: int | None = None
 
     def step(self) -> None:
         """Read the watched vehicles now and update their drivers."""
@@ -75,6 +131,11 @@ class LiveEstimator:
             raise InputError("the step length is unknown: pass dt=")
         if self.estimator is None:
             self.estimator = OnlineEstimator(self.config, dt=self.dt, seed=self.seed, on_reappear="skip")
+            if self.background:
+                self._worker = _Worker(self.estimator)
+                weakref.finalize(self, _Worker.stop, self._worker.queue)
+        number = int(round(fr.time / self.dt))
+        check_order(number, self._last)  # here, so that a bad frame is refused at once
         nums = np.empty(len(fr.ids), dtype=np.int64)
         for k, sid in enumerate(fr.ids):
             n = self._num.get(sid)
@@ -85,20 +146,31 @@ class LiveEstimator:
                 self._name[n] = sid
                 self._length[n] = fr.length[k]
             nums[k] = n
-        self.estimator.update({"vehicle_id": nums, "s": np.asarray(fr.s, dtype=float),
-                               "v": np.asarray(fr.v, dtype=float),
-                               "lead_s": np.asarray(fr.lead_s, dtype=float),
-                               "lead_v": np.asarray(fr.lead_v, dtype=float),
-                               "lead_length": np.asarray(fr.lead_length, dtype=float)},
-                              frame_number=int(round(fr.time / self.dt)))
+        check_unique(np.sort(nums), number)
+        frame = {"vehicle_id": nums, "s": np.asarray(fr.s, dtype=float),
+                 "v": np.asarray(fr.v, dtype=float), "lead_s": np.asarray(fr.lead_s, dtype=float),
+                 "lead_v": np.asarray(fr.lead_v, dtype=float),
+                 "lead_length": np.asarray(fr.lead_length, dtype=float)}
+        if self._worker is not None:
+            self._worker.put(frame, number)
+        else:
+            self.estimator.update(frame, frame_number=number)
+        self._last = number
         self.time = fr.time
         self.steps += 1
+
+    def sync(self) -> None:
+        """Wait for the worker thread to apply every frame fed (raising what it raised);
+        :meth:`drivers`, :meth:`status`, :meth:`write` call it."""
+        if self._worker is not None:
+            self._worker.sync()
 
     def drivers(self) -> pd.DataFrame:
         """The drivers table so far, ``vehicle_id`` = SUMO id (sorted), with each vehicle's
         length."""
         if self.estimator is None:
             return pd.DataFrame({"vehicle_id": pd.Series(dtype=object)})
+        self.sync()
         df = self.estimator.drivers()
         nums = df["vehicle_id"].to_numpy()
         df["vehicle_id"] = [self._name[int(n)] for n in nums]
@@ -106,6 +178,7 @@ class LiveEstimator:
         return df.sort_values("vehicle_id", kind="stable").reset_index(drop=True)
 
     def status(self) -> dict[str, Any]:
+        self.sync()
         est = self.estimator
         return {"sumo_time": self.time if self.time == self.time else None, "steps": self.steps,
                 "vehicles_seen": len(self._name), "present": len(est.present) if est else 0,
@@ -118,6 +191,7 @@ class LiveEstimator:
         from sumo_pf.sumo.vtypes import export_vtypes
 
         out = Path(out)
+        self.sync()
         if final and self.estimator is not None:
             self.estimator.finish()
         df = self.drivers()

@@ -219,6 +219,7 @@ class OnlineEstimator:
         #: vehicles ended by a position jump (their later rows are skipped, whatever on_reappear)
         self._jumped: set[int] = set()
         self._done: list[pd.DataFrame] = []
+        self._pending: list[tuple] = []
         self._n_done = 0
         self._prior_std = np.asarray(self.model.prior_std(None), dtype=float)  # type: ignore[arg-type]
         names = self.model.param_names
@@ -491,30 +492,55 @@ class OnlineEstimator:
         sl["log_ev"][i] += inc[i]
         sl["weighed"][i] = True
 
+    #: vehicles that left, summarised together (one drivers_table call per this many: a
+    #: call costs ~2 ms, mostly per call, not per row)
+    PENDING = 64
+    _ROW = ("ess", "log_ev", "n_steps", "n_obs", "n_free")
+
     def _rows(self, slots: np.ndarray, vids: np.ndarray) -> pd.DataFrame:
-        sl = self.slots
-        const = self.state.const
+        sl, const = self.slots, self.state.const
+        return self._table(vids, self.state.theta[slots], self.W[slots], const["lo"][slots],
+                           const["hi"][slots], *(sl[k][slots] for k in self._ROW))
+
+    def _table(self, vids: np.ndarray, theta: np.ndarray, W: np.ndarray, lo: np.ndarray,
+               hi: np.ndarray, ess: np.ndarray, log_ev: np.ndarray, n_steps: np.ndarray,
+               n_obs: np.ndarray, n_free: np.ndarray) -> pd.DataFrame:
         df, _, _, _, _ = pf_estimate.drivers_table(
-            self.names, self._prior_std, "default", vids, self.state.theta[slots], self.W[slots],
-            sl["ess"][slots],
-            sl["log_ev"][slots], sl["n_steps"][slots], sl["n_obs"][slots], sl["n_free"][slots],
-            prior_lo=const["lo"][slots], prior_hi=const["hi"][slots], fixed=self.model.fixed())
+            self.names, self._prior_std, "default", vids, theta, W, ess, log_ev, n_steps, n_obs,
+            n_free, prior_lo=lo, prior_hi=hi, fixed=self.model.fixed())
         return df
 
     def _finish_vehicle(self, vid: int) -> None:
+        """Vehicle ``vid`` left: its summary is kept (its row is made with the next
+        :data:`PENDING` ones, or at :meth:`drivers`), its slot freed."""
         i = self._slot.pop(vid)
         if not self.slots["inited"][i]:
             self._init(i)
         if not self.slots["weighed"][i]:  # it left before the window's second frame
             self._weigh_first(i)
-        self._done.append(self._rows(np.array([i]), np.array([vid], dtype=np.int64)))
+        sl, const = self.slots, self.state.const
+        self._pending.append((vid, self.state.theta[i].copy(), self.W[i].copy(), const["lo"][i].copy(),
+                              const["hi"][i].copy(), *(sl[k][i] for k in self._ROW)))
         self._n_done += 1
-        if len(self._done) >= 256:
-            self._done = [pd.concat(self._done, ignore_index=True)]
+        if len(self._pending) >= self.PENDING:
+            self._flush()
         self.slots["active"][i] = False
         del self._rng[i]
         self._left.add(vid)
         self._free.append(i)
+
+    def _flush(self) -> None:
+        """The rows of the vehicles that left since the last flush."""
+        if not self._pending:
+            return
+        cols = list(zip(*self._pending))
+        self._pending = []
+        self._done.append(self._table(np.array(cols[0], dtype=np.int64),
+                                      *(np.stack(c) for c in cols[1:5]),
+                                      *(np.array(c, dtype=self.slots[k].dtype)
+                                        for k, c in zip(self._ROW, cols[5:]))))
+        if len(self._done) >= 16:
+            self._done = [pd.concat(self._done, ignore_index=True)]
 
     # -- output ----------------------------------------------------------------------
     def finish(self) -> None:
@@ -533,6 +559,7 @@ class OnlineEstimator:
         """The drivers table (``sumo-pf estimate``'s columns), one row per vehicle seen,
         sorted by id; a vehicle still in its first second has NaN estimates and the
         reason "warming up"."""
+        self._flush()
         parts = list(self._done)
         now = [(v, i) for v, i in self._slot.items() if self.slots["inited"][i]]
         warm = [v for v, i in self._slot.items() if not self.slots["inited"][i]]
@@ -590,6 +617,7 @@ class OnlineEstimator:
         arrays.update({f"extra_{k}": v for k, v in self.state.extra.items()})
         arrays.update({f"const_{k}": v for k, v in self.state.const.items()})
         arrays.update({f"slot_{k}": v for k, v in self.slots.items()})
+        self._flush()
         done = pd.concat(self._done, ignore_index=True) if self._done else None
         if done is not None:
             meta["done_columns"] = list(done.columns)

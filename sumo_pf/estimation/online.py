@@ -43,7 +43,7 @@ import json
 from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -70,6 +70,8 @@ AUTO_WARMUP_S = 4.0
 #: seconds of a vehicle's data its v_des prior is relative to (model.initial_speed's)
 PRIOR_WARMUP_S = 1.0
 FORMAT = "sumo-pf online state 1"
+#: rows per chunk handed to :attr:`OnlineEstimator.runner`
+RUNNER_CHUNK = 32
 #: the largest systematic-resampling query (resampling.systematic's clip below 1)
 _TOP = float(np.nextafter(1.0, 0.0))
 _EXTRA = ("mx", "mv", "pxx", "pxv", "pvv")  # the iid model's; ``self._extra`` is the model's own
@@ -189,6 +191,12 @@ class OnlineEstimator:
     ``from_tracks``): near it a missing leader is no evidence of free road
     (:func:`~sumo_pf.estimation.pf.observations.hidden_leader_possible`); None (live
     SUMO, whose network is the whole road): no end."""
+
+    #: runs ``fn(lo, hi)`` over chunks of :data:`RUNNER_CHUNK` rows covering ``range(n)``
+    #: (``runner(fn, n)``), in any order and threads, returning when all are done; None: one
+    #: call per step. ``LiveEstimator``'s worker thread sets it, so that the caller's thread
+    #: takes chunks while it waits to hand over its next frame.
+    runner: Callable[[Callable[[int, int], None], int], None] | None = None
 
     def __init__(self, config: FilterConfig | None = None, dt: float = 0.1, seed: int = 0,
                  vehicles: Sequence[int] | None = None, on_reappear: str = "error",
@@ -398,31 +406,49 @@ class OnlineEstimator:
                 self._init(int(i))
 
     # -- the filter ------------------------------------------------------------------
+    def _run(self, fn: Callable[[int, int], None], n: int) -> None:
+        """``fn(lo, hi)`` over chunks covering ``range(n)`` rows: one call, or through
+        :attr:`runner` (the rows of a step are independent, so any order and thread
+        gives the same bits)."""
+        if self.runner is None or n < 2 * RUNNER_CHUNK:
+            fn(0, n)
+        else:
+            self.runner(fn, n)
+
     def _step(self, rows: np.ndarray, fr: _Frame, k: np.ndarray) -> None:
         """One filter step prev -> this frame for the initialised slots ``rows`` (their
         data at positions ``k`` of ``fr``): the batch loop body of filter.run, for all of
-        them in one kernel call (:func:`~sumo_pf.estimation.online_kernels.step_rows`),
-        then the resampling of those whose ESS fell below half."""
+        them in one kernel call (:func:`~sumo_pf.estimation.online_kernels.step_rows`,
+        or one per chunk of rows through :attr:`runner`), then the resampling of those
+        whose ESS fell below half."""
         if rows.size == 0:
             return
         sl, st, mdl = self.slots, self.state, self.model
-        cnt = online_kernels.step_rows(
-            np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(k, dtype=np.int64),
-            int(fr.frame), fr.s, fr.v, fr.lead_s, fr.lead_v, fr.lead_len, fr.unknown,
-            st.theta, mdl._cols, mdl._rcol, mdl._fixed_arr, self._sig_col, self._sig_fixed,  # type: ignore[attr-defined]
-            self._lat, st.const["r2"].reshape(-1), st.const["pvv0"].reshape(-1), sl["prev_frame"],
-            sl["prev_s"], sl["prev_v"], sl["prev_lead_s"], sl["prev_lead_v"], sl["prev_lead_len"],
-            sl["prev_unknown"], sl["prev_valid"], sl["n_obs"], self.logw, self.W, sl["ess"],
-            sl["weighed"], sl["log_ev"], sl["n_steps"], sl["n_free"], 0.5 * self.N, self.dt,
-            self._need)
-        if cnt:
-            self._resample_rows(self._need[:cnt].copy())
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        k = np.ascontiguousarray(k, dtype=np.int64)
+        r2, pvv0 = st.const["r2"].reshape(-1), st.const["pvv0"].reshape(-1)
+        need = self._need
+        found: dict[int, int] = {}
+
+        def part(a: int, b: int) -> None:  # rows a:b, their resampling slots to need[a:...]
+            found[a] = online_kernels.step_rows(
+                rows[a:b], k[a:b], int(fr.frame), fr.s, fr.v, fr.lead_s, fr.lead_v, fr.lead_len,
+                fr.unknown, st.theta, mdl._cols, mdl._rcol, mdl._fixed_arr, self._sig_col,  # type: ignore[attr-defined]
+                self._sig_fixed, self._lat, r2, pvv0, sl["prev_frame"], sl["prev_s"], sl["prev_v"],
+                sl["prev_lead_s"], sl["prev_lead_v"], sl["prev_lead_len"], sl["prev_unknown"],
+                sl["prev_valid"], sl["n_obs"], self.logw, self.W, sl["ess"], sl["weighed"],
+                sl["log_ev"], sl["n_steps"], sl["n_free"], 0.5 * self.N, self.dt, need[a:b])
+
+        self._run(part, rows.size)
+        todo = [need[a:a + c] for a, c in sorted(found.items()) if c]
+        if todo:
+            self._resample_rows(np.concatenate(todo))
 
     def _resample_rows(self, rows: np.ndarray) -> None:
         """Systematic resampling and the Liu-West move of slots ``rows``, each from its own
         stream in the batch's order (its resampling uniform, then its move's normals),
-        drawn here and applied to all the rows in one kernel call
-        (:func:`~sumo_pf.estimation.online_kernels.resample_rows`)."""
+        drawn here and applied in one kernel call
+        (:func:`~sumo_pf.estimation.online_kernels.resample_rows`, or one per chunk)."""
         N, P = self.N, self.P
         u = np.empty(rows.size)
         eps = np.empty((rows.size, N, P))
@@ -430,10 +456,15 @@ class OnlineEstimator:
             rng = self._rng[r]
             u[k] = rng.random()
             rng.standard_normal(out=eps[k])
-        c = self.state.const
-        online_kernels.resample_rows(rows, u, eps, _TOP, self.W, self.logw, self.slots["ess"],
-                                     self.slots["n_res"], self.state.theta, self._lat, c["lo"],
-                                     c["hi"], self._shrink_a, float(-np.log(N)))
+        c, sl = self.state.const, self.slots
+        logw0 = float(-np.log(N))
+
+        def part(a: int, b: int) -> None:
+            online_kernels.resample_rows(rows[a:b], u[a:b], eps[a:b], _TOP, self.W, self.logw,
+                                         sl["ess"], sl["n_res"], self.state.theta, self._lat,
+                                         c["lo"], c["hi"], self._shrink_a, logw0)
+
+        self._run(part, rows.size)
 
     def _reset(self, rows: np.ndarray) -> None:  # Weights.reset
         self.logw[rows] = -np.log(self.N)

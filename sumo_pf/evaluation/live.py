@@ -51,13 +51,70 @@ def sumo_number(sumo_id: str) -> int:
     return int.from_bytes(hashlib.blake2b(sumo_id.encode(), digest_size=8).digest(), "little") >> 1
 
 
+class _Share:
+    """A step's rows in chunks for two threads (``OnlineEstimator.runner``): the worker
+    posts a job and takes its chunks; the caller's thread takes them too while it waits to
+    hand over a frame. Rows are independent, so who runs which chunk changes no bit."""
+
+    def __init__(self) -> None:
+        self.cv = threading.Condition()
+        self.job: list[Any] | None = None  # [fn, next row, n, chunks running, error]
+
+    def run(self, fn: Any, n: int) -> None:
+        """The worker's side: every chunk of ``range(n)`` run (by either thread)."""
+        from sumo_pf.estimation.online import RUNNER_CHUNK
+
+        job = [fn, 0, n, 0, None, RUNNER_CHUNK]
+        with self.cv:
+            self.job = job
+            self.cv.notify_all()
+        while self._one(job):
+            pass
+        with self.cv:
+            while job[3]:
+                self.cv.wait()
+            self.job = None
+        if job[4] is not None:
+            raise job[4]
+
+    def _one(self, job: list[Any]) -> bool:
+        with self.cv:
+            lo = job[1]
+            if lo >= job[2]:
+                return False
+            hi = job[1] = min(lo + job[5], job[2])
+            job[3] += 1
+        try:
+            job[0](lo, hi)
+        except BaseException as exc:  # raised by run() in the worker
+            job[4] = exc
+        finally:
+            with self.cv:
+                job[3] -= 1
+                self.cv.notify_all()
+        return True
+
+    def help(self) -> bool:
+        """The caller's side: run one chunk of the posted job, if there is one left."""
+        job = self.job
+        return job is not None and self._one(job)
+
+    def idle(self) -> bool:
+        """No chunk is left to take (call holding ``cv``)."""
+        job = self.job
+        return job is None or job[1] >= job[2]
+
+
 class _Worker:
     """One thread applying frames to an estimator in the order they were put (so the
-    result does not depend on timing); a queue of one frame bounds the lag."""
+    result does not depend on timing); a queue of one frame bounds the lag. While the
+    caller waits for room in the queue it runs chunks of the worker's step (:class:`_Share`)."""
 
     def __init__(self, estimator: OnlineEstimator) -> None:
         self.queue: queue.Queue[tuple[dict[str, np.ndarray], int] | None] = queue.Queue(maxsize=1)
         self.error: BaseException | None = None
+        self.share = _Share()
+        estimator.runner = self.share.run
         self.thread = threading.Thread(target=self._run, args=(estimator,), name="sumo-pf-estimator",
                                        daemon=True)
         self.thread.start()
@@ -65,6 +122,8 @@ class _Worker:
     def _run(self, est: OnlineEstimator) -> None:
         while True:
             item = self.queue.get()
+            with self.share.cv:  # room in the queue
+                self.share.cv.notify_all()
             try:
                 if item is None:
                     return
@@ -80,8 +139,20 @@ class _Worker:
             raise self.error
 
     def put(self, frame: dict[str, np.ndarray], number: int) -> None:
+        """Hand over a frame; while the queue is full, help with the worker's step."""
         self.raise_error()
-        self.queue.put((frame, number))
+        share = self.share
+        while True:
+            try:
+                self.queue.put_nowait((frame, number))
+                return
+            except queue.Full:
+                pass
+            if share.help():
+                continue
+            with share.cv:
+                if self.queue.full() and share.idle():
+                    share.cv.wait()
 
     def sync(self) -> None:
         """Wait until every frame put is applied."""

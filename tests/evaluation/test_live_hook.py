@@ -16,20 +16,21 @@ from sumo_pf.sumo.live import Frame
 DT = 0.1
 
 
-def _frames(steps: int = 120) -> list[Frame]:
-    """A platoon of five cars on one lane (each the next one's leader); car "c" leaves at
-    step 70, car "x" joins at the back at step 30."""
+def _frames(steps: int = 120, cars: int = 5) -> list[Frame]:
+    """A platoon of ``cars`` cars on one lane (each the next one's leader); the third car
+    leaves at step 70, car "x" joins at the back at step 30."""
     rng = np.random.default_rng(7)
     out = []
-    s = {k: 200.0 - 25.0 * i for i, k in enumerate("abcde")}
-    v = {k: 20.0 + i for i, k in enumerate("abcde")}
+    names = [f"c{i}" for i in range(cars)]
+    s = {k: 25.0 * (cars - i) for i, k in enumerate(names)}
+    v = {k: 20.0 + i % 5 for i, k in enumerate(names)}
     for n in range(1, steps + 1):
         if n == 30:
-            s["x"], v["x"] = s["e"] - 30.0, 21.0
+            s["x"], v["x"] = min(s.values()) - 30.0, 21.0
         if n == 70:
-            del s["c"], v["c"]
-        for k in s:
-            v[k] = max(0.0, v[k] + DT * (0.3 * math.sin(0.05 * n + ord(k)) + 0.2 * rng.standard_normal()))
+            del s["c2"], v["c2"]
+        for j, k in enumerate(s):
+            v[k] = max(0.0, v[k] + DT * (0.3 * math.sin(0.05 * n + j) + 0.2 * rng.standard_normal()))
             s[k] += DT * v[k]
         ids = sorted(s, key=lambda k: -s[k])
         fr = Frame(round(n * DT, 6), [], [], [], [], [], [], [])
@@ -51,16 +52,23 @@ def _run(frames: list[Frame], background: bool) -> pd.DataFrame:
     for fr in frames:
         live.feed(fr)
     st = live.status()
-    assert st["steps"] == len(frames) and st["vehicles_seen"] == 6
+    assert st["steps"] == len(frames) and st["vehicles_seen"] == len(frames[-1].ids) + 1
     return live.drivers()
 
 
-def test_the_worker_thread_gives_the_same_bits():
-    frames = _frames()
+@pytest.mark.parametrize("cars", [5, 150])  # 150: the caller's thread runs chunks of rows
+def test_the_worker_thread_gives_the_same_bits(cars, monkeypatch):
+    from sumo_pf.evaluation import live
+
+    frames = _frames(cars=cars)
     ref = _run(frames, background=False)
+    helped = []
+    real = live._Share.help
+    monkeypatch.setattr(live._Share, "help", lambda self: helped.append(r := real(self)) or r)
     got = _run(frames, background=True)
     pd.testing.assert_frame_equal(got, ref, check_exact=True)
-    assert ref["estimable"].any() and ref["n_steps"].sum() > 300
+    assert ref["estimable"].any() and ref["n_steps"].sum() > 50 * cars
+    assert any(helped) == (cars > 2 * 32)
 
 
 @pytest.mark.parametrize("background", [True, False])

@@ -6,7 +6,11 @@ estimator keeps, per vehicle present, its particles and its last observation; a 
 missing from a frame has left: its row of the drivers table is computed, kept, and its
 particles are dropped. Work per vehicle per step is constant (one EKF step over its
 particles, and a resampling when its ESS is low); memory is bounded by the vehicles
-present (plus one row per vehicle that left).
+present (plus one row per vehicle that left). A frame's step of all its vehicles is two
+compiled calls over preallocated slot arrays (:mod:`sumo_pf.estimation.online_kernels`:
+the EKF row and weights of every vehicle, then resampling + Liu-West of those whose ESS
+fell), which release the GIL; only the per-vehicle random draws of a resampling are
+numpy calls (each vehicle's own stream).
 
 Same numbers as the batch filter: every step is the batch step (the model's ``loglik``,
 the same weight kernel, the same systematic resampling and Liu-West move), and every

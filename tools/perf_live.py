@@ -87,7 +87,8 @@ def timed_run(cfg: Path, n_particles: int | None, background: bool = False) -> t
 
 
 def child_run(cfg: Path, n_particles: int) -> tuple[float, float]:
-    """Wall and CPU (both processes) seconds per step of run_live (two processes): a run to
+    """Wall and CPU seconds per step of run_live (two processes; CPU: this process and its
+    reaped children, so the SUMO child's share may be missing): a run to
     WARM + STEPS steps minus a run to WARM steps, over STEPS (start-up and warm-up cancel)."""
     import resource
 
@@ -193,14 +194,18 @@ def main() -> int:
     ap.add_argument("--vehicles", default="20,500")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    print("command: PYTHONPATH=. python tools/perf_live.py " + " ".join(sys.argv[1:]))
     print(f"machine: {machine.describe()} (shared with other jobs: load average "
           f"{os.getloadavg()[0]:.1f} at the start)")
     print(f"{STEPS} timed steps after {WARM}, dt 0.1 s, median of {REPEAT} alternating rounds; "
           "each cell wall / CPU ms per step (CPU: every thread and process of the run); "
           "x = wall against the bare stepping's wall")
+    print("2-core bounds from the CPU times (what two idle cores would give): pipelined = "
+          "max(bare, filter) / bare, shared = max(bare, (bare + filter) / 2) / bare, filter = "
+          "one thread's CPU - bare's CPU")
     print("| watched | particles | bare | live, one thread | x | live, worker thread | x | "
-          "2 processes | x | filter CPU ns / particle-update |")
-    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+          "2 processes | x | filter CPU ns / particle-update | 2-core bound pipelined / shared |")
+    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     probe = ""
     with tempfile.TemporaryDirectory() as tmp:
         for n in (int(x) for x in args.vehicles.split(",")):
@@ -221,10 +226,12 @@ def main() -> int:
                 def cell(x: tuple[float, float]) -> str:
                     return f"{1e3 * x[0]:.2f} / {1e3 * x[1]:.2f}"
 
-                ns = (med["one"][1] - med["bare"][1]) / (seen * p) * 1e9
+                bc, fc = med["bare"][1], med["one"][1] - med["bare"][1]
+                ns = fc / (seen * p) * 1e9
+                bound = f"{max(bc, fc) / bc:.2f}x / {max(bc, (bc + fc) / 2) / bc:.2f}x"
                 print(f"| {seen} | {p} | {cell(med['bare'])} | {cell(med['one'])} | {med['one'][0] / bw:.2f}x | "
                       f"{cell(med['worker'])} | {med['worker'][0] / bw:.2f}x | {cell(two)} | "
-                      f"{two[0] / bw:.2f}x | {ns:.0f} |", flush=True)
+                      f"{two[0] / bw:.2f}x | {ns:.0f} | {bound} |", flush=True)
             if n == max(int(x) for x in args.vehicles.split(",")):
                 probe = gil_probe(cfg)
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")

@@ -75,7 +75,7 @@ AUTO_WARMUP_S = 4.0
 PRIOR_WARMUP_S = 1.0
 FORMAT = "sumo-pf online state 1"
 #: rows per chunk handed to :attr:`OnlineEstimator.runner`
-RUNNER_CHUNK = 32
+RUNNER_CHUNK = 128
 #: the largest systematic-resampling query (resampling.systematic's clip below 1)
 _TOP = float(np.nextafter(1.0, 0.0))
 _EXTRA = ("mx", "mv", "pxx", "pxv", "pvv")  # the iid model's; ``self._extra`` is the model's own

@@ -56,8 +56,9 @@ def _run(frames: list[Frame], background: bool) -> pd.DataFrame:
     return live.drivers()
 
 
-@pytest.mark.parametrize("cars", [5, 150])  # 150: the caller's thread runs chunks of rows
+@pytest.mark.parametrize("cars", [5, 300])  # 300: the caller's thread runs chunks of rows
 def test_the_worker_thread_gives_the_same_bits(cars, monkeypatch):
+    from sumo_pf.estimation.online import RUNNER_CHUNK
     from sumo_pf.evaluation import live
 
     frames = _frames(cars=cars)
@@ -68,7 +69,7 @@ def test_the_worker_thread_gives_the_same_bits(cars, monkeypatch):
     got = _run(frames, background=True)
     pd.testing.assert_frame_equal(got, ref, check_exact=True)
     assert ref["estimable"].any() and ref["n_steps"].sum() > 50 * cars
-    assert any(helped) == (cars > 2 * 32)
+    assert any(helped) == (cars >= 2 * RUNNER_CHUNK)
 
 
 @pytest.mark.parametrize("background", [True, False])

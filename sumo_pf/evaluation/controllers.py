@@ -19,7 +19,7 @@ from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import (PREDICTION_NOISE, FilterConfig, chosen_params_config,
                                        default_config)
-from sumo_pf.models.controllers import (Base, ConstAccel, ConstSpeed, IDMController,
+from sumo_pf.models.controllers import (NOISE_CLIPS, Base, ConstAccel, ConstSpeed, IDMController,
                                         PopulationIDM, ReplayModel, adapt, stack_params)
 from sumo_pf.models.idm import PRESETS, IDMParams
 from sumo_pf.models.population import POPULATION_FILE, load_population
@@ -31,6 +31,16 @@ def _fallback_params() -> tuple[IDMParams, str]:
         return load_population(POPULATION_FILE), "population"
     except Exception:  # no committed population yet: the paper's default
         return PRESETS["default"], "default"
+
+
+#: how ``sample=True`` draws a driver (chosen on development data by tools/tune_samples.py):
+#: the noise std of the drawn particle ("particle") or the posterior mean ("mean"); the
+#: deviation at t0 drawn from the particle's Kalman law ("draw") or its mean ("mean");
+#: where the noise meets SUMO's clamps (IDMController.noise_clip), and a factor on the
+#: sampled noise std
+SAMPLE_SIGMA, SAMPLE_START, SAMPLE_CLIP, SAMPLE_NOISE_SCALE = "mean", "draw", "sumo", 1.0
+SAMPLE_SIGMAS: tuple[str, ...] = ("particle", "mean")
+SAMPLE_STARTS: tuple[str, ...] = ("draw", "mean")
 
 
 def filter_config(mode: str, n_particles: int, params: Sequence[str] | None,
@@ -67,8 +77,19 @@ class ParticleFilterIDM(IDMController):
 
     def __init__(self, mode: str = "default", sample: bool = False, n_particles: int = 500,
                  params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
-                 noise: str | None = None, **kw: Any) -> None:
+                 noise: str | None = None, sample_sigma: str = SAMPLE_SIGMA,
+                 sample_start: str = SAMPLE_START, noise_clip: str = SAMPLE_CLIP,
+                 noise_scale: float = SAMPLE_NOISE_SCALE, **kw: Any) -> None:
         super().__init__(**kw)
+        for opt, val, known in (("sample_sigma", sample_sigma, SAMPLE_SIGMAS),
+                                ("sample_start", sample_start, SAMPLE_STARTS),
+                                ("noise_clip", noise_clip, NOISE_CLIPS)):
+            if val not in known:
+                raise InputError(f"{opt} must be one of {', '.join(known)}, not {val!r}")
+        if not (np.isfinite(noise_scale) and noise_scale >= 0.0):
+            raise InputError(f"noise_scale must be finite and >= 0, not {noise_scale!r}")
+        self.sample_sigma, self.sample_start, self.noise_clip = sample_sigma, sample_start, noise_clip
+        self.noise_scale = float(noise_scale)
         self.config = filter_config(mode, n_particles, params, pf_options)
         if (noise is None and mode == "default" and params is None
                 and "noise" not in (pf_options or {})):
@@ -124,18 +145,19 @@ class ParticleFilterIDM(IDMController):
         Returns (chosen parameters, fell back, not identified)."""
         picked = est.sample_indices(rng) if self.sample else {}
         sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
-        chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled)
+        chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled, picked)
         self.params = stack_params(chosen)
-        self.sigma = np.asarray(sigma) if self.sample else None
+        self.sigma = self.noise_scale * np.asarray(sigma) if self.sample else None
         self.rng = rng
         self.resid = self.rho = self._e = None
         if est.has_memory:
-            resid, rho = driver_memory(est, self.ids.tolist(), fell_back, picked, rng)
+            resid, rho = driver_memory(est, self.ids.tolist(), fell_back, picked, rng,
+                                       draw=self.sample_start == "draw")
             self.set_memory(resid, rho)
         return chosen, fell_back, not_identified
 
-    def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams]
-                ) -> tuple[list[IDMParams], list[float], list[int], list[int]]:
+    def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams],
+                picked: dict[int, int]) -> tuple[list[IDMParams], list[float], list[int], list[int]]:
         """Per target: its parameters, its noise (sampling only), and the two lists of
         drivers that fell back / were not identified."""
         drivers = est.drivers.set_index("vehicle_id")
@@ -158,16 +180,19 @@ class ParticleFilterIDM(IDMController):
                 not_identified.append(vid)  # the posterior mean is still the method's answer
             chosen.append(sampled[vid] if self.sample else p)
             if self.sample:
-                sigma.append(float(est.sigma_for(vid)))
+                sigma.append(est.particle_sigma(vid, picked[vid]) if self.sample_sigma == "particle"
+                             else float(est.sigma_for(vid)))
         return chosen, sigma, fell_back, not_identified
 
 
 def driver_memory(est: Any, ids: Sequence[int], fell_back: Sequence[int],
-                  picked: dict[int, int], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                  picked: dict[int, int], rng: np.random.Generator,
+                  draw: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Per target of an AR(1)-mode estimate (``noise="ar1"``): its deviation from its IDM
     at t0 and its one-second correlation rho. The posterior means, or with ``picked``
     (vehicle -> particle index, the ``sample=True`` draw) that particle's rho and a draw
-    of its deviation from the particle's Kalman law N(m_e, P_ee). A driver that fell back
+    of its deviation from the particle's Kalman law N(m_e, P_ee) (its mean m_e when
+    ``draw`` is False; the normal is drawn either way, so the stream does not shift). A driver that fell back
     to the population has no memory (0, 0)."""
     resid = np.zeros(len(ids))
     rho = np.zeros(len(ids))
@@ -176,7 +201,11 @@ def driver_memory(est: Any, ids: Sequence[int], fell_back: Sequence[int],
             continue
         j = picked.get(vid)
         rho[k], m, sd = est.memory_for(vid, j)
-        resid[k] = m + sd * float(rng.standard_normal()) if j is not None else m
+        if j is not None:
+            z = float(rng.standard_normal())
+            resid[k] = m + sd * z if draw else m
+        else:
+            resid[k] = m
     return resid, rho
 
 

@@ -37,6 +37,8 @@ from sumo_pf.models.lateral import make_lateral
 from sumo_pf.models.population import POPULATION_FILE, load_population
 
 CONST_ACCEL = 1.0  # m/s^2, the paper's constant-acceleration baseline
+#: where a sampled noise term meets SUMO's clamps (:class:`IDMController`)
+NOISE_CLIPS: tuple[str, ...] = ("sumo", "physical")
 
 
 @dataclass(frozen=True)
@@ -170,9 +172,18 @@ class IDMController(Base):
     correlation ``rho`` (``e_k = resid * rho^(k dt)``), so a steady driver whose IDM would
     accelerate stays steady until the IDM's own reasons take over. With ``sigma`` as well the
     deviation is the AR(1) process itself: ``e_{k+1} = r e_k + sqrt(1 - r^2) sigma w``,
-    ``r = rho^dt`` (a sample of the stochastic model instead of its mean path)."""
+    ``r = rho^dt`` (a sample of the stochastic model instead of its mean path).
+
+    ``noise_clip`` says where a SAMPLED noise term (``sigma`` given) meets SUMO's clamps:
+    ``"sumo"`` clamps the noisy acceleration (``clamp_accel(a_IDM + e)``: the filter's own
+    model, which cuts the noise at ``a_max`` on one side only, so a driver near ``a_max``
+    gets a mean deceleration from noise alone), ``"physical"`` clamps the IDM as SUMO does
+    and adds the noise after it, keeping only the physical limits (emergency deceleration,
+    no reversing): the noise stays centred. The mean path (no ``sigma``) is the same for
+    both. :data:`NOISE_CLIPS`."""
 
     name = "idm"
+    noise_clip: str = "sumo"
 
     def __init__(self, params: IDMParams | None = None, name: str | None = None,
                  **kw: Any) -> None:
@@ -223,10 +234,14 @@ class IDMController(Base):
         p = self.params
         a = idm_accel(inp.v, inp.gap, inp.v_lead, p)
         if self.resid is not None:
-            a = a + self._deviation(inp)
+            noise = self._deviation(inp)
         elif self.sigma is not None:
-            a = a + self.sigma * self.rng.standard_normal(len(a))
-        return clamp_accel(a, inp.v, inp.dt, p)
+            noise = self.sigma * self.rng.standard_normal(len(a))
+        else:
+            return clamp_accel(a, inp.v, inp.dt, p)
+        if self.sigma is not None and self.noise_clip == "physical":
+            return clamp_accel(clamp_accel(a, inp.v, inp.dt, p) + noise, inp.v, inp.dt)
+        return clamp_accel(a + noise, inp.v, inp.dt, p)
 
 
 class PopulationIDM(IDMController):

@@ -129,6 +129,14 @@ class DriverEstimates:
         i = self._row(vehicle_id)
         return self._params({p: float(self.theta[i, j, k]) for k, p in enumerate(self.param_names)})
 
+    def particle_sigma(self, vehicle_id: int, j: int) -> float:
+        """The acceleration noise std of particle ``j`` of a driver (the fixed value when
+        sigma is not estimated): a sample's own noise, consistent with its parameters."""
+        i = self._row(vehicle_id)
+        if "sigma" in self.param_names:
+            return float(self.theta[i, j, self.param_names.index("sigma")])
+        return float(self.fixed["sigma"])
+
     def sample_params(self, rng: np.random.Generator) -> dict[int, idm.IDMParams]:
         """One particle per driver with a posterior, drawn by weight (``--sample`` runs)."""
         return {vid: self.particle_params(vid, j) for vid, j in self.sample_indices(rng).items()}

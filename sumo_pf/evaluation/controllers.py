@@ -133,6 +133,7 @@ class ParticleFilterIDM(IDMController):
         :mod:`sumo_pf.evaluation.samples`). Only for a prepared ``sample=True`` controller."""
         if not self.sample or self.estimates is None:
             raise RuntimeError("redraw needs a prepared controller with sample=True")
+        self._posterior_of(self.estimates)
         new = copy.copy(self)
         new._draw(self.estimates, _fallback_params()[0], rng)
         return new
@@ -156,11 +157,19 @@ class ParticleFilterIDM(IDMController):
             self.set_memory(resid, rho)
         return chosen, fell_back, not_identified
 
+    def _posterior_of(self, est: Any) -> dict[int, tuple[IDMParams | None, bool, bool]]:
+        """:func:`_posterior_means` of ``est``, read once per estimate (the K redraws share
+        it through copy.copy: the table look-ups were most of a redraw's time)."""
+        cache = getattr(self, "_posterior", None)
+        if cache is None or cache[0] is not est:
+            cache = self._posterior = (est, _posterior_means(est))
+        return cache[1]
+
     def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams],
                 picked: dict[int, int]) -> tuple[list[IDMParams], list[float], list[int], list[int]]:
         """Per target: its parameters, its noise (sampling only), and the two lists of
         drivers that fell back / were not identified."""
-        drivers = est.drivers.set_index("vehicle_id")
+        posterior = self._posterior_of(est)
         chosen: list[IDMParams] = []
         sigma: list[float] = []
         fell_back: list[int] = []
@@ -168,21 +177,33 @@ class ParticleFilterIDM(IDMController):
         for vid in self.ids.tolist():
             # no posterior (no valid step, e.g. a whole history near the section's end with
             # no leader: an unknown gap, not free road): the population's parameters
-            p = est.params_for(vid) if est.has_posterior_for(vid) else None
-            usable = (p is not None and int(drivers.loc[vid].get("n_steps", 1)) > 0
-                      and all(np.isfinite(float(x)) for x in p.to_dict().values()))
+            p, usable, estimable = posterior.get(vid, (None, False, False))
             if not usable:
                 chosen.append(fallback)
                 sigma.append(0.0)
                 fell_back.append(vid)
                 continue
-            if not bool(drivers.loc[vid, "estimable"]):
+            if not estimable:
                 not_identified.append(vid)  # the posterior mean is still the method's answer
             chosen.append(sampled[vid] if self.sample else p)
             if self.sample:
                 sigma.append(est.particle_sigma(vid, picked[vid]) if self.sample_sigma == "particle"
                              else float(est.sigma_for(vid)))
         return chosen, sigma, fell_back, not_identified
+
+
+def _posterior_means(est: Any) -> dict[int, tuple[IDMParams | None, bool, bool]]:
+    """Per estimated driver: (posterior mean, usable, estimable) from the drivers table.
+    Usable = a posterior with a valid step and finite values."""
+    d = est.drivers
+    n_steps = d["n_steps"].to_numpy() if "n_steps" in d else np.ones(len(d), dtype=int)
+    out: dict[int, tuple[IDMParams | None, bool, bool]] = {}
+    for vid, n, estimable in zip(d["vehicle_id"].tolist(), n_steps.tolist(), d["estimable"].tolist()):
+        p = est.params_for(vid) if est.has_posterior_for(vid) else None
+        usable = (p is not None and int(n) > 0
+                  and all(np.isfinite(float(x)) for x in p.to_dict().values()))
+        out[int(vid)] = (p, usable, bool(estimable))
+    return out
 
 
 def driver_memory(est: Any, ids: Sequence[int], fell_back: Sequence[int],

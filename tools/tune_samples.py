@@ -184,6 +184,7 @@ def scores(w: dict[str, np.ndarray], pred: dict[str, np.ndarray], n_pairs: int) 
         e = pred[name][0, :, -1] - truth[:, -1]
         sse[name] = np.bincount(pair, e * e, minlength=n_pairs)
         out[name + " bias"] = float(e.mean())
+        out[name + " err5"] = e
     for label in VARIANTS:
         xs = pred[label]
         r: dict[str, Any] = {}
@@ -198,6 +199,7 @@ def scores(w: dict[str, np.ndarray], pred: dict[str, np.ndarray], n_pairs: int) 
                       "nll": float(np.mean(S.nll(xs[:, :, j], truth[:, j], S.SD_FLOOR_S)))}
         e = xs[:, :, -1].mean(axis=0) - truth[:, -1]
         r["sse"] = np.bincount(pair, e * e, minlength=n_pairs)
+        r["err5"] = e
         e = np.median(xs[:, :, -1], axis=0) - truth[:, -1]
         r["sse_median"] = np.bincount(pair, e * e, minlength=n_pairs)
         r["collide"] = float(np.mean(pred[label + " gap"] < 0.0))
@@ -249,6 +251,30 @@ def coverage_table(per_seed: list[dict[str, Any]], title: str) -> tuple[list[str
     lines += ["", f"Bias at 5 s (predicted - recorded s, mean over windows): single run "
               f"{bias['single']:+.3f} m, constant speed {bias['const-speed']:+.3f} m."]
     return lines + [""], summary
+
+
+#: speed at t0 (m/s): the bins of the bias table (I-80's development minutes are mostly
+#: congested; a faster road has more windows in the upper bins)
+SPEED_BINS: tuple[tuple[float, float], ...] = ((0.0, 5.0), (5.0, 10.0), (10.0, np.inf))
+
+
+def bias_table(w: dict[str, np.ndarray], per_seed: list[dict[str, Any]], labels: list[str]) -> list[str]:
+    """Mean error at 5 s (predicted - recorded s) and RMSE by the speed at t0: where the
+    one-sided clip's bias grows."""
+    v0 = w["v"][:, int(w["h"])]
+    head = " | ".join(f"{lo:g}-{hi:g} m/s: bias / RMSE (m)" if np.isfinite(hi) else f">= {lo:g} m/s: bias / RMSE (m)"
+                      for lo, hi in SPEED_BINS)
+    lines = [f"| prediction at 5 s | {head} |", "|---|" + "---|" * len(SPEED_BINS)]
+    counts = [int(((v0 >= lo) & (v0 < hi)).sum()) for lo, hi in SPEED_BINS]
+    for label in labels:
+        cells = []
+        for lo, hi in SPEED_BINS:
+            sel = (v0 >= lo) & (v0 < hi)
+            errs = [(s[label]["err5"] if label in s else s[label + " err5"])[sel] for s in per_seed]
+            cells.append(f"{np.mean([e.mean() for e in errs]):+.2f} / "
+                         f"{np.mean([np.sqrt(np.mean(e * e)) for e in errs]):.2f}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines + ["", "Windows per bin: " + ", ".join(str(c) for c in counts), ""]
 
 
 def choose_sampler(summary: dict[str, dict]) -> str:
@@ -350,6 +376,7 @@ def main() -> int:
                                     f"{len(pairs)} pairs, K = {K}, filter seeds {args.seeds}")
     chosen = choose_sampler(rsum)
     hl, headline, why = headline_table(real, chosen)
+    bl = bias_table(w, real, ["single", "const-speed", *VARIANTS])
     sl, _ = coverage_table(syn, f"Synthetic AR(1) drivers (the model is right): {len(sw['s'])} drivers, "
                                 f"generator seed {args.synthetic_seed}, filter seeds {args.seeds}")
     command = ("OMP_NUM_THREADS=1 python tools/tune_samples.py --pairs ../shared/data/cf_pairs/i80_teryzh "
@@ -366,6 +393,8 @@ def main() -> int:
         "## Point prediction at 5 s: single run against the mean of K (development pairs)", "",
         *hl,
         f"Rule 2 (the mean of K is the headline if better beyond the interval): **{headline}** ({why})", "",
+        "## Bias by the speed at t0 (development pairs; mean over seeds)", "",
+        *bl,
         *sl,
         "Synthetic drivers' true sigma: quartiles " + " / ".join(
             f"{q:.2f}" for q in np.percentile(sw["sigma_true"], [25, 50, 75]))

@@ -166,9 +166,12 @@ class ParticleFilterIDM(IDMController):
         return cache[1]
 
     def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams],
-                picked: dict[int, int]) -> tuple[list[IDMParams], list[float], list[int], list[int]]:
-        """Per target: its parameters, its noise (sampling only), and the two lists of
-        drivers that fell back / were not identified."""
+                picked: dict[int, int] | None = None
+                ) -> tuple[list[IDMParams], list[float], list[int], list[int]]:
+        """Per target: its parameters, its noise (sampling only: the particle ``picked``'s
+        own or the posterior mean, :data:`SAMPLE_SIGMA`), and the two lists of drivers that
+        fell back / were not identified."""
+        picked = picked or {}
         posterior = self._posterior_of(est)
         chosen: list[IDMParams] = []
         sigma: list[float] = []

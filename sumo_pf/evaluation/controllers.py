@@ -33,12 +33,15 @@ def _fallback_params() -> tuple[IDMParams, str]:
         return PRESETS["default"], "default"
 
 
-#: how ``sample=True`` draws a driver (chosen on development data by tools/tune_samples.py):
-#: the noise std of the drawn particle ("particle") or the posterior mean ("mean"); the
-#: deviation at t0 drawn from the particle's Kalman law ("draw") or its mean ("mean");
-#: where the noise meets SUMO's clamps (IDMController.noise_clip), and a factor on the
-#: sampled noise std
-SAMPLE_SIGMA, SAMPLE_START, SAMPLE_CLIP, SAMPLE_NOISE_SCALE = "mean", "draw", "sumo", 1.0
+#: how ``sample=True`` draws a driver: the noise std of the drawn particle ("particle") or
+#: the posterior mean ("mean", the sampler before tools/tune_samples.py); the deviation at
+#: t0 drawn from the particle's Kalman law ("draw") or that law's mean ("mean"); where the
+#: noise meets SUMO's clamps (IDMController.noise_clip); a factor on the sampled noise std.
+#: Chosen on development pairs by tools/tune_samples.py (rule 1: coverage of the 90 %
+#: interval closest to 0.90 at every horizon, 1-5 s: 0.92 / 0.92 / 0.90 / 0.90 / 0.90).
+#: The drawn t0 deviation covers 0.97 at 1 s: its Kalman variance carries the prior-
+#: dominated sigma of a 3 s history (tools/tune_samples.txt).
+SAMPLE_SIGMA, SAMPLE_START, SAMPLE_CLIP, SAMPLE_NOISE_SCALE = "particle", "mean", "physical", 1.0
 SAMPLE_SIGMAS: tuple[str, ...] = ("particle", "mean")
 SAMPLE_STARTS: tuple[str, ...] = ("draw", "mean")
 

@@ -16,6 +16,18 @@ A controller declares that it can sample by having ``redraw(rng) -> controller``
 another posterior draw without estimating again. A model without it is deterministic:
 its K samples would all be its one run, so its rows show ADE = minADE and no spread.
 
+What one idm-pf sample is (``ParticleFilterIDM``'s ``sample_sigma``, ``noise_clip``,
+``sample_start``; defaults ``SAMPLE_*`` in :mod:`sumo_pf.evaluation.controllers`, chosen
+on development data by ``tools/tune_samples.py``, table ``tools/tune_samples.txt``): one
+particle by weight, its parameters and rho, its noise std or the posterior mean's, its
+deviation at t0 drawn from its Kalman law or that law's mean, and the noise either inside
+SUMO's clamps (cut at a_max on one side only: with the prior-dominated sigma of a 3 s
+history that cut drags the samples' mean behind the truth) or added after the IDM's clamps
+with the physical limits only. The single run (``sample=False``, the posterior mean) stays
+the headline point prediction of ``idm-pf``; the mean of the K is reported beside it
+('mean pred.' of the K-sample table): on development pairs it is not better (rule 2 of the
+tool).
+
 The metrics, per target and checkpoint (1, 2, ... s):
 
 * **mean prediction**: the error of the mean of the K positions (x and y) against the

@@ -19,8 +19,10 @@ leader from the recorded state at t0 (:func:`sumo_pf.models.follower.simulate_fo
 SUMO's IDM, clamps and ballistic update: what the closed loop commands with the leader
 replayed). The sampler variants, to find what the spread misses:
 
-* ``shipped``: what ``ParticleFilterIDM(sample=True)`` / ``redraw`` do: one particle per
-  driver by weight and N(0, sigma^2) added every step, sigma = the driver's posterior mean;
+* ``shipped``: what ``ParticleFilterIDM(sample=True)`` / ``redraw`` did before
+  ``tools/tune_samples.py`` (which now chooses the sampler, on the AR(1) prediction model):
+  one particle per driver by weight and N(0, sigma^2) added every step, sigma = the
+  driver's posterior mean;
 * ``particle-sigma``: the particle's own sigma instead of the posterior mean;
 * ``no-noise``: the particle only (the parameter uncertainty alone);
 * ``noise x2``: the shipped sampler with twice the noise (is sigma too small?);

@@ -17,16 +17,19 @@ another posterior draw without estimating again. A model without it is determini
 its K samples would all be its one run, so its rows show ADE = minADE and no spread.
 
 What one idm-pf sample is (``ParticleFilterIDM``'s ``sample_sigma``, ``noise_clip``,
-``sample_start``; defaults ``SAMPLE_*`` in :mod:`sumo_pf.evaluation.controllers`, chosen
-on development data by ``tools/tune_samples.py``, table ``tools/tune_samples.txt``): one
-particle by weight, its parameters and rho, its noise std or the posterior mean's, its
-deviation at t0 drawn from its Kalman law or that law's mean, and the noise either inside
-SUMO's clamps (cut at a_max on one side only: with the prior-dominated sigma of a 3 s
-history that cut drags the samples' mean behind the truth) or added after the IDM's clamps
-with the physical limits only. The single run (``sample=False``, the posterior mean) stays
-the headline point prediction of ``idm-pf``; the mean of the K is reported beside it
-('mean pred.' of the K-sample table): on development pairs it is not better (rule 2 of the
-tool).
+``sample_start``, ``noise_scale``; defaults ``SAMPLE_*`` in
+:mod:`sumo_pf.evaluation.controllers`, chosen on development pairs by
+``tools/tune_samples.py``, table ``tools/tune_samples.txt``): one particle by weight, with
+its own parameters, rho AND noise std (not the posterior mean's); its deviation at t0 the
+mean of that particle's Kalman law (drawing from the law covers 0.97 at 1 s: the law's
+variance carries the prior-dominated sigma of a 3 s history); the AR(1) noise added after
+SUMO's clamps of the IDM, with only the physical limits (emergency deceleration, no
+reversing). Inside the clamps (the filter's own model) the noise is cut at a_max = 1 m/s^2
+on one side only, and with sigma ~1 m/s^2 that cut drags the samples' mean behind the
+truth (-0.97 m at 5 s on development pairs against -0.63 m). The single run
+(``sample=False``, the posterior mean) stays idm-pf's headline point prediction: the mean of
+the K ('mean pred.' of the K-sample table) is 0.32 m [0.25, 0.40] worse at 5 s on
+development pairs (rule 2 of the tool).
 
 The metrics, per target and checkpoint (1, 2, ... s):
 

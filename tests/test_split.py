@@ -70,7 +70,8 @@ def test_development_and_evaluation_periods_are_disjoint_in_time():
     dev, ev = split.development_periods(), split.evaluation_periods()
     assert dev and ev
     for d in dev:
-        assert d.minutes() is not None  # development needs a stated clock time
+        # real development data needs a stated clock time; synthetic scenes have none
+        assert d.minutes() is not None or d.location.startswith("synthetic"), d.name
         for e in ev:
             assert not split.periods_overlap(d, e), (d.name, e.name)
     # the benchmark's I-80 data (Coifman-Li, 16:00-16:15) ends 45 min before development begins

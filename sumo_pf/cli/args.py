@@ -211,3 +211,42 @@ def join_negative(argv: Sequence[str], options: Sequence[str] = RANGE_OPTIONS) -
             out.append(a)
             i += 1
     return out
+
+
+#: ``--noise`` / ``--lateral`` (``sumo-pf run`` one value, ``sumo-pf bench`` a list of them)
+NOISE_CHOICES: tuple[str, ...] = ("iid", "ar1")
+LATERAL_CHOICES: tuple[str, ...] = ("none", "const", "intent")
+NOISE_HELP = ("idm-pf only: the filter's acceleration noise (default ar1 = driver memory, the "
+              "prediction model's; iid = the paper's)")
+LATERAL_HELP = ("the built-in models' lateral model: none keeps the t0 lateral offset, const "
+                "extrapolates the lateral speed, intent finishes a lane change under way "
+                "(default: const for const-speed/const-accel, intent for the IDM models)")
+
+
+def choice_list(choices: Sequence[str]):
+    """A comma-separated list of distinct values from ``choices`` (bench's variants)."""
+    def parse(text: str) -> tuple[str, ...]:
+        values = tuple(v.strip() for v in text.split(","))
+        bad = [v for v in values if v not in choices]
+        if bad or not values:
+            raise argparse.ArgumentTypeError(
+                f"must be one or more of {', '.join(choices)} separated by commas, got {text!r}")
+        if len(set(values)) != len(values):
+            raise argparse.ArgumentTypeError(f"lists a value twice: {text!r}")
+        return values
+    return parse
+
+
+def add_model_choices(p: argparse.ArgumentParser, several: bool = False) -> None:
+    """``--noise`` and ``--lateral``, the same for ``run`` and ``bench`` (default None: the
+    model's own default, the one configuration's); ``several`` takes comma lists."""
+    kind = {"type": choice_list(NOISE_CHOICES)} if several else {"choices": NOISE_CHOICES}
+    p.add_argument("--noise", default=None, metavar="iid|ar1[,...]" if several else None,
+                   help=NOISE_HELP + ("; a list gives one row per value" if several else ""),
+                   **kind)
+    kind = {"type": choice_list(LATERAL_CHOICES)} if several else {"choices": LATERAL_CHOICES}
+    p.add_argument("--lateral", default=None,
+                   metavar="none|const|intent[,...]" if several else None,
+                   help=LATERAL_HELP + ("; a list gives one row per value of each IDM model "
+                                        "(constant speed, the reference of every ratio, keeps "
+                                        "its own)" if several else ""), **kind)

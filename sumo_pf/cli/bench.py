@@ -6,7 +6,7 @@ import shlex
 import time
 from pathlib import Path
 
-from sumo_pf.cli.args import nonnegative_int, positive_float, positive_int, seed
+from sumo_pf.cli.args import add_model_choices, nonnegative_int, positive_float, positive_int, seed
 from sumo_pf.errors import InputError
 from sumo_pf.evaluation.results import DEFAULT_SAMPLES, MODELS
 
@@ -44,6 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run the work units on a Dask scheduler instead (default: local processes)")
     p.add_argument("--models", default=",".join(MODELS),
                    help="comma-separated models (default: all, %(default)s)")
+    add_model_choices(p, several=True)
     p.add_argument("--others", default="replay,idm",
                    help="conditions for the non-target vehicles: replay (from the data) and/or "
                         "idm (all simulated); default %(default)s")
@@ -70,7 +71,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sumo_pf.evaluation.benchmark import Dataset, bench
+    from sumo_pf.evaluation.benchmark import Dataset, bench, model_variants
     from sumo_pf.evaluation.controllers import MODELS as KNOWN
     from sumo_pf.evaluation.report import results_frame, summary_table
     from sumo_pf.paths import check_new, check_outputs
@@ -83,6 +84,7 @@ def main(args: argparse.Namespace) -> int:
     unknown = [m for m in models if m not in KNOWN]
     if unknown:
         raise InputError(f"--models: unknown {unknown}; known: {', '.join(KNOWN)}")
+    models = model_variants(models, noise=args.noise, lateral=args.lateral)
     others = [o.strip() for o in args.others.split(",") if o.strip()]
     if not others or any(o not in ("replay", "idm") for o in others):
         raise InputError(f"--others must list replay and/or idm, not {args.others!r}")

@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sumo_pf.cli.args import (deceleration, finite_float, id_list, in_range,
+from sumo_pf.cli.args import (add_model_choices, deceleration, finite_float, id_list, in_range,
                               nonnegative_int, positive_float, positive_int, seed)
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import default_config
@@ -67,14 +67,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "idm-pf, idm-pf-paper) from one estimate, and write their metrics "
                         "(minADE/FDE, NLL, 90 %% interval coverage) to metrics.json's "
                         "\"samples\" (default 0: none)")
-    p.add_argument("--noise", choices=("iid", "ar1"), default=None,
-                   help="idm-pf only: the filter's acceleration noise (default ar1 = driver "
-                        "memory, the prediction model's; iid = the paper's)")
-    p.add_argument("--lateral", choices=("none", "const", "intent"), default=None,
-                   help="the built-in models' lateral model: none keeps the t0 lateral offset, "
-                        "const extrapolates the lateral speed, intent finishes a lane change "
-                        "under way (default: const for const-speed/const-accel, intent for "
-                        "the IDM models)")
+    add_model_choices(p)
     p.add_argument("--particles", type=positive_int, default=default_config().n_particles,
                    help="particles per driver (idm-pf; default %(default)s)")
     p.add_argument("--population", type=Path, default=None,

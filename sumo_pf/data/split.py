@@ -10,8 +10,9 @@ outputs, and ``tests/test_split.py`` checks the records against :func:`check_tra
 The unit of the split is a recording period (location + clock time): NGSIM vehicle ids are
 per period (follower 479 of 16:00-16:15 is not follower 479 of 17:00-17:15), and a period's
 vehicles share its road and traffic, so a whole period is either development or evaluation.
-Development: I-80 17:00-17:15 and 17:15-17:30 (car-following pair files only) and synthetic
-drivers from declared seeds. Evaluation: everything of I-80 16:00-16:15 (the Coifman-Li
+Development: I-80 17:00-17:15 and 17:15-17:30 (car-following pair files only), synthetic
+drivers from declared seeds, and the whole synthetic scenes of ``devsynth``
+(``tools/make_devsynth.py``, seeds :data:`DEVSYNTH_SEEDS`). Evaluation: everything of I-80 16:00-16:15 (the Coifman-Li
 file, the 18-column file, the ``*0400pm*`` pair files), the US-101 CommonRoad scenes,
 OpenACC, the McCarthy pairs and Peachtree. Nothing here reads a file: the module is
 imported by tests that must run without ``../shared``.
@@ -63,6 +64,11 @@ PERIODS: tuple[Period, ...] = (
            (f"{PAIRS_I80}/*0500pm-0515pm*",), pair_tag="0500pm-0515pm"),
     Period("i80-1715", "I-80 (Emeryville, eastbound)", "17:15", "17:30", DEVELOPMENT,
            (f"{PAIRS_I80}/*0515pm-0530pm*",), pair_tag="0515pm-0530pm"),
+    Period("devsynth", "synthetic camera view (tools/make_devsynth.py)", None, None, DEVELOPMENT,
+           ("devsynth/devsynth-s*.txt",),
+           note="whole synthetic scenes (a 200 m view, leaders leaving it, smooth lane "
+                "changes, correlated position noise) from DEVSYNTH_SEEDS: the development "
+                "set of the prediction defaults (tools/tune_scene.py)"),
     Period("i80-1600", "I-80 (Emeryville, eastbound)", "16:00", "16:15", EVALUATION,
            ("ngsim/i80-0400-0415_camera6_coifman-li_part1.csv",
             "ngsim/i80-0400-0415_first60s_downsampled_18col.txt",
@@ -83,6 +89,8 @@ PERIODS: tuple[Period, ...] = (
 #: synthetic drivers may be used for development from these generator seeds only
 #: (the interval-calibration tests keep seeds of their own, never used for tuning)
 DEVELOPMENT_SYNTHETIC_SEEDS: tuple[int, ...] = tuple(range(0, 100))
+#: the recordings of the whole-scene development set ``devsynth`` (tools/make_devsynth.py)
+DEVSYNTH_SEEDS: tuple[int, ...] = (40, 41, 42, 43)
 
 #: file name of an I-80 pair: ``..._run<run>_f<follower>_l<leader>_<n>.csv``
 PAIR_RE = re.compile(r"_run(?P<run>.+?)_f(?P<follower>\d+)_l(?P<leader>\d+)_\d+\.csv$")

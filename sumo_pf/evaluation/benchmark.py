@@ -70,6 +70,42 @@ def unit_seed(seed: int, dataset: str, index: int) -> int:
     return int.from_bytes(h[:4], "little") & 0x7FFFFFFF  # SUMO takes a signed 32-bit seed
 
 
+# --------------------------------------------------------------------------- variants
+#: the models whose lateral model ``--lateral`` varies (constant speed and acceleration keep
+#: theirs: constant speed is the reference of every ratio in the report)
+LATERAL_VARIED: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm-nlfit", "idm-fit")
+
+
+def model_variants(models: Sequence[str], noise: Sequence[str] | None = None,
+                   lateral: Sequence[str] | None = None) -> list[str]:
+    """The table's model labels: each model that an option applies to once per value,
+    labelled ``name[noise=...,lateral=...]`` (:func:`parse_variant` reads it back); the
+    others as they are. Refuses an option that no listed model would take (an option
+    silently ignored would look like a result of it)."""
+    if noise and "idm-pf" not in models:
+        raise InputError("--noise applies to idm-pf only, which --models does not list")
+    if lateral and not any(m in LATERAL_VARIED for m in models):
+        raise InputError(f"--lateral applies to {', '.join(LATERAL_VARIED)}, none of which "
+                         "--models lists")
+    out: list[str] = []
+    for m in models:
+        opts: list[list[str]] = [[]]
+        if noise and m == "idm-pf":
+            opts = [o + [f"noise={v}"] for o in opts for v in noise]
+        if lateral and m in LATERAL_VARIED:
+            opts = [o + [f"lateral={v}"] for o in opts for v in lateral]
+        out += [f"{m}[{','.join(o)}]" if o else m for o in opts]
+    return out
+
+
+def parse_variant(label: str) -> tuple[str, dict[str, str]]:
+    """``idm-pf[noise=iid,lateral=none]`` -> ("idm-pf", {"noise": "iid", "lateral": "none"})."""
+    name, bracket, rest = label.partition("[")
+    if not bracket:
+        return label, {}
+    return name, dict(kv.split("=", 1) for kv in rest.rstrip("]").split(","))
+
+
 # --------------------------------------------------------------------------- convert
 def convert_sources(datasets: Sequence[Dataset], cache: Path, progress: bool = False) -> dict[str, list[Path]]:
     """Convert every scene of every dataset once into ``cache`` (re-used when the source's
@@ -193,11 +229,13 @@ def run_unit(unit: Unit) -> dict[str, Any]:
     spread: list[dict[str, Any]] = []
     for others in unit.others:
         for model in unit.models:
-            res = predict(sc, model, t0=unit.t0, horizon=unit.horizon, history=unit.history,
+            name, options = parse_variant(model)
+            res = predict(sc, name, t0=unit.t0, horizon=unit.horizon, history=unit.history,
                           targets=len(unit.targets), target_ids=list(unit.targets), seed=unit.seed,
                           others=others, progress=False,
                           others_preset=unit.others_preset if others == "idm" else "default",
-                          fcd_output=False, sample=unit.sample, isolate=False)
+                          fcd_output=False, sample=unit.sample, isolate=False,
+                          model_options=options)
             m = res.metrics
             label = model + OTHERS_LABEL[others]
             values = scalar_metrics(m)
@@ -249,7 +287,8 @@ def sample_records(sc: Any, unit: Unit, model: str, others: str, res: Any,
     from sumo_pf.evaluation.controllers import make
 
     m = res.metrics
-    ctrl = make(model, sample=True)
+    name, options = parse_variant(model)
+    ctrl = make(name, sample=True, **options)
     if S.can_sample(ctrl):
         runs = S.run_samples(sc, ctrl, unit.samples, t0=unit.t0, horizon=unit.horizon,
                              history=unit.history, targets=len(unit.targets),

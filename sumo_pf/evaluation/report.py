@@ -235,6 +235,7 @@ def markdown_history(ht: pd.DataFrame) -> str:
 def _model_key(label: str) -> tuple[int, int, str]:
     """Table order: the benchmark's model order, each model's all-simulated row after it."""
     base, _, cond = label.partition("@")
+    base = base.partition("[")[0]  # a bench --noise/--lateral variant sits with its model
     return (MODELS.index(base) if base in MODELS else len(MODELS), 1 if cond else 0, label)
 
 

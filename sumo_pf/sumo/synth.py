@@ -61,6 +61,9 @@ class SynthSpec:
     meas_std: float = 0.3  # m, noise on the recorded s
     meas_std_d: float = 0.15  # m, noise on the recorded d
     lead_out: float = 0.0  # m of road after the recorded section (traffic not in the file)
+    #: driver memory: each vehicle's deviation e' = r e + sqrt(1 - r^2) sigma z, r = rho^dt,
+    #: rho ~ U(lo, hi) per vehicle (correlation over 1 s); (0, 0) = i.i.d. noise, the same bits
+    rho: tuple[float, float] = (0.0, 0.0)
 
     @property
     def warmup(self) -> float:
@@ -93,6 +96,9 @@ def draw_vehicles(spec: SynthSpec) -> pd.DataFrame:
     out["vclass"] = np.where(truck, "truck", "passenger")
     out["length"] = np.where(truck, rng.uniform(10.0, 14.0, n), rng.uniform(4.0, 5.2, n))
     out["width"] = np.where(truck, 2.5, rng.uniform(1.7, 2.0, n))
+    lo, hi = spec.rho
+    if hi > 0:  # its own stream, and no column without memory: the same bytes as before
+        out["rho"] = np.random.default_rng([spec.seed, 4]).uniform(lo, hi, n)
     return out
 
 
@@ -170,9 +176,10 @@ def _insert(ls: Any, queue: list[tuple[int, float]], t: float, lanes: int,
 def _loop(spec: SynthSpec, veh: pd.DataFrame, ls: Any) -> dict[str, np.ndarray]:
     rng = np.random.default_rng([spec.seed, 2])
     n = int(veh["vehicle_id"].max()) + 1
-    par = {p: np.zeros(n) for p in (*idm.PARAM_NAMES, "sigma")}
+    par = {p: np.zeros(n) for p in (*idm.PARAM_NAMES, "sigma", "rho")}
     for p in par:
-        par[p][veh["vehicle_id"].to_numpy()] = veh[p].to_numpy()
+        if p in veh:
+            par[p][veh["vehicle_id"].to_numpy()] = veh[p].to_numpy()
     V = ls.vehicle
     dt = spec.dt
     n_steps = int(round((spec.warmup + spec.duration) / dt))
@@ -180,6 +187,9 @@ def _loop(spec: SynthSpec, veh: pd.DataFrame, ls: Any) -> dict[str, np.ndarray]:
     rec: dict[str, list[np.ndarray]] = {k: [] for k in ("vehicle_id", "frame", "s", "d", "lane",
                                                         "v", "a", "leader_id")}
     controlled: set[str] = set()
+    r_all = par["rho"] ** dt  # 0 ** dt = 0: i.i.d.
+    q_all = np.sqrt(1.0 - r_all ** 2)
+    dev = np.zeros(n)  # each driver's deviation from its IDM (AR(1) memory)
     queue = list(zip(veh["vehicle_id"].tolist(), veh["depart"].tolist()))[::-1]
     for k in range(n_steps):
         _insert(ls, queue, k * dt, spec.lanes, par)
@@ -218,7 +228,8 @@ def _loop(spec: SynthSpec, veh: pd.DataFrame, ls: Any) -> dict[str, np.ndarray]:
                 rec["a"].append(np.array([V.getAcceleration(ids[i]) for i in sel]))
                 rec["leader_id"].append(lead[sel])
         p = idm.IDMParams(**{q: par[q][num] for q in idm.PARAM_NAMES})
-        a = idm.idm_accel(v, gap, v_lead, p) + par["sigma"][num] * rng.standard_normal(m)
+        dev[num] = r_all[num] * dev[num] + q_all[num] * (par["sigma"][num] * rng.standard_normal(m))
+        a = idm.idm_accel(v, gap, v_lead, p) + dev[num]
         a = idm.clamp_accel(a, v, dt, p)
         v_next = np.maximum(0.0, v + a * dt)
         for x, vn in zip(ids, v_next.tolist()):

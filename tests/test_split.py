@@ -76,7 +76,7 @@ def test_development_and_evaluation_periods_are_disjoint_in_time():
             assert not split.periods_overlap(d, e), (d.name, e.name)
     # the benchmark's I-80 data (Coifman-Li, 16:00-16:15) ends 45 min before development begins
     i80_eval = split.period("i80-1600")
-    assert max(e for _, e in [i80_eval.minutes()]) <= min(d.minutes()[0] for d in dev)
+    assert max(e for _, e in [i80_eval.minutes()]) <= min(d.minutes()[0] for d in dev if d.minutes())
     # a period that overlaps is caught (the check can fail)
     assert split.periods_overlap(split.period("i80-1700"),
                                  split.Period("x", split.period("i80-1700").location, "17:10",

@@ -220,7 +220,8 @@ NOISE_HELP = ("idm-pf only: the filter's acceleration noise (default ar1 = drive
               "prediction model's; iid = the paper's)")
 LATERAL_HELP = ("the built-in models' lateral model: none keeps the t0 lateral offset, const "
                 "extrapolates the lateral speed, intent finishes a lane change under way "
-                "(default: const for const-speed/const-accel, intent for the IDM models)")
+                "(default: const for const-speed/const-accel, none for the IDM models: "
+                "tools/tune_scene.py)")
 
 
 def choice_list(choices: Sequence[str]):

@@ -212,10 +212,15 @@ LATERAL_MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm
                                    "idm-fit", "const-speed", "const-accel")
 
 
+#: the IDM models' lateral model unless the options say otherwise: the t0 offset kept
+#: (``none``); chosen on whole development scenes by tools/tune_scene.py (intent and const
+#: were not better there; ``lateral="intent"`` / ``"const"`` on request)
+IDM_LATERAL = "none"
+
+
 def _intent(kw: dict[str, Any]) -> dict[str, Any]:
-    """The IDM models' lateral model: the intent filter unless the options say otherwise
-    (``lateral=none`` gives the t0-offset behaviour of the runs before lateral motion)."""
-    return {"lateral": "intent", **kw}
+    """The IDM models' lateral option: :data:`IDM_LATERAL` unless the options say otherwise."""
+    return {"lateral": IDM_LATERAL, **kw}
 
 
 def _drop(kw: dict[str, Any]) -> dict[str, Any]:

@@ -65,3 +65,14 @@ def test_lateral_variants_reach_the_model(tmp_path):
     assert lat["idm-default[lateral=const]"] == pytest.approx(lat["const-speed"])
     report = (tmp_path / "out" / "REPORT.md").read_text()
     assert "| idm-default[lateral=none] |" in report
+
+
+def test_idm_models_keep_the_offset_by_default_and_take_intent_on_request():
+    """The default chosen by tools/tune_scene.py (IDM_LATERAL): no lateral model."""
+    from sumo_pf.evaluation import controllers as C
+    from sumo_pf.models.lateral import IntentLateral
+
+    assert C.IDM_LATERAL == "none"
+    assert C.make("idm-default").lateral is None
+    assert isinstance(C.make("idm-default", lateral="intent").lateral, IntentLateral)
+    assert C.make("const-speed").lateral is not None  # constant speed keeps its own

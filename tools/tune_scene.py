@@ -41,13 +41,21 @@ BINS = (("steady", lambda dv: np.abs(dv) < 1.0), ("accelerating", lambda dv: dv 
         ("braking", lambda dv: dv <= -1.0), ("all", lambda dv: np.isfinite(dv)))
 
 
-def run(data: Path, runs: Path, seeds=SEEDS, extra_models: tuple[str, ...] = (),
+#: stage 2, on stage 1's answer: a leader that left the view is free road (SUMO's scene) or
+#: still there at its last speed (``view_end``, sumo_pf.evaluation.view_end)
+STAGE2_DEFAULT = "idm-pf[noise=ar1,lateral=none]"
+STAGE2 = (STAGE2_DEFAULT, "idm-pf[noise=ar1,lateral=none,view_end=unknown]",
+          "idm-pf[noise=iid,lateral=none,view_end=unknown]", REFERENCE)
+
+
+def run(data: Path, runs: Path, seeds=SEEDS, models: list[str] | None = None,
         tag: str = "") -> list[Path]:
-    """One bench run per seed into ``runs/seed<k>`` (kept: re-running the tool re-uses a
-    finished run with the same settings)."""
+    """One bench run per seed into ``runs/seed<k><tag>`` (kept: re-running the tool re-uses
+    a finished run with the same settings)."""
     from sumo_pf.evaluation.benchmark import Dataset, bench, model_variants
 
-    models = model_variants(["idm-pf", REFERENCE], noise=NOISE, lateral=LATERAL) + list(extra_models)
+    if models is None:
+        models = model_variants(["idm-pf", REFERENCE], noise=NOISE, lateral=LATERAL)
     out = []
     for seed in seeds:
         folder = runs / f"seed{seed}{tag}"
@@ -115,7 +123,7 @@ def choose(tab: pd.DataFrame, default: str = DEFAULT) -> tuple[str, list[str]]:
     ok = []
     why = []
     for model in allb.index:
-        if model in (default, REFERENCE) or not model.startswith("idm-pf"):
+        if model == default or not model.startswith("idm-pf"):
             continue
         r = tab[tab["model"] == model].set_index("bin")
         better = allb.loc[model, "diff_hi"] < 0
@@ -172,6 +180,21 @@ def main(argv: list[str] | None = None) -> int:
     for w in why:
         print(f"- {w}")
     print(f"\nChosen: {chosen}" + (" (the default stays)" if chosen == DEFAULT else ""))
+
+    # stage 2 (added after stage 1 had chosen; its rule is the same)
+    folders = run(args.data, args.runs, models=list(STAGE2), tag="-view")
+    t = load(folders)
+    tab = table(t, default=STAGE2_DEFAULT)
+    chosen2, why = choose(tab, default=STAGE2_DEFAULT)
+    print("\n## Stage 2: a leader that left the view (view_end free = SUMO's free road, "
+          "unknown = still there at its last speed), on stage 1's answer\n")
+    print(f"the same seeds and settings; {len(t['cluster'].unique())} scenarios, "
+          f"{t.drop_duplicates(['cluster', 'vehicle_id']).shape[0]} targets\n")
+    print(markdown(tab))
+    print()
+    for w in why:
+        print(f"- {w}")
+    print(f"\nChosen: {chosen2}" + (" (the default stays)" if chosen2 == STAGE2_DEFAULT else ""))
     return 0
 
 

@@ -19,10 +19,18 @@ from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import (PREDICTION_NOISE, FilterConfig, chosen_params_config,
                                        default_config)
-from sumo_pf.models.controllers import (Base, ConstAccel, ConstSpeed, IDMController,
-                                        PopulationIDM, ReplayModel, adapt, stack_params)
+from sumo_pf.evaluation.view_end import HiddenLeaders
+from sumo_pf.models.controllers import (Base, ConstAccel, ConstSpeed, ControlInput,
+                                        IDMController, PopulationIDM, ReplayModel, adapt,
+                                        stack_params)
 from sumo_pf.models.idm import PRESETS, IDMParams
 from sumo_pf.models.population import POPULATION_FILE, load_population
+
+#: idm-pf's view of a missing leader near the recorded section's end in the closed loop:
+#: "free" (what SUMO shows: free road) or "unknown" (the leader that left the view is still
+#: there, at its last speed: sumo_pf.evaluation.view_end); chosen by tools/tune_scene.py
+VIEW_END: tuple[str, ...] = ("free", "unknown")
+VIEW_END_DEFAULT = "free"
 
 
 def _fallback_params() -> tuple[IDMParams, str]:
@@ -67,8 +75,12 @@ class ParticleFilterIDM(IDMController):
 
     def __init__(self, mode: str = "default", sample: bool = False, n_particles: int = 500,
                  params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
-                 noise: str | None = None, **kw: Any) -> None:
+                 noise: str | None = None, view_end: str | None = None, **kw: Any) -> None:
         super().__init__(**kw)
+        if view_end not in (None, *VIEW_END):
+            raise InputError(f"view_end must be one of {', '.join(VIEW_END)}, not {view_end!r}")
+        self.view_end = VIEW_END_DEFAULT if view_end is None else view_end
+        self.hidden: HiddenLeaders | None = None
         self.config = filter_config(mode, n_particles, params, pf_options)
         if (noise is None and mode == "default" and params is None
                 and "noise" not in (pf_options or {})):
@@ -85,6 +97,11 @@ class ParticleFilterIDM(IDMController):
                 rng: np.random.Generator) -> None:
         Base.prepare(self, history_tracks, target_ids, rng)
         from sumo_pf.estimation.pf.estimate import estimate  # lazy: the filter is heavy to import
+
+        self.hidden = None
+        if self.view_end == "unknown":
+            self.hidden = HiddenLeaders()
+            self.hidden.prepare(history_tracks, self.ids.tolist())
 
         f0, f1 = history_tracks.frames
         seed = int(rng.integers(2**31))
@@ -113,8 +130,16 @@ class ParticleFilterIDM(IDMController):
         if not self.sample or self.estimates is None:
             raise RuntimeError("redraw needs a prepared controller with sample=True")
         new = copy.copy(self)
+        new.hidden = copy.deepcopy(self.hidden)  # its own hidden leaders' state
         new._draw(self.estimates, _fallback_params()[0], rng)
         return new
+
+    def accelerations(self, inp: ControlInput) -> np.ndarray:
+        """The IDM's; with ``view_end="unknown"`` a leader that left the recorded view is
+        followed at its last speed (:mod:`sumo_pf.evaluation.view_end`)."""
+        if self.hidden is not None:
+            inp = self.hidden.apply(inp)
+        return super().accelerations(inp)
 
     def _draw(self, est: Any, fallback: IDMParams, rng: np.random.Generator
               ) -> tuple[list[IDMParams], list[int], list[int]]:

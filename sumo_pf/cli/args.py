@@ -216,8 +216,8 @@ def join_negative(argv: Sequence[str], options: Sequence[str] = RANGE_OPTIONS) -
 #: ``--noise`` / ``--lateral`` (``sumo-pf run`` one value, ``sumo-pf bench`` a list of them)
 NOISE_CHOICES: tuple[str, ...] = ("iid", "ar1")
 LATERAL_CHOICES: tuple[str, ...] = ("none", "const", "intent")
-NOISE_HELP = ("idm-pf only: the filter's acceleration noise (default ar1 = driver memory, the "
-              "prediction model's; iid = the paper's)")
+NOISE_HELP = ("idm-pf only: the filter's acceleration noise (default iid, the paper's: "
+              "tools/tune_scene.py; ar1 = driver memory)")
 LATERAL_HELP = ("the built-in models' lateral model: none keeps the t0 lateral offset, const "
                 "extrapolates the lateral speed, intent finishes a lane change under way "
                 "(default: const for const-speed/const-accel, none for the IDM models: "

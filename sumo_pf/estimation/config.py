@@ -64,11 +64,13 @@ NOISES: tuple[str, ...] = ("iid", "ar1")
 #: the AR(1) kernel costs ~2.6x the iid one (the 15-minute scale goal is measured on iid)
 RECOMMENDED_NOISE = "iid"
 #: the noise of the prediction model ``idm-pf`` (``sumo-pf run``/``bench``, the Python
-#: ``predict``): driver memory. ``tools/tune_memory.txt``: on the development pairs its
-#: closed-loop 5 s error is below iid's overall (0.45x vs 0.49x constant speed) and in the
-#: steady and braking bins, beyond the 90 % interval; the accelerating bin's +0.05 m is
-#: within it
-PREDICTION_NOISE = "ar1"
+#: ``predict``): iid. On whole development scenes (``tools/tune_scene.txt``: a camera view,
+#: leaders leaving it, correlated position errors) iid with the hidden-leader rule is
+#: 0.66 m below driver memory's pooled 5 s error, [-0.99, -0.33] m, and no |dv| bin is worse
+#: beyond its interval. On the development pairs (``tools/tune_memory.txt``: a leader always
+#: in view, no lateral motion) memory was better (0.45x vs 0.49x constant speed); the scenes
+#: are the later, closer test of the prediction task. ``noise="ar1"`` on request
+PREDICTION_NOISE = "iid"
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",

@@ -30,7 +30,7 @@ from sumo_pf.models.population import POPULATION_FILE, load_population
 #: "free" (what SUMO shows: free road) or "unknown" (the leader that left the view is still
 #: there, at its last speed: sumo_pf.evaluation.view_end); chosen by tools/tune_scene.py
 VIEW_END: tuple[str, ...] = ("free", "unknown")
-VIEW_END_DEFAULT = "free"
+VIEW_END_DEFAULT = "unknown"
 
 
 def _fallback_params() -> tuple[IDMParams, str]:
@@ -66,7 +66,7 @@ class ParticleFilterIDM(IDMController):
     fit (or the default preset while none is committed), listed in ``info["not_estimable"]``.
 
     ``noise`` (``"iid"`` or ``"ar1"``) sets only the acceleration noise on the configuration
-    otherwise chosen; None = driver memory (:data:`PREDICTION_NOISE`) for the recommended
+    otherwise chosen; None = :data:`PREDICTION_NOISE` (tools/tune_scene.py) for the recommended
     configuration, the configuration's own noise when ``params``/``pf_options`` chose it.
     With ``"ar1"`` each target also carries its deviation from its IDM at t0
     forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``)."""
@@ -84,7 +84,7 @@ class ParticleFilterIDM(IDMController):
         self.config = filter_config(mode, n_particles, params, pf_options)
         if (noise is None and mode == "default" and params is None
                 and "noise" not in (pf_options or {})):
-            noise = PREDICTION_NOISE  # the prediction model drives with memory
+            noise = PREDICTION_NOISE  # the prediction model's noise (tools/tune_scene.py)
         if noise is not None:
             self.config = self.config.with_(noise=noise)
         self.mode = mode

@@ -656,9 +656,9 @@ def samples_section(res: BenchResult) -> list[str]:
     parts = [f"## K posterior samples per target (K = {K}, {res.units[0].history:g} s history)", "",
              f"Each model that can sample (the particle-filter models) runs K = {K} closed loops per "
              "scenario from ONE estimate on the history window: every driver's parameters are one "
-             "particle drawn by weight and its acceleration noise is added every step (idm-pf: the "
-             "AR(1) deviation of driver memory, started from the drawn particle's own deviation "
-             "at t0; idm-pf-paper: i.i.d. with the driver's sigma), each "
+             "particle drawn by weight and its acceleration noise is added every step (i.i.d. with "
+             "the driver's sigma; a row labelled [noise=ar1]: the AR(1) deviation of driver "
+             "memory, started from the drawn particle's own deviation at t0), each "
              "sample from its own declared random stream (sample 0 is `sumo-pf run --sample`). "
              "'mean pred.' is the pooled RMSE (over targets) at the horizon of the mean of the K "
              "positions, 'x cs' divided by constant speed's; minADE / minFDE are the smallest over "

@@ -121,12 +121,12 @@ def test_particle_filter_model_uses_the_history_only(shared_data):
 
 
 def test_particle_filter_configuration_is_the_recommended_one_unless_the_user_chooses():
-    from sumo_pf.estimation.config import default_config
+    from sumo_pf.estimation.config import PREDICTION_NOISE, default_config
     from sumo_pf.estimation.pf.model import FIXED_DEFAULTS
 
     rec = controllers.make("idm-pf", n_particles=64)
-    # the recommended configuration, driving with memory (PREDICTION_NOISE)
-    assert rec.config == default_config(n_particles=64, noise="ar1")
+    # the recommended configuration, with the prediction model's noise (PREDICTION_NOISE)
+    assert rec.config == default_config(n_particles=64, noise=PREDICTION_NOISE)
     # the user's own parameters stand alone: flat v_des prior, the model's fixed values
     own = controllers.make("idm-pf", params=["v_des", "tau"], pf_options={"meas_std": 0.3})
     assert own.config.params == ("v_des", "tau") and own.config.v_des_prior is None

@@ -25,7 +25,7 @@ def test_particle_filter_controller_carries_the_drivers_memory(shared_data):
     hist = tracks.window(37, 67)
     ids = [131, 132, 135]
     c = controllers.make("idm-pf", n_particles=100, noise="ar1")
-    assert c.config == default_config(n_particles=100, noise="ar1") == controllers.make("idm-pf", n_particles=100).config
+    assert c.config == default_config(n_particles=100, noise="ar1") == controllers.make("idm-pf", n_particles=100, noise="ar1").config
     c.prepare(hist, ids, np.random.default_rng(1))
     d = c.estimates.drivers.set_index("vehicle_id")
     np.testing.assert_array_equal(c.resid, d.loc[ids, "e_mean"].to_numpy())

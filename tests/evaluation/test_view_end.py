@@ -63,7 +63,7 @@ def test_a_leader_that_left_during_the_history_is_carried_to_t0(tmp_path):
 
 
 def test_the_option_is_checked_and_free_keeps_the_scene():
-    assert make("idm-pf").view_end == "free"
-    assert make("idm-pf", view_end="unknown").view_end == "unknown"
+    assert make("idm-pf").view_end == "unknown"  # tools/tune_scene.py
+    assert make("idm-pf", view_end="free").view_end == "free"
     with pytest.raises(InputError, match="view_end"):
         make("idm-pf", view_end="maybe")

@@ -103,11 +103,13 @@ def test_iid_mode_is_untouched() -> None:
     with pytest.raises(InputError, match="no driver memory"):
         a.memory_for(int(a.vehicle_ids[0]))
     assert cfg_mod.NOISES == pf_model.NOISES
-    # estimates (for SUMO types) keep iid; the prediction model idm-pf drives with memory
+    # estimates (for SUMO types) keep iid; so does the prediction model idm-pf since
+    # tools/tune_scene.py (memory on request)
     assert default_config().noise == "iid" and default_config("paper").noise == "iid"
-    assert cfg_mod.PREDICTION_NOISE == "ar1"
+    assert cfg_mod.PREDICTION_NOISE == "iid"
     from sumo_pf.evaluation.controllers import make
-    assert make("idm-pf").config.noise == "ar1"
+    assert make("idm-pf").config.noise == cfg_mod.PREDICTION_NOISE
+    assert make("idm-pf", noise="ar1").config.noise == "ar1"
     assert make("idm-pf", params=["v_des", "sigma"]).config.noise == "iid"
     assert make("idm-pf", noise="iid").config.noise == "iid"
     assert chosen_params_config(("v_des", "tau")).noise == "iid"

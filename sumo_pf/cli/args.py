@@ -216,6 +216,10 @@ def join_negative(argv: Sequence[str], options: Sequence[str] = RANGE_OPTIONS) -
 #: ``--noise`` / ``--lateral`` (``sumo-pf run`` one value, ``sumo-pf bench`` a list of them)
 NOISE_CHOICES: tuple[str, ...] = ("iid", "ar1")
 LATERAL_CHOICES: tuple[str, ...] = ("none", "const", "intent")
+VIEW_END_CHOICES: tuple[str, ...] = ("free", "unknown")
+VIEW_END_HELP = ("idm-pf only: a leader that left the recorded view is still there at its last "
+                 "speed (unknown, the default: tools/tune_scene.py) or the road is free (free, "
+                 "the scene as replayed)")
 NOISE_HELP = ("idm-pf only: the filter's acceleration noise (default iid, the paper's: "
               "tools/tune_scene.py; ar1 = driver memory)")
 LATERAL_HELP = ("the built-in models' lateral model: none keeps the t0 lateral offset, const "
@@ -239,7 +243,7 @@ def choice_list(choices: Sequence[str]):
 
 
 def add_model_choices(p: argparse.ArgumentParser, several: bool = False) -> None:
-    """``--noise`` and ``--lateral``, the same for ``run`` and ``bench`` (default None: the
+    """``--noise``, ``--lateral`` and ``--view-end``, the same for ``run`` and ``bench`` (default None: the
     model's own default, the one configuration's); ``several`` takes comma lists."""
     kind = {"type": choice_list(NOISE_CHOICES)} if several else {"choices": NOISE_CHOICES}
     p.add_argument("--noise", default=None, metavar="iid|ar1[,...]" if several else None,
@@ -251,3 +255,7 @@ def add_model_choices(p: argparse.ArgumentParser, several: bool = False) -> None
                    help=LATERAL_HELP + ("; a list gives one row per value of each IDM model "
                                         "(constant speed, the reference of every ratio, keeps "
                                         "its own)" if several else ""), **kind)
+    kind = {"type": choice_list(VIEW_END_CHOICES)} if several else {"choices": VIEW_END_CHOICES}
+    p.add_argument("--view-end", default=None, metavar="free|unknown[,...]" if several else None,
+                   help=VIEW_END_HELP + ("; a list gives one row per value" if several else ""),
+                   **kind)

@@ -84,7 +84,8 @@ def main(args: argparse.Namespace) -> int:
     unknown = [m for m in models if m not in KNOWN]
     if unknown:
         raise InputError(f"--models: unknown {unknown}; known: {', '.join(KNOWN)}")
-    models = model_variants(models, noise=args.noise, lateral=args.lateral)
+    models = model_variants(models, noise=args.noise, lateral=args.lateral,
+                            view_end=args.view_end)
     others = [o.strip() for o in args.others.split(",") if o.strip()]
     if not others or any(o not in ("replay", "idm") for o in others):
         raise InputError(f"--others must list replay and/or idm, not {args.others!r}")

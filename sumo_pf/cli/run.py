@@ -203,6 +203,10 @@ def _model_choices(args: argparse.Namespace) -> dict:
         if args.model != "idm-pf":
             raise InputError(f"--noise applies to --model idm-pf only, not {args.model}")
         out["noise"] = args.noise
+    if args.view_end is not None:
+        if args.model != "idm-pf":
+            raise InputError(f"--view-end applies to --model idm-pf only, not {args.model}")
+        out["view_end"] = args.view_end
     if args.lateral is not None:
         if args.model not in LATERAL_MODELS:
             raise InputError(f"--lateral applies to the built-in models "

@@ -77,13 +77,15 @@ LATERAL_VARIED: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm
 
 
 def model_variants(models: Sequence[str], noise: Sequence[str] | None = None,
-                   lateral: Sequence[str] | None = None) -> list[str]:
+                   lateral: Sequence[str] | None = None,
+                   view_end: Sequence[str] | None = None) -> list[str]:
     """The table's model labels: each model that an option applies to once per value,
-    labelled ``name[noise=...,lateral=...]`` (:func:`parse_variant` reads it back); the
+    labelled ``name[noise=...,lateral=...,view_end=...]`` (:func:`parse_variant` reads it back); the
     others as they are. Refuses an option that no listed model would take (an option
     silently ignored would look like a result of it)."""
-    if noise and "idm-pf" not in models:
-        raise InputError("--noise applies to idm-pf only, which --models does not list")
+    for option, given in (("--noise", noise), ("--view-end", view_end)):
+        if given and "idm-pf" not in models:
+            raise InputError(f"{option} applies to idm-pf only, which --models does not list")
     if lateral and not any(m in LATERAL_VARIED for m in models):
         raise InputError(f"--lateral applies to {', '.join(LATERAL_VARIED)}, none of which "
                          "--models lists")
@@ -94,6 +96,8 @@ def model_variants(models: Sequence[str], noise: Sequence[str] | None = None,
             opts = [o + [f"noise={v}"] for o in opts for v in noise]
         if lateral and m in LATERAL_VARIED:
             opts = [o + [f"lateral={v}"] for o in opts for v in lateral]
+        if view_end and m == "idm-pf":
+            opts = [o + [f"view_end={v}"] for o in opts for v in view_end]
         out += [f"{m}[{','.join(o)}]" if o else m for o in opts]
     return out
 

@@ -37,6 +37,7 @@ def test_noise_reaches_the_filter(tmp_path):
     (["--model", "const-speed", "--noise", "iid"], "--noise"),
     (["--model", "idm-pf-paper", "--noise", "ar1"], "--noise"),
     (["--model", "blackbox", "--lateral", "none"], "--lateral"),
+    (["--model", "idm-default", "--view-end", "free"], "--view-end"),
 ])
 def test_an_option_the_model_ignores_is_refused(tmp_path, capsys, extra, option):
     out = tmp_path / "r"

@@ -24,10 +24,15 @@ def test_variants_label_each_value_and_parse_back():
     assert B.parse_variant(labels[1]) == ("idm-pf", {"noise": "iid", "lateral": "intent"})
     assert B.parse_variant("const-speed") == ("const-speed", {})
     assert B.model_variants(["idm-pf", "const-speed"]) == ["idm-pf", "const-speed"]
+    assert B.model_variants(["idm-pf"], view_end=("free",), lateral=("none",)) == [
+        "idm-pf[lateral=none,view_end=free]"]
+    assert B.parse_variant("idm-pf[lateral=none,view_end=free]")[1] == {"lateral": "none",
+                                                                        "view_end": "free"}
 
 
 @pytest.mark.parametrize("kw, option", [({"noise": ("iid",)}, "--noise"),
-                                        ({"lateral": ("none",)}, "--lateral")])
+                                        ({"lateral": ("none",)}, "--lateral"),
+                                        ({"view_end": ("free",)}, "--view-end")])
 def test_an_option_no_model_takes_is_refused(kw, option):
     with pytest.raises(InputError, match=option):
         B.model_variants(["const-speed", "blackbox"], **kw)

@@ -14,6 +14,13 @@ the difference in the pooled RMSE (all targets) lies wholly on the better side (
 and the candidate is not worse beyond its interval in any |dv| bin; among several such
 candidates the one with the lowest pooled RMSE. Otherwise the default stays.
 
+Stage 2 was added after stage 1's table had been read (same seeds, settings and rule): on
+stage 1's answer (:data:`STAGE2_DEFAULT`), a leader that left the view either frees the
+road (``view_end=free``, the scene as replayed) or stays a leader at its last speed
+(``view_end=unknown``, :mod:`sumo_pf.evaluation.view_end`), with memory and with i.i.d.
+noise; the i.i.d. candidate was named because stage 1 had rejected it for one bin only.
+
+    python tools/make_devsynth.py --out /tmp/pred-devsynth
     python tools/tune_scene.py --data /tmp/pred-devsynth --runs /tmp/pred-tune \\
         > tools/tune_scene.txt
 """
@@ -34,7 +41,9 @@ SCENARIOS = 6
 TARGETS = 8
 NOISE = ("iid", "ar1")
 LATERAL = ("none", "const", "intent")
-DEFAULT = "idm-pf[noise=ar1,lateral=intent]"  # the shipped prediction model
+#: every label names all three options, so a later change of a default cannot change a
+#: row (view_end=free: the scene as replayed, the only behaviour before stage 2)
+DEFAULT = "idm-pf[noise=ar1,lateral=intent,view_end=free]"  # the default before this tool
 REFERENCE = "const-speed"
 B = 2000  # bootstrap resamples
 BINS = (("steady", lambda dv: np.abs(dv) < 1.0), ("accelerating", lambda dv: dv >= 1.0),
@@ -43,7 +52,7 @@ BINS = (("steady", lambda dv: np.abs(dv) < 1.0), ("accelerating", lambda dv: dv 
 
 #: stage 2, on stage 1's answer: a leader that left the view is free road (SUMO's scene) or
 #: still there at its last speed (``view_end``, sumo_pf.evaluation.view_end)
-STAGE2_DEFAULT = "idm-pf[noise=ar1,lateral=none]"
+STAGE2_DEFAULT = "idm-pf[noise=ar1,lateral=none,view_end=free]"
 STAGE2 = (STAGE2_DEFAULT, "idm-pf[noise=ar1,lateral=none,view_end=unknown]",
           "idm-pf[noise=iid,lateral=none,view_end=unknown]", REFERENCE)
 
@@ -55,7 +64,8 @@ def run(data: Path, runs: Path, seeds=SEEDS, models: list[str] | None = None,
     from sumo_pf.evaluation.benchmark import Dataset, bench, model_variants
 
     if models is None:
-        models = model_variants(["idm-pf", REFERENCE], noise=NOISE, lateral=LATERAL)
+        models = model_variants(["idm-pf", REFERENCE], noise=NOISE, lateral=LATERAL,
+                                view_end=("free",))
     out = []
     for seed in seeds:
         folder = runs / f"seed{seed}{tag}"

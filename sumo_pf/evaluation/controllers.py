@@ -19,10 +19,18 @@ from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
 from sumo_pf.estimation.config import (PREDICTION_NOISE, FilterConfig, chosen_params_config,
                                        default_config)
-from sumo_pf.models.controllers import (NOISE_CLIPS, Base, ConstAccel, ConstSpeed, IDMController,
-                                        PopulationIDM, ReplayModel, adapt, stack_params)
+from sumo_pf.evaluation.view_end import HiddenLeaders
+from sumo_pf.models.controllers import (NOISE_CLIPS, Base, ConstAccel, ConstSpeed, ControlInput,
+                                        IDMController, PopulationIDM, ReplayModel, adapt,
+                                        stack_params)
 from sumo_pf.models.idm import PRESETS, IDMParams
 from sumo_pf.models.population import POPULATION_FILE, load_population
+
+#: idm-pf's view of a missing leader near the recorded section's end in the closed loop:
+#: "free" (what SUMO shows: free road) or "unknown" (the leader that left the view is still
+#: there, at its last speed: sumo_pf.evaluation.view_end); chosen by tools/tune_scene.py
+VIEW_END: tuple[str, ...] = ("free", "unknown")
+VIEW_END_DEFAULT = "unknown"
 
 
 def _fallback_params() -> tuple[IDMParams, str]:
@@ -71,7 +79,7 @@ class ParticleFilterIDM(IDMController):
     fit (or the default preset while none is committed), listed in ``info["not_estimable"]``.
 
     ``noise`` (``"iid"`` or ``"ar1"``) sets only the acceleration noise on the configuration
-    otherwise chosen; None = driver memory (:data:`PREDICTION_NOISE`) for the recommended
+    otherwise chosen; None = :data:`PREDICTION_NOISE` (tools/tune_scene.py) for the recommended
     configuration, the configuration's own noise when ``params``/``pf_options`` chose it.
     With ``"ar1"`` each target also carries its deviation from its IDM at t0
     forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``)."""
@@ -80,9 +88,10 @@ class ParticleFilterIDM(IDMController):
 
     def __init__(self, mode: str = "default", sample: bool = False, n_particles: int = 500,
                  params: Sequence[str] | None = None, pf_options: dict[str, Any] | None = None,
-                 noise: str | None = None, sample_sigma: str = SAMPLE_SIGMA,
-                 sample_start: str = SAMPLE_START, noise_clip: str = SAMPLE_CLIP,
-                 noise_scale: float = SAMPLE_NOISE_SCALE, **kw: Any) -> None:
+                 noise: str | None = None, view_end: str | None = None,
+                 sample_sigma: str = SAMPLE_SIGMA, sample_start: str = SAMPLE_START,
+                 noise_clip: str = SAMPLE_CLIP, noise_scale: float = SAMPLE_NOISE_SCALE,
+                 **kw: Any) -> None:
         super().__init__(**kw)
         for opt, val, known in (("sample_sigma", sample_sigma, SAMPLE_SIGMAS),
                                 ("sample_start", sample_start, SAMPLE_STARTS),
@@ -93,10 +102,14 @@ class ParticleFilterIDM(IDMController):
             raise InputError(f"noise_scale must be finite and >= 0, not {noise_scale!r}")
         self.sample_sigma, self.sample_start, self.noise_clip = sample_sigma, sample_start, noise_clip
         self.noise_scale = float(noise_scale)
+        if view_end not in (None, *VIEW_END):
+            raise InputError(f"view_end must be one of {', '.join(VIEW_END)}, not {view_end!r}")
+        self.view_end = VIEW_END_DEFAULT if view_end is None else view_end
+        self.hidden: HiddenLeaders | None = None
         self.config = filter_config(mode, n_particles, params, pf_options)
         if (noise is None and mode == "default" and params is None
                 and "noise" not in (pf_options or {})):
-            noise = PREDICTION_NOISE  # the prediction model drives with memory
+            noise = PREDICTION_NOISE  # the prediction model's noise (tools/tune_scene.py)
         if noise is not None:
             self.config = self.config.with_(noise=noise)
         self.mode = mode
@@ -109,6 +122,11 @@ class ParticleFilterIDM(IDMController):
                 rng: np.random.Generator) -> None:
         Base.prepare(self, history_tracks, target_ids, rng)
         from sumo_pf.estimation.pf.estimate import estimate  # lazy: the filter is heavy to import
+
+        self.hidden = None
+        if self.view_end == "unknown":
+            self.hidden = HiddenLeaders()
+            self.hidden.prepare(history_tracks, self.ids.tolist())
 
         f0, f1 = history_tracks.frames
         seed = int(rng.integers(2**31))
@@ -138,8 +156,16 @@ class ParticleFilterIDM(IDMController):
             raise RuntimeError("redraw needs a prepared controller with sample=True")
         self._posterior_of(self.estimates)
         new = copy.copy(self)
+        new.hidden = copy.deepcopy(self.hidden)  # its own hidden leaders' state
         new._draw(self.estimates, _fallback_params()[0], rng)
         return new
+
+    def accelerations(self, inp: ControlInput) -> np.ndarray:
+        """The IDM's; with ``view_end="unknown"`` a leader that left the recorded view is
+        followed at its last speed (:mod:`sumo_pf.evaluation.view_end`)."""
+        if self.hidden is not None:
+            inp = self.hidden.apply(inp)
+        return super().accelerations(inp)
 
     def _draw(self, est: Any, fallback: IDMParams, rng: np.random.Generator
               ) -> tuple[list[IDMParams], list[int], list[int]]:
@@ -268,10 +294,15 @@ LATERAL_MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm
                                    "idm-fit", "const-speed", "const-accel")
 
 
+#: the IDM models' lateral model unless the options say otherwise: the t0 offset kept
+#: (``none``); chosen on whole development scenes by tools/tune_scene.py (intent and const
+#: were not better there; ``lateral="intent"`` / ``"const"`` on request)
+IDM_LATERAL = "none"
+
+
 def _intent(kw: dict[str, Any]) -> dict[str, Any]:
-    """The IDM models' lateral model: the intent filter unless the options say otherwise
-    (``lateral=none`` gives the t0-offset behaviour of the runs before lateral motion)."""
-    return {"lateral": "intent", **kw}
+    """The IDM models' lateral option: :data:`IDM_LATERAL` unless the options say otherwise."""
+    return {"lateral": IDM_LATERAL, **kw}
 
 
 def _drop(kw: dict[str, Any]) -> dict[str, Any]:

@@ -235,6 +235,7 @@ def markdown_history(ht: pd.DataFrame) -> str:
 def _model_key(label: str) -> tuple[int, int, str]:
     """Table order: the benchmark's model order, each model's all-simulated row after it."""
     base, _, cond = label.partition("@")
+    base = base.partition("[")[0]  # a bench --noise/--lateral variant sits with its model
     return (MODELS.index(base) if base in MODELS else len(MODELS), 1 if cond else 0, label)
 
 
@@ -285,9 +286,10 @@ LATERAL_SENTENCE = (
     "Targets move sideways with their model's lateral model (sumo_pf.models.lateral): "
     f"const-speed and const-accel extrapolate the lateral speed of the last "
     f"{_CONST_LATERAL['window']:g} s of history, "
-    "the IDM models run a lateral-intent filter over {keep, left, right} on the history's "
-    "lateral speeds and finish or start a lane change it sees under way; other models keep "
-    "the t0 lateral offset. The position RMSE above is 2-D; here its longitudinal part "
+    "the other models keep the t0 lateral offset (the IDM models by default: "
+    "tools/tune_scene.py; a row labelled [lateral=intent] runs the lateral-intent filter "
+    "over {keep, left, right} that finishes or starts a lane change it sees under way, "
+    "[lateral=const] the constant lateral speed). The position RMSE above is 2-D; here its longitudinal part "
     "alone (comparable with runs whose targets could not move sideways) and its lateral "
     "part, pooled over every target at 5 s. A lane change is a target whose lane (the one "
     "whose borders contain its centre) differs at some step of the horizon from its lane at "
@@ -654,9 +656,9 @@ def samples_section(res: BenchResult) -> list[str]:
     parts = [f"## K posterior samples per target (K = {K}, {res.units[0].history:g} s history)", "",
              f"Each model that can sample (the particle-filter models) runs K = {K} closed loops per "
              "scenario from ONE estimate on the history window: every driver's parameters are one "
-             "particle drawn by weight and its acceleration noise is added every step (idm-pf: the "
-             "AR(1) deviation of driver memory, started from the drawn particle's own deviation "
-             "at t0; idm-pf-paper: i.i.d. with the driver's sigma), each "
+             "particle drawn by weight and its acceleration noise is added every step (i.i.d. with "
+             "the driver's sigma; a row labelled [noise=ar1]: the AR(1) deviation of driver "
+             "memory, started from the drawn particle's own deviation at t0), each "
              "sample from its own declared random stream (sample 0 is `sumo-pf run --sample`). "
              "'mean pred.' is the pooled RMSE (over targets) at the horizon of the mean of the K "
              "positions, 'x cs' divided by constant speed's; minADE / minFDE are the smallest over "

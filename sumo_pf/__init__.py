@@ -10,7 +10,10 @@ Every name is imported on first use (module ``__getattr__``): ``import sumo_pf``
 from __future__ import annotations
 
 from importlib import import_module
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # typing.Any only for the checker: the console script imports this first
+    from typing import Any
 
 from sumo_pf._version import __version__
 

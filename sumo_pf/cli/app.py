@@ -93,13 +93,13 @@ def plain(text: str) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``sumo-pf`` with ``argv`` (default: the process's arguments); the exit code."""
-    from sumo_pf.cli.args import join_negative
-
-    argv = join_negative(sys.argv[1:] if argv is None else list(argv))
-    label = "sumo-pf " + next((a for a in argv if a in COMMANDS), "")
+    raw = sys.argv[1:] if argv is None else list(argv)
+    label = "sumo-pf " + next((a for a in raw if a in COMMANDS), "")
     try:
+        from sumo_pf.cli.args import join_negative
+
         with _signals_raise():
-            return _run(argv, label.strip())
+            return _run(join_negative(raw), label.strip())
     except KeyboardInterrupt:
         print(f"{label.strip()}: interrupted", file=sys.stderr)
         return 130

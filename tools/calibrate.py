@@ -52,7 +52,7 @@ def floats(text: str) -> list[float]:
 
 
 def load_leader_pairs(which: str):
-    files = sorted(f for per in PERIODS[which] for f in PAIRS.glob(f"*{per}*.csv"))
+    files = sorted({f for per in PERIODS[which] for f in PAIRS.glob(f"*{per}*.csv")})  # a file can match two periods
     pairs, seen = [], set()
     for p in load_pairs(files):
         key = (round(float(p.s_l[0]), 3), round(float(p.t[0]), 1))

@@ -7,6 +7,7 @@ with its 95 % Wilson interval. Output: tools/calibrate_tune.txt (committed). Arg
 any, keep only the variants whose name contains one of them. The committed tables:
 
     python tools/calibrate_tune.py "rw x3 (" "independent x4" > tools/calibrate_tune.txt
+    python tools/calibrate_tune.py "auto " >> tools/calibrate_tune.txt
 
 (the other variants were run on the way, not recorded: docs/calibration.md says which)
 """
@@ -42,6 +43,15 @@ VARIANTS: dict[str, dict] = {
     # reference for what the exact posterior of this likelihood covers
     "rw x10 (clamped)": {"final_move": "rw", "final_moves": 10},
     "rw x30 (clamped, reference)": {"final_move": "rw", "final_moves": 30},
+    # the latent clamp indicator (likelihood "auto": each driver clamped or not, P(clamped)
+    # estimated). Declared before the run, the rule that picks the --params all setting:
+    # the cheapest of the "auto" variants (tools/calibrate_cost.txt) whose 90 % coverage
+    # point estimate lies in [0.85, 0.95] for every parameter on both generators; if none
+    # does, the one with the highest minimum coverage. Appended to the committed output:
+    #     python tools/calibrate_tune.py "auto " >> tools/calibrate_tune.txt
+    "auto rw x10": {"final_move": "rw", "final_moves": 10, "likelihood": "auto"},
+    "auto rw x6": {"final_move": "rw", "final_moves": 6, "likelihood": "auto"},
+    "auto independent x4": {"final_move": "independent", "final_moves": 4, "likelihood": "auto"},
     # earlier runs (shrink 0.9, 1,000 particles, plain + rw x10, ...): the previous
     # version of tools/calibrate_tune.txt in git history
 }
@@ -67,10 +77,14 @@ def main() -> int:
         for gen in GENERATORS:
             cov: dict[str, list] = {}
             raw: dict[str, list] = {}
+            pcl: list = []
             for seed, g, r, truth, obs in sims:
                 if g != gen:
                     continue
                 fit = estimate_observations(obs, cfg, seed=seed)
+                pc = cc.clamp_posterior(fit)
+                if pc is not None:
+                    pcl.append(pc)
                 for p, d in cc.score(truth, fit, np.random.default_rng(seed)).items():
                     cov.setdefault(p, []).append(d["cover90"])
                     raw.setdefault(p, []).append(d["cover90_raw"])
@@ -79,6 +93,8 @@ def main() -> int:
                 c = np.concatenate(cov[p])
                 lo, hi = cc.wilson(int(c.sum()), c.size)
                 cells.append(f"{p} {c.mean():.2f} [{lo:.2f},{hi:.2f}] (raw {np.concatenate(raw[p]).mean():.2f})")
+            if pcl:  # the posterior P(clamped), mean over drivers (truth: ballistic 1, else 0)
+                cells.append(f"P(clamped) {np.nanmean(np.concatenate(pcl)):.2f}")
             print(f"{name:48s} {gen:9s} " + "  ".join(cells), flush=True)
     print(f"# {time.perf_counter() - t0:.0f} s, variants matching {only or 'all'}, seeds {SEEDS}, {N} drivers, window {WINDOW} s, "
           f"noise {NOISES}, development leaders")

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from sumo_pf.cli.args import id_list, interval, nonnegative_int, positive_float, positive_int, seed
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.config import (DEFAULT_WORKERS, ESTIMABLE, MODES, NOISES, FilterConfig,
+from sumo_pf.estimation.config import (DEFAULT_WORKERS, ESTIMABLE, LIKELIHOODS, MODES, NOISES, FilterConfig,
                                        chosen_params_config, default_config)
 
 if TYPE_CHECKING:
@@ -79,6 +79,8 @@ def filter_config(args: argparse.Namespace) -> FilterConfig:
             raise InputError("--final-moves applies to --mode default only")
         if getattr(args, "noise", None) is not None:
             raise InputError("--noise applies to --mode default only")
+        if getattr(args, "likelihood", None) is not None:
+            raise InputError("--likelihood applies to --mode default only")
         return default_config(args.mode, **changes)
     if args.v_des_prior is not None:
         changes["v_des_prior"] = None if args.v_des_prior == "none" else args.v_des_prior
@@ -87,6 +89,8 @@ def filter_config(args: argparse.Namespace) -> FilterConfig:
         changes["final_moves"] = final_moves
     if getattr(args, "noise", None) is not None:
         changes["noise"] = args.noise
+    if getattr(args, "likelihood", None) is not None:
+        changes["likelihood"] = args.likelihood
     if params is not None:
         return chosen_params_config(params, **changes)
     return default_config(**changes)
@@ -155,7 +159,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--final-moves", default=None, metavar="K", type=nonnegative_int,
                    help="default mode: Metropolis moves over the whole window after the last "
                         "step; they calibrate the 90%% intervals (0 = filter only, fastest; "
-                        f"default {DEFAULTS.final_moves})")
+                        f"default {DEFAULTS.final_moves}: 3 for up to 4 estimated IDM "
+                        "parameters, 10 for 5-6)")
+    p.add_argument("--likelihood", choices=LIKELIHOODS, default=None,
+                   help="default mode: clamped = the noisy acceleration is clipped at a_max and "
+                        "the v_des cap (SUMO's clamps), plain = not (the paper's), auto = a "
+                        "latent clamp indicator per driver, estimated (P(clamped) in clamp_mean; "
+                        f"default {DEFAULTS.likelihood})")
     p.add_argument("--noise", choices=NOISES, default=None,
                    help="default mode acceleration noise: ar1 = driver memory (the deviation "
                         "from the IDM persists with a per-driver rho, estimated), iid = the "

@@ -77,6 +77,17 @@ DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std",
 #: the final sweeps' kinds (``sumo_pf.estimation.pf.filter.FINAL_MOVES``; repeated so this
 #: module needs no numpy, and a test checks they agree)
 FINAL_MOVES: tuple[str, ...] = ("rw", "independent", "mixed", "delayed")
+#: the default mode's likelihoods (``sumo_pf.estimation.pf.model.LIKELIHOODS``; repeated so
+#: this module needs no numpy, and a test checks they agree): ``"clamped"`` (SUMO's upper
+#: clamps of the noisy acceleration), ``"plain"`` (the paper's, none), ``"auto"`` (a latent
+#: per-driver clamp indicator, prior P(clamped) 0.5, estimated with the rest)
+LIKELIHOODS: tuple[str, ...] = ("clamped", "plain", "auto")
+#: ``final_moves="auto"``: the number of final sweeps by the number of IDM parameters
+#: estimated (rho and the clamp indicator not counted), (at most this many, sweeps).
+#: Why: the recommended four keep the 3 sweeps they were checked with (their cost and bits
+#: stay); all six need ~10 random-walk sweeps for their 90 % intervals to cover
+#: (docs/calibration.md, tools/calibrate_tune.txt)
+AUTO_FINAL_MOVES: tuple[tuple[int, int], ...] = ((4, 3), (6, 10))
 #: fields that only the paper mode reads
 PAPER_MODE_ONLY: tuple[str, ...] = ("free_road",)
 
@@ -112,10 +123,14 @@ class FilterConfig:
     bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     move: str = "model"
     n_moves: int = 3
-    final_moves: int = 3
+    #: an int, or ``"auto"``: by the number of parameters estimated (:data:`AUTO_FINAL_MOVES`,
+    #: :attr:`n_final_moves`)
+    final_moves: int | str = "auto"
     free_road: str = "idm"
     #: default mode: ``"clamped"`` (SUMO's upper clamps of the noisy acceleration, the
-    #: censored likelihood) or ``"plain"`` (a = IDM + N(0, sigma^2), lower clamps only)
+    #: censored likelihood), ``"plain"`` (a = IDM + N(0, sigma^2), lower clamps only) or
+    #: ``"auto"`` (each driver clamped or not, a latent indicator estimated per driver:
+    #: the drivers table's ``clamp_mean`` = P(clamped); docs/calibration.md)
     likelihood: str = "clamped"
     #: default mode: the acceleration noise, ``"iid"`` (the paper's, a = IDM + N(0,
     #: sigma^2) each step independently) or ``"ar1"`` (driver memory: the deviation from
@@ -136,6 +151,20 @@ class FilterConfig:
                              "use final_move 'rw' with noise 'ar1'")
         if self.params is not None:  # a list is fine to pass; store the immutable form
             object.__setattr__(self, "params", tuple(self.params))
+        if self.likelihood not in LIKELIHOODS:
+            raise InputError(f"likelihood must be one of {', '.join(LIKELIHOODS)}, not {self.likelihood!r}")
+        fm = self.final_moves
+        if fm != "auto" and (isinstance(fm, (bool, str)) or not isinstance(fm, int) or fm < 0):
+            raise InputError(f"final_moves must be 'auto' or an integer >= 0, not {fm!r}")
+
+    @property
+    def n_final_moves(self) -> int:
+        """The number of final sweeps: ``final_moves``, or for ``"auto"`` the rule of
+        :data:`AUTO_FINAL_MOVES` on the number of IDM parameters estimated."""
+        if self.final_moves != "auto":
+            return int(self.final_moves)
+        n = len([p for p in (self.params or ESTIMABLE) if p in ESTIMABLE])
+        return next(k for most, k in AUTO_FINAL_MOVES if n <= most)
 
     def with_(self, **changes: Any) -> "FilterConfig":
         """A copy with ``changes`` (field names) applied; an unknown name is an InputError."""

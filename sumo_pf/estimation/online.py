@@ -107,7 +107,7 @@ def estimate_by_vehicle(obs: Observations, config: FilterConfig | None = None,
     mdl = pf_estimate.make_model(cfg)
     parts = [pf_filter.run(mdl, obs.subset(np.array([i])), int(cfg.n_particles),
                            vehicle_rng(seed, int(vid)), scheme="systematic", ess_threshold=0.5,
-                           move="model", final_moves=cfg.final_moves)
+                           move="model", final_moves=cfg.n_final_moves)
              for i, vid in enumerate(obs.vehicle_ids)]
     # the weights and ESS each run's weight kernel left (per vehicle, as the online
     # estimator has them; numpy's exp over a joined array can differ in the last bit by

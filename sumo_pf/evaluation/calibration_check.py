@@ -45,7 +45,7 @@ import numpy as np
 
 from sumo_pf.data.pairs import Pair
 from sumo_pf.estimation.pf.estimate import DriverEstimates, weighted_quantiles
-from sumo_pf.estimation.pf.model import PARAM_BOUNDS
+from sumo_pf.estimation.pf.model import CLAMP, PARAM_BOUNDS
 from sumo_pf.estimation.pf.observations import Observations, from_arrays
 from sumo_pf.models import idm
 
@@ -250,7 +250,8 @@ def score(truth: Mapping[str, np.ndarray], fit: DriverEstimates, rng: np.random.
     drivers table reports (:meth:`DriverEstimates.interval`) contains the truth;
     ``cover<L>_raw`` the same for the particles' own quantiles; ``rank`` (V,) int, the number of ``n_rank``
     posterior draws (by weight) below the truth (uniform on 0..n_rank if calibrated);
-    ``width<L>`` (V,) the interval's width."""
+    ``width<L>`` (V,) the interval's width. Only the parameters the truth has are scored
+    (the generators draw no AR(1) rho; :func:`absent_truth` names the others)."""
     theta, W = fit.theta, fit.weights
     V = theta.shape[0]
     qs = [q for L in levels for q in (0.5 - L / 2, 0.5 + L / 2)]
@@ -263,6 +264,8 @@ def score(truth: Mapping[str, np.ndarray], fit: DriverEstimates, rng: np.random.
         draws[i] = np.minimum(np.searchsorted(cdf[i], rng.random(n_rank)), W.shape[1] - 1)
     out: dict[str, dict[str, np.ndarray]] = {}
     for k, p in enumerate(fit.param_names):
+        if p not in truth:  # e.g. rho of an ar1 fit, the clamp indicator: see absent_truth
+            continue
         t = np.asarray(truth[p], dtype=float)[:V]
         d: dict[str, np.ndarray] = {}
         for j, L in enumerate(levels):
@@ -279,6 +282,24 @@ def score(truth: Mapping[str, np.ndarray], fit: DriverEstimates, rng: np.random.
         d["ok"] = fit.has_posterior.copy()
         out[p] = d
     return out
+
+
+def absent_truth(truth: Mapping[str, np.ndarray], fit: DriverEstimates) -> list[str]:
+    """The estimated parameters the truth does not have (not scored by :func:`score`)."""
+    return [p for p in fit.param_names if p not in truth]
+
+
+#: the truth of the latent clamp indicator (``likelihood="auto"``) per generator: only
+#: ``ballistic`` clips the noisy acceleration at a_max and the v_des cap
+CLAMPED_TRUTH: Mapping[str, float] = {"euler": 0.0, "ballistic": 1.0, "sumo": 0.0}
+
+
+def clamp_posterior(fit: DriverEstimates) -> np.ndarray | None:
+    """(V,) each driver's posterior P(clamped) (``clamp_mean`` of the drivers table), or
+    None when the fit has no clamp indicator."""
+    if CLAMP not in fit.param_names:
+        return None
+    return fit.drivers[f"{CLAMP}_mean"].to_numpy(dtype=float)
 
 
 def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -312,6 +333,8 @@ def prior_coverage_floor(fit: DriverEstimates, level: float = 0.9) -> dict[str, 
     identify the parameter; the check for an UNIDENTIFIED one)."""
     out = {}
     for k, p in enumerate(fit.param_names):
+        if p not in PARAM_BOUNDS:  # rho, the clamp indicator: no IDM prior width
+            continue
         lo, hi = PARAM_BOUNDS[p]
         q = weighted_quantiles(fit.theta[:, :, k:k + 1], fit.weights,
                                (0.5 - level / 2, 0.5 + level / 2))[:, :, 0]

@@ -281,7 +281,7 @@ def _run_block(job: dict[str, Any], b: int) -> _Block:
     else:
         res = pf_filter.run(mdl, obs, n, rng, scheme="systematic", ess_threshold=0.5,
                             keep_history=job["keep_history"], move=cfg.move, n_moves=cfg.n_moves,
-                            final_moves=cfg.final_moves, final_move=cfg.final_move)
+                            final_moves=cfg.n_final_moves, final_move=cfg.final_move)
     # only what the summary reads travels back: theta, and in the AR(1) mode each
     # particle's deviation from its IDM at the window's end (the controller carries it on)
     extra = {}
@@ -420,6 +420,7 @@ def drivers_table(names: Sequence[str], prior_std: np.ndarray, mode: str, vehicl
     not estimated (the ``conditional_on`` column). The one implementation behind the batch
     :func:`estimate` and the online estimator."""
     names = tuple(names)
+    theta = pf_model.indicator_view(theta, names)  # clamp_mean = P(clamped) (likelihood "auto")
     has = (n_steps > 0) & np.isfinite(log_evidence) & np.all(np.isfinite(theta), axis=(1, 2))
     if mode == "paper":  # the paper's point estimate: the plain mean of the final particles
         mean = theta.mean(axis=1)

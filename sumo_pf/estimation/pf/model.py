@@ -35,6 +35,7 @@ method is the test oracle ``tests/reference/pf_numpy.py``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -60,7 +61,18 @@ FIXED_DEFAULTS: dict[str, float] = {**{k: float(v) for k, v in idm.PRESETS["defa
                                        if k != "delta"}, "sigma": 0.5}
 ALL_PARAMS: tuple[str, ...] = ("v_des", "tau", "d_min", "a_max", "b_pref", "sigma")
 #: the default model's likelihoods (:attr:`KalmanIDMModel.likelihood`)
-LIKELIHOODS: tuple[str, ...] = ("clamped", "plain")
+LIKELIHOODS: tuple[str, ...] = ("clamped", "plain", "auto")
+#: ``likelihood="auto"``'s latent clamp indicator: each particle carries a column ``clamp``
+#: holding an auxiliary u ~ U(0, 1), and the driver's noisy acceleration is clipped at
+#: SUMO's upper clamps (a_max, the v_des cap) iff u > CLAMP_THRESHOLD, so the prior
+#: P(clamped) = 1 - CLAMP_THRESHOLD = CLAMP_PRIOR. Why a continuous auxiliary, not a 0/1
+#: column: every move (Liu-West, the random-walk and independence sweeps) is then the
+#: same move in one more dimension, and an MH move on (theta, u) is exact for the joint
+#: posterior of (theta, c) (the target is piecewise constant in u; the discrete flip is a
+#: move of u across the threshold, accepted with the ratio of the two likelihoods)
+CLAMP: str = "clamp"
+CLAMP_PRIOR: float = 0.5
+CLAMP_THRESHOLD: float = 1.0 - CLAMP_PRIOR
 #: the default model's acceleration-noise laws (:attr:`KalmanIDMModel.noise`)
 NOISES: tuple[str, ...] = ("iid", "ar1")
 #: the AR(1) noise's parameter: rho = the correlation of the driver's deviation from its
@@ -182,6 +194,20 @@ def _expit(z: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * z))
 
 
+def indicator_view(theta: np.ndarray, names: tuple[str, ...] | list[str]) -> np.ndarray:
+    """``theta`` (..., P) with the clamp indicator's auxiliary column u replaced by the
+    indicator it encodes, 1.0 (clamped) iff u > :data:`CLAMP_THRESHOLD`: what the drivers
+    table reports (``clamp_mean`` = the posterior P(clamped)). ``theta`` itself when no
+    column is the indicator."""
+    names = tuple(names)
+    if CLAMP not in names:
+        return theta
+    k = names.index(CLAMP)
+    out = np.array(theta, dtype=float, copy=True)
+    out[..., k] = (out[..., k] > CLAMP_THRESHOLD).astype(float)
+    return out
+
+
 @dataclass
 class KalmanIDMModel:
     """Mode ``default``: Rao-Blackwellised stochastic IDM with measurement noise.
@@ -204,7 +230,9 @@ class KalmanIDMModel:
     #: ``"clamped"``: the noisy acceleration is clipped at SUMO's upper clamps (a_max, the
     #: v_des cap) before it moves the car (the censored likelihood); ``"plain"``: only the
     #: physical lower clamps (emergency braking, no reversing), i.e. the paper's
-    #: a = IDM + N(0, sigma^2) (see docs/calibration.md for what each costs)
+    #: a = IDM + N(0, sigma^2) (see docs/calibration.md for what each costs); ``"auto"``:
+    #: the filter does not assume either, each particle carries its own clamp indicator
+    #: (the last column, ``clamp``: :data:`CLAMP`, prior P(clamped) = :data:`CLAMP_PRIOR`)
     likelihood: str = "clamped"
     #: ``"iid"``: a = a_IDM + sigma eps, eps i.i.d. (the paper's noise); ``"ar1"``: the
     #: deviation e = a - a_IDM is an AR(1) (Ornstein-Uhlenbeck) process with stationary std
@@ -218,18 +246,24 @@ class KalmanIDMModel:
         if self.noise not in NOISES:
             raise ValueError(f"noise must be one of {', '.join(NOISES)}, not {self.noise!r}")
         ar = self.noise == "ar1"
-        names = AR1_PARAMS if ar else ALL_PARAMS
+        auto = self.likelihood == "auto"
+        names = (AR1_PARAMS if ar else ALL_PARAMS) + ((CLAMP,) if auto else ())
         if not ar and "rho" in self.params:
             raise ValueError("rho is the AR(1) noise's parameter: it needs noise='ar1'")
+        if not auto and CLAMP in self.params:
+            raise ValueError("clamp is the latent clamp indicator: it needs likelihood='auto'")
         bad = [p for p in self.params if p not in names]
         if bad or not self.params or len(set(self.params)) != len(self.params):
             raise ValueError(f"params must be distinct names from {', '.join(names)}; got "
                              f"{', '.join(self.params) or 'none'}")
         # canonical order, so the column order never depends on how the user spelled it
         # (the AR(1) mode always estimates rho, as the last column)
-        self.params = tuple(p for p in names if p in self.params or (ar and p == "rho"))
+        # (likelihood "auto" always carries its clamp indicator, after them)
+        self.params = tuple(p for p in names if p in self.params or (ar and p == "rho")
+                            or p == CLAMP)
         # a partial override (e.g. only v_des) keeps the other defaults
-        base = {**PARAM_BOUNDS, "rho": RHO_BOUNDS} if ar else PARAM_BOUNDS
+        base = {**PARAM_BOUNDS, **({"rho": RHO_BOUNDS} if ar else {}),
+                **({CLAMP: (0.0, 1.0)} if auto else {})}
         self.bounds = {**base, **{k: (float(v[0]), float(v[1])) for k, v in self.bounds.items()}}
         bad_b = [k for k, (lo, hi) in self.bounds.items() if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi)]
         if bad_b or set(self.bounds) - set(names):
@@ -237,15 +271,18 @@ class KalmanIDMModel:
                              f"lo < hi; got {self.bounds!r}")
         if ar and not (0.0 <= self.bounds["rho"][0] and self.bounds["rho"][1] < 1.0):
             raise ValueError(f"rho's bounds must lie in [0, 1), got {self.bounds['rho']!r}")
+        if auto and self.bounds[CLAMP] != (0.0, 1.0):
+            raise ValueError(f"the clamp indicator's auxiliary lives on (0, 1), got {self.bounds[CLAMP]!r}")
         self._rcol = self.params.index("rho") if ar else -1
         self._lo = np.array([self.bounds[p][0] for p in self.params])
         self._hi = np.array([self.bounds[p][1] for p in self.params])
-        # for the fused kernel: theta column of each of ALL_PARAMS (-1 = fixed value)
-        self._cols = np.array([self.params.index(p) if p in self.params else -1 for p in ALL_PARAMS],
-                              dtype=np.int64)
+        # for the fused kernel: theta column of each of ALL_PARAMS and of the clamp
+        # indicator (-1 = fixed value; ekf.ekf_params)
+        self._cols = np.array([self.params.index(p) if p in self.params else -1
+                               for p in ALL_PARAMS + (CLAMP,)], dtype=np.int64)
         self._fixed_arr = np.array([float(self.fixed_values.get(p, np.nan)) if p not in self.params
                                     else np.nan for p in ALL_PARAMS]
-                                  + [1.0 if self.likelihood == "clamped" else 0.0])
+                                  + [1.0 if self.likelihood == "clamped" else 0.0, CLAMP_THRESHOLD])
         if self.v_des_prior is not None:
             lo, hi = (float(x) for x in self.v_des_prior)
             if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
@@ -269,6 +306,8 @@ class KalmanIDMModel:
         informative v_des prior, its width before clipping, so the prior alone never
         counts as identification)."""
         out = (self._hi - self._lo) / np.sqrt(12.0)
+        if CLAMP in self.params:  # the indicator's: a Bernoulli(CLAMP_PRIOR)'s std
+            out[self.params.index(CLAMP)] = math.sqrt(CLAMP_PRIOR * (1.0 - CLAMP_PRIOR))
         if self.v_des_prior is not None and "v_des" in self.params:
             lo, hi = self.v_des_prior
             out[self.params.index("v_des")] = min(out[self.params.index("v_des")], (hi - lo) / np.sqrt(12.0))

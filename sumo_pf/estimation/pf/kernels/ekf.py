@@ -24,7 +24,9 @@ def ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
     v_des (floored), tau, d_min, a_max, 1 / (2 sqrt(a_max b_pref)), 1 / v_des, sigma,
     -max(b_pref, idm.CAP_DECEL_FLOOR) (the deceleration floor of SUMO's v_des cap), and
     row 8: 1.0 = SUMO's upper clamps (a_max, the v_des cap) apply to the noisy
-    acceleration, 0.0 = they do not (``likelihood="plain"``: ``fixed[6]``, default 1).
+    acceleration, 0.0 = they do not (``likelihood="plain"``: ``fixed[6]``, default 1;
+    ``likelihood="auto"``: ``col[6]`` is the theta column of the particle's clamp
+    auxiliary u, clamped iff u > ``fixed[7]``).
     Why: a window re-run computes them once instead of once a step (same values), and
     the step loop then reads contiguous rows instead of gathering theta columns. One
     loop per constant (estimated: a theta column; fixed: a fill), so every loop is
@@ -49,9 +51,15 @@ def ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
         pk[4, j] = 0.5 / math.sqrt(a_max[j] * b_pref[j])
         pk[5, j] = 1.0 / vd
         b_pref[j] = -_max(b_pref[j], CAP_DECEL_FLOOR)
-    upper = fixed[6] if fixed.shape[0] > 6 else 1.0
-    for j in range(N):
-        pk[8, j] = upper
+    cc = col[6] if col.shape[0] > 6 else -1
+    if cc >= 0:  # likelihood "auto": each particle's own clamp indicator (model.CLAMP)
+        thr = fixed[7]
+        for j in range(N):
+            pk[8, j] = 1.0 if th[j, cc] > thr else 0.0
+    else:
+        upper = fixed[6] if fixed.shape[0] > 6 else 1.0
+        for j in range(N):
+            pk[8, j] = upper
 
 
 #: the upper clamp of the plain likelihood: finite, so that the clipped Gaussian's moments

@@ -136,3 +136,40 @@ def test_check_catches_a_miscalibrated_configuration(eval_pairs) -> None:
     fixed at 1.0, 1.5) on realistic drivers whose a_max and b_pref are elsewhere."""
     cover = _coverage_run(eval_pairs, "euler", default_config(noise="iid"), "realistic", 150, 20.0, 0.05)
     assert any(cc.clearly_off(c) for c in cover.values()), {p: c.mean() for p, c in cover.items()}
+
+
+def test_score_skips_what_the_truth_lacks(eval_pairs) -> None:
+    """An AR(1) fit estimates rho, which no generator draws: score the parameters the
+    truth has (it raised KeyError 'rho') and name rho as absent; likewise the clamp
+    indicator of likelihood "auto"."""
+    rng = np.random.default_rng([TEST_SEED, 5])
+    L = cc.leader_windows(eval_pairs, 31, 4, rng)
+    truth = cc.draw_drivers("prior", L, rng)
+    x = cc.simulate("ballistic", L, truth, DT, np.random.default_rng([TEST_SEED, 6]))
+    obs = cc.observe(L, x, 0.1, DT, np.random.default_rng([TEST_SEED, 7]))
+    for changes, extra in (({"noise": "ar1"}, "rho"), ({"likelihood": "auto"}, "clamp")):
+        fit = estimate_observations(obs, chosen_params_config(("tau", "sigma"), n_particles=60,
+                                                              **changes), seed=1)
+        sc = cc.score(truth, fit, np.random.default_rng(1))
+        assert set(sc) == {"tau", "sigma"} and len(sc["tau"]["cover90"]) == 4
+        assert cc.absent_truth(truth, fit) == [extra]
+        assert set(cc.prior_coverage_floor(fit)) == {"tau", "sigma"}
+    pc = cc.clamp_posterior(fit)
+    ok = fit.has_posterior
+    assert pc is not None and ok.any() and np.all((pc[ok] >= 0) & (pc[ok] <= 1 + 1e-12))
+    assert np.isnan(pc[~ok]).all()
+
+
+@pytest.mark.slow
+def test_latent_clamp_keeps_a_max_in_the_band_on_both_truths(eval_pairs) -> None:
+    """``--params all --likelihood auto`` on 100 prior drivers, 8 s windows behind
+    evaluation leaders, 0.1 m noise, seed 777 (never tuned on): a_max's 90 % coverage is
+    not clearly below [0.85, 0.95] (its 95 % Wilson interval reaches 0.85) on the unclamped
+    generator (euler) AND the clamped one (ballistic). The control shows the check can
+    fail: the clamped likelihood on euler is clearly below (0.69 here)."""
+    cfg = chosen_params_config(None, likelihood="auto")
+    for gen in ("euler", "ballistic"):
+        c = _coverage_run(eval_pairs, gen, cfg, "prior", 100, 8.0, 0.1)["a_max"]
+        assert cc.wilson(int(c.sum()), c.size)[1] >= 0.85, (gen, c.mean())
+    c = _coverage_run(eval_pairs, "euler", chosen_params_config(None), "prior", 100, 8.0, 0.1)["a_max"]
+    assert cc.clearly_off(c) and c.mean() < 0.85, c.mean()

@@ -93,6 +93,12 @@ def run(args: argparse.Namespace) -> pd.DataFrame:
                     fit = estimate_observations(obs, cfg, seed=seed)
                     sc = cc.score(truth, fit, np.random.default_rng([seed, 3]))
                     rel = cc.prior_coverage_floor(fit)
+                    pc = cc.clamp_posterior(fit)
+                    if pc is not None:  # the latent clamp indicator: its truth is the generator's
+                        for i in range(len(leaders)):
+                            rows.append((seed, w, gen, r, "P(clamped)", i, bool(fit.has_posterior[i]),
+                                         False, False, False, -1, float(pc[i]), False,
+                                         cc.CLAMPED_TRUTH[gen]))
                     for p, d in sc.items():
                         ident = fit.drivers[f"{p}_identified"].to_numpy()
                         for i in range(len(leaders)):
@@ -190,11 +196,22 @@ def main() -> int:
              "Coverage columns: the intervals the drivers table reports (an unidentified v_des "
              "widened to its prior's); `90 % particles`: the particles' own 90 % quantiles.", "",
              "## Pooled over windows and noise: parameter x generator", ""]
+    clamp = df[df["param"] == "P(clamped)"]
+    df = df[df["param"] != "P(clamped)"]
     lines += table(df, ["param", "generator"])
     lines += ["", "## Parameter x generator x noise (pooled over windows)", ""]
     lines += table(df, ["param", "generator", "noise"])
     lines += ["", "## Parameter x generator x window (pooled over noise)", ""]
     lines += table(df, ["param", "generator", "window"])
+    if len(clamp):
+        lines += ["", "## The latent clamp indicator: posterior P(clamped) (truth: ballistic 1, "
+                  "euler and sumo 0)", "",
+                  "| generator | noise | window | n | mean P(clamped) | share > 0.5 | share > 0.9 |",
+                  "|---|---|---|---|---|---|---|"]
+        for (g, r, w), grp in clamp[clamp["ok"]].groupby(["generator", "noise", "window"], sort=False):
+            p = grp["width90_rel"].to_numpy()  # the column holds P(clamped) for these rows
+            lines.append(f"| {g} | {r:g} | {w:g} | {len(p)} | {p.mean():.2f} | "
+                         f"{(p > 0.5).mean():.2f} | {(p > 0.9).mean():.2f} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig_path = args.out.with_suffix(".png")
     figure(df, fig_path, f"rank histograms: {args.config}, {args.population}, {args.leaders}")

@@ -9,6 +9,8 @@ rounds is printed with its ratio to the shipped default's median of the same run
 machine is shared: ratios within one run are what counts, not the seconds.
 
     OMP_NUM_THREADS=1 python tools/calibrate_cost.py > tools/calibrate_cost.txt
+    OMP_NUM_THREADS=1 python tools/calibrate_cost.py --rounds 5 --only "rw x10;independent x4;\
+final_moves auto;auto lik, rw x10;auto lik, rw x6;auto lik, independent x4" >> tools/calibrate_cost.txt
 """
 from __future__ import annotations
 
@@ -44,19 +46,29 @@ VARIANTS: tuple[tuple[str, dict], ...] = (
     ("delayed x10", {"final_move": "delayed", "final_moves": 10}),
     ("250 particles, rw x10", {"final_move": "rw", "final_moves": 10, "n_particles": 250}),
     ("rw x0", {"final_move": "rw", "final_moves": 0}),
+    # the latent clamp indicator (likelihood "auto") and the final_moves "auto" rule
+    ("final_moves auto", {"final_move": "rw", "final_moves": "auto"}),
+    ("auto lik, rw x10", {"final_move": "rw", "final_moves": 10, "likelihood": "auto"}),
+    ("auto lik, rw x6", {"final_move": "rw", "final_moves": 6, "likelihood": "auto"}),
+    ("auto lik, independent x4", {"final_move": "independent", "final_moves": 4,
+                                  "likelihood": "auto"}),
 )
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--only", default=None,
+                    help="semicolon-separated labels to run (the first listed stays the baseline)")
     args = ap.parse_args()
     obs = workload(20, 51)
     print(f"# CPU: {describe()}; machine shared by other jobs (loaded); "
           f"{args.rounds} alternating rounds, median CPU seconds per estimate")
     for cname, make in (("--params all", lambda **k: chosen_params_config(None, **k)),
                         ("recommended", lambda **k: default_config(**k))):
-        cfgs = [(label, make(**ch)) for label, ch in VARIANTS]
+        keep = None if args.only is None else set(args.only.split(";"))
+        cfgs = [(label, make(**ch)) for label, ch in VARIANTS
+                if keep is None or label in keep or label == VARIANTS[0][0]]
         for _, cfg in cfgs:  # warm-up: compile / load numba's cache
             estimate_observations(obs, cfg, seed=0)
         times: dict[str, list[float]] = {label: [] for label, _ in cfgs}

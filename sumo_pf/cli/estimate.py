@@ -58,6 +58,11 @@ def parse_params(text: str | None) -> list[str] | None:
     return names
 
 
+def final_moves_arg(text: str) -> int | str:
+    """``auto`` (the rule of ``config.AUTO_FINAL_MOVES``) or an integer >= 0."""
+    return "auto" if text == "auto" else nonnegative_int(text)
+
+
 def filter_config(args: argparse.Namespace) -> FilterConfig:
     """``default_config(--mode)`` with the user's flags applied.
 
@@ -156,7 +161,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="default mode rejuvenation: model = Liu-West shrinkage (fast, online), "
                         f"mh = {DEFAULTS.n_moves} Metropolis moves after each resampling (~10x "
                         "slower, better calibrated intervals); default %(default)s")
-    p.add_argument("--final-moves", default=None, metavar="K", type=nonnegative_int,
+    p.add_argument("--final-moves", default=None, metavar="K", type=final_moves_arg,
                    help="default mode: Metropolis moves over the whole window after the last "
                         "step; they calibrate the 90%% intervals (0 = filter only, fastest; "
                         f"default {DEFAULTS.final_moves}: 3 for up to 4 estimated IDM "

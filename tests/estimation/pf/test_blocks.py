@@ -65,7 +65,7 @@ def test_a_block_depends_only_on_its_vehicles_and_its_stream(tracks) -> None:
     lo, hi = pf_filter.block_bounds(obs.n_vehicles)[1]
     alone = pf_filter.run(E.make_model(cfg), obs.subset(np.arange(lo, hi)), 100,
                           np.random.default_rng(9).spawn(2)[1], ess_threshold=0.5,
-                          final_moves=cfg.final_moves)
+                          final_moves=cfg.n_final_moves)
     assert np.array_equal(alone.state.theta, whole.theta[lo:hi])
 
 

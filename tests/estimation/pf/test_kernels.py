@@ -252,7 +252,7 @@ def test_whole_default_run_with_final_moves_agrees(likelihood) -> None:
     obs = _obs(V=10, T=30)
     mdl = KalmanIDMModel(likelihood=likelihood)
     ra, rb = _both(lambda: pf_filter.run(mdl, obs, 100, np.random.default_rng(11),
-                                         block=4, final_moves=default_config().final_moves))
+                                         block=4, final_moves=default_config().n_final_moves))
     _close(ra.state.theta, rb.state.theta, 1e-9)
     for k in ra.state.extra:
         _close(ra.state.extra[k], rb.state.extra[k], 1e-9)

@@ -197,7 +197,9 @@ def main() -> None:
     global CLOCK
     CLOCK = time.perf_counter if a.wall else time.process_time
     print(cpu())
-    print(f"clock: {'wall' if a.wall else 'process CPU time'}; best of --repeat runs")
+    print(f"clock: {'wall' if a.wall else 'process CPU time'}; the side-by-side table: medians of "
+          f"--rounds {a.rounds} alternating rounds; the [numba]/[numpy] lines after it: best of "
+          f"--repeat {a.repeat} runs ({max(1, a.repeat - 1)} for the large workload)")
     path = contextlib.nullcontext()
     if a.numpy:
         sys.path.insert(0, str(ROOT))  # tests/ is not installed

@@ -246,38 +246,119 @@ def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, l
                  lead_back[i], lead_v[i], s_next[i], True, dt, out[i], buf)
 
 
+#: valid steps between two checks of :func:`window_row`'s Metropolis bound
+BOUND_EVERY = 4
+#: slack of that bound, per step and relative (round-off of the sums, of vlog and of a
+#: predicted variance a few ulp below the measurement variance): the bound is only used
+#: to drop particles it rejects by far more than this
+BOUND_SLACK = 1e-9
+
+
 @njit(cache=True, fastmath=False, error_model="numpy")
 def window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v, dt, t_end,
-                lr, xr, vr, ar, br, cr, out, buf):  # type: ignore[no-untyped-def]
+                lr, xr, vr, ar, br, cr, out, buf, thresh=None):  # type: ignore[no-untyped-def]
     """Steps 0..t_end of vehicle ``i`` from the start of the data for the N particles of
     ``pk`` (:func:`ekf_params`): ``lr`` = the summed log-likelihoods (in step order),
     ``xr``..``cr`` = the final latent state; ``out`` (N,) and ``buf`` (EKF_BUF, N) are
-    scratch."""
+    scratch.
+
+    ``thresh`` (N,), for a Metropolis sweep (moves.kalman_mh): particle j is only needed
+    if its ``lr[j]`` may exceed ``thresh[j]`` (log u + the current log-likelihood - the
+    prior ratio: below it the proposal is rejected). No step's log-likelihood exceeds
+    -(log r^2 + log 2 pi) / 2 (the predicted variance is at least the measurement
+    variance r^2), so every :data:`BOUND_EVERY` valid steps the particles that cannot reach
+    their threshold even with that bound on every remaining step are dropped from the
+    re-run (compacted away when they are at least an eighth of those left), and get
+    ``lr = -inf`` (rejected; their latent state is NaN). The others run the same
+    operations in the same order, so every acceptance is the same as without
+    ``thresh``. Why: in the final sweeps about a quarter of the particle-steps belong to
+    proposals that the data have already rejected (tools/perf_filter.py)."""
     N = lr.shape[0]
-    for j in range(N):
-        lr[j] = 0.0
-        xr[j] = 0.0
-        vr[j] = 0.0
-        ar[j] = 0.0
-        br[j] = 0.0
-        cr[j] = 0.0
+    # the particles still run, compacted at the front: constants, state, sums, thresholds
+    pw = np.empty((PK_ROWS, N))
+    for k in range(PK_ROWS):
+        for j in range(N):
+            pw[k, j] = pk[k, j]
+    lw = np.zeros(N)
+    xw = np.zeros(N)
+    vw = np.zeros(N)
+    aw = np.zeros(N)
+    bw = np.zeros(N)
+    cw = np.zeros(N)
+    tw = np.empty(N)
+    ix = np.arange(N)
+    bounded = thresh is not None
+    n_left = 0
+    if bounded:
+        for j in range(N):
+            tw[j] = thresh[j]
+        for t in range(t_end + 1):
+            n_left += 1 if step_valid[i, t] else 0
+    top = -0.5 * (math.log(rr) + LOG_2PI) + BOUND_SLACK if rr > 0.0 else np.inf
+    M = N
+    since = 0
     for t in range(t_end + 1):
         if present[i, t] and not (t > 0 and step_valid[i, t - 1]):
             # (re)start the latent state at the observation (KalmanIDMModel.loglik)
             s0 = s[i, t]
             v0 = v[i, t]
-            for j in range(N):
-                xr[j] = s0
-                vr[j] = v0
-                ar[j] = rr
-                br[j] = 0.0
-                cr[j] = p0
+            for j in range(M):
+                xw[j] = s0
+                vw[j] = v0
+                aw[j] = rr
+                bw[j] = 0.0
+                cw[j] = p0
         if not step_valid[i, t]:
             continue  # weighs nothing, and the latent state restarts at the next valid step
-        _ekf_row(pk, xr, vr, ar, br, cr, rr, free[i, t], lead_back[i, t],
-                 lead_v[i, t], s[i, t + 1], True, dt, out, buf)
-        for j in range(N):
-            lr[j] += out[j]
+        _ekf_row(pw, xw[:M], vw[:M], aw[:M], bw[:M], cw[:M], rr, free[i, t], lead_back[i, t],
+                 lead_v[i, t], s[i, t + 1], True, dt, out[:M], buf)
+        for j in range(M):
+            lw[j] += out[j]
+        if not bounded:
+            continue
+        n_left -= 1
+        since += 1
+        if since < BOUND_EVERY or n_left == 0 or M == 0:
+            continue
+        since = 0
+        rest = n_left * top
+        n_out = 0
+        for j in range(M):  # vectorised count
+            x = lw[j] + rest
+            n_out += 1 if x + BOUND_SLACK * (abs(x) + abs(tw[j]) + 1.0) < tw[j] else 0
+        if 8 * n_out < M:
+            continue
+        m = 0
+        for j in range(M):  # stable compaction of the particles kept
+            x = lw[j] + rest
+            if not (x + BOUND_SLACK * (abs(x) + abs(tw[j]) + 1.0) < tw[j]):
+                for k in range(PK_ROWS):
+                    pw[k, m] = pw[k, j]
+                lw[m] = lw[j]
+                xw[m] = xw[j]
+                vw[m] = vw[j]
+                aw[m] = aw[j]
+                bw[m] = bw[j]
+                cw[m] = cw[j]
+                tw[m] = tw[j]
+                ix[m] = ix[j]
+                m += 1
+        M = m
+    for j in range(N):
+        lr[j] = -np.inf
+        xr[j] = np.nan
+        vr[j] = np.nan
+        ar[j] = np.nan
+        br[j] = np.nan
+        cr[j] = np.nan
+    for m in range(M):
+        j = ix[m]
+        lr[j] = lw[m]
+        xr[j] = xw[m]
+        vr[j] = vw[m]
+        ar[j] = aw[m]
+        br[j] = bw[m]
+        cr[j] = cw[m]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -289,12 +370,44 @@ def kalman_window(theta, rows, col, fixed, r2, pvv0, s, v, present, step_valid, 
     :func:`kalman_step` calls would), the final latent state to ``mx``..``pvv`` (R, N).
     Why: the final resample-move re-scores whole windows; one call per window with the
     latent state in L1-sized row buffers replaces T calls over (R, N) arrays, the latent
-    (re)starts and the ``obs.subset`` copies."""
+    (re)starts and the ``obs.subset`` copies.
+
+    A particle equal to the one before it (all its parameters: the copies that
+    resampling leaves, consecutive for the systematic scheme) is not re-run but given that
+    one's results, which are the same numbers (~20 % fewer re-runs in the final rescore)."""
     R, N = ll.shape
+    P = theta.shape[2]
     out = np.empty(N)
     buf = np.empty((EKF_BUF, N))
     pk = np.empty((PK_ROWS, N))
+    th = np.empty((N, P))
+    src = np.empty(N, dtype=np.int64)
+    lu = np.empty(N)
+    xu = np.empty(N)
+    vu = np.empty(N)
+    au = np.empty(N)
+    bu = np.empty(N)
+    cu = np.empty(N)
     for r in range(R):
-        ekf_params(theta[r], col, fixed, pk)
+        U = 0
+        for j in range(N):
+            same = j > 0
+            if same:
+                for p in range(P):
+                    same &= theta[r, j, p] == theta[r, j - 1, p]
+            if not same:
+                for p in range(P):
+                    th[U, p] = theta[r, j, p]
+                U += 1
+            src[j] = U - 1
+        ekf_params(th[:U], col, fixed, pk)
         window_row(pk, rows[r], r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,
-                    lead_v, dt, t_end, ll[r], mx[r], mv[r], pxx[r], pxv[r], pvv[r], out, buf)
+                    lead_v, dt, t_end, lu[:U], xu[:U], vu[:U], au[:U], bu[:U], cu[:U], out, buf)
+        for j in range(N):
+            k = src[j]
+            ll[r, j] = lu[k]
+            mx[r, j] = xu[k]
+            mv[r, j] = vu[k]
+            pxx[r, j] = au[k]
+            pxv[r, j] = bu[k]
+            pvv[r, j] = cu[k]

@@ -113,6 +113,7 @@ def kalman_mh(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv, pxx, px
     cr = np.empty(N)
     out = np.empty(N)
     buf = np.empty((EKF_BUF, N))
+    thr = np.empty(N)
     for _ in range(n_moves):
         for r in range(R):
             for j in range(N):
@@ -143,8 +144,10 @@ def kalman_mh(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv, pxx, px
                 for p in range(P):
                     thp[j, p] = zpT[p, j]
             ekf_params(thp, col, fixed, pk)
+            for j in range(N):  # below it a proposal is rejected: window_row may stop early
+                thr[j] = math.log(u[r, j]) + cum_ll[i, j] - dlp[j]
             window_row(pk, i, r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,
-                        lead_v, dt, t_end, lr, xr, vr, ar, br, cr, out, buf)
+                        lead_v, dt, t_end, lr, xr, vr, ar, br, cr, out, buf, thr)
             n_acc = 0
             for j in range(N):
                 log_a = lr[j] - cum_ll[i, j] + dlp[j]

@@ -294,6 +294,9 @@ _SWAPS: tuple[tuple[Any, str, Any], ...] = (
     (KalmanIDMModel, "score", kalman_score),
     (KalmanIDMModel, "mh_sweeps", kalman_mh_sweeps),
     (KalmanIDMModel, "rejuvenate", kalman_rejuvenate),
+    # the whole-window kernels would bypass the swapped steps: the step loop instead
+    (KalmanIDMModel, "run_window", None),
+    (PaperModel, "run_window", None),
 )
 
 

@@ -14,7 +14,10 @@ particles honest in 6 dimensions where Liu-West collapses onto fewer survivors. 
 is Liu-West (cheap, online); see tests/pf/test_estimate.py for what that costs in coverage.
 
 The models' hot loops run in fused numba kernels (:mod:`sumo_pf.estimation.pf.kernels`),
-which draw their random numbers from ``rng`` in the order the numpy formulation would.
+which draw their random numbers from ``rng`` in the order the numpy formulation would. A
+model with a whole-window kernel (``run_window``, for its ``window_scheme`` of resampling,
+the model's own move and no history) runs the step loop below in one call, the same bits
+(the paper model, and the default model with iid noise: its filter pass).
 The generic MH move and re-run below serve models without fused ones (and bare States).
 """
 from __future__ import annotations
@@ -223,13 +226,12 @@ def run(model: Model, obs: Observations, n_particles: int, rng: np.random.Genera
     mh = move == "mh"
     cum_ll = np.zeros((V, n_particles)) if mh else None  # only the MH move needs it
     run_window = getattr(model, "run_window", None)
-    if (run_window is not None and move == "model" and scheme == "multinomial" and not keep_history
-            and final_moves == 0):
-        # the model's whole-window kernel: this loop's arithmetic and draws in one call
+    fused = (run_window is not None and move == "model" and not keep_history
+             and scheme == getattr(model, "window_scheme", None))
+    if fused:
+        # the model's whole-window kernel: the loop below, its arithmetic and draws, in one call
         run_window(state, w, obs, rng, resample_every_step, ess_threshold * n_particles, log_ev, n_res)
-        return FilterResult(state=state, weights=w, log_evidence=log_ev, n_steps=valid.sum(axis=1),
-                            n_resampled=n_res, hist_mean=None, hist_var=None)
-    for t in range(T - 1):
+    for t in (range(0) if fused else range(T - 1)):
         ll = model.loglik(state, obs, t, rng)
         if mh:
             cum_ll += ll

@@ -40,9 +40,10 @@ from typing import Protocol
 
 import numpy as np
 
-from sumo_pf.estimation.pf.kernels import ar1, ekf, final, moves
+from sumo_pf.estimation.pf.kernels import ar1, ekf, filter_pass, final, moves
 from sumo_pf.estimation.pf.kernels.resampling import take_rows
 from sumo_pf.estimation.pf.observations import Observations
+from sumo_pf.estimation.pf.weights import Weights
 from sumo_pf.models import idm
 
 #: every parameter the default mode can estimate, with its prior bounds (uniform prior on
@@ -418,6 +419,32 @@ class KalmanIDMModel:
                         obs.step_valid, obs.free, obs.lead_back, obs.lead_v, obs.dt, int(t_end),
                         int(n_moves), float(step), rng, acc)
         return acc
+
+    @property
+    def window_scheme(self) -> str | None:
+        """The resampling scheme of :meth:`run_window` (None: the AR(1) mode has no fused
+        pass; filter.run then runs its step loop)."""
+        return "systematic" if self.noise == "iid" else None
+
+    def run_window(self, state: State, weights: Weights, obs: Observations, rng: np.random.Generator,
+                   every_step: bool, ess_min: float, log_ev: np.ndarray, n_res: np.ndarray) -> None:
+        """filter.run's step loop for this model with systematic resampling and Liu-West
+        moves, in one kernel call (:func:`.kernels.filter_pass.kalman_pass`): the same
+        kernels and draws in the same order, so the same bits. Updates ``state``,
+        ``weights``, ``log_ev`` and ``n_res`` in place."""
+        V, N, _ = state.theta.shape
+        if obs.n_frames < 2 or V == 0:
+            return
+        a, lo, hi = self._liu_west_args(state, np.arange(V))
+        c, e = state.const, state.extra
+        W, ess = np.empty((V, N)), np.empty(V)
+        filter_pass.kalman_pass(state.theta, self._cols, self._fixed_arr, e["mx"], e["mv"], e["pxx"],
+                                e["pxv"], e["pvv"], np.ascontiguousarray(c["r2"][:, 0], dtype=float),
+                                np.ascontiguousarray(c["pvv0"][:, 0], dtype=float), lo, hi, a, obs.s,
+                                obs.v, obs.present, obs.step_valid, obs.free, obs.lead_back, obs.lead_v,
+                                obs.dt, bool(every_step), float(ess_min), float(-np.log(N)), rng,
+                                weights.logw, W, ess, log_ev, n_res)
+        weights.adopt_caches(W, ess)
 
     # -- the move -----------------------------------------------------------------------
     def log_prior_z(self, z: np.ndarray) -> np.ndarray:

@@ -91,6 +91,9 @@ class PaperModel:
             raise ValueError("rejuvenate needs ancestor_logw or ancestry")
         self._dither(state, rows, ancestor_logw, rng, ancestry)
 
+    #: the resampling scheme of :meth:`run_window` (filter.run uses it for that scheme only)
+    window_scheme = "multinomial"
+
     def run_window(self, state: State, weights: Weights, obs: Observations, rng: np.random.Generator,
                    every_step: bool, ess_min: float, log_ev: np.ndarray, n_res: np.ndarray) -> None:
         """filter.run's step loop for this model with multinomial resampling and the model's

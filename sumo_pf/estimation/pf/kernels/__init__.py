@@ -1,6 +1,8 @@
 """Fused numba kernels of the particle filter's hot loop, one module per concern.
 
 * :mod:`.ekf`: the default model's EKF step and whole-window re-run (KalmanIDMModel);
+* :mod:`.filter_pass`: its whole filter pass (EKF, weights, systematic resampling,
+  Liu-West) in one call, fused per step (KalmanIDMModel.run_window);
 * :mod:`.moves`: its Liu-West and Metropolis moves in logit space;
 * :mod:`.paper`: the paper model's step and dithering (PaperModel);
 * :mod:`.weights`, :mod:`.resampling`, :mod:`.sums`: log weights, the inverse CDF,

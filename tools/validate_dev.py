@@ -15,6 +15,22 @@ with ``validate(..., repeats=1)`` on the per-driver, population and sumo-default
 * ``truth``: a type file of the generator's own drivers (every parameter the truth, sigma
   in ``sigma_idm``, which SUMO's IDM ignores): what the best per-driver types reach.
 
+* ``--equilibrium filter`` (the filter's tau, estimated with a_max and b_pref held at 1
+  and 1.5) against ``tau`` and ``tau-dmin`` (tau, or tau and d_min, refitted so that the
+  type's IDM equilibrium gap matches the driver's recorded steady-state gaps), on the
+  synthetic scenes (``--downstream open``) and, first, on the DEVELOPMENT I-80 pairs
+  (17:00-17:30, :func:`sumo_pf.data.split.development_pair_files`): each pair's follower
+  is estimated on the whole pair with the shipped default (``default_config()``, seed 0),
+  its type exported by the one writer (``vtypes_tree`` with the pair's steady rows,
+  ``steady_rows``), and the type driven behind the recorded leader from the recorded
+  initial state (``simulate_pair``: SUMO's IDM as the one IDM, no noise, as a SUMO study
+  drives it); pooled over pairs, the KS and Wasserstein distances of the follower's time
+  headway (front-to-front spacing / speed, speed above 1 m/s) and speed to the recorded
+  ones, and the median over pairs of the log ratio of simulated to recorded median
+  headway (with a 90 % bootstrap interval over pairs). ``estimate --params all`` (all six
+  parameters, flat priors) exported with ``filter`` is listed beside them, for
+  information (it is a setting of ``estimate``, not of the export), also with ``tau``.
+
 Printed per scene and pooled (mean over scenes): KS and Wasserstein of speed and time
 headway per study, and the goal ratio (per-driver / sumo-default; goal <= 0.5).
 Decision rules (declared with the script): ``--downstream``: the boundary under which the
@@ -22,9 +38,14 @@ TRUTH types are nearer the recording (mean of the speed and headway KS of their
 per-driver study: with the right drivers, the better boundary is the one whose study
 reproduces the recording); ``--unidentified``: ``posterior``
 replaces the default ``population`` if its mean goal ratio (four distances, scenes, under
-the chosen boundary) is lower by more than 0.05.
+the chosen boundary) is lower by more than 0.05 (both compared with ``--equilibrium
+filter``, as when they were chosen); ``--equilibrium``: a refit mode replaces ``filter`` if
+on the development pairs both its headway KS and its headway Wasserstein distance are
+lower than ``filter``'s and its mean goal ratio on the synthetic scenes is at most
+``filter``'s + 0.05; of several, the one with the lower pairs' headway Wasserstein.
 
-Usage: ``python tools/validate_dev.py > tools/validate_dev.txt`` (the committed output).
+Usage: ``OMP_NUM_THREADS=1 python tools/validate_dev.py > tools/validate_dev.txt`` (the
+committed output).
 """
 from __future__ import annotations
 
@@ -78,15 +99,18 @@ def run_scene(seed: int, folder: Path) -> list[dict]:
     cli(["estimate", "--scenario", str(sc), "--out", str(folder / "drivers.csv"), "--seed", str(seed)])
     truth_table(pd.read_csv(truth, comment="#"), folder / "truth_drivers.csv")
     types = {}
-    for name, table, extra in (("population", "drivers.csv", []),
+    for name, table, extra in (("population", "drivers.csv", ["--unidentified", "population"]),
                                ("posterior", "drivers.csv", ["--unidentified", "posterior"]),
-                               ("truth", "truth_drivers.csv", [])):
+                               ("truth", "truth_drivers.csv", []),
+                               ("post+tau", "drivers.csv", ["--equilibrium", "tau"]),
+                               ("post+tau-dmin", "drivers.csv", ["--equilibrium", "tau-dmin"])):
         types[name] = folder / f"{name}.types.xml"
+        eq = [] if "--equilibrium" in extra else ["--equilibrium", "filter"]
         cli(["export-vtypes", str(folder / table), "--scenario", str(sc), "--speed", "absolute",
-             "--out", str(types[name]), *extra])
+             "--out", str(types[name]), *extra, *eq])
     rows = []
     for name, tf in types.items():
-        for down in ("recorded", "open"):
+        for down in (("open",) if name.startswith("post+") else ("recorded", "open")):
             res = validate(sc, tf, folder / f"v-{name}-{down}", seed=0, repeats=1, downstream=down,
                            models=("per-driver", "population", "sumo-default"))
             row = {"seed": seed, "types": name, "downstream": down,
@@ -98,6 +122,116 @@ def run_scene(seed: int, folder: Path) -> list[dict]:
                 row[f"ratio|{q}.{dn}"] = row[f"per-driver|{q}.{dn}"] / row[f"sumo-default|{q}.{dn}"]
             rows.append(row)
     return rows
+
+
+PAIR_CANDIDATES = ("filter", "tau", "tau-dmin", "params-all", "params-all+tau")
+
+
+def pair_types(cfg_name: str, equilibrium: str, tracks: list, seed: int = 0) -> list:
+    """Per development pair: the IDMParams of the follower's exported type (the one
+    writer's attributes, read back from its XML)."""
+    from sumo_pf.data.pairs import pair_from_tracks
+    from sumo_pf.estimation.config import chosen_params_config, default_config
+    from sumo_pf.estimation.pf.estimate import estimate_observations
+    from sumo_pf.estimation.pf.observations import from_arrays
+    from sumo_pf.models.idm import IDMParams
+    from sumo_pf.sumo.vtypes import steady_rows, vtypes_tree
+
+    cfg = default_config() if cfg_name == "default" else chosen_params_config(None)
+    key = (cfg_name, seed)
+    if key not in _TABLES:
+        rows = []
+        for k, tr in enumerate(tracks):
+            p = pair_from_tracks(tr)
+            obs = from_arrays(p.s_f, p.v_f, p.dt, lead_s=p.s_l, lead_v=p.v_l,
+                              lead_length=p.leader_length)
+            res = estimate_observations(obs, config=cfg, seed=seed)
+            d = res.drivers.iloc[0].copy()
+            d["vehicle_id"] = k
+            for q, v in res.fixed.items():  # what sumo-pf estimate writes for fixed ones
+                if f"{q}_mean" not in d.index:
+                    d[f"{q}_fixed"] = v
+            rows.append(d)
+        _TABLES[key] = pd.DataFrame(rows)
+    steady, vmax = {}, {}
+    for k, tr in enumerate(tracks):
+        p = pair_from_tracks(tr)
+        fol = int(tr.df.loc[tr.df["leader_id"] >= 0, "vehicle_id"].iloc[0])
+        st = steady_rows(tr.df)
+        if str(fol) in st:
+            steady[str(k)] = st[str(fol)]
+        vmax[str(k)] = float(p.v_f.max())
+    tree, _ = vtypes_tree(_TABLES[key], "pairs", speed="absolute", recorded_max=vmax,
+                          steady=steady, equilibrium=equilibrium)
+    out = {}
+    for e in tree.getroot().iter("vType"):
+        if e.get("id", "").startswith("driver_"):
+            out[int(e.get("id")[7:])] = IDMParams(
+                v_des=float(e.get("desiredMaxSpeed")), tau=float(e.get("tau")),
+                d_min=float(e.get("minGap")), a_max=float(e.get("accel")),
+                b_pref=float(e.get("decel")))
+    return [out.get(k) for k in range(len(tracks))]
+
+
+_TABLES: dict = {}
+
+
+def _follower_measures(p, s_f: np.ndarray, v_f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(time headways, speeds) of a follower, measured as validation.measure does."""
+    from sumo_pf.evaluation.validation import MIN_HEADWAY_SPEED
+
+    moving = v_f > MIN_HEADWAY_SPEED
+    return (p.s_l - s_f)[moving] / v_f[moving], v_f
+
+
+def run_pairs() -> tuple[str, dict[str, dict[str, float]]]:
+    """The development-pairs comparison of the module doc: its text and figures."""
+    from scipy.stats import ks_2samp, wasserstein_distance
+
+    from sumo_pf.data.pairs import pair_files, pair_from_tracks
+    from sumo_pf.data.readers.cfpairs import read_pairs
+    from sumo_pf.data.split import development_pair_files
+    from sumo_pf.models.follower import simulate_pair
+
+    files = development_pair_files(pair_files(ROOT.parent / "shared" / "data" / "cf_pairs" / "i80_teryzh"))
+    tracks = [tr for f in files for tr in read_pairs(f)]
+    pairs = [pair_from_tracks(tr) for tr in tracks]
+    rec = [_follower_measures(p, p.s_f, p.v_f) for p in pairs]
+    figs, lines = {}, []
+    rng = np.random.default_rng(0)
+    for name in PAIR_CANDIDATES:
+        cfg, eq = (("all", name.partition("+")[2] or "filter") if name.startswith("params-all")
+                   else ("default", name))
+        types = pair_types(cfg, eq, tracks)
+        sims, used, bias = [], [], []
+        for p, par, r in zip(pairs, types, rec):
+            if par is None:
+                continue
+            s, v, _ = simulate_pair(p, par)
+            m = _follower_measures(p, np.asarray(s).ravel(), np.asarray(v).ravel())
+            sims.append(m)
+            used.append(r)
+            if len(m[0]) and len(r[0]):
+                bias.append(np.log(np.median(m[0]) / np.median(r[0])))
+        bias = np.asarray(bias)
+        boot = np.median(bias[rng.integers(0, len(bias), (2000, len(bias)))], axis=1)
+        f = {}
+        for i, q in enumerate(("headway", "speed")):
+            a = np.concatenate([u[i] for u in used])
+            b = np.concatenate([u[i] for u in sims])
+            f[f"{q}.ks"] = float(ks_2samp(a, b).statistic)
+            f[f"{q}.wasserstein"] = float(wasserstein_distance(a, b))
+        f["bias"], f["bias_lo"], f["bias_hi"] = (float(np.median(bias)), *np.quantile(boot, [0.05, 0.95]))
+        taus = [t.tau for t in types if t is not None]
+        figs[name] = f
+        lines.append(f"{name:<10} ({len(sims)} pairs): headway KS {f['headway.ks']:.3f} W "
+                     f"{f['headway.wasserstein']:.3f} s | speed KS {f['speed.ks']:.3f} W "
+                     f"{f['speed.wasserstein']:.3f} m/s | median log(sim/rec median headway) "
+                     f"{f['bias']:+.3f} [{f['bias_lo']:+.3f}, {f['bias_hi']:+.3f}] | exported tau "
+                     f"median {np.median(taus):.2f} s")
+    head = (f"## development I-80 pairs (17:00-17:30): {len(pairs)} pairs from {len(files)} files; "
+            f"recorded time headway median {np.median(np.concatenate([r[0] for r in rec])):.2f} s")
+    return head + "\n" + "\n".join(lines), figs
 
 
 def show(df: pd.DataFrame) -> str:
@@ -123,6 +257,9 @@ def main() -> int:
     print("# sumo-pf validate on synthetic development scenes (tools/validate_dev.py)")
     print(f"# {describe()} (a loaded shared machine)")
     print(f"# scene: sumo-pf synth {' '.join(SCENE)} --seed S; seeds {list(SEEDS)}")
+    pairs_text, pf = run_pairs()
+    print(pairs_text)
+    sys.stdout.flush()
     rows = []
     for seed in SEEDS:
         with tempfile.TemporaryDirectory(prefix="validate-dev-") as tmp:
@@ -140,7 +277,14 @@ def main() -> int:
     down = "recorded" if ks["recorded"] <= ks["open"] else "open"
     unid = "posterior" if m[("posterior", down)] < m[("population", down)] - 0.05 else "population"
     print(f"\nmean goal ratio per (types, downstream):\n{m.to_string(float_format=lambda x: f'{x:.3f}')}")
-    print(f"\nchoice (the docstring's rules): --downstream {down}; --unidentified {unid}")
+    base = pf["filter"]
+    ok = [e for e in ("tau", "tau-dmin")
+          if pf[e]["headway.ks"] < base["headway.ks"]
+          and pf[e]["headway.wasserstein"] < base["headway.wasserstein"]
+          and m[(f"post+{e}", "open")] <= m[("posterior", "open")] + 0.05]
+    eq = min(ok, key=lambda e: pf[e]["headway.wasserstein"]) if ok else "filter"
+    print(f"\nchoice (the docstring's rules): --downstream {down}; --unidentified {unid}; "
+          f"--equilibrium {eq}")
     return 0
 
 

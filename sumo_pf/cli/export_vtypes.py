@@ -52,6 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="value of a parameter the filter did not identify: population = the "
                         "committed population fit's; posterior = the driver's own posterior mean, "
                         "which its identified parameters are conditional on (default %(default)s)")
+    parser.add_argument("--equilibrium", choices=("filter", "tau", "tau-dmin"), default="tau",
+                        help="time gap: tau = refit each driver's tau so that its IDM equilibrium "
+                        "gap matches its steady-state gaps in --scenario (the filter's tau, with "
+                        "a_max and b_pref fixed, keeps them ~14%% short); tau-dmin = refit d_min "
+                        "too; filter = the filter's values (default %(default)s; needs --scenario)")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
     parser.add_argument("--source", default="",
@@ -60,18 +65,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replace an existing --out (default: refuse)")
 
 
-def scenario_road(folder: Path) -> tuple[float | None, float, dict[str, float]]:
+def scenario_road(folder: Path) -> tuple[float | None, float, dict[str, float], dict]:
     """(speed limit or None, dt, vehicle id -> fastest recorded speed over the whole
-    scenario) of a scenario folder (loaded and checked as every command). The whole
-    scenario, not the estimation window: a study drives the vehicle over all of it, from
-    its recorded entry speed on."""
+    scenario, vehicle id -> its steady car-following rows) of a scenario folder (loaded and
+    checked as every command). The whole scenario, not the estimation window: a study
+    drives the vehicle over all of it, from its recorded entry speed on."""
     from sumo_pf.scenario.folder import Scenario
+    from sumo_pf.sumo.vtypes import steady_rows
 
     sc = Scenario.load(folder)
     limit = sc.tracks.road.speed_limit
     v_max = sc.tracks.df.groupby("vehicle_id")["v"].max()
     return ((float(limit) if limit else None), float(sc.dt),
-            {str(k): float(v) for k, v in v_max.items()})
+            {str(k): float(v) for k, v in v_max.items()}, steady_rows(sc.tracks.df))
 
 
 def main(args: argparse.Namespace) -> int:
@@ -83,9 +89,9 @@ def main(args: argparse.Namespace) -> int:
     inputs = {"file": args.drivers} | ({"--scenario": args.scenario} if args.scenario else {})
     check_outputs({"--out": args.out}, inputs)
     check_new(args.out, "--out", args.force)
-    limit, data_step, v_max = args.speed_limit, args.data_step, None
+    limit, data_step, v_max, steady = args.speed_limit, args.data_step, None, None
     if args.scenario is not None:
-        sc_limit, sc_dt, v_max = scenario_road(args.scenario)
+        sc_limit, sc_dt, v_max, steady = scenario_road(args.scenario)
         if data_step is not None and abs(data_step - sc_dt) > 1e-9:
             raise InputError(f"--data-step {data_step:g} contradicts the scenario's dt {sc_dt:g}")
         data_step = sc_dt
@@ -101,7 +107,8 @@ def main(args: argparse.Namespace) -> int:
                              width=args.width, weights=args.weights, source=args.source,
                              speed=args.speed, speed_limit=limit if args.speed == "relative" else None,
                              data_step=data_step, distribution_id=args.distribution_id,
-                             recorded_max=v_max, unidentified=args.unidentified)
+                             recorded_max=v_max, unidentified=args.unidentified,
+                             steady=steady, equilibrium=args.equilibrium)
     for w in info.warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"{len(info.type_ids)} driver type(s) -> {args.out} (distribution "
@@ -120,6 +127,13 @@ def main(args: argparse.Namespace) -> int:
     else:
         print("note: desired speeds not checked against the recorded speeds (that needs "
               "--scenario): a driver may get a v_des below speeds it drove", file=sys.stderr)
+    if steady is not None and args.equilibrium != "filter":
+        print(f"time gap tau{' and d_min' if args.equilibrium == 'tau-dmin' else ''} refitted "
+              f"to the recorded steady-state gaps for {info.equilibrium_refits} driver(s); "
+              f"{info.equilibrium_kept} with too few steady rows keep the filter's")
+    elif args.equilibrium != "filter":
+        print("note: --equilibrium needs --scenario (the recorded gaps): the filter's tau is "
+              "exported", file=sys.stderr)
     if info.skipped:
         ids = ", ".join(v for v, _ in info.skipped[:10]) + (" ..." if len(info.skipped) > 10 else "")
         print(f"skipped {len(info.skipped)} non-estimable driver(s): {ids}", file=sys.stderr)

@@ -42,7 +42,21 @@ interval in ``ATTR.q05``/``ATTR.q95``), ``fixed`` (the value the filter held it 
 ``unidentified="posterior"``: the driver's own posterior mean, the value its identified
 parameters were estimated jointly with; a population v_des of 45 m/s beside a tau
 estimated with v_des ~15 m/s makes a driver who keeps its recorded gaps close them) or
-``default`` (no population value: sigma 0).
+``default`` (no population value: sigma 0) or ``equilibrium`` (tau, d_min: refitted to
+the recorded steady-state gaps, see "Time gap" above).
+
+Time gap against the recorded gaps (``equilibrium``, with ``steady``: each driver's rows of
+steady car following in the scenario, :func:`steady_rows`). The recommended filter holds
+a_max at 1 and b_pref at 1.5 m/s^2, and its tau absorbs what those miss: on the
+development pairs the exported drivers kept time headways ~14 % shorter than the
+recorded ones (tools/validate_dev.txt). ``tau`` refits tau so that the type's IDM
+equilibrium gap ``(d_min + v tau) / sqrt(1 - (v / v_des)^4)`` matches the driver's own
+steady-state gaps (least squares over those rows, d_min and v_des as exported);
+``tau-dmin`` refits both (d_min >= D_MIN_RANGE[0]); ``filter`` keeps the filter's values.
+The equilibrium gap depends on no other parameter, so this is the one place the recorded
+gaps pin tau regardless of a_max and b_pref. A driver with fewer than
+:data:`STEADY_MIN_ROWS` steady rows keeps the filter's value. Source ``equilibrium``, with
+``tau.filter`` (the filter's value) and ``tau.steady_rows``.
 
 Desired speed against the recorded speeds (``recorded_max``: vehicle id -> the fastest
 speed it was recorded driving over the whole scenario, ``export-vtypes --scenario``). An
@@ -107,6 +121,17 @@ RECORDED_MARGIN = 0.02
 #: the IDM's free-road term (v/v_des)^delta at the fastest recorded speed and the interval's
 #: lower bound under which the recorded speeds say little about v_des (estimate's ~10 % rule)
 NEVER_FREE_TERM = 0.1
+#: how tau (and d_min) are set (``equilibrium``; see the module doc)
+EQUILIBRIUM_MODES = ("filter", "tau", "tau-dmin")
+#: chosen by tools/validate_dev.py on development data (tools/validate_dev.txt)
+EQUILIBRIUM_DEFAULT = "tau"
+#: steady car following: a leader, |v - v_leader| and |a| below these (m/s, m/s^2), the
+#: follower above MIN_STEADY_SPEED and its free-road term (v / v_des)^4 below STEADY_FREE
+STEADY_DV, STEADY_A, MIN_STEADY_SPEED, STEADY_FREE = 1.0, 0.5, 1.0, 0.5
+#: steady rows (2 s at 10 Hz) below which a driver keeps the filter's tau
+STEADY_MIN_ROWS = 20
+#: the refit's bounds, s and m (a tau below the study's step is refused later anyway)
+TAU_RANGE, D_MIN_RANGE = (0.3, 3.0), (0.5, 8.0)
 SETTING_KEYS = ("sumo_pf.step_length", "sumo_pf.exact_step_length", "sumo_pf.step_method",
                 "sumo_pf.lanechange.overtake_right", "sumo_pf.speed", "sumo_pf.speed_limit")
 
@@ -129,6 +154,10 @@ class Export:
     v_des_checked: bool = False
     #: exported drivers the recorded speeds do not have (their v_des is not checked)
     v_des_unchecked: tuple[str, ...] = ()
+    #: drivers whose tau was refitted to their steady-state gaps, and those that kept the
+    #: filter's (too few steady rows); both 0 without ``steady``
+    equilibrium_refits: int = 0
+    equilibrium_kept: int = 0
 
 
 def _num(x: float) -> str:
@@ -253,6 +282,52 @@ def checked_desired_speed(value: float, source: str, q05: float | None, q95: flo
     return value, source, kind, text
 
 
+def steady_rows(df: pd.DataFrame) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Vehicle id (text) -> (speeds, bumper-to-bumper gaps) of its rows of steady car
+    following (:data:`STEADY_DV`, :data:`STEADY_A`, :data:`MIN_STEADY_SPEED`) in a Tracks
+    table; the free-road cut needs v_des and is :func:`equilibrium_fit`'s."""
+    from sumo_pf.data.schema import NO_LEADER
+    from sumo_pf.data.tracks import gaps
+
+    lead = df["leader_id"].to_numpy()
+    gap = gaps(df)
+    key = pd.MultiIndex.from_arrays([df["vehicle_id"].to_numpy(), df["frame"].to_numpy()])
+    v_of = pd.Series(df["v"].to_numpy(float), index=key)
+    v_lead = v_of.reindex(pd.MultiIndex.from_arrays([lead, df["frame"].to_numpy()])).to_numpy()
+    v, a = df["v"].to_numpy(float), df["a"].to_numpy(float)
+    with np.errstate(invalid="ignore"):
+        ok = ((lead != NO_LEADER) & np.isfinite(gap) & (gap > 0) & np.isfinite(v_lead)
+              & (np.abs(v - v_lead) < STEADY_DV) & (np.abs(a) < STEADY_A) & (v > MIN_STEADY_SPEED))
+    d = pd.DataFrame({"vid": df["vehicle_id"].to_numpy()[ok], "v": v[ok], "gap": gap[ok]})
+    return {str(k): (g["v"].to_numpy(), g["gap"].to_numpy()) for k, g in d.groupby("vid", sort=True)}
+
+
+def equilibrium_fit(v: np.ndarray, gap: np.ndarray, v_des: float, d_min: float,
+                    mode: str) -> tuple[float, float, int] | None:
+    """(tau, d_min, rows used) whose IDM equilibrium gap fits the steady rows ``(v, gap)``
+    in least squares (``mode`` "tau": d_min kept; "tau-dmin": both), or None with fewer
+    than :data:`STEADY_MIN_ROWS` rows below the free-road cut. Why linear: at equilibrium
+    ``gap sqrt(1 - (v / v_des)^4) = d_min + tau v``."""
+    free = (np.asarray(v, float) / v_des) ** 4
+    m = free < STEADY_FREE
+    n = int(m.sum())
+    if n < STEADY_MIN_ROWS:
+        return None
+    x, y = np.asarray(v, float)[m], np.asarray(gap, float)[m] * np.sqrt(1.0 - free[m])
+    if mode == "tau-dmin":
+        xc = x - x.mean()
+        sxx = float(np.sum(xc * xc))
+        tau = float(np.sum(xc * (y - y.mean())) / sxx) if sxx > 0 else np.nan
+        d0 = float(y.mean() - tau * x.mean()) if np.isfinite(tau) else d_min
+        if not (np.isfinite(tau) and D_MIN_RANGE[0] <= d0 <= D_MIN_RANGE[1]):
+            d0 = float(np.clip(d0 if np.isfinite(d0) else d_min, *D_MIN_RANGE))
+            tau = float(np.sum((y - d0) * x) / np.sum(x * x))
+        d_min = d0
+    else:
+        tau = float(np.sum((y - d_min) * x) / np.sum(x * x))
+    return float(np.clip(tau, *TAU_RANGE)), float(d_min), n
+
+
 def driver_params(row: pd.Series, file: str | Path, line: int,
                   population: Mapping[str, float] | None = None) -> dict[str, float]:
     """The value of every parameter of one row (:func:`driver_values` without the sources)."""
@@ -344,16 +419,22 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                 data_step: float | None = None, population: str | Path | None = None,
                 recorded_max: Mapping[str, float] | None = None,
                 unidentified: str = UNIDENTIFIED_DEFAULT,
+                steady: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+                equilibrium: str = EQUILIBRIUM_DEFAULT,
                 ) -> tuple[etree._ElementTree, Export]:
     """Build the additional-file tree (see the module doc). ``data_step`` (default
     ``step_length``): the step the drivers were estimated at; ``speed_limit``: the recorded
     road's limit, needed by ``speed="relative"``; ``recorded_max`` (vehicle id as text ->
     fastest recorded speed): check v_des against it (None: no check; a driver it lacks is
-    left unchecked and listed in ``Export.v_des_unchecked``)."""
+    left unchecked and listed in ``Export.v_des_unchecked``); ``steady`` (:func:`steady_rows`)
+    with ``equilibrium`` other than "filter": tau (and d_min) refitted to the recorded
+    steady-state gaps (:func:`equilibrium_fit`; None: the filter's values)."""
     if weights not in ("equal", "n_obs"):
         raise InputError(f"unknown weights {weights!r} (equal or n_obs)")
     if unidentified not in UNIDENTIFIED:
         raise InputError(f"unknown --unidentified {unidentified!r} ({' or '.join(UNIDENTIFIED)})")
+    if equilibrium not in EQUILIBRIUM_MODES:
+        raise InputError(f"unknown --equilibrium {equilibrium!r} ({', '.join(EQUILIBRIUM_MODES)})")
     if speed not in SPEED_MODES:
         raise InputError(f"unknown --speed {speed!r} ({' or '.join(SPEED_MODES)})")
     for name, v, (lo, hi), unit in (("--step-length", step_length, DT_RANGE, "s"),
@@ -374,7 +455,7 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
     text = (f" IDM drivers from {Path(str(file)).name}{': ' + source if source else ''}. Written "
             f"by sumo-pf export-vtypes: one vType per estimable driver (point estimate = "
             f"posterior mean or least-squares fit; ATTR.source params say estimate, fixed, "
-            f"population, posterior or default); distribution {distribution_id!r}, weights: {weights}; "
+            f"population, posterior, equilibrium or default); distribution {distribution_id!r}, weights: {weights}; "
             f"desired speed {speed}"
             + (f" to the recorded limit {speed_limit!r} m/s (speedFactor = v_des / limit)"
                if speed == "relative" else " (desiredMaxSpeed = v_des)")
@@ -387,6 +468,7 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                 "sumo_pf.speed": speed,
                 "sumo_pf.speed_limit": _num(speed_limit) if speed_limit is not None else ""}
     ids, skipped, probs, taus, changes, unchecked = [], [], [], {}, [], []
+    n_refit = n_kept = 0
     for i, (_, row) in enumerate(df.iterrows()):
         line = i + 2  # header is line 1
         vid = str(row["vehicle_id"])
@@ -407,6 +489,16 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                 changes.append((vid, src, kind))
                 estimate_v = vals["v_des"]
                 vals["v_des"] = (v_new, src)
+        refit = None
+        if equilibrium != "filter" and steady is not None and vid in steady:
+            refit = equilibrium_fit(*steady[vid], vals["v_des"][0], vals["d_min"][0], equilibrium)
+        before = {k: vals[k] for k in ("tau", "d_min")}
+        if equilibrium != "filter" and steady is not None:
+            n_refit, n_kept = n_refit + (refit is not None), n_kept + (refit is None)
+        if refit is not None:
+            vals["tau"] = (refit[0], "equilibrium")
+            if equilibrium == "tau-dmin":
+                vals["d_min"] = (refit[1], "equilibrium")
         p = {k: v for k, (v, _) in vals.items()}
         n_obs = _check_value(row["n_obs"], file, line, "n_obs")
         # the vehicle's own recorded size when the table has it (sumo-pf estimate writes it)
@@ -441,6 +533,9 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                 etree.SubElement(vt, "param", key=f"{attr}.reason", value=why)
                 etree.SubElement(vt, "param", key=f"{attr}.{estimate_v[1]}",
                                  value=_num(estimate_v[0] * k))
+            if src == "equilibrium":
+                etree.SubElement(vt, "param", key=f"{attr}.filter", value=_num(before[par][0]))
+                etree.SubElement(vt, "param", key=f"{attr}.steady_rows", value=str(refit[2]))
             if src == "estimate":
                 for st in ("q05", "q95"):
                     col = f"{par}_{st}"
@@ -466,7 +561,8 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
         etree.SubElement(dist, "vType", refId=tid, probability=_num(pr / total))
     return etree.ElementTree(root), Export(tuple(ids), tuple(skipped),
                                            (warning,) if warning else (), tuple(changes),
-                                           recorded_max is not None, tuple(unchecked))
+                                           recorded_max is not None, tuple(unchecked),
+                                           n_refit, n_kept)
 
 
 def export_vtypes(drivers_csv: str | Path, out: str | Path, **kw) -> Export:

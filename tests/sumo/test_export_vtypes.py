@@ -347,3 +347,97 @@ def test_unidentified_takes_the_population_or_the_posterior(tmp_path):
         assert float(t2.get("desiredMaxSpeed")) == want and par["desiredMaxSpeed.source"] == source
     with pytest.raises(InputError, match="--unidentified"):
         vtypes_tree(d, "d.csv", speed="absolute", unidentified="prior")
+
+
+def _steady_table(tau: float, d_min: float, v_des: float, speeds, n: int = 30) -> pd.DataFrame:
+    """A Tracks-like table: one follower per speed, n frames at its IDM equilibrium gap
+    behind a leader at the same speed (plus rows steady_rows must drop)."""
+    rows = []
+    for i, v in enumerate(speeds):
+        gap = (d_min + v * tau) / np.sqrt(1 - (v / v_des) ** 4)
+        for f in range(n):
+            lead, fol = 1000 + i, i
+            rows.append(dict(vehicle_id=lead, frame=f, s=gap + 5.0 + v * f * 0.1, v=v, a=0.0,
+                             length=5.0, leader_id=-1))
+            rows.append(dict(vehicle_id=fol, frame=f, s=v * f * 0.1, v=v, a=0.0, length=5.0,
+                             leader_id=lead))
+    return pd.DataFrame(rows)
+
+
+def test_equilibrium_fit_recovers_the_gap_law_and_needs_enough_rows():
+    from sumo_pf.sumo.vtypes import STEADY_MIN_ROWS, equilibrium_fit
+
+    v = np.linspace(5, 20, 40)
+    gap = (2.5 + 1.4 * v) / np.sqrt(1 - (v / 30.0) ** 4)
+    tau, d0, n = equilibrium_fit(v, gap, 30.0, 1.0, "tau-dmin")
+    assert (tau, d0, n) == (pytest.approx(1.4), pytest.approx(2.5), 40)
+    tau, d0, _ = equilibrium_fit(v, gap, 30.0, 2.5, "tau")  # d_min kept: tau exact
+    assert (tau, d0) == (pytest.approx(1.4), 2.5)
+    tau, _, _ = equilibrium_fit(v, gap, 30.0, 1.0, "tau")  # a wrong d_min: tau absorbs it
+    assert tau > 1.4
+    assert equilibrium_fit(v[:STEADY_MIN_ROWS - 1], gap[:STEADY_MIN_ROWS - 1], 30.0, 2.0, "tau") is None
+    # rows near the desired speed say nothing about tau (free-road term): cut, so None
+    assert equilibrium_fit(np.full(40, 29.5), np.full(40, 60.0), 30.0, 2.0, "tau") is None
+
+
+def test_steady_rows_keep_only_steady_car_following():
+    from sumo_pf.sumo.vtypes import steady_rows
+
+    df = _steady_table(1.2, 2.0, 33.0, [10.0, 15.0])
+    df.loc[(df.vehicle_id == 0) & (df.frame < 5), "a"] = 1.0  # accelerating: not steady
+    df.loc[(df.vehicle_id == 1) & (df.frame < 3), "v"] = 13.0  # 2 m/s slower than its leader
+    st = steady_rows(df)
+    assert set(st) == {"0", "1"}  # leaders have no leader
+    assert len(st["0"][0]) == 25 and len(st["1"][0]) == 27
+    v, gap = st["1"]
+    assert np.allclose(gap, (2.0 + 15.0 * 1.2) / np.sqrt(1 - (15.0 / 33.0) ** 4))
+
+
+def test_refitted_tau_drives_at_the_recorded_gaps_the_filters_did_not(tmp_path):
+    """A driver keeping 1.6 s whose filter tau is 0.8: the refitted type, behind a leader at
+    the recorded speed, settles at the recorded gap; the filter's type closes it."""
+    from sumo_pf.models.follower import simulate_follower
+    from sumo_pf.sumo.vtypes import steady_rows, vtypes_tree
+
+    d = _drivers(1)
+    d["vehicle_id"] = 0
+    d["tau_mean"], d["d_min_mean"], d["v_des_mean"] = 0.8, 2.0, 30.0
+    st = steady_rows(_steady_table(1.6, 2.0, 30.0, [8.0, 12.0, 16.0]))
+    # one driver seen at three speeds
+    steady = {"0": tuple(np.concatenate([st[k][i] for k in ("0", "1", "2")]) for i in (0, 1))}
+    gaps = {}
+    for mode in ("filter", "tau"):
+        tree, info = vtypes_tree(d, "d.csv", speed="absolute", steady=steady, equilibrium=mode)
+        vt = tree.getroot().find("vType")
+        par = {p.get("key"): p.get("value") for p in vt.iter("param")}
+        p = idm.IDMParams(v_des=float(vt.get("desiredMaxSpeed")), tau=float(vt.get("tau")),
+                          d_min=float(vt.get("minGap")), a_max=float(vt.get("accel")),
+                          b_pref=float(vt.get("decel")))
+        t = np.arange(1200) * 0.1
+        s, _, _ = simulate_follower(100.0 + 12.0 * t, np.full(1200, 12.0), 5.0, 0.0, 12.0, p, 0.1)
+        gaps[mode] = float(100.0 + 12.0 * t[-1] - 5.0 - np.ravel(s)[-1])
+        if mode == "tau":
+            assert par["tau.source"] == "equilibrium" and float(par["tau.filter"]) == 0.8
+            assert par["tau.steady_rows"] == "90" and info.equilibrium_refits == 1
+        else:
+            assert par["tau.source"] == "estimate" and float(vt.get("tau")) == 0.8
+    want = (2.0 + 12.0 * 1.6) / np.sqrt(1 - (12.0 / 30.0) ** 4)
+    assert gaps["tau"] == pytest.approx(want, rel=0.01)
+    assert gaps["filter"] < 0.7 * want
+    with pytest.raises(InputError, match="--equilibrium"):
+        vtypes_tree(d, "d.csv", speed="absolute", equilibrium="steady")
+
+
+def test_cli_equilibrium_default_is_the_apis_and_needs_the_scenario(tmp_path, capsys):
+    import inspect
+
+    from sumo_pf.sumo import vtypes
+
+    assert inspect.signature(vtypes.vtypes_tree).parameters["equilibrium"].default == \
+        vtypes.EQUILIBRIUM_DEFAULT
+    out = tmp_path / "o.add.xml"
+    assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--speed-limit", "29"]) == 0
+    assert "--equilibrium needs --scenario" in capsys.readouterr().err
+    assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--scenario", str(SAMPLE),
+                     "--speed", "absolute", "--force"]) == 0
+    assert "refitted to the recorded steady-state gaps for" in capsys.readouterr().out

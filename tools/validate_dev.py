@@ -29,7 +29,8 @@ with ``validate(..., repeats=1)`` on the per-driver, population and sumo-default
   ones, and the median over pairs of the log ratio of simulated to recorded median
   headway (with a 90 % bootstrap interval over pairs). ``estimate --params all`` (all six
   parameters, flat priors) exported with ``filter`` is listed beside them, for
-  information (it is a setting of ``estimate``, not of the export), also with ``tau``.
+  the rule below (it is a setting of ``estimate``, not of the export), also with ``tau``
+(for information).
 
 Printed per scene and pooled (mean over scenes): KS and Wasserstein of speed and time
 headway per study, and the goal ratio (per-driver / sumo-default; goal <= 0.5).
@@ -42,7 +43,11 @@ the chosen boundary) is lower by more than 0.05 (both compared with ``--equilibr
 filter``, as when they were chosen); ``--equilibrium``: a refit mode replaces ``filter`` if
 on the development pairs both its headway KS and its headway Wasserstein distance are
 lower than ``filter``'s and its mean goal ratio on the synthetic scenes is at most
-``filter``'s + 0.05; of several, the one with the lower pairs' headway Wasserstein.
+``filter``'s + 0.05; of several, the one with the lower pairs' headway Wasserstein. The
+same rule decides whether the types should come from ``estimate --params all`` (row
+``post+params-all`` of the scenes, ``params-all`` of the pairs; exported with
+``--equilibrium filter``) rather than the shipped estimate (a recommendation for
+``run.sh`` and the docs; the estimate's default is not the export's to change).
 
 Usage: ``OMP_NUM_THREADS=1 python tools/validate_dev.py > tools/validate_dev.txt`` (the
 committed output).
@@ -97,13 +102,16 @@ def run_scene(seed: int, folder: Path) -> list[dict]:
     sc = folder / "sc"
     cli(["convert", str(rec), "--out", str(sc)])
     cli(["estimate", "--scenario", str(sc), "--out", str(folder / "drivers.csv"), "--seed", str(seed)])
+    cli(["estimate", "--scenario", str(sc), "--out", str(folder / "drivers_all.csv"), "--seed", str(seed),
+         "--params", "all"])
     truth_table(pd.read_csv(truth, comment="#"), folder / "truth_drivers.csv")
     types = {}
     for name, table, extra in (("population", "drivers.csv", ["--unidentified", "population"]),
                                ("posterior", "drivers.csv", ["--unidentified", "posterior"]),
                                ("truth", "truth_drivers.csv", []),
                                ("post+tau", "drivers.csv", ["--equilibrium", "tau"]),
-                               ("post+tau-dmin", "drivers.csv", ["--equilibrium", "tau-dmin"])):
+                               ("post+tau-dmin", "drivers.csv", ["--equilibrium", "tau-dmin"]),
+                               ("post+params-all", "drivers_all.csv", [])):
         types[name] = folder / f"{name}.types.xml"
         eq = [] if "--equilibrium" in extra else ["--equilibrium", "filter"]
         cli(["export-vtypes", str(folder / table), "--scenario", str(sc), "--speed", "absolute",
@@ -283,8 +291,12 @@ def main() -> int:
           and pf[e]["headway.wasserstein"] < base["headway.wasserstein"]
           and m[(f"post+{e}", "open")] <= m[("posterior", "open")] + 0.05]
     eq = min(ok, key=lambda e: pf[e]["headway.wasserstein"]) if ok else "filter"
+    allp = (pf["params-all"]["headway.ks"] < base["headway.ks"]
+            and pf["params-all"]["headway.wasserstein"] < base["headway.wasserstein"]
+            and m[("post+params-all", "open")] <= m[("posterior", "open")] + 0.05)
     print(f"\nchoice (the docstring's rules): --downstream {down}; --unidentified {unid}; "
-          f"--equilibrium {eq}")
+          f"--equilibrium {eq}; the types' estimate: "
+          f"{'sumo-pf estimate --params all' if allp else 'the shipped default'}")
     return 0
 
 

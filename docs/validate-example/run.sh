@@ -4,19 +4,24 @@
 # Every scene carries its road's posted limit (65 mph, NGSIM's freeways and CommonRoad US-101),
 # which validate gives the study's lanes (one study per scene).
 # Run from the repository root: sh docs/validate-example/run.sh
+# EXPORT: extra export-vtypes options (default none; summary_before.txt: EXPORT="--equilibrium
+# filter" with TYPES=filter, which names its type files and pages apart, scenes shared)
 set -e
 OUT=${OUT:-/tmp/validate}
+EXPORT=${EXPORT:-}
+TYPES=${TYPES:-types}
 DATA=${DATA:-../shared/data}
-mkdir -p "$OUT"
+mkdir -p "$OUT"; [ "$TYPES" = types ] || mkdir -p "$OUT/$TYPES"
 scene() {  # name, input(s) and convert options
     name=$1; shift
     [ -d "$OUT/$name" ] || sumo-pf convert "$@" --out "$OUT/$name"
     [ -f "$OUT/$name.drivers.csv" ] ||
         sumo-pf estimate --scenario "$OUT/$name" --out "$OUT/$name.drivers.csv" --force
-    [ -f "$OUT/$name.types.xml" ] ||
-        sumo-pf export-vtypes "$OUT/$name.drivers.csv" --scenario "$OUT/$name" --out "$OUT/$name.types.xml" --force
-    [ -f "$OUT/v-$name/metrics.json" ] ||
-        sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.types.xml" --out "$OUT/v-$name" --force
+    [ -f "$OUT/$name.$TYPES.xml" ] ||
+        sumo-pf export-vtypes "$OUT/$name.drivers.csv" --scenario "$OUT/$name" --out "$OUT/$name.$TYPES.xml" $EXPORT --force
+    page="$OUT/v-$name"; [ "$TYPES" = types ] || page="$OUT/$TYPES/v-$name"
+    [ -f "$page/metrics.json" ] ||
+        sumo-pf validate --scenario "$OUT/$name" --types "$OUT/$name.$TYPES.xml" --out "$page" --force
 }
 # I-80, 16:00-16:15 (Coifman-Li), the first 120 s of the file's own clock
 scene i80cl "$DATA/ngsim/i80-0400-0415_camera6_coifman-li_part1.csv" --time-range 0:120

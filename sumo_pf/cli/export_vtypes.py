@@ -16,6 +16,8 @@ from sumo_pf.cli.args import positive_float, step_length, vehicle_length, vehicl
 #: the defaults, shared with the Python API (sumo_pf.sumo.vtypes.vtypes_tree)
 SPEED_DEFAULT = "relative"
 DISTRIBUTION_DEFAULT = "drivers"
+#: the time-gap source (sumo_pf.sumo.vtypes.EQUILIBRIUM_DEFAULT; a test checks they agree)
+EQUILIBRIUM_DEFAULT = "filter"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,11 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="value of a parameter the filter did not identify: population = the "
                         "committed population fit's; posterior = the driver's own posterior mean, "
                         "which its identified parameters are conditional on (default %(default)s)")
-    parser.add_argument("--equilibrium", choices=("filter", "tau", "tau-dmin"), default="tau",
-                        help="time gap: tau = refit each driver's tau so that its IDM equilibrium "
-                        "gap matches its steady-state gaps in --scenario (the filter's tau, with "
-                        "a_max and b_pref fixed, keeps them ~14%% short); tau-dmin = refit d_min "
-                        "too; filter = the filter's values (default %(default)s; needs --scenario)")
+    parser.add_argument("--equilibrium", choices=("filter", "tau", "tau-dmin"),
+                        default=EQUILIBRIUM_DEFAULT,
+                        help="time gap: filter = the filter's values; tau = refit each driver's "
+                        "tau so that its IDM equilibrium gap matches its steady-state gaps in "
+                        "--scenario (the filter's tau, with a_max and b_pref fixed, keeps them "
+                        "~14%% short behind recorded leaders); tau-dmin = refit d_min too "
+                        "(default %(default)s; tools/validate_dev.txt)")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
     parser.add_argument("--source", default="",

@@ -431,13 +431,15 @@ def test_refitted_tau_drives_at_the_recorded_gaps_the_filters_did_not(tmp_path):
 def test_cli_equilibrium_default_is_the_apis_and_needs_the_scenario(tmp_path, capsys):
     import inspect
 
+    from sumo_pf.cli import export_vtypes as cmd
     from sumo_pf.sumo import vtypes
 
     assert inspect.signature(vtypes.vtypes_tree).parameters["equilibrium"].default == \
-        vtypes.EQUILIBRIUM_DEFAULT
+        vtypes.EQUILIBRIUM_DEFAULT == cmd.EQUILIBRIUM_DEFAULT
     out = tmp_path / "o.add.xml"
-    assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--speed-limit", "29"]) == 0
+    assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--speed-limit", "29",
+                     "--equilibrium", "tau"]) == 0
     assert "--equilibrium needs --scenario" in capsys.readouterr().err
     assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--scenario", str(SAMPLE),
-                     "--speed", "absolute", "--force"]) == 0
+                     "--speed", "absolute", "--force", "--equilibrium", "tau"]) == 0
     assert "refitted to the recorded steady-state gaps for" in capsys.readouterr().out

@@ -69,10 +69,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replace an existing --out (default: refuse)")
 
 
-def scenario_road(folder: Path) -> tuple[float | None, float, dict[str, float], dict]:
+def scenario_road(folder: Path, steady: bool = False
+                  ) -> tuple[float | None, float, dict[str, float], dict | None]:
     """(speed limit or None, dt, vehicle id -> fastest recorded speed over the whole
-    scenario, vehicle id -> its steady car-following rows) of a scenario folder (loaded and
-    checked as every command). The whole scenario, not the estimation window: a study
+    scenario, vehicle id -> its steady car-following rows when ``steady``, else None) of a
+    scenario folder (loaded and checked as every command). The whole scenario, not the estimation window: a study
     drives the vehicle over all of it, from its recorded entry speed on."""
     from sumo_pf.scenario.folder import Scenario
     from sumo_pf.sumo.vtypes import steady_rows
@@ -81,7 +82,8 @@ def scenario_road(folder: Path) -> tuple[float | None, float, dict[str, float], 
     limit = sc.tracks.road.speed_limit
     v_max = sc.tracks.df.groupby("vehicle_id")["v"].max()
     return ((float(limit) if limit else None), float(sc.dt),
-            {str(k): float(v) for k, v in v_max.items()}, steady_rows(sc.tracks.df))
+            {str(k): float(v) for k, v in v_max.items()},
+            steady_rows(sc.tracks.df) if steady else None)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -95,7 +97,7 @@ def main(args: argparse.Namespace) -> int:
     check_new(args.out, "--out", args.force)
     limit, data_step, v_max, steady = args.speed_limit, args.data_step, None, None
     if args.scenario is not None:
-        sc_limit, sc_dt, v_max, steady = scenario_road(args.scenario)
+        sc_limit, sc_dt, v_max, steady = scenario_road(args.scenario, args.equilibrium != "filter")
         if data_step is not None and abs(data_step - sc_dt) > 1e-9:
             raise InputError(f"--data-step {data_step:g} contradicts the scenario's dt {sc_dt:g}")
         data_step = sc_dt
@@ -135,7 +137,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"time gap tau{' and d_min' if args.equilibrium == 'tau-dmin' else ''} refitted "
               f"to the recorded steady-state gaps for {info.equilibrium_refits} driver(s); "
               f"{info.equilibrium_kept} with too few steady rows keep the filter's")
-    elif args.equilibrium != "filter":
+    elif args.equilibrium != "filter" and args.scenario is None:
         print("note: --equilibrium needs --scenario (the recorded gaps): the filter's tau is "
               "exported", file=sys.stderr)
     if info.skipped:

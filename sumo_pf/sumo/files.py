@@ -22,7 +22,7 @@ from lxml import etree
 
 from sumo_pf.data.tracks import Road
 from sumo_pf.models.idm import PRESETS
-from sumo_pf.sumo.network import EDGE_ID, NetworkInfo
+from sumo_pf.sumo.network import EDGE_ID, NetworkInfo, lane_geometry, sumo_borders
 from sumo_pf.sumo.session import ROUTE_ID
 from sumo_pf.sumo.vtypes import additional_xml, vtype_element
 
@@ -110,6 +110,162 @@ def routes_xml(df: pd.DataFrame, road: Road, info: NetworkInfo, frame0: int, dt:
             + "".join(l + "\n" for l in lines) + "</routes>\n")
 
 
+#: SUMO's NUMERICAL_EPS (m): a vehicle reaching less than this past its lane's border has no
+#: shadow lane (MSAbstractLaneChangeModel::getShadowLane)
+SHADOW_EPS = 0.001
+
+
+def sumo_lanes(road: Road | None = None, net_file: str | Path | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(centre y, width) of each SUMO lane, lane 0 first: read from ``net_file`` when given
+    (exact, also for a reused network), else from :func:`~sumo_pf.sumo.network.sumo_borders`."""
+    if net_file is not None:
+        geo = lane_geometry(net_file)
+        return (np.array([geo[i][0] for i in sorted(geo)]), np.array([geo[i][1] for i in sorted(geo)]))
+    borders = np.array(sumo_borders(road), dtype=float).reshape(-1, 2)
+    return borders.mean(axis=1), borders[:, 1] - borders[:, 0]
+
+
+def nearest_lane(d: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """The lane moveToXY maps a lateral position to: the nearest centre line, the lowest
+    index on a tie (libsumo Helper::findCloserLane), not the lane whose borders hold it."""
+    return np.argmin(np.abs(np.asarray(d, float)[:, None] - centres[None, :]), axis=1)
+
+
+def insertion_lanes(df: pd.DataFrame, centres: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(row positions of each vehicle's first row in ``df``, sorted by vehicle id; the lane
+    plain SUMO's fcd-replay inserts it on: its first FCD entry's ``lane``), chosen so that
+    SUMO knows which lanes a vehicle occupies from its second frame on, as ``sumo-pf
+    replay`` does. ``df`` needs vehicle_id, frame, s, d, length, width.
+
+    The device inserts each vehicle on its lane's centre (no departPosLat) and from its
+    second frame moves it with moveToXY; a move within the same lane only sets the lateral
+    offset (MSVehicle::Influencer::postProcessRemoteControl, keepLane), so a vehicle that
+    reaches over its lane's border never gets its shadow lane (the sublane model's partial
+    occupation of the neighbour lane) and SUMO does not see it touch a vehicle there
+    (US-101-10: 504, 0.65 m into lane 2, and the truck 513 beside it). ``sumo-pf replay``
+    places the vehicle at its recorded lateral position at insertion, which sets the shadow.
+    So a vehicle whose first-frame rectangle reaches over its SUMO lane's border (by more
+    than :data:`SHADOW_EPS`) and whose second frame is on the same lane is inserted on a
+    neighbour lane: its first move then changes lane, which re-inserts it at its recorded
+    offset and sets the shadow lane. Every other vehicle is inserted on the lane SUMO maps
+    its first position to (:func:`nearest_lane`), not the data's lane label.
+
+    The cost, and how it is kept out of the collisions: SUMO checks collisions after the
+    longitudinal move and before the lateral one, so at its second frame a vehicle is
+    checked on its insertion lane's centre (``sumo-pf replay``: at its recorded offset);
+    on a neighbour lane's centre it would touch vehicles driving beside it there (10 such
+    pairs on 12 of the 15 US-101 scenes when always inserted on the lane it reaches into).
+    So the neighbour lane (the one it reaches into, else the other) is taken only if, at
+    that check, its rectangle there overlaps no vehicle it does not overlap in the recording
+    (:func:`_check_overlaps`); otherwise it stays on its own lane (and without a shadow)."""
+    vid = df["vehicle_id"].to_numpy()
+    frame = df["frame"].to_numpy()
+    order = np.lexsort((frame, vid))
+    v = vid[order]
+    first = np.ones(len(v), dtype=bool)
+    first[1:] = v[1:] != v[:-1]
+    pos0 = np.flatnonzero(first)
+    has2 = pos0 + 1 < len(v)
+    has2[has2] = ~first[pos0[has2] + 1]
+    i0 = order[pos0]
+    d = df["d"].to_numpy(dtype=float)
+    d0 = d[i0]
+    lane0 = nearest_lane(d0, centres)
+    lane1 = lane0.copy()
+    lane1[has2] = nearest_lane(d[order[pos0[has2] + 1]], centres)
+    lat = d0 - centres[lane0]
+    width = df["width"].to_numpy(dtype=float)
+    over = np.abs(lat) + width[i0] / 2 - widths[lane0] / 2 > SHADOW_EPS
+    into = lane0 + np.where(lat < 0, -1, 1)
+    ins = lane0.copy()
+    todo = np.flatnonzero(over & has2 & (lane1 == lane0))
+    if len(todo) == 0:
+        return i0, ins
+    ids = v[pos0]  # sorted vehicle ids, aligned with i0 / ins
+    f0 = frame[i0]
+    by_frame = np.argsort(frame, kind="stable")
+    f_sorted = frame[by_frame]
+    s, length = df["s"].to_numpy(dtype=float), df["length"].to_numpy(dtype=float)
+
+    def rows_at(f: int) -> np.ndarray:
+        return by_frame[np.searchsorted(f_sorted, f):np.searchsorted(f_sorted, f, side="right")]
+
+    def checked(k: int, g: int, lane: int | None) -> tuple[set, set]:
+        """(ids plain SUMO finds overlapping vehicle k at frame g's checks with k inserted
+        on ``lane``, ids overlapping it in the recording at g or in sumo-pf replay's check)."""
+        prev, now = rows_at(g - 1), rows_at(g)
+        me = now[vid[now] == ids[k]][0]
+        now = now[vid[now] != ids[k]]
+        j = np.searchsorted(ids, vid[now])
+        lat_prev = dict(zip(vid[prev].tolist(), d[prev].tolist()))
+        # SUMO checks a step's collisions after the longitudinal move, before the lateral
+        # one (postProcessRemoteControl comes last): each vehicle at its frame-g s, with
+        # its lateral position after g - 1, or its insertion lane's centre if inserted at
+        # g - 1 or g (sumo-pf replay: its recorded one)
+        y_pf = np.array([lat_prev.get(x, dd) for x, dd in zip(vid[now].tolist(), d[now].tolist())])
+        y = y_pf.copy()
+        new = f0[j] >= g - 1
+        y[new] = centres[ins[j[new]]]
+        args = (s[now], length[now], width[now], vid[now])
+        mine = (s[me], length[me])
+        plain = set(_check_overlaps(*mine, centres[lane], width[me], y, *args).tolist())
+        recorded = (set(_check_overlaps(*mine, d[i0[k]], width[me], y_pf, *args).tolist())
+                    | set(_check_overlaps(*mine, d[me], width[me], d[now], *args).tolist()))
+        return plain, recorded
+
+    ends = np.append(pos0[1:], len(v))
+
+    def later(k: int, g: int) -> tuple[set, set]:
+        """(ids k overlaps in the recording at some frame from g on; those of them it
+        overlaps from another SUMO lane while still on its first one, which SUMO sees only
+        through k's shadow lane)."""
+        a = order[pos0[k]:ends[k]]
+        a = a[frame[a] >= g]
+        lane_a = nearest_lane(d[a], centres)
+        same = np.cumprod(lane_a == lane0[k]).astype(bool)  # before its first lane change
+        seen, shadow = set(), set()
+        for f_, i, ln, sm in zip(frame[a].tolist(), a.tolist(), lane_a.tolist(), same.tolist()):
+            now = rows_at(f_)
+            now = now[vid[now] != ids[k]]
+            hit = _check_overlaps(s[i], length[i], d[i], width[i], d[now], s[now], length[now],
+                                  width[now], np.arange(len(now)))
+            if len(hit):
+                seen.update(vid[now[hit]].tolist())
+                if sm:
+                    other = nearest_lane(d[now[hit]], centres) != ln
+                    shadow.update(vid[now[hit][other]].tolist())
+        return seen, shadow
+
+    for k in todo[np.argsort(f0[todo], kind="stable")]:
+        f = int(f0[k])
+        seen, shadow = later(k, f + 2)
+        # the pairs each choice would lose: for one on its own lane, those seen now only
+        # at the neighbour's, and the later ones that need the shadow lane; for one on a
+        # neighbour lane, those seen now only on its own lane; a neighbour lane is never
+        # taken if SUMO would report there a pair the recording does not have
+        (p0, r0), (p1, r1) = checked(k, f, lane0[k]), checked(k, f + 1, lane0[k])
+        recorded = r0 | r1
+        best, cost = lane0[k], len(recorded - (p0 | p1) - seen) + len(shadow)
+        for cand in (into[k], 2 * lane0[k] - into[k]):
+            if not 0 <= cand < len(centres) or cand == lane1[k]:
+                continue
+            (p0, _), (p1, _) = checked(k, f, cand), checked(k, f + 1, cand)
+            lost = len(recorded - (p0 | p1) - seen)
+            if p0 | p1 <= recorded and lost < cost:
+                best, cost = cand, lost
+        ins[k] = best
+    return i0, ins
+
+
+def _check_overlaps(s, length, y, width, y_o: np.ndarray, s_o: np.ndarray, len_o: np.ndarray,
+                    w_o: np.ndarray, ids_o: np.ndarray) -> np.ndarray:
+    """Those of ``ids_o`` whose rectangle (front bumper s_o, centre y_o) overlaps the one at
+    front bumper ``s``, centre ``y`` (scalars, or arrays row by row): SUMO's collision test
+    with collision.mingap-factor 0."""
+    hit = (s - length < s_o) & (s_o - len_o < s) & (np.abs(y - y_o) < (width + w_o) / 2)
+    return ids_o[hit]
+
+
 #: y of the FCD entry that takes a vehicle off the network after its last recorded frame:
 #: farther from every lane than SUMO's ``--mapmatch.distance`` (100 m), so SUMO 1.28's
 #: fcd-replay device (moveToXY, keepRoute 7: may leave the network) takes it off the lanes.
@@ -159,21 +315,33 @@ FCD_CHUNK_ROWS = 50_000
 
 
 def fcd_xml(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
-            frame1: int | None = None, road: Road | None = None) -> str:
+            frame1: int | None = None, road: Road | None = None,
+            lanes: tuple[np.ndarray, np.ndarray] | None = None) -> str:
     """The recording in SUMO's FCD format (x, y = Tracks s, d; time relative to
     ``frame0``), for ``--device.fcd-replay.files``. With ``frame1`` (the scenario's last
     frame) each vehicle whose data ends earlier gets one more entry that takes it off the
-    network and, with ``road``, back at its end to arrive (:func:`leave_rows`)."""
-    return "".join(fcd_pieces(df, info, frame0, dt, frame1, road))
+    network and, with ``road``, back at its end to arrive (:func:`leave_rows`). With
+    ``road`` (or ``lanes``, :func:`sumo_lanes`) each vehicle's first entry names the lane
+    SUMO inserts it on (:func:`insertion_lanes`); without, the data's lane."""
+    return "".join(fcd_pieces(df, info, frame0, dt, frame1, road, lanes))
 
 
 def fcd_pieces(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
-               frame1: int | None = None, road: Road | None = None) -> Iterator[str]:
+               frame1: int | None = None, road: Road | None = None,
+               lanes: tuple[np.ndarray, np.ndarray] | None = None) -> Iterator[str]:
     """:func:`fcd_xml`'s text in pieces of :data:`FCD_CHUNK_ROWS` rows, so a whole NGSIM
     file (~1 M rows) is written without its ~200 MB text (and numpy's fixed-width string
     arrays, ~2 GB) in memory at once. Each row is formatted with Python's ``%``, as
     ``numpy.char.mod`` did before, so the bytes are the same."""
     d = df[["vehicle_id", "frame", "s", "d", "v", "lane"]]  # no copy of the other columns
+    if lanes is None and road is not None and not d.empty:
+        lanes = sumo_lanes(road)
+    if lanes is not None and not d.empty:
+        rows, ins = insertion_lanes(df[["vehicle_id", "frame", "s", "d", "length", "width"]],
+                                    *lanes)
+        lane = d["lane"].to_numpy().copy()
+        lane[rows] = ins
+        d = d.assign(lane=lane)
     if frame1 is not None and not d.empty:
         d = pd.concat([d, leave_rows(d, frame1, road, info)], ignore_index=True)
     yield "<fcd-export>\n"
@@ -280,8 +448,10 @@ def write_all(out: Path, name: str, df: pd.DataFrame, road: Road, info: NetworkI
     files = file_names()
     (out / files["vtypes"]).write_text(vtypes_xml(df, dt), encoding="utf-8")
     (out / files["rou"]).write_text(routes_xml(df, road, info, frame0, dt), encoding="utf-8")
+    net = out / files["net"]
+    lanes = sumo_lanes(road, net if net.exists() else None)
     with open(out / files["fcd"], "w", encoding="utf-8") as f:
-        for piece in fcd_pieces(df, info, frame0, dt, frame1, road):
+        for piece in fcd_pieces(df, info, frame0, dt, frame1, road, lanes):
             f.write(piece)
     (out / files["cfg"]).write_text(sumocfg_xml(name, files, dt, (frame1 - frame0 + 1) * dt),
                                     encoding="utf-8")

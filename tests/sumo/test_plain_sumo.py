@@ -73,16 +73,17 @@ def test_plain_sumo_highd(tmp_path):
 
 
 @pytest.mark.shared
-@pytest.mark.xfail(reason="measured: SUMO 1.28's fcd-replay inserts each vehicle at its lane's "
-                          "centre (MSDevice_FCDReplay gives no departPosLat) and SUMO registers a "
-                          "vehicle's overlap into the next lane only when it enters a lane, not when "
-                          "moveToXY shifts it sideways on its lane; so the recorded overlap of 513 "
-                          "and 504 (frames 0-2, 0.06 m sideways, 504 straddling from its first frame) "
-                          "is not seen by plain SUMO (0) but is by sumo-pf replay, which inserts at "
-                          "the recorded lateral position (1)", strict=True)
 def test_plain_sumo_commonroad_recorded_overlap(shared_data, tmp_path):
-    _check(convert([shared_data / "commonroad" / "us101" / "USA_US101-10_1_T-1.xml"],
-                   tmp_path / "sc"), tmp_path)
+    """The recorded overlap of 513 and 504 (frames 0-2, 0.06-0.2 m sideways; 504 reaches
+    0.65 m over its lane's border from its first frame) is one collision in plain SUMO too:
+    504 is inserted on the lane it reaches into, so its first move re-inserts it at its
+    offset with its shadow lane (:func:`sumo_pf.sumo.files.insertion_lanes`); inserted on its
+    own lane's centre, SUMO never registered its partial occupation of lane 2 (0 pairs)."""
+    sc = convert([shared_data / "commonroad" / "us101" / "USA_US101-10_1_T-1.xml"], tmp_path / "sc")
+    first = re.search(r'<vehicle id="504" [^>]*lane="road_(\d)"', sc.fcd_file.read_text())
+    assert first and first.group(1) == "2"  # recorded on lane 3
+    _check(sc, tmp_path)
+    assert len(_sumo_collisions(sc, tmp_path)) == 1
 
 
 @pytest.mark.shared

@@ -396,9 +396,10 @@ def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
     later printed an "emergency braking" warning per vehicle (39 on the bundled sample).
     From 0 the step to the recorded speed is no braking; the rou.xml's vehicles give their
     own departSpeed, so a model run is unchanged. The first frame of each vehicle is the
-    one plain SUMO does not replay exactly: its speed (0) and its lateral position (its
-    lane's centre, the device gives no departPosLat); from its second frame on every
-    vehicle is where the recording has it (to the FCD's 0.1 mm)."""
+    one plain SUMO does not replay exactly: its speed (0) and its lateral position (the
+    centre of its insertion lane, :func:`insertion_lanes`; the device gives no
+    departPosLat); from its second frame on every vehicle is where the recording has it
+    (to the FCD's 0.1 mm)."""
     return (f'<configuration>\n'
             f'    <input>\n'
             f'        <net-file value={quoteattr(files["net"])}/>\n'

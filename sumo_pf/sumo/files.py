@@ -379,6 +379,14 @@ def fcd_pieces(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
     yield "    </timestep>\n</fcd-export>\n"
 
 
+#: the sumocfg's sublane resolution (m): the sublane model is what lets SUMO see a vehicle
+#: reach over its lane's border (and its leaders while it straddles); 0.8 m is the cheapest
+#: that keeps every real scene's placement exact and its collision pairs equal to
+#: ``sumo-pf replay``'s (tools/perf_sublane.txt: ~2.5x cheaper per step than 0.1 m; off
+#: differs on 3 of the 15 US-101 scenes)
+SUMOCFG_LATERAL_RESOLUTION = 0.8
+
+
 def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
     """A configuration that replays the recording in plain ``sumo`` / ``sumo-gui``: each
     vehicle departs at its first recorded frame and leaves at its last (the FCD's leave
@@ -417,7 +425,7 @@ def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
             f'        <collision.mingap-factor value="0"/>\n'
             f'        <time-to-teleport value="-1"/>\n'
             f'        <insertion-checks value="none"/>\n'
-            f'        <lateral-resolution value="0.1"/>\n'
+            f'        <lateral-resolution value="{SUMOCFG_LATERAL_RESOLUTION:g}"/>\n'
             f'        <default.speeddev value="0"/>\n'
             f'        <default.departspeed value="0"/>\n'
             f'    </processing>\n'

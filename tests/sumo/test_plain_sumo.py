@@ -42,7 +42,7 @@ def _check(sc, tmp_path):
     """Same collisions and the same "emergency braking" warnings as ``sumo-pf replay`` (the
     recording's own decelerations beyond 9 m/s^2: none from the insertion, see
     :func:`sumo_pf.sumo.files.sumocfg_xml`); every vehicle where the recording has it from
-    its second frame on (its first is SUMO's insertion, on its lane's centre)."""
+    its second frame on (its first is SUMO's insertion, on its insertion lane's centre)."""
     rep = replay(sc)
     log: list[str] = []
     pairs = _sumo_collisions(sc, tmp_path, "--fcd-output", str(tmp_path / "fcd.xml"), log=log)

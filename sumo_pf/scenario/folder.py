@@ -29,6 +29,7 @@ from sumo_pf.sumo.network import NetworkInfo, border_mismatch, fit_network, writ
 from sumo_pf.sumo.files import file_names, write_all
 from sumo_pf.data.tracks import (COLUMNS, NO_LEADER, Road, Tracks, TracksMeta, check_tracks,
                                  normalise)
+from sumo_pf.scenario.writing import ParallelFCD
 from sumo_pf.scenario.manifest import (ROLES, check_fields, checksums, member, read_table,
                                        sha256_file, verify)
 
@@ -327,8 +328,11 @@ def convert(inputs: Sequence[str | Path], out: str | Path, format: str = "auto",
             shutil.copyfile(network, net_file)
             info = fitted
         files = {"net": net_file.name}
-        files.update(write_all(tmp, name, tracks.df, tracks.road, info, f0, f1, tracks.dt))
-        tracks.df.to_parquet(tmp / TRACKS_FILE, index=False)
+        with ParallelFCD() as fcd:  # the FCD's later parts are formatted meanwhile
+            files.update(write_all(tmp, name, tracks.df, tracks.road, info, f0, f1, tracks.dt,
+                                   write_fcd=fcd))
+            tracks.df.to_parquet(tmp / TRACKS_FILE, index=False)
+            fcd.finish()
         manifest = build_manifest(name, tracks, inputs, format, info, files, mismatch,
                                   folder=tmp, allow_implausible=allow_implausible)
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n",

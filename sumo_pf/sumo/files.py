@@ -12,7 +12,7 @@ scenario, and no tree of every recorded row in memory). The output is determinis
 from __future__ import annotations
 
 import math
-from typing import Iterator
+from typing import Callable, Iterator
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -173,29 +173,42 @@ def fcd_pieces(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
     file (~1 M rows) is written without its ~200 MB text (and numpy's fixed-width string
     arrays, ~2 GB) in memory at once. Each row is formatted with Python's ``%``, as
     ``numpy.char.mod`` did before, so the bytes are the same."""
+    return fcd_text(fcd_rows(df, info, frame0, dt, frame1, road))
+
+
+def fcd_rows(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
+             frame1: int | None = None, road: Road | None = None) -> tuple[np.ndarray, ...]:
+    """The FCD's rows in file order, as arrays (time, new-timestep flag, id, x, y, speed,
+    pos, lane): what :func:`fcd_text` formats, prepared once for any number of parts."""
     d = df[["vehicle_id", "frame", "s", "d", "v", "lane"]]  # no copy of the other columns
     if frame1 is not None and not d.empty:
         d = pd.concat([d, leave_rows(d, frame1, road, info)], ignore_index=True)
-    yield "<fcd-export>\n"
-    if d.empty:
-        yield "</fcd-export>\n"
-        return
     # by (frame, vehicle_id), ties in table order: np.lexsort is stable, as the
     # sort_values(kind="stable") it replaces, without a sorted copy of the table
     order = np.lexsort((d["vehicle_id"].to_numpy(), d["frame"].to_numpy()))
     frame = d["frame"].to_numpy()[order]
-    time = (frame - frame0) * dt
     s = d["s"].to_numpy()[order]
-    cols = (d["vehicle_id"].to_numpy()[order], s, d["d"].to_numpy()[order],
-            np.maximum(d["v"].to_numpy()[order], 0.0), s - info.x_start,
-            d["lane"].to_numpy()[order])
-    del d, order
     new = np.ones(len(frame), dtype=bool)
     new[1:] = frame[1:] != frame[:-1]
+    return ((frame - frame0) * dt, new, d["vehicle_id"].to_numpy()[order], s,
+            d["d"].to_numpy()[order], np.maximum(d["v"].to_numpy()[order], 0.0),
+            s - info.x_start, d["lane"].to_numpy()[order])
+
+
+def fcd_text(rows: tuple[np.ndarray, ...], part: tuple[int, int] = (0, 1)) -> Iterator[str]:
+    """The FCD text of :func:`fcd_rows` in pieces; ``part`` (i, n): the i-th of n
+    consecutive runs of pieces only (the header in the first, the end in the last), so n
+    processes can format one file whose parts, joined in order, are the same bytes."""
+    time, new, *cols = rows
+    i_part, n_parts = part
+    n_pieces = -(-len(time) // FCD_CHUNK_ROWS)
+    first, stop = n_pieces * i_part // n_parts, n_pieces * (i_part + 1) // n_parts
+    if i_part == 0:
+        yield "<fcd-export>\n"
     veh = (f'        <vehicle id="%d" x="%.4f" y="%.4f" angle="90.00" type="t%d" speed="%.4f" '
            f'pos="%.4f" lane="{EDGE_ID}_%d"/>\n')
-    for k0 in range(0, len(frame), FCD_CHUNK_ROWS):
-        k1 = min(k0 + FCD_CHUNK_ROWS, len(frame))
+    for k0 in range(first * FCD_CHUNK_ROWS, stop * FCD_CHUNK_ROWS, FCD_CHUNK_ROWS):
+        k1 = min(k0 + FCD_CHUNK_ROWS, len(time))
         # Python lists of one piece only (a list of 1 M floats is ~32 MB per column)
         vid, x, y, v, pos, lane = (c[k0:k1].tolist() for c in cols)
         t, starts = time[k0:k1].tolist(), new[k0:k1].tolist()
@@ -208,7 +221,8 @@ def fcd_pieces(df: pd.DataFrame, info: NetworkInfo, frame0: int, dt: float,
             i = vid[j]
             out.append(veh % (i, x[j], y[j], i, v[j], pos[j], lane[j]))
         yield "".join(out)
-    yield "    </timestep>\n</fcd-export>\n"
+    if i_part == n_parts - 1:
+        yield "    </timestep>\n</fcd-export>\n" if len(time) else "</fcd-export>\n"
 
 
 def sumocfg_xml(name: str, files: dict[str, str], dt: float, end: float) -> str:
@@ -273,16 +287,26 @@ def file_names(stem: str = FILE_STEM) -> dict[str, str]:
             "fcd": f"{stem}.fcd.xml", "cfg": f"{stem}.sumocfg"}
 
 
+def write_fcd_text(path: Path, rows: tuple[np.ndarray, ...], part: tuple[int, int] = (0, 1),
+                   mode: str = "w") -> None:
+    """Write :func:`fcd_text` (one ``part`` of it) to ``path``, piece by piece."""
+    with open(path, mode, encoding="utf-8") as f:
+        for piece in fcd_text(rows, part):
+            f.write(piece)
+
+
 def write_all(out: Path, name: str, df: pd.DataFrame, road: Road, info: NetworkInfo,
-              frame0: int, frame1: int, dt: float) -> dict[str, str]:
+              frame0: int, frame1: int, dt: float,
+              write_fcd: Callable[[Path, tuple[np.ndarray, ...]], None] = write_fcd_text
+              ) -> dict[str, str]:
     """Write vtypes, rou, fcd and sumocfg into ``out``; return role -> file name
-    (:func:`file_names`)."""
+    (:func:`file_names`). ``write_fcd(path, rows)`` writes the FCD first, so what it
+    leaves running (convert's formatting processes, :mod:`sumo_pf.scenario.writing`)
+    overlaps the other files."""
     files = file_names()
+    write_fcd(out / files["fcd"], fcd_rows(df, info, frame0, dt, frame1, road))
     (out / files["vtypes"]).write_text(vtypes_xml(df, dt), encoding="utf-8")
     (out / files["rou"]).write_text(routes_xml(df, road, info, frame0, dt), encoding="utf-8")
-    with open(out / files["fcd"], "w", encoding="utf-8") as f:
-        for piece in fcd_pieces(df, info, frame0, dt, frame1, road):
-            f.write(piece)
     (out / files["cfg"]).write_text(sumocfg_xml(name, files, dt, (frame1 - frame0 + 1) * dt),
                                     encoding="utf-8")
     return files

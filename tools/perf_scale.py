@@ -24,14 +24,20 @@ over the whole run window, and no vehicle is present for 15 minutes).
 The recordings are generated once into ``--work`` (default /tmp/sumo-pf-scale; never into
 the repository) and reused while their settings are unchanged.
 ``--workers 1,2`` runs ``estimate --workers N`` once per N (same drivers table, checked).
-Usage: ``python tools/perf_scale.py [--work DIR] [--minutes 15,45] [--skip replay,allsim]
-[--seed 7] [--workers 2] [--replay-minutes 15]``
-(tools/perf_scale.txt: the three runs it names, on a machine at load 5-21: wall times are
-the load's, CPU times and memory are the figures to compare)
+``--rows`` picks the rows to run (``convert15,estimate15,replay15,allsim15`` and the same
+with 45; default: all of them, ~10 minutes on an idle 2-core machine once the recordings
+exist). Every output's sha256 is printed (``--sha256``), and ``--reference GITREF`` converts
+and estimates the first recording again with the code of that commit (``git archive`` into
+``--work``) and says, per output file, whether the bytes are identical.
+Usage: ``python tools/perf_scale.py [--work DIR] [--rows convert15,estimate15,...]
+[--seed 7] [--workers 2] [--reference HEAD~1]``
+(tools/perf_scale.txt: the run it names, with the load average it ran at: on a shared
+machine wall times are the load's; CPU times and memory are the figures to compare)
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -70,12 +76,14 @@ def _sample_peak(pid: int, stop: threading.Event, out: list[float]) -> None:
         out[0] = max(out[0], _tree_pss_mib(pid))
 
 
-def run(label: str, args: list[str], cmd: list[str] | None = None) -> dict[str, float]:
-    """Run ``sumo-pf ARGS`` (or ``cmd``) in a fresh process; wall s, CPU s, peak RSS MiB."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+def run(label: str, args: list[str], cmd: list[str] | None = None, root: Path = ROOT,
+        quiet: bool = False) -> dict[str, float]:
+    """Run ``sumo-pf ARGS`` (or ``cmd``) in a fresh process with the code of ``root``;
+    wall s, CPU s, peak RSS MiB."""
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd or [sys.executable, "-m", "sumo_pf.cli", *args], cwd=ROOT, env=env,
+    proc = subprocess.Popen(cmd or [sys.executable, "-m", "sumo_pf.cli", *args], cwd=root, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     peak, stop = [0.0], threading.Event()
     sampler = threading.Thread(target=_sample_peak, args=(proc.pid, stop, peak), daemon=True)
@@ -90,6 +98,8 @@ def run(label: str, args: list[str], cmd: list[str] | None = None) -> dict[str, 
         raise SystemExit(f"{label} failed ({proc.returncode}):\n{out[-3000:]}")
     res = {"wall_s": wall, "cpu_s": ru.ru_utime + ru.ru_stime, "peak_mib": ru.ru_maxrss / 1024,
            "tree_pss_mib": peak[0], "load_before": load0, "load_after": os.getloadavg()[0]}
+    if quiet:
+        return res
     print(f"{label:<16} wall {wall:7.1f} s  cpu {res['cpu_s']:7.1f} s  peak RSS {res['peak_mib']:6.0f} MiB  "
           f"tree PSS {peak[0]:6.0f} MiB  "
           f"load {load0:.1f} -> {res['load_after']:.1f}", flush=True)
@@ -125,47 +135,143 @@ def all_sim(sc: Path, lateral: float | None) -> list[str]:
             "--end", f"{end:.3f}", "--no-warnings", "true", *base_options(m["dt"], 42, lateral)]
 
 
+ROWS = ("convert", "estimate", "replay", "allsim")
+#: issue 13.4: wall-time goals (s) on 2 cores; peak memory < 2 GiB for convert + estimate
+GOALS = {15: 60.0, 45: 180.0}
+REPLAY_GOAL = 300.0
+
+
+def goals(done: dict[tuple[str, int], dict[str, float]]) -> None:
+    """The goal lines: convert + estimate (wall, CPU, largest tree PSS) and replay / all-sim."""
+    for minutes, goal in GOALS.items():
+        parts = [done.get((k, minutes)) for k in ("convert", "estimate")]
+        if all(parts):
+            wall = sum(p["wall_s"] for p in parts)
+            cpu = sum(p["cpu_s"] for p in parts)
+            pss = max(p["tree_pss_mib"] for p in parts)
+            print(f"# goal {minutes} min convert + estimate: wall {wall:.1f} s (goal < {goal:.0f} s: "
+                  f"{'met' if wall < goal else 'NOT met'} at this load), CPU {cpu:.1f} s, peak tree "
+                  f"PSS {pss:.0f} MiB (goal < 2048: {'met' if pss < 2048 else 'NOT met'})", flush=True)
+        for k in ("replay", "allsim"):
+            r = done.get((k, minutes))
+            if r and minutes == 15:
+                print(f"# goal {minutes} min {k}: wall {r['wall_s']:.1f} s, CPU {r['cpu_s']:.1f} s "
+                      f"(goal < {REPLAY_GOAL:.0f} s: {'met' if r['wall_s'] < REPLAY_GOAL else 'NOT met'} "
+                      "at this load)", flush=True)
+
+
+def sha256(path: Path) -> dict[str, str]:
+    """name -> sha256 of a file, or of every file of a folder."""
+    files = sorted(path.iterdir()) if path.is_dir() else [path]
+    out = {}
+    for f in files:
+        with f.open("rb") as fh:
+            out[f.name] = hashlib.file_digest(fh, "sha256").hexdigest()
+    return out
+
+
+def print_sha(label: str, path: Path) -> None:
+    for name, digest in sha256(path).items():
+        print(f"{'':<16} sha256 {digest[:16]}  {name}", flush=True)
+
+
+def reference_code(w: Path, ref: str) -> tuple[Path, str]:
+    """The code of commit ``ref`` (git archive) under ``w``; its full hash."""
+    full = subprocess.run(["git", "rev-parse", ref], cwd=ROOT, check=True, capture_output=True,
+                          text=True).stdout.strip()
+    tree = w / f"code-{full[:12]}"
+    if not (tree / "sumo_pf").is_dir():
+        tree.mkdir(parents=True, exist_ok=True)
+        arc = subprocess.run(["git", "archive", full], cwd=ROOT, check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(tree)], input=arc, check=True)
+    return tree, full
+
+
+def compare(label: str, ours: Path, theirs: Path) -> bool:
+    a, b = sha256(ours), sha256(theirs)
+    same = a == b
+    diff = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+    print(f"# {label}: {'identical bytes' if same else 'DIFFERENT: ' + ', '.join(diff)} "
+          f"({len(a)} file(s))", flush=True)
+    return same
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/sumo-pf-scale"))
     ap.add_argument("--seed", default="7")
-    ap.add_argument("--minutes", default="15", help="comma-separated recording lengths (15, 45)")
-    ap.add_argument("--skip", default="", help="comma-separated: convert, estimate, replay, allsim")
-    ap.add_argument("--replay-minutes", default="15",
-                    help="comma-separated: the recordings that replay and all-sim run on")
+    ap.add_argument("--rows", default="convert15,estimate15,replay15,allsim15,convert45,estimate45,"
+                    "replay45,allsim45",
+                    help="comma-separated rows to run: convert, estimate, replay, allsim followed "
+                         "by the recording's minutes (15, 45); estimate, replay and allsim need "
+                         "the scenario of convert (run before, or earlier with the same --work)")
     ap.add_argument("--estimate-args", default="", help="extra flags for estimate")
     ap.add_argument("--workers", default="2", help="comma-separated: estimate --workers N, each N")
+    ap.add_argument("--sha256", action="store_true", help="print every output file's sha256")
+    ap.add_argument("--reference", metavar="GITREF", default=None,
+                    help="also convert and estimate the first recording of --rows with this "
+                         "commit's code and compare every output's bytes")
     args = ap.parse_args()
-    skip = set(filter(None, args.skip.split(",")))
     w = args.work
     w.mkdir(parents=True, exist_ok=True)
+    rows: list[tuple[str, int]] = []
+    for item in filter(None, (x.strip() for x in args.rows.split(","))):
+        kind, minutes = item.rstrip("0123456789"), item[len(item.rstrip("0123456789")):]
+        if kind not in ROWS or not minutes:
+            raise SystemExit(f"--rows: {item!r} is not one of {', '.join(ROWS)} + minutes")
+        rows.append((kind, int(minutes)))
+    load0 = os.getloadavg()
     print(f"# tools/perf_scale.py on {describe()}, {os.cpu_count()} CPUs, "
-          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}", flush=True)
-    for minutes in [int(x) for x in args.minutes.split(",")]:
-        rec, _ = recording(w, minutes, args.seed)
-        sc = w / f"sc{minutes}"
-        if "convert" not in skip:
-            run(f"convert {minutes}", ["convert", str(rec), "--out", str(sc), "--force"])
-        if "estimate" not in skip:
+          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, "
+          f"load average {load0[0]:.1f} {load0[1]:.1f} {load0[2]:.1f} at the start", flush=True)
+    seen: dict[int, Path] = {}
+    done: dict[tuple[str, int], dict[str, float]] = {}
+    for kind, minutes in rows:
+        if minutes not in seen:
+            seen[minutes], _ = recording(w, minutes, args.seed)
+        rec, sc = seen[minutes], w / f"sc{minutes}"
+        if kind == "convert":
+            done[kind, minutes] = run(f"convert {minutes}", ["convert", str(rec), "--out", str(sc), "--force"])
+            if args.sha256:
+                print_sha("convert", sc)
+        elif kind == "estimate":
             tables = []
             for n in [int(x) for x in args.workers.split(",")]:
                 out = w / f"drivers{minutes}-w{n}.csv"
-                run(f"estimate {minutes} -w{n}", ["estimate", "--scenario", str(sc), "--out", str(out),
+                done[kind, minutes] = run(f"estimate {minutes} -w{n}", ["estimate", "--scenario", str(sc), "--out", str(out),
                                                   "--force", "--workers", str(n),
                                                   *args.estimate_args.split()])
                 tables.append(out.read_bytes())
+                if args.sha256:
+                    print_sha("estimate", out)
             if len(tables) > 1:
                 print(f"# drivers tables of --workers {args.workers}: "
                       f"{'identical' if all(t == tables[0] for t in tables) else 'DIFFERENT'}")
-        if str(minutes) not in args.replay_minutes.split(","):
-            continue
-        if "replay" not in skip:
-            run(f"replay {minutes}", ["replay", "--scenario", str(sc)])
-        if "allsim" not in skip:
+        elif kind == "replay":
+            done[kind, minutes] = run(f"replay {minutes}", ["replay", "--scenario", str(sc)])
+        else:
             for lateral in (0.1, None):
                 tag = "sublane 0.1" if lateral else "no sublane"
-                run(f"all-sim {minutes}", [], cmd=all_sim(sc, lateral))
+                res = run(f"all-sim {minutes}", [], cmd=all_sim(sc, lateral))
+                done.setdefault((kind, minutes), res)  # the sublane run: the closed loop's
                 print(f"{'':<16} (plain SUMO, rou.xml, {tag})", flush=True)
+    if args.reference and rows:
+        minutes = rows[0][1]
+        tree, full = reference_code(w, args.reference)
+        rsc, rdr = w / f"ref-sc{minutes}", w / f"ref-drivers{minutes}.csv"
+        print(f"# reference: the code of {args.reference} = {full[:12]} on the {minutes}-minute "
+              f"recording (convert, estimate --workers {args.workers.split(',')[0]})", flush=True)
+        run("ref convert", ["convert", str(seen[minutes]), "--out", str(rsc), "--force"], root=tree)
+        compare(f"convert {minutes} vs {full[:12]}", w / f"sc{minutes}", rsc)
+        if ("estimate", minutes) in rows:
+            run("ref estimate", ["estimate", "--scenario", str(rsc), "--out", str(rdr), "--force",
+                                 "--workers", args.workers.split(",")[0], *args.estimate_args.split()],
+                root=tree)
+            compare(f"estimate {minutes} vs {full[:12]}",
+                    w / f"drivers{minutes}-w{args.workers.split(',')[0]}.csv", rdr)
+    goals(done)
+    load1 = os.getloadavg()
+    print(f"# load average {load1[0]:.1f} {load1[1]:.1f} {load1[2]:.1f} at the end", flush=True)
     return 0
 
 

@@ -70,6 +70,8 @@ class ParallelFCD:
                         for piece in _text(rows, k):
                             f.write(piece)
                 code = 0
+            except BaseException as exc:  # said here, the parent raises on the status
+                os.write(2, f"sumo-pf: the FCD formatting process failed: {exc!r}\n".encode())
             finally:
                 os._exit(code)
         self._pid = pid

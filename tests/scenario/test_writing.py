@@ -2,6 +2,7 @@
 leaves no process and no temporary behind."""
 from __future__ import annotations
 
+import functools
 import os
 
 import pytest
@@ -15,8 +16,13 @@ from tests.helpers import ROOT
 SAMPLE = ROOT / "scenarios" / "i80-sample"
 
 
+@functools.cache
+def _sample() -> Scenario:
+    return Scenario.load(SAMPLE)
+
+
 def _rows():
-    sc = Scenario.load(SAMPLE)
+    sc = _sample()
     f0, f1 = sc.tracks.frames
     return files.fcd_rows(sc.tracks.df, sc.network, f0, sc.dt, f1, sc.tracks.road), sc
 
@@ -78,3 +84,23 @@ def test_convert_with_the_parallel_writer_gives_the_same_folder(monkeypatch, tmp
     assert out["serial"].keys() == out["parallel"].keys()
     for name in out["serial"]:
         assert out["serial"][name] == out["parallel"][name], name
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+def test_a_failed_child_is_an_error_not_a_short_file(monkeypatch, tmp_path):
+    monkeypatch.setattr(files, "FCD_CHUNK_ROWS", 101)
+    monkeypatch.setattr(writing, "cpus", lambda: 2)
+    monkeypatch.setattr(writing, "MIN_PIECES", 2)
+    rows, _ = _rows()
+    real = writing.fcd_text
+
+    def failing(rows, part):
+        if part[0] >= writing.PARTS - writing.CHILD_PARTS:  # the child's parts
+            raise MemoryError("no room")
+        return real(rows, part)
+
+    monkeypatch.setattr(writing, "fcd_text", failing)
+    with pytest.raises(OSError, match="FCD formatting process failed"):
+        with writing.ParallelFCD() as fcd:
+            fcd(tmp_path / "x.fcd.xml", rows)
+            fcd.finish()

@@ -221,6 +221,7 @@ def main() -> int:
             raise SystemExit(f"--rows: {item!r} is not one of {', '.join(ROWS)} + minutes")
         rows.append((kind, int(minutes)))
     load0 = os.getloadavg()
+    print("# $ python tools/perf_scale.py " + " ".join(sys.argv[1:]), flush=True)
     print(f"# tools/perf_scale.py on {describe()}, {os.cpu_count()} CPUs, "
           f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, "
           f"load average {load0[0]:.1f} {load0[1]:.1f} {load0[2]:.1f} at the start", flush=True)

@@ -25,8 +25,8 @@ The recordings are generated once into ``--work`` (default /tmp/sumo-pf-scale; n
 the repository) and reused while their settings are unchanged.
 ``--workers 1,2`` runs ``estimate --workers N`` once per N (same drivers table, checked).
 ``--rows`` picks the rows to run (``convert15,estimate15,replay15,allsim15`` and the same
-with 45; default: all of them, ~10 minutes on an idle 2-core machine once the recordings
-exist). Every output's sha256 is printed (``--sha256``), and ``--reference GITREF`` converts
+with 45; default: all but replay45 and allsim45, about 10 minutes on an idle 2-core machine
+once the recordings exist; the two 45-minute SUMO rows add about 15). Every output's sha256 is printed (``--sha256``), and ``--reference GITREF`` converts
 and estimates the first recording again with the code of that commit (``git archive`` into
 ``--work``) and says, per output file, whether the bytes are identical.
 Usage: ``python tools/perf_scale.py [--work DIR] [--rows convert15,estimate15,...]
@@ -200,8 +200,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/sumo-pf-scale"))
     ap.add_argument("--seed", default="7")
-    ap.add_argument("--rows", default="convert15,estimate15,replay15,allsim15,convert45,estimate45,"
-                    "replay45,allsim45",
+    ap.add_argument("--rows", default="convert15,estimate15,replay15,allsim15,convert45,estimate45",
                     help="comma-separated rows to run: convert, estimate, replay, allsim followed "
                          "by the recording's minutes (15, 45); estimate, replay and allsim need "
                          "the scenario of convert (run before, or earlier with the same --work)")

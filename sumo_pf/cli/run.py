@@ -86,7 +86,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 #: filter mode -> the kernel modules (estimation/pf/kernels) its first run compiles
-KERNELS = {"default": ("ekf", "moves", "resampling", "weights"),
+KERNELS = {"default": ("ekf", "filter_pass", "moves", "resampling", "weights"),
            "paper": ("paper", "resampling", "weights")}
 #: the models that run the filter, and in which mode
 FILTER_MODELS = {"idm-pf": "default", "idm-pf-paper": "paper"}
@@ -101,6 +101,10 @@ def kernels_compiled(mode: str, kernels: Path | None = None) -> bool:
 
     if os.environ.get("NUMBA_CACHE_DIR"):
         return True
+    if kernels is None:  # caches a changed kernel source made stale are gone first
+        from sumo_pf.jit import drop_stale_caches
+
+        drop_stale_caches()
     kernels = kernels or Path(__file__).resolve().parents[1] / "estimation" / "pf" / "kernels"
     for src in KERNELS[mode]:
         py = kernels / f"{src}.py"

@@ -47,16 +47,17 @@ class HiddenLeaders:
         self._rear0, self._v0 = np.full(n, np.nan), np.full(n, np.nan)
         last = int(df["frame"].max())
         dt = float(history.meta.dt)
-        by_vehicle = df.sort_values("frame").groupby("vehicle_id", sort=False).tail(1).set_index("vehicle_id")
+        ordered = df.sort_values("frame", kind="stable")
+        # per vehicle its last row, and its last row that names a leader (one pass each)
+        by_vehicle = ordered.groupby("vehicle_id", sort=False).tail(1).set_index("vehicle_id")
+        named = (ordered[ordered["leader_id"] >= 0].groupby("vehicle_id", sort=False).tail(1)
+                 .set_index("vehicle_id")["leader_id"])
         for j, vid in enumerate(target_ids):
-            own = df[df["vehicle_id"] == vid].sort_values("frame")
-            if own.empty or int(own["leader_id"].iloc[-1]) >= 0:
+            if vid not in by_vehicle.index or int(by_vehicle.at[vid, "leader_id"]) >= 0:
                 continue  # a leader in the scene at t0: SUMO shows it
-            named = own["leader_id"].to_numpy()
-            named = named[named >= 0]
-            if not len(named) or int(named[-1]) not in by_vehicle.index:
+            if vid not in named.index or int(named.at[vid]) not in by_vehicle.index:
                 continue
-            ld = by_vehicle.loc[int(named[-1])]
+            ld = by_vehicle.loc[int(named.at[vid])]
             if int(ld["frame"]) >= last or float(ld["s"]) < self.s_end - END_TOL:
                 continue  # still recorded at t0, or it left the lane, not the view
             ahead = (last - int(ld["frame"])) * dt * float(ld["v"])

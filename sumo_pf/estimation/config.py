@@ -21,10 +21,11 @@ on DEVELOPMENT pairs only (I-80 17:00-17:30, :mod:`sumo_pf.data.split`) by two c
 re-runnable tools: ``tools/tune_config.py`` (a flat v_des prior, all six parameters, a_max
 and b_pref at the model's own defaults; particle counts and final moves listed, not
 eligible) and ``tools/compare_likelihood.py`` (clamped against the paper's plain
-Gaussian). Neither found an alternative whose paired improvement in second-half spacing
-RMSE has a 90 % interval wholly below zero, so the values stay (``tools/tune_config.txt``,
-``tools/compare_likelihood.txt``; the evaluation numbers there were measured after the
-choice and fed nothing back).
+Gaussian and the latent clamp indicator ``auto``, in the recommended configuration and
+with all six parameters). Neither found an alternative whose paired improvement in
+second-half spacing RMSE has a 90 % interval wholly below zero, so the values stay
+(``tools/tune_config.txt``, ``tools/compare_likelihood.txt``; the evaluation numbers there
+were measured after the choice and fed nothing back).
 
 This module imports nothing heavy: the CLI reads its defaults to print them in ``--help``.
 """
@@ -132,7 +133,9 @@ class FilterConfig:
     #: default mode: ``"clamped"`` (SUMO's upper clamps of the noisy acceleration, the
     #: censored likelihood), ``"plain"`` (a = IDM + N(0, sigma^2), lower clamps only) or
     #: ``"auto"`` (each driver clamped or not, a latent indicator estimated per driver:
-    #: the drivers table's ``clamp_mean`` = P(clamped); docs/calibration.md)
+    #: the drivers table's ``clamp_mean`` = P(clamped); docs/calibration.md). clamped is
+    #: the default for the recommended configuration and ``--params all`` alike: neither
+    #: other beat it on development pairs (tools/compare_likelihood.txt)
     likelihood: str = "clamped"
     #: default mode: the acceleration noise, ``"iid"`` (the paper's, a = IDM + N(0,
     #: sigma^2) each step independently) or ``"ar1"`` (driver memory: the deviation from

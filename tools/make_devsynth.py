@@ -27,10 +27,33 @@ The settings below were fixed BEFORE any result on these scenes was looked at:
   correlated error's central-difference derivative (speeds derived from video positions),
   the acceleration column stays as simulated.
 
-Usage (writes ``devsynth-sNN.txt`` NGSIM files and ``truth/devsynth-sNN.csv`` into OUT;
-``sumo-pf bench --dataset devsynth=OUT`` converts them):
+The second set, ``devsynth-lc`` (``--set devsynth-lc``, seeds
+:data:`sumo_pf.data.split.DEVSYNTH_LC_SEEDS`), is a development set WITH lane changes, for
+the lateral model (``tools/tune_lateral_scene.py``): on ``devsynth`` none of the 144 tuning
+targets changed lanes, so no lateral model could differ there. Its settings were fixed
+before any model was run on it, from the lane-change COUNT only (checked on 60-120 s trial
+runs of seed 44-45, no prediction made), aiming at NGSIM's rate: US-101's benchmark targets
+change lanes in 11 of 159 five-second horizons (0.07), I-80's in 2 of 55 (0.04):
+
+- everything as ``devsynth`` above (road, view, lead-out, dt, memory, the U(3, 5) s
+  manoeuvres, the measurement noise), except
+- 1,600 veh/h/lane offered instead of 2,000 (below capacity, so lanes differ in speed and
+  overtaking pays; the trial runs gave ~0.04 changes per vehicle and 5 s at 1,800 and
+  ~0.06 at 1,600),
+- a recorded view of 400 m instead of 200 m: below capacity vehicles drive ~23 m/s, and
+  a target must stay in the view over 3 s of history + 5 s of horizon; a one-scenario
+  timing run on the 200 m view found 2 eligible targets per scenario (the view length was
+  changed for that count, before the full run; the timing run's 2 targets decided nothing),
+- LC2013 parameters drawn per driver (:attr:`sumo_pf.sumo.synth.SynthSpec.lc_params`):
+  lcSpeedGain ~ U(1, 20) (SUMO's default 1; devsynth's fixed 5), lcAssertive ~ U(1, 5)
+  (accepts shorter gaps), lcKeepRight ~ U(0, 1) (devsynth's 0.5): drivers differ in how
+  eagerly they overtake and return, as real ones do.
+
+Usage (writes ``devsynth-sNN.txt`` (``devsynth-lc-sNN.txt``) NGSIM files and
+``truth/<same stem>.csv`` into OUT; ``sumo-pf bench --dataset devsynth=OUT`` converts them):
 
     python tools/make_devsynth.py --out /tmp/devsynth
+    python tools/make_devsynth.py --set devsynth-lc --out /tmp/devsynth-lc
 """
 from __future__ import annotations
 
@@ -42,13 +65,19 @@ from pathlib import Path
 import numpy as np
 
 from sumo_pf.atomic import Outputs
-from sumo_pf.data.split import DEVSYNTH_SEEDS
+from sumo_pf.data.split import DEVSYNTH_LC_SEEDS, DEVSYNTH_SEEDS
 from sumo_pf.data.writers.ngsim import write_ngsim
 from sumo_pf.sumo.synth import SynthSpec, simulate
 
 #: the generator's settings (declared before any result; see the module docstring)
 SPEC = dict(lanes=5, length=200.0, duration=150.0, flow=2000.0, dt=0.1, meas_std=0.0,
             meas_std_d=0.0, lead_out=300.0, rho=(0.0, 0.95))
+#: devsynth-lc: as SPEC, below capacity and with LC2013 parameters per driver (docstring)
+SPEC_LC = dict(SPEC, flow=1600.0, length=400.0, lc_params=(("lcSpeedGain", 1.0, 20.0),
+                                             ("lcAssertive", 1.0, 5.0),
+                                             ("lcKeepRight", 0.0, 1.0)))
+#: the sets: name -> (seeds, generator settings)
+SETS = {"devsynth": (DEVSYNTH_SEEDS, SPEC), "devsynth-lc": (DEVSYNTH_LC_SEEDS, SPEC_LC)}
 LC_DURATION = (3.0, 5.0)  # s, uniform per lane change
 NOISE_S = (0.10, 0.40, 2.0)  # white std, AR(1) std (m), AR(1) time constant (s)
 NOISE_D = (0.05, 0.15, 2.0)
@@ -88,9 +117,10 @@ def smooth_lane_changes(d: np.ndarray, t: np.ndarray, rng: np.random.Generator) 
     return d
 
 
-def make(seed: int):
-    """(tracks with the manoeuvres and the measurement noise, truth table) of one seed."""
-    spec = SynthSpec(seed=seed, **SPEC)
+def make(seed: int, settings: dict | None = None):
+    """(tracks with the manoeuvres and the measurement noise, truth table) of one seed
+    (``settings``: :data:`SPEC` unless given, e.g. :data:`SPEC_LC`)."""
+    spec = SynthSpec(seed=seed, **(SPEC if settings is None else settings))
     tracks, truth = simulate(spec)
     df = tracks.df.sort_values(["vehicle_id", "frame"], kind="stable").reset_index(drop=True)
     rng = np.random.default_rng([seed, 10])
@@ -117,15 +147,19 @@ def make(seed: int):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--set", choices=sorted(SETS), default="devsynth", dest="which",
+                    help="which development set (default devsynth)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
+    seeds, settings = SETS[args.which]
     (args.out / "truth").mkdir(parents=True, exist_ok=True)
-    for seed in DEVSYNTH_SEEDS:
-        tracks, truth, spec = make(seed)
+    for seed in seeds:
+        tracks, truth, spec = make(seed, settings)
+        stem = f"{args.which}-s{seed:02d}"
         with Outputs(args.force) as out:
-            ids = write_ngsim(tracks, out.file(args.out / f"devsynth-s{seed:02d}.txt"), seed=seed)
+            ids = write_ngsim(tracks, out.file(args.out / f"{stem}.txt"), seed=seed)
             truth = truth.merge(ids, on="vehicle_id", how="left")
-            truth.to_csv(out.file(args.out / "truth" / f"devsynth-s{seed:02d}.csv"), index=False,
+            truth.to_csv(out.file(args.out / "truth" / f"{stem}.csv"), index=False,
                          float_format="%.6f", lineterminator="\n")
         lc = int(truth["lane_changes"].sum())
         print(f"seed {seed}: {len(truth)} vehicles, {len(tracks.df)} rows, {lc} lane changes; "

@@ -12,7 +12,8 @@ per period (follower 479 of 16:00-16:15 is not follower 479 of 17:00-17:15), and
 vehicles share its road and traffic, so a whole period is either development or evaluation.
 Development: I-80 17:00-17:15 and 17:15-17:30 (car-following pair files only), synthetic
 drivers from declared seeds, and the whole synthetic scenes of ``devsynth``
-(``tools/make_devsynth.py``, seeds :data:`DEVSYNTH_SEEDS`). Evaluation: everything of I-80 16:00-16:15 (the Coifman-Li
+(``tools/make_devsynth.py``, seeds :data:`DEVSYNTH_SEEDS`) and ``devsynth-lc``, the same
+with lane changes (seeds :data:`DEVSYNTH_LC_SEEDS`). Evaluation: everything of I-80 16:00-16:15 (the Coifman-Li
 file, the 18-column file, the ``*0400pm*`` pair files), the US-101 CommonRoad scenes,
 OpenACC, the McCarthy pairs and Peachtree. Nothing here reads a file: the module is
 imported by tests that must run without ``../shared``.
@@ -69,6 +70,12 @@ PERIODS: tuple[Period, ...] = (
            note="whole synthetic scenes (a 200 m view, leaders leaving it, smooth lane "
                 "changes, correlated position noise) from DEVSYNTH_SEEDS: the development "
                 "set of the prediction defaults (tools/tune_scene.py)"),
+    Period("devsynth-lc", "synthetic camera view with lane changes (tools/make_devsynth.py "
+           "--set devsynth-lc)", None, None, DEVELOPMENT, ("devsynth-lc/devsynth-lc-s*.txt",),
+           note="devsynth's scenes below capacity with LC2013 parameters drawn per driver "
+                "(~0.06 lane changes per vehicle and 5 s, NGSIM-like) from "
+                "DEVSYNTH_LC_SEEDS: the development set of the lateral model "
+                "(tools/tune_lateral_scene.py)"),
     Period("i80-1600", "I-80 (Emeryville, eastbound)", "16:00", "16:15", EVALUATION,
            ("ngsim/i80-0400-0415_camera6_coifman-li_part1.csv",
             "ngsim/i80-0400-0415_first60s_downsampled_18col.txt",
@@ -91,6 +98,8 @@ PERIODS: tuple[Period, ...] = (
 DEVELOPMENT_SYNTHETIC_SEEDS: tuple[int, ...] = tuple(range(0, 100))
 #: the recordings of the whole-scene development set ``devsynth`` (tools/make_devsynth.py)
 DEVSYNTH_SEEDS: tuple[int, ...] = (40, 41, 42, 43)
+#: the recordings of ``devsynth-lc`` (devsynth with lane changes, tools/make_devsynth.py)
+DEVSYNTH_LC_SEEDS: tuple[int, ...] = (44, 45, 46, 47)
 
 #: file name of an I-80 pair: ``..._run<run>_f<follower>_l<leader>_<n>.csv``
 PAIR_RE = re.compile(r"_run(?P<run>.+?)_f(?P<follower>\d+)_l(?P<leader>\d+)_\d+\.csv$")

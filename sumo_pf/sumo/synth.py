@@ -11,7 +11,9 @@ drawn in the order of SUMO's vehicle list, ``clamp`` = SUMO's own clamps
 (:func:`sumo_pf.models.idm.clamp_accel`), and realised exactly with ``setSpeed(v + a dt)``
 in speed mode 0 (ballistic update). Each vehicle's vType carries its true IDM parameters
 (written by :func:`sumo_pf.sumo.vtypes.vtype_element`), so LC2013's lane-change decisions
-use the same driver; lane changes are instantaneous (no sublane model). Vehicles enter
+use the same driver; lane changes are instantaneous (no sublane model). LC2013's own
+parameters are lcSpeedGain 5, lcKeepRight 0.5 for every vehicle (:data:`LC_FIXED`) unless
+``SynthSpec.lc_params`` draws some of them per driver (more, and more varied, lane changes). Vehicles enter
 ``LEAD_IN`` m upstream of the recorded section [0, length] and are recorded while their
 front bumper is in it, after a warm-up that fills the road. Measurement noise (Gaussian,
 ``meas_std`` on s, ``meas_std_d`` on d) is added to the recorded positions; speeds and
@@ -46,6 +48,11 @@ LEAD_IN = 150.0
 MAX_SPEED_MARGIN = 3.0
 #: 12 ft lanes, as NGSIM's freeways
 LANE_WIDTH = 3.6576
+#: the LC2013 parameters every vehicle has unless ``SynthSpec.lc_params`` draws them
+LC_FIXED: dict[str, float] = {"lcSpeedGain": 5.0, "lcKeepRight": 0.5}
+#: LC2013 parameters ``SynthSpec.lc_params`` may draw (SUMO's names)
+LC_NAMES = ("lcStrategic", "lcCooperative", "lcSpeedGain", "lcKeepRight", "lcAssertive",
+            "lcSpeedGainLookahead", "lcImpatience", "lcTimeToImpatience")
 
 
 @dataclass(frozen=True)
@@ -64,6 +71,10 @@ class SynthSpec:
     #: driver memory: each vehicle's deviation e' = r e + sqrt(1 - r^2) sigma z, r = rho^dt,
     #: rho ~ U(lo, hi) per vehicle (correlation over 1 s); (0, 0) = i.i.d. noise, the same bits
     rho: tuple[float, float] = (0.0, 0.0)
+    #: per-driver LC2013 parameters: ((name, lo, hi), ...), each U(lo, hi) per vehicle from
+    #: its own stream; a name not listed keeps :data:`LC_FIXED`. () = every vehicle has
+    #: LC_FIXED (the same bits as before the option)
+    lc_params: tuple[tuple[str, float, float], ...] = ()
 
     @property
     def warmup(self) -> float:
@@ -99,7 +110,21 @@ def draw_vehicles(spec: SynthSpec) -> pd.DataFrame:
     lo, hi = spec.rho
     if hi > 0:  # its own stream, and no column without memory: the same bytes as before
         out["rho"] = np.random.default_rng([spec.seed, 4]).uniform(lo, hi, n)
+    if spec.lc_params:  # its own stream again
+        lc_rng = np.random.default_rng([spec.seed, 5])
+        for name, a, b in spec.lc_params:
+            out[name] = lc_rng.uniform(a, b, n)
     return out
+
+
+def check_spec(spec: SynthSpec) -> None:
+    """Refuse lane-change options SUMO would not take (one line, naming the option)."""
+    from sumo_pf.errors import InputError
+
+    for item in spec.lc_params:
+        if len(item) != 3 or item[0] not in LC_NAMES or not (0.0 <= item[1] <= item[2]):
+            raise InputError(f"lc_params: expected (name, lo, hi) with name one of "
+                             f"{', '.join(LC_NAMES)} and 0 <= lo <= hi, got {item!r}")
 
 
 def _files(spec: SynthSpec, veh: pd.DataFrame, folder: Path) -> tuple[Path, Path]:
@@ -117,10 +142,14 @@ def _files(spec: SynthSpec, veh: pd.DataFrame, folder: Path) -> tuple[Path, Path
     write_network(whole, net, lead=0.0)
     root = etree.Element("routes")
     etree.SubElement(root, "route", {"id": "r0", "edges": "road"})
+    drawn = [name for name, _, _ in spec.lc_params]
     for r in veh.itertuples(index=False):
+        lc = {k: f"{v:g}" for k, v in LC_FIXED.items()}
+        lc.update({k: f"{getattr(r, k):.6f}" for k in drawn})
         vtype_element(root, f"t{r.vehicle_id}", {p: getattr(r, p) for p in idm.PARAM_NAMES},
                       spec.dt, r.length, r.width, vclass=r.vclass,
-                      extra={"laneChangeModel": "LC2013", "lcSpeedGain": "5", "lcKeepRight": "0.5", "maxSpeed": f"{r.v_des + MAX_SPEED_MARGIN:.6f}"})
+                      extra={"laneChangeModel": "LC2013", **lc,
+                             "maxSpeed": f"{r.v_des + MAX_SPEED_MARGIN:.6f}"})
     rou = folder / "synth.rou.xml"
     rou.write_text(etree.tostring(root, pretty_print=True, encoding="unicode"), encoding="utf-8")
     return net, rou
@@ -245,6 +274,7 @@ def simulate(spec: SynthSpec) -> tuple[Tracks, pd.DataFrame]:
 
     from sumo_pf.sumo.isolation import run_isolated
 
+    check_spec(spec)
     veh = draw_vehicles(spec)
     with tempfile.TemporaryDirectory(prefix="sumo-pf-synth-") as tmp:
         arrays = run_isolated(_simulate, spec, veh, tmp)

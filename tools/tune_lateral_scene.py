@@ -25,6 +25,13 @@ on devsynth it is not worse beyond its interval (the interval's lower end is not
 among several such candidates the one with the lowest pooled RMSE on devsynth-lc. Lateral
 RMSE and lane-change precision/recall are reported, not part of the rule.
 
+Stage 2, declared while stage 1 was running and before any of its figures was read: one
+more lateral model, ``intent-cos`` (:class:`sumo_pf.models.lateral.CosineLateral`: intent's
+decision, executed as the rest of a raised-cosine lane change whose phase and duration are
+read off the t0 offset and lateral speed, instead of intent's bounded-acceleration move),
+run with the three others in the same bench settings (same seeds, so the same scenarios and
+targets); the same rule, with stage 1's choice in place of ``none``.
+
     python tools/make_devsynth.py --out /tmp/lat/devsynth
     python tools/make_devsynth.py --set devsynth-lc --out /tmp/lat/devsynth-lc
     OMP_NUM_THREADS=1 nice -n 5 python tools/tune_lateral_scene.py --data-lc /tmp/lat/devsynth-lc \\

@@ -51,3 +51,34 @@ def test_tune_scene_inputs_are_development_scenes():
     for n in names:
         assert split.period_of_source(n).role == split.DEVELOPMENT
     assert set(split.DEVSYNTH_SEEDS) <= set(split.DEVELOPMENT_SYNTHETIC_SEEDS)
+
+
+def test_lc_params_off_keeps_the_draws_and_on_draws_each_in_its_range():
+    import pytest
+
+    from sumo_pf.errors import InputError
+    from sumo_pf.sumo.synth import check_spec
+
+    off = draw_vehicles(SynthSpec(seed=3, duration=60.0))
+    lc = (("lcSpeedGain", 1.0, 20.0), ("lcAssertive", 1.0, 5.0))
+    on = draw_vehicles(SynthSpec(seed=3, duration=60.0, lc_params=lc))
+    assert off.equals(on.drop(columns=["lcSpeedGain", "lcAssertive"]))
+    for name, lo, hi in lc:
+        assert on[name].between(lo, hi).all() and on[name].std() > 0.1 * (hi - lo)
+    assert not np.allclose(on["lcSpeedGain"], on["lcAssertive"])  # not one draw twice
+    for bad in ((("lcSpeed", 1.0, 2.0),), (("lcAssertive", 3.0, 2.0),), (("lcAssertive", 1.0),)):
+        with pytest.raises(InputError, match="lc_params"):
+            check_spec(SynthSpec(lc_params=bad))
+
+
+def test_devsynth_lc_is_a_declared_development_set_of_its_own():
+    mk = _tool("make_devsynth")
+    seeds, settings = mk.SETS["devsynth-lc"]
+    assert seeds == split.DEVSYNTH_LC_SEEDS
+    assert not set(seeds) & set(split.DEVSYNTH_SEEDS)
+    assert set(seeds) <= set(split.DEVELOPMENT_SYNTHETIC_SEEDS)
+    assert settings["lc_params"] and settings["flow"] < mk.SPEC["flow"]
+    for s in seeds:
+        assert split.period_of_source(f"devsynth-lc-s{s:02d}.txt").name == "devsynth-lc"
+        assert split.period_of_source(f"devsynth-lc-s{s:02d}").role == split.DEVELOPMENT
+    assert split.period_of_source("devsynth-s40.txt").name == "devsynth"

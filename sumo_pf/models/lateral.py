@@ -4,7 +4,7 @@ A lateral model is prepared once on the HISTORY window (like a controller) and t
 every step, one lateral speed per target (m/s, positive to the LEFT, the project's d
 frame); the closed loop realises ``d' = d + vy dt`` exactly in SUMO (moveToXY).
 
-Two models:
+Three models:
 
 * :class:`ConstLateral` (``"const"``): constant lateral velocity, what constant-velocity
   extrapolation does; ``const-speed`` and ``const-accel`` use it. The t0 lateral speed is
@@ -23,6 +23,9 @@ Two models:
   acceleration at most ``a_lat`` (rem = distance left), ``u_exec`` = the larger of the
   observed t0 lateral speed and the population value ``u``. *keep* brings the lateral
   speed to 0 at the same bounded lateral acceleration (the driver holds the offset).
+* :class:`CosineLateral` (``"intent-cos"``): intent's decision, executed as the rest of a
+  raised-cosine lane change whose phase and duration are read off the t0 offset and
+  lateral speed (tools/tune_lateral_scene.py stage 2).
 
 Why a lateral-intent filter rather than SUMO's LC2013/sublane model: LC2013 decides lane
 changes from its own incentives (speed gain, keep-right, cooperation), whose parameters a
@@ -327,8 +330,88 @@ class IntentLateral:
         return self.vy
 
 
+#: CosineLateral's declared settings (not tuned): a change's duration when the t0 lateral
+#: speed does not give one, and the range a duration read off the data is held to (NGSIM's
+#: lane changes take 3-5 s; the range is wider so a slow or a quick one stays itself)
+COSINE_DEFAULTS: dict[str, float] = {"t_default": 4.0, "t_min": 2.0, "t_max": 8.0}
+
+
+def cosine_phase(f: float, v_toward: float, width: float, t_default: float, t_min: float,
+                 t_max: float) -> tuple[float, float]:
+    """(phase u0 in (0, 1), duration T in s) of a raised-cosine change
+    d = start + width (1 - cos(pi u)) / 2, u = u0 + t / T, that is the share ``f`` of the
+    way at t0 with lateral speed ``v_toward`` (m/s, toward the target lane): the phase
+    from f, the duration from dd/dt = width pi sin(pi u) / (2 T); ``t_default`` without a
+    speed toward the target."""
+    f = min(max(f, 0.02), 0.98)
+    u0 = float(np.arccos(1.0 - 2.0 * f) / np.pi)
+    if v_toward > 1e-6:
+        T = width * np.pi * np.sin(np.pi * u0) / (2.0 * v_toward)
+    else:
+        T = t_default
+    return u0, float(min(max(T, t_min), t_max))
+
+
+class CosineLateral(IntentLateral):
+    """``"intent-cos"``: :class:`IntentLateral`'s decision (the same posterior, threshold
+    and target lane), but a change is executed as the REST of a raised-cosine manoeuvre
+    between the two lane centres, its phase and duration read off the t0 offset and lateral
+    speed (:func:`cosine_phase`), instead of a move at bounded lateral acceleration: a
+    change caught half-way keeps its pace and eases into the lane centre as drivers do.
+    Each step commands the speed that puts the vehicle on the profile at the step's end."""
+
+    name = "intent-cos"
+
+    def __init__(self, **settings: float) -> None:
+        own = {k: float(settings.pop(k)) for k in list(settings) if k in COSINE_DEFAULTS}
+        super().__init__(**settings)
+        self.cos_settings = {**COSINE_DEFAULTS, **own}
+        self.profiles: list[tuple[float, float, float, float] | None] = []
+        self._k = 0
+
+    def prepare(self, history_tracks: Any, target_ids: Sequence[int]) -> None:
+        super().prepare(history_tracks, target_ids)
+        self._k = 0
+        self.profiles = [None] * len(target_ids)
+        if history_tracks is None:
+            return
+        hist = _history(history_tracks, target_ids)
+        cs = self.cos_settings
+        profiles = {}
+        lanes = RoadLanes.from_road(history_tracks.road)
+        widths = lanes.d_left - lanes.d_right
+        centres = 0.5 * (lanes.d_left + lanes.d_right)
+        for i, (v, plan) in enumerate(zip(target_ids, self.plans)):
+            if plan.sign == 0.0 or not np.isfinite(plan.target) or int(v) not in hist:
+                continue
+            d0 = float(hist[int(v)][1][-1])
+            width = float(widths[np.argmin(np.abs(centres - plan.target))])
+            start = plan.target - plan.sign * width
+            f = plan.sign * (d0 - start) / width
+            u0, T = cosine_phase(f, plan.sign * float(self.vy[i]), width, cs["t_default"],
+                                 cs["t_min"], cs["t_max"])
+            self.profiles[i] = (start, plan.sign * width, u0, T)
+            profiles[str(int(v))] = {"phase": u0, "duration_s": T}
+        self.info["cosine"] = {"settings": dict(cs), "profiles": profiles}
+
+    def speeds(self, inp: Any) -> np.ndarray:
+        vy = np.array(super().speeds(inp), dtype=float)
+        t_next = (self._k + 1) * inp.dt
+        self._k += 1
+        for i, prof in enumerate(self.profiles):
+            if prof is None:
+                continue
+            start, span, u0, T = prof
+            u = min(1.0, u0 + t_next / T)
+            d_next = start + span * 0.5 * (1.0 - np.cos(np.pi * u))
+            vy[i] = (d_next - float(np.asarray(inp.d)[i])) / inp.dt
+        self.vy = bound(vy, inp)
+        return self.vy
+
+
 #: name -> factory; "none" = no lateral model (targets keep their t0 lateral offset)
-LATERAL_MODELS: dict[str, Any] = {"const": ConstLateral, "intent": IntentLateral}
+LATERAL_MODELS: dict[str, Any] = {"const": ConstLateral, "intent": IntentLateral,
+                                  "intent-cos": CosineLateral}
 
 
 def make_lateral(spec: Any) -> Any:

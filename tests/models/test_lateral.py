@@ -140,3 +140,42 @@ def test_models_declare_their_lateral_model_and_plugins_keep_working():
     assert isinstance(old, KeywordPolicy) and old.lateral_speeds(ci) is None
     assert old.accelerations(ci).tolist() == [0.0, 0.0]
     assert new.lateral_speeds(ci).tolist() == [0.2, 0.2]
+
+
+def test_cosine_phase_reads_phase_and_duration_off_a_raised_cosine():
+    from sumo_pf.models.lateral import cosine_phase
+
+    T, u = 4.0, 0.3
+    f = 0.5 * (1 - np.cos(np.pi * u))
+    v = W * np.pi * np.sin(np.pi * u) / (2 * T)
+    assert cosine_phase(f, v, W, 4.0, 2.0, 8.0) == pytest.approx((u, T))
+    assert cosine_phase(f, 0.0, W, 5.0, 2.0, 8.0)[1] == 5.0      # no speed: the default
+    assert cosine_phase(f, 10.0, W, 5.0, 2.0, 8.0)[1] == 2.0     # held to the range
+
+
+def test_cosine_lateral_completes_a_change_caught_half_way_on_its_profile():
+    from sumo_pf.models.lateral import CosineLateral
+
+    # a 5 s raised-cosine change from lane 1's centre to lane 2's starting at t = 0.5 s;
+    # 3 s of history, so at t0 it is half-way (phase 0.5): the model must finish it as drawn
+    dt, T, ts = 0.1, 5.0, 0.5
+    c1, c2 = -1.5 * W, -0.5 * W
+    t = np.arange(0, 8.0 + dt / 2, dt)
+    u = np.clip((t - ts) / T, 0, 1)
+    d = c1 + (c2 - c1) * 0.5 * (1 - np.cos(np.pi * u))
+    h = 30
+    m = CosineLateral(window=0.5, s_keep=0.1)
+    m.prepare(history(d[:h + 1]), [7])
+    assert m.info["intent"]["7"] == "left"
+    prof = m.info["cosine"]["profiles"]["7"]
+    assert prof["phase"] == pytest.approx(0.5, abs=0.05)
+    assert prof["duration_s"] == pytest.approx(T, rel=0.1)
+    x = d[h]
+    out = [x]
+    for _ in range(50):
+        x = x + m.speeds(inp(x))[0] * dt
+        out.append(x)
+    out = np.array(out)
+    assert np.max(np.abs(out - d[h:])) < 0.15       # on the recorded profile
+    assert out[-1] == pytest.approx(c2, abs=1e-9)   # ends on the lane centre, no overshoot
+    assert np.all(np.diff(out) >= -1e-12)

@@ -43,7 +43,6 @@ import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -59,24 +58,27 @@ BASE = "idm-pf[noise=iid,lateral={},view_end=unknown]"
 DEFAULT = BASE.format("none")
 REFERENCE = "const-speed"
 MODELS = tuple(BASE.format(m) for m in LATERAL) + (REFERENCE,)
+#: stage 2's candidate (declared in the module docstring before stage 1 was read)
+STAGE2 = BASE.format("intent-cos")
 LC_KEYS = ("lc_targets", "lc_recorded", "lc_predicted", "lc_true_positive", "lc_end_lane_correct")
 
 
 def run(name: str, data: Path, runs: Path, seeds=SEEDS, scenarios: int = SCENARIOS,
-        targets: int = TARGETS) -> list[Path]:
-    """One bench run per seed into ``runs/<name>-seed<k>`` (re-used when its settings match)."""
+        targets: int = TARGETS, models: tuple[str, ...] = MODELS, tag: str = "") -> list[Path]:
+    """One bench run per seed into ``runs/<name>-seed<k><tag>`` (re-used when its settings
+    match)."""
     from sumo_pf.evaluation.benchmark import Dataset, bench
 
     out = []
     for seed in seeds:
-        folder = runs / f"{name}-seed{seed}"
-        settings = {"data": name, "models": list(MODELS), "seed": seed, "scenarios": scenarios,
+        folder = runs / f"{name}-seed{seed}{tag}"
+        settings = {"data": name, "models": list(models), "seed": seed, "scenarios": scenarios,
                     "targets": targets}
         done = folder / "tune_settings.json"
         if not (done.exists() and json.loads(done.read_text()) == settings):
             bench([Dataset.parse(f"{name}={data}")], folder, n_scenarios=scenarios,
                   n_targets=targets, history=3.0, horizon=5.0, seed=seed, workers=1,
-                  models=list(MODELS), others=("replay",), cache=runs / f"cache-{name}",
+                  models=list(models), others=("replay",), cache=runs / f"cache-{name}",
                   progress=False, command="tools/tune_lateral_scene.py", force=True, samples=0)
             done.write_text(json.dumps(settings))
         out.append(folder)
@@ -117,13 +119,24 @@ def lateral_table(folders: list[Path], seed: int = 0, b: int = 2000) -> pd.DataF
     return pd.DataFrame(rows)
 
 
-def markdown(pos: pd.DataFrame, lat: pd.DataFrame) -> str:
+def _wall(folders: list[Path]) -> float:
+    """Wall seconds the bench runs in ``folders`` took (from their timings.json)."""
+    out = 0.0
+    for f in folders:
+        t = json.loads((f / "timings.json").read_text())
+        out += t["convert"] + t["draw"] + t["simulate_wall"]
+    return out
+
+
+def markdown(pos: pd.DataFrame, lat: pd.DataFrame, models: tuple[str, ...] = MODELS,
+             default: str = DEFAULT) -> str:
     pos = pos[pos["bin"] == "all"].set_index("model")
     lat = lat.set_index("model")
-    lines = ["| variant | targets | pos. RMSE 5 s (m) | x const speed [90 %] | - lateral=none (m) "
+    ref = "lateral=" + default.split("lateral=")[1].split(",")[0]
+    lines = [f"| variant | targets | pos. RMSE 5 s (m) | x const speed [90 %] | - {ref} (m) "
              "[90 %] | lateral RMSE 5 s (m) [90 %] | lane changes rec / pred / TP | precision "
              "| recall | end lane |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for m in MODELS:
+    for m in models:
         p, q = pos.loc[m], lat.loc[m]
         f2 = (lambda x: "-" if not np.isfinite(x) else f"{x:.2f}")
         lines.append(
@@ -135,13 +148,14 @@ def markdown(pos: pd.DataFrame, lat: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def choose(pos_lc: pd.DataFrame, pos_old: pd.DataFrame) -> tuple[str, list[str]]:
+def choose(pos_lc: pd.DataFrame, pos_old: pd.DataFrame, models: tuple[str, ...] = MODELS,
+           default: str = DEFAULT) -> tuple[str, list[str]]:
     """The declared rule (module docstring): (chosen variant, the reasons)."""
     a = pos_lc[pos_lc["bin"] == "all"].set_index("model")
     o = pos_old[pos_old["bin"] == "all"].set_index("model")
     ok, why = [], []
-    for m in MODELS:
-        if m in (DEFAULT, REFERENCE):
+    for m in models:
+        if m in (default, REFERENCE):
             continue
         better = a.loc[m, "diff_hi"] < 0
         worse_old = o.loc[m, "diff_lo"] > 0
@@ -152,7 +166,7 @@ def choose(pos_lc: pd.DataFrame, pos_old: pd.DataFrame) -> tuple[str, list[str]]
                    f"{o.loc[m, 'diff']:+.3f} m [{o.loc[m, 'diff_lo']:+.3f}, {o.loc[m, 'diff_hi']:+.3f}]"
                    f"{' (worse beyond its interval)' if worse_old else ''}")
     if not ok:
-        return DEFAULT, why
+        return default, why
     return min(ok, key=lambda m: a.loc[m, "rmse"]), why
 
 
@@ -171,10 +185,10 @@ def main(argv: list[str] | None = None) -> int:
     from tools.tune_scene import load, table
 
     seeds = tuple(int(s) for s in args.seeds.split(","))
-    t_wall = time.perf_counter()
-    sets = {}
+    sets, all_folders = {}, []
     for name, data in (("devsynth-lc", args.data_lc), ("devsynth", args.data)):
         folders = run(name, data, args.runs, seeds, args.scenarios)
+        all_folders += folders
         t = load(folders)
         sets[name] = (data, t, table(t, default=DEFAULT), lateral_table(folders))
     chosen, why = choose(sets["devsynth-lc"][2], sets["devsynth"][2])
@@ -188,8 +202,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"- {f}" + ("" if role == split.DEVELOPMENT else f"  NOT DEVELOPMENT ({role})"))
     print(f"\nbench seeds {list(seeds)}, {args.scenarios} scenarios x up to {TARGETS} targets "
           "each, others replayed, 3 s history, 5 s horizon; bootstrap 2000 resamples over "
-          f"scenarios; machine: {describe()}; wall {time.perf_counter() - t_wall:.0f} s "
-          "(shared machine, loaded)\n")
+          f"scenarios; machine: {describe()}; stage 1's bench runs took {_wall(all_folders):.0f} s "
+          "wall (their timings.json; a shared, loaded machine)\n")
     for name, (data, t, pos, lat) in sets.items():
         n_sc = t["cluster"].nunique()
         n_t = t.drop_duplicates(["cluster", "vehicle_id"]).shape[0]
@@ -201,7 +215,28 @@ def main(argv: list[str] | None = None) -> int:
           "its interval; among several, the lowest pooled RMSE on devsynth-lc.\n")
     for w in why:
         print(f"- {w}")
-    print(f"\nChosen: {chosen}" + (" (the default stays)" if chosen == DEFAULT else ""))
+    print(f"\nStage 1 chosen: {chosen}" + (" (the default stays)" if chosen == DEFAULT else ""))
+
+    # stage 2 (declared before stage 1 was read): intent-cos against stage 1's choice
+    models2 = tuple(dict.fromkeys((DEFAULT, chosen, BASE.format("intent"), STAGE2, REFERENCE)))
+    sets2, all_folders = {}, []
+    for name, data in (("devsynth-lc", args.data_lc), ("devsynth", args.data)):
+        folders = run(name, data, args.runs, seeds, args.scenarios, models=models2, tag="-stage2")
+        all_folders += folders
+        t = load(folders)
+        sets2[name] = (t, table(t, default=chosen), lateral_table(folders))
+    final, why = choose(sets2["devsynth-lc"][1], sets2["devsynth"][1], models=models2,
+                        default=chosen)
+    print(f"\n# Stage 2: {STAGE2} against stage 1's choice (same seeds and settings)\n")
+    for name, (t, pos, lat) in sets2.items():
+        print(f"## {name}: {t['cluster'].nunique()} scenarios, "
+              f"{t.drop_duplicates(['cluster', 'vehicle_id']).shape[0]} targets\n")
+        print(markdown(pos, lat, models=models2, default=chosen))
+        print()
+    for w in why:
+        print(f"- {w}")
+    print(f"\nChosen: {final}" + (" (the default stays)" if final == DEFAULT else "")
+          + f"; stage 2's bench runs took {_wall(all_folders):.0f} s wall")
     return 0
 
 

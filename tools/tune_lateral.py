@@ -29,7 +29,7 @@ each model the setting with the lowest pooled 5 s lateral RMSE over all episodes
 (with the paired 90 % bootstrap interval of its difference to "none", 2,000 resamples over
 episodes, seed 0).
 
-  OMP_NUM_THREADS=1 python tools/tune_lateral.py --seeds 0,1,2 --episodes 2000 \\
+  OMP_NUM_THREADS=1 python tools/tune_lateral.py --seeds 0,1,2 --episodes 1500 \\
       --out tools/tune_lateral.txt --force
 """
 from __future__ import annotations
@@ -52,8 +52,10 @@ import pandas as pd
 from sumo_pf.atomic import atomic_file
 from sumo_pf.data import split
 from sumo_pf.data.tracks import lane_road
+from sumo_pf.evaluation.controllers import IDM_LATERAL
 from sumo_pf.evaluation.metrics import lane_changes, precision_recall
-from sumo_pf.models.lateral import CONST_DEFAULTS, INTENT_DEFAULTS, ConstLateral, IntentLateral, RoadLanes
+from sumo_pf.models.lateral import (CONST_DEFAULTS, INTENT_DEFAULTS, ConstLateral, CosineLateral,
+                                    IntentLateral, RoadLanes)
 
 #: s, range of the lane-change durations (declared)
 DURATION = (3.0, 6.0)
@@ -154,6 +156,8 @@ def candidates() -> dict[str, Any]:
         out[f"intent threshold={thr:g} u={u:g} window={win:g} s_keep={sk:g} margin={mg:g}"] = (
             lambda thr=thr, u=u, win=win, sk=sk, mg=mg: IntentLateral(
                 threshold=thr, u=u, window=win, s_keep=sk, margin=mg))
+    # intent-cos has intent's settings (its own are declared); reported, not tuned here
+    out["intent-cos (intent's shipped settings)"] = lambda: CosineLateral()
     return out
 
 
@@ -199,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     t = pd.DataFrame(rows)
     best = {}
     for family in ("const", "intent"):
-        g = t[t["candidate"].str.startswith(family)]
+        g = t[t["candidate"].str.startswith(family + " ")]
         best[family] = g.loc[g["rmse_lat_5s"].idxmin(), "candidate"]
     n_targets = len(base)
     n_changers = int(res["none"]["changed"].sum())
@@ -212,6 +216,9 @@ def main(argv: list[str] | None = None) -> int:
         f"episodes: {n_targets}; overlapping a lane change: {n_changers}; lane changes "
         f"(lane index) in the horizon: {res['none']['counts']['recorded']}",
         f"shipped: const {CONST_DEFAULTS}; intent {INTENT_DEFAULTS}",
+        f"the IDM models' default lateral model: {IDM_LATERAL} (IDM_LATERAL, chosen on whole "
+        "development scenes with lane changes by tools/tune_lateral_scene.py; this table "
+        "chooses each model's settings only, not which model is the default)",
         f"best const: {best['const']}",
         f"best intent: {best['intent']}",
         f"CPU time {time.process_time() - t_start:.0f} s",

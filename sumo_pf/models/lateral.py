@@ -10,7 +10,7 @@ Three models:
   extrapolation does; ``const-speed`` and ``const-accel`` use it. The t0 lateral speed is
   the least-squares slope of d over the last ``window`` s of the history (one-step
   differences of NGSIM-like positions are noise).
-* :class:`IntentLateral` (``"intent"``): the IDM models' lateral model. A three-state
+* :class:`IntentLateral` (``"intent"``): a lateral-intent filter. A three-state
   Bayes (HMM forward) filter over the lateral intent {keep, left, right} runs on the
   history's lateral speeds (slopes over non-overlapping windows, so the observations are
   roughly independent): under *keep* the lateral speed is N(0, s_keep^2), under
@@ -41,6 +41,10 @@ past the outer border of the lanes present at the vehicle's position is cut so t
 footprint stops at the border; a vehicle already outside (a lane that ends under it) is
 not pulled back. So a target never leaves the road by its own lateral motion; off-road
 can still come from a partial lane ending under a target that does not merge.
+
+Which of them the IDM models use by default is ``IDM_LATERAL`` in
+``sumo_pf/evaluation/controllers.py``, chosen on whole development scenes with lane changes
+(``devsynth-lc``) by ``tools/tune_lateral_scene.py``; const-speed and const-accel use const.
 
 Settings (:data:`CONST_DEFAULTS`, :data:`INTENT_DEFAULTS`) were chosen on development data
 only: synthetic recordings (``sumo_pf.sumo.synth``, seeds declared in

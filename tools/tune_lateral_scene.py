@@ -143,7 +143,7 @@ def markdown(pos: pd.DataFrame, lat: pd.DataFrame, models: tuple[str, ...] = MOD
             f"| {m} | {int(p['targets'])} | {p['rmse']:.3f} | {p['x_cs']:.2f} [{p['x_cs_lo']:.2f}, "
             f"{p['x_cs_hi']:.2f}] | {p['diff']:+.3f} [{p['diff_lo']:+.3f}, {p['diff_hi']:+.3f}] | "
             f"{q['rmse_lat']:.3f} [{q['rmse_lat_lo']:.3f}, {q['rmse_lat_hi']:.3f}] | "
-            f"{q['lc_recorded']} / {q['lc_predicted']} / {q['lc_true_positive']} | "
+            f"{int(q['lc_recorded'])} / {int(q['lc_predicted'])} / {int(q['lc_true_positive'])} | "
             f"{f2(q['precision'])} | {f2(q['recall'])} | {q['end_lane']:.3f} |")
     return "\n".join(lines)
 

@@ -32,6 +32,13 @@ read off the t0 offset and lateral speed, instead of intent's bounded-accelerati
 run with the three others in the same bench settings (same seeds, so the same scenarios and
 targets); the same rule, with stage 1's choice in place of ``none``.
 
+Stage 3, declared after stage 1's table had been read and before any of stage 2's figures
+was: on devsynth (no lane changes) intent was 2 mm worse than none, as its *keep* intent
+brakes the t0 lateral speed (noise there) at a_lat instead of holding the offset. The
+candidates ``intent-hold`` and ``intent-cos-hold`` (``hold=True``: a keep target holds its
+offset at once) run in the same settings; the same rule, with stage 2's choice in place of
+``none``. Three stages on one development set make the last choice mildly optimistic.
+
     python tools/make_devsynth.py --out /tmp/lat/devsynth
     python tools/make_devsynth.py --set devsynth-lc --out /tmp/lat/devsynth-lc
     OMP_NUM_THREADS=1 nice -n 5 python tools/tune_lateral_scene.py --data-lc /tmp/lat/devsynth-lc \\
@@ -60,6 +67,8 @@ REFERENCE = "const-speed"
 MODELS = tuple(BASE.format(m) for m in LATERAL) + (REFERENCE,)
 #: stage 2's candidate (declared in the module docstring before stage 1 was read)
 STAGE2 = BASE.format("intent-cos")
+#: stage 3's candidates (declared in the module docstring before stage 2 was read)
+STAGE3 = (BASE.format("intent-hold"), BASE.format("intent-cos-hold"))
 LC_KEYS = ("lc_targets", "lc_recorded", "lc_predicted", "lc_true_positive", "lc_end_lane_correct")
 
 
@@ -235,8 +244,29 @@ def main(argv: list[str] | None = None) -> int:
         print()
     for w in why:
         print(f"- {w}")
-    print(f"\nChosen: {final}" + (" (the default stays)" if final == DEFAULT else "")
+    print(f"\nStage 2 chosen: {final}" + (" (the default stays)" if final == DEFAULT else "")
           + f"; stage 2's bench runs took {_wall(all_folders):.0f} s wall")
+
+    # stage 3 (declared before stage 2 was read): a keep target holds its offset at once
+    models3 = tuple(dict.fromkeys((DEFAULT, final, *STAGE3, REFERENCE)))
+    sets3, all_folders = {}, []
+    for name, data in (("devsynth-lc", args.data_lc), ("devsynth", args.data)):
+        folders = run(name, data, args.runs, seeds, args.scenarios, models=models3, tag="-stage3")
+        all_folders += folders
+        t = load(folders)
+        sets3[name] = (t, table(t, default=final), lateral_table(folders))
+    last, why = choose(sets3["devsynth-lc"][1], sets3["devsynth"][1], models=models3,
+                       default=final)
+    print(f"\n# Stage 3: {', '.join(STAGE3)} against stage 2's choice (same seeds and settings)\n")
+    for name, (t, pos, lat) in sets3.items():
+        print(f"## {name}: {t['cluster'].nunique()} scenarios, "
+              f"{t.drop_duplicates(['cluster', 'vehicle_id']).shape[0]} targets\n")
+        print(markdown(pos, lat, models=models3, default=final))
+        print()
+    for w in why:
+        print(f"- {w}")
+    print(f"\nChosen: {last}" + (" (the default stays)" if last == DEFAULT else "")
+          + f"; stage 3's bench runs took {_wall(all_folders):.0f} s wall")
     return 0
 
 

@@ -252,7 +252,11 @@ class IntentLateral:
 
     name = "intent"
 
-    def __init__(self, **settings: float) -> None:
+    def __init__(self, hold: bool = False, **settings: float) -> None:
+        """``hold``: a target whose intent is *keep* holds its t0 lateral offset at once
+        (its observed t0 lateral speed taken as noise) instead of braking its lateral
+        speed to 0 at ``a_lat``."""
+        self.hold = bool(hold)
         unknown = set(settings) - set(INTENT_DEFAULTS)
         if unknown:
             raise InputError(f"unknown intent settings {sorted(unknown)}; known: "
@@ -330,6 +334,8 @@ class IntentLateral:
         vy = self.vy + np.clip(des - self.vy, -a, a)
         # the step that reaches the target lands on it (no overshoot from the discrete lag)
         vy = np.where(sign != 0.0, sign * np.minimum(sign * vy, rem / inp.dt), vy)
+        if self.hold:
+            vy = np.where(sign != 0.0, vy, 0.0)
         self.vy = bound(vy, inp)
         return self.vy
 
@@ -366,9 +372,9 @@ class CosineLateral(IntentLateral):
 
     name = "intent-cos"
 
-    def __init__(self, **settings: float) -> None:
+    def __init__(self, hold: bool = False, **settings: float) -> None:
         own = {k: float(settings.pop(k)) for k in list(settings) if k in COSINE_DEFAULTS}
-        super().__init__(**settings)
+        super().__init__(hold=hold, **settings)
         self.cos_settings = {**COSINE_DEFAULTS, **own}
         self.profiles: list[tuple[float, float, float, float] | None] = []
         self._k = 0
@@ -414,8 +420,11 @@ class CosineLateral(IntentLateral):
 
 
 #: name -> factory; "none" = no lateral model (targets keep their t0 lateral offset)
+#: ("-hold": a *keep* target holds its offset at once, tools/tune_lateral_scene.py stage 3)
 LATERAL_MODELS: dict[str, Any] = {"const": ConstLateral, "intent": IntentLateral,
-                                  "intent-cos": CosineLateral}
+                                  "intent-cos": CosineLateral,
+                                  "intent-hold": lambda: IntentLateral(hold=True),
+                                  "intent-cos-hold": lambda: CosineLateral(hold=True)}
 
 
 def make_lateral(spec: Any) -> Any:

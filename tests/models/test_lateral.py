@@ -179,3 +179,21 @@ def test_cosine_lateral_completes_a_change_caught_half_way_on_its_profile():
     assert np.max(np.abs(out - d[h:])) < 0.15       # on the recorded profile
     assert out[-1] == pytest.approx(c2, abs=1e-9)   # ends on the lane centre, no overshoot
     assert np.all(np.diff(out) >= -1e-12)
+
+
+def test_hold_makes_a_keep_target_hold_its_offset_at_once():
+    # a small drift (0.15 m/s, under keep's spread): intent brakes it at a_lat, hold stops it
+    t = np.arange(31) * 0.1
+    d = -8.75 + 0.15 * t
+    soft, hold = IntentLateral(), make_lateral("intent-hold")
+    for m in (soft, hold):
+        m.prepare(history(d), [7])
+        assert m.info["intent"]["7"] == "keep"
+    assert soft.speeds(inp(d[-1]))[0] > 0.05
+    assert hold.speeds(inp(d[-1])) == pytest.approx([0.0])
+    # a change under way is executed as without hold
+    d = -8.75 + 0.8 * np.clip(t - 1.0, 0.0, None)
+    a, b = IntentLateral(), make_lateral("intent-cos-hold")
+    a.prepare(history(d), [7])
+    b.prepare(history(d), [7])
+    assert b.info["intent"]["7"] == "left" and b.speeds(inp(d[-1]))[0] > 0.3

@@ -82,3 +82,17 @@ def test_devsynth_lc_is_a_declared_development_set_of_its_own():
         assert split.period_of_source(f"devsynth-lc-s{s:02d}.txt").name == "devsynth-lc"
         assert split.period_of_source(f"devsynth-lc-s{s:02d}").role == split.DEVELOPMENT
     assert split.period_of_source("devsynth-s40.txt").name == "devsynth"
+
+
+def test_tune_lateral_scene_inputs_are_development_scenes_and_its_choice_is_shipped():
+    from sumo_pf.evaluation.controllers import IDM_LATERAL
+
+    text = (ROOT / "tools" / "tune_lateral_scene.txt").read_text(encoding="utf-8")
+    names = [ln[2:].strip() for ln in text.split("Inputs (development", 1)[1].split("\n\n")[0]
+             .splitlines()[1:] if ln.startswith("- ")]
+    assert names == ([f"devsynth-lc-s{s:02d}.txt" for s in split.DEVSYNTH_LC_SEEDS]
+                     + [f"devsynth-s{s:02d}.txt" for s in split.DEVSYNTH_SEEDS])
+    for n in names:
+        assert split.period_of_source(n).role == split.DEVELOPMENT
+    chosen = [ln for ln in text.splitlines() if ln.startswith("Chosen: ")][-1]
+    assert f"lateral={IDM_LATERAL}," in chosen

@@ -295,8 +295,9 @@ LATERAL_MODELS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "idm-default", "idm
 
 
 #: the IDM models' lateral model unless the options say otherwise: the t0 offset kept
-#: (``none``); chosen on whole development scenes by tools/tune_scene.py (intent and const
-#: were not better there; ``lateral="intent"`` / ``"const"`` on request)
+#: (``none``); kept by tools/tune_lateral_scene.py on devsynth-lc, development scenes with
+#: lane changes (intent was better there but 2 mm worse on devsynth; intent-hold not better
+#: beyond its interval; ``lateral="intent"`` / ``"const"`` on request)
 IDM_LATERAL = "none"
 
 

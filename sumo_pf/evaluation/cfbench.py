@@ -10,8 +10,6 @@ number of workers.
 """
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -20,6 +18,7 @@ import pandas as pd
 from sumo_pf.data.pairs import Pair, load_pairs
 from sumo_pf.models.follower import calibration_table
 from sumo_pf.models.idm import PRESETS, IDMParams
+from sumo_pf.workers import map_processes
 
 #: estimators in the table's order
 ESTIMATORS: tuple[str, ...] = ("idm-pf", "idm-pf-paper", "ls-per-driver", "ls-population",
@@ -80,8 +79,7 @@ def calibration_benchmark(path: str | Path, seed: int = 0, workers: int = 1,
         long = _chunk((pairs, seed, names))
     else:
         chunks = [pairs[i::workers] for i in range(workers)]
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            parts = list(pool.map(_chunk, [(c, seed, names) for c in chunks]))
+        parts = map_processes(_chunk, [(c, seed, names) for c in chunks], workers)
         long = pd.concat(parts, ignore_index=True)
         order = {p.name: i for i, p in enumerate(pairs)}
         long = long.sort_values(["pair", "estimator"], key=lambda s: s.map(order) if s.name == "pair"

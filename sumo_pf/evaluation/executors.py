@@ -1,19 +1,17 @@
 """Where the benchmark's work units run: this process, a pool of worker processes, or a
 Dask cluster, with the same results in unit order whichever ran them.
 
-Why a module of its own: keeping worker processes from outliving the benchmark (killed
-with their parent, cancelled on Ctrl-C or a failed unit) is process plumbing, apart from
-what a unit computes (:mod:`sumo_pf.evaluation.benchmark`).
+Why a module of its own: where a unit runs is plumbing, apart from what a unit computes
+(:mod:`sumo_pf.evaluation.benchmark`). The local pool is :func:`sumo_pf.workers.map_processes`,
+the one pool of every command (workers killed on Ctrl-C, SIGTERM or a failed unit, and
+with their parent).
 """
 from __future__ import annotations
 
-import os
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from typing import Any, Callable, Sequence
 
 from sumo_pf.errors import InputError
+from sumo_pf.workers import map_processes
 
 
 def execute(units: Sequence[Any], fn: Callable[[Any], dict[str, Any]], workers: int = 1,
@@ -32,63 +30,13 @@ def execute(units: Sequence[Any], fn: Callable[[Any], dict[str, Any]], workers: 
             for i, u in enumerate(units):
                 results[i] = fn(u)
                 bar.update(1) if bar else None
-        else:
-            ctx = get_context("spawn")  # libsumo must never be inherited across a fork
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                       initializer=_worker_init, initargs=(os.getpid(),))
-            try:
-                futs = {pool.submit(fn, u): i for i, u in enumerate(units)}
-                for f in as_completed(futs):
-                    results[futs[f]] = f.result()
-                    bar.update(1) if bar else None
-            except BaseException:  # Ctrl-C, SIGTERM, a failed unit: no worker outlives us
-                _kill_workers(pool)
-                raise
-            pool.shutdown()
+        else:  # spawned: libsumo must never be inherited across a fork
+            results = map_processes(fn, units, workers, method="spawn",
+                                    on_result=(lambda i: bar.update(1)) if bar else None)
     finally:
         if bar:
             bar.close()
     return [r for r in results if r is not None]
-
-
-def _worker_init(parent: int) -> None:
-    """A worker dies with the bench process: on Linux the kernel sends it SIGKILL when the
-    parent dies (PR_SET_PDEATHSIG); everywhere a watchdog thread exits when the parent is
-    gone (the worker is re-parented), so killing bench never leaves orphans."""
-    import threading
-
-    os.environ["OMP_NUM_THREADS"] = "1"
-    try:
-        import ctypes
-        import signal
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent:  # the parent died before prctl took effect
-        os._exit(1)
-    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
-
-
-def _watch_parent(parent: int) -> None:
-    while os.getppid() == parent:
-        time.sleep(0.5)
-    os._exit(1)
-
-
-def _kill_workers(pool: ProcessPoolExecutor) -> None:
-    """Stop ``pool`` now: cancel what has not started and kill the running workers (a
-    libsumo step cannot be interrupted any other way). Killed BEFORE the pool is shut
-    down: shutting down closes the pipes, and a worker still starting (spawn_main reading
-    its pickled preparation data) then printed "EOFError: Ran out of input" with a
-    traceback (the fuzz corpus's bench SIGTERM at 4 s)."""
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    for proc in procs:
-        if proc.is_alive():
-            proc.kill()
-    for proc in procs:
-        proc.join(timeout=5)
-    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _execute_dask(units: Sequence[Any], address: Any, bar: Any, fn: Callable) -> list[dict[str, Any]]:

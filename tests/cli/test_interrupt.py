@@ -78,18 +78,15 @@ def test_ctrl_c_at_any_time_is_one_line_exit_130(monkeypatch, capsys):
 
 WORKER_PARENT = textwrap.dedent("""
     import os, sys, time
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-    from sumo_pf.evaluation.executors import _worker_init
+    import threading
+    from sumo_pf.workers import map_processes
 
     def task(path):
         open(path, "w").write(str(os.getpid()))
         time.sleep(120)
 
     if __name__ == "__main__":
-        pool = ProcessPoolExecutor(1, mp_context=get_context("spawn"), initializer=_worker_init,
-                                   initargs=(os.getpid(),))
-        pool.submit(task, sys.argv[1])
+        threading.Thread(target=map_processes, args=(task, [sys.argv[1]], 1), daemon=True).start()
         time.sleep(120)
 """)
 
@@ -120,3 +117,52 @@ def _alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+#: ``estimate --workers 2`` whose blocks never end on their own: each worker records its
+#: pid, then sleeps with the signals held off, as inside a nogil numba kernel (a Python
+#: signal handler runs only when the kernel returns)
+ESTIMATE_STUCK = textwrap.dedent("""
+    import os, signal, sys, time
+    import sumo_pf.estimation.pf.estimate as E
+
+    def stuck(job, b):
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        open(os.path.join(sys.argv[3], str(os.getpid())), "w").close()
+        time.sleep(300)
+
+    E._run_block = stuck
+    from sumo_pf.cli import main
+    sys.exit(main(["estimate", "--scenario", sys.argv[1], "--out", sys.argv[2], "--workers", "2"]))
+""")
+
+
+@pytest.mark.parametrize("sig, code, word, group", [("SIGTERM", 143, "terminated", False),
+                                                    ("SIGINT", 130, "interrupted", True)])
+def test_estimate_workers_stop_with_the_parent_on_a_signal(tmp_path, sig, code, word, group):
+    """A signal to the parent (``kill PID``) or to the whole process group (a terminal's
+    Ctrl-C): the parent kills its workers instead of waiting for their blocks, writes
+    nothing, prints one line (no worker traceback) and exits 130 / 143."""
+    pids, out = tmp_path / "pids", tmp_path / "drivers.csv"
+    pids.mkdir()
+    proc = subprocess.Popen([sys.executable, "-c", ESTIMATE_STUCK, str(ROOT / "scenarios" / "i80-sample"),
+                             str(out), str(pids)], env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(pids.iterdir())) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+        workers = [int(p.name) for p in pids.iterdir()]
+        assert len(workers) == 2, proc.stderr.read() if proc.poll() is not None else "no workers"
+        (os.killpg if group else os.kill)(proc.pid, getattr(signal, sig))
+        _, err = proc.communicate(timeout=60)  # before: waited for the 300 s blocks
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == code, err
+    assert err.strip().splitlines()[-1] == f"sumo-pf estimate: {word}"
+    assert "Traceback" not in err and len(err.strip().splitlines()) <= 2, err  # (+ compile note)
+    assert not any(_alive(w) for w in workers), "a worker outlived the command"
+    assert list(tmp_path.iterdir()) == [pids], "a (half-)written output was left"

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import functools
 import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -44,6 +43,7 @@ from sumo_pf.estimation.pf import filter as pf_filter
 from sumo_pf.estimation.pf import model as pf_model
 from sumo_pf.estimation.pf.paper_model import PaperModel
 from sumo_pf.estimation.pf.observations import Observations, window_rows
+from sumo_pf.workers import map_processes
 
 IDENT_RATIO = 0.5
 MIN_FREE_STEPS = 20
@@ -348,9 +348,9 @@ def _map_blocks(job: dict[str, Any], workers: int) -> list[_Block]:
     workers = min(int(workers), n_blocks)
     if workers <= 1 or "fork" not in mp.get_all_start_methods():
         return [_run_block(job, b) for b in range(n_blocks)]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
-                             initializer=_init_worker, initargs=(job,)) as pool:
-        return list(pool.map(_worker_block, range(n_blocks)))
+    # the shared pool: on Ctrl-C / SIGTERM its workers are killed, not waited for
+    return map_processes(_worker_block, range(n_blocks), workers, method="fork",
+                         initializer=_init_worker, initargs=(job,))
 
 
 def _estimate_blocks(make: Callable[[int, int], Observations], n_vehicles: int,

@@ -171,9 +171,11 @@ def _sampler(args: argparse.Namespace, options: dict) -> object | None:
     return ctrl
 
 
-def _samples(scenario: object, sampler: object, args: argparse.Namespace, options: dict) -> dict:
+def _samples(scenario: object, sampler: object, args: argparse.Namespace, options: dict
+             ) -> tuple[dict, object]:
     """metrics.json's "samples": K closed loops on the run's t0 and targets (the same
-    arguments choose the same ones as predict's)."""
+    arguments choose the same ones as predict's), and the runs (their others' types serve
+    the point run: each other driver is estimated once)."""
     from sumo_pf.evaluation.benchmark import checkpoints
     from sumo_pf.evaluation.samples import run_samples, summary_json
 
@@ -181,7 +183,7 @@ def _samples(scenario: object, sampler: object, args: argparse.Namespace, option
                        history=args.history, targets=args.targets, target_ids=args.target_ids,
                        seed=args.seed, others=args.others, others_preset=args.others_preset,
                        model_options=options)
-    return summary_json(runs, checkpoints(runs.time_s))
+    return summary_json(runs, checkpoints(runs.time_s)), runs
 
 
 def samples_summary(s: dict) -> str:
@@ -240,16 +242,19 @@ def main(args: argparse.Namespace) -> int:
     options.update(_model_choices(args))
     model = plugin.load(args.model, sample=args.sample, **options)
     sampler = _sampler(args, options)
-    extra = {"samples": _samples(scenario, sampler, args, options)} if sampler is not None else None
     estimated = args.others == "idm" and args.others_preset == "estimated"
     compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run")
+    extra, prepared = None, None
+    if sampler is not None:  # before the point run: its others' types are reused there
+        samples, runs = _samples(scenario, sampler, args, options)
+        extra, prepared = {"samples": samples}, (runs.selection, runs.others_types)
     result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
                      targets=args.targets, seed=args.seed, others=args.others,
                      others_preset=args.others_preset, out=args.out, sample=args.sample,
                      progress=True, target_ids=args.target_ids, force=args.force,
                      hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
                      fcd_output=not args.no_fcd,
-                     model_options=options, extra_metrics=extra)
+                     model_options=options, extra_metrics=extra, prepared_others=prepared)
     if args.targets == "all":
         print(f"sumo-pf run: warning: --targets all took the {len(result.selection.targets)} "
               "eligible vehicle(s)", file=sys.stderr)

@@ -42,6 +42,7 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
             fcd_output: bool = True, model_options: dict[str, Any] | None = None,
             others_particles: int | None = None,
             extra_metrics: dict[str, Any] | None = None,
+            prepared_others: tuple[Any, Any] | None = None,
             on_step: Callable[[Any, int], None] | None = None,
             isolate: bool | None = None) -> Prediction:
     """Predict the targets of ``scenario`` for ``horizon`` s after ``t0`` with ``model``.
@@ -58,6 +59,10 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
     of the caller (default: yes, unless this process already is a child, e.g. a benchmark
     worker, or ``on_step`` is given: a probe reads libsumo in this process).
     ``extra_metrics`` are added to metrics.json as they are (``run --samples``).
+    ``prepared_others``: (selection, others' types) of an earlier run with the same
+    arguments (``run --samples``: :attr:`~sumo_pf.evaluation.samples.SampleRuns.others_types`),
+    used when its selection is this one, so that the others are estimated once; the same
+    types as computed here (their stream ``[seed, 2]`` depends on nothing else).
     """
     others_mod.check(others, others_preset)
     tracks = scenario.tracks
@@ -71,7 +76,9 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
     assert history_tracks.frames[1] <= sel.t0_frame < sel.t0_frame + 1, "history overlaps horizon"
     ctrl.prepare(history_tracks, list(sel.targets), np.random.default_rng([int(seed), 1]))
     types = None
-    if others == "idm":
+    if others == "idm" and prepared_others is not None and _same_selection(prepared_others[0], sel):
+        types = prepared_others[1]
+    elif others == "idm":
         n_p = others_particles or int((model_options or {}).get("n_particles", 500))
         types = others_mod.others_types(tracks, history_tracks, sel, others_preset, seed, n_p)
     t_prepared = time.perf_counter()
@@ -109,3 +116,12 @@ def predict(scenario: Any, model: str | Any, t0: float | None = None, horizon: f
     if out is not None:
         outputs.write_outputs(result, out, force=force)
     return result
+
+
+def _same_selection(a: Any, b: Any) -> bool:
+    """Do two selections have the same t0, history and targets (the others' types of one
+    are then those of the other)?"""
+    return (a is not None and int(a.t0_frame) == int(b.t0_frame)
+            and tuple(a.history_frames) == tuple(b.history_frames)
+            and [int(t) for t in a.targets] == [int(t) for t in b.targets]
+            and int(a.horizon_steps) == int(b.horizon_steps))

@@ -209,6 +209,9 @@ class SampleRuns:
     rec: dict[str, np.ndarray]
     selection: Any
     time_s: list[float]
+    #: the others' types the K loops drove with (None: replayed), for a point run of the
+    #: same selection to reuse (``predict(prepared_others=...)``: one estimate of each driver)
+    others_types: Any = None
 
     @property
     def K(self) -> int:
@@ -269,7 +272,8 @@ def run_samples(scenario: Any, model: str | Any, K: int, t0: float | None = None
         x, y, v = _loops(*args)
     dt = float(tracks.dt)
     return SampleRuns(x=x, y=y, v=v, rec=metrics.recorded(tracks, sel), selection=sel,
-                      time_s=[round((k + 1) * dt, 10) for k in range(sel.horizon_steps)])
+                      time_s=[round((k + 1) * dt, 10) for k in range(sel.horizon_steps)],
+                      others_types=types)
 
 
 # --------------------------------------------------------------------------- summary

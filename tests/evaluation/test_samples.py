@@ -161,3 +161,24 @@ def test_run_writes_the_k_samples_into_metrics_json(tmp_path, capsys, scenario):
     assert s["K"] == 3 and s["checkpoints"] == ["1s", "2s"] and len(s["per_target"]) == 2
     assert s["interval_level"] == pytest.approx(0.5)  # K = 3: the range is a 50 % interval
     assert s["min_fde"] <= s["mean_fde"] and 0 <= s["cover_s_2s"]["coverage"] <= 1
+
+
+def test_run_samples_with_estimated_others_estimates_each_other_driver_once(tmp_path, capsys,
+                                                                          scenario, monkeypatch):
+    """The K loops and the point run share one estimate of the others (the same types as
+    the point run alone computes): before, ``run --samples`` estimated every other driver
+    twice."""
+    from sumo_pf.evaluation import others
+
+    calls = []
+    real = others.others_types
+    monkeypatch.setattr(others, "others_types", lambda *a, **k: calls.append(1) or real(*a, **k))
+    base = ["run", "--model", "idm-pf", "--particles", "32", "--targets", "2", "--seed", "3",
+            "--horizon", "1", "--no-fcd", "--others", "idm", "--others-preset", "estimated"]
+    assert main([*base, "--samples", "2", "--out", str(tmp_path / "k")]) == 0
+    assert len(calls) == 1
+    assert main([*base, "--out", str(tmp_path / "one")]) == 0
+    capsys.readouterr()
+    assert len(calls) == 2
+    assert ((tmp_path / "k" / "others.add.xml").read_bytes()
+            == (tmp_path / "one" / "others.add.xml").read_bytes())

@@ -670,8 +670,9 @@ def samples_section(res: BenchResult) -> list[str]:
                  "assumed), of the along-road position s and of the speed; "
                  if np.isfinite(level) else "K < 3 samples make no interval; ") +
              f"'coverage' is the share of targets whose recorded value lies in it, with its "
-             f"{S.WILSON_LEVEL:.0%} Wilson interval (targets of one scenario are not independent, so "
-             "the true uncertainty is wider). NLL (nats, mean over targets) is that of the recorded "
+             f"{S.WILSON_LEVEL:.0%} interval: a {S.INTERVAL_METHOD} (targets of one scenario "
+             "share its scene and are not independent; a binomial interval over targets alone "
+             "would be too narrow). NLL (nats, mean over targets) is that of the recorded "
              "s and speed under a Gaussian with the samples' mean and standard deviation, floored "
              f"at {S.SD_FLOOR_S:g} m and {S.SD_FLOOR_V:g} m/s (with K ~ 20 a kernel density's value at "
              "the truth depends on its bandwidth more than on the samples); lateral positions do "

@@ -42,7 +42,9 @@ The metrics, per target and checkpoint (1, 2, ... s):
   truth were exchangeable with the samples (a calibrated predictor) this holds with
   probability exactly (K + 1 - 2i) / (K + 1) (= 0.90 for K = 19, 39, ...), with no
   distributional assumption; :func:`rank_interval` gives that nominal level, which the
-  report prints beside the coverage. A Gaussian interval (mean +- 1.645 sd) is kept too;
+  report prints beside the coverage, with the coverage's own interval over targets
+  (:func:`coverage_interval`: a bootstrap over scenarios, as targets of one scene are not
+  independent). A Gaussian interval (mean +- 1.645 sd) is kept too;
 * **NLL**: -log N(truth; mean, max(sd, floor)^2) of s and of the speed, with the sample
   mean and standard deviation (ddof 1) of the K samples and a floor of
   :data:`SD_FLOOR_S` m / :data:`SD_FLOOR_V` m/s. A Gaussian and not a kernel density:
@@ -68,8 +70,15 @@ LEVEL = 0.90
 #: resolution of the recorded positions / speeds, so a spread of zero is not infinitely sure
 SD_FLOOR_S = 0.1
 SD_FLOOR_V = 0.1
-#: the Wilson interval's level for a coverage (a binomial proportion over targets)
+#: the level of a coverage's interval (a proportion over targets: :func:`coverage_interval`)
 WILSON_LEVEL = 0.90
+#: the scenario bootstrap of :func:`coverage_interval`: resamples and its declared seed
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 0
+#: how the report and metrics.json name that interval
+INTERVAL_METHOD = ("percentile bootstrap over scenarios (whole scenarios resampled, "
+                   f"{BOOTSTRAP_RESAMPLES} times, seed {BOOTSTRAP_SEED}), widened to at least "
+                   "the Wilson interval over targets")
 
 
 def sample_rng(seed: int, k: int) -> np.random.Generator:
@@ -155,6 +164,33 @@ def wilson(k: float, n: float, level: float = WILSON_LEVEL) -> tuple[float, floa
     from sumo_pf.evaluation.calibration_check import wilson as wilson_z
 
     return wilson_z(int(k), int(n), z=NormalDist().inv_cdf(0.5 + level / 2.0))
+
+
+def coverage_interval(hits: np.ndarray, scenarios: np.ndarray | None = None,
+                      level: float = WILSON_LEVEL) -> tuple[float, float]:
+    """The interval of the share of ``hits`` (1/0 per target) that respects the targets'
+    clustering: targets of one scenario share its scene (its leaders, its traffic), so
+    they are not independent and a binomial (Wilson) interval over targets is too narrow.
+
+    A percentile bootstrap that resamples whole ``scenarios`` (the labels; None = one
+    scenario), from the declared stream ``default_rng(BOOTSTRAP_SEED)`` (the same inputs,
+    the same ends), joined with the Wilson interval over targets: with few scenarios the
+    bootstrap alone is too narrow, and with one it has no spread at all, so the interval
+    is never narrower than the independent-targets one."""
+    hits = np.asarray(hits, dtype=float)
+    lo, hi = wilson(float(hits.sum()), float(hits.size), level)
+    if scenarios is None or hits.size == 0:
+        return lo, hi
+    _, cluster = np.unique(np.asarray(scenarios), return_inverse=True)
+    m = int(cluster.max()) + 1
+    if m < 2:
+        return lo, hi
+    k = np.bincount(cluster, weights=hits, minlength=m)
+    n = np.bincount(cluster, minlength=m).astype(float)
+    draw = np.random.default_rng(BOOTSTRAP_SEED).integers(0, m, size=(BOOTSTRAP_RESAMPLES, m))
+    p = k[draw].sum(axis=1) / n[draw].sum(axis=1)
+    b_lo, b_hi = np.quantile(p, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
+    return float(min(lo, b_lo)), float(max(hi, b_hi))
 
 
 def target_records(x: np.ndarray, y: np.ndarray, v: np.ndarray, rec: dict[str, np.ndarray],
@@ -280,7 +316,8 @@ def run_samples(scenario: Any, model: str | Any, K: int, t0: float | None = None
 def summary(records: Sequence[dict[str, Any]], checkpoints: Sequence[str]) -> dict[str, Any]:
     """Pooled K-sample metrics over ``records`` (one per target): the mean prediction's
     RMSE and the mean minADE / minFDE / NLL per checkpoint, and each coverage with its
-    Wilson interval (k of n targets). For metrics.json and the report's table."""
+    :func:`coverage_interval` (clustered by the records' ``scenario``). For metrics.json
+    and the report's table."""
     out: dict[str, Any] = {"targets": len(records)}
     if not records:
         return out
@@ -289,6 +326,10 @@ def summary(records: Sequence[dict[str, Any]], checkpoints: Sequence[str]) -> di
     level = rank_interval(K)[2]
     out["interval_level"] = level if np.isfinite(level) else None
     col = lambda key: np.array([r.get(key, np.nan) for r in records], dtype=float)  # noqa: E731
+    # the clusters of the coverage intervals: a benchmark's records name their scenario,
+    # a run's (one scenario) do not
+    scenes = (np.array([str(r["scenario"]) for r in records])
+              if all("scenario" in r for r in records) else None)
     for key in ("min_ade", "min_fde", "mean_ade", "mean_fde"):
         out[key] = _nanmean(col(key))
     for c in checkpoints:
@@ -299,11 +340,14 @@ def summary(records: Sequence[dict[str, Any]], checkpoints: Sequence[str]) -> di
             out[f"{key}_{c}"] = _nanmean(col(f"{key}_{c}"))
         for key in ("cover_s", "cover_v", "gcover_s"):
             f = col(f"{key}_{c}")
-            f = f[np.isfinite(f)]
+            ok = np.isfinite(f)
+            f = f[ok]
             if f.size:
-                lo, hi = wilson(float(f.sum()), float(f.size))
+                where = None if scenes is None else scenes[ok]
+                lo, hi = coverage_interval(f, where)
                 out[f"{key}_{c}"] = {"coverage": float(f.mean()), "n": int(f.size),
-                                     "wilson": [lo, hi]}
+                                     "scenarios": 1 if where is None else len(set(where.tolist())),
+                                     "interval": [lo, hi]}
             else:
                 out[f"{key}_{c}"] = None
     return out
@@ -318,7 +362,7 @@ def summary_json(runs: SampleRuns, checkpoints: Sequence[tuple[str, int]]) -> di
            "streams": "sample 0: default_rng([seed, 1]) after the filter's seed (as --sample); "
                       "sample k >= 1: default_rng([seed, 3, k])",
            "sd_floor_s_m": SD_FLOOR_S, "sd_floor_v_mps": SD_FLOOR_V,
-           "wilson_level": WILSON_LEVEL,
+           "interval_level_of_coverage": WILSON_LEVEL, "coverage_interval": INTERVAL_METHOD,
            "per_target": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v)
                            for k, v in r.items()} for r in recs]}
     return out
@@ -331,7 +375,7 @@ def _nanmean(a: np.ndarray) -> float | None:
 
 def table(records: Sequence[dict[str, Any]]) -> "Any":
     """The K-sample table: one row per dataset and model (records of the main history),
-    with the flattened :func:`summary` (coverage, its Wilson ends and n per checkpoint)
+    with the flattened :func:`summary` (coverage, its interval's ends and n per checkpoint)
     and the mean prediction's RMSE at the horizon divided by constant speed's."""
     import pandas as pd
 
@@ -350,7 +394,7 @@ def table(records: Sequence[dict[str, Any]]) -> "Any":
                 continue
             if isinstance(val, dict):
                 row[key] = val["coverage"]
-                row[f"{key}_lo"], row[f"{key}_hi"] = val["wilson"]
+                row[f"{key}_lo"], row[f"{key}_hi"] = val["interval"]
                 row[f"{key}_n"] = val["n"]
             else:
                 row[key] = np.nan if val is None else val

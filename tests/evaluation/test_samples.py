@@ -88,6 +88,27 @@ def test_wilson_matches_published_values():
     assert lo < 0.9 < hi
 
 
+def test_coverage_interval_respects_scenarios_that_share_a_scene():
+    """Ten scenarios of ten targets, five all covered and five not: 50 of 100 targets, but
+    in truth ten independent outcomes. Wilson over targets (n = 100) is +-0.08; the
+    scenario bootstrap is about as wide as ten draws (sd 0.16: +-0.26), deterministically.
+    Targets that vary within every scenario give nearly Wilson again."""
+    hits = np.repeat([1.0, 0.0] * 5, 10)
+    scenes = np.repeat(np.arange(10), 10)
+    w_lo, w_hi = S.wilson(50, 100)
+    lo, hi = S.coverage_interval(hits, scenes)
+    assert (lo, hi) == S.coverage_interval(hits, scenes)  # seeded: the same ends
+    assert hi - lo > 2.5 * (w_hi - w_lo) and lo < 0.5 < hi
+    assert 0.15 <= lo <= 0.3 and 0.7 <= hi <= 0.85  # ten draws of 0 or 1: steps of 0.1
+    mixed = np.tile([1.0, 0.0], 50)  # every scenario half covered: no between-scene spread
+    assert S.coverage_interval(mixed, scenes) == pytest.approx((w_lo, w_hi))
+    assert S.coverage_interval(hits, np.zeros(100)) == (w_lo, w_hi)  # one scene: Wilson
+    recs = [{"K": 19, "mean_error_1s": 1.0, "cover_s_1s": h, "scenario": int(c)}
+            for h, c in zip(hits, scenes)]
+    summ = S.summary(recs, ["1s"])["cover_s_1s"]
+    assert summ["interval"] == [lo, hi] and summ["scenarios"] == 10 and summ["n"] == 100
+
+
 def test_summary_pools_coverage_with_its_interval():
     recs = [{"K": 19, "min_ade": 1.0, "min_fde": 2.0, "mean_ade": 1.0, "mean_fde": 2.0,
              "mean_error_1s": e, "cover_s_1s": c, "cover_v_1s": 1.0, "gcover_s_1s": c,
@@ -95,7 +116,8 @@ def test_summary_pools_coverage_with_its_interval():
             for e, c in [(1.0, 1.0), (3.0, 0.0), (1.0, 1.0), (1.0, 1.0)]]
     s = S.summary(recs, ["1s"])
     assert s["cover_s_1s"]["coverage"] == 0.75 and s["cover_s_1s"]["n"] == 4
-    assert s["cover_s_1s"]["wilson"] == list(S.wilson(3, 4))
+    assert s["cover_s_1s"]["interval"] == list(S.wilson(3, 4))  # one scenario: Wilson
+    assert s["cover_s_1s"]["scenarios"] == 1
     assert s["rmse_mean_1s"] == pytest.approx(math.sqrt(12 / 4))
     assert s["interval_level"] == 0.9
 

@@ -274,13 +274,12 @@ def _main_folders(args: argparse.Namespace, config: FilterConfig, folders: list[
                              f"({args.scenario})")
     check_outputs({"--out": args.out}, {"--scenario": args.scenario})
     check_new(args.out, "--out", args.force)
-    if args.dask is None:
-        compile_note(config.mode, "estimate")
     # locally each scenario uses --workers processes; a Dask task is one process itself
     unit = functools.partial(estimate_scenario, window=args.window, config=config,
                              seed=args.seed, workers=1 if args.dask else args.workers)
-    results = execute([str(f) for f in folders], unit, workers=1, dask=args.dask,
-                      progress=False)
+    with compile_note(None if args.dask else config.mode, "estimate"):
+        results = execute([str(f) for f in folders], unit, workers=1, dask=args.dask,
+                          progress=False)
     with atomic_dir(args.out, force=args.force) as tmp:
         for f, r in zip(folders, results):
             (tmp / f"{f.name}.csv").write_text(r["csv"], encoding="utf-8", newline="")
@@ -317,10 +316,10 @@ def main(args: argparse.Namespace) -> int:
     tracks = lean(Scenario.load(args.scenario).tracks)  # the full table is freed here
     window_text = _window_text(tracks, args.window)  # refuses a window outside it
     check_vehicles(tracks, args.vehicles)
-    compile_note(config.mode, "estimate")
-    est = estimate(tracks, window=args.window, vehicles=args.vehicles,
-                   config=config, seed=args.seed, keep_particles=args.particles_out is not None,
-                   keep_history=args.history_out is not None, workers=args.workers)
+    with compile_note(config.mode, "estimate"):
+        est = estimate(tracks, window=args.window, vehicles=args.vehicles,
+                       config=config, seed=args.seed, keep_particles=args.particles_out is not None,
+                       keep_history=args.history_out is not None, workers=args.workers)
     drivers_with_context(est, tracks)
     with Outputs(args.force) as out:  # all outputs appear together, or none changes
         if args.particles_out is not None:

@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
+from typing import Iterator
 
 from sumo_pf.cli.args import (add_model_choices, deceleration, finite_float, id_list, in_range,
                               nonnegative_int, positive_float, positive_int, seed)
@@ -85,41 +87,52 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
-#: filter mode -> the kernel modules (estimation/pf/kernels) its first run compiles
-KERNELS = {"default": ("ekf", "filter_pass", "moves", "resampling", "weights"),
-           "paper": ("paper", "resampling", "weights")}
 #: the models that run the filter, and in which mode
 FILTER_MODELS = {"idm-pf": "default", "idm-pf-paper": "paper"}
+#: CPU seconds of a cold first filter run less a warm one (numba compiling every kernel the
+#: run calls; one core), measured on this project's build machine, per mode
+COMPILE_SECONDS = {"default": 40, "paper": 30}
 
 
-def kernels_compiled(mode: str, kernels: Path | None = None) -> bool:
-    """Does numba's on-disk cache hold the filter's kernels for ``mode``, newer than their
-    source? Without it the first filter run compiles them (~20 s on an idle core) in
-    silence, so the caller says so first. A cache elsewhere (``NUMBA_CACHE_DIR``) counts
-    as present: it cannot be told from here."""
-    import os
+@contextlib.contextmanager
+def compile_note(mode: str | None, command: str) -> Iterator[None]:
+    """While the body runs, numba's first compile prints one line on stderr: a cold first
+    filter run compiles silently for a while, and a user should know it is once.
 
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return True
-    if kernels is None:  # caches a changed kernel source made stale are gone first
-        from sumo_pf.jit import drop_stale_caches
+    Why an event and not a look at numba's cache files: which kernels a run calls depends
+    on its configuration (noise, final moves, likelihood), a cache file may hold another
+    signature, and ``NUMBA_CACHE_DIR`` moves the cache; numba's own "numba:compile" event
+    fires exactly on a cache miss, so the note appears iff a compile happens. Forked
+    workers (``estimate --workers``) inherit the listener and share its flag: one note.
+    ``mode`` None (no filter in the command): nothing."""
+    if mode is None:
+        yield
+        return
+    import multiprocessing as mp
 
-        drop_stale_caches()
-    kernels = kernels or Path(__file__).resolve().parents[1] / "estimation" / "pf" / "kernels"
-    for src in KERNELS[mode]:
-        py = kernels / f"{src}.py"
-        index = list((kernels / "__pycache__").glob(f"{src}.*.nbi"))
-        if py.exists() and not any(i.stat().st_mtime >= py.stat().st_mtime for i in index):
-            return False
-    return True
+    from numba.core import event
 
+    text = (f"sumo-pf {command}: numba is compiling the particle filter's kernels, once (about "
+            f"{COMPILE_SECONDS.get(mode, max(COMPILE_SECONDS.values()))} s of an idle core, "
+            "minutes on a busy machine; cached for every later run)")
+    flag = mp.Value("b", 0)  # shared memory: forked workers see the parent's
 
-def compile_note(mode: str | None, command: str) -> None:
-    """One line on stderr before a run that will compile the numba kernels (see above)."""
-    if mode is not None and not kernels_compiled(mode):
-        print(f"sumo-pf {command}: compiling the particle filter's numba kernels, once (~20 s on "
-              "an idle core, longer on a busy one; cached for every later run)",
-              file=sys.stderr, flush=True)
+    class FirstCompile(event.Listener):
+        def on_start(self, ev: object) -> None:
+            with flag.get_lock():
+                first, flag.value = not flag.value, 1
+            if first:
+                print(text, file=sys.stderr, flush=True)
+
+        def on_end(self, ev: object) -> None:
+            pass
+
+    listener = FirstCompile()
+    event.register("numba:compile", listener)
+    try:
+        yield
+    finally:
+        event.unregister("numba:compile", listener)
 
 
 def summary(m: dict) -> str:
@@ -243,18 +256,18 @@ def main(args: argparse.Namespace) -> int:
     model = plugin.load(args.model, sample=args.sample, **options)
     sampler = _sampler(args, options)
     estimated = args.others == "idm" and args.others_preset == "estimated"
-    compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run")
-    extra, prepared = None, None
-    if sampler is not None:  # before the point run: its others' types are reused there
-        samples, runs = _samples(scenario, sampler, args, options)
-        extra, prepared = {"samples": samples}, (runs.selection, runs.others_types)
-    result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
-                     targets=args.targets, seed=args.seed, others=args.others,
-                     others_preset=args.others_preset, out=args.out, sample=args.sample,
-                     progress=True, target_ids=args.target_ids, force=args.force,
-                     hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
-                     fcd_output=not args.no_fcd,
-                     model_options=options, extra_metrics=extra, prepared_others=prepared)
+    with compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run"):
+        extra, prepared = None, None
+        if sampler is not None:  # before the point run: its others' types are reused there
+            samples, runs = _samples(scenario, sampler, args, options)
+            extra, prepared = {"samples": samples}, (runs.selection, runs.others_types)
+        result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
+                         targets=args.targets, seed=args.seed, others=args.others,
+                         others_preset=args.others_preset, out=args.out, sample=args.sample,
+                         progress=True, target_ids=args.target_ids, force=args.force,
+                         hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
+                         fcd_output=not args.no_fcd,
+                         model_options=options, extra_metrics=extra, prepared_others=prepared)
     if args.targets == "all":
         print(f"sumo-pf run: warning: --targets all took the {len(result.selection.targets)} "
               "eligible vehicle(s)", file=sys.stderr)

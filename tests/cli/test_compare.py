@@ -81,21 +81,48 @@ def test_events_figure_draws_what_happened_or_says_no_events(tmp_path, monkeypat
     assert any("none: collisions, off-road, SUMO emergency braking" in t for t in texts)
 
 
-def test_compile_note_only_when_the_kernels_are_not_cached(tmp_path, monkeypatch, capsys):
-    import os
+def test_compile_note_iff_numba_compiles(capfd):
+    """The note fires on a real compile (a cache miss), once however many kernels and
+    forked workers compile, and not for a run whose kernels are loaded (a warm user of
+    any configuration, e.g. --noise ar1 whose kernels the default mode never calls)."""
+    import numba
+    import numpy as np
 
     from sumo_pf.cli import run
+    from sumo_pf.estimation.config import default_config
+    from sumo_pf.estimation.pf.estimate import estimate_observations
+    from sumo_pf.estimation.pf.observations import from_arrays
+    from sumo_pf.workers import map_processes
 
-    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
-    for src in {*run.KERNELS["default"], *run.KERNELS["paper"]}:
-        (tmp_path / f"{src}.py").write_text("")
-    assert not run.kernels_compiled("default", tmp_path)  # a fresh install: no cache
-    (tmp_path / "__pycache__").mkdir()
-    for src in run.KERNELS["default"]:
-        (tmp_path / "__pycache__" / f"{src}.f-1.py311.nbi").write_text("")
-    assert run.kernels_compiled("default", tmp_path)
-    os.utime(tmp_path / "ekf.py", (2e9, 2e9))  # a source newer than its cache: recompiled
-    assert not run.kernels_compiled("default", tmp_path)
-    assert not run.kernels_compiled("paper", tmp_path)  # the paper kernels were never compiled
-    run.compile_note(None, "run")  # no filter: no note
-    assert capsys.readouterr().err == ""
+    t = np.arange(30) * 0.1
+    obs = from_arrays(10.0 * t, np.full(30, 10.0), 0.1, lead_s=30.0 + 12.0 * t,
+                      lead_v=np.full(30, 12.0), lead_length=4.5)
+    cfg = default_config("default", n_particles=16, noise="ar1")
+    estimate_observations(obs, config=cfg, seed=0)  # warm: compiled or loaded from the cache
+    capfd.readouterr()
+    with run.compile_note("default", "estimate"):
+        estimate_observations(obs, config=cfg, seed=1)
+    assert capfd.readouterr().err == ""  # nothing compiled: no note
+
+    with run.compile_note("default", "estimate"):  # kernels never compiled before
+        map_processes(_call_fresh, [0, 0], 2, method="fork")  # both workers compile
+        _FRESH[1](1.0)
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "numba is compiling" in err[0] and "once" in err[0], err
+    assert f"about {run.COMPILE_SECONDS['default']} s" in err[0]
+    with run.compile_note(None, "run"):  # no filter: no listener
+        numba.njit(lambda x: x * 3)(1.0)
+    assert capfd.readouterr().err == ""
+
+
+def _fresh(k: int):
+    import numba
+
+    return numba.njit(lambda x: x + k)
+
+
+_FRESH = [_fresh(0), _fresh(1)]
+
+
+def _call_fresh(i: int) -> float:
+    return _FRESH[i](1.0)

@@ -152,6 +152,10 @@ def summary(m: dict) -> str:
                  f"{m['collision_vehicle_steps']} vehicle-steps; off-road {m['offroad']} "
                  f"vehicle-steps; hard braking {m['hard_brakes']} (recording: "
                  f"{m['recorded']['hard_brakes']}); SUMO emergency braking {m['emergency_braking']}")
+    if m.get("off_network"):
+        lines.append(f"  off the network: {m['off_network']} target vehicle-step(s) of "
+                     f"{m['off_network_vehicles']} target(s) past the network's ends (SUMO keeps "
+                     "them there with no lane or leader: their errors count, their events do not)")
     ot = m.get("others_types")
     if ot:
         lines.append(f"  others: {ot['estimated']} with their own estimated IDM type, "

@@ -198,17 +198,31 @@ def offroad_steps(geom: RoadGeometry, x: np.ndarray, y: np.ndarray, length: np.n
     return offroad(geom, x.ravel() - 0.5 * lb, y.ravel(), wb, tol=tol).reshape(shape)
 
 
+def off_network_steps(x: np.ndarray, network: Any) -> np.ndarray:
+    """(steps, n) is the front bumper ``x`` beyond either end of the network's edge? A
+    target a lateral model places there with moveToXY (keepRoute 2) stays in SUMO, moved on
+    at its speed beyond every lane: no lane, no leader, no collision, and no SUMO error,
+    so it is counted here rather than passed over. All False without a network."""
+    x = np.asarray(x, dtype=float)
+    if network is None:
+        return np.zeros(x.shape, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        return (x < float(network.x_start)) | (x > float(network.x_end))
+
+
 def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
               err_v: np.ndarray, tracks: Tracks, sel: Selection, hard_brake: float = HARD_BRAKE,
-              offroad_tol: float = OFFROAD_TOL) -> dict[str, Any]:
+              offroad_tol: float = OFFROAD_TOL, network: Any = None) -> dict[str, Any]:
     """The run's metrics (metrics.json without the run's description): errors per step,
-    collisions, off-road, hard and emergency braking, and their counts per step."""
+    collisions, off-road, off the network's ends (with ``network``: its ``x_start`` /
+    ``x_end``), hard and emergency braking, and their counts per step."""
     dt = float(tracks.dt)
     t0, H = sel.t0_frame, sel.horizon_steps
     S, counter = sim.states, sim.collisions
     geom = RoadGeometry.from_road(tracks.road)
     length, width = rec["length"][0], rec["width"][0]
     off = offroad_steps(geom, S["x"][1:], S["y"][1:], length, width, offroad_tol)
+    off_net = off_network_steps(S["x"][1:], network)
     hard = S["a"][1:] <= hard_brake
     rec_off = offroad_steps(geom, rec["s"][1:], rec["d"][1:], length, width, offroad_tol)
     rec_a = np.diff(rec["v"], axis=0) / dt
@@ -257,6 +271,9 @@ def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
         "collision_pairs": sorted(sorted(p) for p in counter.pairs),
         "offroad": int(off.sum()),
         "offroad_vehicles": int(off.any(axis=0).sum()),
+        # target vehicle-steps past the network's ends (SUMO keeps such a target silently)
+        "off_network": int(off_net.sum()),
+        "off_network_vehicles": int(off_net.any(axis=0).sum()),
         "hard_brakes": int(hard.sum()),
         "hard_brake_vehicles": int(hard.any(axis=0).sum()),
         "hard_brake_threshold": hard_brake,
@@ -269,6 +286,7 @@ def summarise(sim: "Simulated", rec: dict[str, np.ndarray], err_pos: np.ndarray,
             "collisions_target": [int(e) for e, _ in counter.per_step],
             "collision_vehicle_steps_target": [int(n) for _, n in counter.per_step],
             "offroad": np.cumsum(off.sum(axis=1)).tolist(),
+            "off_network": np.cumsum(off_net.sum(axis=1)).tolist(),
             "hard_brakes": np.cumsum(hard.sum(axis=1)).tolist(),
             "emergency_braking": np.cumsum(eb_steps).tolist(),
         },

@@ -263,7 +263,7 @@ def _main_folders(args: argparse.Namespace, config: FilterConfig, folders: list[
     import functools
 
     from sumo_pf.atomic import atomic_dir
-    from sumo_pf.cli.run import compile_note
+    from sumo_pf.cli.run import compile_key, compile_note
     from sumo_pf.evaluation.executors import execute
     from sumo_pf.paths import check_new, check_outputs
 
@@ -277,7 +277,7 @@ def _main_folders(args: argparse.Namespace, config: FilterConfig, folders: list[
     # locally each scenario uses --workers processes; a Dask task is one process itself
     unit = functools.partial(estimate_scenario, window=args.window, config=config,
                              seed=args.seed, workers=1 if args.dask else args.workers)
-    with compile_note(None if args.dask else config.mode, "estimate"):
+    with compile_note(None if args.dask else compile_key(config), "estimate"):
         results = execute([str(f) for f in folders], unit, workers=1, dask=args.dask,
                           progress=False)
     with atomic_dir(args.out, force=args.force) as tmp:
@@ -296,7 +296,7 @@ def _main_folders(args: argparse.Namespace, config: FilterConfig, folders: list[
 
 def main(args: argparse.Namespace) -> int:
     from sumo_pf.atomic import Outputs
-    from sumo_pf.cli.run import compile_note
+    from sumo_pf.cli.run import compile_key, compile_note
     from sumo_pf.estimation.pf.estimate import FLOAT_FORMAT, estimate
     from sumo_pf.paths import check_new, check_outputs
     from sumo_pf.scenario.folder import Scenario  # the scenario module owns the on-disk layout
@@ -316,7 +316,7 @@ def main(args: argparse.Namespace) -> int:
     tracks = lean(Scenario.load(args.scenario).tracks)  # the full table is freed here
     window_text = _window_text(tracks, args.window)  # refuses a window outside it
     check_vehicles(tracks, args.vehicles)
-    with compile_note(config.mode, "estimate"):
+    with compile_note(compile_key(config), "estimate"):
         est = estimate(tracks, window=args.window, vehicles=args.vehicles,
                        config=config, seed=args.seed, keep_particles=args.particles_out is not None,
                        keep_history=args.history_out is not None, workers=args.workers)

@@ -89,9 +89,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 #: the models that run the filter, and in which mode
 FILTER_MODELS = {"idm-pf": "default", "idm-pf-paper": "paper"}
-#: CPU seconds of a cold first filter run less a warm one (numba compiling every kernel the
-#: run calls; one core), measured on this project's build machine, per mode
-COMPILE_SECONDS = {"default": 40, "paper": 30}
+#: CPU seconds numba spends compiling the kernels of a first filter run (a cold cache's
+#: ``estimate`` on scenarios/i80-sample less a warm one's, rounded: 43.5 - 2.5, 23.5 - 2.2,
+#: 17.8 - 2.0 s on the 2-core development machine, 2026-12-17; wall time at load ~10 was
+#: 440 s for the default), per :func:`compile_key`
+COMPILE_SECONDS = {"default": 40, "ar1": 20, "paper": 15}
+
+
+def compile_key(config: object) -> str:
+    """Which :data:`COMPILE_SECONDS` a filter configuration compiles."""
+    if getattr(config, "mode", "default") == "paper":
+        return "paper"
+    return "ar1" if getattr(config, "noise", None) == "ar1" else "default"
 
 
 @contextlib.contextmanager
@@ -260,7 +269,9 @@ def main(args: argparse.Namespace) -> int:
     model = plugin.load(args.model, sample=args.sample, **options)
     sampler = _sampler(args, options)
     estimated = args.others == "idm" and args.others_preset == "estimated"
-    with compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run"):
+    mode = FILTER_MODELS.get(args.model, "default" if estimated else None)
+    with compile_note("ar1" if mode == "default" and args.noise == "ar1" and not estimated
+                      else mode, "run"):
         extra, prepared = None, None
         if sampler is not None:  # before the point run: its others' types are reused there
             samples, runs = _samples(scenario, sampler, args, options)

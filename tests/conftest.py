@@ -90,11 +90,25 @@ def ngsim(fixtures) -> Path:
     return path
 
 
+#: the filter configurations whose kernels :func:`warm_numba` compiles (each a distinct set:
+#: the default mode's iid and AR(1) kernels, the paper mode's)
+WARM_CONFIGS: tuple[tuple[str, dict], ...] = (("default", {}), ("paper", {}),
+                                               ("default", {"noise": "ar1"}))
+
+
 @pytest.fixture(scope="session", autouse=True)
-def warm_numba() -> None:
+def warm_numba(tmp_path_factory) -> None:
     """Compile (or load from numba's cache) the filter's kernels once, in this process,
     before any test: the CLI tests' subprocesses then load the cached machine code instead of
-    each compiling it, and no single test carries the cold-compile time."""
+    each compiling it, and no single test carries the cold-compile time.
+
+    Under pytest-xdist the workers split the cold compile instead of each doing all of it
+    at once (both cores busy for a minute on the same work): each kernel set is compiled
+    under its own file lock (shared by the session's workers), the workers start at
+    different sets, and a worker that finds a set locked waits and then loads what the
+    other one cached. Same kernels, same cache; only the duplicate work is gone."""
+    import fcntl
+
     import numpy as np
 
     from sumo_pf.estimation.config import default_config
@@ -105,5 +119,13 @@ def warm_numba() -> None:
     lead = 30.0 + 12.0 * t
     obs = from_arrays(10.0 * t, np.full(30, 10.0), 0.1, lead_s=lead, lead_v=np.full(30, 12.0),
                       lead_length=4.5)
-    for mode in ("default", "paper"):
-        estimate_observations(obs, config=default_config(mode, n_particles=16), seed=0)
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    shared = tmp_path_factory.getbasetemp().parent if worker else tmp_path_factory.getbasetemp()
+    first = int(worker[2:]) % len(WARM_CONFIGS) if worker[2:].isdigit() else 0
+    for i in range(len(WARM_CONFIGS)):
+        j = (first + i) % len(WARM_CONFIGS)
+        mode, changes = WARM_CONFIGS[j]
+        with open(shared / f"warm-numba-{j}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+            estimate_observations(obs, config=default_config(mode, n_particles=16, **changes),
+                                  seed=0)

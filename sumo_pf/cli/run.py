@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
+from typing import Iterator
 
 from sumo_pf.cli.args import (add_model_choices, deceleration, finite_float, id_list, in_range,
                               nonnegative_int, positive_float, positive_int, seed)
@@ -85,41 +87,61 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
 
 
-#: filter mode -> the kernel modules (estimation/pf/kernels) its first run compiles
-KERNELS = {"default": ("ekf", "filter_pass", "moves", "resampling", "weights"),
-           "paper": ("paper", "resampling", "weights")}
 #: the models that run the filter, and in which mode
 FILTER_MODELS = {"idm-pf": "default", "idm-pf-paper": "paper"}
+#: CPU seconds numba spends compiling the kernels of a first filter run (a cold cache's
+#: ``estimate`` on scenarios/i80-sample less a warm one's, rounded: 43.5 - 2.5, 23.5 - 2.2,
+#: 17.8 - 2.0 s on the 2-core development machine, 2026-12-17; wall time at load ~10 was
+#: 440 s for the default), per :func:`compile_key`
+COMPILE_SECONDS = {"default": 40, "ar1": 20, "paper": 15}
 
 
-def kernels_compiled(mode: str, kernels: Path | None = None) -> bool:
-    """Does numba's on-disk cache hold the filter's kernels for ``mode``, newer than their
-    source? Without it the first filter run compiles them (~20 s on an idle core) in
-    silence, so the caller says so first. A cache elsewhere (``NUMBA_CACHE_DIR``) counts
-    as present: it cannot be told from here."""
-    import os
-
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return True
-    if kernels is None:  # caches a changed kernel source made stale are gone first
-        from sumo_pf.jit import drop_stale_caches
-
-        drop_stale_caches()
-    kernels = kernels or Path(__file__).resolve().parents[1] / "estimation" / "pf" / "kernels"
-    for src in KERNELS[mode]:
-        py = kernels / f"{src}.py"
-        index = list((kernels / "__pycache__").glob(f"{src}.*.nbi"))
-        if py.exists() and not any(i.stat().st_mtime >= py.stat().st_mtime for i in index):
-            return False
-    return True
+def compile_key(config: object) -> str:
+    """Which :data:`COMPILE_SECONDS` a filter configuration compiles."""
+    if getattr(config, "mode", "default") == "paper":
+        return "paper"
+    return "ar1" if getattr(config, "noise", None) == "ar1" else "default"
 
 
-def compile_note(mode: str | None, command: str) -> None:
-    """One line on stderr before a run that will compile the numba kernels (see above)."""
-    if mode is not None and not kernels_compiled(mode):
-        print(f"sumo-pf {command}: compiling the particle filter's numba kernels, once (~20 s on "
-              "an idle core, longer on a busy one; cached for every later run)",
-              file=sys.stderr, flush=True)
+@contextlib.contextmanager
+def compile_note(mode: str | None, command: str) -> Iterator[None]:
+    """While the body runs, numba's first compile prints one line on stderr: a cold first
+    filter run compiles silently for a while, and a user should know it is once.
+
+    Why an event and not a look at numba's cache files: which kernels a run calls depends
+    on its configuration (noise, final moves, likelihood), a cache file may hold another
+    signature, and ``NUMBA_CACHE_DIR`` moves the cache; numba's own "numba:compile" event
+    fires exactly on a cache miss, so the note appears iff a compile happens. Forked
+    workers (``estimate --workers``) inherit the listener and share its flag: one note.
+    ``mode`` None (no filter in the command): nothing."""
+    if mode is None:
+        yield
+        return
+    import multiprocessing as mp
+
+    from numba.core import event
+
+    text = (f"sumo-pf {command}: numba is compiling the particle filter's kernels, once (about "
+            f"{COMPILE_SECONDS.get(mode, max(COMPILE_SECONDS.values()))} s of an idle core, "
+            "minutes on a busy machine; cached for every later run)")
+    flag = mp.Value("b", 0)  # shared memory: forked workers see the parent's
+
+    class FirstCompile(event.Listener):
+        def on_start(self, ev: object) -> None:
+            with flag.get_lock():
+                first, flag.value = not flag.value, 1
+            if first:
+                print(text, file=sys.stderr, flush=True)
+
+        def on_end(self, ev: object) -> None:
+            pass
+
+    listener = FirstCompile()
+    event.register("numba:compile", listener)
+    try:
+        yield
+    finally:
+        event.unregister("numba:compile", listener)
 
 
 def summary(m: dict) -> str:
@@ -139,6 +161,10 @@ def summary(m: dict) -> str:
                  f"{m['collision_vehicle_steps']} vehicle-steps; off-road {m['offroad']} "
                  f"vehicle-steps; hard braking {m['hard_brakes']} (recording: "
                  f"{m['recorded']['hard_brakes']}); SUMO emergency braking {m['emergency_braking']}")
+    if m.get("off_network"):
+        lines.append(f"  off the network: {m['off_network']} target vehicle-step(s) of "
+                     f"{m['off_network_vehicles']} target(s) past the network's ends (SUMO keeps "
+                     "them there with no lane or leader: their errors count, their events do not)")
     ot = m.get("others_types")
     if ot:
         lines.append(f"  others: {ot['estimated']} with their own estimated IDM type, "
@@ -171,9 +197,11 @@ def _sampler(args: argparse.Namespace, options: dict) -> object | None:
     return ctrl
 
 
-def _samples(scenario: object, sampler: object, args: argparse.Namespace, options: dict) -> dict:
+def _samples(scenario: object, sampler: object, args: argparse.Namespace, options: dict
+             ) -> tuple[dict, object]:
     """metrics.json's "samples": K closed loops on the run's t0 and targets (the same
-    arguments choose the same ones as predict's)."""
+    arguments choose the same ones as predict's), and the runs (their others' types serve
+    the point run: each other driver is estimated once)."""
     from sumo_pf.evaluation.benchmark import checkpoints
     from sumo_pf.evaluation.samples import run_samples, summary_json
 
@@ -181,7 +209,7 @@ def _samples(scenario: object, sampler: object, args: argparse.Namespace, option
                        history=args.history, targets=args.targets, target_ids=args.target_ids,
                        seed=args.seed, others=args.others, others_preset=args.others_preset,
                        model_options=options)
-    return summary_json(runs, checkpoints(runs.time_s))
+    return summary_json(runs, checkpoints(runs.time_s)), runs
 
 
 def samples_summary(s: dict) -> str:
@@ -240,16 +268,21 @@ def main(args: argparse.Namespace) -> int:
     options.update(_model_choices(args))
     model = plugin.load(args.model, sample=args.sample, **options)
     sampler = _sampler(args, options)
-    extra = {"samples": _samples(scenario, sampler, args, options)} if sampler is not None else None
     estimated = args.others == "idm" and args.others_preset == "estimated"
-    compile_note(FILTER_MODELS.get(args.model, "default" if estimated else None), "run")
-    result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
-                     targets=args.targets, seed=args.seed, others=args.others,
-                     others_preset=args.others_preset, out=args.out, sample=args.sample,
-                     progress=True, target_ids=args.target_ids, force=args.force,
-                     hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
-                     fcd_output=not args.no_fcd,
-                     model_options=options, extra_metrics=extra)
+    mode = FILTER_MODELS.get(args.model, "default" if estimated else None)
+    with compile_note("ar1" if mode == "default" and args.noise == "ar1" and not estimated
+                      else mode, "run"):
+        extra, prepared = None, None
+        if sampler is not None:  # before the point run: its others' types are reused there
+            samples, runs = _samples(scenario, sampler, args, options)
+            extra, prepared = {"samples": samples}, (runs.selection, runs.others_types)
+        result = predict(scenario, model, t0=args.t0, horizon=args.horizon, history=args.history,
+                         targets=args.targets, seed=args.seed, others=args.others,
+                         others_preset=args.others_preset, out=args.out, sample=args.sample,
+                         progress=True, target_ids=args.target_ids, force=args.force,
+                         hard_brake=args.hard_brake, offroad_tol=args.offroad_tol,
+                         fcd_output=not args.no_fcd,
+                         model_options=options, extra_metrics=extra, prepared_others=prepared)
     if args.targets == "all":
         print(f"sumo-pf run: warning: --targets all took the {len(result.selection.targets)} "
               "eligible vehicle(s)", file=sys.stderr)

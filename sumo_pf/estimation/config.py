@@ -71,6 +71,15 @@ RECOMMENDED_NOISE = "iid"
 #: in view, no lateral motion) memory was better (0.45x vs 0.49x constant speed); the scenes
 #: are the later, closer test of the prediction task. ``noise="ar1"`` on request
 PREDICTION_NOISE = "iid"
+#: the prediction model's other choices (``tools/tune_prediction.py`` on the development pairs
+#: and devsynth): a factor on each driver's estimated rho (driver memory only, 1 = as
+#: estimated), a cap on v_des of ``v_des_cap`` m/s above the highest speed of the driver's
+#: history (None = the posterior mean as it is), and an upper end of sigma's prior for the
+#: prediction's estimate (None = the recommended prior, :data:`sumo_pf.estimation.pf.model.
+#: PARAM_BOUNDS`)
+PREDICTION_RHO_SCALE = 1.0
+PREDICTION_V_DES_CAP: float | None = None
+PREDICTION_SIGMA_MAX: float | None = None
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",

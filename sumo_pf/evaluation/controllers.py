@@ -17,8 +17,9 @@ import numpy as np
 
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.config import (PREDICTION_NOISE, FilterConfig, chosen_params_config,
-                                       default_config)
+from sumo_pf.estimation.config import (PREDICTION_NOISE, PREDICTION_RHO_SCALE,
+                                       PREDICTION_SIGMA_MAX, PREDICTION_V_DES_CAP, FilterConfig,
+                                       chosen_params_config, default_config)
 from sumo_pf.evaluation.view_end import HiddenLeaders
 from sumo_pf.models.controllers import (NOISE_CLIPS, Base, ConstAccel, ConstSpeed, ControlInput,
                                         IDMController, PopulationIDM, ReplayModel, adapt,
@@ -54,6 +55,49 @@ SAMPLE_SIGMAS: tuple[str, ...] = ("particle", "mean")
 SAMPLE_STARTS: tuple[str, ...] = ("draw", "mean")
 
 
+def option_float(name: str, value: Any, lo: float = 0.0, hi: float = float("inf"),
+                 allow_none: bool = True) -> float | None:
+    """A numeric model option that may arrive as text (a benchmark label's
+    ``[rho_scale=0.5]``): a float in [lo, hi], or None for None/"none" when allowed."""
+    if value is None or (isinstance(value, str) and value.strip().lower() == "none"):
+        if allow_none:
+            return None
+        raise InputError(f"{name} needs a number, not {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number{' or none' if allow_none else ''}, "
+                         f"not {value!r}") from None
+    if not (np.isfinite(x) and lo <= x <= hi):
+        raise InputError(f"{name} must lie in [{lo:g}, {hi:g}], not {value!r}")
+    return x
+
+
+def history_max_speed(tracks: Tracks, ids: Sequence[int]) -> np.ndarray:
+    """(len(ids),) each vehicle's highest speed in ``tracks`` (NaN when absent): what the
+    ``v_des_cap`` of :class:`ParticleFilterIDM` is relative to."""
+    df = tracks.df
+    vmax = df.loc[df["vehicle_id"].isin(list(ids))].groupby("vehicle_id")["v"].max()
+    return vmax.reindex(list(ids)).to_numpy(dtype=float)
+
+
+def cap_v_des(params: Sequence[IDMParams], v_max: np.ndarray, cap: float | None,
+              skip: Sequence[int] = ()) -> list[IDMParams]:
+    """``params`` with v_des at most ``v_max + cap`` (per target, ``skip`` = indices left as
+    they are, e.g. the population fall-back); None or a NaN v_max leaves it. Why: 3 s of
+    following rarely identify v_des, whose posterior mean then sits in its prior's middle
+    (+3..5 m/s above the observed speed), and the IDM drives a steady driver towards it."""
+    if cap is None:
+        return list(params)
+    out = []
+    for k, p in enumerate(params):
+        if k in skip or not np.isfinite(v_max[k]):
+            out.append(p)
+        else:
+            out.append(p.with_(v_des=min(float(p.v_des), float(v_max[k]) + cap)))
+    return out
+
+
 def filter_config(mode: str, n_particles: int, params: Sequence[str] | None,
                   pf_options: dict[str, Any] | None) -> FilterConfig:
     """The filter configuration of ``mode``: the recommended one unless the caller chose
@@ -82,7 +126,12 @@ class ParticleFilterIDM(IDMController):
     otherwise chosen; None = :data:`PREDICTION_NOISE` (tools/tune_scene.py) for the recommended
     configuration, the configuration's own noise when ``params``/``pf_options`` chose it.
     With ``"ar1"`` each target also carries its deviation from its IDM at t0
-    forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``)."""
+    forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``),
+    times ``rho_scale``. ``v_des_cap`` (m/s): v_des at most the highest speed of the
+    target's history plus this (:func:`cap_v_des`); ``sigma_max``: the upper end of sigma's
+    prior in the estimate. Their None defaults are the ``PREDICTION_*`` values of
+    :mod:`sumo_pf.estimation.config` for the recommended configuration
+    (tools/tune_prediction.py), "as estimated" otherwise. Numbers may be given as text."""
 
     name = "idm-pf"
 
@@ -91,7 +140,8 @@ class ParticleFilterIDM(IDMController):
                  noise: str | None = None, view_end: str | None = None,
                  sample_sigma: str = SAMPLE_SIGMA, sample_start: str = SAMPLE_START,
                  noise_clip: str = SAMPLE_CLIP, noise_scale: float = SAMPLE_NOISE_SCALE,
-                 **kw: Any) -> None:
+                 rho_scale: float | str | None = None, v_des_cap: float | str | None = None,
+                 sigma_max: float | str | None = None, **kw: Any) -> None:
         super().__init__(**kw)
         for opt, val, known in (("sample_sigma", sample_sigma, SAMPLE_SIGMAS),
                                 ("sample_start", sample_start, SAMPLE_STARTS),
@@ -112,6 +162,25 @@ class ParticleFilterIDM(IDMController):
             noise = PREDICTION_NOISE  # the prediction model's noise (tools/tune_scene.py)
         if noise is not None:
             self.config = self.config.with_(noise=noise)
+        recommended = mode == "default" and params is None and pf_options is None
+        rs = option_float("rho_scale", rho_scale, 0.0, 1.0)
+        self.rho_scale = rs if rs is not None else (PREDICTION_RHO_SCALE if recommended else 1.0)
+        cap = option_float("v_des_cap", v_des_cap, -5.0, 50.0)
+        self.v_des_cap = cap if cap is not None or v_des_cap is not None else (
+            PREDICTION_V_DES_CAP if recommended else None)
+        smax = option_float("sigma_max", sigma_max, 0.06, 10.0)
+        if smax is None and sigma_max is None and recommended:
+            smax = PREDICTION_SIGMA_MAX
+        if smax is not None:
+            if mode != "default":
+                raise InputError("sigma_max applies to the default mode only")
+            from sumo_pf.estimation.pf.model import PARAM_BOUNDS  # lazy: numba-heavy
+
+            lo = dict(self.config.bounds).get("sigma", PARAM_BOUNDS["sigma"])[0]
+            self.config = self.config.with_(bounds={**dict(self.config.bounds),
+                                                    "sigma": (float(lo), smax)})
+        self.sigma_max = smax
+        self.v_max: np.ndarray | None = None
         self.mode = mode
         self.sample = bool(sample)
         self.n_particles = int(n_particles)
@@ -124,6 +193,7 @@ class ParticleFilterIDM(IDMController):
         from sumo_pf.estimation.pf.estimate import estimate  # lazy: the filter is heavy to import
 
         self.hidden = None
+        self.v_max = history_max_speed(history_tracks, self.ids.tolist())
         if self.view_end == "unknown":
             self.hidden = HiddenLeaders()
             self.hidden.prepare(history_tracks, self.ids.tolist())
@@ -176,6 +246,10 @@ class ParticleFilterIDM(IDMController):
         picked = est.sample_indices(rng) if self.sample else {}
         sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
         chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled, picked)
+        if self.v_des_cap is not None and self.v_max is not None:
+            ids = self.ids.tolist()
+            chosen = cap_v_des(chosen, self.v_max, self.v_des_cap,
+                               skip=[ids.index(v) for v in fell_back])
         self.params = stack_params(chosen)
         self.sigma = self.noise_scale * np.asarray(sigma) if self.sample else None
         self.rng = rng
@@ -183,7 +257,7 @@ class ParticleFilterIDM(IDMController):
         if est.has_memory:
             resid, rho = driver_memory(est, self.ids.tolist(), fell_back, picked, rng,
                                        draw=self.sample_start == "draw")
-            self.set_memory(resid, rho)
+            self.set_memory(resid, np.minimum(rho * self.rho_scale, 0.99))
         return chosen, fell_back, not_identified
 
     def _posterior_of(self, est: Any) -> dict[int, tuple[IDMParams | None, bool, bool]]:

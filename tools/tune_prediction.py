@@ -22,6 +22,10 @@ history's highest speed + 2 m/s, iid with sigma's prior ending at 1 m/s^2.
    AR(1) 0.40 m with a 2 s time constant; speeds carry its derivative), filter seed 0,
    noise generator seed ``default_rng([0, 10])``: is the disagreement the noise model's?
 
+Stage 2 (:data:`STAGE2`), added after stage 1's pair table and part 3 had been read, with
+the same seeds, windows and rule: driver memory gated by the i.i.d. sigma (its own devsynth
+bench runs beside the default).
+
 Rule (declared before the first run): a variant replaces the default only if (a) on the
 pairs its overall paired difference to the default has a 90 % interval wholly below 0,
 (b) on the pairs no |dv| bin's difference has its interval wholly above 0, and (c) on
@@ -46,6 +50,7 @@ import pickle
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -68,6 +73,13 @@ VARIANTS: dict[str, str] = {
     "iid, sigma <= 1": f"idm-pf[noise=iid,{BASE},sigma_max=1]",
 }
 DEFAULT = "default (iid)"
+#: stage 2, added after stage 1's pair table had been read (same seeds, windows, rule):
+#: memory only where the i.i.d. estimate's sigma is at most 1.5 m/s^2 (both estimates per
+#: target). Why: part 3's diagnosis showed memory losing only where positions carry video-
+#: like noise, which inflates the i.i.d. sigma (median 0.66 on the pairs, 2.0 with the
+#: noise); the gate 1.5 was read off a seed-0 sweep (0.8-2.0) on the pairs with and
+#: without the noise, BEFORE any devsynth run of it
+STAGE2: dict[str, str] = {"ar1 gated (iid sigma <= 1.5)": f"idm-pf[noise=ar1,{BASE},memory_gate=1.5]"}
 BINS = ("steady", "accelerating", "braking", "all")
 
 
@@ -110,6 +122,9 @@ def pair_errors(w: dict, label: str, seed: int, cache: Path, tag: str = "") -> n
 
     ctrl = make_controller(label)
     est = estimates(w, ctrl, seed, cache, tag)
+    if ctrl.memory_gate is not None:  # the i.i.d. estimate that gates (the same seed here)
+        iid = SimpleNamespace(config=ctrl.config.with_(noise="iid"))
+        ctrl.gate_estimates = estimates(w, iid, seed, cache, tag)
     W, h = w["s"].shape[0], int(w["h"])
     ctrl.ids = np.arange(W, dtype=np.int64)
     ctrl.v_max = w["v"][:, : h + 1].max(axis=1)
@@ -165,14 +180,15 @@ def noisy_windows(w: dict) -> dict:
     return out
 
 
-def scene_table(devsynth: Path, runs: Path, seeds) -> tuple[list[str], dict]:
-    """devsynth (tools/tune_scene.py's runs and table, the same variants)."""
+def scene_table(devsynth: Path, runs: Path, seeds, variants: dict[str, str], tag: str
+                ) -> tuple[list[str], dict]:
+    """devsynth (tools/tune_scene.py's runs and table) for ``variants`` (the default first)."""
     import tune_scene as TS
 
-    folders = TS.run(devsynth, runs, seeds=seeds, models=[*VARIANTS.values(), TS.REFERENCE],
-                     tag="-pred")
+    folders = TS.run(devsynth, runs, seeds=seeds, models=[*variants.values(), TS.REFERENCE],
+                     tag=tag)
     t = TS.load(folders)
-    names = {v: k for k, v in VARIANTS.items()}
+    names = {v: k for k, v in variants.items()}
     tab = TS.table(t, default=VARIANTS[DEFAULT])
     tab["model"] = tab["model"].map(lambda m: names.get(m, m))
     verdict = {r["model"]: (r["diff"], r["diff_lo"], r["diff_hi"])
@@ -184,8 +200,8 @@ def scene_table(devsynth: Path, runs: Path, seeds) -> tuple[list[str], dict]:
 def choose(pairs: dict, scenes: dict) -> tuple[str, list[str]]:
     """The rule of the module doc -> (chosen variant, one line per candidate)."""
     ok, why = [], []
-    for m in VARIANTS:
-        if m == DEFAULT:
+    for m in scenes:
+        if m == DEFAULT or m not in pairs:
             continue
         a = pairs[m]["all"][2] < 0.0
         worse = [b for b in BINS[:-1] if b in pairs[m] and pairs[m][b][1] > 0.0]
@@ -230,7 +246,7 @@ def main() -> int:
     t_wall = time.perf_counter()
     w = TM.windows(pairs, STRIDE_S)
     errs = {"const-speed": [TM.closed_loop(ConstSpeed(), w)] * len(seeds)}
-    for m, label in VARIANTS.items():
+    for m, label in {**VARIANTS, **STAGE2}.items():
         errs[m] = [pair_errors(w, label, s, args.cache) for s in seeds]
         print(f"pairs: {m} done ({time.perf_counter() - t_wall:.0f} s)", file=sys.stderr, flush=True)
     ptab, pver = pair_table(w, errs, len(pairs))
@@ -238,12 +254,15 @@ def main() -> int:
     TM.FIRST.clear()
     wn = noisy_windows(w)
     nerrs = {"const-speed": [TM.closed_loop(ConstSpeed(), wn)]}
-    for m in (DEFAULT, "ar1", "ar1, rho x0.5"):
-        nerrs[m] = [pair_errors(wn, VARIANTS[m], seeds[0], args.cache, tag="noisy-")]
+    noisy = {**VARIANTS, **STAGE2}
+    for m in (DEFAULT, "ar1", "ar1, rho x0.5", *STAGE2):
+        nerrs[m] = [pair_errors(wn, noisy[m], seeds[0], args.cache, tag="noisy-")]
     ntab, _ = pair_table(wn, nerrs, len(pairs))
     print(f"pairs with noise done ({time.perf_counter() - t_wall:.0f} s)", file=sys.stderr, flush=True)
-    stab, sver = scene_table(args.devsynth, args.runs, seeds)
-    chosen, why = choose(pver, sver)
+    stab, sver = scene_table(args.devsynth, args.runs, seeds, VARIANTS, "-pred")
+    stab2, sver2 = scene_table(args.devsynth, args.runs, seeds,
+                               {DEFAULT: VARIANTS[DEFAULT], **STAGE2}, "-pred2")
+    chosen, why = choose(pver, {**sver, **{m: v for m, v in sver2.items() if m in STAGE2}})
     text = [
         "# idm-pf's prediction settings on the development pairs and devsynth", "",
         "Generated by:",
@@ -252,16 +271,19 @@ def main() -> int:
         f"--out {args.out} --force",
         f"CPU: {describe()}; wall {time.perf_counter() - t_wall:.0f} s (a shared, loaded machine; "
         "cached estimates and bench runs are re-used)", "",
-        "Variants (bench labels):", *[f"- {m}: `{lab}`" for m, lab in VARIANTS.items()], "",
+        "Variants (bench labels):", *[f"- {m}: `{lab}`" for m, lab in VARIANTS.items()],
+        *[f"- stage 2: {m}: `{lab}`" for m, lab in STAGE2.items()], "",
         f"## 1. Development pairs: {w['s'].shape[0]} windows of {len(pairs)} pairs, filter seeds "
         f"{args.seeds}; 90 % bootstrap over pairs", "", *ptab, "",
         "First commanded acceleration against the driver's last second (correlation):", "", *first, "",
         "## 2. devsynth (bench seeds " + args.seeds + ", others replayed); 90 % bootstrap over scenarios",
         "", *stab, "",
+        "Stage 2 (module doc: added after stage 1's pair table), its own bench runs:", "", *stab2, "",
         "## 3. Diagnosis: the pairs with devsynth's measurement noise (filter seed "
         f"{seeds[0]}; not part of the rule)", "", *ntab, "",
         "## Rule (module doc) and outcome", "", *[f"- {x}" for x in why], "",
-        f"Chosen: {chosen}" + (" (the default stays)" if chosen == DEFAULT else f" = `{VARIANTS[chosen]}`"),
+        f"Chosen: {chosen}" + (" (the default stays)" if chosen == DEFAULT
+                               else f" = `{({**VARIANTS, **STAGE2})[chosen]}`"),
         "", "Inputs: the development pair files of the manifest (tests/test_split.py checks "
         f"them; {len(files)} files) and devsynth-s40..s43 (development seeds)."]
     with atomic_file(args.out, force=True) as tmp:

@@ -80,6 +80,12 @@ PREDICTION_NOISE = "iid"
 PREDICTION_RHO_SCALE = 1.0
 PREDICTION_V_DES_CAP: float | None = None
 PREDICTION_SIGMA_MAX: float | None = None
+#: gated driver memory: with a number g, idm-pf estimates each target with both noises and
+#: keeps the memory (the ar1 estimate and its t0 deviation) only for a target whose i.i.d.
+#: sigma is at most g m/s^2, the i.i.d. estimate otherwise (None = one estimate, the noise
+#: above). Why: a history whose accelerations are mostly position noise (video tracking)
+#: shows a large i.i.d. sigma, and there the AR(1) deviation carries that noise forward
+PREDICTION_MEMORY_GATE: float | None = None
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",

@@ -17,7 +17,8 @@ import numpy as np
 
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.config import (PREDICTION_NOISE, PREDICTION_RHO_SCALE,
+from sumo_pf.estimation.config import (PREDICTION_MEMORY_GATE, PREDICTION_NOISE,
+                                       PREDICTION_RHO_SCALE,
                                        PREDICTION_SIGMA_MAX, PREDICTION_V_DES_CAP, FilterConfig,
                                        chosen_params_config, default_config)
 from sumo_pf.evaluation.view_end import HiddenLeaders
@@ -129,7 +130,9 @@ class ParticleFilterIDM(IDMController):
     forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``),
     times ``rho_scale``. ``v_des_cap`` (m/s): v_des at most the highest speed of the
     target's history plus this (:func:`cap_v_des`); ``sigma_max``: the upper end of sigma's
-    prior in the estimate. Their None defaults are the ``PREDICTION_*`` values of
+    prior in the estimate; ``memory_gate`` (m/s^2, with ``noise="ar1"``): a second, i.i.d.
+    estimate, and memory only for the targets whose i.i.d. sigma is at most this (the
+    others drive their i.i.d. estimate without memory). Their None defaults are the ``PREDICTION_*`` values of
     :mod:`sumo_pf.estimation.config` for the recommended configuration
     (tools/tune_prediction.py), "as estimated" otherwise. Numbers may be given as text."""
 
@@ -141,7 +144,8 @@ class ParticleFilterIDM(IDMController):
                  sample_sigma: str = SAMPLE_SIGMA, sample_start: str = SAMPLE_START,
                  noise_clip: str = SAMPLE_CLIP, noise_scale: float = SAMPLE_NOISE_SCALE,
                  rho_scale: float | str | None = None, v_des_cap: float | str | None = None,
-                 sigma_max: float | str | None = None, **kw: Any) -> None:
+                 sigma_max: float | str | None = None,
+                 memory_gate: float | str | None = None, **kw: Any) -> None:
         super().__init__(**kw)
         for opt, val, known in (("sample_sigma", sample_sigma, SAMPLE_SIGMAS),
                                 ("sample_start", sample_start, SAMPLE_STARTS),
@@ -180,6 +184,13 @@ class ParticleFilterIDM(IDMController):
             self.config = self.config.with_(bounds={**dict(self.config.bounds),
                                                     "sigma": (float(lo), smax)})
         self.sigma_max = smax
+        gate = option_float("memory_gate", memory_gate, 0.0, 10.0)
+        if gate is None and memory_gate is None and recommended and noise == PREDICTION_NOISE:
+            gate = PREDICTION_MEMORY_GATE
+        if gate is not None and self.config.noise != "ar1":
+            raise InputError("memory_gate needs noise 'ar1' (the memory it gates)")
+        self.memory_gate = gate
+        self.gate_estimates: Any = None
         self.v_max: np.ndarray | None = None
         self.mode = mode
         self.sample = bool(sample)
@@ -204,6 +215,12 @@ class ParticleFilterIDM(IDMController):
                        vehicles=[int(v) for v in self.ids], keep_history=True,
                        config=self.config, seed=seed)
         self.estimates = est
+        self.gate_estimates = None
+        if self.memory_gate is not None:  # the i.i.d. estimate that decides, own seed
+            self.gate_estimates = estimate(
+                history_tracks, window=(f0, f1), window_unit="frame",
+                vehicles=[int(v) for v in self.ids], config=self.config.with_(noise="iid"),
+                seed=int(rng.integers(2**31)))
         fallback, fb_name = _fallback_params()
         chosen, fell_back, not_identified = self._draw(est, fallback, rng)
         self.info = {"mode": self.mode, "sample": self.sample, "n_particles": self.n_particles,
@@ -216,6 +233,7 @@ class ParticleFilterIDM(IDMController):
                      **({"memory": {str(v): {"resid": float(e), "rho": float(r)}
                                     for v, e, r in zip(self.ids.tolist(), self.resid, self.rho)}}
                         if self.resid is not None else {}),
+                     **({"memory_kept": self.info_gate} if self.gate_estimates is not None else {}),
                      "convergence": _convergence(est.history)}
 
     def redraw(self, rng: np.random.Generator) -> "ParticleFilterIDM":
@@ -246,6 +264,10 @@ class ParticleFilterIDM(IDMController):
         picked = est.sample_indices(rng) if self.sample else {}
         sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
         chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled, picked)
+        keep, fb_memory = None, fell_back
+        if self.gate_estimates is not None:
+            chosen, sigma, fell_back, not_identified, keep = self._gate(
+                chosen, sigma, fell_back, not_identified, fallback, rng)
         if self.v_des_cap is not None and self.v_max is not None:
             ids = self.ids.tolist()
             chosen = cap_v_des(chosen, self.v_max, self.v_des_cap,
@@ -255,18 +277,43 @@ class ParticleFilterIDM(IDMController):
         self.rng = rng
         self.resid = self.rho = self._e = None
         if est.has_memory:
-            resid, rho = driver_memory(est, self.ids.tolist(), fell_back, picked, rng,
+            resid, rho = driver_memory(est, self.ids.tolist(), fb_memory, picked, rng,
                                        draw=self.sample_start == "draw")
+            if keep is not None:
+                resid, rho = np.where(keep, resid, 0.0), np.where(keep, rho, 0.0)
             self.set_memory(resid, np.minimum(rho * self.rho_scale, 0.99))
         return chosen, fell_back, not_identified
+
+    def _gate(self, chosen: list[IDMParams], sigma: list[float], fell_back: list[int],
+              not_identified: list[int], fallback: IDMParams, rng: np.random.Generator
+              ) -> tuple[list[IDMParams], list[float], list[int], list[int], np.ndarray]:
+        """``memory_gate``: per target, the memory estimate's choice where the i.i.d.
+        estimate's sigma is at most the gate (``keep``), the i.i.d. estimate's otherwise
+        (its own particle when sampling, drawn from ``rng`` after the memory's)."""
+        g = self.gate_estimates
+        picked = g.sample_indices(rng) if self.sample else {}
+        sampled = {vid: g.particle_params(vid, j) for vid, j in picked.items()}
+        c_i, s_i, fb_i, ni_i = self._choose(g, fallback, sampled, picked)
+        keep = np.array([vid not in fell_back and (vid in fb_i or g.sigma_for(vid) <= self.memory_gate)
+                         for vid in self.ids.tolist()], dtype=bool)
+        ids = self.ids.tolist()
+        chosen = [a if k else b for a, b, k in zip(chosen, c_i, keep)]
+        sigma = [a if k else b for a, b, k in zip(sigma, s_i, keep)] if self.sample else sigma
+        fell_back = [v for v, k in zip(ids, keep) if (v in fell_back if k else v in fb_i)]
+        not_identified = [v for v, k in zip(ids, keep) if (v in not_identified if k else v in ni_i)]
+        self.info_gate = {str(v): bool(k) for v, k in zip(ids, keep)}
+        return chosen, sigma, fell_back, not_identified, keep
 
     def _posterior_of(self, est: Any) -> dict[int, tuple[IDMParams | None, bool, bool]]:
         """:func:`_posterior_means` of ``est``, read once per estimate (the K redraws share
         it through copy.copy: the table look-ups were most of a redraw's time)."""
         cache = getattr(self, "_posterior", None)
-        if cache is None or cache[0] is not est:
-            cache = self._posterior = (est, _posterior_means(est))
-        return cache[1]
+        if cache is None:
+            cache = self._posterior = {}
+        got = cache.get(id(est))
+        if got is None or got[0] is not est:
+            got = cache[id(est)] = (est, _posterior_means(est))
+        return got[1]
 
     def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams],
                 picked: dict[int, int] | None = None

@@ -66,3 +66,28 @@ def test_rho_scale_and_v_des_cap_reach_the_closed_loop(shared_data):
     assert np.all(np.isfinite(v_max))
     np.testing.assert_allclose(c.params.v_des, np.minimum(d.loc[ids, "v_des_mean"].to_numpy(), v_max))
     assert [c.info["params"][str(v)]["v_des"] for v in ids] == pytest.approx(list(c.params.v_des))
+
+
+def test_memory_gate_keeps_memory_only_below_the_iid_sigma(shared_data):
+    from sumo_pf.data.readers import read
+
+    tracks = read(shared_data / "commonroad" / "us101" / "USA_US101-13_1_T-1.xml")
+    hist = tracks.window(37, 67)
+    ids = [131, 132, 135]
+    with pytest.raises(InputError, match="needs noise 'ar1'"):
+        controllers.make("idm-pf", noise="iid", memory_gate=1.0)
+    plain = controllers.make("idm-pf", n_particles=64, noise="ar1")
+    plain.prepare(hist, ids, np.random.default_rng(3))
+    # a gate no sigma exceeds: the memory estimate as without a gate (same first seed)
+    wide = controllers.make("idm-pf", n_particles=64, noise="ar1", memory_gate="10")
+    wide.prepare(hist, ids, np.random.default_rng(3))
+    np.testing.assert_array_equal(wide.params.v_des, plain.params.v_des)
+    np.testing.assert_array_equal(wide.resid, plain.resid)
+    assert wide.info["memory_kept"] == {str(v): True for v in ids}
+    # a gate every sigma exceeds: the i.i.d. estimate's means, no memory
+    shut = controllers.make("idm-pf", n_particles=64, noise="ar1", memory_gate="0")
+    shut.prepare(hist, ids, np.random.default_rng(3))
+    g = shut.gate_estimates.drivers.set_index("vehicle_id")
+    np.testing.assert_allclose(shut.params.v_des, g.loc[ids, "v_des_mean"].to_numpy())
+    assert np.all(shut.resid == 0.0) and np.all(shut.rho == 0.0)
+    assert not any(shut.info["memory_kept"].values())

@@ -90,4 +90,4 @@ def test_memory_gate_keeps_memory_only_below_the_iid_sigma(shared_data):
     g = shut.gate_estimates.drivers.set_index("vehicle_id")
     np.testing.assert_allclose(shut.params.v_des, g.loc[ids, "v_des_mean"].to_numpy())
     assert np.all(shut.resid == 0.0) and np.all(shut.rho == 0.0)
-    assert not any(shut.info["memory_kept"].values())
+    assert not any(shut.info["memory_kept"].values()) and not shut.gate_estimates.has_memory

@@ -64,13 +64,14 @@ NOISES: tuple[str, ...] = ("iid", "ar1")
 #: the AR(1) kernel costs ~2.6x the iid one (the 15-minute scale goal is measured on iid)
 RECOMMENDED_NOISE = "iid"
 #: the noise of the prediction model ``idm-pf`` (``sumo-pf run``/``bench``, the Python
-#: ``predict``): iid. On whole development scenes (``tools/tune_scene.txt``: a camera view,
-#: leaders leaving it, correlated position errors) iid with the hidden-leader rule is
-#: 0.66 m below driver memory's pooled 5 s error, [-0.99, -0.33] m, and no |dv| bin is worse
-#: beyond its interval. On the development pairs (``tools/tune_memory.txt``: a leader always
-#: in view, no lateral motion) memory was better (0.45x vs 0.49x constant speed); the scenes
-#: are the later, closer test of the prediction task. ``noise="ar1"`` on request
-PREDICTION_NOISE = "iid"
+#: ``predict``): driver memory, gated (:data:`PREDICTION_MEMORY_GATE`). History: the
+#: development pairs (``tools/tune_memory.txt``: smooth reconstructed trajectories) preferred
+#: ar1, the whole synthetic scenes (``tools/tune_scene.txt``: video-like correlated position
+#: noise) iid; ``tools/tune_prediction.txt`` shows the noise is why (the pairs with devsynth's
+#: noise prefer iid too) and chose memory where the i.i.d. sigma is at most 1.5 m/s^2: pairs
+#: -0.104 m [-0.122, -0.087] against iid, devsynth -0.103 m [-0.274, +0.056], no |dv| bin
+#: worse. ``noise="iid"`` / ``"ar1"`` given explicitly: that noise alone, no gate
+PREDICTION_NOISE = "ar1"
 #: the prediction model's other choices (``tools/tune_prediction.py`` on the development pairs
 #: and devsynth): a factor on each driver's estimated rho (driver memory only, 1 = as
 #: estimated), a cap on v_des of ``v_des_cap`` m/s above the highest speed of the driver's
@@ -85,7 +86,7 @@ PREDICTION_SIGMA_MAX: float | None = None
 #: sigma is at most g m/s^2, the i.i.d. estimate otherwise (None = one estimate, the noise
 #: above). Why: a history whose accelerations are mostly position noise (video tracking)
 #: shows a large i.i.d. sigma, and there the AR(1) deviation carries that noise forward
-PREDICTION_MEMORY_GATE: float | None = None
+PREDICTION_MEMORY_GATE: float | None = 1.5
 
 #: fields that only the default mode reads (``params`` is checked by each mode itself)
 DEFAULT_MODE_ONLY: tuple[str, ...] = ("v_des_prior", "fixed_values", "meas_std", "meas_floor",

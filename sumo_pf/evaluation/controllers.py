@@ -130,9 +130,10 @@ class ParticleFilterIDM(IDMController):
     forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``),
     times ``rho_scale``. ``v_des_cap`` (m/s): v_des at most the highest speed of the
     target's history plus this (:func:`cap_v_des`); ``sigma_max``: the upper end of sigma's
-    prior in the estimate; ``memory_gate`` (m/s^2, with ``noise="ar1"``): a second, i.i.d.
+    prior in the estimate (tools/tune_prediction.py); ``memory_gate`` (m/s^2, with ``noise="ar1"``): a second, i.i.d.
     estimate, and memory only for the targets whose i.i.d. sigma is at most this (the
-    others drive their i.i.d. estimate without memory). Their None defaults are the ``PREDICTION_*`` values of
+    others drive their i.i.d. estimate without memory; the default only when ``noise`` is
+    not given: ``noise="ar1"`` alone is plain memory). Their None defaults are the ``PREDICTION_*`` values of
     :mod:`sumo_pf.estimation.config` for the recommended configuration
     (tools/tune_prediction.py), "as estimated" otherwise. Numbers may be given as text."""
 
@@ -161,6 +162,7 @@ class ParticleFilterIDM(IDMController):
         self.view_end = VIEW_END_DEFAULT if view_end is None else view_end
         self.hidden: HiddenLeaders | None = None
         self.config = filter_config(mode, n_particles, params, pf_options)
+        noise_given = noise is not None
         if (noise is None and mode == "default" and params is None
                 and "noise" not in (pf_options or {})):
             noise = PREDICTION_NOISE  # the prediction model's noise (tools/tune_scene.py)
@@ -185,7 +187,7 @@ class ParticleFilterIDM(IDMController):
                                                     "sigma": (float(lo), smax)})
         self.sigma_max = smax
         gate = option_float("memory_gate", memory_gate, 0.0, 10.0)
-        if gate is None and memory_gate is None and recommended and noise == PREDICTION_NOISE:
+        if gate is None and memory_gate is None and recommended and not noise_given:
             gate = PREDICTION_MEMORY_GATE
         if gate is not None and self.config.noise != "ar1":
             raise InputError("memory_gate needs noise 'ar1' (the memory it gates)")

@@ -91,3 +91,25 @@ def test_memory_gate_keeps_memory_only_below_the_iid_sigma(shared_data):
     np.testing.assert_allclose(shut.params.v_des, g.loc[ids, "v_des_mean"].to_numpy())
     assert np.all(shut.resid == 0.0) and np.all(shut.rho == 0.0)
     assert not any(shut.info["memory_kept"].values()) and not shut.gate_estimates.has_memory
+
+
+def test_the_default_gates_memory_and_a_named_noise_does_not():
+    rec = controllers.make("idm-pf")
+    assert rec.config.noise == C.PREDICTION_NOISE and rec.memory_gate == C.PREDICTION_MEMORY_GATE
+    assert controllers.make("idm-pf", noise="iid").memory_gate is None
+    assert controllers.make("idm-pf", noise="ar1").memory_gate is None
+    assert controllers.make("idm-pf", memory_gate="none").memory_gate is None
+    assert controllers.make("idm-pf", params=["v_des", "tau"]).memory_gate is None
+
+
+def test_the_gated_default_samples_reproducibly(shared_data):
+    from sumo_pf.data.readers import read
+
+    tracks = read(shared_data / "commonroad" / "us101" / "USA_US101-13_1_T-1.xml")
+    hist = tracks.window(37, 67)
+    c = controllers.make("idm-pf", n_particles=64, sample=True)
+    c.prepare(hist, [131, 132, 135], np.random.default_rng(2))
+    a, b = c.redraw(np.random.default_rng(9)), c.redraw(np.random.default_rng(9))
+    np.testing.assert_array_equal(a.params.v_des, b.params.v_des)
+    np.testing.assert_array_equal(a.resid, b.resid)
+    assert a.sigma is not None and np.all(np.isfinite(a.sigma)) and set(a.info_gate) == {"131", "132", "135"}

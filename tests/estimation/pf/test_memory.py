@@ -103,13 +103,15 @@ def test_iid_mode_is_untouched() -> None:
     with pytest.raises(InputError, match="no driver memory"):
         a.memory_for(int(a.vehicle_ids[0]))
     assert cfg_mod.NOISES == pf_model.NOISES
-    # estimates (for SUMO types) keep iid; so does the prediction model idm-pf since
-    # tools/tune_scene.py (memory on request)
+    # estimates (for SUMO types) keep iid; the prediction model idm-pf drives with gated
+    # memory since tools/tune_prediction.py (ar1, an i.i.d. estimate beside it as the gate)
     assert default_config().noise == "iid" and default_config("paper").noise == "iid"
-    assert cfg_mod.PREDICTION_NOISE == "iid"
+    assert cfg_mod.PREDICTION_NOISE == "ar1" and cfg_mod.PREDICTION_MEMORY_GATE == 1.5
     from sumo_pf.evaluation.controllers import make
     assert make("idm-pf").config.noise == cfg_mod.PREDICTION_NOISE
+    assert make("idm-pf").memory_gate == cfg_mod.PREDICTION_MEMORY_GATE
     assert make("idm-pf", noise="ar1").config.noise == "ar1"
+    assert make("idm-pf", noise="ar1").memory_gate is None  # named noise: no gate
     assert make("idm-pf", params=["v_des", "sigma"]).config.noise == "iid"
     assert make("idm-pf", noise="iid").config.noise == "iid"
     assert chosen_params_config(("v_des", "tau")).noise == "iid"

@@ -22,7 +22,7 @@ BLACKBOX_FILE = ROOT / "sumo_pf" / "models" / "fitted" / "blackbox_mlp.npz"
 LEARNED_FILE = ROOT / "sumo_pf" / "models" / "fitted" / "learned_gru.npz"
 #: tools that chose a setting, with their committed tables (an "Inputs" list each)
 CHOOSING_TABLES = (ROOT / "tools" / "tune_config.txt", ROOT / "tools" / "compare_likelihood.txt",
-                   ROOT / "tools" / "tune_memory.txt",
+                   ROOT / "tools" / "tune_memory.txt", ROOT / "tools" / "tune_prediction.txt",
                    ROOT / "tools" / "train_learned.txt")
 #: a follower of I-80 16:00-16:15 that is a target of the benchmark's I-80 scenario 8
 EVALUATED = ("ngsim_final_I80_trajectories-0400pm-0415pm_runfinal_I80_trajectories-"

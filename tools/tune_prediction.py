@@ -284,8 +284,10 @@ def main() -> int:
         "## Rule (module doc) and outcome", "", *[f"- {x}" for x in why], "",
         f"Chosen: {chosen}" + (" (the default stays)" if chosen == DEFAULT
                                else f" = `{({**VARIANTS, **STAGE2})[chosen]}`"),
-        "", "Inputs: the development pair files of the manifest (tests/test_split.py checks "
-        f"them; {len(files)} files) and devsynth-s40..s43 (development seeds)."]
+        "", "Inputs (development pair files, tests/test_split.py checks them):",
+        *[f"- {Path(f).name}" for f in files], "",
+        "Scenes (development: devsynth, tools/make_devsynth.py, seeds 40-43):",
+        *[f"- {f.name}" for f in sorted(args.devsynth.glob("devsynth-s*.txt"))]]
     with atomic_file(args.out, force=True) as tmp:
         Path(tmp).write_text("\n".join(text) + "\n", encoding="utf-8")
     print("\n".join(text))

@@ -17,8 +17,10 @@ import numpy as np
 
 from sumo_pf.data.tracks import Tracks
 from sumo_pf.errors import InputError
-from sumo_pf.estimation.config import (PREDICTION_NOISE, FilterConfig, chosen_params_config,
-                                       default_config)
+from sumo_pf.estimation.config import (PREDICTION_MEMORY_GATE, PREDICTION_NOISE,
+                                       PREDICTION_RHO_SCALE,
+                                       PREDICTION_SIGMA_MAX, PREDICTION_V_DES_CAP, FilterConfig,
+                                       chosen_params_config, default_config)
 from sumo_pf.evaluation.view_end import HiddenLeaders
 from sumo_pf.models.controllers import (NOISE_CLIPS, Base, ConstAccel, ConstSpeed, ControlInput,
                                         IDMController, PopulationIDM, ReplayModel, adapt,
@@ -54,6 +56,49 @@ SAMPLE_SIGMAS: tuple[str, ...] = ("particle", "mean")
 SAMPLE_STARTS: tuple[str, ...] = ("draw", "mean")
 
 
+def option_float(name: str, value: Any, lo: float = 0.0, hi: float = float("inf"),
+                 allow_none: bool = True) -> float | None:
+    """A numeric model option that may arrive as text (a benchmark label's
+    ``[rho_scale=0.5]``): a float in [lo, hi], or None for None/"none" when allowed."""
+    if value is None or (isinstance(value, str) and value.strip().lower() == "none"):
+        if allow_none:
+            return None
+        raise InputError(f"{name} needs a number, not {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number{' or none' if allow_none else ''}, "
+                         f"not {value!r}") from None
+    if not (np.isfinite(x) and lo <= x <= hi):
+        raise InputError(f"{name} must lie in [{lo:g}, {hi:g}], not {value!r}")
+    return x
+
+
+def history_max_speed(tracks: Tracks, ids: Sequence[int]) -> np.ndarray:
+    """(len(ids),) each vehicle's highest speed in ``tracks`` (NaN when absent): what the
+    ``v_des_cap`` of :class:`ParticleFilterIDM` is relative to."""
+    df = tracks.df
+    vmax = df.loc[df["vehicle_id"].isin(list(ids))].groupby("vehicle_id")["v"].max()
+    return vmax.reindex(list(ids)).to_numpy(dtype=float)
+
+
+def cap_v_des(params: Sequence[IDMParams], v_max: np.ndarray, cap: float | None,
+              skip: Sequence[int] = ()) -> list[IDMParams]:
+    """``params`` with v_des at most ``v_max + cap`` (per target, ``skip`` = indices left as
+    they are, e.g. the population fall-back); None or a NaN v_max leaves it. Why: 3 s of
+    following rarely identify v_des, whose posterior mean then sits in its prior's middle
+    (+3..5 m/s above the observed speed), and the IDM drives a steady driver towards it."""
+    if cap is None:
+        return list(params)
+    out = []
+    for k, p in enumerate(params):
+        if k in skip or not np.isfinite(v_max[k]):
+            out.append(p)
+        else:
+            out.append(p.with_(v_des=min(float(p.v_des), float(v_max[k]) + cap)))
+    return out
+
+
 def filter_config(mode: str, n_particles: int, params: Sequence[str] | None,
                   pf_options: dict[str, Any] | None) -> FilterConfig:
     """The filter configuration of ``mode``: the recommended one unless the caller chose
@@ -82,7 +127,15 @@ class ParticleFilterIDM(IDMController):
     otherwise chosen; None = :data:`PREDICTION_NOISE` (tools/tune_scene.py) for the recommended
     configuration, the configuration's own noise when ``params``/``pf_options`` chose it.
     With ``"ar1"`` each target also carries its deviation from its IDM at t0
-    forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``)."""
+    forward with its estimated rho (:func:`driver_memory`, ``IDMController.set_memory``),
+    times ``rho_scale``. ``v_des_cap`` (m/s): v_des at most the highest speed of the
+    target's history plus this (:func:`cap_v_des`); ``sigma_max``: the upper end of sigma's
+    prior in the estimate (tools/tune_prediction.py); ``memory_gate`` (m/s^2, with ``noise="ar1"``): a second, i.i.d.
+    estimate, and memory only for the targets whose i.i.d. sigma is at most this (the
+    others drive their i.i.d. estimate without memory; the default only when ``noise`` is
+    not given: ``noise="ar1"`` alone is plain memory). Their None defaults are the ``PREDICTION_*`` values of
+    :mod:`sumo_pf.estimation.config` for the recommended configuration
+    (tools/tune_prediction.py), "as estimated" otherwise. Numbers may be given as text."""
 
     name = "idm-pf"
 
@@ -91,7 +144,9 @@ class ParticleFilterIDM(IDMController):
                  noise: str | None = None, view_end: str | None = None,
                  sample_sigma: str = SAMPLE_SIGMA, sample_start: str = SAMPLE_START,
                  noise_clip: str = SAMPLE_CLIP, noise_scale: float = SAMPLE_NOISE_SCALE,
-                 **kw: Any) -> None:
+                 rho_scale: float | str | None = None, v_des_cap: float | str | None = None,
+                 sigma_max: float | str | None = None,
+                 memory_gate: float | str | None = None, **kw: Any) -> None:
         super().__init__(**kw)
         for opt, val, known in (("sample_sigma", sample_sigma, SAMPLE_SIGMAS),
                                 ("sample_start", sample_start, SAMPLE_STARTS),
@@ -107,11 +162,38 @@ class ParticleFilterIDM(IDMController):
         self.view_end = VIEW_END_DEFAULT if view_end is None else view_end
         self.hidden: HiddenLeaders | None = None
         self.config = filter_config(mode, n_particles, params, pf_options)
+        noise_given = noise is not None
         if (noise is None and mode == "default" and params is None
                 and "noise" not in (pf_options or {})):
             noise = PREDICTION_NOISE  # the prediction model's noise (tools/tune_scene.py)
         if noise is not None:
             self.config = self.config.with_(noise=noise)
+        recommended = mode == "default" and params is None and pf_options is None
+        rs = option_float("rho_scale", rho_scale, 0.0, 1.0)
+        self.rho_scale = rs if rs is not None else (PREDICTION_RHO_SCALE if recommended else 1.0)
+        cap = option_float("v_des_cap", v_des_cap, -5.0, 50.0)
+        self.v_des_cap = cap if cap is not None or v_des_cap is not None else (
+            PREDICTION_V_DES_CAP if recommended else None)
+        smax = option_float("sigma_max", sigma_max, 0.06, 10.0)
+        if smax is None and sigma_max is None and recommended:
+            smax = PREDICTION_SIGMA_MAX
+        if smax is not None:
+            if mode != "default":
+                raise InputError("sigma_max applies to the default mode only")
+            from sumo_pf.estimation.pf.model import PARAM_BOUNDS  # lazy: numba-heavy
+
+            lo = dict(self.config.bounds).get("sigma", PARAM_BOUNDS["sigma"])[0]
+            self.config = self.config.with_(bounds={**dict(self.config.bounds),
+                                                    "sigma": (float(lo), smax)})
+        self.sigma_max = smax
+        gate = option_float("memory_gate", memory_gate, 0.0, 10.0)
+        if gate is None and memory_gate is None and recommended and not noise_given:
+            gate = PREDICTION_MEMORY_GATE
+        if gate is not None and self.config.noise != "ar1":
+            raise InputError("memory_gate needs noise 'ar1' (the memory it gates)")
+        self.memory_gate = gate
+        self.gate_estimates: Any = None
+        self.v_max: np.ndarray | None = None
         self.mode = mode
         self.sample = bool(sample)
         self.n_particles = int(n_particles)
@@ -124,6 +206,7 @@ class ParticleFilterIDM(IDMController):
         from sumo_pf.estimation.pf.estimate import estimate  # lazy: the filter is heavy to import
 
         self.hidden = None
+        self.v_max = history_max_speed(history_tracks, self.ids.tolist())
         if self.view_end == "unknown":
             self.hidden = HiddenLeaders()
             self.hidden.prepare(history_tracks, self.ids.tolist())
@@ -134,6 +217,12 @@ class ParticleFilterIDM(IDMController):
                        vehicles=[int(v) for v in self.ids], keep_history=True,
                        config=self.config, seed=seed)
         self.estimates = est
+        self.gate_estimates = None
+        if self.memory_gate is not None:  # the i.i.d. estimate that decides, own seed
+            self.gate_estimates = estimate(
+                history_tracks, window=(f0, f1), window_unit="frame",
+                vehicles=[int(v) for v in self.ids], config=self.config.with_(noise="iid"),
+                seed=int(rng.integers(2**31)))
         fallback, fb_name = _fallback_params()
         chosen, fell_back, not_identified = self._draw(est, fallback, rng)
         self.info = {"mode": self.mode, "sample": self.sample, "n_particles": self.n_particles,
@@ -146,6 +235,7 @@ class ParticleFilterIDM(IDMController):
                      **({"memory": {str(v): {"resid": float(e), "rho": float(r)}
                                     for v, e, r in zip(self.ids.tolist(), self.resid, self.rho)}}
                         if self.resid is not None else {}),
+                     **({"memory_kept": self.info_gate} if self.gate_estimates is not None else {}),
                      "convergence": _convergence(est.history)}
 
     def redraw(self, rng: np.random.Generator) -> "ParticleFilterIDM":
@@ -176,23 +266,56 @@ class ParticleFilterIDM(IDMController):
         picked = est.sample_indices(rng) if self.sample else {}
         sampled = {vid: est.particle_params(vid, j) for vid, j in picked.items()}
         chosen, sigma, fell_back, not_identified = self._choose(est, fallback, sampled, picked)
+        keep, fb_memory = None, fell_back
+        if self.gate_estimates is not None:
+            chosen, sigma, fell_back, not_identified, keep = self._gate(
+                chosen, sigma, fell_back, not_identified, fallback, rng)
+        if self.v_des_cap is not None and self.v_max is not None:
+            ids = self.ids.tolist()
+            chosen = cap_v_des(chosen, self.v_max, self.v_des_cap,
+                               skip=[ids.index(v) for v in fell_back])
         self.params = stack_params(chosen)
         self.sigma = self.noise_scale * np.asarray(sigma) if self.sample else None
         self.rng = rng
         self.resid = self.rho = self._e = None
         if est.has_memory:
-            resid, rho = driver_memory(est, self.ids.tolist(), fell_back, picked, rng,
+            resid, rho = driver_memory(est, self.ids.tolist(), fb_memory, picked, rng,
                                        draw=self.sample_start == "draw")
-            self.set_memory(resid, rho)
+            if keep is not None:
+                resid, rho = np.where(keep, resid, 0.0), np.where(keep, rho, 0.0)
+            self.set_memory(resid, np.minimum(rho * self.rho_scale, 0.99))
         return chosen, fell_back, not_identified
+
+    def _gate(self, chosen: list[IDMParams], sigma: list[float], fell_back: list[int],
+              not_identified: list[int], fallback: IDMParams, rng: np.random.Generator
+              ) -> tuple[list[IDMParams], list[float], list[int], list[int], np.ndarray]:
+        """``memory_gate``: per target, the memory estimate's choice where the i.i.d.
+        estimate's sigma is at most the gate (``keep``), the i.i.d. estimate's otherwise
+        (its own particle when sampling, drawn from ``rng`` after the memory's)."""
+        g = self.gate_estimates
+        picked = g.sample_indices(rng) if self.sample else {}
+        sampled = {vid: g.particle_params(vid, j) for vid, j in picked.items()}
+        c_i, s_i, fb_i, ni_i = self._choose(g, fallback, sampled, picked)
+        keep = np.array([vid not in fell_back and (vid in fb_i or g.sigma_for(vid) <= self.memory_gate)
+                         for vid in self.ids.tolist()], dtype=bool)
+        ids = self.ids.tolist()
+        chosen = [a if k else b for a, b, k in zip(chosen, c_i, keep)]
+        sigma = [a if k else b for a, b, k in zip(sigma, s_i, keep)] if self.sample else sigma
+        fell_back = [v for v, k in zip(ids, keep) if (v in fell_back if k else v in fb_i)]
+        not_identified = [v for v, k in zip(ids, keep) if (v in not_identified if k else v in ni_i)]
+        self.info_gate = {str(v): bool(k) for v, k in zip(ids, keep)}
+        return chosen, sigma, fell_back, not_identified, keep
 
     def _posterior_of(self, est: Any) -> dict[int, tuple[IDMParams | None, bool, bool]]:
         """:func:`_posterior_means` of ``est``, read once per estimate (the K redraws share
         it through copy.copy: the table look-ups were most of a redraw's time)."""
         cache = getattr(self, "_posterior", None)
-        if cache is None or cache[0] is not est:
-            cache = self._posterior = (est, _posterior_means(est))
-        return cache[1]
+        if cache is None:
+            cache = self._posterior = {}
+        got = cache.get(id(est))
+        if got is None or got[0] is not est:
+            got = cache[id(est)] = (est, _posterior_means(est))
+        return got[1]
 
     def _choose(self, est: Any, fallback: IDMParams, sampled: dict[int, IDMParams],
                 picked: dict[int, int] | None = None

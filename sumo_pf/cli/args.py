@@ -215,17 +215,22 @@ def join_negative(argv: Sequence[str], options: Sequence[str] = RANGE_OPTIONS) -
 
 #: ``--noise`` / ``--lateral`` (``sumo-pf run`` one value, ``sumo-pf bench`` a list of them)
 NOISE_CHOICES: tuple[str, ...] = ("iid", "ar1")
-LATERAL_CHOICES: tuple[str, ...] = ("none", "const", "intent")
+#: "none" + :data:`sumo_pf.models.lateral.LATERAL_MODELS` (spelled out: --help stays light;
+#: tests/cli/test_args.py checks they agree)
+LATERAL_CHOICES: tuple[str, ...] = ("none", "const", "intent", "intent-cos", "intent-hold",
+                                    "intent-cos-hold")
 VIEW_END_CHOICES: tuple[str, ...] = ("free", "unknown")
 VIEW_END_HELP = ("idm-pf only: a leader that left the recorded view is still there at its last "
                  "speed (unknown, the default: tools/tune_scene.py) or the road is free (free, "
                  "the scene as replayed)")
-NOISE_HELP = ("idm-pf only: the filter's acceleration noise (default iid, the paper's: "
-              "tools/tune_scene.py; ar1 = driver memory)")
+NOISE_HELP = ("idm-pf only: the filter's acceleration noise. Default: gated driver memory "
+              "(ar1 for targets whose iid sigma is at most 1.5 m/s^2, iid otherwise: "
+              "tools/tune_prediction.py); iid (the paper's) or ar1 forces that noise alone")
 LATERAL_HELP = ("the built-in models' lateral model: none keeps the t0 lateral offset, const "
                 "extrapolates the lateral speed, intent finishes a lane change under way "
+                "(intent-cos along a raised cosine; -hold: a keeping target holds its offset) "
                 "(default: const for const-speed/const-accel, none for the IDM models: "
-                "tools/tune_scene.py)")
+                "tools/tune_lateral_scene.py)")
 
 
 def choice_list(choices: Sequence[str]):
@@ -251,7 +256,7 @@ def add_model_choices(p: argparse.ArgumentParser, several: bool = False) -> None
                    **kind)
     kind = {"type": choice_list(LATERAL_CHOICES)} if several else {"choices": LATERAL_CHOICES}
     p.add_argument("--lateral", default=None,
-                   metavar="none|const|intent[,...]" if several else None,
+                   metavar="none|const|intent|...[,...]" if several else None,
                    help=LATERAL_HELP + ("; a list gives one row per value of each IDM model "
                                         "(constant speed, the reference of every ratio, keeps "
                                         "its own)" if several else ""), **kind)

@@ -89,3 +89,11 @@ def test_building_the_parser_does_not_import_pandas():
             "print('pandas' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_lateral_choices_are_the_lateral_models():
+    """--lateral offers exactly "none" and every model models.lateral can make."""
+    from sumo_pf.cli.args import LATERAL_CHOICES
+    from sumo_pf.models.lateral import LATERAL_MODELS
+
+    assert LATERAL_CHOICES == ("none", *LATERAL_MODELS)

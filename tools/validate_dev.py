@@ -51,6 +51,49 @@ same rule decides whether the types should come from ``estimate --params all`` (
 
 Usage: ``OMP_NUM_THREADS=1 python tools/validate_dev.py > tools/validate_dev.txt`` (the
 committed output).
+
+``--devsynth`` (committed output ``tools/validate_devsynth.txt``): what drives the distance
+of the speed distribution, on the whole-scene development set ``devsynth``
+(``tools/make_devsynth.py``, seeds ``DEVSYNTH_SEEDS`` 40-43: 5 lanes, a 200 m view with
+300 m of road and traffic beyond it, 150 s, 2,000 veh/h/lane), in two kinds of scene
+declared before the run: the WHOLE 150 s scene of seeds 40 and 41, and a WINDOW of 15 s of
+every seed (``convert --time-range 40:55`` of the file's clock: a short view like the
+US-101 scenes, 6-17 s, where every vehicle is on the road from the first frame and the
+vehicles ahead of the view are not in the file); the machine's load allowed no more. The
+synthetic road has no posted limit; the studies get the evaluation roads' 65 mph
+(29.06 m/s, ``validate(lane_speed=)``) and the types are exported relative to it
+(``--speed relative --speed-limit 29.06``: each driver's top speed is its v_des), so that
+SUMO's default vType meets the cap it meets on US-101 and I-80 (on the network's 70 m/s it
+drives at up to 55 m/s and every ratio to it is flattered). Each scene is converted and
+estimated with the shipped defaults (``estimate --seed`` the devsynth seed), its types
+exported as
+
+* ``posterior``: the shipped default (``--unidentified posterior --equilibrium filter``),
+* ``population``: ``--unidentified population``,
+* ``recorded-max``: ``--unidentified recorded-max`` (an unidentified v_des = the driver's
+  fastest recorded speed + 2 %),
+* ``tau``: ``--equilibrium tau`` (posterior),
+* ``truth``: the generator's own drivers (every parameter the truth),
+
+and validated (``repeats=1``, seed 0) under both downstream boundaries, ``open`` and
+``recorded`` (a property of the study, applied to every study alike: the sumo-default and
+population studies are run once per scene and boundary and shared by all type files).
+Printed: per kind of scene and boundary, the four distances (speed and headway, KS and
+Wasserstein) of each type file's per-driver study, of the population and sumo-default
+studies, and the goal ratios (per-driver / sumo-default).
+
+Decision rules (declared before the run; a kind's figure is the mean over its scenes, the
+pooled figure the mean of the two kinds' figures):
+
+1. ``--downstream``: the boundary under which the TRUTH types' per-driver study is nearer
+   the recording (pooled mean of its speed KS and headway KS). Note: in a whole devsynth
+   scene the road beyond the view holds only vehicles the study has simulated itself, so
+   the truth types' open study is exact there; the windows are where the boundary matters.
+2. the exported types: under the chosen boundary, the estimated type file with the lowest
+   pooled mean goal ratio (four distances) replaces the shipped default (``posterior``) if
+   that ratio is lower than the default's by more than 0.05; ``tau``'s other condition (the
+   development pairs' headway KS and Wasserstein lower than ``filter``'s) holds in the
+   committed ``tools/validate_dev.txt``.
 """
 from __future__ import annotations
 
@@ -257,9 +300,137 @@ def show(df: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+#: the devsynth part (see the module doc): windows of the file's clock, s; type files
+WINDOWS = ((40.0, 55.0),)
+WHOLE_SEEDS = (40, 41)
+#: the evaluation roads' posted limit (65 mph), given to the synthetic studies
+DS_LIMIT = 29.06
+DS_TYPES = {"posterior": ["--unidentified", "posterior", "--equilibrium", "filter"],
+            "population": ["--unidentified", "population", "--equilibrium", "filter"],
+            "recorded-max": ["--unidentified", "recorded-max", "--equilibrium", "filter"],
+            "tau": ["--unidentified", "posterior", "--equilibrium", "tau"],
+            "truth": []}
+BOUNDARIES = ("open", "recorded")
+
+
+def _distances(res: dict, model: str) -> dict[str, float]:
+    out = {}
+    for q, dn in DISTANCES:
+        v = res["models"][model][q][dn]
+        out[f"{q}.{dn}"] = np.nan if v is None else v["mean"]
+    return out
+
+
+def devsynth_scene(path: Path, truth_csv: Path, seed: int, kind: str, window, folder: Path) -> list[dict]:
+    """Every (type file, boundary) row of one devsynth scene (see the module doc)."""
+    from sumo_pf.evaluation.validation import validate
+
+    sc = folder / "sc"
+    cli(["convert", str(path), "--out", str(sc)]
+        + ([] if window is None else ["--time-range", f"{window[0]:g}:{window[1]:g}"]))
+    cli(["estimate", "--scenario", str(sc), "--out", str(folder / "drivers.csv"), "--seed", str(seed)])
+    truth_table(pd.read_csv(truth_csv, comment="#"), folder / "truth_drivers.csv")
+    types = {}
+    for name, extra in DS_TYPES.items():
+        types[name] = folder / f"{name}.types.xml"
+        table = "truth_drivers.csv" if name == "truth" else "drivers.csv"
+        cli(["export-vtypes", str(folder / table), "--scenario", str(sc), "--speed", "relative",
+             "--speed-limit", str(DS_LIMIT), "--out", str(types[name]), *extra])
+    rows = []
+    scene = f"s{seed}" + ("" if window is None else f"@{window[0]:g}-{window[1]:g}")
+    for down in BOUNDARIES:
+        base = validate(sc, types["posterior"], folder / f"v-base-{down}", seed=0, repeats=1,
+                        downstream=down, models=("population", "sumo-default"), lane_speed=DS_LIMIT)
+        ref = {m: _distances(base, m) for m in ("population", "sumo-default")}
+        for name, tf in types.items():
+            res = validate(sc, tf, folder / f"v-{name}-{down}", seed=0, repeats=1, downstream=down,
+                           models=("per-driver",), lane_speed=DS_LIMIT)
+            row = {"scene": scene, "kind": kind, "types": name, "downstream": down,
+                   "own": res["info"]["with_own_type"], "drawn": res["info"]["from_distribution"]}
+            ours = _distances(res, "per-driver")
+            for k in ours:
+                row[f"per-driver|{k}"] = ours[k]
+                for m in ref:
+                    row[f"{m}|{k}"] = ref[m][k]
+                row[f"ratio|{k}"] = ours[k] / ref["sumo-default"][k]
+            rows.append(row)
+    return rows
+
+
+def run_devsynth() -> int:
+    """The ``--devsynth`` part of the module doc: its tables and the rules' choices."""
+    from machine import describe  # tools/machine.py
+
+    import make_devsynth
+    from sumo_pf.data.split import DEVSYNTH_SEEDS
+
+    print("# what drives validate's speed distance, on devsynth (tools/validate_dev.py --devsynth)")
+    print(f"# {describe()} (a loaded shared machine)")
+    print(f"# devsynth seeds {list(DEVSYNTH_SEEDS)} (tools/make_devsynth.py); whole 150 s scenes and "
+          f"windows {[f'{a:g}:{b:g}' for a, b in WINDOWS]} s; type files {list(DS_TYPES)}; "
+          f"boundaries {list(BOUNDARIES)}")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="validate-devsynth-") as tmp:
+        tmp = Path(tmp)
+        with contextlib.redirect_stdout(io.StringIO()):
+            make_devsynth.main(["--out", str(tmp / "ds")])
+        for seed in DEVSYNTH_SEEDS:
+            rec = tmp / "ds" / f"devsynth-s{seed:02d}.txt"
+            truth = tmp / "ds" / "truth" / f"devsynth-s{seed:02d}.csv"
+            for kind, window in (*(("window", w) for w in WINDOWS),
+                                 *((("whole", None),) if seed in WHOLE_SEEDS else ())):
+                folder = tmp / f"s{seed}-{kind}-{0 if window is None else int(window[0])}"
+                folder.mkdir()
+                r = devsynth_scene(rec, truth, seed, kind, window, folder)
+                rows += r
+                d = pd.DataFrame(r)
+                print(f"{r[0]['scene']:<12} " + "; ".join(
+                    f"{t}/{b}: speed KS {g['per-driver|speed.ks'].iloc[0]:.3f} ratio "
+                    f"{g['ratio|speed.ks'].iloc[0]:.2f}"
+                    for (t, b), g in d.groupby(["types", "downstream"], sort=False)), flush=True)
+    df = pd.DataFrame(rows)
+    cols = [f"{q}.{dn}" for q, dn in DISTANCES]
+    print("\n## per kind of scene (mean over its scenes): per-driver distance (ratio to sumo-default)")
+    for kind, g in df.groupby("kind", sort=False):
+        print(f"\n### {kind} scenes ({g['scene'].nunique()}: {', '.join(g['scene'].unique())})")
+        print("| types | downstream | own/drawn | " + " | ".join(cols) + " | mean ratio [min, max over scenes] |")
+        print("|---|---|---|" + "---|" * len(cols) + "---|")
+        for down in BOUNDARIES:
+            ref = g[g["downstream"] == down].mean(numeric_only=True)
+            for m in ("sumo-default", "population"):
+                print(f"| ({m}) | {down} | | " + " | ".join(f"{ref[f'{m}|{c}']:.3f}" for c in cols) + " | |")
+            for t in DS_TYPES:
+                gt = g[(g["types"] == t) & (g["downstream"] == down)]
+                r = gt.mean(numeric_only=True)
+                per_scene = gt[[f"ratio|{c}" for c in cols]].mean(axis=1)
+                print(f"| {t} | {down} | {r['own']:.0f}/{r['drawn']:.0f} | " + " | ".join(
+                    f"{r[f'per-driver|{c}']:.3f} ({r[f'ratio|{c}']:.2f})" for c in cols)
+                      + f" | {np.mean([r[f'ratio|{c}'] for c in cols]):.3f} "
+                        f"[{per_scene.min():.2f}, {per_scene.max():.2f}] |")
+    kinds = df.groupby(["kind", "types", "downstream"]).mean(numeric_only=True)
+    pooled = kinds.groupby(["types", "downstream"]).mean()
+    truth_ks = pooled.loc["truth"][["per-driver|speed.ks", "per-driver|headway.ks"]].mean(axis=1)
+    print("\nrule 1: truth types, pooled mean of speed KS and headway KS: "
+          + ", ".join(f"{b} {truth_ks[b]:.3f}" for b in BOUNDARIES))
+    down = min(BOUNDARIES, key=lambda b: truth_ks[b])
+    ratio = pooled[[f"ratio|{c}" for c in cols]].mean(axis=1)
+    est = [t for t in DS_TYPES if t != "truth"]
+    print(f"rule 2 (downstream {down}): pooled mean goal ratio "
+          + ", ".join(f"{t} {ratio[(t, down)]:.3f}" for t in est)
+          + f" (truth {ratio[('truth', down)]:.3f})")
+    best = min(est, key=lambda t: ratio[(t, down)])
+    types = best if ratio[(best, down)] < ratio[("posterior", down)] - 0.05 else "posterior"
+    print(f"\nchoice (the docstring's rules): --downstream {down}; types {types} "
+          f"({' '.join(DS_TYPES[types])})")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.parse_args()
+    ap.add_argument("--devsynth", action="store_true",
+                    help="the devsynth part (tools/validate_devsynth.txt) instead of the pairs and synth part")
+    if ap.parse_args().devsynth:
+        return run_devsynth()
     from machine import describe  # tools/machine.py
 
     print("# sumo-pf validate on synthetic development scenes (tools/validate_dev.py)")

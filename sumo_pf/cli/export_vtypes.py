@@ -18,6 +18,10 @@ SPEED_DEFAULT = "relative"
 DISTRIBUTION_DEFAULT = "drivers"
 #: the time-gap source (sumo_pf.sumo.vtypes.EQUILIBRIUM_DEFAULT; a test checks they agree)
 EQUILIBRIUM_DEFAULT = "filter"
+#: what an unidentified parameter takes (sumo_pf.sumo.vtypes.UNIDENTIFIED_DEFAULT; a test
+#: checks they agree) and the choices (no import of sumo.vtypes at parser build time)
+UNIDENTIFIED_DEFAULT = "posterior"
+UNIDENTIFIED = ("population", "posterior", "recorded-max")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,10 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--distribution-id", default=DISTRIBUTION_DEFAULT, metavar="ID",
                         help="id of the <vTypeDistribution> of all drivers, for type=\"ID\" in "
                         "routes (default %(default)s); each driver's type is driver_<vehicle_id>")
-    parser.add_argument("--unidentified", choices=("population", "posterior"), default="posterior",
+    parser.add_argument("--unidentified", choices=UNIDENTIFIED, default=UNIDENTIFIED_DEFAULT,
                         help="value of a parameter the filter did not identify: population = the "
                         "committed population fit's; posterior = the driver's own posterior mean, "
-                        "which its identified parameters are conditional on (default %(default)s)")
+                        "which its identified parameters are conditional on; recorded-max = "
+                        "posterior, but an unidentified v_des is the driver's fastest recorded "
+                        "speed + 2%% (needs --scenario) (default %(default)s)")
     parser.add_argument("--equilibrium", choices=("filter", "tau", "tau-dmin"),
                         default=EQUILIBRIUM_DEFAULT,
                         help="time gap: filter = the filter's values; tau = refit each driver's "
@@ -122,6 +128,9 @@ def main(args: argparse.Namespace) -> int:
           f"--step-method.ballistic true --lanechange.overtake-right true)")
     if info.v_des_checked:
         kinds = [k for _, _, k in info.v_des_changes]
+        if kinds.count("not-identified"):
+            print(f"desired speed not identified for {kinds.count('not-identified')} driver(s): "
+                  f"their recorded maximum + {RECORDED_MARGIN:.0%} (--unidentified recorded-max)")
         print(f"desired speed checked against each driver's recorded maximum speed: "
               f"{len(kinds)} changed ({kinds.count('jam')} estimated in a jam and "
               f"{kinds.count('never-free')} never near it -> the population's; "

@@ -43,7 +43,11 @@ interval in ``ATTR.q05``/``ATTR.q95``), ``fixed`` (the value the filter held it 
 parameters were estimated jointly with; a population v_des of 45 m/s beside a tau
 estimated with v_des ~15 m/s makes a driver who keeps its recorded gaps close them) or
 ``default`` (no population value: sigma 0) or ``equilibrium`` (tau, d_min: refitted to
-the recorded steady-state gaps, see "Time gap" above).
+the recorded steady-state gaps, see "Time gap" above). ``unidentified="recorded-max"``: as
+``posterior``, except an unidentified v_des, which takes the driver's fastest recorded
+speed + :data:`RECORDED_MARGIN` (source ``recorded-max``; needs ``recorded_max``): a short
+view seldom shows a driver's desired speed, and the posterior mean of a v_des the data did
+not inform is the prior's, above what the driver was seen to drive.
 
 Time gap against the recorded gaps (``equilibrium``, with ``steady``: each driver's rows of
 steady car following in the scenario, :func:`steady_rows`). The recommended filter holds
@@ -104,7 +108,7 @@ V_DES_MAX = BOUNDS["v"].hi
 SPEED_MODES = ("relative", "absolute")
 #: what a parameter the filter did not identify takes: the population's value, or the
 #: driver's own posterior mean (the value its identified parameters are conditional on)
-UNIDENTIFIED = ("population", "posterior")
+UNIDENTIFIED = ("population", "posterior", "recorded-max")
 #: chosen by tools/validate_dev.py on synthetic development scenes (tools/validate_dev.txt):
 #: the per-driver study's mean goal ratio (ours / SUMO default, speed and headway, KS and
 #: Wasserstein) 0.26 with the posterior, 0.62 with the population (45 m/s v_des)
@@ -438,6 +442,8 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
         raise InputError(f"unknown --unidentified {unidentified!r} ({' or '.join(UNIDENTIFIED)})")
     if equilibrium not in EQUILIBRIUM_MODES:
         raise InputError(f"unknown --equilibrium {equilibrium!r} ({', '.join(EQUILIBRIUM_MODES)})")
+    if unidentified == "recorded-max" and recorded_max is None:
+        raise InputError("--unidentified recorded-max needs the recorded speeds: give --scenario")
     if speed not in SPEED_MODES:
         raise InputError(f"unknown --speed {speed!r} ({' or '.join(SPEED_MODES)})")
     for name, v, (lo, hi), unit in (("--step-length", step_length, DT_RANGE, "s"),
@@ -478,7 +484,8 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
         if not _bool(row["estimable"], file, line, "estimable"):
             skipped.append((vid, "not estimable"))
             continue
-        vals = driver_values(row, file, line, pop, unidentified)
+        vals = driver_values(row, file, line, pop,
+                             "posterior" if unidentified == "recorded-max" else unidentified)
         v_max, why = None, ""
         if recorded_max is not None and vid not in recorded_max:
             unchecked.append(vid)  # not recorded there (another recording?): nothing to check
@@ -488,6 +495,10 @@ def vtypes_tree(df: pd.DataFrame, file: str | Path, step_length: float = DATA_ST
                       and pd.notna(row[f"v_des_{st}"]) else None) for st in ("q05", "q95")}
             v_new, src, kind, why = checked_desired_speed(*vals["v_des"], q["q05"], q["q95"],
                                                           v_max, pop["v_des"])
+            if unidentified == "recorded-max" and vals["v_des"][1] == "posterior":
+                v_new, src, kind = v_max * (1.0 + RECORDED_MARGIN), "recorded-max", "not-identified"
+                why = (f"not identified (posterior {vals['v_des'][0]:.4g} m/s): the recorded "
+                       f"maximum {v_max:.4g} m/s + {RECORDED_MARGIN:.0%}")
             if kind:
                 changes.append((vid, src, kind))
                 estimate_v = vals["v_des"]

@@ -443,3 +443,37 @@ def test_cli_equilibrium_default_is_the_apis_and_needs_the_scenario(tmp_path, ca
     assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--scenario", str(SAMPLE),
                      "--speed", "absolute", "--force", "--equilibrium", "tau"]) == 0
     assert "refitted to the recorded steady-state gaps for" in capsys.readouterr().out
+
+
+def test_unidentified_recorded_max_sets_an_unidentified_v_des_to_the_recorded_maximum(tmp_path):
+    """--unidentified recorded-max: an unidentified v_des -> recorded max + 2 %, an
+    identified one keeps its estimate; without the recorded speeds it is refused."""
+    from sumo_pf.cli import export_vtypes as cmd
+    from sumo_pf.sumo import vtypes
+
+    assert vtypes.UNIDENTIFIED == cmd.UNIDENTIFIED
+    assert inspect_default("unidentified") == vtypes.UNIDENTIFIED_DEFAULT == cmd.UNIDENTIFIED_DEFAULT
+    d = _drivers(2)
+    d.loc[0, ["v_des_mean", "v_des_q05", "v_des_q95"]] = (30.0, 29.0, 31.0)
+    d.loc[1, "v_des_identified"] = False
+    csv = tmp_path / "d.csv"
+    d.to_csv(csv, index=False)
+    v_max = {"1": 27.0, "2": 12.0}
+    out = tmp_path / "o.add.xml"
+    info = export_vtypes(csv, out, speed_limit=LIMIT, recorded_max=v_max, unidentified="recorded-max")
+    assert info.v_des_changes == (("2", "recorded-max", "not-identified"),)
+    root = etree.parse(str(out)).getroot()
+    t1, t2 = (root.find(f"vType[@id='driver_{i}']") for i in (1, 2))
+    assert float(t1.get("speedFactor")) == 30.0 / LIMIT
+    assert float(t2.get("speedFactor")) == pytest.approx(12.0 * 1.02 / LIMIT)
+    p2 = _vdes_params(t2)
+    assert p2["speedFactor.source"] == "recorded-max" and "not identified" in p2["speedFactor.reason"]
+    with pytest.raises(InputError, match="recorded-max needs"):
+        export_vtypes(csv, tmp_path / "p.add.xml", speed_limit=LIMIT, unidentified="recorded-max")
+
+
+def inspect_default(name: str):
+    import inspect
+
+    from sumo_pf.sumo import vtypes
+    return inspect.signature(vtypes.vtypes_tree).parameters[name].default

@@ -4,8 +4,8 @@
 # Every scene carries its road's posted limit (65 mph, NGSIM's freeways and CommonRoad US-101),
 # which validate gives the study's lanes (one study per scene).
 # Run from the repository root: sh docs/validate-example/run.sh
-# EXPORT: extra export-vtypes options (default none; summary_equilibrium_tau.txt: EXPORT="--equilibrium
-# tau" TYPES=tau: TYPES names its type files and pages apart, the scenes are shared)
+# EXPORT: extra export-vtypes options (default none; e.g. EXPORT="--equilibrium filter" TYPES=filter,
+# the former default of summary_filter.txt: TYPES names its type files and pages apart, the scenes are shared)
 set -e
 OUT=${OUT:-/tmp/validate}
 EXPORT=${EXPORT:-}

@@ -17,7 +17,7 @@ from sumo_pf.cli.args import positive_float, step_length, vehicle_length, vehicl
 SPEED_DEFAULT = "relative"
 DISTRIBUTION_DEFAULT = "drivers"
 #: the time-gap source (sumo_pf.sumo.vtypes.EQUILIBRIUM_DEFAULT; a test checks they agree)
-EQUILIBRIUM_DEFAULT = "filter"
+EQUILIBRIUM_DEFAULT = "tau"
 #: what an unidentified parameter takes (sumo_pf.sumo.vtypes.UNIDENTIFIED_DEFAULT; a test
 #: checks they agree) and the choices (no import of sumo.vtypes at parser build time)
 UNIDENTIFIED_DEFAULT = "posterior"
@@ -66,7 +66,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "tau so that its IDM equilibrium gap matches its steady-state gaps in "
                         "--scenario (the filter's tau, with a_max and b_pref fixed, keeps them "
                         "~14%% short behind recorded leaders); tau-dmin = refit d_min too "
-                        "(default %(default)s; tools/validate_dev.txt)")
+                        "(default %(default)s, chosen in tools/validate_devsynth.txt; without "
+                        "--scenario the filter's values)")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
     parser.add_argument("--source", default="",
@@ -147,8 +148,8 @@ def main(args: argparse.Namespace) -> int:
               f"to the recorded steady-state gaps for {info.equilibrium_refits} driver(s); "
               f"{info.equilibrium_kept} with too few steady rows keep the filter's")
     elif args.equilibrium != "filter" and args.scenario is None:
-        print("note: --equilibrium needs --scenario (the recorded gaps): the filter's tau is "
-              "exported", file=sys.stderr)
+        print(f"note: --equilibrium {args.equilibrium} needs --scenario (the recorded gaps): "
+              "the filter's tau is exported", file=sys.stderr)
     if info.skipped:
         ids = ", ".join(v for v, _ in info.skipped[:10]) + (" ..." if len(info.skipped) > 10 else "")
         print(f"skipped {len(info.skipped)} non-estimable driver(s): {ids}", file=sys.stderr)

@@ -53,8 +53,8 @@ Time gap against the recorded gaps (``equilibrium``, with ``steady``: each drive
 steady car following in the scenario, :func:`steady_rows`). The recommended filter holds
 a_max at 1 and b_pref at 1.5 m/s^2, and its tau absorbs what those miss: on the
 development pairs the exported drivers kept time headways ~14 % shorter than the
-recorded ones (tools/validate_dev.txt). ``tau`` (not the default: see
-:data:`EQUILIBRIUM_DEFAULT`) refits tau so that the type's IDM
+recorded ones (tools/validate_dev.txt). ``tau`` (the default, :data:`EQUILIBRIUM_DEFAULT`;
+without ``steady`` the filter's values are kept) refits tau so that the type's IDM
 equilibrium gap ``(d_min + v tau) / sqrt(1 - (v / v_des)^4)`` matches the driver's own
 steady-state gaps (least squares over those rows, d_min and v_des as exported);
 ``tau-dmin`` refits both (d_min >= D_MIN_RANGE[0]); ``filter`` keeps the filter's values.
@@ -128,10 +128,12 @@ RECORDED_MARGIN = 0.02
 NEVER_FREE_TERM = 0.1
 #: how tau (and d_min) are set (``equilibrium``; see the module doc)
 EQUILIBRIUM_MODES = ("filter", "tau", "tau-dmin")
-#: chosen by tools/validate_dev.py on development data (tools/validate_dev.txt): "tau"
-#: halves the development pairs' headway distance behind recorded leaders but, on the
-#: synthetic scenes, trades speed for headway distance (mean goal ratio 0.36 against 0.30)
-EQUILIBRIUM_DEFAULT = "filter"
+#: chosen by ``tools/validate_dev.py --devsynth`` on the development scenes devsynth
+#: (tools/validate_devsynth.txt): the per-driver study's mean goal ratio (ours / SUMO
+#: default, speed and headway, KS and Wasserstein; short windows and whole scenes) 0.364
+#: with "tau" against 0.419 with the filter's tau; on the development I-80 pairs "tau"
+#: halves the follower's headway distance behind its recorded leader (tools/validate_dev.txt)
+EQUILIBRIUM_DEFAULT = "tau"
 #: steady car following: a leader, |v - v_leader| and |a| below these (m/s, m/s^2), the
 #: follower above MIN_STEADY_SPEED and its free-road term (v / v_des)^4 below STEADY_FREE
 STEADY_DV, STEADY_A, MIN_STEADY_SPEED, STEADY_FREE = 1.0, 0.5, 1.0, 0.5

@@ -439,7 +439,7 @@ def test_cli_equilibrium_default_is_the_apis_and_needs_the_scenario(tmp_path, ca
     out = tmp_path / "o.add.xml"
     assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--speed-limit", "29",
                      "--equilibrium", "tau"]) == 0
-    assert "--equilibrium needs --scenario" in capsys.readouterr().err
+    assert "--equilibrium tau needs --scenario" in capsys.readouterr().err
     assert cli.main(["export-vtypes", _csv(tmp_path), "--out", str(out), "--scenario", str(SAMPLE),
                      "--speed", "absolute", "--force", "--equilibrium", "tau"]) == 0
     assert "refitted to the recorded steady-state gaps for" in capsys.readouterr().out

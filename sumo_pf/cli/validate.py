@@ -8,6 +8,10 @@ from pathlib import Path
 
 from sumo_pf.cli.args import positive_float, positive_int, seed
 
+#: the study's boundary beyond the section (sumo_pf.evaluation.validation.DOWNSTREAM_DEFAULT;
+#: a test checks they agree: the module is not imported to build the parser)
+DOWNSTREAM_DEFAULT = "open"
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", type=Path, required=True, help="scenario folder (sumo-pf convert)")
@@ -29,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the study's lane speed limit, m/s (for types whose desired speed is "
                    "relative to the road, speedFactor; default: the recording's speed limit when "
                    "it has one (highD), else the scenario network's, 70 m/s)")
-    p.add_argument("--downstream", choices=("recorded", "open"), default="open",
+    p.add_argument("--downstream", choices=("recorded", "open"), default=DOWNSTREAM_DEFAULT,
                    help="beyond the recorded section's end: recorded = vehicles held at the "
                    "speed the recording's vehicles left the section at (its lane, that frame; the "
                    "congestion ahead of the camera), open = free road (as a plain sumo run of the "

@@ -66,7 +66,8 @@ GOAL_METRICS = ("headway", "speed")
 DOWNSTREAMS = ("recorded", "open")
 #: chosen by tools/validate_dev.py on synthetic development scenes: with the generator's own
 #: drivers the open study is the nearer to the recording (mean speed/headway KS 0.021
-#: against 0.026); those scenes have no congestion downstream, which US-101's has
+#: against 0.026; on devsynth's 15 s windows and whole scenes 0.055 against 0.062,
+#: tools/validate_devsynth.txt); those scenes have no congestion downstream, which US-101's has
 DOWNSTREAM_DEFAULT = "open"
 #: time headways are taken only behind followers faster than this (a standing queue's
 #: headway is infinite and says nothing about car following)

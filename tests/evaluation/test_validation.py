@@ -192,3 +192,13 @@ def test_relative_types_carry_the_limit_they_were_written_for(tmp_path):
     tree, _ = vtypes_tree(d, "d.csv", speed="absolute")
     tree.write(str(tmp_path / "abs.xml"))
     assert V.read_type_file(tmp_path / "abs.xml").relative_limits == ()
+
+
+def test_cli_downstream_default_is_the_apis():
+    import inspect
+
+    from sumo_pf.cli import validate as cmd
+    from sumo_pf.evaluation import validation
+
+    assert inspect.signature(validation.validate).parameters["downstream"].default == \
+        validation.DOWNSTREAM_DEFAULT == cmd.DOWNSTREAM_DEFAULT

@@ -17,7 +17,11 @@ from sumo_pf.cli.args import positive_float, step_length, vehicle_length, vehicl
 SPEED_DEFAULT = "relative"
 DISTRIBUTION_DEFAULT = "drivers"
 #: the time-gap source (sumo_pf.sumo.vtypes.EQUILIBRIUM_DEFAULT; a test checks they agree)
-EQUILIBRIUM_DEFAULT = "filter"
+EQUILIBRIUM_DEFAULT = "tau"
+#: what an unidentified parameter takes (sumo_pf.sumo.vtypes.UNIDENTIFIED_DEFAULT; a test
+#: checks they agree) and the choices (no import of sumo.vtypes at parser build time)
+UNIDENTIFIED_DEFAULT = "posterior"
+UNIDENTIFIED = ("population", "posterior", "recorded-max")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,17 +54,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--distribution-id", default=DISTRIBUTION_DEFAULT, metavar="ID",
                         help="id of the <vTypeDistribution> of all drivers, for type=\"ID\" in "
                         "routes (default %(default)s); each driver's type is driver_<vehicle_id>")
-    parser.add_argument("--unidentified", choices=("population", "posterior"), default="posterior",
+    parser.add_argument("--unidentified", choices=UNIDENTIFIED, default=UNIDENTIFIED_DEFAULT,
                         help="value of a parameter the filter did not identify: population = the "
                         "committed population fit's; posterior = the driver's own posterior mean, "
-                        "which its identified parameters are conditional on (default %(default)s)")
+                        "which its identified parameters are conditional on; recorded-max = "
+                        "posterior, but an unidentified v_des is the driver's fastest recorded "
+                        "speed + 2%% (needs --scenario) (default %(default)s)")
     parser.add_argument("--equilibrium", choices=("filter", "tau", "tau-dmin"),
                         default=EQUILIBRIUM_DEFAULT,
                         help="time gap: filter = the filter's values; tau = refit each driver's "
                         "tau so that its IDM equilibrium gap matches its steady-state gaps in "
                         "--scenario (the filter's tau, with a_max and b_pref fixed, keeps them "
                         "~14%% short behind recorded leaders); tau-dmin = refit d_min too "
-                        "(default %(default)s; tools/validate_dev.txt)")
+                        "(default %(default)s, chosen in tools/validate_devsynth.txt; without "
+                        "--scenario the filter's values)")
     parser.add_argument("--weights", choices=("equal", "n_obs"), default="equal",
                         help="vTypeDistribution probabilities (default equal)")
     parser.add_argument("--source", default="",
@@ -122,6 +129,9 @@ def main(args: argparse.Namespace) -> int:
           f"--step-method.ballistic true --lanechange.overtake-right true)")
     if info.v_des_checked:
         kinds = [k for _, _, k in info.v_des_changes]
+        if kinds.count("not-identified"):
+            print(f"desired speed not identified for {kinds.count('not-identified')} driver(s): "
+                  f"their recorded maximum + {RECORDED_MARGIN:.0%} (--unidentified recorded-max)")
         print(f"desired speed checked against each driver's recorded maximum speed: "
               f"{len(kinds)} changed ({kinds.count('jam')} estimated in a jam and "
               f"{kinds.count('never-free')} never near it -> the population's; "
@@ -138,8 +148,8 @@ def main(args: argparse.Namespace) -> int:
               f"to the recorded steady-state gaps for {info.equilibrium_refits} driver(s); "
               f"{info.equilibrium_kept} with too few steady rows keep the filter's")
     elif args.equilibrium != "filter" and args.scenario is None:
-        print("note: --equilibrium needs --scenario (the recorded gaps): the filter's tau is "
-              "exported", file=sys.stderr)
+        print(f"note: --equilibrium {args.equilibrium} needs --scenario (the recorded gaps): "
+              "the filter's tau is exported", file=sys.stderr)
     if info.skipped:
         ids = ", ".join(v for v, _ in info.skipped[:10]) + (" ..." if len(info.skipped) > 10 else "")
         print(f"skipped {len(info.skipped)} non-estimable driver(s): {ids}", file=sys.stderr)

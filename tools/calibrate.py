@@ -38,6 +38,8 @@ from sumo_pf.evaluation import calibration_check as cc  # noqa: E402
 PAIRS = Path("/work/shared/data/cf_pairs/i80_teryzh/train")
 PERIODS = {"dev": ("0500pm", "0515pm"), "eval": ("0400pm",)}
 DT = 0.1
+COLUMNS = ["seed", "window", "generator", "noise", "param", "driver", "ok", "cover50", "cover90",
+           "cover90_raw", "rank", "width90_rel", "identified", "truth"]
 
 
 def seeds(text: str) -> list[int]:
@@ -108,9 +110,17 @@ def run(args: argparse.Namespace) -> pd.DataFrame:
                                          bool(ident[i]), float(truth[p][i])))
                 print(f"seed {seed} window {w:g} s {gen}: done ({time.perf_counter() - T0:.0f} s)",
                       flush=True)
-    return pd.DataFrame(rows, columns=["seed", "window", "generator", "noise", "param", "driver",
-                                       "ok", "cover50", "cover90", "cover90_raw", "rank", "width90_rel",
-                                       "identified", "truth"])
+        if args.rows is not None:  # a checkpoint per seed: a stopped run keeps its finished seeds
+            _save_rows(pd.DataFrame(rows, columns=COLUMNS), args.rows)
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def _save_rows(df: pd.DataFrame, path: Path) -> None:
+    from sumo_pf.atomic import atomic_file
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_file(path) as tmp:
+        df.to_csv(tmp, index=False)
 
 
 def _ci(k: int, n: int) -> str:
@@ -175,11 +185,20 @@ def main() -> int:
     ap.add_argument("--set", dest="override", action="append", default=[],
                     help="FilterConfig field=value (python literal), e.g. shrink=0.9")
     ap.add_argument("--out", type=Path, required=True, help="markdown table (figure beside it)")
+    ap.add_argument("--rows", type=Path, default=None,
+                    help="also write the per-driver rows (csv) after every seed")
+    ap.add_argument("--from-rows", type=Path, default=None,
+                    help="make the table from such a csv instead of running (the other options "
+                         "must be the run's)")
     args = ap.parse_args()
     import ast
     args.override = {k: ast.literal_eval(v) for k, v in (s.split("=", 1) for s in args.override)}
     T0 = time.perf_counter()
-    df = run(args)
+    if args.from_rows is not None:  # the table of a (possibly stopped) run's checkpoint
+        df = pd.read_csv(args.from_rows)
+        args.seeds = sorted(int(x) for x in df["seed"].unique())
+    else:
+        df = run(args)
     sys.path.insert(0, str(ROOT / "tools"))
     from machine import describe  # tools/machine.py
     cmd = "python tools/calibrate.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -8,8 +8,10 @@ any, keep only the variants whose name contains one of them. The committed table
 
     python tools/calibrate_tune.py "rw x3 (" "independent x4" > tools/calibrate_tune.txt
     python tools/calibrate_tune.py "auto " >> tools/calibrate_tune.txt
+    python tools/calibrate_tune.py "n05 " >> tools/calibrate_tune.txt
 
-(the other variants were run on the way, not recorded: docs/calibration.md says which)
+(the "n05" variants have their own grid, N05_GRID: 15 s windows, 0.5 m noise; the other
+variants were run on the way, not recorded: docs/calibration.md says which)
 """
 from __future__ import annotations
 
@@ -55,28 +57,67 @@ VARIANTS: dict[str, dict] = {
     # earlier runs (shrink 0.9, 1,000 particles, plain + rw x10, ...): the previous
     # version of tools/calibrate_tune.txt in git history
 }
+#: the high-noise grid (``"n05 "`` variants, all with likelihood "auto"): why a_max and
+#: sigma under-cover at 0.5 m position noise in 15 s windows (held out: 0.81-0.84 with "auto rw x10"). Seeds 100-101
+#: (development), 150 drivers each, development leaders, 0.5 m only: n = 300 per cell.
+#: Each cell also prints the share of truths below the 5 % quantile and above the 95 %
+#: (from the ranks: rank < 5 / rank > 94 of 99 draws): one side = a bias, both = too narrow.
+N05_GRID = {"seeds": (100, 101), "n": 150, "window": 15.0, "noises": (0.5,)}
+#: Declared before the run: the diagnostics (marked "diagnostic") are not eligible. Among
+#: the others, the one chosen for ``--params all`` / ``likelihood auto`` is the cheapest
+#: (CPU seconds of this run) whose 90 % coverage lies in [0.85, 0.95] for every parameter
+#: on both generators; if none does, the one with the highest minimum coverage over
+#: parameters and generators, but only if that minimum is at least 0.03 above the
+#: baseline's ("n05 rw x10 (the default)"); otherwise the default stays.
+#:     python tools/calibrate_tune.py "n05 " >> tools/calibrate_tune.txt
+N05_VARIANTS: dict[str, dict] = {
+    "n05 rw x10 (the default)": {"final_moves": 10, "likelihood": "auto"},
+    "n05 rw x20": {"final_moves": 20, "likelihood": "auto"},
+    "n05 rw x10 shrink 0.9": {"final_moves": 10, "likelihood": "auto", "shrink": 0.9},
+    "n05 rw x10 shrink 0.7": {"final_moves": 10, "likelihood": "auto", "shrink": 0.7},
+    "n05 rw x10 1000 particles": {"final_moves": 10, "likelihood": "auto",
+                                       "n_particles": 1000},
+    # diagnostics: the position noise known (not the per-driver estimate from the data),
+    # and a long random walk (what the exact posterior of this likelihood covers)
+    "n05 rw x10 meas_std 0.5 (diagnostic)": {"final_moves": 10, "likelihood": "auto",
+                                                  "meas_std": 0.5},
+    "n05 rw x30 (diagnostic)": {"final_moves": 30, "likelihood": "auto"},
+}
+
+
+def simulations(pairs, seeds, n, window, noises) -> list:
+    """(seed, generator, noise, truth, observations) for the grid."""
+    sims = []
+    for seed in seeds:
+        rng = np.random.default_rng([seed, int(window * 10)])
+        L = cc.leader_windows(pairs, int(round(window / C.DT)) + 1, n, rng)
+        truth = cc.draw_drivers("prior", L, rng)
+        for gen in GENERATORS:
+            x = cc.simulate(gen, L, truth, C.DT, np.random.default_rng([seed, 1]))
+            for r in noises:
+                sims.append((seed, gen, r, truth, cc.observe(L, x, r, C.DT, np.random.default_rng([seed, 2]))))
+    return sims
 
 
 def main() -> int:
     t0 = time.perf_counter()
     pairs = C.load_leader_pairs("dev")
-    sims = []
-    for seed in SEEDS:
-        rng = np.random.default_rng([seed, int(WINDOW * 10)])
-        L = cc.leader_windows(pairs, int(round(WINDOW / C.DT)) + 1, N, rng)
-        truth = cc.draw_drivers("prior", L, rng)
-        for gen in GENERATORS:
-            x = cc.simulate(gen, L, truth, C.DT, np.random.default_rng([seed, 1]))
-            for r in NOISES:
-                sims.append((seed, gen, r, truth, cc.observe(L, x, r, C.DT, np.random.default_rng([seed, 2]))))
     only = sys.argv[1:]
-    for name, over in VARIANTS.items():
-        if only and not any(o in name for o in only):
-            continue
+    wanted = [(name, over) for name, over in {**VARIANTS, **N05_VARIANTS}.items()
+              if not only or any(o in name for o in only)]
+    n05 = any(name in N05_VARIANTS for name, _ in wanted)
+    grid = N05_GRID if n05 else {"seeds": SEEDS, "n": N, "window": WINDOW, "noises": NOISES}
+    if n05 and any(name not in N05_VARIANTS for name, _ in wanted):
+        raise SystemExit("run the n05 variants on their own (they have their own grid)")
+    sims = simulations(pairs, grid["seeds"], grid["n"], grid["window"], grid["noises"])
+    for name, over in wanted:
+        over = dict(over)
         cfg = C.config_of("all", over.pop("n_particles", 500), over)
+        c0 = time.process_time()
         for gen in GENERATORS:
             cov: dict[str, list] = {}
             raw: dict[str, list] = {}
+            ranks: dict[str, list] = {}
             pcl: list = []
             for seed, g, r, truth, obs in sims:
                 if g != gen:
@@ -88,16 +129,23 @@ def main() -> int:
                 for p, d in cc.score(truth, fit, np.random.default_rng(seed)).items():
                     cov.setdefault(p, []).append(d["cover90"])
                     raw.setdefault(p, []).append(d["cover90_raw"])
+                    ranks.setdefault(p, []).append(d["rank"])
             cells = []
             for p in cov:
                 c = np.concatenate(cov[p])
                 lo, hi = cc.wilson(int(c.sum()), c.size)
-                cells.append(f"{p} {c.mean():.2f} [{lo:.2f},{hi:.2f}] (raw {np.concatenate(raw[p]).mean():.2f})")
+                cell = f"{p} {c.mean():.2f} [{lo:.2f},{hi:.2f}] (raw {np.concatenate(raw[p]).mean():.2f}"
+                if n05:
+                    rk = np.concatenate(ranks[p])
+                    cell += f"; <q05 {(rk < 5).mean():.2f} >q95 {(rk > 94).mean():.2f}"
+                cells.append(cell + ")")
             if pcl:  # the posterior P(clamped), mean over drivers (truth: ballistic 1, else 0)
                 cells.append(f"P(clamped) {np.nanmean(np.concatenate(pcl)):.2f}")
             print(f"{name:48s} {gen:9s} " + "  ".join(cells), flush=True)
-    print(f"# {time.perf_counter() - t0:.0f} s, variants matching {only or 'all'}, seeds {SEEDS}, {N} drivers, window {WINDOW} s, "
-          f"noise {NOISES}, development leaders")
+        if n05:
+            print(f"{name:48s} cpu {time.process_time() - c0:.0f} s", flush=True)
+    print(f"# {time.perf_counter() - t0:.0f} s, variants matching {only or 'all'}, seeds {grid['seeds']}, "
+          f"{grid['n']} drivers, window {grid['window']} s, noise {grid['noises']}, development leaders")
     return 0
 
 

@@ -58,8 +58,9 @@ VARIANTS: dict[str, dict] = {
     # version of tools/calibrate_tune.txt in git history
 }
 #: the high-noise grid (``"n05 "`` variants, all with likelihood "auto"): why a_max and
-#: sigma under-cover at 0.5 m position noise in 15 s windows (held out: 0.81-0.84 with "auto rw x10"). Seeds 100-101
-#: (development), 150 drivers each, development leaders, 0.5 m only: n = 300 per cell.
+#: sigma under-cover at 0.5 m position noise in 15 s windows (held out: 0.81-0.84 with
+#: "auto rw x10"). Seeds 100-101 (development), 150 drivers each, development leaders,
+#: 0.5 m only: n = 300 per cell.
 #: Each cell also prints the share of truths below the 5 % quantile and above the 95 %
 #: (from the ranks: rank < 5 / rank > 94 of 99 draws): one side = a bias, both = too narrow.
 N05_GRID = {"seeds": (100, 101), "n": 150, "window": 15.0, "noises": (0.5,)}
@@ -73,15 +74,13 @@ N05_GRID = {"seeds": (100, 101), "n": 150, "window": 15.0, "noises": (0.5,)}
 N05_VARIANTS: dict[str, dict] = {
     "n05 rw x10 (the default)": {"final_moves": 10, "likelihood": "auto"},
     "n05 rw x20": {"final_moves": 20, "likelihood": "auto"},
-    "n05 rw x10 shrink 0.9": {"final_moves": 10, "likelihood": "auto", "shrink": 0.9},
+    "n05 rw x30": {"final_moves": 30, "likelihood": "auto"},
     "n05 rw x10 shrink 0.7": {"final_moves": 10, "likelihood": "auto", "shrink": 0.7},
     "n05 rw x10 1000 particles": {"final_moves": 10, "likelihood": "auto",
-                                       "n_particles": 1000},
-    # diagnostics: the position noise known (not the per-driver estimate from the data),
-    # and a long random walk (what the exact posterior of this likelihood covers)
+                                  "n_particles": 1000},
+    # diagnostic: the position noise known (not the per-driver estimate from the data)
     "n05 rw x10 meas_std 0.5 (diagnostic)": {"final_moves": 10, "likelihood": "auto",
-                                                  "meas_std": 0.5},
-    "n05 rw x30 (diagnostic)": {"final_moves": 30, "likelihood": "auto"},
+                                             "meas_std": 0.5},
 }
 
 

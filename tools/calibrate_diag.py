@@ -5,8 +5,13 @@ development leaders, 0.5 m noise, euler and ballistic) estimated with the defaul
 ``--params all --likelihood auto``; the 90 % coverage of sigma, a_max and tau split by
 covariates of each driver: whether the true follower comes near a standstill (min true
 speed < 2 m/s), the per-driver position-noise estimate (``model.measurement_std``) over
-the truth 0.5 m, and the true sigma. Chooses nothing (a diagnostic). Output:
-tools/calibrate_diag.txt (``python tools/calibrate_diag.py > tools/calibrate_diag.txt``).
+the truth 0.5 m, and the true sigma. Chooses nothing (a diagnostic). With the argument
+``v0`` the filter is given the TRUE initial speed in the first frame's observed speed (the
+latent speed starts there; otherwise it starts from the backward difference of two noisy
+positions, ~7 m/s off at 0.5 m): whether the start of the window is where sigma's
+over-estimate comes from. Output: tools/calibrate_diag.txt
+(``python tools/calibrate_diag.py > tools/calibrate_diag.txt``,
+``python tools/calibrate_diag.py v0 >> tools/calibrate_diag.txt``).
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ import calibrate as C  # noqa: E402
 import calibrate_tune as T  # noqa: E402
 from sumo_pf.estimation.pf.estimate import estimate_observations  # noqa: E402
 from sumo_pf.estimation.pf.model import measurement_std  # noqa: E402
+from sumo_pf.estimation.pf.observations import from_arrays  # noqa: E402
 from sumo_pf.evaluation import calibration_check as cc  # noqa: E402
 
 
@@ -39,6 +45,7 @@ def line(name: str, mask: np.ndarray, cov: dict[str, np.ndarray], ranks: dict[st
 
 def main() -> int:
     t0 = time.perf_counter()
+    true_v0 = sys.argv[1:] == ["v0"]
     g = T.N05_GRID
     pairs = C.load_leader_pairs("dev")
     cfg = C.config_of("all", 500, {"likelihood": "auto"})
@@ -52,6 +59,13 @@ def main() -> int:
             truth = cc.draw_drivers("prior", L, rng)
             x = cc.simulate(gen, L, truth, C.DT, np.random.default_rng([seed, 1]))
             obs = cc.observe(L, x, 0.5, C.DT, np.random.default_rng([seed, 2]))
+            if true_v0:  # the same noisy positions; the first observed speed the truth
+                v = obs.v.copy()
+                v[:, 0] = [l.v0 for l in L]
+                ls = np.stack([l.s for l in L])
+                lv = np.stack([l.v for l in L])
+                ll = np.array([l.length for l in L])
+                obs = from_arrays(obs.s, v, C.DT, lead_s=ls, lead_v=lv, lead_length=ll[:, None])
             fit = estimate_observations(obs, cfg, seed=seed)
             for p, d in cc.score(truth, fit, np.random.default_rng(seed)).items():
                 cov.setdefault(p, []).append(d["cover90"])
@@ -62,7 +76,7 @@ def main() -> int:
         cv = {p: np.concatenate(v) for p, v in cov.items()}
         rk = {p: np.concatenate(v) for p, v in ranks.items()}
         stop_a, ratio_a, sig_a = np.concatenate(stop), np.concatenate(ratio), np.concatenate(sig)
-        print(f"## {gen}: measurement_std / truth: median {np.median(ratio_a):.3f}, "
+        print(f"## {gen}{' (true initial speed given)' if true_v0 else ''}: measurement_std / truth: median {np.median(ratio_a):.3f}, "
               f"5-95 % {np.quantile(ratio_a, 0.05):.3f}-{np.quantile(ratio_a, 0.95):.3f}")
         print(line("all", np.ones_like(stop_a), cv, rk))
         print(line("near standstill (min v < 2 m/s)", stop_a, cv, rk))

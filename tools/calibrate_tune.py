@@ -9,8 +9,10 @@ any, keep only the variants whose name contains one of them. The committed table
     python tools/calibrate_tune.py "rw x3 (" "independent x4" > tools/calibrate_tune.txt
     python tools/calibrate_tune.py "auto " >> tools/calibrate_tune.txt
     python tools/calibrate_tune.py "n05 " >> tools/calibrate_tune.txt
+    python tools/calibrate_tune.py "w60 " >> tools/calibrate_tune.txt
 
-(the "n05" variants have their own grid, N05_GRID: 15 s windows, 0.5 m noise; the other
+(the "n05" and "w60" variants have their own grids, N05_GRID: 15 s windows, 0.5 m noise,
+W60_GRID: 60 s windows, 0.05 m; the other
 variants were run on the way, not recorded: docs/calibration.md says which)
 """
 from __future__ import annotations
@@ -83,6 +85,17 @@ N05_VARIANTS: dict[str, dict] = {
                                              "meas_std": 0.5},
 }
 
+#: the long-window grid (``"w60 "`` variants, likelihood "auto"): do more final sweeps
+#: close the held-out 30-60 s under-coverage (docs/calibration/eval-all-prior-auto-long.md)?
+#: Development leaders, seeds 100-101 x 60 drivers, 60 s windows, 0.05 m: n = 120 per cell.
+#: A diagnostic: it chooses nothing (declared before the run).
+#:     python tools/calibrate_tune.py "w60 " >> tools/calibrate_tune.txt
+W60_GRID = {"seeds": (100, 101), "n": 60, "window": 60.0, "noises": (0.05,)}
+W60_VARIANTS: dict[str, dict] = {
+    "w60 rw x10 (the default)": {"final_moves": 10, "likelihood": "auto"},
+    "w60 rw x30": {"final_moves": 30, "likelihood": "auto"},
+}
+
 
 def simulations(pairs, seeds, n, window, noises) -> list:
     """(seed, generator, noise, truth, observations) for the grid."""
@@ -102,12 +115,15 @@ def main() -> int:
     t0 = time.perf_counter()
     pairs = C.load_leader_pairs("dev")
     only = sys.argv[1:]
-    wanted = [(name, over) for name, over in {**VARIANTS, **N05_VARIANTS}.items()
+    wanted = [(name, over) for name, over in {**VARIANTS, **N05_VARIANTS, **W60_VARIANTS}.items()
               if not only or any(o in name for o in only)]
-    n05 = any(name in N05_VARIANTS for name, _ in wanted)
-    grid = N05_GRID if n05 else {"seeds": SEEDS, "n": N, "window": WINDOW, "noises": NOISES}
-    if n05 and any(name not in N05_VARIANTS for name, _ in wanted):
-        raise SystemExit("run the n05 variants on their own (they have their own grid)")
+    grids = [(N05_VARIANTS, N05_GRID), (W60_VARIANTS, W60_GRID),
+             (VARIANTS, {"seeds": SEEDS, "n": N, "window": WINDOW, "noises": NOISES})]
+    used = [(v, g) for v, g in grids if any(name in v for name, _ in wanted)]
+    if len(used) != 1:
+        raise SystemExit("run the variants of one grid at a time (n05, w60 or the others)")
+    grid = used[0][1]
+    n05 = used[0][0] is not VARIANTS  # the extra columns: miss sides, CPU
     sims = simulations(pairs, grid["seeds"], grid["n"], grid["window"], grid["noises"])
     for name, over in wanted:
         over = dict(over)

@@ -123,6 +123,7 @@ def side_by_side(obs, label: str, N: int, rounds: int) -> None:
     from fused_floor import check, run_floor
 
     cfg = default_config()
+    fm_n = cfg.n_final_moves
     shipped = {"params": cfg.params, "v_des_prior": cfg.v_des_prior, "fixed_values": dict(cfg.fixed_values)}
     updates = int(obs.step_valid.sum()) * N
     buf = np.empty(updates)
@@ -140,10 +141,10 @@ def side_by_side(obs, label: str, N: int, rounds: int) -> None:
         "fused floor (tools/fused_floor.py)": lambda seed: run_floor(obs, N, np.random.default_rng(seed)),
         "paper mode (PaperModel.run_window)": lambda seed: pf_filter.run(
             PaperModel(), obs, N, np.random.default_rng(seed), scheme="multinomial", resample_every_step=True),
-        f"default as shipped (+{cfg.final_moves} final MH)": default(cfg.final_moves),
+        f"default as shipped (+{fm_n} final MH)": default(fm_n),
         "normal draws alone": lambda seed: normals(np.random.default_rng(seed), buf),
     }
-    stages = {f"default, {m} final moves": default(m) for m in range(cfg.final_moves)}
+    stages = {f"default, {m} final moves": default(m) for m in range(fm_n)}
     everything = {**rows, **stages}
     for fn in everything.values():
         fn(0)  # compile / load the cache
@@ -165,11 +166,11 @@ def side_by_side(obs, label: str, N: int, rounds: int) -> None:
     print(f"  goal: paper mode >= 0.8x the floor: {fl / pm:.2f}x; "
           f"shipped default >= 0.6x paper mode: {pm / med[names[2]]:.2f}x")
     print(check(obs, N, 8))
-    t = [med[f"default, {m} final moves"] for m in range(cfg.final_moves)] + [med[names[2]]]
+    t = [med[f"default, {m} final moves"] for m in range(fm_n)] + [med[names[2]]]
     if len(t) >= 3:
         sweep = (t[-1] - t[1]) / (len(t) - 2)
         parts = [("filter pass (EKF, Liu-West)", t[0]), ("final resample + rescore", t[1] - t[0] - sweep),
-                 (f"{cfg.final_moves} MH sweeps over the window", cfg.final_moves * sweep)]
+                 (f"{fm_n} MH sweeps over the window", fm_n * sweep)]
         print("  the shipped default by stage (differences of the medians above):")
         for nm, x in parts:
             print(f"    {nm:40s} {x:8.4f} s  {100 * x / t[-1]:5.1f} %")
@@ -213,6 +214,7 @@ def main() -> None:
 def run_all(a: argparse.Namespace) -> None:
     """Every row of the benchmark (see the module doc)."""
     cfg = default_config()
+    fm_n = cfg.n_final_moves
     shipped = {"params": cfg.params, "v_des_prior": cfg.v_des_prior, "fixed_values": dict(cfg.fixed_values)}
     if PATH == "numba":
         real = real_workload(a.scenario, 20, 51)
@@ -227,8 +229,8 @@ def run_all(a: argparse.Namespace) -> None:
         bench("paper (multinomial every step)", PaperModel(), V, 500, 51, rep,
               scheme="multinomial", resample_every_step=True)
         bench("default, Liu-West only", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep)
-        bench(f"default as shipped (+{cfg.final_moves} final MH)", pf_model.KalmanIDMModel(**shipped),
-              V, 500, 51, rep, reruns=1 + cfg.final_moves, final_moves=cfg.final_moves)
+        bench(f"default as shipped (+{fm_n} final MH)", pf_model.KalmanIDMModel(**shipped),
+              V, 500, 51, rep, reruns=1 + fm_n, final_moves=fm_n)
         bench("default, all 6 parameters, LW only", pf_model.KalmanIDMModel(), V, 500, 51, rep)
         real = real_workload(a.scenario, V, 51)
         if real is not None:
@@ -237,7 +239,7 @@ def run_all(a: argparse.Namespace) -> None:
             bench(f"default, Liu-West only, real {a.scenario.name}", pf_model.KalmanIDMModel(**shipped), V,
                   500, 51, rep, obs=real)
             bench(f"default as shipped, real {a.scenario.name}", pf_model.KalmanIDMModel(**shipped), V, 500,
-                  51, rep, obs=real, reruns=1 + cfg.final_moves, final_moves=cfg.final_moves)
+                  51, rep, obs=real, reruns=1 + fm_n, final_moves=fm_n)
         if a.no_mh:
             continue
         bench("default, MH move x3 every resampling", pf_model.KalmanIDMModel(**shipped), V, 500, 51, rep,

@@ -4,7 +4,7 @@
 Why a module of its own: the batch filter's step is a Python loop of ~7 kernels and numpy
 calls over (V, T) arrays; online, the same step for a frame's vehicles is one pass over
 their slots that reads each vehicle's previous observation, (re)starts its latent state,
-runs the model's EKF row (:func:`~sumo_pf.estimation.pf.kernels.ekf._ekf_row`, or
+runs the model's EKF row (:func:`~sumo_pf.estimation.pf.kernels.ekf.ekf_row_abs`, or
 :func:`~sumo_pf.estimation.pf.kernels.ar1.ar1_row` for driver memory), weighs it
 (:func:`~sumo_pf.estimation.pf.kernels.weights.weights_row`) and stores this frame as the
 next step's start (:func:`step_rows`); then the vehicles whose ESS fell below half are
@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from sumo_pf.estimation.pf.kernels.ar1 import ar1_row, step_rho
-from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, PK_ROWS, _ekf_row, ekf_params
+from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, KF, PK_ROWS, ekf_params, ekf_row_abs
 from sumo_pf.estimation.pf.kernels.moves import liu_west_given
 from sumo_pf.estimation.pf.kernels.resampling import inverse_cdf_row, take_rows
 from sumo_pf.estimation.pf.kernels.weights import weights_row
@@ -75,8 +75,9 @@ def step_rows(rows, k, frame, fs, fv, fls, flv, fll, funk, theta, col, rcol, fix
     ar = lat.shape[0] == AR1_ROWS
     out = np.empty(N)
     new = np.empty(N)
-    buf = np.empty((EKF_BUF, N))
-    pk = np.empty((PK_ROWS, N))
+    buf = np.empty((EKF_BUF, N), dtype=KF)
+    pk = np.empty((PK_ROWS, N), dtype=KF)
+    pk64 = np.empty((PK_ROWS, N))
     rho = np.empty(N)
     sig2 = np.empty(N)
     cnt = 0
@@ -109,14 +110,15 @@ def step_rows(rows, k, frame, fs, fv, fls, flv, fll, funk, theta, col, rcol, fix
                     sig2[j] = sj ** 2
             _restart(lat, i, s1, v1, r2[i], pvv0[i], sig2, ar)
         if valid:
-            ekf_params(theta[i], col, fixed, pk)
-            if ar:
+            if ar:  # the AR(1) row computes in float64 (its own constants)
+                ekf_params(theta[i], col, fixed, pk64)
                 step_rho(theta[i], rcol, dt, rho)
-                ar1_row(pk, rho, lat[0, i], lat[1, i], lat[2, i], lat[3, i], lat[4, i], lat[5, i],
+                ar1_row(pk64, rho, lat[0, i], lat[1, i], lat[2, i], lat[3, i], lat[4, i], lat[5, i],
                         lat[6, i], lat[7, i], lat[8, i], r2[i], free, lb, lv, sn, dt, out)
             else:
-                _ekf_row(pk, lat[0, i], lat[1, i], lat[2, i], lat[3, i], lat[4, i], r2[i], free,
-                         lb, lv, sn, True, dt, out, buf)
+                ekf_params(theta[i], col, fixed, pk)
+                ekf_row_abs(pk, lat[0, i], lat[1, i], lat[2, i], lat[3, i], lat[4, i], r2[i], free,
+                            lb, lv, s1, sn, True, dt, out, buf)
         else:
             for j in range(N):
                 out[j] = 0.0

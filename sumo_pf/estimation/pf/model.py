@@ -402,7 +402,7 @@ class KalmanIDMModel:
         out = np.empty(mx.shape)
         ekf.kalman_step(state.theta, self._cols, self._fixed_arr, mx, mv, pxx, pxv, pvv,
                         state.const["r2"][:, 0], obs.free[:, t], obs.lead_back[:, t],
-                        obs.lead_v[:, t], obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
+                        obs.lead_v[:, t], obs.s[:, t], obs.s[:, t + 1], obs.step_valid[:, t], dt, out)
         return out
 
     def score(self, theta: np.ndarray, const: dict[str, np.ndarray], obs: Observations,

@@ -98,14 +98,14 @@ def _proposals(seed: int):
 def test_bounded_window_drops_only_what_it_rejects(seed: int) -> None:
     mdl, obs, st, i, prop, thresh = _proposals(seed)
     N = prop.shape[1]
-    pk = np.empty((ekf.PK_ROWS, N))
+    pk = np.empty((ekf.PK_ROWS, N), dtype=ekf.KF)
     ekf.ekf_params(np.ascontiguousarray(prop[0]), mdl._cols, mdl._fixed_arr, pk)
     args = (pk, i, float(st.const["r2"][i, 0]), float(st.const["pvv0"][i, 0]), obs.s, obs.v,
             obs.present, obs.step_valid, obs.free, obs.lead_back, obs.lead_v, obs.dt, obs.n_frames - 2)
     full = [np.empty(N) for _ in range(6)]
-    ekf.window_row(*args, *full, np.empty(N), np.empty((ekf.EKF_BUF, N)))
+    ekf.window_row(*args, *full, np.empty(N), np.empty((ekf.EKF_BUF, N), dtype=ekf.KF))
     part = [np.empty(N) for _ in range(6)]
-    ekf.window_row(*args, *part, np.empty(N), np.empty((ekf.EKF_BUF, N)), thresh)
+    ekf.window_row(*args, *part, np.empty(N), np.empty((ekf.EKF_BUF, N), dtype=ekf.KF), thresh)
     dropped = np.isneginf(part[0])
     assert 0 < dropped.sum() < N  # the bound stops some proposals, not all
     assert (full[0][dropped] < thresh[dropped]).all()  # each of them was rejected anyway

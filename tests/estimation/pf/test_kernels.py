@@ -1,5 +1,5 @@
 """The numba kernels compute what the numpy oracle (tests/reference/pf_numpy.py) computes
-(1e-12), from the same random numbers; their fused IDM is models/idm.py's; the informative
+(1e-12; the default model's EKF row, float32, to ~1e-5: :func:`_close32`), from the same random numbers; their fused IDM is models/idm.py's; the informative
 v_des prior and partial bounds overrides."""
 from __future__ import annotations
 
@@ -50,6 +50,19 @@ def _dither(mdl: PaperModel, st0: State, rows: np.ndarray, parent: np.ndarray, i
     return st.theta
 
 
+def _close32(a, b, tol: float = 1e-4) -> None:
+    """The EKF row's float32 arithmetic (kernels.ekf.KF) against the float64 oracle: each
+    error within ``tol`` of the value's size plus the array's median size (a log-likelihood
+    near 0, a covariance that nearly cancels, are judged on their array's scale; measured
+    <= 1.4e-5 over 39 chained steps)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape
+    assert np.array_equal(np.isfinite(a), np.isfinite(b))
+    f = np.isfinite(a)
+    scale = np.abs(b[f]) + np.median(np.abs(b[f]))
+    assert (np.abs(a[f] - b[f]) <= tol * scale).all(), np.max(np.abs(a[f] - b[f]) / scale)
+
+
 def _close(a, b, tol: float = 1e-12) -> None:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     assert a.shape == b.shape
@@ -72,10 +85,10 @@ def test_kalman_step_agrees(params, likelihood) -> None:
         return np.stack(lls), st.extra
 
     (la, ea), (lb, eb) = _both(run)
-    _close(la, lb, 1e-10)  # 39 chained EKF steps: round-off accumulates a little
+    _close32(la, lb)  # 39 chained EKF steps in float32
     assert (la[14:18, 2] == 0).all() and (la[:14, 2] != 0).all()  # invalid steps weigh nothing
     for k in ea:
-        _close(ea[k], eb[k], 1e-10)
+        _close32(ea[k], eb[k])
 
 
 @pytest.mark.parametrize("free_road", ["idm", "linear"])
@@ -147,8 +160,8 @@ def test_whole_default_run_agrees() -> None:
     obs = _obs(V=10, T=30)
     ra, rb = _both(lambda: pf_filter.run(KalmanIDMModel(), obs, 100, np.random.default_rng(11), block=4))
     assert np.array_equal(ra.n_resampled, rb.n_resampled)
-    _close(ra.log_evidence, rb.log_evidence, 1e-9)
-    _close(ra.state.theta, rb.state.theta, 1e-9)
+    _close32(ra.log_evidence, rb.log_evidence)  # the EKF row in float32 (kernels.ekf.KF)
+    _close32(ra.state.theta, rb.state.theta)
 
 
 def test_v_des_prior_is_centred_on_the_first_second() -> None:
@@ -238,11 +251,11 @@ def test_window_score_is_the_step_by_step_rerun(params) -> None:
     nb_step_ll, nb_step_x = step_by_step()
     ll, x = mdl.score(st.theta[rows], const, obs, rows, t_end)
     assert np.array_equal(ll, nb_step_ll)  # same kernel body, same summation order: same bits
-    _close(ll, ref_ll, 1e-10)
+    _close32(ll, ref_ll)  # the EKF row in float32 against the float64 oracle
     assert (ll[2] != ll[0]).all()  # the gappy vehicle's score is its own
     for k in ref_x:
         assert np.array_equal(x[k], nb_step_x[k])
-        _close(x[k], ref_x[k], 1e-10)
+        _close32(x[k], ref_x[k])
 
 
 @pytest.mark.parametrize("likelihood", ["clamped", "plain"])
@@ -253,9 +266,9 @@ def test_whole_default_run_with_final_moves_agrees(likelihood) -> None:
     mdl = KalmanIDMModel(likelihood=likelihood)
     ra, rb = _both(lambda: pf_filter.run(mdl, obs, 100, np.random.default_rng(11),
                                          block=4, final_moves=default_config().n_final_moves))
-    _close(ra.state.theta, rb.state.theta, 1e-9)
+    _close32(ra.state.theta, rb.state.theta)  # float32 EKF: the same acceptances
     for k in ra.state.extra:
-        _close(ra.state.extra[k], rb.state.extra[k], 1e-9)
+        _close32(ra.state.extra[k], rb.state.extra[k])
 
 
 def _random_scene(rng: np.random.Generator, V: int = 40, T: int = 3):
@@ -273,7 +286,7 @@ def test_fused_idm_forms_equal_models_idm() -> None:
     """The IDM fused into the EKF step (kernels.ekf._ekf_row: idm.idm_accel_grad and
     idm.sumo_accel_limits) and into the paper step (kernels.paper._paper_row:
     idm.idm_accel_grad) give, on random inputs, what the oracle built on models/idm.py
-    gives (1e-12). The EKF starts step 1 from a random latent state (no restart: step 0
+    gives (1e-12; the EKF row: float32's 1e-4 of :func:`_close32`). The EKF starts step 1 from a random latent state (no restart: step 0
     was valid), so the gradient and the clamps' derivatives enter the covariance."""
     rng = np.random.default_rng(21)
     obs = _random_scene(rng)
@@ -290,9 +303,9 @@ def test_fused_idm_forms_equal_models_idm() -> None:
         return mdl.loglik(st, obs, 1, None), st.extra
 
     (la, ea), (lb, eb) = _both(ekf_step)
-    _close(la, lb)
+    _close32(la, lb)  # the EKF row computes in float32 (kernels.ekf.KF)
     for k in ea:
-        _close(ea[k], eb[k])
+        _close32(ea[k], eb[k])
     for free_road in ("idm", "linear"):
         pm = PaperModel(free_road=free_road)
         th = pm.initial(obs, 64, np.random.default_rng(24)).theta

@@ -67,34 +67,64 @@ def ekf_params(th, col, fixed, pk):  # type: ignore[no-untyped-def]
 UNCLAMPED_HI = 1e6
 #: rows of the (PK_ROWS, N) per-particle constants of :func:`ekf_params`
 PK_ROWS = 9
-#: rows of the (EKF_BUF, N) scratch of :func:`_ekf_row`
-EKF_BUF = 12
+#: rows of the (EKF_BUF, N) scratch of :func:`_ekf_row` (12) and :func:`ekf_row_abs` (+5)
+EKF_BUF = 17
+#: the dtype of the EKF row's arithmetic, its per-particle constants ``pk``, its scratch
+#: and the latent rows of the window re-runs: float32, so that the row's two long loops
+#: run 8 particles per AVX2 instruction instead of 4 (tools/perf_filter.py); positions are
+#: offsets from the step's observation (a few cm, exact enough in float32), the normal
+#: tails and the log-density are float64 and the log-likelihoods are summed in float64
+KF = np.float32
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  # type: ignore[no-untyped-def]
+def _ekf_row(pk, xo, mv, pxx, pxv, pvv, rr, fr, lb_rel, vl, ds, ok, dt, out, buf):  # type: ignore[no-untyped-def]
     """One EKF step of one vehicle's N particles (``pk`` from :func:`ekf_params`, the
-    latent (N,) arrays updated in place, log-likelihoods to ``out`` (N,), ``buf``
-    (EKF_BUF, N) scratch): the body shared by :func:`kalman_step` (one step, all vehicles)
-    and :func:`window_row` (all steps).
+    latent (N,) float32 rows updated in place, log-likelihoods to ``out`` (N,) float64,
+    ``buf`` (EKF_BUF, N) float32 scratch): the body shared by :func:`ekf_row_abs` (the
+    filter pass, one step at a time) and :func:`window_row` (all steps).
+
+    Positions are offsets: ``xo`` is each particle's latent position minus the observed
+    position at the step's start, ``lb_rel`` the leader's rear bumper and ``ds`` the next
+    observed position, both minus that same observation; on return ``xo`` is relative
+    to the next observation (the innovation is then -x, the predicted offset). Why: in
+    float32 an absolute position of 1,300 m would carry ~1e-4 m of round-off, an offset
+    of a few cm ~1e-9.
 
     The fused form of :func:`sumo_pf.models.idm.idm_accel_grad` (the IDM and its
     gradient) and :func:`sumo_pf.models.idm.sumo_accel_limits` (SUMO's clamps), followed by
     the moments of the clipped Gaussian and the EKF predict/update: the operations of the
-    numpy formulation in ``tests/reference/pf_numpy.py``, reordered only where the result
-    stays the same to round-off (tests/pf/test_kernels.py, 1e-12).
+    numpy formulation in ``tests/reference/pf_numpy.py`` in float32 (loops 1 and 3; the
+    normal tails and the log-density in float64), reordered only where the result stays
+    the same to round-off (tests/estimation/pf/test_kernels.py).
 
     Why it is five loops: as one loop its ~250 operations per particle form one long
     dependency chain (two exponentials, a rational function, a log), so the CPU could not
     overlap particles and ran ~50 ns per particle. Split, every loop is short, call-free
     (vmath's inline exp, log and normal tail) and vectorised by LLVM, and the lower
     clamp's normal tail, which matters only near a standstill or in a hard stop, runs only
-    for rows that have a particle within CLIP_TAIL standard deviations of it: ~11 ns. It
-    stays one function (~150 lines) because it is one fused kernel: the five loops run in
-    sequence over the same row's scratch buffers."""
-    N = mx.shape[0]
-    h2 = 0.5 * dt * dt
-    inv_dt = 1.0 / dt
+    for rows that have a particle within CLIP_TAIL standard deviations of it. Loops 1 and 3
+    are pure float32 (every constant typed), so LLVM vectorises them 8 wide
+    (tests/estimation/pf/test_kernels.py reads the IR). It stays one function (~150 lines)
+    because it is one fused kernel: the five loops run in sequence over the same row's
+    scratch buffers."""
+    N = xo.shape[0]
+    F = np.float32
+    dt32 = F(dt)
+    h2 = F(0.5) * dt32 * dt32
+    inv_dt = F(1.0) / dt32
+    rr32 = F(rr)
+    vl32 = F(vl)
+    lb32 = F(lb_rel)
+    ds32 = F(ds)
+    zero = F(0.0)
+    one = F(1.0)
+    two = F(2.0)
+    e_dec = F(-EMERGENCY_DECEL)
+    gap_free = F(FREE_ROAD_GAP)
+    gap_min = F(NUMERICAL_EPS)
+    hi_plain = F(UNCLAMPED_HI)
+    tail32 = F(-CLIP_TAIL)
     b_acc = buf[0]
     b_dadv = buf[1]
     b_dadg = buf[2]
@@ -108,7 +138,7 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  
     b_dhi = buf[10]
     b_S = buf[11]
     any_lo = False
-    for j in range(N):  # 1. idm.idm_accel_grad and idm.sumo_accel_limits
+    for j in range(N):  # 1. idm.idm_accel_grad and idm.sumo_accel_limits (float32)
         v_des = pk[0, j]
         tau = pk[1, j]
         d_min = pk[2, j]
@@ -117,68 +147,69 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  
         inv_vd = pk[5, j]
         sig = pk[6, j]
         b_min = pk[7, j]
-        upper = pk[8, j] > 0.5
-        x = mx[j]
+        upper = pk[8, j] > F(0.5)
+        x = xo[j]
         v = mv[j]
-        v_pred = v_des if fr else vl
+        v_pred = v_des if fr else vl32
         dv = v - v_pred
         dyn = dv * inv_2sab
         dyn += tau
         dyn *= v
-        pos = 1.0 if dyn > 0.0 else 0.0
-        dyn = _max(dyn, 0.0)
-        s_star = dyn + (0.0 if fr else d_min)
-        g = FREE_ROAD_GAP if fr else lb - x
-        g = _max(g, NUMERICAL_EPS)
-        inv_g = 1.0 / g
+        pos = one if dyn > zero else zero
+        dyn = _max(dyn, zero)
+        s_star = dyn + (zero if fr else d_min)
+        g = gap_free if fr else lb32 - x
+        g = _max(g, gap_min)
+        inv_g = one / g
         ratio = s_star * inv_g
         rv = v * inv_vd
         rv2 = rv * rv
         acc = rv2 * rv2
         acc += ratio * ratio
-        acc = 1.0 - acc
+        acc = one - acc
         acc *= a_max
-        ds = (v + dv) * inv_2sab
-        ds += tau
-        ds *= pos
-        two_r_over_g = 2.0 * ratio * inv_g
-        dadv = rv2 * rv * (-4.0) * inv_vd
-        dadv -= two_r_over_g * ds
+        dsd = (v + dv) * inv_2sab
+        dsd += tau
+        dsd *= pos
+        two_r_over_g = two * ratio * inv_g
+        dadv = rv2 * rv * F(-4.0) * inv_vd
+        dadv -= two_r_over_g * dsd
         dadv *= a_max
         dadg = two_r_over_g * ratio
         dadg *= a_max
-        dadg *= 0.0 if fr else 1.0
+        dadg *= zero if fr else one
         back = -v * inv_dt
-        lo = _max(-EMERGENCY_DECEL, back)
-        b_dlo[j] = -inv_dt if back > -EMERGENCY_DECEL else 0.0
+        lo = _max(e_dec, back)
+        b_dlo[j] = -inv_dt if back > e_dec else zero
         cap = (v_des - v) * inv_dt
-        hi = _min(a_max, _max(cap, b_min)) if upper else UNCLAMPED_HI
-        b_dhi[j] = -inv_dt if (upper and cap < a_max and cap > b_min) else 0.0
-        inv_s = 1.0 / sig
+        hi = _min(a_max, _max(cap, b_min)) if upper else hi_plain
+        b_dhi[j] = -inv_dt if (upper and cap < a_max and cap > b_min) else zero
+        inv_s = one / sig
         al = (lo - acc) * inv_s
         b_al[j] = al
         b_be[j] = (hi - acc) * inv_s
         b_acc[j] = acc
         b_dadv[j] = dadv
         b_dadg[j] = dadg
-        any_lo |= al > -CLIP_TAIL
-    # 2. the normal tails at the clamps; a clamp CLIP_TAIL standard deviations away weighs nothing
+        any_lo |= al > tail32
+    # 2. the normal tails at the clamps (float64); a clamp CLIP_TAIL standard deviations
+    # away weighs nothing
     for j in range(N):
-        be = b_be[j]
+        be = float(b_be[j])
         pdf, tail = phi_q_near(be)
         b_pb[j] = pdf if be < CLIP_TAIL else 0.0
         b_Qb[j] = tail if be < CLIP_TAIL else 0.0
     if any_lo:
         for j in range(N):
-            al = b_al[j]
+            al = float(b_al[j])
             pdf, tail = phi_q_near(-al)  # phi(al) and P(Z < al)
             b_pa[j] = pdf if al > -CLIP_TAIL else 0.0
             b_Pa[j] = tail if al > -CLIP_TAIL else 0.0
     else:
         for j in range(N):
-            b_pa[j] = 0.0
-            b_Pa[j] = 0.0
-    for j in range(N):  # 3. moments of the clipped Gaussian, EKF predict and update
+            b_pa[j] = zero
+            b_Pa[j] = zero
+    for j in range(N):  # 3. moments of the clipped Gaussian, EKF predict and update (float32)
         sig = pk[6, j]
         al = b_al[j]
         be = b_be[j]
@@ -187,71 +218,100 @@ def _ekf_row(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, sn, ok, dt, out, buf):  
         pb = b_pb[j]
         Qb = b_Qb[j]
         # the clipped Gaussian's moments (the same operations as the oracle's)
-        pin = (1.0 - Pa) - Qb
-        c = _min(_max(0.0, al), be)
+        pin = (one - Pa) - Qb
+        c = _min(_max(zero, al), be)
         da = al - c
         db = be - c
         m1 = da * Pa + db * Qb + (pa - pb) - c * pin
-        m2 = da * da * Pa + db * db * Qb + pin * (1.0 + c * c) + (al - 2.0 * c) * pa - (be - 2.0 * c) * pb
-        var = _max(m2 - m1 * m1, 0.0)
+        m2 = da * da * Pa + db * db * Qb + pin * (one + c * c) + (al - two * c) * pa - (be - two * c) * pb
+        var = _max(m2 - m1 * m1, zero)
         acc = b_acc[j] + sig * (c + m1)
         q = (sig * sig) * var
         dadv = b_dadv[j] * pin + b_dlo[j] * Pa + b_dhi[j] * Qb
         dadg = b_dadg[j] * pin
-        f11 = 1.0 - h2 * dadg
-        f12 = dt + h2 * dadv
-        f21 = -dt * dadg
-        f22 = 1.0 + dt * dadv
-        x = mx[j]
+        f11 = one - h2 * dadg
+        f12 = dt32 + h2 * dadv
+        f21 = -dt32 * dadg
+        f22 = one + dt32 * dadv
         v = mv[j]
-        x += v * dt
+        x = xo[j] + v * dt32  # the predicted offset from the NEXT observation
         x += acc * h2
-        v += acc * dt
-        v = _max(v, 0.0)
+        x -= ds32
+        v += acc * dt32
+        v = _max(v, zero)
         a11 = pxx[j]
         a12 = pxv[j]
         a22 = pvv[j]
-        nxx = f11 * f11 * a11 + 2.0 * f11 * f12 * a12 + f12 * f12 * a22 + q * (h2 * h2)
-        nxv = f11 * f21 * a11 + (f11 * f22 + f12 * f21) * a12 + f12 * f22 * a22 + q * (h2 * dt)
-        nvv = f21 * f21 * a11 + 2.0 * f21 * f22 * a12 + f22 * f22 * a22 + q * (dt * dt)
-        S = nxx + rr
-        inv_S = 1.0 / S
-        innov = sn - x
-        out[j] = innov * innov * inv_S
+        nxx = f11 * f11 * a11 + two * f11 * f12 * a12 + f12 * f12 * a22 + q * (h2 * h2)
+        nxv = f11 * f21 * a11 + (f11 * f22 + f12 * f21) * a12 + f12 * f22 * a22 + q * (h2 * dt32)
+        nvv = f21 * f21 * a11 + two * f21 * f22 * a12 + f22 * f22 * a22 + q * (dt32 * dt32)
+        S = nxx + rr32
+        inv_S = one / S
+        innov = -x
+        b_acc[j] = innov * innov * inv_S
         b_S[j] = S
         kx = nxx * inv_S
         kv = nxv * inv_S
-        mx[j] = x + kx * innov
+        xo[j] = x + kx * innov
         mv[j] = v + kv * innov
-        r_over_s = rr * inv_S
+        r_over_s = rr32 * inv_S
         pxx[j] = nxx * r_over_s
         pxv[j] = nxv * r_over_s
         pvv[j] = nvv - kv * nxv
-    for j in range(N):  # 4. the Gaussian log-density of the innovation
-        ll = out[j]
-        ll += vlog(b_S[j])
+    for j in range(N):  # 4. the Gaussian log-density of the innovation (float64)
+        ll = float(b_acc[j])
+        ll += vlog(float(b_S[j]))
         ll += LOG_2PI
         ll *= -0.5
         out[j] = ll if ok else 0.0
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def ekf_row_abs(pk, mx, mv, pxx, pxv, pvv, rr, fr, lb, vl, s0, sn, ok, dt, out, buf):  # type: ignore[no-untyped-def]
+    """:func:`_ekf_row` on latent rows kept in float64 with absolute positions (the
+    filter's State, the online estimator's slots): copied into float32 offset rows
+    (``buf`` rows 12..16) from ``s0``, the observation at the step's start, and back to
+    absolute ``mx`` from ``sn``, the next observation. The float32 values of the other
+    rows survive the round trip exactly."""
+    N = mx.shape[0]
+    xo = buf[12]
+    v32 = buf[13]
+    a32 = buf[14]
+    b32 = buf[15]
+    c32 = buf[16]
+    for j in range(N):
+        xo[j] = mx[j] - s0
+        v32[j] = mv[j]
+        a32[j] = pxx[j]
+        b32[j] = pxv[j]
+        c32[j] = pvv[j]
+    _ekf_row(pk, xo, v32, a32, b32, c32, rr, fr, lb - s0, vl, sn - s0, ok, dt, out, buf)
+    for j in range(N):
+        mx[j] = sn + xo[j]
+        mv[j] = v32[j]
+        pxx[j] = a32[j]
+        pxv[j] = b32[j]
+        pvv[j] = c32[j]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def kalman_step(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, free, lead_back, lead_v,
-                s_next, valid, dt, out):  # type: ignore[no-untyped-def]
+                s_now, s_next, valid, dt, out):  # type: ignore[no-untyped-def]
     """One EKF step of KalmanIDMModel.loglik for all particles; updates the latent state
     in place and writes the log-likelihoods to ``out``. ``col[k]`` is the theta column of
-    parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``."""
+    parameter k of (v_des, tau, d_min, a_max, b_pref, sigma), or -1 = ``fixed[k]``;
+    ``s_now``/``s_next`` (V,) the observed positions at the step's start and end."""
     V, N = mx.shape
-    buf = np.empty((EKF_BUF, N))
-    pk = np.empty((PK_ROWS, N))
+    buf = np.empty((EKF_BUF, N), dtype=KF)
+    pk = np.empty((PK_ROWS, N), dtype=KF)
     for i in range(V):
         if not valid[i]:  # weighs nothing; the latent state is left as it is (it restarts
             for j in range(N):  # at the vehicle's next valid step)
                 out[i, j] = 0.0
             continue
         ekf_params(theta[i], col, fixed, pk)
-        _ekf_row(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i],
-                 lead_back[i], lead_v[i], s_next[i], True, dt, out[i], buf)
+        ekf_row_abs(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i],
+                    lead_back[i], lead_v[i], s_now[i], s_next[i], True, dt, out[i], buf)
 
 
 #: valid steps between two checks of :func:`window_row`'s Metropolis bound
@@ -270,6 +330,9 @@ def window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v
     ``xr``..``cr`` = the final latent state; ``out`` (N,) and ``buf`` (EKF_BUF, N) are
     scratch.
 
+    The latent rows are float32 with positions as offsets from the current observation
+    (:func:`_ekf_row`); ``pk`` and ``buf`` float32 (:data:`KF`).
+
     ``thresh`` (N,), for a Metropolis sweep (moves.kalman_mh): particle j is only needed
     if its ``lr[j]`` may exceed ``thresh[j]`` (log u + the current log-likelihood - the
     prior ratio: below it the proposal is rejected). No step's log-likelihood exceeds
@@ -283,16 +346,17 @@ def window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v
     proposals that the data have already rejected (tools/perf_filter.py)."""
     N = lr.shape[0]
     # the particles still run, compacted at the front: constants, state, sums, thresholds
-    pw = np.empty((PK_ROWS, N))
+    pw = np.empty((PK_ROWS, N), dtype=KF)
     for k in range(PK_ROWS):
         for j in range(N):
             pw[k, j] = pk[k, j]
     lw = np.zeros(N)
-    xw = np.zeros(N)
-    vw = np.zeros(N)
-    aw = np.zeros(N)
-    bw = np.zeros(N)
-    cw = np.zeros(N)
+    xw = np.zeros(N, dtype=KF)  # offsets from the observation at ``ref``
+    vw = np.zeros(N, dtype=KF)
+    aw = np.zeros(N, dtype=KF)
+    bw = np.zeros(N, dtype=KF)
+    cw = np.zeros(N, dtype=KF)
+    ref = 0.0
     tw = np.empty(N)
     ix = np.arange(N)
     bounded = thresh is not None
@@ -308,18 +372,20 @@ def window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v
     for t in range(t_end + 1):
         if present[i, t] and not (t > 0 and step_valid[i, t - 1]):
             # (re)start the latent state at the observation (KalmanIDMModel.loglik)
-            s0 = s[i, t]
+            ref = s[i, t]
             v0 = v[i, t]
             for j in range(M):
-                xw[j] = s0
+                xw[j] = 0.0
                 vw[j] = v0
                 aw[j] = rr
                 bw[j] = 0.0
                 cw[j] = p0
         if not step_valid[i, t]:
             continue  # weighs nothing, and the latent state restarts at the next valid step
-        _ekf_row(pw, xw[:M], vw[:M], aw[:M], bw[:M], cw[:M], rr, free[i, t], lead_back[i, t],
-                 lead_v[i, t], s[i, t + 1], True, dt, out[:M], buf)
+        s0 = s[i, t]
+        _ekf_row(pw, xw[:M], vw[:M], aw[:M], bw[:M], cw[:M], rr, free[i, t], lead_back[i, t] - s0,
+                 lead_v[i, t], s[i, t + 1] - s0, True, dt, out[:M], buf)
+        ref = s[i, t + 1]
         for j in range(M):
             lw[j] += out[j]
         if not bounded:
@@ -362,7 +428,7 @@ def window_row(pk, i, rr, p0, s, v, present, step_valid, free, lead_back, lead_v
     for m in range(M):
         j = ix[m]
         lr[j] = lw[m]
-        xr[j] = xw[m]
+        xr[j] = ref + xw[m]
         vr[j] = vw[m]
         ar[j] = aw[m]
         br[j] = bw[m]
@@ -386,8 +452,8 @@ def kalman_window(theta, rows, col, fixed, r2, pvv0, s, v, present, step_valid, 
     R, N = ll.shape
     P = theta.shape[2]
     out = np.empty(N)
-    buf = np.empty((EKF_BUF, N))
-    pk = np.empty((PK_ROWS, N))
+    buf = np.empty((EKF_BUF, N), dtype=KF)
+    pk = np.empty((PK_ROWS, N), dtype=KF)
     th = np.empty((N, P))
     src = np.empty(N, dtype=np.int64)
     lu = np.empty(N)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sumo_pf.jit import njit
-from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, PK_ROWS, _ekf_row, ekf_params
+from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, KF, PK_ROWS, ekf_params, ekf_row_abs
 from sumo_pf.estimation.pf.kernels.moves import liu_west_given
 from sumo_pf.estimation.pf.kernels.resampling import inverse_cdf_row
 from sumo_pf.estimation.pf.kernels.weights import weights_row
@@ -20,7 +20,7 @@ def kalman_pass(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, pvv0, lo, hi, a, s
                 logw, W, ess, log_ev, n_res):  # type: ignore[no-untyped-def]
     """Every step of the window for particles ``theta`` (V, N, P) and their latent state
     ``mx``..``pvv`` (V, N), in place: the arithmetic and random draws of filter.run's step
-    loop with KalmanIDMModel (``loglik``: the latent restarts and :func:`.ekf._ekf_row`;
+    loop with KalmanIDMModel (``loglik``: the latent restarts and :func:`.ekf.ekf_row_abs`;
     ``Weights.add``: :func:`.weights.weights_row`; ``resampling.systematic``: one uniform
     per resampled row, :func:`.resampling.inverse_cdf_row` with the loop's row offsets;
     ``State.take``; ``Weights.reset``; ``rejuvenate``: :func:`.moves.liu_west_given` on
@@ -38,8 +38,8 @@ def kalman_pass(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, pvv0, lo, hi, a, s
     below ``ess_min``."""
     V, N, P = theta.shape
     T = s.shape[1]
-    buf = np.empty((EKF_BUF, N))
-    pk = np.empty((PK_ROWS, N))
+    buf = np.empty((EKF_BUF, N), dtype=KF)
+    pk = np.empty((PK_ROWS, N), dtype=KF)
     ll = np.empty(N)
     new = np.empty(N)
     rows = np.empty(V, dtype=np.int64)
@@ -75,8 +75,8 @@ def kalman_pass(theta, col, fixed, mx, mv, pxx, pxv, pvv, r2, pvv0, lo, hi, a, s
                 continue
             if ok:
                 ekf_params(theta[i], col, fixed, pk)
-                _ekf_row(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i, t],
-                         lead_back[i, t], lead_v[i, t], s[i, t + 1], True, dt, ll, buf)
+                ekf_row_abs(pk, mx[i], mv[i], pxx[i], pxv[i], pvv[i], r2[i], free[i, t],
+                            lead_back[i, t], lead_v[i, t], s[i, t], s[i, t + 1], True, dt, ll, buf)
             else:
                 for j in range(N):
                     ll[j] = 0.0

@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from sumo_pf.jit import njit
-from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, PK_ROWS, ekf_params, window_row
+from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, KF, PK_ROWS, ekf_params, window_row
 from sumo_pf.estimation.pf.kernels.sums import dot4
 from sumo_pf.estimation.pf.kernels.moves import _correlated, _log_prior_logit, _logit_chol
 from sumo_pf.estimation.pf.vmath import vexp, vlog
@@ -61,7 +61,7 @@ def kalman_mh_mixture(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv,
     lq_p = np.empty((K, N))
     dlp = np.empty(N)
     thp = np.empty((N, P))
-    pk = np.empty((PK_ROWS, N))
+    pk = np.empty((PK_ROWS, N), dtype=KF)
     lr = np.empty(N)
     xr = np.empty(N)
     vr = np.empty(N)
@@ -69,7 +69,7 @@ def kalman_mh_mixture(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv,
     br = np.empty(N)
     cr = np.empty(N)
     out = np.empty(N)
-    buf = np.empty((EKF_BUF, N))
+    buf = np.empty((EKF_BUF, N), dtype=KF)
     cw = np.empty(K)
     acc_w = 0.0
     for k in range(K):
@@ -429,7 +429,7 @@ def kalman_mh_delayed(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv,
             for p in range(P):
                 lo_p = lo[r, p]
                 thp[k, p] = lo_p + (1.0 / (1.0 + vexp(-zpT[p, j]))) * (hi[r, p] - lo_p)
-        pk = np.empty((PK_ROWS, n_pass))
+        pk = np.empty((PK_ROWS, n_pass), dtype=KF)
         lr = np.empty(n_pass)
         xr = np.empty(n_pass)
         vr = np.empty(n_pass)
@@ -437,7 +437,7 @@ def kalman_mh_delayed(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv,
         br = np.empty(n_pass)
         cr = np.empty(n_pass)
         out = np.empty(n_pass)
-        buf = np.empty((EKF_BUF, n_pass))
+        buf = np.empty((EKF_BUF, n_pass), dtype=KF)
         ekf_params(thp, col, fixed, pk)
         window_row(pk, i, r2[r], pvv0[r], s, v, present, step_valid, free, lead_back,
                    lead_v, dt, t_end, lr, xr, vr, ar, br, cr, out, buf)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from sumo_pf.jit import nan_max as _max, nan_min as _min, njit
-from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, PK_ROWS, ekf_params, window_row
+from sumo_pf.estimation.pf.kernels.ekf import EKF_BUF, KF, PK_ROWS, ekf_params, window_row
 from sumo_pf.estimation.pf.kernels.sums import dot4, sum4
 from sumo_pf.estimation.pf.vmath import vexp, vlog
 
@@ -104,7 +104,7 @@ def kalman_mh(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv, pxx, px
     thp = np.empty((N, P))
     zpT = np.empty((P, N))
     dlp = np.empty(N)
-    pk = np.empty((PK_ROWS, N))
+    pk = np.empty((PK_ROWS, N), dtype=KF)
     lr = np.empty(N)
     xr = np.empty(N)
     vr = np.empty(N)
@@ -112,7 +112,7 @@ def kalman_mh(theta, rows, col, fixed, r2, pvv0, lo, hi, cum_ll, mx, mv, pxx, px
     br = np.empty(N)
     cr = np.empty(N)
     out = np.empty(N)
-    buf = np.empty((EKF_BUF, N))
+    buf = np.empty((EKF_BUF, N), dtype=KF)
     thr = np.empty(N)
     for _ in range(n_moves):
         for r in range(R):

@@ -55,7 +55,8 @@ def test_rho_recovered_on_synthetic_ar1_drivers() -> None:
 
 def test_rho_zero_is_the_iid_model() -> None:
     """With rho held at 0 and no clamp within reach (plain likelihood, highway speed) the
-    AR(1) EKF is the iid EKF: the same log-likelihood per particle, step by step. (Within
+    AR(1) EKF is the iid EKF: the same log-likelihood per particle, step by step (to the
+    iid row's float32 round-off). (Within
     reach of a clamp the two differ by design: the iid kernel uses the clipped Gaussian's
     variance, the AR(1) kernel its gain squared; the priors here keep every particle's
     acceleration > 7.5 sigma from the emergency clamp.)"""
@@ -73,7 +74,8 @@ def test_rho_zero_is_the_iid_model() -> None:
     for t in range(obs.n_frames - 1):
         a = iid.loglik(s_iid, obs, t, rng)
         b = ar.loglik(s_ar, obs, t, rng)
-        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9)
+        # the iid row computes in float32 (kernels.ekf.KF), the AR(1) row in float64
+        np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-4)
         total += float(np.abs(a).sum())
     assert total > 0
     # and the whole-window re-run (score) is the step loop's sum

@@ -311,3 +311,18 @@ def test_fused_idm_forms_equal_models_idm() -> None:
         th = pm.initial(obs, 64, np.random.default_rng(24)).theta
         la, lb = _both(lambda: pm.loglik(State(theta=th.copy()), obs, 1, np.random.default_rng(25)))
         _close(la, lb)
+
+
+def test_ekf_row_vectorises_eight_wide() -> None:
+    """The EKF row's float32 loops (1: the IDM and the clamps; 3: the moments and the
+    Kalman update, each with its divisions) are vectorised 8 particles per AVX2
+    instruction: what the float32 arithmetic is for (kernels.ekf.KF). LLVM's IR names the
+    vector type whatever the host's width, so this holds on any x86 target."""
+    from sumo_pf.estimation.pf.kernels import ekf
+
+    N = 64
+    row = lambda: np.ones(N, dtype=ekf.KF)  # noqa: E731
+    ekf._ekf_row(np.ones((ekf.PK_ROWS, N), dtype=ekf.KF), row(), row(), row(), row(), row(), 1e-3,
+                 False, 30.0, 15.0, 1.5, True, 0.1, np.empty(N), np.ones((ekf.EKF_BUF, N), dtype=ekf.KF))
+    ir = "\n".join(ekf._ekf_row.inspect_llvm(sig) for sig in ekf._ekf_row.signatures)
+    assert ir.count("fdiv <8 x float>") >= 3, "the float32 loops of _ekf_row are not vectorised 8 wide"

@@ -318,11 +318,16 @@ def test_ekf_row_vectorises_eight_wide() -> None:
     Kalman update, each with its divisions) are vectorised 8 particles per AVX2
     instruction: what the float32 arithmetic is for (kernels.ekf.KF). LLVM's IR names the
     vector type whatever the host's width, so this holds on any x86 target."""
+    from numba import njit
+
     from sumo_pf.estimation.pf.kernels import ekf
 
+    # a fresh, uncached compile of the same source and options: a kernel loaded from
+    # numba's cache has no IR to read
+    fn = njit(fastmath=False, error_model="numpy")(ekf._ekf_row.py_func)
     N = 64
     row = lambda: np.ones(N, dtype=ekf.KF)  # noqa: E731
-    ekf._ekf_row(np.ones((ekf.PK_ROWS, N), dtype=ekf.KF), row(), row(), row(), row(), row(), 1e-3,
-                 False, 30.0, 15.0, 1.5, True, 0.1, np.empty(N), np.ones((ekf.EKF_BUF, N), dtype=ekf.KF))
-    ir = "\n".join(ekf._ekf_row.inspect_llvm(sig) for sig in ekf._ekf_row.signatures)
+    fn(np.ones((ekf.PK_ROWS, N), dtype=ekf.KF), row(), row(), row(), row(), row(), 1e-3,
+       False, 30.0, 15.0, 1.5, True, 0.1, np.empty(N), np.ones((ekf.EKF_BUF, N), dtype=ekf.KF))
+    ir = "\n".join(fn.inspect_llvm(sig) for sig in fn.signatures)
     assert ir.count("fdiv <8 x float>") >= 3, "the float32 loops of _ekf_row are not vectorised 8 wide"

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from sumo_pf.errors import InputError
-from sumo_pf.paths import remove_path, remove_stale_beside
+from sumo_pf.paths import check_parents, remove_path, remove_stale_beside
 
 _RENAME_NOREPLACE = 1
 _AT_FDCWD = -100
@@ -68,15 +68,6 @@ def _prefix(target: Path) -> str:
     return f".{target.name}.{os.getpid()}."
 
 
-def _check_parents(target: Path) -> None:
-    """Refuse an output under a file (``--out notes.txt/drivers.csv``) in plain words."""
-    for parent in target.absolute().parents:
-        if os.path.lexists(parent):
-            if not parent.is_dir():
-                raise InputError(f"cannot write {target}: {parent} is a file, not a folder")
-            return
-
-
 def _cannot_write(target: Path, exc: OSError, tmp: Path | None = None) -> InputError:
     """One line for an OSError met while writing ``target`` (read-only, full disk, a file
     where a folder should be): the path the user gave and the system's reason."""
@@ -106,7 +97,7 @@ class Outputs:
             raise InputError(f"{target} exists; pass --force to replace it")
         if os.path.lexists(target) and target.is_dir() != is_dir:
             raise InputError(f"{target} exists and is not a {'directory' if is_dir else 'file'}")
-        _check_parents(target)
+        check_parents(target)
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             remove_stale_beside(target)

@@ -65,10 +65,23 @@ def check_outputs(outputs: Mapping[str, str | Path | None],
                 raise InputError(f"{flag} {out} {how} {other} {path}; give each output its own path")
 
 
+def check_parents(target: Path) -> None:
+    """Refuse an output under a file (``--out notes.txt/drivers.csv``) in plain words."""
+    for parent in Path(target).absolute().parents:
+        if os.path.lexists(parent):
+            if not parent.is_dir():
+                raise InputError(f"cannot write {target}: {parent} is a file, not a folder")
+            return
+
+
 def check_new(path: str | Path | None, flag: str, force: bool) -> None:
-    """Fail early (before the slow part) if ``path`` exists and ``force`` is not given."""
-    if path is not None and os.path.lexists(path) and not force:
+    """Fail early (before the slow part) if ``path`` exists and ``force`` is not given, or
+    if it lies under a file (it could never be written)."""
+    if path is None:
+        return
+    if os.path.lexists(path) and not force:
         raise InputError(f"{flag} {path} exists; pass --force to replace it")
+    check_parents(Path(path))
 
 
 def pid_alive(pid: int) -> bool:

@@ -223,9 +223,9 @@ VIEW_END_CHOICES: tuple[str, ...] = ("free", "unknown")
 VIEW_END_HELP = ("idm-pf only: a leader that left the recorded view is still there at its last "
                  "speed (unknown, the default: tools/tune_scene.py) or the road is free (free, "
                  "the scene as replayed)")
-NOISE_HELP = ("idm-pf only: the filter's acceleration noise. Default: gated driver memory "
-              "(ar1 for targets whose iid sigma is at most 1.5 m/s^2, iid otherwise: "
-              "tools/tune_prediction.py); iid (the paper's) or ar1 forces that noise alone")
+NOISE_HELP = ("idm-pf only: the filter's acceleration noise; iid (the paper's) or ar1 forces "
+              "that noise for every target (default: gated driver memory, ar1 for targets "
+              "whose iid sigma is at most 1.5 m/s^2, iid otherwise: tools/tune_prediction.py)")
 LATERAL_HELP = ("the built-in models' lateral model: none keeps the t0 lateral offset, const "
                 "extrapolates the lateral speed, intent finishes a lane change under way "
                 "(intent-cos along a raised cosine; -hold: a keeping target holds its offset) "

@@ -14,6 +14,7 @@ import ctypes
 import errno
 import functools
 import os
+import signal
 import tempfile
 from pathlib import Path
 from typing import Callable, Iterator
@@ -78,6 +79,27 @@ def _cannot_write(target: Path, exc: OSError, tmp: Path | None = None) -> InputE
     return InputError(f"cannot write {target}: {reason}")
 
 
+_DEFERRED = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold Ctrl-C, SIGTERM and SIGHUP while temporaries are created, committed or removed.
+
+    The CLI turns these signals into exceptions, which can land between any two bytecodes;
+    landing inside a commit's renames or the cleanup loop left a temporary behind (the fuzz
+    corpus's estimate SIGTERM while writing). A held signal is delivered when the block
+    ends, so the command still stops at once, with its outputs whole or absent."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 class Outputs:
     """A set of outputs that appear together or not at all.
 
@@ -105,15 +127,17 @@ class Outputs:
             # (Terminated) arriving during the chmod still has it removed on the way out
             # (it was left behind: the fuzz corpus's run SIGTERM while writing)
             if is_dir:
-                tmp = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".tmp",
-                                            dir=target.parent))
-                self._items.append((target, tmp, is_dir))
+                with signals_deferred():  # created and registered as one step
+                    tmp = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".tmp",
+                                                dir=target.parent))
+                    self._items.append((target, tmp, is_dir))
                 os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
             else:
-                fd, name = tempfile.mkstemp(prefix=_prefix(target), suffix=".tmp",
-                                            dir=target.parent)
-                tmp = Path(name)
-                self._items.append((target, tmp, is_dir))
+                with signals_deferred():
+                    fd, name = tempfile.mkstemp(prefix=_prefix(target), suffix=".tmp",
+                                                dir=target.parent)
+                    tmp = Path(name)
+                    self._items.append((target, tmp, is_dir))
                 os.close(fd)
                 os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600
         except OSError as exc:
@@ -132,14 +156,15 @@ class Outputs:
         return self
 
     def __exit__(self, kind: type | None, exc: BaseException | None, tb: object) -> None:
-        try:
-            if kind is None:
-                self._commit()
-            elif isinstance(exc, OSError) and self._items:
-                raise _cannot_write(self._items[0][0], exc, self._items[0][1]) from None
-        finally:
-            for _, tmp, _ in self._items:
-                remove_path(tmp)
+        with signals_deferred():  # a signal mid-commit or mid-cleanup left a temporary
+            try:
+                if kind is None:
+                    self._commit()
+                elif isinstance(exc, OSError) and self._items:
+                    raise _cannot_write(self._items[0][0], exc, self._items[0][1]) from None
+            finally:
+                for _, tmp, _ in self._items:
+                    remove_path(tmp)
 
     def _commit(self) -> None:
         for target, _, _ in self._items:  # nothing is renamed if one target is taken

@@ -183,3 +183,55 @@ def test_process_tempdir_is_per_process_restored_and_cleans_dead_ones(tmp_path, 
         Path(tempfile.mkdtemp(prefix="sumo-pf-run-"))
     assert tempfile.tempdir == str(tmp_path) and os.environ.get("TMPDIR") == before
     assert list(tmp_path.iterdir()) == []
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.fixture
+def sigterm_raises():
+    import signal
+
+    def handler(signum, frame):
+        raise _Stop
+
+    old = signal.signal(signal.SIGTERM, handler)
+    yield
+    signal.signal(signal.SIGTERM, old)
+
+
+def test_a_signal_inside_signals_deferred_arrives_when_it_ends(sigterm_raises):
+    import os
+    import signal
+
+    from sumo_pf.atomic import signals_deferred
+
+    done = []
+    with pytest.raises(_Stop):
+        with signals_deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            done.append("the block ran to its end")
+    assert done == ["the block ran to its end"]
+
+
+def test_sigterm_during_the_commit_leaves_no_temporary(tmp_path, monkeypatch, sigterm_raises):
+    """A SIGTERM landing between the renames of a commit: the outputs are whole, no
+    temporary is left, and the signal still stops the command (the fuzz corpus's case)."""
+    import os
+    import signal
+
+    from sumo_pf import atomic
+
+    real = atomic._commit_one
+
+    def commit_then_signal(target, tmp, force):
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real(target, tmp, force)
+
+    monkeypatch.setattr(atomic, "_commit_one", commit_then_signal)
+    with pytest.raises(_Stop):
+        with atomic.Outputs() as out:
+            out.file(tmp_path / "a.csv").write_text("a")
+            out.file(tmp_path / "b.csv").write_text("b")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "b.csv"]

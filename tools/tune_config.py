@@ -73,6 +73,19 @@ def development_pairs(folder: str) -> tuple[list[Pair], list[Path]]:
     return load_pairs(files), files
 
 
+def checked_inputs(tool: str, args: argparse.Namespace) -> tuple[list[Pair], list[Path]]:
+    """A choosing tool's start: refuse to replace ``args.out`` without ``--force`` and load
+    the development pairs of ``args.pairs``; each failure one line and exit 2."""
+    if Path(args.out).exists() and not args.force:
+        print(f"{tool}: error: {args.out} exists (use --force)", file=sys.stderr)
+        raise SystemExit(2)
+    try:
+        return development_pairs(args.pairs)
+    except InputError as exc:
+        print(f"{tool}: error: {exc.one_line()}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def pf_rmse(pairs: Sequence[Pair], config: FilterConfig, seed: int) -> np.ndarray:
     """(n_pairs,) second-half spacing RMSE (m) of the filter's first-half estimate."""
     from sumo_pf.estimation.pf.estimate import estimate_observations

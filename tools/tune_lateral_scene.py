@@ -179,6 +179,35 @@ def choose(pos_lc: pd.DataFrame, pos_old: pd.DataFrame, models: tuple[str, ...] 
     return min(ok, key=lambda m: a.loc[m, "rmse"]), why
 
 
+
+def stage(n: int, title: str, models: tuple[str, ...], default: str, args: argparse.Namespace,
+          seeds: tuple[int, ...], last: bool = False) -> str:
+    """Stage ``n`` (2, 3): ``models`` against the previous stage's choice ``default`` on both
+    development sets, same seeds and settings; prints its tables and returns its choice."""
+    from tools.tune_scene import load, table
+
+    sets, all_folders = {}, []
+    for name, data in (("devsynth-lc", args.data_lc), ("devsynth", args.data)):
+        folders = run(name, data, args.runs, seeds, args.scenarios, models=models, tag=f"-stage{n}")
+        all_folders += folders
+        t = load(folders)
+        sets[name] = (t, table(t, default=default), lateral_table(folders))
+    chosen, why = choose(sets["devsynth-lc"][1], sets["devsynth"][1], models=models,
+                         default=default)
+    print(f"\n# Stage {n}: {title} against stage {n - 1}'s choice (same seeds and settings)\n")
+    for name, (t, pos, lat) in sets.items():
+        print(f"## {name}: {t['cluster'].nunique()} scenarios, "
+              f"{t.drop_duplicates(['cluster', 'vehicle_id']).shape[0]} targets\n")
+        print(markdown(pos, lat, models=models, default=default))
+        print()
+    for w in why:
+        print(f"- {w}")
+    label = "Chosen" if last else f"Stage {n} chosen"
+    print(f"\n{label}: {chosen}" + (" (the default stays)" if chosen == DEFAULT else "")
+          + f"; stage {n}'s bench runs took {_wall(all_folders):.0f} s wall")
+    return chosen
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -227,46 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nStage 1 chosen: {chosen}" + (" (the default stays)" if chosen == DEFAULT else ""))
 
     # stage 2 (declared before stage 1 was read): intent-cos against stage 1's choice
-    models2 = tuple(dict.fromkeys((DEFAULT, chosen, BASE.format("intent"), STAGE2, REFERENCE)))
-    sets2, all_folders = {}, []
-    for name, data in (("devsynth-lc", args.data_lc), ("devsynth", args.data)):
-        folders = run(name, data, args.runs, seeds, args.scenarios, models=models2, tag="-stage2")
-        all_folders += folders
-        t = load(folders)
-        sets2[name] = (t, table(t, default=chosen), lateral_table(folders))
-    final, why = choose(sets2["devsynth-lc"][1], sets2["devsynth"][1], models=models2,
-                        default=chosen)
-    print(f"\n# Stage 2: {STAGE2} against stage 1's choice (same seeds and settings)\n")
-    for name, (t, pos, lat) in sets2.items():
-        print(f"## {name}: {t['cluster'].nunique()} scenarios, "
-              f"{t.drop_duplicates(['cluster', 'vehicle_id']).shape[0]} targets\n")
-        print(markdown(pos, lat, models=models2, default=chosen))
-        print()
-    for w in why:
-        print(f"- {w}")
-    print(f"\nStage 2 chosen: {final}" + (" (the default stays)" if final == DEFAULT else "")
-          + f"; stage 2's bench runs took {_wall(all_folders):.0f} s wall")
-
+    final = stage(2, STAGE2, tuple(dict.fromkeys((DEFAULT, chosen, BASE.format("intent"), STAGE2,
+                                                  REFERENCE))), chosen, args, seeds)
     # stage 3 (declared before stage 2 was read): a keep target holds its offset at once
-    models3 = tuple(dict.fromkeys((DEFAULT, final, *STAGE3, REFERENCE)))
-    sets3, all_folders = {}, []
-    for name, data in (("devsynth-lc", args.data_lc), ("devsynth", args.data)):
-        folders = run(name, data, args.runs, seeds, args.scenarios, models=models3, tag="-stage3")
-        all_folders += folders
-        t = load(folders)
-        sets3[name] = (t, table(t, default=final), lateral_table(folders))
-    last, why = choose(sets3["devsynth-lc"][1], sets3["devsynth"][1], models=models3,
-                       default=final)
-    print(f"\n# Stage 3: {', '.join(STAGE3)} against stage 2's choice (same seeds and settings)\n")
-    for name, (t, pos, lat) in sets3.items():
-        print(f"## {name}: {t['cluster'].nunique()} scenarios, "
-              f"{t.drop_duplicates(['cluster', 'vehicle_id']).shape[0]} targets\n")
-        print(markdown(pos, lat, models=models3, default=final))
-        print()
-    for w in why:
-        print(f"- {w}")
-    print(f"\nChosen: {last}" + (" (the default stays)" if last == DEFAULT else "")
-          + f"; stage 3's bench runs took {_wall(all_folders):.0f} s wall")
+    stage(3, ", ".join(STAGE3), tuple(dict.fromkeys((DEFAULT, final, *STAGE3, REFERENCE))), final,
+          args, seeds, last=True)
     return 0
 
 

@@ -281,7 +281,7 @@ def synthetic(pairs: Sequence[Pair], n_drivers: int, config: FilterConfig, seed:
 def main() -> int:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from machine import describe as cpu_description
-    from tune_config import development_pairs
+    from tune_config import checked_inputs
 
     p = argparse.ArgumentParser(prog="tune_memory.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--pairs", required=True, help="the I-80 pair folder (its manifest.csv)")
@@ -293,14 +293,7 @@ def main() -> int:
     p.add_argument("--force", action="store_true")
     args = p.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
-    if Path(args.out).exists() and not args.force:
-        print(f"tune_memory: error: {args.out} exists (use --force)", file=sys.stderr)
-        return 2
-    try:
-        pairs, files = development_pairs(args.pairs)
-    except InputError as exc:
-        print(f"tune_memory: error: {exc.one_line()}", file=sys.stderr)
-        return 2
+    pairs, files = checked_inputs("tune_memory", args)
     if args.max_pairs:
         pairs, files = pairs[: args.max_pairs], files[: args.max_pairs]
     t_wall, t_cpu = time.perf_counter(), time.process_time()

@@ -59,7 +59,6 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
 from sumo_pf.atomic import atomic_file  # noqa: E402
-from sumo_pf.errors import InputError  # noqa: E402
 
 SEEDS = (0, 1, 2)
 STRIDE_S = 2.0
@@ -221,7 +220,7 @@ def choose(pairs: dict, scenes: dict) -> tuple[str, list[str]]:
 def main() -> int:
     import tune_memory as TM
     from machine import describe
-    from tune_config import development_pairs
+    from tune_config import checked_inputs
 
     from sumo_pf.models.controllers import ConstSpeed
 
@@ -235,14 +234,7 @@ def main() -> int:
     p.add_argument("--force", action="store_true")
     args = p.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
-    if Path(args.out).exists() and not args.force:
-        print(f"tune_prediction: error: {args.out} exists (use --force)", file=sys.stderr)
-        return 2
-    try:
-        pairs, files = development_pairs(args.pairs)
-    except InputError as exc:
-        print(f"tune_prediction: error: {exc.one_line()}", file=sys.stderr)
-        return 2
+    pairs, files = checked_inputs("tune_prediction", args)
     t_wall = time.perf_counter()
     w = TM.windows(pairs, STRIDE_S)
     errs = {"const-speed": [TM.closed_loop(ConstSpeed(), w)] * len(seeds)}

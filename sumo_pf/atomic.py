@@ -16,6 +16,7 @@ import functools
 import os
 import signal
 import tempfile
+import threading
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -79,7 +80,22 @@ def _cannot_write(target: Path, exc: OSError, tmp: Path | None = None) -> InputE
     return InputError(f"cannot write {target}: {reason}")
 
 
-_DEFERRED = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+_held = {"depth": 0, "pending": None}  # the main thread's signals_deferred blocks
+
+
+def held_signal(signum: int) -> bool:
+    """For a signal handler: True while a :func:`signals_deferred` block runs (the signal is
+    kept and delivered again when the block ends), False otherwise (act on it now)."""
+    if _held["depth"]:
+        if _held["pending"] is None:
+            _held["pending"] = signum
+        return True
+    return False
+
+
+def _hold_sigint(signum: int, frame: object) -> None:
+    if not held_signal(signum):
+        raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
@@ -88,16 +104,27 @@ def signals_deferred() -> Iterator[None]:
 
     The CLI turns these signals into exceptions, which can land between any two bytecodes;
     landing inside a commit's renames or the cleanup loop left a temporary behind (the fuzz
-    corpus's estimate SIGTERM while writing). A held signal is delivered when the block
-    ends, so the command still stops at once, with its outputs whole or absent."""
-    if not hasattr(signal, "pthread_sigmask"):
+    corpus's estimate SIGTERM while writing). Handlers that call :func:`held_signal` (the
+    CLI's, and Ctrl-C's while the block runs) keep the signal, which is raised again when
+    the block ends: the command still stops at once, with its outputs whole or absent.
+    Python-level, because an OS signal mask holds one thread only and another thread would
+    take the signal."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+    old_int = None
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        old_int = signal.signal(signal.SIGINT, _hold_sigint)
+    _held["depth"] += 1
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        _held["depth"] -= 1
+        if old_int is not None:
+            signal.signal(signal.SIGINT, old_int)
+        if not _held["depth"] and _held["pending"] is not None:
+            signum, _held["pending"] = _held["pending"], None
+            signal.raise_signal(signum)
 
 
 class Outputs:

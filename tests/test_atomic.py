@@ -193,7 +193,9 @@ class _Stop(Exception):
 def sigterm_raises():
     import signal
 
-    def handler(signum, frame):
+    def handler(signum, frame):  # as the CLI's: a held signal waits
+        if atomic.held_signal(signum):
+            return
         raise _Stop
 
     old = signal.signal(signal.SIGTERM, handler)

@@ -52,8 +52,11 @@ def _signals_raise() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    from sumo_pf.atomic import held_signal
 
     def handler(signum: int, frame: object) -> None:
+        if held_signal(signum):  # outputs being committed: raised when that ends
+            return
         for s in (signal.SIGTERM, signal.SIGHUP):
             signal.signal(s, signal.SIG_IGN)
         raise Terminated(signum)

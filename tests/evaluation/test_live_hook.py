@@ -99,6 +99,7 @@ def test_an_error_in_the_worker_is_raised_by_the_next_call(monkeypatch):
     frames = _frames(20)
     live = LiveEstimator(None, sumo_pf.default_config(n_particles=30), seed=3, dt=DT)
     live.feed(frames[0])
+    live.sync()  # frame 0 applied before the update breaks (the worker may not have run yet)
 
     def broken(*args, **kwargs):
         raise InputError("broken update")

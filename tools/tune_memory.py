@@ -45,7 +45,7 @@ from typing import Sequence
 
 import numpy as np
 
-from sumo_pf.atomic import atomic_file
+from sumo_pf.atomic import write_text
 from sumo_pf.data import split
 from sumo_pf.data.pairs import Pair
 from sumo_pf.errors import InputError
@@ -336,8 +336,7 @@ def main() -> int:
         *[f"- {n}: default_config(noise={c.noise!r})" for n, c in configs().items()], "",
         "Inputs (development pair files, tests/test_split.py checks them):",
         *[f"- {Path(f).name}" for f in files]]
-    with atomic_file(args.out, force=True) as tmp:
-        Path(tmp).write_text("\n".join(text) + "\n", encoding="utf-8")
+    write_text(args.out, "\n".join(text) + "\n")
     print("\n".join(text))
     return 0
 

@@ -58,7 +58,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-from sumo_pf.atomic import atomic_file  # noqa: E402
+from sumo_pf.atomic import write_text  # noqa: E402
 
 SEEDS = (0, 1, 2)
 STRIDE_S = 2.0
@@ -280,8 +280,7 @@ def main() -> int:
         *[f"- {Path(f).name}" for f in files], "",
         "Scenes (development: devsynth, tools/make_devsynth.py, seeds 40-43):",
         *[f"- {f.name}" for f in sorted(args.devsynth.glob("devsynth-s*.txt"))]]
-    with atomic_file(args.out, force=True) as tmp:
-        Path(tmp).write_text("\n".join(text) + "\n", encoding="utf-8")
+    write_text(args.out, "\n".join(text) + "\n")
     print("\n".join(text))
     return 0
 
